@@ -1,0 +1,1 @@
+"""Pure numerical core: observer, control laws, references. No clock, no bus, no file."""

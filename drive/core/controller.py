@@ -1,0 +1,137 @@
+"""One controller tick: observer update, tracking law, saturation.
+
+The same object runs in the offline simulation, over the CAN bus and in replays of logged
+traffic, so the three give the same numbers from the same positions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from drive.core.control import HydraulicLaw, MechanicalLaw, TrackingGains
+from drive.core.excitation import ExcitationMonitor
+from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
+from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
+from drive.core.reference import Reference
+from drive.errors import SafetyFault
+
+InitialConditions = Literal["paper", "estimates"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything a controller tick needs besides the reference.
+
+    Attributes:
+        dt: Sample time in seconds.
+        observer: Observer gain and ``vartheta``.
+        gains: Target error dynamics of the tracking law.
+        inertia: Known inertia ``J``; the command is ``J u`` (N m for a motor).
+        torque_limit: Symmetric command limit in N m; ``inf`` for none.
+        initial: ``"paper"``: integral states zero (large first command); ``"estimates"``:
+            start from ``initial_estimates``.
+        initial_estimates: Speed and parameter estimates used with ``initial="estimates"``.
+        excitation_window: Window of the excitation monitor, seconds.
+        hydraulic: Coefficients of the hydro-mechanical model; ``None`` for a motor.
+        theta2_bound: Known upper bound of ``th2`` (Assumption 2), hydraulic only.
+        pressure_gain: Pressure-loop gain of the hydraulic cascade.
+    """
+
+    dt: float = 1e-3
+    observer: ObserverParams = field(default_factory=ObserverParams)
+    gains: TrackingGains = field(default_factory=TrackingGains)
+    inertia: float = 1.0
+    torque_limit: float = 100.0
+    initial: InitialConditions = "paper"
+    initial_estimates: ObserverState = field(default_factory=ObserverState)
+    excitation_window: float = 2.0
+    hydraulic: HydraulicCoefficients | None = None
+    theta2_bound: float = 1.5
+    pressure_gain: float = 300.0
+
+    def __post_init__(self) -> None:
+        if not (self.dt > 0.0 and math.isfinite(self.dt)):
+            raise ValueError(f"dt must be a finite number > 0, got {self.dt!r}")
+        if not (self.inertia > 0.0 and math.isfinite(self.inertia)):
+            raise ValueError(f"inertia must be a finite number > 0, got {self.inertia!r}")
+        if not self.torque_limit > 0.0:
+            raise ValueError(f"torque_limit must be > 0, got {self.torque_limit!r}")
+        if self.initial not in ("paper", "estimates"):
+            raise ValueError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
+
+
+class AdaptiveController:
+    """Adaptive friction compensation from position alone, stepped once per sample.
+
+    Call :meth:`step` with the position measured at the start of each sample; it returns
+    the command to hold over the sample.  Between calls it remembers the command it
+    issued, which is what the observer is fed on the next call unless the caller passes
+    the torque the drive reports as actually applied.
+    """
+
+    def __init__(self, config: ControllerConfig, reference: Reference) -> None:
+        self.config = config
+        self.reference = reference
+        self.dt = config.dt
+        self.inertia = config.inertia
+        self.limit = config.torque_limit
+        self.observer: FrictionObserver
+        if config.hydraulic is None:
+            self.observer = FrictionObserver(config.observer)
+            self.law: MechanicalLaw | HydraulicLaw = MechanicalLaw(config.gains)
+        else:
+            self.observer = HydraulicObserver(config.observer, config.hydraulic, config.theta2_bound)
+            self.law = HydraulicLaw(config.gains, config.hydraulic, config.pressure_gain)
+        self.excitation = ExcitationMonitor(config.excitation_window, config.dt, config.observer.vartheta)
+        self.tick = 0
+        self.position = 0.0
+        self.r = 0.0
+        self.torque = 0.0
+        self.saturated = False
+
+    @property
+    def tracking_error(self) -> float:
+        """``r - x1`` at the last tick (the paper's plotted sign)."""
+        return self.r - self.position
+
+    def step(self, position: float, applied_torque: float | None = None) -> float:
+        """One tick.
+
+        Args:
+            position: Position measured now, in the plant's unit (rad).
+            applied_torque: Torque the drive applied over the previous sample, if it
+                reports one; otherwise the previous command (after saturation) is used.
+
+        Returns:
+            The command for the coming sample, within ``[-torque_limit, torque_limit]``.
+
+        Raises:
+            SafetyFault: the observer state is no longer finite.
+        """
+        obs = self.observer
+        if self.tick == 0:
+            if self.config.initial == "paper":
+                obs.reset(paper_initial_state(self.config.observer, position))
+            else:
+                obs.reset(self.config.initial_estimates)
+        else:
+            applied = self.torque if applied_torque is None else applied_torque
+            obs.update(position - self.position, applied / self.inertia, self.dt)
+            if not obs.is_finite():
+                raise SafetyFault(f"observer state is not finite at tick {self.tick}")
+        r, rd, rdd = self.reference(self.tick * self.dt)
+        torque = self.inertia * self.law(obs, position, r, rd, rdd)
+        if torque != torque:  # NaN would pass the clamp below as -limit
+            raise SafetyFault(f"torque command is not finite at tick {self.tick}")
+        limit = self.limit
+        self.saturated = not -limit <= torque <= limit
+        if self.saturated:
+            torque = limit if torque > 0.0 else -limit
+        self.excitation.update(obs.x2hat)
+        self.position = position
+        self.r = r
+        self.torque = torque
+        self.tick += 1
+        return torque

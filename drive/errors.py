@@ -1,0 +1,19 @@
+"""The project's exception types; every error the package raises on purpose is one of these."""
+
+from __future__ import annotations
+
+
+class DriveError(Exception):
+    """Root of the project's errors."""
+
+
+class ConfigError(DriveError, ValueError):
+    """A configuration file, key or value is invalid; the message names which."""
+
+
+class FrameError(DriveError, ValueError):
+    """A CAN frame cannot be decoded or fails its end-to-end check."""
+
+
+class SafetyFault(DriveError):
+    """The loop detected a condition that requires a safe stop."""

@@ -1,0 +1,1 @@
+"""Drive emulator: friction plants, the drive node on a CAN bus, the offline closed loop."""

@@ -1,0 +1,135 @@
+"""``emulator`` command line: the offline closed loop (``simulate``) and the drive node."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from drive.core.control import TrackingGains
+from drive.core.controller import ControllerConfig
+from drive.core.hydraulic_observer import HydraulicCoefficients
+from drive.core.observer import ObserverParams
+from drive.core.reference import REFERENCES
+from emulator.plants import PLANTS
+from emulator.simulate import Scenario, simulate
+
+
+def _ref_param(text: str) -> tuple[str, float]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip().replace("-", "_"), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key}: expected a number, got {value!r}") from None
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments that define a closed-loop scenario (shared by ``simulate`` and scripts)."""
+    p.add_argument("--plant", choices=PLANTS, default="lugre")
+    p.add_argument("--reference", choices=list(REFERENCES), default="chirp")
+    p.add_argument(
+        "--ref", action="append", type=_ref_param, default=[], metavar="KEY=VALUE",
+        help="reference parameter, e.g. --ref slope=0.1 (see drive.core.reference)",
+    )
+    p.add_argument("--duration", type=float, default=150.0, help="seconds (default 150)")
+    p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
+    p.add_argument("--k1", type=float, default=1.0, help="observer gain (default 1)")
+    p.add_argument("--vartheta", type=float, default=100.0, help="tanh slope (default 100)")
+    p.add_argument("--alpha1", type=float, default=100.0)
+    p.add_argument("--alpha2", type=float, default=100.0)
+    p.add_argument(
+        "--poles", type=float, nargs=2, metavar=("P1", "P2"),
+        help="real closed-loop poles instead of --alpha1/--alpha2, e.g. --poles -10 -98",
+    )
+    p.add_argument("--inertia", type=float, default=1.0, help="J in kg m^2 (default 1)")
+    p.add_argument("--torque-limit", type=float, default=100.0, help="N m (default 100)")
+    p.add_argument("--encoder-bits", type=int, default=None, help="counts per rev = 2**N")
+    p.add_argument(
+        "--initial", choices=("paper", "estimates"), default="paper",
+        help="paper: integral states zero; estimates: start from zero estimates",
+    )
+    p.add_argument("--x1-0", type=float, default=0.1, help="initial position (default 0.1)")
+    p.add_argument("--x2-0", type=float, default=0.5, help="initial speed (default 0.5)")
+    p.add_argument("--theta2-bound", type=float, default=1.5, help="hydraulic: upper bound of theta2")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    gains = (
+        TrackingGains.from_poles(*args.poles) if args.poles
+        else TrackingGains(args.alpha1, args.alpha2)
+    )
+    controller = ControllerConfig(
+        dt=1.0 / args.rate,
+        observer=ObserverParams(k1=args.k1, vartheta=args.vartheta),
+        gains=gains,
+        inertia=args.inertia,
+        torque_limit=args.torque_limit,
+        initial=args.initial,
+        hydraulic=HydraulicCoefficients() if args.plant == "hydraulic" else None,
+        theta2_bound=args.theta2_bound,
+    )
+    return Scenario(
+        plant=args.plant,
+        reference=args.reference,
+        reference_params=dict(args.ref),
+        duration=args.duration,
+        controller=controller,
+        encoder_bits=args.encoder_bits,
+        x1_0=args.x1_0,
+        x2_0=args.x2_0,
+    )
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    result = simulate(scenario_from_args(args))
+    summary = result.summary()
+    if args.out is not None:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "series.npz", **result.series)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        summary["out"] = str(out)
+        try:
+            from emulator.plots import plot_run
+
+            plot_run(result.series, out, f"{args.plant}, {args.reference}, k1 = {args.k1:g}")
+        except ImportError as exc:
+            print(f"note: {exc}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            print(f"{key:>20}: {value:.6g}" if isinstance(value, float) else f"{key:>20}: {value}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sim = sub.add_parser("simulate", help="offline closed loop in simulated time")
+    add_scenario_arguments(sim)
+    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.add_argument("--out", help="folder for series.npz, summary.json and plots")
+    sim.set_defaults(func=_simulate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except ValueError as exc:
+        print(f"emulator: error: {exc}", file=sys.stderr)
+        return 2
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

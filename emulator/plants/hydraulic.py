@@ -1,0 +1,81 @@
+"""The hydro-mechanical system of the paper's Section 4 with the eq. (1) friction."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from drive.core.hydraulic_observer import HydraulicCoefficients
+from emulator.plants.expint import pair_step
+
+
+@dataclass(frozen=True)
+class HydraulicParams:
+    """``x2' = a1 x3 - viscous x2 - coulomb tanh(vartheta x2)``, ``x3' = -a2 x2 - a3 x3 + u``.
+
+    The paper takes ``a1, a2, a3`` from Estrada et al. without numbers; the defaults of
+    :class:`HydraulicCoefficients` are ours.
+    """
+
+    coeffs: HydraulicCoefficients = field(default_factory=HydraulicCoefficients)
+    viscous: float = 0.4
+    coulomb: float = 1.0
+    vartheta: float = 100.0
+
+
+class HydraulicPlant:
+    """Cylinder position ``x1``, speed ``x2`` and load pressure ``x3``; input ``u`` (valve)."""
+
+    def __init__(self, params: HydraulicParams | None = None) -> None:
+        self.params = params or HydraulicParams()
+        self._x1 = 0.0
+        self._x2 = 0.0
+        self._x3 = 0.0
+
+    @property
+    def position(self) -> float:
+        return self._x1
+
+    @property
+    def velocity(self) -> float:
+        return self._x2
+
+    @property
+    def pressure(self) -> float:
+        return self._x3
+
+    def reset(self, position: float = 0.0, velocity: float = 0.0, pressure: float = 0.0) -> None:
+        self._x1 = position
+        self._x2 = velocity
+        self._x3 = pressure
+
+    def state(self) -> tuple[float, ...]:
+        return (self._x1, self._x2, self._x3)
+
+    def set_state(self, state: Sequence[float]) -> None:
+        self._x1, self._x2, self._x3 = float(state[0]), float(state[1]), float(state[2])
+
+    def nominal_friction(self) -> tuple[float, float]:
+        return self.params.viscous, self.params.coulomb
+
+    def derivative(self, state: Sequence[float], torque: float) -> list[float]:
+        p, c = self.params, self.params.coeffs
+        x2, x3 = state[1], state[2]
+        return [
+            x2,
+            c.a1 * x3 - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2),
+            -c.a2 * x2 - c.a3 * x3 + torque,
+        ]
+
+    def step(self, torque: float, dt: float) -> None:
+        p, c = self.params, self.params.coeffs
+        x2, x3 = self._x2, self._x3
+        t = math.tanh(p.vartheta * x2)
+        f2 = c.a1 * x3 - p.viscous * x2 - p.coulomb * t
+        f3 = -c.a2 * x2 - c.a3 * x3 + torque
+        jac22 = -(p.viscous + p.coulomb * p.vartheta * (1.0 - t * t))
+        d2, d3, i2 = pair_step(jac22, c.a1, -c.a2, -c.a3, f2, f3, dt)
+        self._x1 += x2 * dt + i2
+        self._x2 = x2 + d2
+        self._x3 = x3 + d3

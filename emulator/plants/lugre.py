@@ -1,0 +1,105 @@
+"""The LuGre friction model of the paper's simulations (Canudas de Wit et al.), Table 1."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from emulator.plants.expint import pair_step
+
+
+@dataclass(frozen=True)
+class LuGreParams:
+    """Table 1 of the paper, and the inertia (1, lumped as in eq. 1)."""
+
+    sigma0: float = 1e5
+    sigma1: float = math.sqrt(1e5)
+    sigma2: float = 0.4
+    fc: float = 1.0
+    fs: float = 1.5
+    vs: float = 0.001
+    inertia: float = 1.0
+
+
+class LuGrePlant:
+    """``J x2' = torque - sigma0 z - sigma1 z' - sigma2 x2``, ``z' = x2 - sigma0 |x2| z / g(x2)``.
+
+    The bristle state ``z`` is stiff (poles near ``-sigma0 |x2| / g``) and the stick phase
+    rings near ``sqrt(sigma0 / J)`` = 316 rad/s.  Each step is one exponential
+    Rosenbrock-Euler step of ``(x2, z)`` with the exact Jacobian, so a 1 ms step stays
+    stable and, against a tight-tolerance Radau solution, accurate to about 0.05 % of the
+    speed amplitude in stick-slip (``tests/test_plants.py``).
+    """
+
+    def __init__(self, params: LuGreParams | None = None) -> None:
+        self.params = params or LuGreParams()
+        self._x1 = 0.0
+        self._x2 = 0.0
+        self._z = 0.0
+
+    @property
+    def position(self) -> float:
+        return self._x1
+
+    @property
+    def velocity(self) -> float:
+        return self._x2
+
+    @property
+    def bristle(self) -> float:
+        """Mean bristle deflection ``z``."""
+        return self._z
+
+    def reset(self, position: float = 0.0, velocity: float = 0.0, bristle: float = 0.0) -> None:
+        self._x1 = position
+        self._x2 = velocity
+        self._z = bristle
+
+    def state(self) -> tuple[float, ...]:
+        return (self._x1, self._x2, self._z)
+
+    def set_state(self, state: Sequence[float]) -> None:
+        self._x1, self._x2, self._z = float(state[0]), float(state[1]), float(state[2])
+
+    def nominal_friction(self) -> tuple[float, float]:
+        p = self.params
+        return p.sigma2 / p.inertia, p.fc / p.inertia
+
+    def friction(self) -> float:
+        """Friction force ``sigma0 z + sigma1 z' + sigma2 x2`` in the current state."""
+        p = self.params
+        v, z = self._x2, self._z
+        zd = v - p.sigma0 * abs(v) * z / self._g(v)
+        return p.sigma0 * z + p.sigma1 * zd + p.sigma2 * v
+
+    def _g(self, v: float) -> float:
+        p = self.params
+        return p.fc + (p.fs - p.fc) * math.exp(-((v / p.vs) ** 2))
+
+    def derivative(self, state: Sequence[float], torque: float) -> list[float]:
+        p = self.params
+        v, z = state[1], state[2]
+        zd = v - p.sigma0 * abs(v) * z / self._g(v)
+        return [v, (torque - p.sigma2 * v - p.sigma1 * zd - p.sigma0 * z) / p.inertia, zd]
+
+    def step(self, torque: float, dt: float) -> None:
+        p = self.params
+        v, z = self._x2, self._z
+        s0, s1, inv_j = p.sigma0, p.sigma1, 1.0 / p.inertia
+        stribeck = (p.fs - p.fc) * math.exp(-((v / p.vs) ** 2))
+        g = p.fc + stribeck
+        av = abs(v)
+        sgn = (v > 0.0) - (v < 0.0)
+        a = s0 * av / g
+        zd = v - a * z
+        # Jacobian of z' = v - s0 |v| z / g(v): d/dz = -a, d/dv below
+        dg = -2.0 * v / (p.vs * p.vs) * stribeck
+        fv = 1.0 - s0 * z * (sgn - av * dg / g) / g
+        f1 = (torque - p.sigma2 * v - s1 * zd - s0 * z) * inv_j
+        dv, dz, iv = pair_step(
+            -(p.sigma2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt
+        )
+        self._x1 += v * dt + iv
+        self._x2 = v + dv
+        self._z = z + dz

@@ -1,0 +1,138 @@
+"""Offline closed loop: plant, encoder and controller stepped in simulated time.
+
+The controller is :class:`drive.core.controller.AdaptiveController`, the same object that
+runs over the bus, and positions go through the same count conversion as the drive's
+encoder frames; a lockstep run over CAN therefore reproduces this one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drive.core.controller import AdaptiveController, ControllerConfig
+from drive.core.encoder import counts_to_position, position_to_counts
+from drive.core.reference import make_reference
+from emulator.plants import HydraulicPlant, Plant, make_plant
+
+SIGNALS = ("t", "r", "x1", "y", "x2", "x2hat", "theta1_hat", "theta2_hat", "torque", "excitation")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop experiment; defaults are the paper's simulation section."""
+
+    plant: str = "lugre"
+    reference: str = "chirp"
+    reference_params: dict[str, float] = field(default_factory=dict)
+    duration: float = 150.0
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    encoder_bits: int | None = None
+    x1_0: float = 0.1
+    x2_0: float = 0.5
+
+    @property
+    def ticks(self) -> int:
+        return round(self.duration / self.controller.dt)
+
+
+@dataclass
+class SimulationResult:
+    scenario: Scenario
+    series: dict[str, np.ndarray]
+    wall_time_s: float
+
+    def summary(self) -> dict[str, Any]:
+        """Final estimates and error norms over the last 20 % of the run."""
+        s = self.series
+        tail = s["t"] >= 0.8 * self.scenario.duration
+        e = (s["r"] - s["x1"])[tail]
+        ev = (s["x2hat"] - s["x2"])[tail]
+        duration = self.scenario.ticks * self.scenario.controller.dt
+        return {
+            "plant": self.scenario.plant,
+            "reference": self.scenario.reference,
+            "duration_s": duration,
+            "rate_hz": 1.0 / self.scenario.controller.dt,
+            "k1": self.scenario.controller.observer.k1,
+            "encoder_bits": self.scenario.encoder_bits,
+            "theta1_hat": float(s["theta1_hat"][-1]),
+            "theta2_hat": float(s["theta2_hat"][-1]),
+            "rms_tracking_error": float(np.sqrt(np.mean(e * e))),
+            "max_tracking_error": float(np.max(np.abs(e))),
+            "rms_velocity_error": float(np.sqrt(np.mean(ev * ev))),
+            "max_abs_torque": float(np.max(np.abs(s["torque"]))),
+            "wall_time_s": self.wall_time_s,
+            "realtime_factor": duration / self.wall_time_s if self.wall_time_s > 0 else math.inf,
+        }
+
+
+def build(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
+    """The plant at its initial state and a fresh controller for ``scenario``."""
+    plant = make_plant(scenario.plant)
+    config = scenario.controller
+    if isinstance(plant, HydraulicPlant) and config.hydraulic is None:
+        raise ValueError("the hydraulic plant needs a controller configured with hydraulic coefficients")
+    if not isinstance(plant, HydraulicPlant) and config.hydraulic is not None:
+        raise ValueError(f"the {scenario.plant} plant needs a controller without hydraulic coefficients")
+    plant.reset(scenario.x1_0, scenario.x2_0)
+    reference = make_reference(scenario.reference, **scenario.reference_params)
+    return plant, AdaptiveController(config, reference)
+
+
+def simulate(scenario: Scenario) -> SimulationResult:
+    """Run ``scenario`` and record every signal at every tick."""
+    plant, ctrl = build(scenario)
+    dt = scenario.controller.dt
+    bits = scenario.encoder_bits
+    n = scenario.ticks
+    rec: dict[str, list[float]] = {name: [] for name in SIGNALS}
+    t_, r_, x1_, y_, x2_ = rec["t"], rec["r"], rec["x1"], rec["y"], rec["x2"]
+    xh_, th1_, th2_, u_, ex_ = (
+        rec["x2hat"], rec["theta1_hat"], rec["theta2_hat"], rec["torque"], rec["excitation"]
+    )
+    obs = ctrl.observer
+    exc = ctrl.excitation
+    step = ctrl.step
+    start = time.perf_counter()
+    for k in range(n):
+        x1 = plant.position
+        y = x1 if bits is None else counts_to_position(position_to_counts(x1, bits), bits)
+        torque = step(y)
+        t_.append(k * dt)
+        r_.append(ctrl.r)
+        x1_.append(x1)
+        y_.append(y)
+        x2_.append(plant.velocity)
+        xh_.append(obs.x2hat)
+        th1_.append(obs.theta1_hat)
+        th2_.append(obs.theta2_hat)
+        u_.append(torque)
+        ex_.append(exc.level)
+        plant.step(torque, dt)
+    wall = time.perf_counter() - start
+    series = {name: np.asarray(values) for name, values in rec.items()}
+    return SimulationResult(scenario, series, wall)
+
+
+def ideal_torque(result: SimulationResult) -> np.ndarray:
+    """The paper's ``u*`` (eq. 21): eq. (22) with the true speed and nominal friction."""
+    scenario = result.scenario
+    s = result.series
+    theta1, theta2 = make_plant(scenario.plant).nominal_friction()
+    cfg = scenario.controller
+    ref = make_reference(scenario.reference, **scenario.reference_params)
+    derivs = np.array([ref(t)[1:] for t in s["t"]])
+    v = cfg.observer.vartheta
+    u = (
+        theta1 * s["x2"]
+        + theta2 * np.tanh(v * s["x2"])
+        + derivs[:, 1]
+        - cfg.gains.alpha1 * (s["x1"] - s["r"])
+        - cfg.gains.alpha2 * (s["x2"] - derivs[:, 0])
+    )
+    return np.asarray(cfg.inertia * u)
