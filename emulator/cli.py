@@ -34,7 +34,11 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=PLANTS, default="lugre")
     p.add_argument("--reference", choices=list(REFERENCES), default="chirp")
     p.add_argument(
-        "--ref", action="append", type=_ref_param, default=[], metavar="KEY=VALUE",
+        "--ref",
+        action="append",
+        type=_ref_param,
+        default=[],
+        metavar="KEY=VALUE",
         help="reference parameter, e.g. --ref slope=0.1 (see drive.core.reference)",
     )
     p.add_argument("--duration", type=float, default=150.0, help="seconds (default 150)")
@@ -44,14 +48,19 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alpha1", type=float, default=100.0)
     p.add_argument("--alpha2", type=float, default=100.0)
     p.add_argument(
-        "--poles", type=float, nargs=2, metavar=("P1", "P2"),
+        "--poles",
+        type=float,
+        nargs=2,
+        metavar=("P1", "P2"),
         help="real closed-loop poles instead of --alpha1/--alpha2, e.g. --poles -10 -98",
     )
     p.add_argument("--inertia", type=float, default=1.0, help="J in kg m^2 (default 1)")
     p.add_argument("--torque-limit", type=float, default=100.0, help="N m (default 100)")
     p.add_argument("--encoder-bits", type=int, default=None, help="counts per rev = 2**N")
     p.add_argument(
-        "--initial", choices=("paper", "estimates"), default="paper",
+        "--initial",
+        choices=("paper", "estimates"),
+        default="paper",
         help="paper: integral states zero; estimates: start from zero estimates",
     )
     p.add_argument("--x1-0", type=float, default=0.1, help="initial position (default 0.1)")
@@ -60,10 +69,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    gains = (
-        TrackingGains.from_poles(*args.poles) if args.poles
-        else TrackingGains(args.alpha1, args.alpha2)
-    )
+    gains = TrackingGains.from_poles(*args.poles) if args.poles else TrackingGains(args.alpha1, args.alpha2)
     controller = ControllerConfig(
         dt=1.0 / args.rate,
         observer=ObserverParams(k1=args.k1, vartheta=args.vartheta),
@@ -92,7 +98,7 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.out is not None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(out / "series.npz", **result.series)
+        np.savez_compressed(out / "series.npz", allow_pickle=False, **result.series)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         summary["out"] = str(out)
         try:

@@ -93,7 +93,11 @@ def simulate(scenario: Scenario) -> SimulationResult:
     rec: dict[str, list[float]] = {name: [] for name in SIGNALS}
     t_, r_, x1_, y_, x2_ = rec["t"], rec["r"], rec["x1"], rec["y"], rec["x2"]
     xh_, th1_, th2_, u_, ex_ = (
-        rec["x2hat"], rec["theta1_hat"], rec["theta2_hat"], rec["torque"], rec["excitation"]
+        rec["x2hat"],
+        rec["theta1_hat"],
+        rec["theta2_hat"],
+        rec["torque"],
+        rec["excitation"],
     )
     obs = ctrl.observer
     exc = ctrl.excitation

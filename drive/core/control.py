@@ -61,9 +61,7 @@ class MechanicalLaw:
         self.alpha1 = gains.alpha1
         self.alpha2 = gains.alpha2
 
-    def __call__(
-        self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float
-    ) -> float:
+    def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
         x2 = obs.x2hat
         friction = obs.theta1_hat * x2 + obs.theta2_hat * math.tanh(obs.vartheta * x2)
         return friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
@@ -88,9 +86,7 @@ class HydraulicLaw:
         self.coeffs = coeffs
         self.pressure_gain = pressure_gain
 
-    def __call__(
-        self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float
-    ) -> float:
+    def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
         if not isinstance(obs, HydraulicObserver):
             raise TypeError("HydraulicLaw needs a HydraulicObserver")
         c = self.coeffs

@@ -1,8 +1,12 @@
 """Excitation monitor for Assumption 1.
 
-Tracks ``M(t) = integral over [t - T, t] of phi phi^T``, ``phi = (x2hat, tanh(v x2hat))``,
+Tracks ``M = integral of phi phi^T`` over a moving window, ``phi = (x2hat, tanh(v x2hat))``,
 and reports its smallest eigenvalue: near zero, the parameter estimates are not being
 informed and should not be trusted.
+
+The window slides by blocks (``block`` samples, 10 ms at 1 kHz by default): per sample only
+the current block's three sums grow, which keeps the monitor cheap on the tick; the window
+is the last ``blocks`` complete blocks plus the samples of the current one.
 """
 
 from __future__ import annotations
@@ -11,40 +15,69 @@ import math
 
 
 class ExcitationMonitor:
-    """Moving-window integral of ``phi phi^T`` over ``window`` seconds at sample time ``dt``."""
+    """Moving-window integral of ``phi phi^T`` over about ``window`` seconds at step ``dt``."""
 
-    __slots__ = ("_buf", "_i", "_n", "_since_resync", "dt", "m11", "m12", "m22", "vartheta")
+    __slots__ = (
+        "_b11",
+        "_b12",
+        "_b22",
+        "_block",
+        "_count",
+        "_i",
+        "_s11",
+        "_s12",
+        "_s22",
+        "c11",
+        "c12",
+        "c22",
+        "dt",
+        "vartheta",
+    )
 
-    def __init__(self, window: float, dt: float, vartheta: float) -> None:
-        if not (window > 0.0 and dt > 0.0):
+    def __init__(self, window: float, dt: float, vartheta: float, block: int = 10) -> None:
+        if not (window > 0.0 and dt > 0.0 and block >= 1):
             raise ValueError(f"excitation window and dt must be > 0, got {window!r}, {dt!r}")
-        self._n = max(1, round(window / dt))
+        blocks = max(1, round(window / (dt * block)))
         self.dt = dt
         self.vartheta = vartheta
-        self._buf = [(0.0, 0.0, 0.0)] * self._n
+        self._block = block
+        self._b11 = [0.0] * blocks  # sums of the complete blocks in the window
+        self._b12 = [0.0] * blocks
+        self._b22 = [0.0] * blocks
+        self._s11 = self._s12 = self._s22 = 0.0  # their totals
         self._i = 0
-        self._since_resync = 0
-        self.m11 = self.m12 = self.m22 = 0.0
+        self._count = 0
+        self.c11 = self.c12 = self.c22 = 0.0  # the block being filled
 
     def update(self, x2hat: float) -> None:
         t = math.tanh(self.vartheta * x2hat)
-        new = (x2hat * x2hat * self.dt, x2hat * t * self.dt, t * t * self.dt)
-        old = self._buf[self._i]
-        self._buf[self._i] = new
-        self._i = (self._i + 1) % self._n
-        self.m11 += new[0] - old[0]
-        self.m12 += new[1] - old[1]
-        self.m22 += new[2] - old[2]
-        self._since_resync += 1
-        if self._since_resync >= self._n:  # bound the round-off of the running sums
-            self._since_resync = 0
-            self.m11 = math.fsum(b[0] for b in self._buf)
-            self.m12 = math.fsum(b[1] for b in self._buf)
-            self.m22 = math.fsum(b[2] for b in self._buf)
+        self.c11 += x2hat * x2hat
+        self.c12 += x2hat * t
+        self.c22 += t * t
+        self._count += 1
+        if self._count == self._block:
+            self._roll()
+
+    def _roll(self) -> None:
+        i = self._i
+        self._s11 += self.c11 - self._b11[i]
+        self._s12 += self.c12 - self._b12[i]
+        self._s22 += self.c22 - self._b22[i]
+        self._b11[i], self._b12[i], self._b22[i] = self.c11, self.c12, self.c22
+        self._i = i = (i + 1) % len(self._b11)
+        if i == 0:  # once per window, re-add exactly: round-off never accumulates
+            self._s11 = math.fsum(self._b11)
+            self._s12 = math.fsum(self._b12)
+            self._s22 = math.fsum(self._b22)
+        self.c11 = self.c12 = self.c22 = 0.0
+        self._count = 0
 
     @property
     def level(self) -> float:
-        """Smallest eigenvalue of the windowed matrix (0 while the window is empty)."""
-        half_trace = 0.5 * (self.m11 + self.m22)
-        d = math.hypot(0.5 * (self.m11 - self.m22), self.m12)
-        return max(0.0, half_trace - d)
+        """Smallest eigenvalue of the windowed matrix (0 while nothing has moved)."""
+        dt = self.dt
+        m11 = (self._s11 + self.c11) * dt
+        m12 = (self._s12 + self.c12) * dt
+        m22 = (self._s22 + self.c22) * dt
+        d = math.hypot(0.5 * (m11 - m22), m12)
+        return max(0.0, 0.5 * (m11 + m22) - d)

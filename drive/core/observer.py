@@ -76,7 +76,9 @@ def paper_initial_state(params: ObserverParams, position: float) -> ObserverStat
     )
 
 
-def integral_states(params: ObserverParams, state: ObserverState, position: float) -> tuple[float, float, float]:
+def integral_states(
+    params: ObserverParams, state: ObserverState, position: float
+) -> tuple[float, float, float]:
     """The paper's integral states ``(x2I, th1I, th2I)`` that give ``state`` at ``position``.
 
     Setting the integral states to these values is how a user starts the paper's observer

@@ -28,6 +28,17 @@ def phi2(z: float) -> float:
     return (math.expm1(z) - z) / (z * z)
 
 
+def phi12(z: float) -> tuple[float, float]:
+    """``(phi1(z), phi2(z))`` from one ``expm1``."""
+    if abs(z) < _SMALL:
+        return (
+            1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0)),
+            0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0)),
+        )
+    em1 = math.expm1(z)
+    return em1 / z, (em1 - z) / (z * z)
+
+
 def _phi1c(z: complex) -> complex:
     if abs(z) < _SMALL:
         return 1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))
@@ -54,8 +65,8 @@ def _dphi2(z: float) -> float:
 
 def scalar_step(jac: float, f: float, h: float) -> tuple[float, float]:
     """Increment and its integral for a scalar state: ``(h phi1(h a) f, h^2 phi2(h a) f)``."""
-    z = h * jac
-    return h * phi1(z) * f, h * h * phi2(z) * f
+    p1, p2 = phi12(h * jac)
+    return h * p1 * f, h * h * p2 * f
 
 
 def pair_step(
@@ -76,8 +87,8 @@ def pair_step(
     if dz2 > 1e-12:
         dh = math.sqrt(dz2)
         za, zb = z + dh, z - dh
-        p1a, p1b = phi1(za), phi1(zb)
-        p2a, p2b = phi2(za), phi2(zb)
+        p1a, p2a = phi12(za)
+        p1b, p2b = phi12(zb)
         al1, be1 = 0.5 * (p1a + p1b), (p1a - p1b) / (2.0 * dh)
         al2, be2 = 0.5 * (p2a + p2b), (p2a - p2b) / (2.0 * dh)
     elif dz2 < -1e-12:

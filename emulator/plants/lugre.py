@@ -97,9 +97,7 @@ class LuGrePlant:
         dg = -2.0 * v / (p.vs * p.vs) * stribeck
         fv = 1.0 - s0 * z * (sgn - av * dg / g) / g
         f1 = (torque - p.sigma2 * v - s1 * zd - s0 * z) * inv_j
-        dv, dz, iv = pair_step(
-            -(p.sigma2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt
-        )
+        dv, dz, iv = pair_step(-(p.sigma2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt)
         self._x1 += v * dt + iv
         self._x2 = v + dv
         self._z = z + dz

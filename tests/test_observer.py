@@ -1,0 +1,98 @@
+"""The sampled observer against the paper's claims and against the continuous-time loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drive.core.controller import AdaptiveController, ControllerConfig
+from drive.core.observer import (
+    ObserverParams,
+    ObserverState,
+    integral_states,
+    log_cosh,
+    paper_initial_state,
+)
+from drive.core.reference import Chirp
+from emulator.simulate import Scenario, simulate
+
+
+def scenario(plant: str, k1: float, duration: float = 150.0) -> Scenario:
+    return Scenario(
+        plant=plant, duration=duration, controller=ControllerConfig(observer=ObserverParams(k1=k1))
+    )
+
+
+@pytest.mark.parametrize("k1", [3.0, 7.0])
+def test_model_matched_estimates_converge_to_true_parameters(k1: float) -> None:
+    # Proposition 2: with eq. (1) as the plant, the chirp excites enough for th -> (0.4, 1.0).
+    summary = simulate(scenario("coulomb", k1)).summary()
+    assert summary["theta1_hat"] == pytest.approx(0.4, rel=0.03)
+    assert summary["theta2_hat"] == pytest.approx(1.0, rel=0.03)
+    assert summary["rms_velocity_error"] < 5e-3
+
+
+@pytest.mark.parametrize(("plant", "k1"), [("lugre", 1.0), ("lugre", 3.0), ("lugre", 7.0), ("coulomb", 1.0)])
+def test_sampled_loop_lands_on_continuous_time_loop(plant: str, k1: float) -> None:
+    pytest.importorskip("scipy")
+    from emulator.continuous import solve_continuous
+
+    sc = scenario(plant, k1)
+    sampled = simulate(sc).series
+    continuous = solve_continuous(sc)
+    for key in ("theta1_hat", "theta2_hat"):
+        assert sampled[key][-1] == pytest.approx(continuous[key][-1], rel=0.03), key
+
+
+def test_forward_euler_of_integral_states_would_not_land() -> None:
+    # The trap of the design notes, kept as evidence that the update form matters.
+    from scripts.discretization_trap import run_sampled
+
+    sc = scenario("lugre", 1.0)
+    good = run_sampled(sc, forward_euler=False)
+    bad = run_sampled(sc, forward_euler=True)
+    assert good == (simulate(sc).series["theta1_hat"][-1], simulate(sc).series["theta2_hat"][-1])
+    assert abs(bad[1] - good[1]) > 1.0  # th2hat lands near 10.8 instead of 1.15
+
+
+def test_paper_initial_conditions() -> None:
+    p = ObserverParams(k1=1.0, vartheta=100.0)
+    est = paper_initial_state(p, 0.1)
+    assert est.x2hat == pytest.approx(0.1)
+    assert est.theta1_hat == pytest.approx(-0.5)
+    assert est.theta2_hat == pytest.approx(-(math.log(math.cosh(10.0))))
+    assert integral_states(p, est, 0.1) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    # the first command of the paper's run is about 70 N m
+    ctrl = AdaptiveController(ControllerConfig(observer=p), Chirp())
+    assert ctrl.step(0.1) == pytest.approx(70.6, abs=0.1)
+
+
+def test_starting_from_given_estimates() -> None:
+    given = ObserverState(x2hat=0.2, theta1_hat=0.3, theta2_hat=0.9)
+    cfg = ControllerConfig(initial="estimates", initial_estimates=given)
+    ctrl = AdaptiveController(cfg, Chirp())
+    ctrl.step(0.1)
+    assert ctrl.observer.state == given
+    # and the integral states that reproduce them round-trip
+    p = cfg.observer
+    x2i, t1i, t2i = integral_states(p, given, 0.1)
+    assert x2i + p.k1 * 0.1 == pytest.approx(given.x2hat)
+    assert t1i - p.vartheta * given.x2hat**2 / (2 * p.k1) == pytest.approx(given.theta1_hat)
+    assert t2i - log_cosh(p.vartheta * given.x2hat) / p.k1 == pytest.approx(given.theta2_hat)
+
+
+def test_log_cosh_is_stable_for_large_arguments() -> None:
+    xs = np.array([-800.0, -30.0, -1.0, 0.0, 0.5, 30.0, 800.0])
+    values = [log_cosh(float(x)) for x in xs]
+    assert values[2:5] == pytest.approx(np.log(np.cosh(xs[2:5])).tolist())
+    assert values[0] == pytest.approx(800.0 - math.log(2.0))
+    assert all(math.isfinite(v) for v in values)
+
+
+def test_invalid_gains_are_refused() -> None:
+    with pytest.raises(ValueError, match="k1"):
+        ObserverParams(k1=0.0)
+    with pytest.raises(ValueError, match="vartheta"):
+        ObserverParams(vartheta=-1.0)
