@@ -1,28 +1,182 @@
-"""``drive`` command line."""
+"""``drive`` command line: ``run`` the controller node, ``demo`` it against the emulator."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from drive import __version__
+from drive.errors import ConfigError
+
+SUMMARY_ORDER = (
+    "ticks",
+    "overruns",
+    "watchdog_faults",
+    "invalid_frames",
+    "feedback_lost",
+    "jitter_p50_us",
+    "jitter_p99_us",
+    "jitter_max_us",
+    "tick_compute_p50_us",
+    "tick_compute_p99_us",
+    "theta1_hat",
+    "theta2_hat",
+    "rms_tracking_error",
+    "max_tracking_error",
+    "stop_reason",
+    "drive_fault",
+    "log_file",
+    "log_frames",
+    "run_dir",
+    "error",
+)
+
+
+def print_summary(summary: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary))
+        return
+    keys = [k for k in SUMMARY_ORDER if k in summary] + [k for k in summary if k not in SUMMARY_ORDER]
+    for key in keys:
+        value = summary[key]
+        if value is None or value == []:
+            continue
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"{key:>20}: {text}")
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM, so the loop can end with a safe stop."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def run_controller(
+    settings_path: str | None,
+    overrides: dict[str, Any],
+    bus_overrides: dict[str, Any],
+    stop: threading.Event,
+) -> dict[str, Any]:
+    """Load, connect, run, close; the summary says how it ended."""
+    import can
+
+    from drive.core.controller import AdaptiveController
+    from drive.protocol.codec import DEFAULT_DBC, Codec
+    from drive.runtime.loop import ControlLoop
+    from drive.runtime.settings import load_settings
+    from drive.runtime.traffic_log import TrafficLog
+
+    settings = load_settings(settings_path, overrides)
+    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
+    codec.check_torque_limit(ctrl.limit)
+    bus_config = {**settings.bus, **bus_overrides}
+    try:
+        bus = can.Bus(**bus_config)
+    except Exception as exc:  # python-can raises many types for a bus that cannot open
+        raise ConnectionError(f"cannot open the CAN bus {bus_config}: {exc}") from None
+    sock = getattr(bus, "socket", None)  # python-can-remote: a TCP socket to the server
+    if sock is not None and hasattr(sock, "setsockopt"):
+        import socket
+
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
+    try:
+        loop = ControlLoop(settings, bus, codec, ctrl, log=log, stop=stop)
+        summary = loop.run()
+    finally:
+        try:
+            bus.shutdown()
+        finally:
+            if log is not None:
+                log.close()
+    if log is not None:
+        summary["log_file"] = str(log.path)
+        summary["log_frames"] = log.count
+    return summary
+
+
+def _run(args: argparse.Namespace) -> int:
+    overrides: dict[str, Any] = {}
+    if args.duration is not None:
+        overrides["duration_s"] = args.duration
+    if args.log is not None:
+        overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
+    bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
+    summary = run_controller(args.config, overrides, bus_overrides, stop_on_signals())
+    print_summary(summary, args.json)
+    if summary["error"]:
+        print(f"drive: error: {summary['error']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from drive.demo import run_demo
+
+    summary = run_demo(
+        duration=args.duration,
+        lockstep=args.lockstep,
+        log_name=args.log,
+        out=Path(args.out) if args.out else None,
+        k1=args.k1,
+        stop=stop_on_signals(),
+    )
+    print_summary(summary, args.json)
+    if summary["error"]:
+        print(f"drive: error: {summary['error']}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="drive", description="Adaptive friction compensation over CAN.")
+    import can.cli
+
+    parser = argparse.ArgumentParser(prog="drive", description=__doc__)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    parser.add_subparsers(dest="command")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="the controller node on a CAN bus")
+    run.add_argument("--config", help="YAML settings (see drive/runtime/settings.py); defaults if absent")
+    run.add_argument("--duration", type=float, help="seconds; default: the file's, else until a signal")
+    run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .asc, .log, ...)")
+    run.add_argument("--max-bytes", type=int, default=0, help="rotate the log at this size (0: never)")
+    run.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    can.cli.add_bus_arguments(run)
+    run.set_defaults(func=_run)
+
+    demo = sub.add_parser("demo", help="the controller against the emulator in its own process")
+    demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
+    demo.add_argument("--lockstep", action="store_true", help="advance the plant per command")
+    demo.add_argument("--k1", type=float, default=7.0, help="observer gain (default 7)")
+    demo.add_argument("--log", default="traffic.blf", help="log file name in the run folder")
+    demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
+    demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    demo.set_defaults(func=_demo)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except ConfigError as exc:
+        print(f"drive: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    except (ConnectionError, OSError, ImportError) as exc:
+        print(f"drive: error: {exc}", file=sys.stderr)
+        return 1
+    return code
 
 
 if __name__ == "__main__":

@@ -115,6 +115,44 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    import can
+
+    from drive.protocol.codec import DEFAULT_DBC, Codec
+    from emulator.node import DriveNode
+    from emulator.server import LoopbackServer
+    from emulator.settings import load_emulator_settings
+
+    overrides: dict[str, object] = {}
+    if args.mode:
+        overrides["mode"] = args.mode
+    if args.duration is not None:
+        overrides["duration_s"] = args.duration
+    settings = load_emulator_settings(args.config, overrides)
+    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    bus = can.Bus(**settings.bus)
+    server = None
+    try:
+        node = DriveNode(settings, bus, codec, stop=stop)
+        if settings.serve is not None:
+            server = LoopbackServer(settings.serve.host, settings.serve.port, settings.bus).start()
+            print(f"emulator: serving {server.url}", flush=True)
+        print(f"emulator: {settings.plant} plant, {settings.mode}, {settings.rate_hz:g} Hz", flush=True)
+        result = node.run()
+    finally:
+        if server is not None:
+            server.close()
+        bus.shutdown()
+    print("emulator: " + json.dumps(result), flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -123,6 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.add_argument("--out", help="folder for series.npz, summary.json and plots")
     sim.set_defaults(func=_simulate)
+    run = sub.add_parser("run", help="the drive node on a CAN bus")
+    run.add_argument("--config", help="emulator YAML file (see emulator/settings.py)")
+    run.add_argument("--mode", choices=("realtime", "lockstep"), help="override the file's mode")
+    run.add_argument("--duration", type=float, help="stop after this many seconds of plant time")
+    run.set_defaults(func=_run)
     return parser
 
 
@@ -131,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)
-    except ValueError as exc:
+    except (ValueError, ImportError, OSError) as exc:
         print(f"emulator: error: {exc}", file=sys.stderr)
         return 2
     return code

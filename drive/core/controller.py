@@ -37,6 +37,9 @@ class ControllerConfig:
         hydraulic: Coefficients of the hydro-mechanical model; ``None`` for a motor.
         theta2_bound: Known upper bound of ``th2`` (Assumption 2), hydraulic only.
         pressure_gain: Pressure-loop gain of the hydraulic cascade.
+        torque_resolution: Step of the command as the drive receives it (the scale of
+            the DBC's torque signal); the observer is fed the command so rounded.
+            ``None``: no rounding.
     """
 
     dt: float = 1e-3
@@ -50,6 +53,7 @@ class ControllerConfig:
     hydraulic: HydraulicCoefficients | None = None
     theta2_bound: float = 1.5
     pressure_gain: float = 300.0
+    torque_resolution: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -58,6 +62,8 @@ class ControllerConfig:
             raise ValueError(f"inertia must be a finite number > 0, got {self.inertia!r}")
         if not self.torque_limit > 0.0:
             raise ValueError(f"torque_limit must be > 0, got {self.torque_limit!r}")
+        if self.torque_resolution is not None and not self.torque_resolution > 0.0:
+            raise ValueError(f"torque_resolution must be > 0 or None, got {self.torque_resolution!r}")
         if self.initial not in ("paper", "estimates"):
             raise ValueError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
 
@@ -77,6 +83,7 @@ class AdaptiveController:
         self.dt = config.dt
         self.inertia = config.inertia
         self.limit = config.torque_limit
+        self.resolution = config.torque_resolution
         self.observer: FrictionObserver
         if config.hydraulic is None:
             self.observer = FrictionObserver(config.observer)
@@ -129,6 +136,8 @@ class AdaptiveController:
         self.saturated = not -limit <= torque <= limit
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
+        if self.resolution is not None:
+            torque = math.floor(torque / self.resolution + 0.5) * self.resolution
         self.excitation.update(obs.x2hat)
         self.position = position
         self.r = r

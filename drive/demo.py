@@ -1,0 +1,123 @@
+"""``drive demo``: the emulator in its own process, the controller against it over loopback.
+
+The emulator is started as a command (``python -m emulator run``), not imported: the
+controller package knows nothing of plants.  It hosts a python-can-remote server on
+127.0.0.1 at a free port and prints the address; the controller connects there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from drive.cli import run_controller
+
+
+class Emulator:
+    """The emulator process; its stdout lines are collected by a thread."""
+
+    def __init__(self, config: Path, log: Path) -> None:
+        self._log = log.open("w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "emulator", "run", "--config", str(config)],
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+        )
+        self.lines: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put(None)
+
+    def wait_for(self, prefix: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise TimeoutError(f"the emulator did not print {prefix!r} within {timeout:g} s") from None
+            if line is None:
+                raise ConnectionError(
+                    f"the emulator exited with code {self.proc.wait()} before printing {prefix!r}; "
+                    f"see {self._log.name}"
+                )
+            self.seen.append(line)
+            if line.startswith(prefix):
+                return line[len(prefix) :].strip()
+
+    def stop(self) -> dict[str, Any]:
+        """SIGTERM, wait, and the emulator's final report (its counters)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        report: dict[str, Any] = {}
+        try:
+            while (line := self.lines.get(timeout=2.0)) is not None:
+                self.seen.append(line)
+        except queue.Empty:
+            pass
+        for line in self.seen:
+            if line.startswith("emulator: {"):
+                report = json.loads(line[len("emulator: ") :])
+        self._log.close()
+        return report
+
+
+def run_demo(
+    duration: float,
+    lockstep: bool,
+    log_name: str,
+    out: Path | None,
+    k1: float,
+    stop: threading.Event,
+) -> dict[str, Any]:
+    run_dir = out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    emulator_config = {
+        "bus": {"interface": "virtual", "channel": f"demo-{os.getpid()}"},
+        "serve": {"host": "127.0.0.1", "port": 0},
+        "plant": "lugre",
+        "mode": "lockstep" if lockstep else "realtime",
+        "truth": True,
+        # lockstep time is the plant's, not the wall's: give a slow machine room
+        "watchdog_ms": 2000.0 if lockstep else 50.0,
+    }
+    emulator_path = run_dir / "emulator.yaml"
+    emulator_path.write_text(yaml.safe_dump(emulator_config, sort_keys=False))
+    controller_config: dict[str, Any] = {
+        "duration_s": duration,
+        "controller": {"k1": k1},
+        "log": {"file": str(run_dir / log_name)},
+    }
+    emulator = Emulator(emulator_path, run_dir / "emulator.log")
+    try:
+        url = emulator.wait_for("emulator: serving", timeout=20.0)
+        controller_config["bus"] = {"interface": "remote", "channel": url}
+        controller_path = run_dir / "controller.yaml"
+        controller_path.write_text(yaml.safe_dump(controller_config, sort_keys=False))
+        summary = run_controller(str(controller_path), {}, {}, stop)
+    finally:
+        report = emulator.stop()
+    summary["watchdog_faults"] = report.get("watchdog_faults")
+    summary["emulator"] = report
+    summary["run_dir"] = str(run_dir)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

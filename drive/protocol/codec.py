@@ -1,0 +1,310 @@
+"""Typed records to and from CAN frames, through the DBC file only.
+
+The DBC holds every layout; this module only knows which message and signal plays which
+role (:class:`Roles`) and checks, at load time, that the DBC has them.  Encoding uses
+cantools with range checks off on the tick path (the values are clamped before they get
+here); the AUTOSAR E2E profile 2 CRC comes from ``cantools.autosar``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cantools
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+from drive.errors import ConfigError, FrameError
+
+DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "drive.dbc"
+
+
+@dataclass(frozen=True)
+class Roles:
+    """Which DBC message and signal plays each role; the defaults are ``dbc/drive.dbc``."""
+
+    command: str = "TorqueCommand"
+    command_torque: str = "Torque"
+    command_counter: str = "TorqueCommand_Counter"
+    command_crc: str = "TorqueCommand_CRC"
+    feedback: str = "EncoderFeedback"
+    feedback_position: str = "Position"
+    feedback_counter: str = "EncoderFeedback_Counter"
+    feedback_crc: str = "EncoderFeedback_CRC"
+    status: str = "DriveStatus"
+    status_state: str = "DriveState"
+    status_fault: str = "FaultCode"
+    status_applied_torque: str = "AppliedTorque"
+    control: str = "DriveControl"
+    control_command: str = "ControlCommand"
+    telemetry_state: str = "TelemetryState"
+    telemetry_speed: str = "SpeedEstimate"
+    telemetry_error: str = "TrackingError"
+    telemetry_estimates: str = "TelemetryEstimates"
+    telemetry_theta1: str = "Theta1Hat"
+    telemetry_theta2: str = "Theta2Hat"
+    telemetry_excitation: str = "TelemetryExcitation"
+    telemetry_level: str = "ExcitationLevel"
+    telemetry_tick: str = "TelemetryTick"
+    truth: str = "EmulatorTruth"
+    truth_speed: str = "TrueSpeed"
+    truth_bristle: str = "BristleState"
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueCommand:
+    torque: float
+    counter: int
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderFeedback:
+    counts: int
+    counter: int
+
+
+@dataclass(frozen=True, slots=True)
+class DriveStatus:
+    state: str
+    fault: str
+    applied_torque: float
+
+
+@dataclass(frozen=True, slots=True)
+class DriveControl:
+    command: str
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    speed: float
+    tracking_error: float
+    theta1: float
+    theta2: float
+    excitation: float
+    tick: int
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    speed: float
+    bristle: float
+
+
+Record = TorqueCommand | EncoderFeedback | DriveStatus | DriveControl | Telemetry | Truth
+
+
+class Codec:
+    """Frames of one DBC, by role."""
+
+    def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None) -> None:
+        self.path = Path(dbc)
+        self.roles = roles or Roles()
+        try:
+            db = cantools.database.load_file(str(self.path), strict=True)
+        except FileNotFoundError:
+            raise ConfigError(f"{self.path}: DBC file not found") from None
+        except Exception as exc:  # cantools raises several parser error types
+            raise ConfigError(f"{self.path}: not a valid DBC file: {exc}") from None
+        if not isinstance(db, cantools.database.can.Database):
+            raise ConfigError(f"{self.path}: not a CAN database")
+        self.db = db
+        r = self.roles
+        self._cmd = self._message("command", r.command, [r.command_torque, r.command_counter, r.command_crc])
+        self._fb = self._message(
+            "feedback", r.feedback, [r.feedback_position, r.feedback_counter, r.feedback_crc]
+        )
+        self._status = self._message(
+            "status", r.status, [r.status_state, r.status_fault, r.status_applied_torque]
+        )
+        self._control = self._message("control", r.control, [r.control_command])
+        self._tel = [
+            self._message("telemetry_state", r.telemetry_state, [r.telemetry_speed, r.telemetry_error]),
+            self._message(
+                "telemetry_estimates", r.telemetry_estimates, [r.telemetry_theta1, r.telemetry_theta2]
+            ),
+            self._message(
+                "telemetry_excitation", r.telemetry_excitation, [r.telemetry_level, r.telemetry_tick]
+            ),
+        ]
+        self._truth = self._message("truth", r.truth, [r.truth_speed, r.truth_bristle])
+        torque = self._cmd.get_signal_by_name(r.command_torque)
+        self.torque_resolution = float(torque.scale)
+        self.torque_range = (float(torque.minimum), float(torque.maximum))
+        self.command_id = self._cmd.frame_id
+        self.feedback_id = self._fb.frame_id
+        self.status_id = self._status.frame_id
+        self.control_id = self._control.frame_id
+        self.telemetry_ids = tuple(m.frame_id for m in self._tel)
+        self.truth_id = self._truth.frame_id
+        self._cmd_data_id = self._data_id(self._cmd)
+        self._fb_data_id = self._data_id(self._fb)
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._states = self._choices(self._status, r.status_state)
+        self._faults = self._choices(self._status, r.status_fault)
+        self._commands = self._choices(self._control, r.control_command)
+
+    # --- loading -----------------------------------------------------------------------
+
+    def _message(self, role: str, name: str, signals: list[str]) -> Any:
+        try:
+            msg = self.db.get_message_by_name(name)
+        except KeyError:
+            raise ConfigError(f"{self.path}: no message {name!r} (role {role})") from None
+        have = {s.name for s in msg.signals}
+        for sig in signals:
+            if sig not in have:
+                raise ConfigError(
+                    f"{self.path}: message {name!r} has no signal {sig!r} (role {role}); "
+                    f"it has {', '.join(sorted(have))}"
+                )
+        return msg
+
+    def _data_id(self, msg: Any) -> int:
+        attr = msg.dbc.attributes.get("E2EDataID") if msg.dbc is not None else None
+        if attr is None:
+            raise ConfigError(f"{self.path}: message {msg.name!r} has no E2EDataID attribute")
+        return int(attr.value)
+
+    def _choices(self, msg: Any, signal: str) -> dict[str, int]:
+        choices = msg.get_signal_by_name(signal).choices
+        if not choices:
+            raise ConfigError(f"{self.path}: signal {signal!r} of {msg.name!r} has no value table (VAL_)")
+        return {str(name): int(value) for value, name in choices.items()}
+
+    def check_torque_limit(self, limit: float) -> None:
+        """Refuse a torque limit that the command signal cannot carry."""
+        low, high = self.torque_range
+        if not (low <= -limit and limit <= high):
+            raise ConfigError(
+                f"{self.path}: signal {self.roles.command_torque!r} spans [{low:g}, {high:g}] N m, "
+                f"which cannot hold the torque limit {limit:g} N m"
+            )
+
+    # --- encoding ----------------------------------------------------------------------
+
+    def _protect(self, payload: bytes, data_id: int) -> bytes:
+        crc = compute_profile2_crc(payload, data_id)
+        assert crc is not None  # None only for payloads shorter than 2 bytes
+        return bytes((crc,)) + payload[1:]
+
+    def encode_command(self, torque: float, counter: int) -> bytes:
+        r = self.roles
+        raw = self._cmd.encode(
+            {r.command_torque: torque, r.command_counter: counter & 0xF, r.command_crc: 0},
+            strict=False,
+        )
+        return self._protect(raw, self._cmd_data_id)
+
+    def encode_feedback(self, counts: int, counter: int) -> bytes:
+        r = self.roles
+        raw = self._fb.encode(
+            {r.feedback_position: counts, r.feedback_counter: counter & 0xF, r.feedback_crc: 0},
+            strict=False,
+        )
+        return self._protect(raw, self._fb_data_id)
+
+    def encode_status(self, state: str, fault: str, applied_torque: float) -> bytes:
+        r = self.roles
+        return bytes(
+            self._status.encode(
+                {
+                    r.status_state: self._states[state],
+                    r.status_fault: self._faults[fault],
+                    r.status_applied_torque: applied_torque,
+                }
+            )
+        )
+
+    def encode_control(self, command: str) -> bytes:
+        try:
+            value = self._commands[command]
+        except KeyError:
+            raise ValueError(
+                f"unknown drive command {command!r}; expected one of {list(self._commands)}"
+            ) from None
+        return bytes(self._control.encode({self.roles.control_command: value}))
+
+    def encode_telemetry(self, t: Telemetry) -> list[tuple[int, bytes]]:
+        r = self.roles
+        values = (
+            {r.telemetry_speed: t.speed, r.telemetry_error: t.tracking_error},
+            {r.telemetry_theta1: t.theta1, r.telemetry_theta2: t.theta2},
+            {r.telemetry_level: t.excitation, r.telemetry_tick: t.tick & 0xFFFFFFFF},
+        )
+        return [
+            (m.frame_id, bytes(m.encode(v, strict=False))) for m, v in zip(self._tel, values, strict=True)
+        ]
+
+    def encode_truth(self, speed: float, bristle: float) -> bytes:
+        r = self.roles
+        return bytes(self._truth.encode({r.truth_speed: speed, r.truth_bristle: bristle}, strict=False))
+
+    # --- decoding ----------------------------------------------------------------------
+
+    def _checked(self, msg: Any, data: bytes | bytearray, data_id: int | None) -> dict[str, Any]:
+        if len(data) != msg.length:
+            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): length {len(data)}, expected {msg.length}")
+        if data_id is not None and compute_profile2_crc(bytes(data), data_id) != data[0]:
+            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): CRC mismatch")
+        try:
+            values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
+        except Exception as exc:
+            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): cannot decode: {exc}") from None
+        return values
+
+    def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
+        r = self.roles
+        v = self._checked(self._fb, data, self._fb_data_id)
+        return EncoderFeedback(int(v[r.feedback_position]), int(v[r.feedback_counter]))
+
+    def decode_command(self, data: bytes | bytearray) -> TorqueCommand:
+        r = self.roles
+        v = self._checked(self._cmd, data, self._cmd_data_id)
+        return TorqueCommand(float(v[r.command_torque]), int(v[r.command_counter]))
+
+    def decode(self, arbitration_id: int, data: bytes | bytearray) -> Record | None:
+        """Decode any frame of the protocol; ``None`` for an id the DBC does not define.
+
+        Raises:
+            FrameError: wrong length, bad CRC, or a value outside the signal's table.
+        """
+        if arbitration_id == self.feedback_id:
+            return self.decode_feedback(data)
+        if arbitration_id == self.command_id:
+            return self.decode_command(data)
+        r = self.roles
+        if arbitration_id == self.status_id:
+            v = self._checked(self._status, data, None)
+            return DriveStatus(
+                self._name(self._states, v[r.status_state], r.status_state),
+                self._name(self._faults, v[r.status_fault], r.status_fault),
+                float(v[r.status_applied_torque]),
+            )
+        if arbitration_id == self.control_id:
+            v = self._checked(self._control, data, None)
+            return DriveControl(self._name(self._commands, v[r.control_command], r.control_command))
+        if arbitration_id == self.truth_id:
+            v = self._checked(self._truth, data, None)
+            return Truth(float(v[r.truth_speed]), float(v[r.truth_bristle]))
+        if arbitration_id in self.telemetry_ids:
+            return None  # telemetry comes in three frames; see decode_values
+        return None
+
+    def decode_values(self, arbitration_id: int, data: bytes | bytearray) -> dict[str, Any] | None:
+        """Signal values of any DBC message by name (for logs and tools)."""
+        msg = self._by_id.get(arbitration_id)
+        if msg is None:
+            return None
+        return self._checked(msg, data, None)
+
+    def _name(self, table: dict[str, int], value: int, signal: str) -> str:
+        for name, v in table.items():
+            if v == value:
+                return name
+        raise FrameError(f"signal {signal!r}: value {value} is not in its value table")
+
+    def message_name(self, arbitration_id: int) -> str | None:
+        msg = self._by_id.get(arbitration_id)
+        return None if msg is None else str(msg.name)

@@ -1,0 +1,1 @@
+"""I/O at the edges: bus, clock, traffic log, the control loop. Nothing here is numerical."""

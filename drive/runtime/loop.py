@@ -1,0 +1,286 @@
+"""The controller node's loop: feedback in, one controller tick, torque command out.
+
+Per tick: the latest valid encoder feedback, then :class:`AdaptiveController.step`, then
+the torque command; telemetry after the command, so it never delays it.  The drive is
+enabled at start, and whatever ends the loop (duration, signal, fault, bus error), the
+last frames on the bus are a zero-torque command and a disable request.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from drive.core.controller import AdaptiveController
+from drive.core.encoder import quantum
+from drive.errors import DriveError, FrameError, SafetyFault
+from drive.protocol.codec import Codec, DriveStatus, Telemetry
+from drive.protocol.e2e import CounterCheck
+from drive.runtime.settings import DriveSettings
+from drive.runtime.timing import RealtimeSetup, percentiles_us, sleep_until
+
+
+class BusFault(DriveError):
+    """The bus failed (python-can operation error, server gone)."""
+
+
+@dataclass
+class LoopStats:
+    """Counters of a run; tracking errors are summarised over the last 20 % of ticks."""
+
+    ticks: int = 0
+    overruns: int = 0
+    invalid_frames: int = 0
+    feedback_lost: int = 0
+    jitter_ns: list[int] = field(default_factory=list)
+    compute_ns: list[int] = field(default_factory=list)
+    stop_reason: str = ""
+    drive_fault: str | None = None
+    tracking: list[float] = field(default_factory=list)
+
+    def summary(self, ctrl: AdaptiveController) -> dict[str, Any]:
+        jitter = percentiles_us(self.jitter_ns)
+        compute = percentiles_us(self.compute_ns)
+        obs = ctrl.observer
+        tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
+        return {
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "invalid_frames": self.invalid_frames,
+            "feedback_lost": self.feedback_lost,
+            "jitter_p50_us": jitter["p50"],
+            "jitter_p99_us": jitter["p99"],
+            "jitter_max_us": jitter["max"],
+            "tick_compute_p50_us": compute["p50"],
+            "tick_compute_p99_us": compute["p99"],
+            "theta1_hat": obs.theta1_hat,
+            "theta2_hat": obs.theta2_hat,
+            "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
+            "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
+            "stop_reason": self.stop_reason,
+            "drive_fault": self.drive_fault,
+        }
+
+
+class ControlLoop:
+    """Runs one controller against one drive on ``bus``."""
+
+    def __init__(
+        self,
+        settings: DriveSettings,
+        bus: can.BusABC,
+        codec: Codec,
+        controller: AdaptiveController,
+        log: Callable[[can.Message], None] | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        codec.check_torque_limit(controller.limit)
+        if controller.resolution != codec.torque_resolution:
+            raise ValueError(
+                f"controller torque_resolution {controller.resolution} differs from the DBC's "
+                f"{codec.torque_resolution}: the observer must be fed what the drive decodes"
+            )
+        self.settings = settings
+        self.bus = bus
+        self.codec = codec
+        self.ctrl = controller
+        self.log = log
+        self.stop = stop or threading.Event()
+        self.stats = LoopStats()
+        self.counter = 0
+        self.feedback_check = CounterCheck()
+        self.q = quantum(settings.encoder_bits)
+        self.dt_ns = round(1e9 / settings.rate_hz)
+        self.position: float | None = None  # latest valid feedback not yet used
+        self.drive_state = ""
+
+    # --- frames ------------------------------------------------------------------------
+
+    def _send(self, arbitration_id: int, data: bytes) -> None:
+        msg = can.Message(
+            timestamp=time.time(), arbitration_id=arbitration_id, data=data, is_extended_id=False, is_rx=False
+        )
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            raise BusFault(f"sending {self.codec.message_name(arbitration_id)} failed: {exc}") from exc
+        if self.log is not None:
+            self.log(msg)
+
+    def _receive(self, timeout: float) -> can.Message | None:
+        try:
+            msg = self.bus.recv(timeout)
+        except can.CanError as exc:
+            raise BusFault(f"receiving failed: {exc}") from exc
+        except (OSError, EOFError) as exc:  # a remote bus whose server went away
+            raise BusFault(f"receiving failed, the bus is gone: {exc}") from exc
+        if msg is not None and self.log is not None:
+            self.log(msg)
+        return msg
+
+    def _handle(self, msg: can.Message) -> bool:
+        """Take in one received frame; True if it was a fresh valid feedback."""
+        if msg.is_error_frame or msg.is_remote_frame:
+            return False
+        codec = self.codec
+        if msg.arbitration_id == codec.feedback_id:
+            try:
+                fb = codec.decode_feedback(msg.data)
+            except FrameError:
+                self.stats.invalid_frames += 1
+                return False
+            if self.feedback_check.check(fb.counter) is not None:
+                self.stats.invalid_frames += 1
+                return False
+            self.stats.feedback_lost = self.feedback_check.lost
+            self.position = fb.counts * self.q
+            return True
+        if msg.arbitration_id == codec.status_id:
+            try:
+                status = codec.decode(msg.arbitration_id, msg.data)
+            except FrameError:
+                self.stats.invalid_frames += 1
+                return False
+            if isinstance(status, DriveStatus):
+                self.drive_state = status.state
+                if status.state == "Fault":
+                    self.stats.drive_fault = status.fault
+                    raise SafetyFault(f"the drive reports a fault: {status.fault}")
+        return False
+
+    # --- sequence ----------------------------------------------------------------------
+
+    def enable(self) -> None:
+        """Ask the drive to enable and wait until its status says so."""
+        self.drive_state = ""
+        self._send(self.codec.control_id, self.codec.encode_control("Enable"))
+        deadline = time.monotonic() + self.settings.enable_timeout_s
+        while self.drive_state != "Enabled":
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SafetyFault(
+                    f"the drive did not report Enabled within {self.settings.enable_timeout_s:g} s"
+                )
+            msg = self._receive(remaining)
+            if msg is not None:
+                self._handle(msg)
+
+    def safe_stop(self) -> None:
+        """Zero torque, then disable; best effort, a dead bus cannot take them."""
+        try:
+            self._send(self.codec.command_id, self.codec.encode_command(0.0, self.counter))
+            self.counter = (self.counter + 1) & 0xF
+            self._send(self.codec.control_id, self.codec.encode_control("Disable"))
+        except BusFault as exc:
+            self.stats.stop_reason += f"; zero torque not delivered: {exc}"
+
+    def run(self) -> dict[str, Any]:
+        """Enable, run until the duration, a stop or a fault, then safe-stop.
+
+        Returns the summary; ``summary["error"]`` holds what stopped the loop early, if
+        anything did (a safety fault or a bus failure), else ``None``.
+        """
+        s = self.settings
+        ticks = None if s.duration_s is None else round(s.duration_s * s.rate_hz)
+        rt = RealtimeSetup(s.realtime.gc_freeze, s.realtime.fifo_priority, s.realtime.cpu)
+        error: BaseException | None = None
+        try:
+            with rt:
+                self.enable()
+                if s.clock == "drive":
+                    self._run_drive_clocked(ticks)
+                else:
+                    self._run_local_clock(ticks)
+            if not self.stats.stop_reason:
+                self.stats.stop_reason = "stopped" if self.stop.is_set() else "duration reached"
+        except (SafetyFault, BusFault) as exc:
+            self.stats.stop_reason = str(exc)
+            error = exc
+        finally:
+            self.safe_stop()
+        summary = self.stats.summary(self.ctrl)
+        summary["notes"] = rt.notes
+        summary["error"] = None if error is None else str(error)
+        return summary
+
+    def _tick(self, position: float, t_in: int) -> None:
+        ctrl = self.ctrl
+        torque = ctrl.step(position)
+        self._send(self.codec.command_id, self.codec.encode_command(torque, self.counter))
+        self.counter = (self.counter + 1) & 0xF
+        done = time.perf_counter_ns()
+        st = self.stats
+        st.compute_ns.append(done - t_in)
+        if done - t_in > self.dt_ns:
+            st.overruns += 1
+        st.ticks += 1
+        e = ctrl.tracking_error
+        st.tracking.append(e)
+        every = self.settings.telemetry_every
+        if every and ctrl.tick % every == 0:
+            obs = ctrl.observer
+            tel = Telemetry(
+                obs.x2hat, e, obs.theta1_hat, obs.theta2_hat, ctrl.excitation.level, ctrl.tick - 1
+            )
+            for arb, data in self.codec.encode_telemetry(tel):
+                self._send(arb, data)
+
+    def _wait_feedback(self, timeout_s: float) -> float:
+        """Block until a fresh valid feedback; returns its position."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SafetyFault(
+                    f"no valid encoder feedback for {timeout_s * 1e3:.0f} ms "
+                    f"({self.settings.feedback_timeout_ticks} ticks); torque set to zero"
+                )
+            msg = self._receive(remaining)
+            if msg is not None and self._handle(msg):
+                position = self.position
+                assert position is not None
+                self.position = None
+                return position
+
+    def _run_drive_clocked(self, ticks: int | None) -> None:
+        timeout = self.settings.feedback_timeout_ticks * self.settings.dt
+        first = max(timeout, self.settings.enable_timeout_s)
+        last_in = None
+        k = 0
+        while (ticks is None or k < ticks) and not self.stop.is_set():
+            position = self._wait_feedback(first if k == 0 else timeout)
+            t_in = time.perf_counter_ns()
+            if last_in is not None:
+                self.stats.jitter_ns.append(abs(t_in - last_in - self.dt_ns))
+            last_in = t_in
+            self._tick(position, t_in)
+            k += 1
+
+    def _run_local_clock(self, ticks: int | None) -> None:
+        missed = 0
+        limit = self.settings.feedback_timeout_ticks
+        position = self._wait_feedback(max(self.settings.enable_timeout_s, limit * self.settings.dt))
+        start = time.perf_counter_ns()
+        k = 0
+        while (ticks is None or k < ticks) and not self.stop.is_set():
+            deadline = start + k * self.dt_ns
+            woke = sleep_until(deadline)
+            self.stats.jitter_ns.append(woke - deadline)
+            while (msg := self._receive(0.0)) is not None:
+                self._handle(msg)
+            if self.position is None:
+                missed += 1
+                if missed > limit:
+                    raise SafetyFault(f"no valid encoder feedback for {missed} ticks; torque set to zero")
+            else:
+                missed = 0
+                position, self.position = self.position, None
+            self._tick(position, woke)
+            k += 1

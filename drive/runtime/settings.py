@@ -1,0 +1,129 @@
+"""The ``drive run`` configuration file, and how it maps onto the core's configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from drive.configfile import build, load_yaml
+from drive.core.control import TrackingGains
+from drive.core.controller import ControllerConfig
+from drive.core.hydraulic_observer import HydraulicCoefficients
+from drive.core.observer import ObserverParams, ObserverState
+from drive.core.reference import Reference, make_reference
+from drive.errors import ConfigError
+from drive.protocol.codec import Roles
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Observer and tracking law (see :class:`drive.core.controller.ControllerConfig`)."""
+
+    k1: float = 1.0
+    vartheta: float = 100.0
+    alpha1: float = 100.0
+    alpha2: float = 100.0
+    poles: list[float] | None = None
+    inertia: float = 1.0
+    torque_limit: float = 100.0
+    initial: Literal["paper", "estimates"] = "estimates"
+    initial_speed: float = 0.0
+    initial_theta1: float = 0.0
+    initial_theta2: float = 0.0
+    excitation_window: float = 2.0
+    hydraulic: HydraulicCoefficients | None = None
+    theta2_bound: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.poles is not None and len(self.poles) != 2:
+            raise ValueError(f"poles: expected two real poles, got {self.poles}")
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    type: Literal["chirp", "step-ramp", "constant", "sine"] = "chirp"
+    params: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    file: str | None = None
+    max_bytes: int = 0
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    gc_freeze: bool = True
+    fifo_priority: int | None = None
+    cpu: int | None = None
+
+
+@dataclass(frozen=True)
+class DriveSettings:
+    """Everything ``drive run`` needs; every key has a default."""
+
+    bus: dict[str, Any] = field(default_factory=dict)
+    dbc: str | None = None
+    roles: Roles = field(default_factory=Roles)
+    rate_hz: float = 1000.0
+    clock: Literal["drive", "local"] = "drive"
+    duration_s: float | None = None
+    encoder_bits: int = 16
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+    telemetry_every: int = 10
+    feedback_timeout_ticks: int = 20
+    enable_timeout_s: float = 2.0
+    log: LogSettings = field(default_factory=LogSettings)
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+        if not 1 <= self.encoder_bits <= 31:
+            raise ValueError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ValueError(f"duration_s must be > 0 or null, got {self.duration_s}")
+        if self.telemetry_every < 0:
+            raise ValueError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
+        if self.feedback_timeout_ticks < 1:
+            raise ValueError(f"feedback_timeout_ticks must be >= 1, got {self.feedback_timeout_ticks}")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def controller_config(self, torque_resolution: float | None = None) -> ControllerConfig:
+        c = self.controller
+        gains = TrackingGains.from_poles(*c.poles) if c.poles else TrackingGains(c.alpha1, c.alpha2)
+        return ControllerConfig(
+            dt=self.dt,
+            observer=ObserverParams(k1=c.k1, vartheta=c.vartheta),
+            gains=gains,
+            inertia=c.inertia,
+            torque_limit=c.torque_limit,
+            initial=c.initial,
+            initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
+            excitation_window=c.excitation_window,
+            hydraulic=c.hydraulic,
+            theta2_bound=c.theta2_bound,
+            torque_resolution=torque_resolution,
+        )
+
+    def make_reference(self) -> Reference:
+        return make_reference(self.reference.type, **self.reference.params)
+
+
+def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = None) -> DriveSettings:
+    """Settings from a YAML file (or defaults), with top-level ``overrides`` applied."""
+    data: dict[str, Any] = load_yaml(path) if path is not None else {}
+    where = str(path) if path is not None else "defaults"
+    data.update(overrides or {})
+    settings = build(DriveSettings, data, where)
+    try:
+        settings.controller_config()
+        settings.make_reference()
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return settings

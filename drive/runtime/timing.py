@@ -1,0 +1,67 @@
+"""Clock and scheduling helpers for the real-time loop, and percentile summaries."""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
+
+
+def sleep_until(deadline_ns: int) -> int:
+    """Sleep most of the way to ``deadline_ns`` (monotonic), spin the rest; returns now."""
+    remaining = deadline_ns - time.perf_counter_ns()
+    if remaining > SPIN_NS:
+        time.sleep((remaining - SPIN_NS) * 1e-9)
+    now = time.perf_counter_ns()
+    while now < deadline_ns:
+        now = time.perf_counter_ns()
+    return now
+
+
+class RealtimeSetup:
+    """Freeze the garbage collector and, where permitted, ask for SCHED_FIFO and a CPU."""
+
+    def __init__(self, gc_freeze: bool = True, fifo_priority: int | None = None, cpu: int | None = None):
+        self.gc_freeze = gc_freeze
+        self.fifo_priority = fifo_priority
+        self.cpu = cpu
+        self.notes: list[str] = []
+        self._gc_was_enabled = gc.isenabled()
+
+    def __enter__(self) -> RealtimeSetup:
+        if self.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        if self.fifo_priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.fifo_priority))
+            except (PermissionError, OSError, AttributeError) as exc:
+                self.notes.append(f"SCHED_FIFO not granted ({exc}); running with the default policy")
+        if self.cpu is not None:
+            try:
+                os.sched_setaffinity(0, {self.cpu})
+            except (OSError, AttributeError) as exc:
+                self.notes.append(f"CPU affinity {self.cpu} not set ({exc})")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.gc_freeze:
+            gc.unfreeze()
+            if self._gc_was_enabled:
+                gc.enable()
+
+
+def percentiles_us(samples_ns: Sequence[int], qs: Sequence[float] = (50.0, 99.0)) -> dict[str, float]:
+    """``{"p50": .., "p99": .., "max": ..}`` in microseconds (NaN when empty)."""
+    if len(samples_ns) == 0:
+        return {**{f"p{q:g}": float("nan") for q in qs}, "max": float("nan")}
+    a = np.asarray(samples_ns, dtype=float) * 1e-3
+    out = {f"p{q:g}": float(np.percentile(a, q)) for q in qs}
+    out["max"] = float(a.max())
+    return out

@@ -1,0 +1,200 @@
+"""The emulated drive on a CAN bus: state machine, command watchdog, encoder, plant.
+
+States ``Disabled``, ``Enabled`` and ``Fault`` (the DBC's ``DriveState`` table).  Torque is
+applied only while enabled; no valid command within ``watchdog_ms`` faults the drive and
+zeroes the torque.  Two modes:
+
+- ``realtime``: the plant advances one sample per period of the wall clock, and the drive
+  sends its encoder feedback every sample, whatever the controller does;
+- ``lockstep``: the plant advances one sample per valid command, and the feedback of the
+  new sample answers it, so a run is as fast as the two processes allow and repeats bit
+  for bit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from drive.core.encoder import position_to_counts
+from drive.errors import FrameError
+from drive.protocol.codec import Codec, DriveControl, TorqueCommand
+from drive.protocol.e2e import CounterCheck
+from drive.runtime.timing import sleep_until
+from emulator.plants import LuGrePlant, Plant, make_plant
+from emulator.settings import EmulatorSettings
+
+INT32 = (-(2**31), 2**31 - 1)
+
+
+@dataclass
+class NodeStats:
+    steps: int = 0
+    commands: int = 0
+    invalid_commands: int = 0
+    watchdog_faults: int = 0
+    frames_sent: int = 0
+
+
+class DriveNode:
+    def __init__(
+        self,
+        settings: EmulatorSettings,
+        bus: can.BusABC,
+        codec: Codec,
+        plant: Plant | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        codec.check_torque_limit(settings.torque_limit)
+        self.settings = settings
+        self.bus = bus
+        self.codec = codec
+        self.plant = plant or make_plant(settings.plant)
+        self.plant.reset(settings.initial_position, settings.initial_velocity)
+        self.stop = stop or threading.Event()
+        self.state = "Disabled"
+        self.fault = "None"
+        self.applied = 0.0
+        self.stats = NodeStats()
+        self.commands = CounterCheck()
+        self._fb_counter = 0
+        self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
+        self._last_command_ns: int | None = None
+        self._watchdog_ns = round(settings.watchdog_ms * 1e6)
+
+    # --- frames ------------------------------------------------------------------------
+
+    def _send(self, arbitration_id: int, data: bytes) -> None:
+        self.bus.send(
+            can.Message(timestamp=time.time(), arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        )
+        self.stats.frames_sent += 1
+
+    def send_status(self) -> None:
+        self._send(self.codec.status_id, self.codec.encode_status(self.state, self.fault, self.applied))
+
+    def _to_fault(self, fault: str) -> None:
+        self.state = "Fault"
+        self.fault = fault
+        self.applied = 0.0
+        self.send_status()
+
+    def send_feedback(self) -> None:
+        counts = position_to_counts(self.plant.position, self.settings.encoder_bits)
+        if not INT32[0] <= counts <= INT32[1]:
+            if self.state != "Fault":
+                self._to_fault("PositionOverflow")
+            counts = max(INT32[0], min(INT32[1], counts))
+        self._delayed.append(counts)
+        self._send(self.codec.feedback_id, self.codec.encode_feedback(self._delayed[0], self._fb_counter))
+        self._fb_counter = (self._fb_counter + 1) & 0xF
+        if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
+            bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
+            self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
+
+    def handle(self, msg: can.Message) -> bool:
+        """Take in one frame; True if it is a valid torque command taken while enabled."""
+        codec = self.codec
+        if msg.is_error_frame or msg.is_remote_frame:
+            return False
+        if msg.arbitration_id == codec.command_id:
+            try:
+                cmd = codec.decode_command(msg.data)
+            except FrameError:
+                self.stats.invalid_commands += 1
+                return False
+            if self.commands.check(cmd.counter) is not None:
+                self.stats.invalid_commands += 1
+                return False
+            return self._command(cmd)
+        if msg.arbitration_id == codec.control_id:
+            try:
+                rec = codec.decode(msg.arbitration_id, msg.data)
+            except FrameError:
+                return False
+            if isinstance(rec, DriveControl):
+                self._control(rec.command)
+        return False
+
+    def _command(self, cmd: TorqueCommand) -> bool:
+        self.stats.commands += 1
+        if self.state != "Enabled":
+            return False
+        limit = self.settings.torque_limit
+        self.applied = min(limit, max(-limit, cmd.torque))
+        self._last_command_ns = time.perf_counter_ns()
+        return True
+
+    def _control(self, command: str) -> None:
+        if command == "Enable" and self.state == "Disabled":
+            self.state = "Enabled"
+            self._last_command_ns = time.perf_counter_ns()
+            self.send_status()
+            if self.settings.mode == "lockstep":
+                self.send_feedback()  # the first sample, which the first command answers
+        elif command == "Disable" and self.state == "Enabled":
+            self.state = "Disabled"
+            self.applied = 0.0
+            self.send_status()
+        elif command == "ClearFault" and self.state == "Fault":
+            self.state = "Disabled"
+            self.fault = "None"
+            self.send_status()
+        elif command == "EmergencyStop":
+            self._to_fault("EmergencyStop")
+
+    def _watchdog(self) -> None:
+        last = self._last_command_ns
+        if self.state == "Enabled" and last is not None and time.perf_counter_ns() - last > self._watchdog_ns:
+            self.stats.watchdog_faults += 1
+            self._to_fault("Watchdog")
+
+    def advance(self) -> None:
+        """One sample of the plant with the applied torque, then its feedback."""
+        self.plant.step(self.applied, self.settings.dt)
+        self.stats.steps += 1
+        self.send_feedback()
+        if self.stats.steps % self.settings.status_every == 0:
+            self.send_status()
+
+    # --- modes -------------------------------------------------------------------------
+
+    def run(self) -> dict[str, Any]:
+        s = self.settings
+        limit = None if s.duration_s is None else round(s.duration_s * s.rate_hz)
+        if s.mode == "lockstep":
+            self._run_lockstep(limit)
+        else:
+            self._run_realtime(limit)
+        return {
+            "steps": self.stats.steps,
+            "commands": self.stats.commands,
+            "invalid_commands": self.stats.invalid_commands,
+            "watchdog_faults": self.stats.watchdog_faults,
+            "state": self.state,
+            "fault": self.fault,
+        }
+
+    def _run_lockstep(self, limit: int | None) -> None:
+        while not self.stop.is_set() and (limit is None or self.stats.steps < limit):
+            msg = self.bus.recv(0.05)
+            if msg is not None and self.handle(msg):
+                self.advance()
+            self._watchdog()
+
+    def _run_realtime(self, limit: int | None) -> None:
+        period = round(1e9 * self.settings.dt)
+        start = time.perf_counter_ns()
+        k = 0
+        while not self.stop.is_set() and (limit is None or k < limit):
+            k += 1
+            sleep_until(start + k * period)
+            while (msg := self.bus.recv(0.0)) is not None:
+                self.handle(msg)
+            self._watchdog()
+            self.advance()

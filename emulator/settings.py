@@ -1,0 +1,68 @@
+"""The ``emulator run`` configuration file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from drive.configfile import build, load_yaml
+from drive.protocol.codec import Roles
+
+
+@dataclass(frozen=True)
+class ServeSettings:
+    """The python-can-remote server the emulator hosts for other processes."""
+
+    host: str = "127.0.0.1"
+    port: int = 54701  # 0: any free port; the chosen one is printed
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be between 0 and 65535, got {self.port}")
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "friction-drive"})
+    serve: ServeSettings | None = None
+    dbc: str | None = None
+    roles: Roles = field(default_factory=Roles)
+    plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
+    initial_position: float = 0.1
+    initial_velocity: float = 0.5
+    encoder_bits: int = 16
+    rate_hz: float = 1000.0
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    transport_delay_samples: int = 0
+    torque_limit: float = 100.0
+    watchdog_ms: float = 50.0
+    status_every: int = 10
+    truth: bool = False
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+        if not 1 <= self.encoder_bits <= 31:
+            raise ValueError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
+        if self.transport_delay_samples < 0:
+            raise ValueError(f"transport_delay_samples must be >= 0, got {self.transport_delay_samples}")
+        if not self.watchdog_ms > 0:
+            raise ValueError(f"watchdog_ms must be > 0, got {self.watchdog_ms}")
+        if self.status_every < 1:
+            raise ValueError(f"status_every must be >= 1, got {self.status_every}")
+        if not self.torque_limit > 0:
+            raise ValueError(f"torque_limit must be > 0, got {self.torque_limit}")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def load_emulator_settings(
+    path: str | Path | None, overrides: dict[str, Any] | None = None
+) -> EmulatorSettings:
+    data: dict[str, Any] = load_yaml(path) if path is not None else {}
+    data.update(overrides or {})
+    return build(EmulatorSettings, data, str(path) if path is not None else "defaults")

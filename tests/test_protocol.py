@@ -1,0 +1,141 @@
+"""The DBC and the codec: strict loading, golden bytes, round trips, refusals."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import cantools
+import pytest
+
+from drive.errors import ConfigError, FrameError
+from drive.protocol.codec import DEFAULT_DBC, Codec, DriveControl, DriveStatus, Telemetry, Truth
+from drive.protocol.e2e import CounterCheck
+
+
+def crc8h2f(data: bytes) -> int:
+    """AUTOSAR CRC8H2F (poly 0x2F, init and final XOR 0xFF), bit by bit: the test's oracle."""
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+@pytest.fixture(scope="module")
+def codec() -> Codec:
+    return Codec()
+
+
+def test_dbc_loads_strictly_with_ids_ordered_by_priority() -> None:
+    db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert ids["TorqueCommand"] == min(ids.values())  # highest priority on the bus
+    assert ids["TorqueCommand"] < ids["EncoderFeedback"] < ids["DriveStatus"] < ids["DriveControl"]
+    assert db.get_message_by_name("TorqueCommand").cycle_time == 1
+    assert db.get_message_by_name("EncoderFeedback").cycle_time == 1
+
+
+def test_every_message_round_trips(codec: Codec) -> None:
+    db = codec.db
+    for msg in db.messages:
+        values = {}
+        for sig in msg.signals:
+            if sig.choices:
+                values[sig.name] = max(sig.choices)
+            elif sig.is_float:
+                values[sig.name] = 1.25
+            else:
+                values[sig.name] = sig.maximum if sig.scale == 1 else round(sig.maximum * 0.5, 4)
+        decoded = msg.decode(msg.encode(values), decode_choices=False)
+        for name, value in values.items():
+            assert decoded[name] == pytest.approx(value, abs=1e-9), (msg.name, name)
+
+
+def test_torque_command_golden_bytes(codec: Codec) -> None:
+    data = codec.encode_command(12.3456, counter=3)
+    body = bytes.fromhex("0340e201000000")  # counter 3; raw 123456 = 0x01E240, little endian
+    assert data == bytes([crc8h2f(body + bytes([49]))]) + body
+    assert codec.decode_command(data).torque == pytest.approx(12.3456)
+
+
+def test_feedback_golden_bytes(codec: Codec) -> None:
+    data = codec.encode_feedback(-12345, counter=15)
+    body = bytes([0x0F]) + struct.pack("<i", -12345) + b"\x00\x00"
+    assert data == bytes([crc8h2f(body + bytes([50]))]) + body
+    fb = codec.decode_feedback(data)
+    assert (fb.counts, fb.counter) == (-12345, 15)
+
+
+def test_status_control_telemetry_truth_golden_bytes(codec: Codec) -> None:
+    assert codec.encode_status("Enabled", "None", 1.5) == bytes.fromhex("0100983a00000000")
+    assert codec.encode_status("Fault", "Watchdog", 0.0) == bytes.fromhex("0201000000000000")
+    assert codec.encode_control("Enable") == b"\x01"
+    assert codec.encode_control("Disable") == b"\x02"
+    assert codec.encode_control("EmergencyStop") == b"\x04"
+    frames = codec.encode_telemetry(Telemetry(1.5, -0.25, 0.4, 1.0, 2.0, 7))
+    assert frames == [
+        (0x200, struct.pack("<ff", 1.5, -0.25)),
+        (0x201, struct.pack("<ff", 0.4, 1.0)),
+        (0x202, struct.pack("<fI", 2.0, 7)),
+    ]
+    assert codec.encode_truth(0.5, 1e-5) == struct.pack("<ff", 0.5, 1e-5)
+
+
+def test_decode_records(codec: Codec) -> None:
+    assert codec.decode(codec.status_id, codec.encode_status("Fault", "Watchdog", -2.0)) == DriveStatus(
+        "Fault", "Watchdog", -2.0
+    )
+    assert codec.decode(codec.control_id, b"\x03") == DriveControl("ClearFault")
+    truth = codec.decode(codec.truth_id, codec.encode_truth(0.5, 0.25))
+    assert truth == Truth(0.5, 0.25)
+    assert codec.decode(0x7FF, b"") is None
+
+
+def test_corrupt_frames_are_refused(codec: Codec) -> None:
+    good = codec.encode_feedback(100, 1)
+    bad_crc = bytes([good[0] ^ 0x01]) + good[1:]
+    with pytest.raises(FrameError, match=r"EncoderFeedback \(0x102\): CRC mismatch"):
+        codec.decode_feedback(bad_crc)
+    flipped = good[:3] + bytes([good[3] ^ 0x10]) + good[4:]
+    with pytest.raises(FrameError, match="CRC"):
+        codec.decode_feedback(flipped)
+    with pytest.raises(FrameError, match="length 7, expected 8"):
+        codec.decode_feedback(good[:7])
+    with pytest.raises(FrameError, match="not in its value table"):
+        codec.decode(codec.control_id, b"\x09")
+
+
+def test_counter_check() -> None:
+    check = CounterCheck(max_delta=3)
+    assert check.check(14) is None
+    assert check.check(15) is None
+    assert check.check(15) == "repeated"
+    assert check.check(2) is None  # 15 -> 2 wraps: two frames lost
+    assert check.lost == 2
+    assert check.check(1) == "stale"
+    assert check.check(3) is None
+
+
+def test_dbc_missing_signal_is_named(tmp_path: Path) -> None:
+    text = DEFAULT_DBC.read_text().replace("SG_ Torque :", "SG_ TorqueX :")
+    path = tmp_path / "broken.dbc"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"broken.dbc: message 'TorqueCommand' has no signal 'Torque'"):
+        Codec(path)
+
+
+def test_missing_and_malformed_dbc(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="DBC file not found"):
+        Codec(tmp_path / "none.dbc")
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("BO_ this is not a dbc")
+    with pytest.raises(ConfigError, match=r"bad\.dbc: not a valid DBC file"):
+        Codec(bad)
+
+
+def test_torque_signal_must_hold_the_limit(codec: Codec) -> None:
+    codec.check_torque_limit(100.0)
+    with pytest.raises(ConfigError, match=r"cannot hold the torque limit 1000 N m"):
+        codec.check_torque_limit(1000.0)
