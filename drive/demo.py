@@ -97,14 +97,15 @@ def run_demo(
         "plant": "lugre",
         "mode": "lockstep" if lockstep else "realtime",
         "truth": True,
-        # lockstep time is the plant's, not the wall's: give a slow machine room
-        "watchdog_ms": 2000.0 if lockstep else 50.0,
+        # lockstep time is the plant's, not the wall's: no real-time deadline to watch
+        "watchdog_ms": 5000.0 if lockstep else 100.0,
     }
     emulator_path = run_dir / "emulator.yaml"
     emulator_path.write_text(yaml.safe_dump(emulator_config, sort_keys=False))
     controller_config: dict[str, Any] = {
         "duration_s": duration,
         "controller": {"k1": k1},
+        "feedback_timeout_ticks": 5000 if lockstep else 50,
         "log": {"file": str(run_dir / log_name)},
     }
     emulator = Emulator(emulator_path, run_dir / "emulator.log")

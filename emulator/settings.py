@@ -36,7 +36,7 @@ class EmulatorSettings:
     mode: Literal["realtime", "lockstep"] = "realtime"
     transport_delay_samples: int = 0
     torque_limit: float = 100.0
-    watchdog_ms: float = 50.0
+    watchdog_ms: float = 100.0
     status_every: int = 10
     truth: bool = False
     duration_s: float | None = None

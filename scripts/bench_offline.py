@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import sys
 import time
@@ -23,21 +22,9 @@ from typing import Any
 
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.reference import Chirp
+from drive.runtime.timing import calibration
 from emulator.plants import LuGrePlant
 from emulator.simulate import Scenario, simulate
-
-
-def _calibration_tick(x: float) -> float:
-    return math.tanh(100.0 * x) * 0.5 + x * x
-
-
-def calibration(ticks: int) -> float:
-    start = time.perf_counter()
-    x = 0.0
-    for k in range(ticks):
-        x = _calibration_tick(k * 1e-6)
-    del x
-    return time.perf_counter() - start
 
 
 def bench(duration: float, repeats: int) -> dict[str, Any]:

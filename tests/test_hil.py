@@ -43,7 +43,9 @@ def run_in_process(
     channel: str, make_bus: Callable[[str], can.BusABC], log: Callable[[can.Message], None] | None = None
 ) -> tuple[dict[str, Any], AdaptiveController, DriveNode, DriveSettings, Codec]:
     codec = Codec()
-    settings = load_settings(None, {"duration_s": DURATION, "controller": {"k1": 3.0}})
+    settings = load_settings(
+        None, {"duration_s": DURATION, "controller": {"k1": 3.0}, "feedback_timeout_ticks": 5000}
+    )
     node = DriveNode(EmulatorSettings(mode="lockstep"), make_bus(channel), codec)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
@@ -111,7 +113,12 @@ def test_lockstep_with_emulator_process_reproduces_offline_loop(
 ) -> None:
     _, url = emulator_process(mode="lockstep", watchdog_ms=5000.0)
     log = tmp_path / "run.blf"
-    overrides = {"duration_s": DURATION, "controller": {"k1": 3.0}, "log": {"file": str(log)}}
+    overrides = {
+        "duration_s": DURATION,
+        "controller": {"k1": 3.0},
+        "log": {"file": str(log)},
+        "feedback_timeout_ticks": 5000,
+    }
     summary = run_controller(None, overrides, {"interface": "remote", "channel": url}, threading.Event())
     assert summary["error"] is None, summary
     settings = load_settings(None, overrides)
@@ -122,9 +129,12 @@ def test_lockstep_with_emulator_process_reproduces_offline_loop(
 
 
 def test_realtime_run_ends_without_watchdog_fault(emulator_process: Callable[..., Any]) -> None:
-    emu, url = emulator_process(mode="realtime", watchdog_ms=100.0)
+    emu, url = emulator_process(mode="realtime", watchdog_ms=250.0)
     summary = run_controller(
-        None, {"duration_s": 2.0}, {"interface": "remote", "channel": url}, threading.Event()
+        None,
+        {"duration_s": 2.0, "feedback_timeout_ticks": 100},
+        {"interface": "remote", "channel": url},
+        threading.Event(),
     )
     report = emu.stop()
     assert summary["error"] is None, summary

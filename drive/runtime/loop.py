@@ -40,7 +40,8 @@ class LoopStats:
     invalid_frames: int = 0
     feedback_lost: int = 0
     jitter_ns: list[int] = field(default_factory=list)
-    compute_ns: list[int] = field(default_factory=list)
+    compute_ns: list[int] = field(default_factory=list)  # feedback received -> command encoded
+    latency_ns: list[int] = field(default_factory=list)  # feedback received -> command sent
     stop_reason: str = ""
     drive_fault: str | None = None
     tracking: list[float] = field(default_factory=list)
@@ -48,6 +49,7 @@ class LoopStats:
     def summary(self, ctrl: AdaptiveController) -> dict[str, Any]:
         jitter = percentiles_us(self.jitter_ns)
         compute = percentiles_us(self.compute_ns)
+        latency = percentiles_us(self.latency_ns)
         obs = ctrl.observer
         tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
         return {
@@ -60,6 +62,8 @@ class LoopStats:
             "jitter_max_us": jitter["max"],
             "tick_compute_p50_us": compute["p50"],
             "tick_compute_p99_us": compute["p99"],
+            "rx_to_tx_p50_us": latency["p50"],
+            "rx_to_tx_p99_us": latency["p99"],
             "theta1_hat": obs.theta1_hat,
             "theta2_hat": obs.theta2_hat,
             "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
@@ -100,6 +104,7 @@ class ControlLoop:
         self.dt_ns = round(1e9 / settings.rate_hz)
         self.position: float | None = None  # latest valid feedback not yet used
         self.drive_state = ""
+        self.t_rx = 0  # when the last frame was received
 
     # --- frames ------------------------------------------------------------------------
 
@@ -117,6 +122,7 @@ class ControlLoop:
     def _receive(self, timeout: float) -> can.Message | None:
         try:
             msg = self.bus.recv(timeout)
+            self.t_rx = time.perf_counter_ns()
         except can.CanError as exc:
             raise BusFault(f"receiving failed: {exc}") from exc
         except (OSError, EOFError) as exc:  # a remote bus whose server went away
@@ -211,14 +217,18 @@ class ControlLoop:
         return summary
 
     def _tick(self, position: float, t_in: int) -> None:
+        """One tick; ``t_in`` is when its feedback was received (or the wake-up)."""
         ctrl = self.ctrl
         torque = ctrl.step(position)
-        self._send(self.codec.command_id, self.codec.encode_command(torque, self.counter))
+        data = self.codec.encode_command(torque, self.counter)
+        encoded = time.perf_counter_ns()
+        self._send(self.codec.command_id, data)
         self.counter = (self.counter + 1) & 0xF
-        done = time.perf_counter_ns()
+        sent = time.perf_counter_ns()
         st = self.stats
-        st.compute_ns.append(done - t_in)
-        if done - t_in > self.dt_ns:
+        st.compute_ns.append(encoded - t_in)
+        st.latency_ns.append(sent - t_in)
+        if sent - t_in > self.dt_ns:
             st.overruns += 1
         st.ticks += 1
         e = ctrl.tracking_error
@@ -256,7 +266,7 @@ class ControlLoop:
         k = 0
         while (ticks is None or k < ticks) and not self.stop.is_set():
             position = self._wait_feedback(first if k == 0 else timeout)
-            t_in = time.perf_counter_ns()
+            t_in = self.t_rx
             if last_in is not None:
                 self.stats.jitter_ns.append(abs(t_in - last_in - self.dt_ns))
             last_in = t_in

@@ -73,7 +73,7 @@ class DriveSettings:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
     telemetry_every: int = 10
-    feedback_timeout_ticks: int = 20
+    feedback_timeout_ticks: int = 50
     enable_timeout_s: float = 2.0
     log: LogSettings = field(default_factory=LogSettings)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -65,3 +66,16 @@ def percentiles_us(samples_ns: Sequence[int], qs: Sequence[float] = (50.0, 99.0)
     out = {f"p{q:g}": float(np.percentile(a, q)) for q in qs}
     out["max"] = float(a.max())
     return out
+
+
+def _calibration_tick(x: float) -> float:
+    return math.tanh(100.0 * x) * 0.5 + x * x
+
+
+def calibration(ticks: int) -> float:
+    """Seconds for a fixed pure-Python workload: the yardstick that benchmarks print beside
+    their own timings, since this machine's speed drifts from one minute to the next."""
+    start = time.perf_counter()
+    for k in range(ticks):
+        _calibration_tick(k * 1e-6)
+    return time.perf_counter() - start

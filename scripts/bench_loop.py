@@ -1,0 +1,187 @@
+"""Latency, jitter and speed of the controller loop over CAN.
+
+    python scripts/bench_loop.py [--realtime-seconds 60] [--lockstep-seconds 10] [--json FILE]
+
+Four runs, LuGre plant, chirp, 1 kHz, the built-in DBC:
+
+1. the loop against an instant in-memory bus (no transport, no second process): the cost
+   of the tick itself, decode + observer + control + encode, and receive-to-send;
+2. lockstep on python-can's in-process ``virtual`` bus, the emulator node in a thread;
+3. lockstep with the emulator in its own process, through its python-can-remote server
+   on 127.0.0.1;
+4. real time at 1 kHz through the same server for ``--realtime-seconds``: overruns,
+   wake-up jitter (deviation of feedback arrival intervals from 1 ms), watchdog faults.
+
+Percentiles over every tick of each run.  Absolute figures move with the load of this
+shared machine: each run is preceded by the fixed calibration workload of
+``bench_offline.py`` (150 000 small calls), whose time is printed beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import yaml
+
+from drive.cli import run_controller
+from drive.core.controller import AdaptiveController
+from drive.demo import Emulator
+from drive.protocol.codec import Codec
+from drive.runtime.loop import ControlLoop
+from drive.runtime.settings import DriveSettings, load_settings
+from drive.runtime.timing import calibration
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+
+KEYS = (
+    "ticks",
+    "overruns",
+    "tick_compute_p50_us",
+    "tick_compute_p99_us",
+    "rx_to_tx_p50_us",
+    "rx_to_tx_p99_us",
+    "jitter_p50_us",
+    "jitter_p99_us",
+    "jitter_max_us",
+)
+
+
+class InstantDrive(can.BusABC):
+    """A bus that answers each command at once with the next feedback frame."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.k = 0
+        self.queue: list[can.Message] = []
+        super().__init__(channel="instant")
+
+    def _frame(self, arbitration_id: int, data: bytes) -> can.Message:
+        return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        c = self.codec
+        if msg.arbitration_id == c.control_id and c.decode(msg.arbitration_id, msg.data) is not None:
+            if bytes(msg.data) == c.encode_control("Enable"):
+                self.queue.append(self._frame(c.status_id, c.encode_status("Enabled", "None", 0.0)))
+                self.queue.append(self._frame(c.feedback_id, c.encode_feedback(0, 0)))
+        elif msg.arbitration_id == c.command_id:
+            self.k += 1
+            self.queue.append(self._frame(c.feedback_id, c.encode_feedback(self.k, self.k)))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.pop(0), False) if self.queue else (None, False)
+
+
+def timed(fn: Any) -> tuple[dict[str, Any], float]:
+    start = time.perf_counter()
+    summary = fn()
+    return summary, time.perf_counter() - start
+
+
+def instant(seconds: float) -> dict[str, Any]:
+    codec = Codec()
+    settings = load_settings(None, {"duration_s": seconds})
+    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
+    bus = InstantDrive(codec)
+    try:
+        summary, wall = timed(lambda: ControlLoop(settings, bus, codec, ctrl).run())
+    finally:
+        bus.shutdown()
+    summary["realtime_factor"] = seconds / wall
+    return summary
+
+
+def virtual_lockstep(seconds: float) -> dict[str, Any]:
+    codec = Codec()
+    settings: DriveSettings = load_settings(None, {"duration_s": seconds, "feedback_timeout_ticks": 5000})
+    node_bus = can.Bus(interface="virtual", channel="bench")
+    ctrl_bus = can.Bus(interface="virtual", channel="bench")
+    node = DriveNode(EmulatorSettings(mode="lockstep", watchdog_ms=5000.0), node_bus, codec)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
+    try:
+        summary, wall = timed(lambda: ControlLoop(settings, ctrl_bus, codec, ctrl).run())
+    finally:
+        node.stop.set()
+        thread.join()
+        node_bus.shutdown()
+        ctrl_bus.shutdown()
+    summary["realtime_factor"] = seconds / wall
+    return summary
+
+
+def over_server(seconds: float, mode: str, workdir: Path) -> dict[str, Any]:
+    config = {
+        "bus": {"interface": "virtual", "channel": f"bench-{mode}"},
+        "serve": {"host": "127.0.0.1", "port": 0},
+        "mode": mode,
+        "watchdog_ms": 5000.0 if mode == "lockstep" else 100.0,
+    }
+    path = workdir / f"emulator-{mode}.yaml"
+    path.write_text(yaml.safe_dump(config))
+    emulator = Emulator(path, workdir / f"emulator-{mode}.log")
+    try:
+        url = emulator.wait_for("emulator: serving", timeout=30.0)
+        summary, wall = timed(
+            lambda: run_controller(
+                None,
+                {"duration_s": seconds, "feedback_timeout_ticks": 5000 if mode == "lockstep" else 50},
+                {"interface": "remote", "channel": url},
+                threading.Event(),
+            )
+        )
+    finally:
+        report = emulator.stop()
+    summary["realtime_factor"] = seconds / wall
+    summary["watchdog_faults"] = report.get("watchdog_faults")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--realtime-seconds", type=float, default=60.0)
+    parser.add_argument("--lockstep-seconds", type=float, default=10.0)
+    parser.add_argument("--json", help="also write the results to this file")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        plan = {
+            "instant bus (tick alone)": lambda: instant(args.lockstep_seconds),
+            "lockstep, virtual bus, one process": lambda: virtual_lockstep(args.lockstep_seconds),
+            "lockstep, emulator process, loopback server": lambda: over_server(
+                args.lockstep_seconds, "lockstep", Path(tmp)
+            ),
+            f"real time 1 kHz {args.realtime_seconds:g} s, loopback server": lambda: over_server(
+                args.realtime_seconds, "realtime", Path(tmp)
+            ),
+        }
+        runs = {}
+        for name, fn in plan.items():
+            calib_ms = 1e3 * calibration(150_000)
+            runs[name] = {**fn(), "calibration_ms": calib_ms}
+    cols = ["run", *KEYS, "realtime_factor", "watchdog_faults", "calibration_ms"]
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
+    for name, s in runs.items():
+        cells = [name]
+        for key in cols[1:]:
+            v = s.get(key)
+            cells.append("" if v is None else (f"{v:.1f}" if isinstance(v, float) else str(v)))
+        print("| " + " | ".join(cells) + " |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "runs": runs}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
