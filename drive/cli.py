@@ -139,6 +139,34 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tune(args: argparse.Namespace) -> int:
+    from drive.tuning.tune import print_table, tune
+
+    report = tune(Path(args.log), args.dbc, args.config, args.k1, args.vartheta, progress=not args.json)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "tune.json").write_text(json.dumps(report, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print_table(report)
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from drive.tuning.report import make_report
+
+    try:
+        paths = make_report(Path(args.run_dir), args.dbc)
+    except ImportError as exc:
+        print(f"drive: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
@@ -163,6 +191,23 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
     demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     demo.set_defaults(func=_demo)
+
+    tune = sub.add_parser("tune", help="replay a logged run with candidate observer gains")
+    tune.add_argument("log", help="any log python-can reads: .blf .asc .log .csv .trc .mf4")
+    tune.add_argument("--dbc", help="DBC file (default: the settings', else dbc/drive.dbc)")
+    tune.add_argument("--config", help="the run's settings (default: controller.yaml beside the log)")
+    tune.add_argument(
+        "--k1", type=float, nargs="+", help="candidate gains (default 1 3 7 and the online one)"
+    )
+    tune.add_argument("--vartheta", type=float, nargs="+", help="candidate vartheta (default the online one)")
+    tune.add_argument("--out", help="folder for tune.json")
+    tune.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    tune.set_defaults(func=_tune)
+
+    report = sub.add_parser("report", help="PNG plots of a run folder, from its traffic log")
+    report.add_argument("run_dir")
+    report.add_argument("--dbc", help="DBC file (default dbc/drive.dbc)")
+    report.set_defaults(func=_report)
     return parser
 
 

@@ -121,4 +121,10 @@ def run_demo(
     summary["emulator"] = report
     summary["run_dir"] = str(run_dir)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    try:
+        from drive.tuning.report import make_report
+
+        summary["plots"] = [str(p) for p in make_report(run_dir)]
+    except ImportError as exc:
+        summary["plots"] = str(exc)
     return summary

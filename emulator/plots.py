@@ -3,23 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-MISSING = "plots need matplotlib: pip install 'friction-drive[plots]'"
-
-
-def pyplot() -> Any:
-    """matplotlib.pyplot on the file-only Agg backend, or ImportError naming the extra."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise ImportError(MISSING) from exc
-    return plt
+from drive.plotting import pyplot
 
 
 def plot_run(series: dict[str, np.ndarray], out: Path, title: str = "") -> list[Path]:

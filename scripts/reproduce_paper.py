@@ -20,8 +20,8 @@ import numpy as np
 
 from drive.core.controller import ControllerConfig
 from drive.core.observer import ObserverParams
+from drive.plotting import pyplot
 from emulator.plants import LuGreParams
-from emulator.plots import pyplot
 from emulator.simulate import Scenario, SimulationResult, ideal_torque, simulate
 
 GAINS = (1.0, 3.0, 7.0)

@@ -1,0 +1,189 @@
+"""Replaying the observer over a logged run with candidate gains, and scoring each.
+
+The observer needs only position and applied torque, so a log holds everything to rerun
+it.  With the gain that ran online it reproduces the controller's telemetry (to float32,
+the telemetry's precision).  Scores need no true speed: the residual of the position
+increment the observer predicts one sample ahead against the measured one; where the log
+holds the emulator's truth frames, the true speed error is reported too.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drive.core.encoder import quantum
+from drive.core.excitation import ExcitationMonitor
+from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
+from drive.tuning.traffic import LoggedRun
+
+SETTLE_BAND = 0.05  # relative band around the final estimate that counts as settled
+RESIDUAL_TIE = 0.02  # residuals closer than this (relative) do not rank candidates
+
+
+@dataclass(frozen=True)
+class ReplaySetup:
+    """What the online controller was, besides the gains under test."""
+
+    dt: float = 1e-3
+    encoder_bits: int = 16
+    inertia: float = 1.0
+    initial: str = "estimates"
+    initial_estimates: ObserverState = field(default_factory=ObserverState)
+    excitation_window: float = 2.0
+
+
+@dataclass
+class ReplayResult:
+    k1: float
+    vartheta: float
+    t: np.ndarray
+    x2hat: np.ndarray
+    theta1: np.ndarray
+    theta2: np.ndarray
+    excitation: np.ndarray
+    residual_counts: np.ndarray
+
+    def settle_time(self) -> float:
+        """First time after which both estimates stay within the band of their final value."""
+        outside = np.zeros(self.t.size, dtype=bool)
+        for series in (self.theta1, self.theta2):
+            final = series[-1]
+            outside |= np.abs(series - final) > SETTLE_BAND * abs(final) + 0.01
+        idx = np.flatnonzero(outside)
+        return float(self.t[idx[-1] + 1]) if idx.size and idx[-1] + 1 < self.t.size else float(self.t[0])
+
+    def scores(self, run: LoggedRun) -> dict[str, Any]:
+        tail = slice(int(0.2 * self.t.size), None)
+        res = self.residual_counts[tail]
+        out: dict[str, Any] = {
+            "k1": self.k1,
+            "vartheta": self.vartheta,
+            "theta1_hat": float(self.theta1[-1]),
+            "theta2_hat": float(self.theta2[-1]),
+            "settle_s": self.settle_time(),
+            "residual_rms_counts": float(np.sqrt(np.mean(res * res))),
+            "excitation_median": float(np.median(self.excitation[tail])),
+            "true_speed_rms_error": None,
+        }
+        if run.truth_index.size:
+            pos = np.searchsorted(run.index, run.truth_index)
+            ok = (pos < run.index.size) & (run.index[np.minimum(pos, run.index.size - 1)] == run.truth_index)
+            late = run.truth_index >= run.index[0] + 0.2 * (run.index[-1] - run.index[0])
+            sel = ok & late
+            if sel.any():
+                err = self.x2hat[pos[sel]] - run.truth_speed[sel]
+                out["true_speed_rms_error"] = float(np.sqrt(np.mean(err * err)))
+        return out
+
+
+def replay(
+    run: LoggedRun,
+    setup: ReplaySetup,
+    k1: float,
+    vartheta: float,
+    progress: Callable[[float], None] | None = None,
+) -> ReplayResult:
+    """Run the observer over the logged samples with ``k1`` and ``vartheta``."""
+    params = ObserverParams(k1=k1, vartheta=vartheta)
+    q = quantum(setup.encoder_bits)
+    y = run.counts * q
+    n = y.size
+    obs = FrictionObserver(params)
+    obs.reset(
+        paper_initial_state(params, float(y[0])) if setup.initial == "paper" else setup.initial_estimates
+    )
+    monitor = ExcitationMonitor(setup.excitation_window, setup.dt, vartheta)
+    x2h = np.empty(n)
+    th1 = np.empty(n)
+    th2 = np.empty(n)
+    exc = np.empty(n)
+    resid = np.zeros(n)
+    x2h[0], th1[0], th2[0] = obs.x2hat, obs.theta1_hat, obs.theta2_hat
+    monitor.update(obs.x2hat)
+    exc[0] = monitor.level
+    torque = run.torque
+    index = run.index
+    dt, inv_j = setup.dt, 1.0 / setup.inertia
+    u = 0.0
+    step = max(1, n // 20)
+    for i in range(1, n):
+        if not math.isnan(torque[i - 1]):
+            u = float(torque[i - 1]) * inv_j  # else the drive held the last command
+        h = dt * float(index[i] - index[i - 1])
+        x = obs.x2hat
+        accel = u - obs.theta1_hat * x - obs.theta2_hat * math.tanh(vartheta * x)
+        dy = float(y[i] - y[i - 1])
+        resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
+        obs.update(dy, u, h)
+        monitor.update(obs.x2hat)
+        x2h[i], th1[i], th2[i], exc[i] = obs.x2hat, obs.theta1_hat, obs.theta2_hat, monitor.level
+        if progress is not None and i % step == 0:
+            progress(i / n)
+    return ReplayResult(k1, vartheta, index * dt, x2h, th1, th2, exc, resid)
+
+
+def telemetry_mismatch(run: LoggedRun, result: ReplayResult) -> float | None:
+    """Largest relative difference between logged telemetry and the replay at its ticks."""
+    tel = run.telemetry
+    if not tel or tel["tick"].size == 0:
+        return None
+    ticks = tel["tick"]
+    pos = np.searchsorted(run.index, ticks)
+    valid = pos < run.index.size
+    valid[valid] = run.index[pos[valid]] == ticks[valid]
+    if not valid.any():
+        return None
+    worst = 0.0
+    for key, series in (("speed", result.x2hat), ("theta1", result.theta1), ("theta2", result.theta2)):
+        logged = tel[key][valid]
+        replayed = series[pos[valid]]
+        scale = np.maximum(np.abs(replayed), 1e-3)
+        worst = max(worst, float(np.max(np.abs(logged - replayed) / scale)))
+    return worst
+
+
+def recommend(scores: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
+    """The candidate to use, and why in one sentence.
+
+    The smallest one-step prediction residual wins.  Where candidates' residuals lie within
+    ``RESIDUAL_TIE`` of the smallest (the encoder quantisation dominates them), the
+    residual cannot tell them apart, and the one whose estimates settle first wins.
+    """
+    least = min(s["residual_rms_counts"] for s in scores)
+    close = [s for s in scores if s["residual_rms_counts"] <= least * (1.0 + RESIDUAL_TIE)]
+    if len(close) == 1:
+        best = close[0]
+        others = sorted(s["residual_rms_counts"] for s in scores if s is not best)
+        why = (
+            f"k1 = {best['k1']:g}, vartheta = {best['vartheta']:g}: the smallest one-step prediction "
+            f"residual, {best['residual_rms_counts']:.3f} counts rms"
+            + (f" (next {others[0]:.3f})" if others else "")
+        )
+    else:
+        best = min(close, key=lambda s: s["settle_s"])
+        why = (
+            f"k1 = {best['k1']:g}, vartheta = {best['vartheta']:g}: {len(close)} candidates predict the "
+            f"position equally well (residuals within {100 * RESIDUAL_TIE:.0f} %, "
+            f"{least:.3f} counts rms, the encoder's quantisation), and its estimates settle first"
+        )
+    why += f"; settled within {100 * SETTLE_BAND:.0f} % after {best['settle_s']:.1f} s"
+    if best["true_speed_rms_error"] is not None:
+        why += f"; true speed error {best['true_speed_rms_error']:.2e} rad/s rms"
+    return best, why + "."
+
+
+def stderr_progress(label: str) -> Callable[[float], None] | None:
+    """A progress line on a terminal; nothing when stderr is a file or a pipe."""
+    if not sys.stderr.isatty():
+        return None
+
+    def show(fraction: float) -> None:
+        print(f"\r{label}: {100 * fraction:3.0f} %", end="", file=sys.stderr, flush=True)
+
+    return show

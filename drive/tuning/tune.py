@@ -1,0 +1,103 @@
+"""``drive tune LOG``: replay a logged run with candidate gains and recommend one."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+from typing import Any
+
+from drive.core.observer import ObserverState
+from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.runtime.settings import DriveSettings, load_settings
+from drive.tuning.replay import ReplaySetup, recommend, replay, stderr_progress, telemetry_mismatch
+from drive.tuning.traffic import read_log
+
+
+def online_settings(log: Path, config: str | None) -> tuple[DriveSettings, str]:
+    """The settings the run was made with: ``config``, else ``controller.yaml`` beside the log."""
+    if config is not None:
+        return load_settings(config), config
+    beside = log.parent / "controller.yaml"
+    if beside.exists():
+        return load_settings(beside), str(beside)
+    return load_settings(None), "defaults (no controller.yaml beside the log)"
+
+
+def tune(
+    log: Path,
+    dbc: str | None,
+    config: str | None,
+    k1s: list[float] | None,
+    varthetas: list[float] | None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    settings, source = online_settings(log, config)
+    codec = Codec(dbc or settings.dbc or DEFAULT_DBC, settings.roles)
+    run = read_log(log, codec)
+    c = settings.controller
+    setup = ReplaySetup(
+        dt=settings.dt,
+        encoder_bits=settings.encoder_bits,
+        inertia=c.inertia,
+        initial=c.initial,
+        initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
+        excitation_window=c.excitation_window,
+    )
+    k1s = sorted(set(k1s or [1.0, 3.0, 7.0, c.k1]))
+    varthetas = sorted(set(varthetas or [c.vartheta]))
+    scores = []
+    for k1, vartheta in itertools.product(k1s, varthetas):
+        show = stderr_progress(f"replay k1 = {k1:g}, vartheta = {vartheta:g}") if progress else None
+        result = replay(run, setup, k1, vartheta, show)
+        if show is not None:
+            print(file=sys.stderr)
+        s = result.scores(run)
+        s["online"] = k1 == c.k1 and vartheta == c.vartheta
+        s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
+        scores.append(s)
+    best, why = recommend(scores)
+    return {
+        "log": str(log),
+        "settings": source,
+        "frames": run.frames,
+        "samples": run.samples,
+        "invalid_frames": run.invalid_frames,
+        "feedback_gaps": run.feedback_gaps,
+        "command_gaps": run.command_gaps,
+        "unanswered_samples": run.unanswered,
+        "truth_frames": int(run.truth_index.size),
+        "candidates": scores,
+        "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},
+    }
+
+
+def print_table(report: dict[str, Any]) -> None:
+    print(
+        f"{report['log']}: {report['frames']} frames, {report['samples']} samples; "
+        f"{report['feedback_gaps']} feedback and {report['command_gaps']} command frames missing "
+        f"(counter gaps), {report['invalid_frames']} invalid, {report['unanswered_samples']} samples "
+        f"without a command; settings from {report['settings']}"
+    )
+    head = ("k1", "vartheta", "th1hat", "th2hat", "settle s", "resid counts", "excitation", "true v err")
+    print(" | ".join(f"{h:>12}" for h in head))
+    for s in report["candidates"]:
+        tv = s["true_speed_rms_error"]
+        cells = (
+            f"{s['k1']:g}" + (" *" if s["online"] else ""),
+            f"{s['vartheta']:g}",
+            f"{s['theta1_hat']:.4f}",
+            f"{s['theta2_hat']:.4f}",
+            f"{s['settle_s']:.1f}",
+            f"{s['residual_rms_counts']:.3f}",
+            f"{s['excitation_median']:.3g}",
+            "n/a" if tv is None else f"{tv:.2e}",
+        )
+        print(" | ".join(f"{c:>12}" for c in cells))
+    online = [s for s in report["candidates"] if s["online"]]
+    if online and online[0]["telemetry_max_rel_error"] is not None:
+        print(
+            f"* online gain; replay vs logged telemetry: max relative difference "
+            f"{online[0]['telemetry_max_rel_error']:.1e} (telemetry is float32)"
+        )
+    print(f"recommended: {report['recommended']['why']}")

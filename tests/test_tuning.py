@@ -1,0 +1,159 @@
+"""Tuning from logged traffic: exact replay, formats, missing frames, reports."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import pytest
+import yaml
+
+from drive.cli import run_controller
+from drive.protocol.codec import Codec
+from drive.tuning.traffic import read_log
+from drive.tuning.tune import tune
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+
+DURATION = 2.0
+
+
+@pytest.fixture(scope="module")
+def logged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A lockstep run on the in-process virtual bus, logged as .blf with its settings beside."""
+    folder = tmp_path_factory.mktemp("run")
+    log = folder / "traffic.blf"
+    settings = {
+        "duration_s": DURATION,
+        "controller": {"k1": 3.0},
+        "feedback_timeout_ticks": 5000,
+        "log": {"file": str(log)},
+    }
+    (folder / "controller.yaml").write_text(yaml.safe_dump(settings))
+    node_bus = can.Bus(interface="virtual", channel="tuning")
+    node = DriveNode(EmulatorSettings(mode="lockstep", truth=True), node_bus, Codec())
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        summary = run_controller(
+            str(folder / "controller.yaml"),
+            {},
+            {"interface": "virtual", "channel": "tuning"},
+            threading.Event(),
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=5)
+        node_bus.shutdown()
+    assert summary["error"] is None
+    return log
+
+
+def convert(src: Path, dst: Path, keep: Callable[[int, can.Message], bool] = lambda i, m: True) -> None:
+    writer = can.Logger(str(dst))
+    try:
+        for i, msg in enumerate(can.LogReader(str(src))):
+            if keep(i, msg):
+                writer.on_message_received(msg)
+    finally:
+        writer.stop()
+
+
+def test_replay_with_online_gain_reproduces_logged_telemetry(logged_run: Path) -> None:
+    report = tune(logged_run, None, None, None, None, progress=False)
+    assert report["samples"] == round(DURATION * 1000)
+    assert report["feedback_gaps"] == report["command_gaps"] == report["invalid_frames"] == 0
+    online = [c for c in report["candidates"] if c["online"]]
+    assert len(online) == 1 and online[0]["k1"] == 3.0
+    assert online[0]["telemetry_max_rel_error"] < 1e-6  # float32 telemetry
+    assert {c["k1"] for c in report["candidates"]} == {1.0, 3.0, 7.0}
+    assert report["truth_frames"] > 0
+    assert all(c["true_speed_rms_error"] is not None for c in report["candidates"])
+    assert report["recommended"]["k1"] in (1.0, 3.0, 7.0)
+
+
+def test_same_run_in_other_formats_gives_same_replay(logged_run: Path, tmp_path: Path) -> None:
+    reference = tune(logged_run, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
+    for suffix in (".asc", ".log"):
+        other = tmp_path / f"traffic{suffix}"
+        convert(logged_run, other)
+        got = tune(other, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
+        for key in ("theta1_hat", "theta2_hat", "residual_rms_counts", "telemetry_max_rel_error"):
+            assert got["candidates"][0][key] == pytest.approx(reference["candidates"][0][key], rel=1e-9), key
+
+
+def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_path: Path) -> None:
+    codec = Codec()
+    dropped_fb = {100, 500, 501, 1200}  # feedback frames by their order in the log
+    dropped_cmd = {300, 1500}
+    seen = {"fb": -1, "cmd": -1}
+
+    def keep(_: int, msg: can.Message) -> bool:
+        if msg.arbitration_id == codec.feedback_id:
+            seen["fb"] += 1
+            return seen["fb"] not in dropped_fb
+        if msg.arbitration_id == codec.command_id:
+            seen["cmd"] += 1
+            return seen["cmd"] not in dropped_cmd
+        return True
+
+    holed = tmp_path / "holed.blf"
+    convert(logged_run, holed, keep)
+    run = read_log(holed, codec)
+    assert run.feedback_gaps == len(dropped_fb)
+    assert run.command_gaps == len(dropped_cmd)
+    assert run.samples == round(DURATION * 1000) - len(dropped_fb)
+    report = tune(holed, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
+    full = tune(logged_run, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
+    assert report["feedback_gaps"] == 4 and report["command_gaps"] == 2
+    # the replay spans the holes: the estimates stay close to the complete log's
+    assert report["candidates"][0]["theta2_hat"] == pytest.approx(
+        full["candidates"][0]["theta2_hat"], rel=0.05
+    )
+
+
+def test_report_writes_plots(logged_run: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from drive.tuning.report import make_report
+
+    paths = make_report(logged_run.parent)
+    names = {p.name for p in paths}
+    assert names == {
+        "tracking.png",
+        "speed.png",
+        "estimates.png",
+        "torque.png",
+        "excitation.png",
+        "timing.png",
+    }
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_report_without_matplotlib_names_the_extra(logged_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_matplotlib(name: str, *args: object, **kwargs: object) -> object:
+        if name.startswith("matplotlib"):
+            raise ImportError("No module named 'matplotlib'")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    from drive.tuning.report import make_report
+
+    with pytest.raises(ImportError, match=r"friction-drive\[plots\]"):
+        make_report(logged_run.parent)
+
+
+def test_unreadable_log_is_named(tmp_path: Path) -> None:
+    from drive.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="log file not found"):
+        read_log(tmp_path / "none.blf", Codec())
+    empty = tmp_path / "empty.asc"
+    empty.write_text("")
+    with pytest.raises(ConfigError, match="no valid EncoderFeedback frames"):
+        read_log(empty, Codec())
