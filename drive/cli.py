@@ -97,6 +97,8 @@ def run_controller(
     finally:
         try:
             bus.shutdown()
+        except Exception:  # a bus that already died cannot close cleanly; nothing is left to do
+            bus._is_shutdown = True  # keep python-can from trying again at exit
         finally:
             if log is not None:
                 log.close()

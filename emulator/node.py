@@ -26,6 +26,7 @@ from drive.errors import FrameError
 from drive.protocol.codec import Codec, DriveControl, TorqueCommand
 from drive.protocol.e2e import CounterCheck
 from drive.runtime.timing import sleep_until
+from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
 from emulator.settings import EmulatorSettings
 
@@ -66,6 +67,7 @@ class DriveNode:
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self._last_command_ns: int | None = None
         self._watchdog_ns = round(settings.watchdog_ms * 1e6)
+        self.faults = FaultInjector(settings.faults, settings.dt) if settings.faults.any else None
 
     # --- frames ------------------------------------------------------------------------
 
@@ -86,13 +88,18 @@ class DriveNode:
 
     def send_feedback(self) -> None:
         counts = position_to_counts(self.plant.position, self.settings.encoder_bits)
+        faults = self.faults
+        if faults is not None:
+            counts += faults.position_offset(self.stats.steps)
         if not INT32[0] <= counts <= INT32[1]:
             if self.state != "Fault":
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        self._send(self.codec.feedback_id, self.codec.encode_feedback(self._delayed[0], self._fb_counter))
+        data = self.codec.encode_feedback(self._delayed[0], self._fb_counter)
         self._fb_counter = (self._fb_counter + 1) & 0xF
+        for frame in [data] if faults is None else faults.feedback(data, self.stats.steps):
+            self._send(self.codec.feedback_id, frame)
         if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
             bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
             self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
@@ -158,6 +165,9 @@ class DriveNode:
         """One sample of the plant with the applied torque, then its feedback."""
         self.plant.step(self.applied, self.settings.dt)
         self.stats.steps += 1
+        faults = self.faults
+        if faults is not None and self.state == "Enabled" and faults.drive_fault(self.stats.steps):
+            self._to_fault("Injected")
         self.send_feedback()
         if self.stats.steps % self.settings.status_every == 0:
             self.send_status()

@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 from drive.configfile import build, load_yaml
 from drive.protocol.codec import Roles
+from emulator.faults import FaultSettings
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class EmulatorSettings:
     status_every: int = 10
     truth: bool = False
     duration_s: float | None = None
+    faults: FaultSettings = field(default_factory=FaultSettings)
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:

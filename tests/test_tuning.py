@@ -63,7 +63,10 @@ def convert(src: Path, dst: Path, keep: Callable[[int, can.Message], bool] = lam
 
 def test_replay_with_online_gain_reproduces_logged_telemetry(logged_run: Path) -> None:
     report = tune(logged_run, None, None, None, None, progress=False)
-    assert report["samples"] == round(DURATION * 1000)
+    # two more samples than ticks: the drive's answers to the last command and to the
+    # zero-torque command, which the safe stop logs while it waits for Disabled
+    assert report["samples"] == round(DURATION * 1000) + 2
+    assert report["unanswered_samples"] == 0  # only the very last sample has no command
     assert report["feedback_gaps"] == report["command_gaps"] == report["invalid_frames"] == 0
     online = [c for c in report["candidates"] if c["online"]]
     assert len(online) == 1 and online[0]["k1"] == 3.0
@@ -104,7 +107,7 @@ def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_
     run = read_log(holed, codec)
     assert run.feedback_gaps == len(dropped_fb)
     assert run.command_gaps == len(dropped_cmd)
-    assert run.samples == round(DURATION * 1000) - len(dropped_fb)
+    assert run.samples == round(DURATION * 1000) + 2 - len(dropped_fb)
     report = tune(holed, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
     full = tune(logged_run, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
     assert report["feedback_gaps"] == 4 and report["command_gaps"] == 2

@@ -40,6 +40,8 @@ class ControllerConfig:
         torque_resolution: Step of the command as the drive receives it (the scale of
             the DBC's torque signal); the observer is fed the command so rounded.
             ``None``: no rounding.
+        speed_bound: An estimated speed beyond this (rad/s) is divergence: safe stop.
+        theta_bound: A parameter estimate beyond this in magnitude is divergence too.
     """
 
     dt: float = 1e-3
@@ -54,6 +56,8 @@ class ControllerConfig:
     theta2_bound: float = 1.5
     pressure_gain: float = 300.0
     torque_resolution: float | None = None
+    speed_bound: float = 1e3
+    theta_bound: float = 1e4
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -128,6 +132,17 @@ class AdaptiveController:
             obs.update(position - self.position, applied / self.inertia, self.dt)
             if not obs.is_finite():
                 raise SafetyFault(f"observer state is not finite at tick {self.tick}")
+            cfg = self.config
+            if (
+                abs(obs.x2hat) > cfg.speed_bound
+                or abs(obs.theta1_hat) > cfg.theta_bound
+                or abs(obs.theta2_hat) > cfg.theta_bound
+            ):
+                raise SafetyFault(
+                    f"observer diverging at tick {self.tick}: x2hat = {obs.x2hat:.3g}, "
+                    f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
+                    f"(bounds {cfg.speed_bound:g}, {cfg.theta_bound:g})"
+                )
         r, rd, rdd = self.reference(self.tick * self.dt)
         torque = self.inertia * self.law(obs, position, r, rd, rdd)
         if torque != torque:  # NaN would pass the clamp below as -limit

@@ -8,6 +8,7 @@ last frames on the bus are a zero-torque command and a disable request.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -44,6 +45,8 @@ class LoopStats:
     latency_ns: list[int] = field(default_factory=list)  # feedback received -> command sent
     stop_reason: str = ""
     drive_fault: str | None = None
+    saturation_reports: int = 0  # status frames whose applied torque differs from the command
+    last_saturation: str = ""
     tracking: list[float] = field(default_factory=list)
 
     def summary(self, ctrl: AdaptiveController) -> dict[str, Any]:
@@ -70,6 +73,8 @@ class LoopStats:
             "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
             "stop_reason": self.stop_reason,
             "drive_fault": self.drive_fault,
+            "saturation_reports": self.saturation_reports,
+            "saturation": self.last_saturation,
         }
 
 
@@ -103,6 +108,10 @@ class ControlLoop:
         self.q = quantum(settings.encoder_bits)
         self.dt_ns = round(1e9 / settings.rate_hz)
         self.position: float | None = None  # latest valid feedback not yet used
+        self.last_position: float | None = None
+        self.previous_torque = 0.0
+        # a lost frame or two must not look like a jump: allow the counter check's window
+        self.max_step = settings.max_speed * settings.dt * (self.feedback_check.max_delta + 1)
         self.drive_state = ""
         self.t_rx = 0  # when the last frame was received
 
@@ -114,8 +123,10 @@ class ControlLoop:
         )
         try:
             self.bus.send(msg)
-        except can.CanError as exc:
-            raise BusFault(f"sending {self.codec.message_name(arbitration_id)} failed: {exc}") from exc
+        except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
+            raise BusFault(
+                f"sending {self.codec.message_name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
+            ) from exc
         if self.log is not None:
             self.log(msg)
 
@@ -123,10 +134,8 @@ class ControlLoop:
         try:
             msg = self.bus.recv(timeout)
             self.t_rx = time.perf_counter_ns()
-        except can.CanError as exc:
-            raise BusFault(f"receiving failed: {exc}") from exc
-        except (OSError, EOFError) as exc:  # a remote bus whose server went away
-            raise BusFault(f"receiving failed, the bus is gone: {exc}") from exc
+        except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
+            raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
         if msg is not None and self.log is not None:
             self.log(msg)
         return msg
@@ -146,7 +155,14 @@ class ControlLoop:
                 self.stats.invalid_frames += 1
                 return False
             self.stats.feedback_lost = self.feedback_check.lost
-            self.position = fb.counts * self.q
+            position = fb.counts * self.q
+            last = self.last_position
+            if last is not None and abs(position - last) > self.max_step:
+                raise SafetyFault(
+                    f"encoder jumped by {round((position - last) / self.q)} counts in one sample "
+                    f"(more than max_speed = {self.settings.max_speed:g} rad/s)"
+                )
+            self.position = self.last_position = position
             return True
         if msg.arbitration_id == codec.status_id:
             try:
@@ -156,6 +172,21 @@ class ControlLoop:
                 return False
             if isinstance(status, DriveStatus):
                 self.drive_state = status.state
+                # the status answers the latest command or the one before it
+                commanded = self.ctrl.torque
+                applied = status.applied_torque
+                if (
+                    status.state == "Enabled"
+                    and self.stats.ticks > 1
+                    and all(
+                        abs(applied - c) > 1e-3 + 0.01 * abs(c) for c in (commanded, self.previous_torque)
+                    )
+                ):
+                    # the drive limits the torque below our command: the observer's input is off
+                    self.stats.saturation_reports += 1
+                    self.stats.last_saturation = (
+                        f"the drive applied {status.applied_torque:.4g} N m for a command of {commanded:.4g}"
+                    )
                 if status.state == "Fault":
                     self.stats.drive_fault = status.fault
                     raise SafetyFault(f"the drive reports a fault: {status.fault}")
@@ -178,12 +209,21 @@ class ControlLoop:
             if msg is not None:
                 self._handle(msg)
 
-    def safe_stop(self) -> None:
-        """Zero torque, then disable; best effort, a dead bus cannot take them."""
+    def safe_stop(self, acknowledge_s: float = 0.2) -> None:
+        """Zero torque, then disable, then log the drive's answers until it reports
+        Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead bus
+        cannot take them."""
         try:
             self._send(self.codec.command_id, self.codec.encode_command(0.0, self.counter))
             self.counter = (self.counter + 1) & 0xF
             self._send(self.codec.control_id, self.codec.encode_control("Disable"))
+            deadline = time.monotonic() + acknowledge_s
+            self.drive_state = ""
+            while self.drive_state not in ("Disabled", "Fault") and time.monotonic() < deadline:
+                msg = self._receive(max(0.0, deadline - time.monotonic()))
+                if msg is not None and msg.arbitration_id == self.codec.status_id:
+                    with contextlib.suppress(SafetyFault):
+                        self._handle(msg)
         except BusFault as exc:
             self.stats.stop_reason += f"; zero torque not delivered: {exc}"
 
@@ -219,6 +259,7 @@ class ControlLoop:
     def _tick(self, position: float, t_in: int) -> None:
         """One tick; ``t_in`` is when its feedback was received (or the wake-up)."""
         ctrl = self.ctrl
+        self.previous_torque = ctrl.torque
         torque = ctrl.step(position)
         data = self.codec.encode_command(torque, self.counter)
         encoded = time.perf_counter_ns()

@@ -75,6 +75,7 @@ class DriveSettings:
     telemetry_every: int = 10
     feedback_timeout_ticks: int = 50
     enable_timeout_s: float = 2.0
+    max_speed: float = 200.0  # rad/s; a feedback step implying more is an encoder jump
     log: LogSettings = field(default_factory=LogSettings)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 

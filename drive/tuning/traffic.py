@@ -4,7 +4,9 @@ Any log python-can reads (``can.LogReader``: blf, asc, candump log, csv, trc, mf
 asammdf) is decoded with the DBC.  Each valid encoder feedback is a sample; the first
 torque command after it is the torque held over that sample.  The feedback counter tells
 the true sample index, so frames missing from the log are counted and the replay spans
-the gap instead of shifting every later sample.
+the gap instead of shifting every later sample.  A command logged while no sample waits
+for one (the zero torque of a safe stop, sent before the drive's last feedback was read)
+holds over the next sample.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ def read_log(path: str | Path, codec: Codec) -> LoggedRun:
     last_cmd: int | None = None
     k = -1
     answered = True
+    early: tuple[float, float] | None = None
     r = codec.roles
     tel_state, tel_est, tel_exc = codec.telemetry_ids
     try:
@@ -87,10 +90,15 @@ def read_log(path: str | Path, codec: Codec) -> LoggedRun:
                         run.unanswered += 1
                     index.append(k)
                     counts.append(fb.counts)
-                    torque.append(float("nan"))
                     fb_time.append(float(msg.timestamp))
-                    cmd_time.append(float("nan"))
-                    answered = False
+                    if early is not None:  # a command logged before this feedback was
+                        torque.append(early[0])
+                        cmd_time.append(early[1])
+                        early, answered = None, True
+                    else:
+                        torque.append(float("nan"))
+                        cmd_time.append(float("nan"))
+                        answered = False
                 elif arb == codec.command_id:
                     cmd = codec.decode_command(data)
                     if last_cmd is not None:
@@ -100,6 +108,8 @@ def read_log(path: str | Path, codec: Codec) -> LoggedRun:
                         torque[-1] = cmd.torque
                         cmd_time[-1] = float(msg.timestamp)
                         answered = True
+                    else:  # sent before the next feedback reached the log: it holds over that one
+                        early = (cmd.torque, float(msg.timestamp))
                 elif arb in (tel_state, tel_est, tel_exc):
                     v = codec.decode_values(arb, data) or {}
                     if arb == tel_state:

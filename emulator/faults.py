@@ -1,0 +1,129 @@
+"""Seeded fault injection on the emulated drive's feedback path and state.
+
+Every fault is off by default and starts at ``start_s`` of plant time.  Rates are
+probabilities per feedback frame, drawn from one seeded generator, so a campaign repeats.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    seed: int = 0
+    start_s: float = 1.0
+    drop_rate: float = 0.0  # feedback frame not sent
+    duplicate_rate: float = 0.0  # feedback frame sent twice
+    corrupt_rate: float = 0.0  # a copy with one bit flipped after the CRC, before the frame
+    stale_rate: float = 0.0  # the previous frame (old counter) sent again before the frame
+    reorder_rate: float = 0.0  # frame held back and sent after the next one
+    delay_samples: int = 0  # from start_s, every frame sent this many samples late
+    silence_s: float = 0.0  # from start_s, no feedback at all for this long
+    glitch_counts: int = 0  # at start_s, the encoder jumps by this many counts
+    drive_fault: bool = False  # at start_s, the drive faults by itself ("Injected")
+
+    def __post_init__(self) -> None:
+        for name in ("drop_rate", "duplicate_rate", "corrupt_rate", "stale_rate", "reorder_rate"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be between 0 and 1, got {value}")
+        if self.delay_samples < 0 or self.silence_s < 0:
+            raise ValueError("delay_samples and silence_s must be >= 0")
+
+    @property
+    def any(self) -> bool:
+        return any(
+            (
+                self.drop_rate,
+                self.duplicate_rate,
+                self.corrupt_rate,
+                self.stale_rate,
+                self.reorder_rate,
+                self.delay_samples,
+                self.silence_s,
+                self.glitch_counts,
+                self.drive_fault,
+            )
+        )
+
+
+class FaultInjector:
+    """Decides, per feedback frame, what actually goes on the bus."""
+
+    def __init__(self, settings: FaultSettings, dt: float) -> None:
+        self.s = settings
+        self.dt = dt
+        self.rng = random.Random(settings.seed)
+        self._held: bytes | None = None
+        self._previous: bytes | None = None
+        self._delayed: list[bytes] = []
+        self.injected = 0  # frames altered, dropped or added
+        self.first_step: int | None = None  # sample of the first fault injected
+        self.glitch_applied = False
+
+    def active(self, step: int) -> bool:
+        return step * self.dt >= self.s.start_s
+
+    def _hit(self, step: int) -> None:
+        self.injected += 1
+        if self.first_step is None:
+            self.first_step = step
+
+    def position_offset(self, step: int) -> int:
+        """Counts added to the encoder from ``start_s`` on (the glitch)."""
+        if self.s.glitch_counts and self.active(step):
+            if not self.glitch_applied:
+                self._hit(step)
+            self.glitch_applied = True
+            return self.s.glitch_counts
+        return 0
+
+    def drive_fault(self, step: int) -> bool:
+        if self.s.drive_fault and self.active(step):
+            self._hit(step)
+            return True
+        return False
+
+    def feedback(self, data: bytes, step: int) -> list[bytes]:
+        """The frames to send now in place of ``data``."""
+        s = self.s
+        previous, self._previous = self._previous, data
+        if not self.active(step):
+            return [data]
+        t = step * self.dt - s.start_s
+        if s.silence_s and t < s.silence_s:
+            self._hit(step)
+            return []
+        out = [data]
+        r = self.rng.random
+        if s.drop_rate and r() < s.drop_rate:
+            self._hit(step)
+            out = []
+        elif s.corrupt_rate and r() < s.corrupt_rate:
+            self._hit(step)
+            bit = self.rng.randrange(8, 64)  # not in byte 0: the CRC itself stays as sent
+            flipped = bytearray(data)
+            flipped[bit // 8] ^= 1 << (bit % 8)
+            out = [bytes(flipped), data]
+        elif s.stale_rate and previous is not None and r() < s.stale_rate:
+            self._hit(step)
+            out = [previous, data]
+        elif s.duplicate_rate and r() < s.duplicate_rate:
+            self._hit(step)
+            out = [data, data]
+        if s.reorder_rate:
+            if self._held is not None:
+                out, self._held = [*out, self._held], None
+            elif out and r() < s.reorder_rate:
+                self._hit(step)
+                self._held, out = out[0], out[1:]
+        if s.delay_samples:
+            if self.first_step is None:
+                self.first_step = step
+            self._delayed.extend(out)
+            out = []
+            while len(self._delayed) > s.delay_samples:
+                out.append(self._delayed.pop(0))
+        return out

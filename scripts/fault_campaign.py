@@ -1,0 +1,128 @@
+"""Every injected fault against the loop in lockstep, and what the controller did.
+
+    python scripts/fault_campaign.py [--duration S] [--json]
+
+The emulator node runs in a thread on python-can's in-process virtual bus with one fault
+configured (seeded), the controller against it; a third bus listens to everything.  Per
+fault: whether the controller detected it (a safe stop, or frames refused and counted),
+how many ticks after the injection it reached zero torque, and how many of the frames on
+the bus are missing from the controller's traffic log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import can
+
+from drive.cli import run_controller
+from drive.protocol.codec import Codec
+from emulator.faults import FaultSettings
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+
+START_S = 0.5
+
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "none": {},
+    "bad CRC (5 % of feedback)": {"corrupt_rate": 0.05},
+    "stale counter (5 %)": {"stale_rate": 0.05},
+    "duplicated (5 %)": {"duplicate_rate": 0.05},
+    "dropped (2 %)": {"drop_rate": 0.02},
+    "reordered (2 %)": {"reorder_rate": 0.02},
+    "delayed 3 samples": {"delay_samples": 3},
+    "bus silence 0.5 s": {"silence_s": 0.5},
+    "encoder glitch 20000 counts": {"glitch_counts": 20000},
+    "drive fault": {"drive_fault": True},
+    "torque saturation at 2 N m": {"emulator": {"torque_limit": 2.0}},
+}
+
+
+def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dict[str, Any]:
+    spec = dict(SCENARIOS[name])
+    emulator_overrides = spec.pop("emulator", {})
+    faults = FaultSettings(seed=1, start_s=START_S, **spec)
+    settings = replace(
+        EmulatorSettings(mode="lockstep", watchdog_ms=5000.0, faults=faults), **emulator_overrides
+    )
+    codec = Codec()
+    node_bus = can.Bus(interface="virtual", channel=channel)
+    sniffer = can.Bus(interface="virtual", channel=channel)
+    node = DriveNode(settings, node_bus, codec)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    log = workdir / f"{channel}.blf"
+    try:
+        summary = run_controller(
+            None,
+            {"duration_s": duration, "feedback_timeout_ticks": 50, "log": {"file": str(log)}},
+            {"interface": "virtual", "channel": channel},
+            threading.Event(),
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=5)
+        node_bus.shutdown()
+    on_bus = 0
+    while sniffer.recv(0.0) is not None:
+        on_bus += 1
+    sniffer.shutdown()
+    first = None if node.faults is None else node.faults.first_step
+    stopped = summary["error"] is not None
+    counted = summary["invalid_frames"] + summary["feedback_lost"] + summary["saturation_reports"]
+    ticks_to_safe = summary["ticks"] - first if stopped and first is not None else None
+    return {
+        "fault": name,
+        "detected": stopped or counted > 0,
+        "outcome": "safe stop" if stopped else "ran to the end",
+        "ticks_to_safe_state": ticks_to_safe,
+        "frames_refused_or_missed": counted,
+        "frames_lost_from_log": on_bus - summary["log_frames"],
+        "final_drive_state": node.state,
+        "last_applied_torque": node.applied,
+        "reason": summary["error"] or summary["saturation"] or "",
+        "injected": 0 if node.faults is None else node.faults.injected,
+    }
+
+
+def campaign(duration: float) -> list[dict[str, Any]]:
+    with tempfile.TemporaryDirectory() as tmp:
+        return [run_scenario(name, duration, Path(tmp), f"campaign-{i}") for i, name in enumerate(SCENARIOS)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--duration", type=float, default=2.0, help="seconds of each run (default 2)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    rows = campaign(args.duration)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"faults injected from t = {START_S:g} s (tick {round(START_S * 1000)}), lockstep, 1 kHz, LuGre")
+    print(
+        "| fault | detected | outcome | ticks to safe state | refused or missed "
+        "| lost from log | drive | reason |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        ticks = "-" if r["ticks_to_safe_state"] is None else str(r["ticks_to_safe_state"])
+        print(
+            f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {r['outcome']} | {ticks} "
+            f"| {r['frames_refused_or_missed']} | {r['frames_lost_from_log']} | {r['final_drive_state']} "
+            f"| {r['reason']} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""Property-based tests: codec round trips, decoder robustness, bounded observer."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
+from drive.errors import DriveError
+from drive.protocol.codec import Codec, Telemetry
+
+CODEC = Codec()
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15))
+def test_command_round_trip(torque: float, counter: int) -> None:
+    cmd = CODEC.decode_command(CODEC.encode_command(torque, counter))
+    assert cmd.counter == counter
+    assert abs(cmd.torque - torque) <= CODEC.torque_resolution / 2 + 1e-9
+
+
+@given(counts=st.integers(-(2**31), 2**31 - 1), counter=st.integers(0, 15))
+def test_feedback_round_trip(counts: int, counter: int) -> None:
+    fb = CODEC.decode_feedback(CODEC.encode_feedback(counts, counter))
+    assert (fb.counts, fb.counter) == (counts, counter)
+
+
+@given(
+    state=st.sampled_from(["Disabled", "Enabled", "Fault"]),
+    fault=st.sampled_from(["None", "Watchdog", "EmergencyStop", "InvalidCommand", "Injected"]),
+    applied=st.floats(min_value=-838.0, max_value=838.0),
+)
+def test_status_round_trip(state: str, fault: str, applied: float) -> None:
+    status = CODEC.decode(CODEC.status_id, CODEC.encode_status(state, fault, applied))
+    assert status is not None and status.state == state and status.fault == fault  # type: ignore[union-attr]
+    assert abs(status.applied_torque - applied) <= 0.00005 + 1e-9  # type: ignore[union-attr]
+
+
+@given(values=st.tuples(finite, finite, finite, finite, finite), tick=st.integers(0, 2**32 - 1))
+def test_telemetry_round_trip(values: tuple[float, ...], tick: int) -> None:
+    frames = CODEC.encode_telemetry(Telemetry(*values, tick))
+    decoded: dict[str, float] = {}
+    for arb, data in frames:
+        decoded.update(CODEC.decode_values(arb, data) or {})
+    assert decoded["TelemetryTick"] == tick
+    for name, value in zip(
+        ("SpeedEstimate", "TrackingError", "Theta1Hat", "Theta2Hat", "ExcitationLevel"), values, strict=True
+    ):
+        assert math.isclose(decoded[name], value, rel_tol=1e-6, abs_tol=1e-30)
+
+
+@settings(max_examples=300)
+@given(
+    arb=st.sampled_from([0x101, 0x102, 0x110, 0x120, 0x200, 0x201, 0x202, 0x300, 0x7FF]),
+    data=st.binary(min_size=0, max_size=8),
+)
+def test_decoder_raises_only_project_errors(arb: int, data: bytes) -> None:
+    try:
+        CODEC.decode(arb, data)
+        CODEC.decode_values(arb, data)
+    except DriveError:
+        pass
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    k1=st.floats(min_value=0.5, max_value=10.0),
+    steps=st.lists(
+        st.tuples(st.floats(min_value=-3.0, max_value=3.0), st.floats(min_value=-20.0, max_value=20.0)),
+        min_size=50,
+        max_size=50,
+    ),
+)
+def test_observer_stays_bounded_for_bounded_inputs(k1: float, steps: list[tuple[float, float]]) -> None:
+    # a plant that moves at a bounded speed v under a bounded input u, repeated for 20 s
+    obs = FrictionObserver(ObserverParams(k1=k1), ObserverState())
+    dt = 1e-3
+    for _ in range(400):
+        for v, u in steps:
+            obs.update(v * dt, u, dt)
+    assert obs.is_finite()
+    assert abs(obs.x2hat) < 1e3
+    assert abs(obs.theta1_hat) < 1e4 and abs(obs.theta2_hat) < 1e4
