@@ -52,6 +52,15 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         print(f"{key:>20}: {text}")
 
 
+def finish(summary: dict[str, Any], as_json: bool) -> int:
+    """Print the summary; exit code 1 if the run was stopped by a fault or a bus error."""
+    print_summary(summary, as_json)
+    if summary["error"]:
+        print(f"drive: error: {summary['error']}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def stop_on_signals() -> threading.Event:
     """An event set by SIGINT or SIGTERM, so the loop can end with a safe stop."""
     stop = threading.Event()
@@ -115,12 +124,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.log is not None:
         overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
     bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
-    summary = run_controller(args.config, overrides, bus_overrides, stop_on_signals())
-    print_summary(summary, args.json)
-    if summary["error"]:
-        print(f"drive: error: {summary['error']}", file=sys.stderr)
-        return 1
-    return 0
+    return finish(run_controller(args.config, overrides, bus_overrides, stop_on_signals()), args.json)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -134,11 +138,7 @@ def _demo(args: argparse.Namespace) -> int:
         k1=args.k1,
         stop=stop_on_signals(),
     )
-    print_summary(summary, args.json)
-    if summary["error"]:
-        print(f"drive: error: {summary['error']}", file=sys.stderr)
-        return 1
-    return 0
+    return finish(summary, args.json)
 
 
 def _tune(args: argparse.Namespace) -> int:

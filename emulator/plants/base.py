@@ -32,3 +32,37 @@ class Plant(Protocol):
     def nominal_friction(self) -> tuple[float, float]:
         """The ``(theta1, theta2)`` of eq. (1) that this plant's friction corresponds to."""
         ...
+
+
+class PlantState:
+    """State storage shared by the plants: ``_x1``, ``_x2`` and, per plant, ``_x3``.
+
+    ``_x3`` is the LuGre bristle deflection or the hydraulic load pressure; the Coulomb
+    plant has none (``STATES = 2``).
+    """
+
+    STATES = 3
+
+    def __init__(self) -> None:
+        self._x1 = 0.0
+        self._x2 = 0.0
+        self._x3 = 0.0
+
+    @property
+    def position(self) -> float:
+        return self._x1
+
+    @property
+    def velocity(self) -> float:
+        return self._x2
+
+    def reset(self, position: float = 0.0, velocity: float = 0.0, third: float = 0.0) -> None:
+        self._x1 = position
+        self._x2 = velocity
+        self._x3 = third
+
+    def state(self) -> tuple[float, ...]:
+        return (self._x1, self._x2, self._x3)[: self.STATES]
+
+    def set_state(self, state: Sequence[float]) -> None:
+        self.reset(*(float(v) for v in state[: self.STATES]))

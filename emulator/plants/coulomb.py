@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from emulator.plants.base import PlantState
 from emulator.plants.expint import scalar_step
 
 
@@ -19,31 +20,14 @@ class CoulombParams:
     inertia: float = 1.0
 
 
-class CoulombPlant:
+class CoulombPlant(PlantState):
     """Eq. (1) stepped by the exponential Rosenbrock-Euler method."""
 
+    STATES = 2
+
     def __init__(self, params: CoulombParams | None = None) -> None:
+        super().__init__()
         self.params = params or CoulombParams()
-        self._x1 = 0.0
-        self._x2 = 0.0
-
-    @property
-    def position(self) -> float:
-        return self._x1
-
-    @property
-    def velocity(self) -> float:
-        return self._x2
-
-    def reset(self, position: float = 0.0, velocity: float = 0.0) -> None:
-        self._x1 = position
-        self._x2 = velocity
-
-    def state(self) -> tuple[float, ...]:
-        return (self._x1, self._x2)
-
-    def set_state(self, state: Sequence[float]) -> None:
-        self._x1, self._x2 = float(state[0]), float(state[1])
 
     def nominal_friction(self) -> tuple[float, float]:
         p = self.params

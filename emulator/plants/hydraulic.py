@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from drive.core.hydraulic_observer import HydraulicCoefficients
+from emulator.plants.base import PlantState
 from emulator.plants.expint import pair_step
 
 
@@ -24,37 +25,16 @@ class HydraulicParams:
     vartheta: float = 100.0
 
 
-class HydraulicPlant:
+class HydraulicPlant(PlantState):
     """Cylinder position ``x1``, speed ``x2`` and load pressure ``x3``; input ``u`` (valve)."""
 
     def __init__(self, params: HydraulicParams | None = None) -> None:
+        super().__init__()
         self.params = params or HydraulicParams()
-        self._x1 = 0.0
-        self._x2 = 0.0
-        self._x3 = 0.0
-
-    @property
-    def position(self) -> float:
-        return self._x1
-
-    @property
-    def velocity(self) -> float:
-        return self._x2
 
     @property
     def pressure(self) -> float:
         return self._x3
-
-    def reset(self, position: float = 0.0, velocity: float = 0.0, pressure: float = 0.0) -> None:
-        self._x1 = position
-        self._x2 = velocity
-        self._x3 = pressure
-
-    def state(self) -> tuple[float, ...]:
-        return (self._x1, self._x2, self._x3)
-
-    def set_state(self, state: Sequence[float]) -> None:
-        self._x1, self._x2, self._x3 = float(state[0]), float(state[1]), float(state[2])
 
     def nominal_friction(self) -> tuple[float, float]:
         return self.params.viscous, self.params.coulomb

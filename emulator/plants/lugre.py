@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from emulator.plants.base import PlantState
 from emulator.plants.expint import pair_step
 
 
@@ -22,7 +23,7 @@ class LuGreParams:
     inertia: float = 1.0
 
 
-class LuGrePlant:
+class LuGrePlant(PlantState):
     """``J x2' = torque - sigma0 z - sigma1 z' - sigma2 x2``, ``z' = x2 - sigma0 |x2| z / g(x2)``.
 
     The bristle state ``z`` is stiff (poles near ``-sigma0 |x2| / g``) and the stick phase
@@ -33,34 +34,13 @@ class LuGrePlant:
     """
 
     def __init__(self, params: LuGreParams | None = None) -> None:
+        super().__init__()
         self.params = params or LuGreParams()
-        self._x1 = 0.0
-        self._x2 = 0.0
-        self._z = 0.0
-
-    @property
-    def position(self) -> float:
-        return self._x1
-
-    @property
-    def velocity(self) -> float:
-        return self._x2
 
     @property
     def bristle(self) -> float:
         """Mean bristle deflection ``z``."""
-        return self._z
-
-    def reset(self, position: float = 0.0, velocity: float = 0.0, bristle: float = 0.0) -> None:
-        self._x1 = position
-        self._x2 = velocity
-        self._z = bristle
-
-    def state(self) -> tuple[float, ...]:
-        return (self._x1, self._x2, self._z)
-
-    def set_state(self, state: Sequence[float]) -> None:
-        self._x1, self._x2, self._z = float(state[0]), float(state[1]), float(state[2])
+        return self._x3
 
     def nominal_friction(self) -> tuple[float, float]:
         p = self.params
@@ -69,7 +49,7 @@ class LuGrePlant:
     def friction(self) -> float:
         """Friction force ``sigma0 z + sigma1 z' + sigma2 x2`` in the current state."""
         p = self.params
-        v, z = self._x2, self._z
+        v, z = self._x2, self._x3
         zd = v - p.sigma0 * abs(v) * z / self._g(v)
         return p.sigma0 * z + p.sigma1 * zd + p.sigma2 * v
 
@@ -85,7 +65,7 @@ class LuGrePlant:
 
     def step(self, torque: float, dt: float) -> None:
         p = self.params
-        v, z = self._x2, self._z
+        v, z = self._x2, self._x3
         s0, s1, inv_j = p.sigma0, p.sigma1, 1.0 / p.inertia
         stribeck = (p.fs - p.fc) * math.exp(-((v / p.vs) ** 2))
         g = p.fc + stribeck
@@ -100,4 +80,4 @@ class LuGrePlant:
         dv, dz, iv = pair_step(-(p.sigma2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt)
         self._x1 += v * dt + iv
         self._x2 = v + dv
-        self._z = z + dz
+        self._x3 = z + dz
