@@ -12,6 +12,7 @@ import contextlib
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -74,7 +75,7 @@ class LoopStats:
             "stop_reason": self.stop_reason,
             "drive_fault": self.drive_fault,
             "saturation_reports": self.saturation_reports,
-            "saturation": self.last_saturation,
+            "saturation": self.last_saturation or None,
         }
 
 
@@ -109,7 +110,7 @@ class ControlLoop:
         self.dt_ns = round(1e9 / settings.rate_hz)
         self.position: float | None = None  # latest valid feedback not yet used
         self.last_position: float | None = None
-        self.previous_torque = 0.0
+        self.recent_torques: deque[float] = deque(maxlen=4)
         # a lost frame or two must not look like a jump: allow the counter check's window
         self.max_step = settings.max_speed * settings.dt * (self.feedback_check.max_delta + 1)
         self.drive_state = ""
@@ -172,15 +173,15 @@ class ControlLoop:
                 return False
             if isinstance(status, DriveStatus):
                 self.drive_state = status.state
-                # the status answers the latest command or the one before it
+                # The status answers one of the last few commands (the drive's clock is its
+                # own); saturation is an applied torque below every one of them in magnitude.
                 commanded = self.ctrl.torque
-                applied = status.applied_torque
+                applied = abs(status.applied_torque)
+                recent = self.recent_torques
                 if (
                     status.state == "Enabled"
-                    and self.stats.ticks > 1
-                    and all(
-                        abs(applied - c) > 1e-3 + 0.01 * abs(c) for c in (commanded, self.previous_torque)
-                    )
+                    and len(recent) == recent.maxlen
+                    and all(applied < abs(c) * 0.99 - 1e-3 for c in recent)
                 ):
                     # the drive limits the torque below our command: the observer's input is off
                     self.stats.saturation_reports += 1
@@ -259,8 +260,8 @@ class ControlLoop:
     def _tick(self, position: float, t_in: int) -> None:
         """One tick; ``t_in`` is when its feedback was received (or the wake-up)."""
         ctrl = self.ctrl
-        self.previous_torque = ctrl.torque
         torque = ctrl.step(position)
+        self.recent_torques.append(torque)
         data = self.codec.encode_command(torque, self.counter)
         encoded = time.perf_counter_ns()
         self._send(self.codec.command_id, data)
