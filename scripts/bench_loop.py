@@ -119,24 +119,38 @@ def virtual_lockstep(seconds: float) -> dict[str, Any]:
     return summary
 
 
-def over_server(seconds: float, mode: str, workdir: Path) -> dict[str, Any]:
+def over_server(
+    seconds: float,
+    mode: str,
+    workdir: Path,
+    rate_hz: float = 1000.0,
+    plant: str = "lugre",
+    controller: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The emulator in its own process behind its loopback server, the controller against it."""
     config = {
-        "bus": {"interface": "virtual", "channel": f"bench-{mode}"},
+        "bus": {"interface": "virtual", "channel": f"bench-{mode}-{plant}-{rate_hz:g}"},
         "serve": {"host": "127.0.0.1", "port": 0},
         "mode": mode,
+        "plant": plant,
+        "rate_hz": rate_hz,
         "watchdog_ms": 5000.0 if mode == "lockstep" else 100.0,
     }
-    path = workdir / f"emulator-{mode}.yaml"
+    path = workdir / f"emulator-{mode}-{plant}.yaml"
     path.write_text(yaml.safe_dump(config))
-    emulator = Emulator(path, workdir / f"emulator-{mode}.log")
+    emulator = Emulator(path, workdir / f"emulator-{mode}-{plant}.log")
+    overrides: dict[str, Any] = {
+        "duration_s": seconds,
+        "rate_hz": rate_hz,
+        "feedback_timeout_ticks": 5000 if mode == "lockstep" else 50,
+    }
+    if controller:
+        overrides["controller"] = controller
     try:
         url = emulator.wait_for("emulator: serving", timeout=30.0)
         summary, wall = timed(
             lambda: run_controller(
-                None,
-                {"duration_s": seconds, "feedback_timeout_ticks": 5000 if mode == "lockstep" else 50},
-                {"interface": "remote", "channel": url},
-                threading.Event(),
+                None, overrides, {"interface": "remote", "channel": url}, threading.Event()
             )
         )
     finally:
