@@ -80,14 +80,18 @@ def run_controller(
 
     from drive.core.controller import AdaptiveController
     from drive.protocol.codec import DEFAULT_DBC, Codec
+    from drive.protocol.profile import make_profile
     from drive.runtime.loop import ControlLoop
     from drive.runtime.settings import load_settings
     from drive.runtime.traffic_log import TrafficLog
 
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
-    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
-    codec.check_torque_limit(ctrl.limit)
+    profile = make_profile(settings.profile, codec, settings.encoder_bits)
+    ctrl = AdaptiveController(
+        settings.controller_config(), settings.make_reference(), quantize=profile.quantize
+    )
+    profile.check_torque_limit(ctrl.limit)
     bus_config = {**settings.bus, **bus_overrides}
     try:
         bus = can.Bus(**bus_config)
@@ -101,7 +105,7 @@ def run_controller(
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     try:
-        loop = ControlLoop(settings, bus, codec, ctrl, log=log, stop=stop)
+        loop = ControlLoop(settings, bus, profile, ctrl, log=log, stop=stop, telemetry=codec)
         summary = loop.run()
     finally:
         try:

@@ -35,6 +35,7 @@ from drive.cli import run_controller
 from drive.core.controller import AdaptiveController
 from drive.demo import Emulator
 from drive.protocol.codec import Codec
+from drive.protocol.profile import BuiltinProfile
 from drive.runtime.loop import ControlLoop
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.timing import calibration
@@ -92,7 +93,9 @@ def instant(seconds: float) -> dict[str, Any]:
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     bus = InstantDrive(codec)
     try:
-        summary, wall = timed(lambda: ControlLoop(settings, bus, codec, ctrl).run())
+        summary, wall = timed(
+            lambda: ControlLoop(settings, bus, BuiltinProfile(codec, 16), ctrl, telemetry=codec).run()
+        )
     finally:
         bus.shutdown()
     summary["realtime_factor"] = seconds / wall
@@ -109,7 +112,9 @@ def virtual_lockstep(seconds: float) -> dict[str, Any]:
     thread.start()
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
-        summary, wall = timed(lambda: ControlLoop(settings, ctrl_bus, codec, ctrl).run())
+        summary, wall = timed(
+            lambda: ControlLoop(settings, ctrl_bus, BuiltinProfile(codec, 16), ctrl, telemetry=codec).run()
+        )
     finally:
         node.stop.set()
         thread.join()

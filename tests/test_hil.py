@@ -14,6 +14,7 @@ import pytest
 from drive.cli import run_controller
 from drive.core.controller import AdaptiveController
 from drive.protocol.codec import Codec
+from drive.protocol.profile import BuiltinProfile
 from drive.runtime.loop import ControlLoop
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.traffic_log import TrafficLog
@@ -51,7 +52,8 @@ def run_in_process(
     thread.start()
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
-        summary = ControlLoop(settings, make_bus(channel), codec, ctrl, log=log).run()
+        profile = BuiltinProfile(codec, settings.encoder_bits)
+        summary = ControlLoop(settings, make_bus(channel), profile, ctrl, log=log, telemetry=codec).run()
     finally:
         node.stop.set()
         thread.join(timeout=5)

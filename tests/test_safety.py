@@ -44,7 +44,7 @@ def test_bad_frames_are_refused_counted_and_never_used(fault: str, campaign_dir:
     [
         ("bus silence 0.5 s", "no valid encoder feedback for 50 ms"),
         ("dropped (2 %)", "no valid encoder feedback"),
-        ("encoder glitch 20000 counts", "encoder jumped by 20010 counts"),
+        ("encoder glitch 20000 counts", "encoder jumped by 1.918 rad in one sample"),
         ("drive fault", "the drive reports a fault: Injected"),
     ],
 )

@@ -7,6 +7,7 @@ traffic, so the three give the same numbers from the same positions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -18,6 +19,11 @@ from drive.core.reference import Reference
 from drive.errors import SafetyFault
 
 InitialConditions = Literal["paper", "estimates"]
+
+
+def round_to_step(value: float, step: float) -> float:
+    """``value`` rounded to the nearest multiple of ``step`` (ties up), as a drive decodes it."""
+    return math.floor(value / step + 0.5) * step
 
 
 @dataclass(frozen=True)
@@ -81,13 +87,21 @@ class AdaptiveController:
     the torque the drive reports as actually applied.
     """
 
-    def __init__(self, config: ControllerConfig, reference: Reference) -> None:
+    def __init__(
+        self,
+        config: ControllerConfig,
+        reference: Reference,
+        quantize: Callable[[float], float] | None = None,
+    ) -> None:
+        """``quantize``, if given, replaces the rounding to ``config.torque_resolution``: the
+        command as the drive decodes it (a float32 signal, say)."""
         self.config = config
         self.reference = reference
         self.dt = config.dt
         self.inertia = config.inertia
         self.limit = config.torque_limit
         self.resolution = config.torque_resolution
+        self.quantize = quantize
         self.observer: FrictionObserver
         if config.hydraulic is None:
             self.observer = FrictionObserver(config.observer)
@@ -101,6 +115,14 @@ class AdaptiveController:
         self.r = 0.0
         self.torque = 0.0
         self.saturated = False
+
+    def as_sent(self, torque: float) -> float:
+        """The command as the drive will decode it (the observer is fed this)."""
+        if self.quantize is not None:
+            return self.quantize(torque)
+        if self.resolution is not None:
+            return round_to_step(torque, self.resolution)
+        return torque
 
     @property
     def tracking_error(self) -> float:
@@ -151,8 +173,7 @@ class AdaptiveController:
         self.saturated = not -limit <= torque <= limit
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
-        if self.resolution is not None:
-            torque = math.floor(torque / self.resolution + 0.5) * self.resolution
+        torque = self.as_sent(torque)
         self.excitation.update(obs.x2hat)
         self.position = position
         self.r = r

@@ -21,10 +21,9 @@ import can
 import numpy as np
 
 from drive.core.controller import AdaptiveController
-from drive.core.encoder import quantum
 from drive.errors import DriveError, FrameError, SafetyFault
-from drive.protocol.codec import Codec, DriveStatus, Telemetry
-from drive.protocol.e2e import CounterCheck
+from drive.protocol.codec import Codec, Telemetry
+from drive.protocol.profile import DriveProfile, Position, State
 from drive.runtime.settings import DriveSettings
 from drive.runtime.timing import RealtimeSetup, percentiles_us, sleep_until
 
@@ -80,39 +79,45 @@ class LoopStats:
 
 
 class ControlLoop:
-    """Runs one controller against one drive on ``bus``."""
+    """Runs one controller against one drive on ``bus``, through the drive's profile.
+
+    ``telemetry``, the built-in DBC's codec, encodes the controller's telemetry frames
+    (``telemetry_every`` ticks apart); ``None`` sends none.
+    """
 
     def __init__(
         self,
         settings: DriveSettings,
         bus: can.BusABC,
-        codec: Codec,
+        profile: DriveProfile,
         controller: AdaptiveController,
         log: Callable[[can.Message], None] | None = None,
         stop: threading.Event | None = None,
+        telemetry: Codec | None = None,
     ) -> None:
-        codec.check_torque_limit(controller.limit)
-        if controller.resolution != codec.torque_resolution:
+        profile.check_torque_limit(controller.limit)
+        probe = 0.123456789
+        expected = profile.quantize(probe)
+        got = controller.as_sent(probe)
+        if got != expected:
             raise ValueError(
-                f"controller torque_resolution {controller.resolution} differs from the DBC's "
-                f"{codec.torque_resolution}: the observer must be fed what the drive decodes"
+                f"the controller rounds its command to {got!r}, the {profile.name} drive decodes "
+                f"{expected!r}: the observer must be fed what the drive decodes"
             )
         self.settings = settings
         self.bus = bus
-        self.codec = codec
+        self.profile = profile
+        self.telemetry = telemetry
         self.ctrl = controller
         self.log = log
         self.stop = stop or threading.Event()
         self.stats = LoopStats()
-        self.counter = 0
-        self.feedback_check = CounterCheck()
-        self.q = quantum(settings.encoder_bits)
         self.dt_ns = round(1e9 / settings.rate_hz)
         self.position: float | None = None  # latest valid feedback not yet used
         self.last_position: float | None = None
         self.recent_torques: deque[float] = deque(maxlen=4)
-        # a lost frame or two must not look like a jump: allow the counter check's window
-        self.max_step = settings.max_speed * settings.dt * (self.feedback_check.max_delta + 1)
+        # a lost frame or two must not look like a jump: allow a few samples' travel
+        self.max_step = settings.max_speed * settings.dt * 4
         self.drive_state = ""
         self.t_rx = 0  # when the last frame was received
 
@@ -126,7 +131,7 @@ class ControlLoop:
             self.bus.send(msg)
         except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
             raise BusFault(
-                f"sending {self.codec.message_name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
+                f"sending {self.profile.message_name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
             ) from exc
         if self.log is not None:
             self.log(msg)
@@ -142,63 +147,56 @@ class ControlLoop:
         return msg
 
     def _handle(self, msg: can.Message) -> bool:
-        """Take in one received frame; True if it was a fresh valid feedback."""
+        """Take in one received frame; True if it was a fresh valid position."""
         if msg.is_error_frame or msg.is_remote_frame:
             return False
-        codec = self.codec
-        if msg.arbitration_id == codec.feedback_id:
-            try:
-                fb = codec.decode_feedback(msg.data)
-            except FrameError:
-                self.stats.invalid_frames += 1
-                return False
-            if self.feedback_check.check(fb.counter) is not None:
-                self.stats.invalid_frames += 1
-                return False
-            self.stats.feedback_lost = self.feedback_check.lost
-            position = fb.counts * self.q
+        try:
+            event = self.profile.handle(msg)
+        except FrameError:
+            self.stats.invalid_frames += 1
+            return False
+        if isinstance(event, Position):
+            self.stats.feedback_lost = self.profile.lost
+            position = event.value
             last = self.last_position
             if last is not None and abs(position - last) > self.max_step:
                 raise SafetyFault(
-                    f"encoder jumped by {round((position - last) / self.q)} counts in one sample "
+                    f"encoder jumped by {position - last:.4g} rad in one sample "
                     f"(more than max_speed = {self.settings.max_speed:g} rad/s)"
                 )
             self.position = self.last_position = position
             return True
-        if msg.arbitration_id == codec.status_id:
-            try:
-                status = codec.decode(msg.arbitration_id, msg.data)
-            except FrameError:
-                self.stats.invalid_frames += 1
-                return False
-            if isinstance(status, DriveStatus):
-                self.drive_state = status.state
-                # The status answers one of the last few commands (the drive's clock is its
-                # own); saturation is an applied torque below every one of them in magnitude.
-                commanded = self.ctrl.torque
-                applied = abs(status.applied_torque)
-                recent = self.recent_torques
-                if (
-                    status.state == "Enabled"
-                    and len(recent) == recent.maxlen
-                    and all(applied < abs(c) * 0.99 - 1e-3 for c in recent)
-                ):
-                    # the drive limits the torque below our command: the observer's input is off
-                    self.stats.saturation_reports += 1
-                    self.stats.last_saturation = (
-                        f"the drive applied {status.applied_torque:.4g} N m for a command of {commanded:.4g}"
-                    )
-                if status.state == "Fault":
-                    self.stats.drive_fault = status.fault
-                    raise SafetyFault(f"the drive reports a fault: {status.fault}")
+        if isinstance(event, State):
+            self.drive_state = event.state
+            if event.applied_torque is not None:
+                self._check_saturation(event.state, event.applied_torque)
+            if event.state == "Fault":
+                self.stats.drive_fault = event.fault
+                raise SafetyFault(f"the drive reports a fault: {event.fault}")
         return False
+
+    def _check_saturation(self, state: str, applied_torque: float) -> None:
+        # The status answers one of the last few commands (the drive's clock is its own);
+        # saturation is an applied torque below every one of them in magnitude.
+        applied = abs(applied_torque)
+        recent = self.recent_torques
+        if (
+            state == "Enabled"
+            and len(recent) == recent.maxlen
+            and all(applied < abs(c) * 0.99 - 1e-3 for c in recent)
+        ):
+            self.stats.saturation_reports += 1
+            self.stats.last_saturation = (
+                f"the drive applied {applied_torque:.4g} N m for a command of {self.ctrl.torque:.4g}"
+            )
 
     # --- sequence ----------------------------------------------------------------------
 
     def enable(self) -> None:
-        """Ask the drive to enable and wait until its status says so."""
+        """Bring the drive to torque control and wait until it says so."""
         self.drive_state = ""
-        self._send(self.codec.control_id, self.codec.encode_control("Enable"))
+        for arb, data in self.profile.startup():
+            self._send(arb, data)
         deadline = time.monotonic() + self.settings.enable_timeout_s
         while self.drive_state != "Enabled":
             remaining = deadline - time.monotonic()
@@ -215,14 +213,13 @@ class ControlLoop:
         Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead bus
         cannot take them."""
         try:
-            self._send(self.codec.command_id, self.codec.encode_command(0.0, self.counter))
-            self.counter = (self.counter + 1) & 0xF
-            self._send(self.codec.control_id, self.codec.encode_control("Disable"))
+            for arb, data in self.profile.shutdown():
+                self._send(arb, data)
             deadline = time.monotonic() + acknowledge_s
             self.drive_state = ""
             while self.drive_state not in ("Disabled", "Fault") and time.monotonic() < deadline:
                 msg = self._receive(max(0.0, deadline - time.monotonic()))
-                if msg is not None and msg.arbitration_id == self.codec.status_id:
+                if msg is not None:
                     with contextlib.suppress(SafetyFault):
                         self._handle(msg)
         except BusFault as exc:
@@ -262,10 +259,10 @@ class ControlLoop:
         ctrl = self.ctrl
         torque = ctrl.step(position)
         self.recent_torques.append(torque)
-        data = self.codec.encode_command(torque, self.counter)
+        frames = self.profile.command(torque)
         encoded = time.perf_counter_ns()
-        self._send(self.codec.command_id, data)
-        self.counter = (self.counter + 1) & 0xF
+        for arb, data in frames:
+            self._send(arb, data)
         sent = time.perf_counter_ns()
         st = self.stats
         st.compute_ns.append(encoded - t_in)
@@ -276,12 +273,12 @@ class ControlLoop:
         e = ctrl.tracking_error
         st.tracking.append(e)
         every = self.settings.telemetry_every
-        if every and ctrl.tick % every == 0:
+        if every and self.telemetry is not None and ctrl.tick % every == 0:
             obs = ctrl.observer
             tel = Telemetry(
                 obs.x2hat, e, obs.theta1_hat, obs.theta2_hat, ctrl.excitation.level, ctrl.tick - 1
             )
-            for arb, data in self.codec.encode_telemetry(tel):
+            for arb, data in self.telemetry.encode_telemetry(tel):
                 self._send(arb, data)
 
     def _wait_feedback(self, timeout_s: float) -> float:

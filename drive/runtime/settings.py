@@ -64,6 +64,7 @@ class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
     bus: dict[str, Any] = field(default_factory=dict)
+    profile: Literal["builtin"] = "builtin"
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
     rate_hz: float = 1000.0
