@@ -79,6 +79,7 @@ def run_controller(
     import can
 
     from drive.core.controller import AdaptiveController
+    from drive.protocol import busload
     from drive.protocol.codec import DEFAULT_DBC, Codec
     from drive.protocol.profile import make_profile
     from drive.runtime.loop import ControlLoop
@@ -87,12 +88,17 @@ def run_controller(
 
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
-    profile = make_profile(settings.profile, codec, settings.encoder_bits)
+    profile = make_profile(settings.profile, codec, settings.encoder_bits, settings.node_id)
     ctrl = AdaptiveController(
         settings.controller_config(), settings.make_reference(), quantize=profile.quantize
     )
     profile.check_torque_limit(ctrl.limit)
     bus_config = {**settings.bus, **bus_overrides}
+    bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
+    share = busload.load(profile.frames_per_tick(settings.telemetry_every), settings.rate_hz, 1, bitrate)
+    warn = busload.warning(share, settings.rate_hz, 1, bitrate)
+    if warn is not None:
+        print(f"drive: warning: {warn}", file=sys.stderr)
     try:
         bus = can.Bus(**bus_config)
     except Exception as exc:  # python-can raises many types for a bus that cannot open
@@ -115,6 +121,7 @@ def run_controller(
         finally:
             if log is not None:
                 log.close()
+    summary["bus_load"] = share
     if log is not None:
         summary["log_file"] = str(log.path)
         summary["log_frames"] = log.count

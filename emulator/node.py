@@ -23,11 +23,11 @@ import can
 
 from drive.core.encoder import position_to_counts
 from drive.errors import FrameError
-from drive.protocol.codec import Codec, DriveControl, TorqueCommand
-from drive.protocol.e2e import CounterCheck
+from drive.protocol.codec import Codec
 from drive.runtime.timing import sleep_until
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
+from emulator.protocols import BuiltinSide, DriveSide, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -42,6 +42,12 @@ class NodeStats:
     frames_sent: int = 0
 
 
+def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
+    if settings.profile == "odrive":
+        return ODriveSide(settings.node_id, settings.encoder_bits)
+    return BuiltinSide(codec)
+
+
 class DriveNode:
     def __init__(
         self,
@@ -50,11 +56,15 @@ class DriveNode:
         codec: Codec,
         plant: Plant | None = None,
         stop: threading.Event | None = None,
+        side: DriveSide | None = None,
     ) -> None:
+        """``codec`` is the built-in DBC's (its truth frame); ``side`` the protocol spoken,
+        by default the one ``settings.profile`` names."""
         codec.check_torque_limit(settings.torque_limit)
         self.settings = settings
         self.bus = bus
         self.codec = codec
+        self.side = side or make_side(settings, codec)
         self.plant = plant or make_plant(settings.plant)
         self.plant.reset(settings.initial_position, settings.initial_velocity)
         self.stop = stop or threading.Event()
@@ -62,8 +72,6 @@ class DriveNode:
         self.fault = "None"
         self.applied = 0.0
         self.stats = NodeStats()
-        self.commands = CounterCheck()
-        self._fb_counter = 0
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self._last_command_ns: int | None = None
         self._watchdog_ns = round(settings.watchdog_ms * 1e6)
@@ -78,7 +86,7 @@ class DriveNode:
         self.stats.frames_sent += 1
 
     def send_status(self) -> None:
-        self._send(self.codec.status_id, self.codec.encode_status(self.state, self.fault, self.applied))
+        self._send(*self.side.status(self.state, self.fault, self.applied))
 
     def _to_fault(self, fault: str) -> None:
         self.state = "Fault"
@@ -96,44 +104,39 @@ class DriveNode:
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        data = self.codec.encode_feedback(self._delayed[0], self._fb_counter)
-        self._fb_counter = (self._fb_counter + 1) & 0xF
+        arb, data = self.side.feedback(self._delayed[0], self.plant.velocity)
         for frame in [data] if faults is None else faults.feedback(data, self.stats.steps):
-            self._send(self.codec.feedback_id, frame)
+            self._send(arb, frame)
         if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
             bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
             self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
 
     def handle(self, msg: can.Message) -> bool:
         """Take in one frame; True if it is a valid torque command taken while enabled."""
-        codec = self.codec
         if msg.is_error_frame or msg.is_remote_frame:
             return False
-        if msg.arbitration_id == codec.command_id:
-            try:
-                cmd = codec.decode_command(msg.data)
-            except FrameError:
-                self.stats.invalid_commands += 1
-                return False
-            if self.commands.check(cmd.counter) is not None:
-                self.stats.invalid_commands += 1
-                return False
-            return self._command(cmd)
-        if msg.arbitration_id == codec.control_id:
-            try:
-                rec = codec.decode(msg.arbitration_id, msg.data)
-            except FrameError:
-                return False
-            if isinstance(rec, DriveControl):
-                self._control(rec.command)
+        try:
+            action = self.side.action(msg)
+        except FrameError:
+            self.stats.invalid_commands += 1
+            return False
+        if action is None:
+            return False
+        what, value = action
+        if self.side.any_frame_feeds_watchdog:
+            self._last_command_ns = time.perf_counter_ns()
+        if what == "torque":
+            return self._command(value)
+        if what != "other":
+            self._control(what)
         return False
 
-    def _command(self, cmd: TorqueCommand) -> bool:
+    def _command(self, torque: float) -> bool:
         self.stats.commands += 1
         if self.state != "Enabled":
             return False
         limit = self.settings.torque_limit
-        self.applied = min(limit, max(-limit, cmd.torque))
+        self.applied = min(limit, max(-limit, torque))
         self._last_command_ns = time.perf_counter_ns()
         return True
 

@@ -29,6 +29,8 @@ class EmulatorSettings:
     serve: ServeSettings | None = None
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
+    profile: Literal["builtin", "odrive"] = "builtin"
+    node_id: int = 0
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5

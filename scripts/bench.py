@@ -25,6 +25,7 @@ import numpy as np
 from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
+from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
 from drive.runtime.timing import calibration
 from emulator.plants import LuGreParams
@@ -144,17 +145,6 @@ def loop(realtime_s: float, lockstep_s: float, workdir: Path) -> dict[str, Any]:
         if r["overruns"] or r["error"]:
             break
     return {"runs": runs, "rates": held}
-
-
-def frame_bits(dlc: int) -> tuple[int, int]:
-    """Bits on the wire of a classic CAN frame with an 11-bit id: (no stuffing, worst case).
-
-    47 fixed bits (SOF, id, RTR, IDE, r0, DLC, CRC, delimiters, ACK, EOF, IFS) plus the
-    data; stuffing applies to the 34 + 8 dlc bits from SOF to the CRC, at most one stuff
-    bit per 4 bits after the first.
-    """
-    base = 47 + 8 * dlc
-    return base, base + (34 + 8 * dlc - 1) // 4
 
 
 def bus(codec: Codec) -> dict[str, Any]:

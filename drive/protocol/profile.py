@@ -79,6 +79,10 @@ class DriveProfile(ABC):
         """Feedback frames known to be lost (from counters), where the protocol tells."""
         return 0
 
+    @abstractmethod
+    def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
+        """(DLC, frames per tick) of the steady traffic, both directions, for the bus load."""
+
     def message_name(self, arbitration_id: int) -> str:
         return f"0x{arbitration_id:03X}"
 
@@ -110,6 +114,15 @@ class BuiltinProfile(DriveProfile):
     def shutdown(self) -> list[Frame]:
         return [*self.command(0.0), (self.codec.control_id, self.codec.encode_control("Disable"))]
 
+    def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
+        c = self.codec
+        status = c.db.get_message_by_frame_id(c.status_id)
+        status_rate = 1.0 / status.cycle_time if status.cycle_time else 0.0
+        frames = [(8, 1.0), (8, 1.0), (status.length, status_rate)]
+        if telemetry_every:
+            frames += [(8, 1.0 / telemetry_every)] * len(c.telemetry_ids)
+        return frames
+
     def handle(self, msg: can.Message) -> Event | None:
         codec = self.codec
         arb = msg.arbitration_id
@@ -135,8 +148,12 @@ class BuiltinProfile(DriveProfile):
         return self.codec.message_name(arbitration_id) or super().message_name(arbitration_id)
 
 
-def make_profile(name: str, codec: Codec, encoder_bits: int) -> DriveProfile:
-    """The profile ``name`` (``builtin``); ``codec`` is the built-in DBC's."""
+def make_profile(name: str, codec: Codec, encoder_bits: int, node_id: int = 0) -> DriveProfile:
+    """The profile ``name`` (``builtin`` or ``odrive``); ``codec`` is the built-in DBC's."""
     if name == "builtin":
         return BuiltinProfile(codec, encoder_bits)
-    raise ConfigError(f"unknown drive profile {name!r}; expected builtin")
+    if name == "odrive":
+        from drive.protocol.odrive import ODriveProfile
+
+        return ODriveProfile(node_id)
+    raise ConfigError(f"unknown drive profile {name!r}; expected builtin or odrive")

@@ -64,7 +64,8 @@ class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
     bus: dict[str, Any] = field(default_factory=dict)
-    profile: Literal["builtin"] = "builtin"
+    profile: Literal["builtin", "odrive"] = "builtin"
+    node_id: int = 0  # the drive's node id, where the profile has one (ODrive)
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
     rate_hz: float = 1000.0

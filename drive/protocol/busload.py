@@ -1,0 +1,31 @@
+"""Bus load of a loop: bits on the wire per frame, and the share of the bus it takes."""
+
+from __future__ import annotations
+
+
+def frame_bits(dlc: int) -> tuple[int, int]:
+    """Bits on the wire of a classic CAN frame with an 11-bit id: (no stuffing, worst case).
+
+    47 fixed bits (SOF, id, RTR, IDE, r0, DLC, CRC, delimiters, ACK, EOF, IFS) plus the
+    data; stuffing applies to the 34 + 8 dlc bits from SOF to the CRC, at most one stuff
+    bit per 4 bits after the first.
+    """
+    base = 47 + 8 * dlc
+    return base, base + (34 + 8 * dlc - 1) // 4
+
+
+def load(frames_per_tick: list[tuple[int, float]], rate_hz: float, axes: int, bitrate: float) -> float:
+    """Worst-case share of the bus: ``frames_per_tick`` holds (dlc, frames per tick)."""
+    bits = sum(frame_bits(dlc)[1] * n for dlc, n in frames_per_tick)
+    return axes * bits * rate_hz / bitrate
+
+
+def warning(share: float, rate_hz: float, axes: int, bitrate: float, limit: float = 0.8) -> str | None:
+    """A one-line warning when the loop would take more than ``limit`` of the bus."""
+    if share <= limit:
+        return None
+    verdict = "cannot carry it" if share > 1.0 else f"is above {100 * limit:.0f} %, leaving no margin"
+    return (
+        f"bus load {100 * share:.0f} % (worst case) for {axes} {'axes' if axes > 1 else 'axis'} at "
+        f"{rate_hz:g} Hz on {bitrate / 1e3:g} kbit/s: the bus {verdict}"
+    )

@@ -1,0 +1,156 @@
+"""ODrive CAN Simple (``dbc/odrive_cansimple.dbc``) as a drive profile.
+
+Ids are ``node_id << 5 | cmd_id``; the DBC holds node 0.  Start-up: Clear_Errors, then
+Set_Controller_Mode (torque control, passthrough), a zero torque, and Set_Axis_State
+CLOSED_LOOP_CONTROL; the drive is enabled when its Heartbeat reports that state with no
+axis error.  Each tick sends Set_Input_Torque (float32 N m), which also feeds the axis
+watchdog.  Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates, float32
+revolutions.  ODrive frames carry no counter and no CRC.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+
+from drive.errors import ConfigError, FrameError
+from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
+
+ODRIVE_DBC = Path(__file__).resolve().parents[2] / "dbc" / "odrive_cansimple.dbc"
+TWO_PI = 2.0 * math.pi
+_F32 = struct.Struct("<f")
+
+# Axis states and modes, by name in the DBC's value tables
+CLOSED_LOOP = "CLOSED_LOOP_CONTROL"
+IDLE = "IDLE"
+
+
+def float32(x: float) -> float:
+    """``x`` as an IEEE single, as the drive decodes a float32 signal."""
+    return float(_F32.unpack(_F32.pack(x))[0])
+
+
+class ODriveDatabase:
+    """The CAN Simple messages of one node, with the node's ids."""
+
+    def __init__(self, node_id: int, dbc: str | Path = ODRIVE_DBC) -> None:
+        if not 0 <= node_id <= 0x3F:
+            raise ConfigError(f"ODrive node_id must be between 0 and 63, got {node_id}")
+        try:
+            db = cantools.database.load_file(str(dbc), strict=True)
+        except FileNotFoundError:
+            raise ConfigError(f"{dbc}: DBC file not found") from None
+        except Exception as exc:
+            raise ConfigError(f"{dbc}: not a valid DBC file: {exc}") from None
+        assert isinstance(db, cantools.database.can.Database)
+        self.path = Path(dbc)
+        self.node_id = node_id
+        self.messages: dict[str, Any] = {}
+        for name in (
+            "Heartbeat",
+            "Estop",
+            "Set_Axis_State",
+            "Get_Encoder_Estimates",
+            "Set_Controller_Mode",
+            "Set_Input_Torque",
+            "Clear_Errors",
+        ):
+            try:
+                self.messages[name] = db.get_message_by_name(name)
+            except KeyError:
+                raise ConfigError(f"{dbc}: no message {name!r} (ODrive CAN Simple)") from None
+        self.ids = {name: (node_id << 5) | m.frame_id for name, m in self.messages.items()}
+        self.names = {arb: name for name, arb in self.ids.items()}
+
+    def choice(self, message: str, signal: str, name: str) -> int:
+        sig = self.messages[message].get_signal_by_name(signal)
+        for value, label in sig.choices.items():
+            if str(label) == name:
+                return int(value)
+        raise ConfigError(f"{self.path}: {message}.{signal} has no value {name!r}")
+
+    def label(self, message: str, signal: str, value: int) -> str:
+        choices = self.messages[message].get_signal_by_name(signal).choices or {}
+        return str(choices.get(value, value))
+
+    def encode(self, name: str, values: dict[str, Any]) -> Frame:
+        return self.ids[name], bytes(self.messages[name].encode(values, strict=False))
+
+    def decode(self, name: str, data: bytes | bytearray) -> dict[str, Any]:
+        msg = self.messages[name]
+        if len(data) != msg.length:
+            raise FrameError(f"{name} (0x{self.ids[name]:03X}): length {len(data)}, expected {msg.length}")
+        values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
+        return values
+
+
+class ODriveProfile(DriveProfile):
+    name = "odrive"
+
+    def __init__(self, node_id: int = 0, dbc: str | Path = ODRIVE_DBC) -> None:
+        self.db = ODriveDatabase(node_id, dbc)
+        self._closed_loop = self.db.choice("Set_Axis_State", "Axis_Requested_State", CLOSED_LOOP)
+        self._idle = self.db.choice("Set_Axis_State", "Axis_Requested_State", IDLE)
+        self._torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
+        self._passthrough = self.db.choice("Set_Controller_Mode", "Input_Mode", "PASSTHROUGH")
+        self._torque_id = self.db.ids["Set_Input_Torque"]
+        self._torque_msg = self.db.messages["Set_Input_Torque"]
+
+    def startup(self) -> list[Frame]:
+        db = self.db
+        return [
+            db.encode("Clear_Errors", {"Identify": 0}),
+            db.encode(
+                "Set_Controller_Mode", {"Control_Mode": self._torque_mode, "Input_Mode": self._passthrough}
+            ),
+            *self.command(0.0),
+            db.encode("Set_Axis_State", {"Axis_Requested_State": self._closed_loop}),
+        ]
+
+    def command(self, torque: float) -> list[Frame]:
+        return [(self._torque_id, bytes(self._torque_msg.encode({"Input_Torque": torque}, strict=False)))]
+
+    def shutdown(self) -> list[Frame]:
+        return [*self.command(0.0), self.db.encode("Set_Axis_State", {"Axis_Requested_State": self._idle})]
+
+    def handle(self, msg: can.Message) -> Event | None:
+        name = self.db.names.get(msg.arbitration_id)
+        if name == "Get_Encoder_Estimates":
+            v = self.db.decode(name, msg.data)
+            position = float(v["Pos_Estimate"])
+            if not math.isfinite(position):
+                raise FrameError(f"Get_Encoder_Estimates: position {position} is not finite")
+            return Position(position * TWO_PI)
+        if name == "Heartbeat":
+            v = self.db.decode(name, msg.data)
+            error = int(v["Axis_Error"])
+            if error:
+                return State("Fault", f"axis error 0x{error:X}")
+            state = int(v["Axis_State"])
+            return State("Enabled" if state == self._closed_loop else "Disabled")
+        return None
+
+    def quantize(self, torque: float) -> float:
+        return float32(torque)
+
+    def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
+        m = self.db.messages
+        heartbeat = m["Heartbeat"]
+        # the heartbeat's cycle is in ms, and so is a 1 kHz tick; good enough for a warning
+        return [
+            (m["Set_Input_Torque"].length, 1.0),
+            (m["Get_Encoder_Estimates"].length, 1.0),
+            (heartbeat.length, 1.0 / (heartbeat.cycle_time or 100)),
+        ] + ([(8, 1.0 / telemetry_every)] * 3 if telemetry_every else [])
+
+    def check_torque_limit(self, limit: float) -> None:
+        if not (0.0 < limit < 3.4e38):
+            raise ConfigError(f"torque limit {limit} does not fit a float32 Input_Torque")
+
+    def message_name(self, arbitration_id: int) -> str:
+        return self.db.names.get(arbitration_id) or super().message_name(arbitration_id)

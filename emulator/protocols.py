@@ -1,0 +1,135 @@
+"""The emulated drive's side of each protocol: frames in as actions, state out as frames.
+
+The drive node (:mod:`emulator.node`) keeps the state machine, watchdog, plant, encoder
+and fault injection; a protocol only translates.  Actions are ``("torque", N m)``,
+``("Enable" | "Disable" | "ClearFault" | "EmergencyStop", 0)``, or ``("other", 0)`` for a
+valid frame addressed to the drive that asks for nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import can
+
+from drive.core.encoder import TWO_PI, quantum
+from drive.errors import FrameError
+from drive.protocol.codec import Codec, DriveControl
+from drive.protocol.e2e import CounterCheck
+from drive.protocol.odrive import ODriveDatabase
+from drive.protocol.profile import Frame
+
+Action = tuple[str, float]
+
+
+class DriveSide(ABC):
+    #: whether any valid frame to the drive feeds its watchdog (ODrive), or only commands
+    any_frame_feeds_watchdog = False
+
+    @abstractmethod
+    def action(self, msg: can.Message) -> Action | None:
+        """What a frame asks of the drive; ``None`` if it is not for the drive.
+
+        Raises:
+            FrameError: a frame for the drive that fails its checks.
+        """
+
+    @abstractmethod
+    def feedback(self, counts: int, velocity: float) -> Frame:
+        """The position frame of one sample."""
+
+    @abstractmethod
+    def status(self, state: str, fault: str, applied: float) -> Frame:
+        """The state frame."""
+
+
+class BuiltinSide(DriveSide):
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.commands = CounterCheck()
+        self.counter = 0
+
+    def action(self, msg: can.Message) -> Action | None:
+        codec = self.codec
+        if msg.arbitration_id == codec.command_id:
+            cmd = codec.decode_command(msg.data)
+            why = self.commands.check(cmd.counter)
+            if why is not None:
+                raise FrameError(f"{codec.roles.command}: {why} counter {cmd.counter}")
+            return ("torque", cmd.torque)
+        if msg.arbitration_id == codec.control_id:
+            rec = codec.decode(msg.arbitration_id, msg.data)
+            if isinstance(rec, DriveControl):
+                return (rec.command, 0.0)
+        return None
+
+    def feedback(self, counts: int, velocity: float) -> Frame:
+        data = self.codec.encode_feedback(counts, self.counter)
+        self.counter = (self.counter + 1) & 0xF
+        return self.codec.feedback_id, data
+
+    def status(self, state: str, fault: str, applied: float) -> Frame:
+        return self.codec.status_id, self.codec.encode_status(state, fault, applied)
+
+
+# ODrive axis error bits for the emulator's faults
+ODRIVE_ERRORS = {
+    "Watchdog": 0x800,  # WATCHDOG_TIMER_EXPIRED
+    "EmergencyStop": 0x4000,  # ESTOP_REQUESTED
+    "PositionOverflow": 0x100,  # ENCODER_FAILED
+    "Injected": 0x200,  # CONTROLLER_FAILED
+}
+
+
+class ODriveSide(DriveSide):
+    any_frame_feeds_watchdog = True
+
+    def __init__(self, node_id: int, encoder_bits: int) -> None:
+        self.db = ODriveDatabase(node_id)
+        self.q = quantum(encoder_bits)
+        self.closed_loop = self.db.choice("Set_Axis_State", "Axis_Requested_State", "CLOSED_LOOP_CONTROL")
+        self.idle = self.db.choice("Set_Axis_State", "Axis_Requested_State", "IDLE")
+        self.torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
+        self.control_mode: int | None = None
+
+    def action(self, msg: can.Message) -> Action | None:
+        name = self.db.names.get(msg.arbitration_id)
+        if name is None or name in ("Heartbeat", "Get_Encoder_Estimates"):
+            return None
+        v = self.db.decode(name, msg.data)
+        if name == "Set_Input_Torque":
+            torque = float(v["Input_Torque"])
+            if not math.isfinite(torque):
+                raise FrameError(f"Set_Input_Torque: {torque} is not finite")
+            # an ODrive applies torque setpoints only in torque control
+            return ("torque", torque) if self.control_mode == self.torque_mode else ("other", 0.0)
+        if name == "Set_Controller_Mode":
+            self.control_mode = int(v["Control_Mode"])
+            return ("other", 0.0)
+        if name == "Set_Axis_State":
+            requested = int(v["Axis_Requested_State"])
+            if requested == self.closed_loop:
+                return ("Enable", 0.0)
+            if requested == self.idle:
+                return ("Disable", 0.0)
+            return ("other", 0.0)
+        if name == "Clear_Errors":
+            return ("ClearFault", 0.0)
+        if name == "Estop":
+            return ("EmergencyStop", 0.0)
+        return ("other", 0.0)
+
+    def feedback(self, counts: int, velocity: float) -> Frame:
+        return self.db.encode(
+            "Get_Encoder_Estimates",
+            {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},
+        )
+
+    def status(self, state: str, fault: str, applied: float) -> Frame:
+        error = 0 if state != "Fault" else ODRIVE_ERRORS.get(fault, 0x1)
+        axis_state = self.closed_loop if state == "Enabled" else self.idle
+        return self.db.encode(
+            "Heartbeat",
+            {"Axis_Error": error, "Axis_State": axis_state, "Procedure_Result": 0, "Trajectory_Done_Flag": 0},
+        )

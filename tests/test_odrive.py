@@ -1,0 +1,199 @@
+"""ODrive CAN Simple profile: DBC, golden bytes, end to end against the emulator; bus load."""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Callable
+
+import can
+import cantools
+import pytest
+
+from drive.cli import run_controller
+from drive.protocol import busload
+from drive.protocol.codec import Codec
+from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile
+from drive.protocol.profile import Position, State
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+from tests.conftest import run_cli
+
+NODE = 3
+
+
+def test_dbc_loads_strictly_with_can_simple_ids() -> None:
+    db = cantools.database.load_file(str(ODRIVE_DBC), strict=True)
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert ids == {
+        "Heartbeat": 0x01,
+        "Estop": 0x02,
+        "Set_Axis_State": 0x07,
+        "Get_Encoder_Estimates": 0x09,
+        "Set_Controller_Mode": 0x0B,
+        "Set_Input_Torque": 0x0E,
+        "Clear_Errors": 0x18,
+    }
+    profile = ODriveProfile(NODE)
+    assert profile.db.ids["Set_Input_Torque"] == (NODE << 5) | 0x0E == 0x6E
+
+
+def test_golden_bytes() -> None:
+    p = ODriveProfile(NODE)
+    assert p.command(1.5) == [(0x6E, struct.pack("<f", 1.5))]
+    start = p.startup()
+    assert start == [
+        (0x78, b"\x00"),  # Clear_Errors
+        (0x6B, struct.pack("<II", 1, 1)),  # Set_Controller_Mode: TORQUE_CONTROL, PASSTHROUGH
+        (0x6E, struct.pack("<f", 0.0)),  # zero torque before closing the loop
+        (0x67, struct.pack("<I", 8)),  # Set_Axis_State: CLOSED_LOOP_CONTROL
+    ]
+    assert p.shutdown() == [(0x6E, struct.pack("<f", 0.0)), (0x67, struct.pack("<I", 1))]  # then IDLE
+
+
+def test_events() -> None:
+    p = ODriveProfile(NODE)
+    enc = can.Message(arbitration_id=0x69, data=struct.pack("<ff", 0.25, 1.0), is_extended_id=False)
+    event = p.handle(enc)
+    assert isinstance(event, Position) and event.value == pytest.approx(0.25 * 2 * 3.141592653589793)
+    beat = can.Message(arbitration_id=0x61, data=struct.pack("<IBBBB", 0, 8, 0, 0, 0), is_extended_id=False)
+    assert p.handle(beat) == State("Enabled")
+    fault = can.Message(
+        arbitration_id=0x61, data=struct.pack("<IBBBB", 0x800, 1, 0, 0, 0), is_extended_id=False
+    )
+    assert p.handle(fault) == State("Fault", "axis error 0x800")
+    other_node = can.Message(arbitration_id=0x29, data=bytes(8), is_extended_id=False)
+    assert p.handle(other_node) is None
+    assert p.quantize(0.1) == struct.unpack("<f", struct.pack("<f", 0.1))[0]
+
+
+def run_odrive(
+    make_bus: Callable[[str], can.BusABC], channel: str, sniffer: can.BusABC | None = None
+) -> dict:
+    node = DriveNode(
+        EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=5000.0),
+        make_bus(channel),
+        Codec(),
+    )
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        summary = run_controller(
+            None,
+            {
+                "profile": "odrive",
+                "node_id": NODE,
+                "duration_s": 2.0,
+                "feedback_timeout_ticks": 5000,
+                "telemetry_every": 0,
+                "controller": {"k1": 3.0},
+            },
+            {"interface": "virtual", "channel": channel},
+            threading.Event(),
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=5)
+    summary["node_state"] = node.state
+    summary["node_commands"] = node.stats.commands
+    return summary
+
+
+def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    sniffer = virtual_buses("odrive-e2e")
+    summary = run_odrive(virtual_buses, "odrive-e2e")
+    assert summary["error"] is None
+    assert summary["ticks"] == 2000
+    assert summary["node_state"] == "Disabled"
+    frames = []
+    while (m := sniffer.recv(0.0)) is not None:
+        frames.append(m)
+    assert {m.arbitration_id >> 5 for m in frames} == {NODE}
+    sent = [m for m in frames if m.arbitration_id in (0x78, 0x6B, 0x6E, 0x67)]
+    assert [m.arbitration_id for m in sent[:4]] == [0x78, 0x6B, 0x6E, 0x67]
+    assert (sent[-2].arbitration_id, sent[-1].arbitration_id) == (0x6E, 0x67)
+    assert struct.unpack("<f", sent[-2].data)[0] == 0.0
+    assert struct.unpack("<I", sent[-1].data)[0] == 1  # IDLE
+
+
+def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    # same plant and scenario; only the protocol's quantisation differs (float32 rev and N m)
+    odrive = run_odrive(virtual_buses, "odrive-cmp")
+    node = DriveNode(
+        EmulatorSettings(mode="lockstep", watchdog_ms=5000.0), virtual_buses("builtin-cmp"), Codec()
+    )
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        builtin = run_controller(
+            None,
+            {
+                "duration_s": 2.0,
+                "feedback_timeout_ticks": 5000,
+                "telemetry_every": 0,
+                "controller": {"k1": 3.0},
+            },
+            {"interface": "virtual", "channel": "builtin-cmp"},
+            threading.Event(),
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=5)
+    for key in ("theta1_hat", "theta2_hat"):
+        assert odrive[key] == pytest.approx(builtin[key], rel=0.02), key
+
+
+def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    bus = virtual_buses("odrive-wd")
+    node = DriveNode(
+        EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=1.0),
+        virtual_buses("odrive-wd-node"),
+        Codec(),
+    )
+    profile = ODriveProfile(NODE)
+    for arb, data in profile.startup():
+        node.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    assert node.state == "Enabled"
+    deadline = time.perf_counter() + 1.0
+    while node.state == "Enabled" and time.perf_counter() < deadline:
+        node._watchdog()  # spins on the clock: the watchdog is a wall-clock deadline
+    assert node.state == "Fault" and node.fault == "Watchdog"
+    arb, data = node.side.status(node.state, node.fault, node.applied)
+    assert profile.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False)) == State(
+        "Fault", "axis error 0x800"
+    )
+    del bus
+
+
+def test_bus_load_figures_and_warning() -> None:
+    assert busload.frame_bits(8) == (111, 135)
+    assert busload.frame_bits(0) == (47, 55)
+    profile = ODriveProfile(0)
+    share = busload.load(profile.frames_per_tick(0), 1000.0, 1, 500_000)
+    # Set_Input_Torque (4 bytes) and Get_Encoder_Estimates (8) each ms, a heartbeat per 100 ms
+    expected = (busload.frame_bits(4)[1] + busload.frame_bits(8)[1] + busload.frame_bits(8)[1] / 100) * 1000
+    assert share == pytest.approx(expected / 500_000)
+    assert busload.warning(share, 1000.0, 1, 500_000) is None
+    text = busload.warning(busload.load(profile.frames_per_tick(0), 4000.0, 2, 500_000), 4000.0, 2, 500_000)
+    assert text is not None and "the bus cannot carry it" in text and "2 axes at 4000 Hz" in text
+
+
+def test_drive_run_warns_about_bus_load() -> None:
+    proc = run_cli(
+        "-m",
+        "drive",
+        "run",
+        "-i",
+        "virtual",
+        "-c",
+        "nobody",
+        "-b",
+        "125000",
+        "--duration",
+        "0.1",
+    )
+    assert "drive: warning: bus load" in proc.stderr
+    assert "on 125 kbit/s: the bus cannot carry it" in proc.stderr
