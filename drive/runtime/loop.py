@@ -1,9 +1,10 @@
-"""The controller node's loop: feedback in, one controller tick, torque command out.
+"""The controller node's loop: feedback in, one controller tick per axis, commands out.
 
-Per tick: the latest valid encoder feedback, then :class:`AdaptiveController.step`, then
-the torque command; telemetry after the command, so it never delays it.  The drive is
-enabled at start, and whatever ends the loop (duration, signal, fault, bus error), the
-last frames on the bus are a zero-torque command and a disable request.
+Per tick: the latest valid position of every axis, then each axis's
+:class:`AdaptiveController.step`, then the torque commands; telemetry (of the first axis)
+after the commands, so it never delays them.  The drives are enabled at start, and
+whatever ends the loop (duration, signal, fault, bus error), the last frames of each axis
+are a zero-torque command and a disable request.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from drive.core.controller import AdaptiveController
 from drive.errors import DriveError, FrameError, SafetyFault
 from drive.protocol.codec import Codec, Telemetry
-from drive.protocol.profile import DriveProfile, Position, State
+from drive.protocol.profile import DriveProfile, Event, Frame, Position
 from drive.runtime.settings import DriveSettings
 from drive.runtime.timing import RealtimeSetup, percentiles_us, sleep_until
 
@@ -47,15 +48,12 @@ class LoopStats:
     drive_fault: str | None = None
     saturation_reports: int = 0  # status frames whose applied torque differs from the command
     last_saturation: str = ""
-    tracking: list[float] = field(default_factory=list)
 
-    def summary(self, ctrl: AdaptiveController) -> dict[str, Any]:
+    def summary(self, axes: list[Axis]) -> dict[str, Any]:
         jitter = percentiles_us(self.jitter_ns)
         compute = percentiles_us(self.compute_ns)
         latency = percentiles_us(self.latency_ns)
-        obs = ctrl.observer
-        tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
-        return {
+        out = {
             "ticks": self.ticks,
             "overruns": self.overruns,
             "invalid_frames": self.invalid_frames,
@@ -67,59 +65,92 @@ class LoopStats:
             "tick_compute_p99_us": compute["p99"],
             "rx_to_tx_p50_us": latency["p50"],
             "rx_to_tx_p99_us": latency["p99"],
-            "theta1_hat": obs.theta1_hat,
-            "theta2_hat": obs.theta2_hat,
-            "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
-            "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
+            **axes[0].summary(),
             "stop_reason": self.stop_reason,
             "drive_fault": self.drive_fault,
             "saturation_reports": self.saturation_reports,
             "saturation": self.last_saturation or None,
         }
+        if len(axes) > 1:
+            out["axes"] = {axis.name: axis.summary() for axis in axes}
+        return out
+
+
+class Axis:
+    """One drive and its controller; the loop runs a list of them on one bus."""
+
+    def __init__(self, profile: DriveProfile, controller: AdaptiveController, name: str = "axis0") -> None:
+        profile.check_torque_limit(controller.limit)
+        probe = 0.123456789
+        if controller.as_sent(probe) != profile.quantize(probe):
+            raise ValueError(
+                f"{name}: the controller rounds its command to {controller.as_sent(probe)!r}, the "
+                f"{profile.name} drive decodes {profile.quantize(probe)!r}: the observer must be fed "
+                "what the drive decodes"
+            )
+        self.name = name
+        self.profile = profile
+        self.ctrl = controller
+        self.position: float | None = None  # latest valid position not yet used
+        self.last_position: float | None = None
+        self.state = ""
+        self.recent_torques: deque[float] = deque(maxlen=4)
+        self.tracking: list[float] = []
+
+    def summary(self) -> dict[str, Any]:
+        obs = self.ctrl.observer
+        tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
+        return {
+            "theta1_hat": obs.theta1_hat,
+            "theta2_hat": obs.theta2_hat,
+            "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
+            "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
+        }
 
 
 class ControlLoop:
-    """Runs one controller against one drive on ``bus``, through the drive's profile.
+    """Runs one controller per axis against its drive on ``bus``, through the drives' profiles.
 
-    ``telemetry``, the built-in DBC's codec, encodes the controller's telemetry frames
-    (``telemetry_every`` ticks apart); ``None`` sends none.
+    ``axes`` is a list of :class:`Axis`, or one profile with ``controller`` for a single
+    axis.  ``telemetry``, the built-in DBC's codec, encodes the first axis's telemetry
+    frames (``telemetry_every`` ticks apart); ``None`` sends none.
     """
 
     def __init__(
         self,
         settings: DriveSettings,
         bus: can.BusABC,
-        profile: DriveProfile,
-        controller: AdaptiveController,
+        axes: list[Axis] | DriveProfile,
+        controller: AdaptiveController | None = None,
         log: Callable[[can.Message], None] | None = None,
         stop: threading.Event | None = None,
         telemetry: Codec | None = None,
     ) -> None:
-        profile.check_torque_limit(controller.limit)
-        probe = 0.123456789
-        expected = profile.quantize(probe)
-        got = controller.as_sent(probe)
-        if got != expected:
-            raise ValueError(
-                f"the controller rounds its command to {got!r}, the {profile.name} drive decodes "
-                f"{expected!r}: the observer must be fed what the drive decodes"
-            )
+        if isinstance(axes, DriveProfile):
+            if controller is None:
+                raise TypeError("a single profile needs its controller")
+            axes = [Axis(axes, controller)]
+        if not axes:
+            raise ValueError("no axis to control")
         self.settings = settings
         self.bus = bus
-        self.profile = profile
+        self.axes = axes
         self.telemetry = telemetry
-        self.ctrl = controller
         self.log = log
         self.stop = stop or threading.Event()
         self.stats = LoopStats()
         self.dt_ns = round(1e9 / settings.rate_hz)
-        self.position: float | None = None  # latest valid feedback not yet used
-        self.last_position: float | None = None
-        self.recent_torques: deque[float] = deque(maxlen=4)
         # a lost frame or two must not look like a jump: allow a few samples' travel
         self.max_step = settings.max_speed * settings.dt * 4
-        self.drive_state = ""
         self.t_rx = 0  # when the last frame was received
+
+    @property
+    def ctrl(self) -> AdaptiveController:
+        return self.axes[0].ctrl
+
+    @property
+    def profile(self) -> DriveProfile:
+        return self.axes[0].profile
 
     # --- frames ------------------------------------------------------------------------
 
@@ -147,39 +178,47 @@ class ControlLoop:
         return msg
 
     def _handle(self, msg: can.Message) -> bool:
-        """Take in one received frame; True if it was a fresh valid position."""
+        """Take in one received frame; True if it was a fresh valid position of an axis."""
         if msg.is_error_frame or msg.is_remote_frame:
             return False
-        try:
-            event = self.profile.handle(msg)
-        except FrameError:
-            self.stats.invalid_frames += 1
-            return False
-        if isinstance(event, Position):
-            self.stats.feedback_lost = self.profile.lost
-            position = event.value
-            last = self.last_position
-            if last is not None and abs(position - last) > self.max_step:
-                raise SafetyFault(
-                    f"encoder jumped by {position - last:.4g} rad in one sample "
-                    f"(more than max_speed = {self.settings.max_speed:g} rad/s)"
-                )
-            self.position = self.last_position = position
-            return True
-        if isinstance(event, State):
-            self.drive_state = event.state
-            if event.applied_torque is not None:
-                self._check_saturation(event.state, event.applied_torque)
-            if event.state == "Fault":
-                self.stats.drive_fault = event.fault
-                raise SafetyFault(f"the drive reports a fault: {event.fault}")
+        for axis in self.axes:
+            try:
+                event = axis.profile.handle(msg)
+            except FrameError:
+                self.stats.invalid_frames += 1
+                return False
+            if event is not None:
+                return self._event(axis, event)
         return False
 
-    def _check_saturation(self, state: str, applied_torque: float) -> None:
+    def _event(self, axis: Axis, event: Event) -> bool:
+        if isinstance(event, Position):
+            self.stats.feedback_lost = sum(a.profile.lost for a in self.axes)
+            position = event.value
+            last = axis.last_position
+            if last is not None and abs(position - last) > self.max_step:
+                raise SafetyFault(
+                    f"{axis.name}: encoder jumped by {position - last:.4g} rad in one sample "
+                    f"(more than max_speed = {self.settings.max_speed:g} rad/s)"
+                )
+            axis.position = axis.last_position = position
+            return True
+        axis.state = event.state
+        if event.applied_torque is not None:
+            self._check_saturation(axis, event.state, event.applied_torque)
+        if event.state == "Fault":
+            self.stats.drive_fault = event.fault
+            raise SafetyFault(f"the drive reports a fault: {event.fault}" + self._which(axis))
+        return False
+
+    def _which(self, axis: Axis) -> str:
+        return f" ({axis.name})" if len(self.axes) > 1 else ""
+
+    def _check_saturation(self, axis: Axis, state: str, applied_torque: float) -> None:
         # The status answers one of the last few commands (the drive's clock is its own);
         # saturation is an applied torque below every one of them in magnitude.
         applied = abs(applied_torque)
-        recent = self.recent_torques
+        recent = axis.recent_torques
         if (
             state == "Enabled"
             and len(recent) == recent.maxlen
@@ -187,37 +226,45 @@ class ControlLoop:
         ):
             self.stats.saturation_reports += 1
             self.stats.last_saturation = (
-                f"the drive applied {applied_torque:.4g} N m for a command of {self.ctrl.torque:.4g}"
+                f"the drive applied {applied_torque:.4g} N m for a command of {axis.ctrl.torque:.4g}"
+                + self._which(axis)
             )
 
     # --- sequence ----------------------------------------------------------------------
 
+    def _states(self, wanted: tuple[str, ...]) -> bool:
+        return all(axis.state in wanted for axis in self.axes)
+
     def enable(self) -> None:
-        """Bring the drive to torque control and wait until it says so."""
-        self.drive_state = ""
-        for arb, data in self.profile.startup():
-            self._send(arb, data)
+        """Bring every drive to torque control and wait until each says so."""
+        for axis in self.axes:
+            axis.state = ""
+            for arb, data in axis.profile.startup():
+                self._send(arb, data)
         deadline = time.monotonic() + self.settings.enable_timeout_s
-        while self.drive_state != "Enabled":
+        while not self._states(("Enabled",)):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                late = [a.name for a in self.axes if a.state != "Enabled"]
                 raise SafetyFault(
                     f"the drive did not report Enabled within {self.settings.enable_timeout_s:g} s"
+                    + (f" ({', '.join(late)})" if len(self.axes) > 1 else "")
                 )
             msg = self._receive(remaining)
             if msg is not None:
                 self._handle(msg)
 
     def safe_stop(self, acknowledge_s: float = 0.2) -> None:
-        """Zero torque, then disable, then log the drive's answers until it reports
-        Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead bus
-        cannot take them."""
+        """Zero torque, then disable, every axis; then log the drives' answers until each
+        reports Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead
+        bus cannot take them."""
         try:
-            for arb, data in self.profile.shutdown():
-                self._send(arb, data)
+            for axis in self.axes:
+                for arb, data in axis.profile.shutdown():
+                    self._send(arb, data)
+                axis.state = ""
             deadline = time.monotonic() + acknowledge_s
-            self.drive_state = ""
-            while self.drive_state not in ("Disabled", "Fault") and time.monotonic() < deadline:
+            while not self._states(("Disabled", "Fault")) and time.monotonic() < deadline:
                 msg = self._receive(max(0.0, deadline - time.monotonic()))
                 if msg is not None:
                     with contextlib.suppress(SafetyFault):
@@ -249,17 +296,24 @@ class ControlLoop:
             error = exc
         finally:
             self.safe_stop()
-        summary = self.stats.summary(self.ctrl)
+        summary = self.stats.summary(self.axes)
         summary["notes"] = rt.notes
         summary["error"] = None if error is None else str(error)
         return summary
 
-    def _tick(self, position: float, t_in: int) -> None:
-        """One tick; ``t_in`` is when its feedback was received (or the wake-up)."""
-        ctrl = self.ctrl
-        torque = ctrl.step(position)
-        self.recent_torques.append(torque)
-        frames = self.profile.command(torque)
+    def _tick(self, t_in: int) -> None:
+        """One tick of every axis; ``t_in`` is when the last feedback arrived (or the wake-up).
+
+        An axis without a fresh position (local clock only) holds its last one.
+        """
+        frames: list[Frame] = []
+        for axis in self.axes:
+            position = axis.position if axis.position is not None else axis.last_position
+            assert position is not None  # every axis had a first position before the first tick
+            axis.position = None
+            torque = axis.ctrl.step(position)
+            axis.recent_torques.append(torque)
+            frames += axis.profile.command(torque)
         encoded = time.perf_counter_ns()
         for arb, data in frames:
             self._send(arb, data)
@@ -270,33 +324,42 @@ class ControlLoop:
         if sent - t_in > self.dt_ns:
             st.overruns += 1
         st.ticks += 1
-        e = ctrl.tracking_error
-        st.tracking.append(e)
+        for axis in self.axes:
+            axis.tracking.append(axis.ctrl.tracking_error)
+        ctrl = self.ctrl
         every = self.settings.telemetry_every
         if every and self.telemetry is not None and ctrl.tick % every == 0:
             obs = ctrl.observer
             tel = Telemetry(
-                obs.x2hat, e, obs.theta1_hat, obs.theta2_hat, ctrl.excitation.level, ctrl.tick - 1
+                obs.x2hat,
+                ctrl.tracking_error,
+                obs.theta1_hat,
+                obs.theta2_hat,
+                ctrl.excitation.level,
+                ctrl.tick - 1,
             )
             for arb, data in self.telemetry.encode_telemetry(tel):
                 self._send(arb, data)
 
-    def _wait_feedback(self, timeout_s: float) -> float:
-        """Block until a fresh valid feedback; returns its position."""
+    def _fresh(self) -> bool:
+        return all(axis.position is not None for axis in self.axes)
+
+    def _wait_feedback(self, timeout_s: float) -> None:
+        """Block until every axis has a fresh valid position."""
         deadline = time.monotonic() + timeout_s
-        while True:
+        while not self._fresh():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                missing = [a.name for a in self.axes if a.position is None]
                 raise SafetyFault(
                     f"no valid encoder feedback for {timeout_s * 1e3:.0f} ms "
-                    f"({self.settings.feedback_timeout_ticks} ticks); torque set to zero"
+                    f"({self.settings.feedback_timeout_ticks} ticks)"
+                    + (f" from {', '.join(missing)}" if len(self.axes) > 1 else "")
+                    + "; torque set to zero"
                 )
             msg = self._receive(remaining)
-            if msg is not None and self._handle(msg):
-                position = self.position
-                assert position is not None
-                self.position = None
-                return position
+            if msg is not None:
+                self._handle(msg)
 
     def _run_drive_clocked(self, ticks: int | None) -> None:
         timeout = self.settings.feedback_timeout_ticks * self.settings.dt
@@ -304,18 +367,18 @@ class ControlLoop:
         last_in = None
         k = 0
         while (ticks is None or k < ticks) and not self.stop.is_set():
-            position = self._wait_feedback(first if k == 0 else timeout)
+            self._wait_feedback(first if k == 0 else timeout)
             t_in = self.t_rx
             if last_in is not None:
                 self.stats.jitter_ns.append(abs(t_in - last_in - self.dt_ns))
             last_in = t_in
-            self._tick(position, t_in)
+            self._tick(t_in)
             k += 1
 
     def _run_local_clock(self, ticks: int | None) -> None:
         missed = 0
         limit = self.settings.feedback_timeout_ticks
-        position = self._wait_feedback(max(self.settings.enable_timeout_s, limit * self.settings.dt))
+        self._wait_feedback(max(self.settings.enable_timeout_s, limit * self.settings.dt))
         start = time.perf_counter_ns()
         k = 0
         while (ticks is None or k < ticks) and not self.stop.is_set():
@@ -324,12 +387,11 @@ class ControlLoop:
             self.stats.jitter_ns.append(woke - deadline)
             while (msg := self._receive(0.0)) is not None:
                 self._handle(msg)
-            if self.position is None:
+            if self._fresh():
+                missed = 0
+            else:
                 missed += 1
                 if missed > limit:
                     raise SafetyFault(f"no valid encoder feedback for {missed} ticks; torque set to zero")
-            else:
-                missed = 0
-                position, self.position = self.position, None
-            self._tick(position, woke)
+            self._tick(woke)
             k += 1
