@@ -82,21 +82,26 @@ def run_controller(
     from drive.protocol import busload
     from drive.protocol.codec import DEFAULT_DBC, Codec
     from drive.protocol.profile import make_profile
-    from drive.runtime.loop import ControlLoop
+    from drive.runtime.loop import Axis, ControlLoop
     from drive.runtime.settings import load_settings
     from drive.runtime.traffic_log import TrafficLog
 
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
-    profile = make_profile(settings.profile, codec, settings.encoder_bits, settings.node_id)
-    ctrl = AdaptiveController(
-        settings.controller_config(), settings.make_reference(), quantize=profile.quantize
-    )
-    profile.check_torque_limit(ctrl.limit)
+    axes = []
+    for spec in settings.axis_list():
+        profile = make_profile(settings.profile, codec, settings.encoder_bits, spec.node_id)
+        ctrl = AdaptiveController(
+            settings.controller_config(controller=spec.controller),
+            settings.make_reference(spec.reference),
+            quantize=profile.quantize,
+        )
+        axes.append(Axis(profile, ctrl, "axis0" if settings.axes is None else f"node{spec.node_id}"))
     bus_config = {**settings.bus, **bus_overrides}
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
-    share = busload.load(profile.frames_per_tick(settings.telemetry_every), settings.rate_hz, 1, bitrate)
-    warn = busload.warning(share, settings.rate_hz, 1, bitrate)
+    frames = axes[0].profile.frames_per_tick(settings.telemetry_every)
+    share = busload.load(frames, settings.rate_hz, len(axes), bitrate)
+    warn = busload.warning(share, settings.rate_hz, len(axes), bitrate)
     if warn is not None:
         print(f"drive: warning: {warn}", file=sys.stderr)
     try:
@@ -111,7 +116,7 @@ def run_controller(
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     try:
-        loop = ControlLoop(settings, bus, profile, ctrl, log=log, stop=stop, telemetry=codec)
+        loop = ControlLoop(settings, bus, axes, log=log, stop=stop, telemetry=codec)
         summary = loop.run()
     finally:
         try:

@@ -7,6 +7,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -136,19 +137,46 @@ def _run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    bus = can.Bus(**settings.bus)
+    per_axis = settings.per_axis()
+    buses = [can.Bus(**settings.bus) for _ in per_axis]  # one handle per node: each sees every frame
     server = None
     try:
-        node = DriveNode(settings, bus, codec, stop=stop)
+        nodes = [
+            DriveNode(node_settings, bus, codec, stop=stop)
+            for node_settings, bus in zip(per_axis, buses, strict=True)
+        ]
         if settings.serve is not None:
             server = LoopbackServer(settings.serve.host, settings.serve.port, settings.bus).start()
             print(f"emulator: serving {server.url}", flush=True)
-        print(f"emulator: {settings.plant} plant, {settings.mode}, {settings.rate_hz:g} Hz", flush=True)
-        result = node.run()
+        for n in nodes:
+            s = n.settings
+            where = f"node {s.node_id}, " if settings.axes else ""
+            print(f"emulator: {where}{s.plant} plant, {s.mode}, {s.rate_hz:g} Hz", flush=True)
+        results: list[dict[str, Any]] = [{} for _ in nodes]
+
+        def run_node(i: int) -> None:
+            results[i] = nodes[i].run()
+            stop.set()  # one node's end (its duration) ends them all
+
+        threads = [threading.Thread(target=run_node, args=(i,), daemon=True) for i in range(1, len(nodes))]
+        for t in threads:
+            t.start()
+        run_node(0)
+        for t in threads:
+            t.join(timeout=5)
     finally:
         if server is not None:
             server.close()
-        bus.shutdown()
+        for bus in buses:
+            bus.shutdown()
+    result = (
+        results[0]
+        if len(results) == 1
+        else {
+            "watchdog_faults": sum(int(r.get("watchdog_faults", 0)) for r in results),
+            "axes": {f"node{n.settings.node_id}": r for n, r in zip(nodes, results, strict=True)},
+        }
+    )
     print("emulator: " + json.dumps(result), flush=True)
     return 0
 

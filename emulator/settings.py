@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -21,6 +21,16 @@ class ServeSettings:
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be between 0 and 65535, got {self.port}")
+
+
+@dataclass(frozen=True)
+class EmulatorAxis:
+    """One drive of several on the bus, with its own node id and plant."""
+
+    node_id: int
+    plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
+    initial_position: float = 0.1
+    initial_velocity: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -44,6 +54,7 @@ class EmulatorSettings:
     truth: bool = False
     duration_s: float | None = None
     faults: FaultSettings = field(default_factory=FaultSettings)
+    axes: list[EmulatorAxis] | None = None  # several drives (node ids); else the one above
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -58,10 +69,34 @@ class EmulatorSettings:
             raise ValueError(f"status_every must be >= 1, got {self.status_every}")
         if not self.torque_limit > 0:
             raise ValueError(f"torque_limit must be > 0, got {self.torque_limit}")
+        if self.axes is not None:
+            ids = [a.node_id for a in self.axes]
+            if not ids or len(set(ids)) != len(ids):
+                raise ValueError(f"axes: expected distinct node ids, got {ids}")
+            if self.profile == "builtin" and len(ids) > 1:
+                raise ValueError(
+                    "axes: the builtin profile has fixed ids; several drives need profile odrive"
+                )
 
     @property
     def dt(self) -> float:
         return 1.0 / self.rate_hz
+
+    def per_axis(self) -> list[EmulatorSettings]:
+        """One settings object per drive node."""
+        if not self.axes:
+            return [self]
+        return [
+            replace(
+                self,
+                axes=None,
+                node_id=a.node_id,
+                plant=a.plant,
+                initial_position=a.initial_position,
+                initial_velocity=a.initial_velocity,
+            )
+            for a in self.axes
+        ]
 
 
 def load_emulator_settings(

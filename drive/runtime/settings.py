@@ -47,6 +47,15 @@ class ReferenceSettings:
 
 
 @dataclass(frozen=True)
+class AxisSettings:
+    """One axis of several on the bus: its node id, controller and reference."""
+
+    node_id: int
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+
+
+@dataclass(frozen=True)
 class LogSettings:
     file: str | None = None
     max_bytes: int = 0
@@ -74,6 +83,7 @@ class DriveSettings:
     encoder_bits: int = 16
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+    axes: list[AxisSettings] | None = None  # several axes (node ids); else the one above
     telemetry_every: int = 10
     feedback_timeout_ticks: int = 50
     enable_timeout_s: float = 2.0
@@ -92,13 +102,25 @@ class DriveSettings:
             raise ValueError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
         if self.feedback_timeout_ticks < 1:
             raise ValueError(f"feedback_timeout_ticks must be >= 1, got {self.feedback_timeout_ticks}")
+        if self.axes is not None:
+            ids = [a.node_id for a in self.axes]
+            if not ids or len(set(ids)) != len(ids):
+                raise ValueError(f"axes: expected distinct node ids, got {ids}")
+            if self.profile == "builtin" and len(ids) > 1:
+                raise ValueError("axes: the builtin profile has fixed ids; several axes need profile odrive")
 
     @property
     def dt(self) -> float:
         return 1.0 / self.rate_hz
 
-    def controller_config(self, torque_resolution: float | None = None) -> ControllerConfig:
-        c = self.controller
+    def axis_list(self) -> list[AxisSettings]:
+        """The axes to run: ``axes``, or the single one of the top-level keys."""
+        return self.axes or [AxisSettings(self.node_id, self.controller, self.reference)]
+
+    def controller_config(
+        self, torque_resolution: float | None = None, controller: ControllerSettings | None = None
+    ) -> ControllerConfig:
+        c = controller or self.controller
         gains = TrackingGains.from_poles(*c.poles) if c.poles else TrackingGains(c.alpha1, c.alpha2)
         return ControllerConfig(
             dt=self.dt,
@@ -114,8 +136,9 @@ class DriveSettings:
             torque_resolution=torque_resolution,
         )
 
-    def make_reference(self) -> Reference:
-        return make_reference(self.reference.type, **self.reference.params)
+    def make_reference(self, reference: ReferenceSettings | None = None) -> Reference:
+        r = reference or self.reference
+        return make_reference(r.type, **r.params)
 
 
 def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = None) -> DriveSettings:
@@ -125,8 +148,9 @@ def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = No
     data.update(overrides or {})
     settings = build(DriveSettings, data, where)
     try:
-        settings.controller_config()
-        settings.make_reference()
+        for axis in settings.axis_list():
+            settings.controller_config(controller=axis.controller)
+            settings.make_reference(axis.reference)
     except ValueError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     return settings

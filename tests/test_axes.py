@@ -1,0 +1,142 @@
+"""Several axes on one bus: each its own node id, observer, gains and reference."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+import yaml
+
+from drive.cli import run_controller
+from drive.protocol.codec import Codec
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+from tests.conftest import run_cli
+
+AXES = [
+    {"node_id": 1, "controller": {"k1": 3.0}, "reference": {"type": "chirp"}},
+    {
+        "node_id": 2,
+        "controller": {"k1": 7.0, "alpha1": 400.0, "alpha2": 40.0},
+        "reference": {"type": "sine", "params": {"amplitude": 0.5, "frequency": 1.0}},
+    },
+]
+PLANTS = {1: "lugre", 2: "coulomb"}
+
+
+def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str, Any]]) -> dict[str, Any]:
+    nodes = [
+        DriveNode(
+            EmulatorSettings(
+                mode="lockstep",
+                profile="odrive",
+                node_id=a["node_id"],
+                plant=PLANTS[a["node_id"]],
+                watchdog_ms=5000.0,
+            ),  # type: ignore[arg-type]
+            make_bus(channel),
+            Codec(),
+        )
+        for a in axes
+    ]
+    threads = [threading.Thread(target=n.run, daemon=True) for n in nodes]
+    for t in threads:
+        t.start()
+    try:
+        return run_controller(
+            None,
+            {
+                "profile": "odrive",
+                "axes": axes,
+                "duration_s": 1.5,
+                "feedback_timeout_ticks": 5000,
+                "telemetry_every": 0,
+            },
+            {"interface": "virtual", "channel": channel},
+            threading.Event(),
+        )
+    finally:
+        for n in nodes:
+            n.stop.set()
+        for t in threads:
+            t.join(timeout=5)
+
+
+def test_two_axes_run_and_each_equals_its_run_alone(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    both = run(virtual_buses, "axes-both", AXES)
+    assert both["error"] is None
+    assert both["ticks"] == 1500
+    assert set(both["axes"]) == {"node1", "node2"}
+    assert both["axes"]["node1"]["theta1_hat"] != both["axes"]["node2"]["theta1_hat"]
+    for spec in AXES:
+        alone = run(virtual_buses, f"axes-alone-{spec['node_id']}", [spec])
+        name = f"node{spec['node_id']}"
+        for key in ("theta1_hat", "theta2_hat", "rms_tracking_error"):
+            assert both["axes"][name][key] == alone[key], (name, key)
+
+
+def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., Any]) -> None:
+    emu, url = emulator_process(
+        mode="lockstep",
+        profile="odrive",
+        watchdog_ms=5000.0,
+        axes=[{"node_id": 1, "plant": "lugre"}, {"node_id": 2, "plant": "coulomb"}],
+    )
+    summary = run_controller(
+        None,
+        {
+            "profile": "odrive",
+            "axes": AXES,
+            "duration_s": 1.0,
+            "feedback_timeout_ticks": 5000,
+            "telemetry_every": 0,
+        },
+        {"interface": "remote", "channel": url},
+        threading.Event(),
+    )
+    report = emu.stop()
+    assert summary["error"] is None, summary
+    assert summary["ticks"] == 1000
+    assert set(report["axes"]) == {"node1", "node2"}
+    assert report["watchdog_faults"] == 0
+    assert all(r["state"] == "Disabled" for r in report["axes"].values())
+
+
+def test_several_axes_need_node_ids(tmp_path: Path) -> None:
+    path = tmp_path / "axes.yaml"
+    path.write_text(yaml.safe_dump({"axes": [{"node_id": 1}, {"node_id": 2}]}))
+    proc = run_cli("-m", "drive", "run", "--config", str(path))
+    assert proc.returncode == 2
+    assert "the builtin profile has fixed ids; several axes need profile odrive" in proc.stderr
+    path.write_text(yaml.safe_dump({"profile": "odrive", "axes": [{"node_id": 1}, {"node_id": 1}]}))
+    proc = run_cli("-m", "drive", "run", "--config", str(path))
+    assert proc.returncode == 2
+    assert "expected distinct node ids, got [1, 1]" in proc.stderr
+
+
+def test_bus_load_warning_counts_the_axes(tmp_path: Path) -> None:
+    path = tmp_path / "eight.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "profile": "odrive",
+                "telemetry_every": 0,
+                "enable_timeout_s": 0.1,
+                "axes": [{"node_id": i} for i in range(8)],
+            }
+        )
+    )
+    proc = run_cli(
+        "-m", "drive", "run", "--config", str(path), "-i", "virtual", "-c", "nobody", "-b", "500000"
+    )
+    assert "drive: warning: bus load" in proc.stderr
+    assert "for 8 axes at 1000 Hz on 500 kbit/s: the bus cannot carry it" in proc.stderr
+    one = tmp_path / "one.yaml"
+    one.write_text(yaml.safe_dump({"profile": "odrive", "telemetry_every": 0, "enable_timeout_s": 0.1}))
+    proc = run_cli(
+        "-m", "drive", "run", "--config", str(one), "-i", "virtual", "-c", "nobody", "-b", "500000"
+    )
+    assert "warning" not in proc.stderr
