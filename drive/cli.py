@@ -90,7 +90,9 @@ def run_controller(
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     axes = []
     for spec in settings.axis_list():
-        profile = make_profile(settings.profile, codec, settings.encoder_bits, spec.node_id)
+        profile = make_profile(
+            settings.profile, codec, settings.encoder_bits, spec.node_id, settings.rated_torque
+        )
         ctrl = AdaptiveController(
             settings.controller_config(controller=spec.controller),
             settings.make_reference(spec.reference),

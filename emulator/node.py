@@ -27,7 +27,7 @@ from drive.protocol.codec import Codec
 from drive.runtime.timing import sleep_until
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
-from emulator.protocols import BuiltinSide, DriveSide, ODriveSide
+from emulator.protocols import BuiltinSide, CiA402Side, DriveSide, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -45,6 +45,8 @@ class NodeStats:
 def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "odrive":
         return ODriveSide(settings.node_id, settings.encoder_bits)
+    if settings.profile == "cia402":
+        return CiA402Side(settings.node_id, settings.rated_torque)
     return BuiltinSide(codec)
 
 
@@ -72,6 +74,7 @@ class DriveNode:
         self.fault = "None"
         self.applied = 0.0
         self.stats = NodeStats()
+        self._commanded = False  # a valid command since the last SYNC (SYNC-driven profiles)
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self._last_command_ns: int | None = None
         self._watchdog_ns = round(settings.watchdog_ms * 1e6)
@@ -86,7 +89,8 @@ class DriveNode:
         self.stats.frames_sent += 1
 
     def send_status(self) -> None:
-        self._send(*self.side.status(self.state, self.fault, self.applied))
+        for arb, data in self.side.status(self.state, self.fault, self.applied):
+            self._send(arb, data)
 
     def _to_fault(self, fault: str) -> None:
         self.state = "Fault"
@@ -104,7 +108,7 @@ class DriveNode:
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        arb, data = self.side.feedback(self._delayed[0], self.plant.velocity)
+        arb, data = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied)
         for frame in [data] if faults is None else faults.feedback(data, self.stats.steps):
             self._send(arb, frame)
         if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
@@ -125,8 +129,17 @@ class DriveNode:
         what, value = action
         if self.side.any_frame_feeds_watchdog:
             self._last_command_ns = time.perf_counter_ns()
+        if what == "sync":
+            # one sample: the plant moves only under a command taken since the last SYNC
+            if self.state == "Enabled" and self._commanded:
+                self._commanded = False
+                self.advance()
+            else:
+                self.send_feedback()
+            return False
         if what == "torque":
-            return self._command(value)
+            self._commanded = self._command(value)
+            return self._commanded and not self.side.sync_driven
         if what != "other":
             self._control(what)
         return False
@@ -145,7 +158,7 @@ class DriveNode:
             self.state = "Enabled"
             self._last_command_ns = time.perf_counter_ns()
             self.send_status()
-            if self.settings.mode == "lockstep":
+            if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
         elif command == "Disable" and self.state == "Enabled":
             self.state = "Disabled"
@@ -180,7 +193,7 @@ class DriveNode:
     def run(self) -> dict[str, Any]:
         s = self.settings
         limit = None if s.duration_s is None else round(s.duration_s * s.rate_hz)
-        if s.mode == "lockstep":
+        if s.mode == "lockstep" or self.side.sync_driven:  # SYNC is the clock of a CiA 402 drive
             self._run_lockstep(limit)
         else:
             self._run_realtime(limit)

@@ -15,6 +15,7 @@ import can
 
 from drive.core.encoder import TWO_PI, quantum
 from drive.errors import FrameError
+from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, command_of
 from drive.protocol.codec import Codec, DriveControl
 from drive.protocol.e2e import CounterCheck
 from drive.protocol.odrive import ODriveDatabase
@@ -26,6 +27,9 @@ Action = tuple[str, float]
 class DriveSide(ABC):
     #: whether any valid frame to the drive feeds its watchdog (ODrive), or only commands
     any_frame_feeds_watchdog = False
+    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``("sync", 0)``
+    #: action is one sample, and state reaches the controller in the next feedback only
+    sync_driven = False
 
     @abstractmethod
     def action(self, msg: can.Message) -> Action | None:
@@ -36,12 +40,12 @@ class DriveSide(ABC):
         """
 
     @abstractmethod
-    def feedback(self, counts: int, velocity: float) -> Frame:
-        """The position frame of one sample."""
+    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
+        """The position frame of one sample (``applied``: the torque the drive applies)."""
 
     @abstractmethod
-    def status(self, state: str, fault: str, applied: float) -> Frame:
-        """The state frame."""
+    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+        """The state frames (none where the feedback frame carries the state)."""
 
 
 class BuiltinSide(DriveSide):
@@ -64,13 +68,13 @@ class BuiltinSide(DriveSide):
                 return (rec.command, 0.0)
         return None
 
-    def feedback(self, counts: int, velocity: float) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
         data = self.codec.encode_feedback(counts, self.counter)
         self.counter = (self.counter + 1) & 0xF
         return self.codec.feedback_id, data
 
-    def status(self, state: str, fault: str, applied: float) -> Frame:
-        return self.codec.status_id, self.codec.encode_status(state, fault, applied)
+    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+        return [(self.codec.status_id, self.codec.encode_status(state, fault, applied))]
 
 
 # ODrive axis error bits for the emulator's faults
@@ -120,16 +124,81 @@ class ODriveSide(DriveSide):
             return ("EmergencyStop", 0.0)
         return ("other", 0.0)
 
-    def feedback(self, counts: int, velocity: float) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
         return self.db.encode(
             "Get_Encoder_Estimates",
             {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},
         )
 
-    def status(self, state: str, fault: str, applied: float) -> Frame:
+    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
         error = 0 if state != "Fault" else ODRIVE_ERRORS.get(fault, 0x1)
         axis_state = self.closed_loop if state == "Enabled" else self.idle
+        return [
+            self.db.encode(
+                "Heartbeat",
+                {
+                    "Axis_Error": error,
+                    "Axis_State": axis_state,
+                    "Procedure_Result": 0,
+                    "Trajectory_Done_Flag": 0,
+                },
+            )
+        ]
+
+
+class CiA402Side(DriveSide):
+    """A CiA 402 drive in cyclic synchronous torque: RPDO1 in, SYNC as the clock, TPDO1 out."""
+
+    sync_driven = True
+
+    def __init__(self, node_id: int, rated_torque: float) -> None:
+        self.db = CiA402Database(node_id)
+        self.step = rated_torque / 1000.0
+        self.state = "SWITCH_ON_DISABLED"
+        self.controlword = 0
+        self.mode = 0
+        self.started = False  # NMT operational: PDOs are processed
+
+    def action(self, msg: can.Message) -> Action | None:
+        name = self.db.names.get(msg.arbitration_id)
+        if name == "NMT":
+            v = self.db.decode(name, msg.data)
+            if int(v["NMT_Node"]) in (0, self.db.node_id) and int(v["NMT_Command"]) == 1:
+                self.started = True
+            return ("other", 0.0)
+        if not self.started or name not in ("SYNC", "RPDO1"):
+            return None
+        if name == "SYNC":
+            return ("sync", 0.0)
+        v = self.db.decode(name, msg.data)
+        previous, self.controlword = self.controlword, int(v["Controlword"])
+        self.mode = int(v["ModesOfOperation"])
+        before = self.state
+        after = TRANSITIONS.get((before, command_of(self.controlword, previous)), before)
+        self.state = after
+        if after == "OPERATION_ENABLED" and before != after:
+            return ("Enable", 0.0)
+        if before == "OPERATION_ENABLED" and after != before:
+            return ("Disable", 0.0)
+        if before == "FAULT" and after != before:
+            return ("ClearFault", 0.0)
+        if after == "OPERATION_ENABLED" and self.mode == CST:
+            return ("torque", int(v["TargetTorque"]) * self.step)
+        return ("other", 0.0)
+
+    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
         return self.db.encode(
-            "Heartbeat",
-            {"Axis_Error": error, "Axis_State": axis_state, "Procedure_Result": 0, "Trajectory_Done_Flag": 0},
+            "TPDO1",
+            {
+                "Statusword": STATUSWORD[self.state],
+                "PositionActual": counts,
+                "TorqueActual": round(applied / self.step),
+            },
         )
+
+    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+        # the drive's own faults (watchdog, injected) move the state machine to FAULT;
+        # the statusword goes out with the next TPDO1
+        if state == "Fault":
+            self.state = "FAULT"
+        return []

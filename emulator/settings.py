@@ -39,8 +39,9 @@ class EmulatorSettings:
     serve: ServeSettings | None = None
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
-    profile: Literal["builtin", "odrive"] = "builtin"
+    profile: Literal["builtin", "odrive", "cia402"] = "builtin"
     node_id: int = 0
+    rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5

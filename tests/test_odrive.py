@@ -161,7 +161,7 @@ def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
     while node.state == "Enabled" and time.perf_counter() < deadline:
         node._watchdog()  # spins on the clock: the watchdog is a wall-clock deadline
     assert node.state == "Fault" and node.fault == "Watchdog"
-    arb, data = node.side.status(node.state, node.fault, node.applied)
+    [(arb, data)] = node.side.status(node.state, node.fault, node.applied)
     assert profile.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False)) == State(
         "Fault", "axis error 0x800"
     )

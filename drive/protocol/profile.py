@@ -23,19 +23,20 @@ Frame = tuple[int, bytes]
 
 
 @dataclass(frozen=True, slots=True)
-class Position:
-    """A fresh, valid position sample, in rad."""
-
-    value: float
-
-
-@dataclass(frozen=True, slots=True)
 class State:
     """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``; the torque it applies if known."""
 
     state: str
     fault: str = "None"
     applied_torque: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Position:
+    """A fresh, valid position sample, in rad, and the state where the same frame tells it."""
+
+    value: float
+    state: State | None = None
 
 
 Event = Position | State
@@ -78,6 +79,10 @@ class DriveProfile(ABC):
     def lost(self) -> int:
         """Feedback frames known to be lost (from counters), where the protocol tells."""
         return 0
+
+    def outbox(self) -> list[Frame]:
+        """Frames the profile wants sent in answer to what it last handled (a state machine)."""
+        return []
 
     @abstractmethod
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
@@ -148,12 +153,18 @@ class BuiltinProfile(DriveProfile):
         return self.codec.message_name(arbitration_id) or super().message_name(arbitration_id)
 
 
-def make_profile(name: str, codec: Codec, encoder_bits: int, node_id: int = 0) -> DriveProfile:
-    """The profile ``name`` (``builtin`` or ``odrive``); ``codec`` is the built-in DBC's."""
+def make_profile(
+    name: str, codec: Codec, encoder_bits: int, node_id: int = 0, rated_torque: float = 1.0
+) -> DriveProfile:
+    """The profile ``name`` (``builtin``, ``odrive`` or ``cia402``); ``codec`` is the built-in DBC's."""
     if name == "builtin":
         return BuiltinProfile(codec, encoder_bits)
     if name == "odrive":
         from drive.protocol.odrive import ODriveProfile
 
         return ODriveProfile(node_id)
-    raise ConfigError(f"unknown drive profile {name!r}; expected builtin or odrive")
+    if name == "cia402":
+        from drive.protocol.cia402 import CiA402Profile
+
+        return CiA402Profile(node_id, rated_torque, encoder_bits)
+    raise ConfigError(f"unknown drive profile {name!r}; expected builtin, odrive or cia402")

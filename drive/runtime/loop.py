@@ -187,12 +187,16 @@ class ControlLoop:
             except FrameError:
                 self.stats.invalid_frames += 1
                 return False
+            for arb, data in axis.profile.outbox():  # a state machine's answer
+                self._send(arb, data)
             if event is not None:
                 return self._event(axis, event)
         return False
 
     def _event(self, axis: Axis, event: Event) -> bool:
         if isinstance(event, Position):
+            if event.state is not None:
+                self._event(axis, event.state)
             self.stats.feedback_lost = sum(a.profile.lost for a in self.axes)
             position = event.value
             last = axis.last_position
@@ -262,6 +266,7 @@ class ControlLoop:
             for axis in self.axes:
                 for arb, data in axis.profile.shutdown():
                     self._send(arb, data)
+                axis.recent_torques.append(0.0)  # the stop's command, which the drive will report
                 axis.state = ""
             deadline = time.monotonic() + acknowledge_s
             while not self._states(("Disabled", "Fault")) and time.monotonic() < deadline:

@@ -73,8 +73,9 @@ class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
     bus: dict[str, Any] = field(default_factory=dict)
-    profile: Literal["builtin", "odrive"] = "builtin"
-    node_id: int = 0  # the drive's node id, where the profile has one (ODrive)
+    profile: Literal["builtin", "odrive", "cia402"] = "builtin"
+    node_id: int = 0  # the drive's node id, where the profile has one (ODrive, CiA 402)
+    rated_torque: float = 1.0  # N m, the CiA 402 drive's 0x6076
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
     rate_hz: float = 1000.0
