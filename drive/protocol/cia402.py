@@ -14,14 +14,13 @@ The state machine is written as plain tables of masks and values.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import can
-import cantools
 
 from drive.core.controller import round_to_step
 from drive.core.encoder import quantum
-from drive.errors import ConfigError, FrameError
+from drive.errors import ConfigError
+from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
 CIA402_DBC = Path(__file__).resolve().parents[2] / "dbc" / "cia402_cst.dbc"
@@ -100,45 +99,24 @@ TRANSITIONS: dict[tuple[str, str], str] = {
 }
 
 
-class CiA402Database:
+class CiA402Database(NodeMessages):
     """The PDO, SYNC and NMT frames of one node."""
 
     def __init__(self, node_id: int, dbc: str | Path = CIA402_DBC) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigError(f"CANopen node_id must be between 1 and 127, got {node_id}")
-        try:
-            db = cantools.database.load_file(str(dbc), strict=True)
-        except FileNotFoundError:
-            raise ConfigError(f"{dbc}: DBC file not found") from None
-        except Exception as exc:
-            raise ConfigError(f"{dbc}: not a valid DBC file: {exc}") from None
-        assert isinstance(db, cantools.database.can.Database)
+        super().__init__(dbc, ("NMT", "SYNC", "TPDO1", "RPDO1"), "CiA 402 profile")
         self.node_id = node_id
-        self.messages: dict[str, Any] = {}
-        for name in ("NMT", "SYNC", "TPDO1", "RPDO1"):
-            try:
-                self.messages[name] = db.get_message_by_name(name)
-            except KeyError:
-                raise ConfigError(f"{dbc}: no message {name!r} (CiA 402 profile)") from None
         # the DBC is written for node 1: PDO ids move with the node id, NMT and SYNC do not
-        offset = node_id - 1
-        self.ids = {
-            "NMT": self.messages["NMT"].frame_id,
-            "SYNC": self.messages["SYNC"].frame_id,
-            "TPDO1": self.messages["TPDO1"].frame_id + offset,
-            "RPDO1": self.messages["RPDO1"].frame_id + offset,
-        }
-        self.names = {arb: name for name, arb in self.ids.items()}
-
-    def encode(self, name: str, values: dict[str, Any]) -> Frame:
-        return self.ids[name], bytes(self.messages[name].encode(values, strict=False))
-
-    def decode(self, name: str, data: bytes | bytearray) -> dict[str, Any]:
-        msg = self.messages[name]
-        if len(data) != msg.length:
-            raise FrameError(f"{name} (0x{self.ids[name]:03X}): length {len(data)}, expected {msg.length}")
-        values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
-        return values
+        m = self.messages
+        self._set_ids(
+            {
+                "NMT": m["NMT"].frame_id,
+                "SYNC": m["SYNC"].frame_id,
+                "TPDO1": m["TPDO1"].frame_id + node_id - 1,
+                "RPDO1": m["RPDO1"].frame_id + node_id - 1,
+            }
+        )
 
 
 class CiA402Profile(DriveProfile):

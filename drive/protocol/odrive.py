@@ -13,12 +13,11 @@ from __future__ import annotations
 import math
 import struct
 from pathlib import Path
-from typing import Any
 
 import can
-import cantools
 
 from drive.errors import ConfigError, FrameError
+from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
 ODRIVE_DBC = Path(__file__).resolve().parents[2] / "dbc" / "odrive_cansimple.dbc"
@@ -35,37 +34,27 @@ def float32(x: float) -> float:
     return float(_F32.unpack(_F32.pack(x))[0])
 
 
-class ODriveDatabase:
+class ODriveDatabase(NodeMessages):
     """The CAN Simple messages of one node, with the node's ids."""
 
     def __init__(self, node_id: int, dbc: str | Path = ODRIVE_DBC) -> None:
         if not 0 <= node_id <= 0x3F:
             raise ConfigError(f"ODrive node_id must be between 0 and 63, got {node_id}")
-        try:
-            db = cantools.database.load_file(str(dbc), strict=True)
-        except FileNotFoundError:
-            raise ConfigError(f"{dbc}: DBC file not found") from None
-        except Exception as exc:
-            raise ConfigError(f"{dbc}: not a valid DBC file: {exc}") from None
-        assert isinstance(db, cantools.database.can.Database)
-        self.path = Path(dbc)
+        super().__init__(
+            dbc,
+            (
+                "Heartbeat",
+                "Estop",
+                "Set_Axis_State",
+                "Get_Encoder_Estimates",
+                "Set_Controller_Mode",
+                "Set_Input_Torque",
+                "Clear_Errors",
+            ),
+            "ODrive CAN Simple",
+        )
         self.node_id = node_id
-        self.messages: dict[str, Any] = {}
-        for name in (
-            "Heartbeat",
-            "Estop",
-            "Set_Axis_State",
-            "Get_Encoder_Estimates",
-            "Set_Controller_Mode",
-            "Set_Input_Torque",
-            "Clear_Errors",
-        ):
-            try:
-                self.messages[name] = db.get_message_by_name(name)
-            except KeyError:
-                raise ConfigError(f"{dbc}: no message {name!r} (ODrive CAN Simple)") from None
-        self.ids = {name: (node_id << 5) | m.frame_id for name, m in self.messages.items()}
-        self.names = {arb: name for name, arb in self.ids.items()}
+        self._set_ids({name: (node_id << 5) | m.frame_id for name, m in self.messages.items()})
 
     def choice(self, message: str, signal: str, name: str) -> int:
         sig = self.messages[message].get_signal_by_name(signal)
@@ -77,16 +66,6 @@ class ODriveDatabase:
     def label(self, message: str, signal: str, value: int) -> str:
         choices = self.messages[message].get_signal_by_name(signal).choices or {}
         return str(choices.get(value, value))
-
-    def encode(self, name: str, values: dict[str, Any]) -> Frame:
-        return self.ids[name], bytes(self.messages[name].encode(values, strict=False))
-
-    def decode(self, name: str, data: bytes | bytearray) -> dict[str, Any]:
-        msg = self.messages[name]
-        if len(data) != msg.length:
-            raise FrameError(f"{name} (0x{self.ids[name]:03X}): length {len(data)}, expected {msg.length}")
-        values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
-        return values
 
 
 class ODriveProfile(DriveProfile):
