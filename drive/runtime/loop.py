@@ -202,8 +202,8 @@ class ControlLoop:
             last = axis.last_position
             if last is not None and abs(position - last) > self.max_step:
                 raise SafetyFault(
-                    f"{axis.name}: encoder jumped by {position - last:.4g} rad in one sample "
-                    f"(more than max_speed = {self.settings.max_speed:g} rad/s)"
+                    f"encoder jumped by {position - last:.4g} rad in one sample "
+                    f"(more than max_speed = {self.settings.max_speed:g} rad/s)" + self._which(axis)
                 )
             axis.position = axis.last_position = position
             return True
