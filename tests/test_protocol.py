@@ -139,3 +139,31 @@ def test_torque_signal_must_hold_the_limit(codec: Codec) -> None:
     codec.check_torque_limit(100.0)
     with pytest.raises(ConfigError, match=r"cannot hold the torque limit 1000 N m"):
         codec.check_torque_limit(1000.0)
+
+
+@pytest.mark.parametrize(
+    ("unit", "value", "expected"), [("revolutions", 0.25, 1.5707963), ("radians", 0.5, 0.5)]
+)
+def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expected: float) -> None:
+    import can
+
+    from drive.protocol.codec import Roles
+    from drive.protocol.profile import BuiltinProfile, Position
+
+    text = (
+        DEFAULT_DBC.read_text().replace(
+            'SG_ Position : 16|32@1- (1,0) [-2147483648|2147483647] "counts"',
+            'SG_ Position : 16|32@1- (1,0) [-1E+038|1E+038] "rev"',
+        )
+        + "SIG_VALTYPE_ 258 Position : 1;\n"
+    )
+    path = tmp_path / "float_position.dbc"
+    path.write_text(text)
+    codec = Codec(path, Roles(position_unit=unit))  # type: ignore[arg-type]
+    profile = BuiltinProfile(codec, encoder_bits=16)
+    msg = can.Message(
+        arbitration_id=codec.feedback_id, data=codec.encode_feedback(value, 1), is_extended_id=False
+    )  # type: ignore[arg-type]
+    event = profile.handle(msg)
+    assert isinstance(event, Position)
+    assert event.value == pytest.approx(expected)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
@@ -30,6 +30,7 @@ class Roles:
     command_crc: str = "TorqueCommand_CRC"
     feedback: str = "EncoderFeedback"
     feedback_position: str = "Position"
+    position_unit: Literal["counts", "revolutions", "radians"] = "counts"  # of feedback_position
     feedback_counter: str = "EncoderFeedback_Counter"
     feedback_crc: str = "EncoderFeedback_CRC"
     status: str = "DriveStatus"
@@ -60,8 +61,9 @@ class TorqueCommand:
 
 @dataclass(frozen=True, slots=True)
 class EncoderFeedback:
-    counts: int
+    counts: int  # the position signal as an integer (its value when the unit is counts)
     counter: int
+    position: float = 0.0  # the position signal's value, in its unit
 
 
 @dataclass(frozen=True, slots=True)
@@ -257,7 +259,8 @@ class Codec:
     def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
         r = self.roles
         v = self._checked(self._fb, data, self._fb_data_id)
-        return EncoderFeedback(int(v[r.feedback_position]), int(v[r.feedback_counter]))
+        value = v[r.feedback_position]
+        return EncoderFeedback(int(value), int(v[r.feedback_counter]), float(value))
 
     def decode_command(self, data: bytes | bytearray) -> TorqueCommand:
         r = self.roles

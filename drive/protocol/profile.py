@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import can
 
 from drive.core.controller import round_to_step
-from drive.core.encoder import quantum
+from drive.core.encoder import TWO_PI, quantum
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec, DriveStatus
 from drive.protocol.e2e import CounterCheck
@@ -99,7 +99,9 @@ class BuiltinProfile(DriveProfile):
 
     def __init__(self, codec: Codec, encoder_bits: int) -> None:
         self.codec = codec
-        self.q = quantum(encoder_bits)
+        # rad per unit of the position signal, by its declared unit
+        unit = codec.roles.position_unit
+        self.q = {"counts": quantum(encoder_bits), "revolutions": TWO_PI, "radians": 1.0}[unit]
         self.counter = 0
         self.feedback_check = CounterCheck()
         self.resolution = codec.torque_resolution
@@ -136,7 +138,7 @@ class BuiltinProfile(DriveProfile):
             why = self.feedback_check.check(fb.counter)
             if why is not None:
                 raise FrameError(f"{codec.roles.feedback}: {why} counter {fb.counter}")
-            return Position(fb.counts * self.q)
+            return Position(fb.position * self.q)
         if arb == codec.status_id:
             status = codec.decode(arb, msg.data)
             if isinstance(status, DriveStatus):
