@@ -47,6 +47,7 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
         return ODriveSide(settings.node_id, settings.encoder_bits)
     if settings.profile == "cia402":
         return CiA402Side(settings.node_id, settings.rated_torque)
+    codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque
     return BuiltinSide(codec)
 
 
@@ -62,7 +63,6 @@ class DriveNode:
     ) -> None:
         """``codec`` is the built-in DBC's (its truth frame); ``side`` the protocol spoken,
         by default the one ``settings.profile`` names."""
-        codec.check_torque_limit(settings.torque_limit)
         self.settings = settings
         self.bus = bus
         self.codec = codec

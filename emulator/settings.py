@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 from drive.configfile import build, load_yaml
 from drive.protocol.codec import Roles
+from drive.protocol.profile import check_node_ids
 from emulator.faults import FaultSettings
 
 
@@ -71,13 +72,7 @@ class EmulatorSettings:
         if not self.torque_limit > 0:
             raise ValueError(f"torque_limit must be > 0, got {self.torque_limit}")
         if self.axes is not None:
-            ids = [a.node_id for a in self.axes]
-            if not ids or len(set(ids)) != len(ids):
-                raise ValueError(f"axes: expected distinct node ids, got {ids}")
-            if self.profile == "builtin" and len(ids) > 1:
-                raise ValueError(
-                    "axes: the builtin profile has fixed ids; several drives need profile odrive"
-                )
+            check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
 
     @property
     def dt(self) -> float:

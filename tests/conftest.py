@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,11 @@ import can
 import pytest
 import yaml
 
+from drive.cli import run_controller
 from drive.demo import Emulator
+from drive.protocol.codec import Codec
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
 
 
 @pytest.fixture
@@ -53,6 +58,36 @@ def virtual_buses() -> Iterator[Callable[[str], can.BusABC]]:
     yield make
     for bus in buses:
         bus.shutdown()
+
+
+def run_against_nodes(
+    make_bus: Callable[[str], can.BusABC],
+    channel: str,
+    nodes_settings: list[EmulatorSettings],
+    overrides: dict[str, Any],
+    prepare: Callable[[list[DriveNode]], None] | None = None,
+) -> tuple[dict[str, Any], list[DriveNode]]:
+    """Emulated drive nodes in threads on an in-process virtual bus, the controller against
+    them in lockstep; ``overrides`` are the controller's settings."""
+    nodes = [DriveNode(settings, make_bus(channel), Codec()) for settings in nodes_settings]
+    if prepare is not None:
+        prepare(nodes)
+    threads = [threading.Thread(target=n.run, daemon=True) for n in nodes]
+    for t in threads:
+        t.start()
+    try:
+        summary = run_controller(
+            None,
+            {"feedback_timeout_ticks": 5000, "telemetry_every": 0, **overrides},
+            {"interface": "virtual", "channel": channel},
+            threading.Event(),
+        )
+    finally:
+        for n in nodes:
+            n.stop.set()
+        for t in threads:
+            t.join(timeout=5)
+    return summary, nodes
 
 
 def run_cli(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:

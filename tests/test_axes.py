@@ -11,10 +11,8 @@ import can
 import yaml
 
 from drive.cli import run_controller
-from drive.protocol.codec import Codec
-from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
-from tests.conftest import run_cli
+from tests.conftest import run_against_nodes, run_cli
 
 AXES = [
     {"node_id": 1, "controller": {"k1": 3.0}, "reference": {"type": "chirp"}},
@@ -29,40 +27,19 @@ PLANTS = {1: "lugre", 2: "coulomb"}
 
 def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str, Any]]) -> dict[str, Any]:
     nodes = [
-        DriveNode(
-            EmulatorSettings(
-                mode="lockstep",
-                profile="odrive",
-                node_id=a["node_id"],
-                plant=PLANTS[a["node_id"]],
-                watchdog_ms=5000.0,
-            ),  # type: ignore[arg-type]
-            make_bus(channel),
-            Codec(),
+        EmulatorSettings(
+            mode="lockstep",
+            profile="odrive",
+            node_id=a["node_id"],
+            plant=PLANTS[a["node_id"]],
+            watchdog_ms=5000.0,
         )
         for a in axes
     ]
-    threads = [threading.Thread(target=n.run, daemon=True) for n in nodes]
-    for t in threads:
-        t.start()
-    try:
-        return run_controller(
-            None,
-            {
-                "profile": "odrive",
-                "axes": axes,
-                "duration_s": 1.5,
-                "feedback_timeout_ticks": 5000,
-                "telemetry_every": 0,
-            },
-            {"interface": "virtual", "channel": channel},
-            threading.Event(),
-        )
-    finally:
-        for n in nodes:
-            n.stop.set()
-        for t in threads:
-            t.join(timeout=5)
+    summary, _ = run_against_nodes(
+        make_bus, channel, nodes, {"profile": "odrive", "axes": axes, "duration_s": 1.5}
+    )
+    return summary
 
 
 def test_two_axes_run_and_each_equals_its_run_alone(virtual_buses: Callable[[str], can.BusABC]) -> None:

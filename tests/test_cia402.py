@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -11,12 +10,11 @@ import can
 import cantools
 import pytest
 
-from drive.cli import run_controller
 from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
-from drive.protocol.codec import Codec
 from drive.protocol.profile import Position, State
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
+from tests.conftest import run_against_nodes
 
 NODE = 5
 RATED = 10.0
@@ -78,35 +76,27 @@ def test_golden_bytes_and_events() -> None:
 
 
 def run(make_bus: Callable[[str], can.BusABC], channel: str, start_in_fault: bool = False) -> dict[str, Any]:
-    node = DriveNode(
-        EmulatorSettings(
-            mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED, watchdog_ms=5000.0
-        ),
-        make_bus(channel),
-        Codec(),
+    def prepare(nodes: list[DriveNode]) -> None:
+        if start_in_fault:
+            nodes[0].side.state = "FAULT"  # type: ignore[attr-defined]
+
+    summary, (node,) = run_against_nodes(
+        make_bus,
+        channel,
+        [
+            EmulatorSettings(
+                mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED, watchdog_ms=5000.0
+            )
+        ],
+        {
+            "profile": "cia402",
+            "node_id": NODE,
+            "rated_torque": RATED,
+            "duration_s": 1.0,
+            "controller": {"k1": 3.0},
+        },
+        prepare,
     )
-    if start_in_fault:
-        node.side.state = "FAULT"  # type: ignore[attr-defined]
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    try:
-        summary = run_controller(
-            None,
-            {
-                "profile": "cia402",
-                "node_id": NODE,
-                "rated_torque": RATED,
-                "duration_s": 1.0,
-                "feedback_timeout_ticks": 5000,
-                "telemetry_every": 0,
-                "controller": {"k1": 3.0},
-            },
-            {"interface": "virtual", "channel": channel},
-            threading.Event(),
-        )
-    finally:
-        node.stop.set()
-        thread.join(timeout=5)
     summary["drive_state"] = node.side.state  # type: ignore[attr-defined]
     return summary
 

@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import struct
-import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import can
 import cantools
 import pytest
 
-from drive.cli import run_controller
 from drive.protocol import busload
 from drive.protocol.codec import Codec
 from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile
 from drive.protocol.profile import Position, State
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
-from tests.conftest import run_cli
+from tests.conftest import run_against_nodes, run_cli
 
 NODE = 3
 
@@ -68,35 +67,14 @@ def test_events() -> None:
     assert p.quantize(0.1) == struct.unpack("<f", struct.pack("<f", 0.1))[0]
 
 
-def run_odrive(
-    make_bus: Callable[[str], can.BusABC], channel: str, sniffer: can.BusABC | None = None
-) -> dict:
-    node = DriveNode(
-        EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=5000.0),
-        make_bus(channel),
-        Codec(),
+def run_odrive(make_bus: Callable[[str], can.BusABC], channel: str) -> dict[str, Any]:
+    summary, (node,) = run_against_nodes(
+        make_bus,
+        channel,
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=5000.0)],
+        {"profile": "odrive", "node_id": NODE, "duration_s": 2.0, "controller": {"k1": 3.0}},
     )
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    try:
-        summary = run_controller(
-            None,
-            {
-                "profile": "odrive",
-                "node_id": NODE,
-                "duration_s": 2.0,
-                "feedback_timeout_ticks": 5000,
-                "telemetry_every": 0,
-                "controller": {"k1": 3.0},
-            },
-            {"interface": "virtual", "channel": channel},
-            threading.Event(),
-        )
-    finally:
-        node.stop.set()
-        thread.join(timeout=5)
     summary["node_state"] = node.state
-    summary["node_commands"] = node.stats.commands
     return summary
 
 
@@ -120,26 +98,12 @@ def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> N
 def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], can.BusABC]) -> None:
     # same plant and scenario; only the protocol's quantisation differs (float32 rev and N m)
     odrive = run_odrive(virtual_buses, "odrive-cmp")
-    node = DriveNode(
-        EmulatorSettings(mode="lockstep", watchdog_ms=5000.0), virtual_buses("builtin-cmp"), Codec()
+    builtin, _ = run_against_nodes(
+        virtual_buses,
+        "builtin-cmp",
+        [EmulatorSettings(mode="lockstep", watchdog_ms=5000.0)],
+        {"duration_s": 2.0, "controller": {"k1": 3.0}},
     )
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    try:
-        builtin = run_controller(
-            None,
-            {
-                "duration_s": 2.0,
-                "feedback_timeout_ticks": 5000,
-                "telemetry_every": 0,
-                "controller": {"k1": 3.0},
-            },
-            {"interface": "virtual", "channel": "builtin-cmp"},
-            threading.Event(),
-        )
-    finally:
-        node.stop.set()
-        thread.join(timeout=5)
     for key in ("theta1_hat", "theta2_hat"):
         assert odrive[key] == pytest.approx(builtin[key], rel=0.02), key
 

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from drive.errors import ConfigError, FrameError
+from drive.protocol.dbcfile import load_can_database
 
 DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "drive.dbc"
 
@@ -103,15 +103,7 @@ class Codec:
     def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None) -> None:
         self.path = Path(dbc)
         self.roles = roles or Roles()
-        try:
-            db = cantools.database.load_file(str(self.path), strict=True)
-        except FileNotFoundError:
-            raise ConfigError(f"{self.path}: DBC file not found") from None
-        except Exception as exc:  # cantools raises several parser error types
-            raise ConfigError(f"{self.path}: not a valid DBC file: {exc}") from None
-        if not isinstance(db, cantools.database.can.Database):
-            raise ConfigError(f"{self.path}: not a CAN database")
-        self.db = db
+        self.db = load_can_database(self.path)
         r = self.roles
         self._cmd = self._message("command", r.command, [r.command_torque, r.command_counter, r.command_crc])
         self._fb = self._message(

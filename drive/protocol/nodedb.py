@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import cantools
-
 from drive.errors import ConfigError, FrameError
+from drive.protocol.dbcfile import load_can_database
 from drive.protocol.profile import Frame
 
 
@@ -15,14 +14,7 @@ class NodeMessages:
     """Messages ``names`` of ``dbc``; subclasses set ``ids`` (name -> id on the bus)."""
 
     def __init__(self, dbc: str | Path, names: tuple[str, ...], what: str) -> None:
-        try:
-            db = cantools.database.load_file(str(dbc), strict=True)
-        except FileNotFoundError:
-            raise ConfigError(f"{dbc}: DBC file not found") from None
-        except Exception as exc:  # cantools raises several parser error types
-            raise ConfigError(f"{dbc}: not a valid DBC file: {exc}") from None
-        if not isinstance(db, cantools.database.can.Database):
-            raise ConfigError(f"{dbc}: not a CAN database")
+        db = load_can_database(dbc)
         self.path = Path(dbc)
         self.messages: dict[str, Any] = {}
         for name in names:

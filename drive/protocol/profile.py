@@ -170,3 +170,13 @@ def make_profile(
 
         return CiA402Profile(node_id, rated_torque, encoder_bits)
     raise ConfigError(f"unknown drive profile {name!r}; expected builtin, odrive or cia402")
+
+
+def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
+    """Several axes on one bus need distinct node ids, and a profile that has them."""
+    if not node_ids or len(set(node_ids)) != len(node_ids):
+        raise ValueError(f"axes: expected distinct node ids, got {node_ids}")
+    if profile == "builtin" and len(node_ids) > 1:
+        raise ValueError(
+            f"axes: the builtin profile has fixed ids; several {what} need profile odrive or cia402"
+        )

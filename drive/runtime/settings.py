@@ -14,6 +14,7 @@ from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference
 from drive.errors import ConfigError
 from drive.protocol.codec import Roles
+from drive.protocol.profile import check_node_ids
 
 
 @dataclass(frozen=True)
@@ -104,11 +105,7 @@ class DriveSettings:
         if self.feedback_timeout_ticks < 1:
             raise ValueError(f"feedback_timeout_ticks must be >= 1, got {self.feedback_timeout_ticks}")
         if self.axes is not None:
-            ids = [a.node_id for a in self.axes]
-            if not ids or len(set(ids)) != len(ids):
-                raise ValueError(f"axes: expected distinct node ids, got {ids}")
-            if self.profile == "builtin" and len(ids) > 1:
-                raise ValueError("axes: the builtin profile has fixed ids; several axes need profile odrive")
+            check_node_ids(self.profile, [a.node_id for a in self.axes])
 
     @property
     def dt(self) -> float:
