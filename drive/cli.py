@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import signal
 import sys
@@ -21,6 +20,7 @@ SUMMARY_ORDER = (
     "watchdog_faults",
     "invalid_frames",
     "feedback_lost",
+    "samples_lost",
     "jitter_p50_us",
     "jitter_p99_us",
     "jitter_max_us",
@@ -62,77 +62,11 @@ def finish(summary: dict[str, Any], as_json: bool) -> int:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM, so the loop can end with a safe stop."""
+    """An event set by SIGINT, SIGTERM, SIGHUP or SIGQUIT, so the loop ends with a safe stop."""
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(sig, lambda *_: stop.set())
     return stop
-
-
-def run_controller(
-    settings_path: str | None,
-    overrides: dict[str, Any],
-    bus_overrides: dict[str, Any],
-    stop: threading.Event,
-) -> dict[str, Any]:
-    """Load, connect, run, close; the summary says how it ended."""
-    import can
-
-    from drive.core.controller import AdaptiveController
-    from drive.protocol import busload
-    from drive.protocol.codec import DEFAULT_DBC, Codec
-    from drive.protocol.profile import make_profile
-    from drive.runtime.loop import Axis, ControlLoop
-    from drive.runtime.settings import load_settings
-    from drive.runtime.traffic_log import TrafficLog
-
-    settings = load_settings(settings_path, overrides)
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
-    axes = []
-    for spec in settings.axis_list():
-        profile = make_profile(
-            settings.profile, codec, settings.encoder_bits, spec.node_id, settings.rated_torque
-        )
-        ctrl = AdaptiveController(
-            settings.controller_config(controller=spec.controller),
-            settings.make_reference(spec.reference),
-            quantize=profile.quantize,
-        )
-        axes.append(Axis(profile, ctrl, "axis0" if settings.axes is None else f"node{spec.node_id}"))
-    bus_config = {**settings.bus, **bus_overrides}
-    bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
-    frames = axes[0].profile.frames_per_tick(settings.telemetry_every)
-    share = busload.load(frames, settings.rate_hz, len(axes), bitrate)
-    warn = busload.warning(share, settings.rate_hz, len(axes), bitrate)
-    if warn is not None:
-        print(f"drive: warning: {warn}", file=sys.stderr)
-    try:
-        bus = can.Bus(**bus_config)
-    except Exception as exc:  # python-can raises many types for a bus that cannot open
-        raise ConnectionError(f"cannot open the CAN bus {bus_config}: {exc}") from None
-    sock = getattr(bus, "socket", None)  # python-can-remote: a TCP socket to the server
-    if sock is not None and hasattr(sock, "setsockopt"):
-        import socket
-
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
-    try:
-        loop = ControlLoop(settings, bus, axes, log=log, stop=stop, telemetry=codec)
-        summary = loop.run()
-    finally:
-        try:
-            bus.shutdown()
-        except Exception:  # a bus that already died cannot close cleanly; nothing is left to do
-            bus._is_shutdown = True  # keep python-can from trying again at exit
-        finally:
-            if log is not None:
-                log.close()
-    summary["bus_load"] = share
-    if log is not None:
-        summary["log_file"] = str(log.path)
-        summary["log_frames"] = log.count
-    return summary
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -142,6 +76,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.log is not None:
         overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
     bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
+    from drive.runtime.app import run_controller
+
     return finish(run_controller(args.config, overrides, bus_overrides, stop_on_signals()), args.json)
 
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from drive.cli import run_controller
+from drive.runtime.app import run_controller
 
 
 class Emulator:
@@ -97,15 +97,14 @@ def run_demo(
         "plant": "lugre",
         "mode": "lockstep" if lockstep else "realtime",
         "truth": True,
-        # lockstep time is the plant's, not the wall's: no real-time deadline to watch
-        "watchdog_ms": 5000.0 if lockstep else 100.0,
     }
     emulator_path = run_dir / "emulator.yaml"
     emulator_path.write_text(yaml.safe_dump(emulator_config, sort_keys=False))
     controller_config: dict[str, Any] = {
         "duration_s": duration,
         "controller": {"k1": k1},
-        "feedback_timeout_ticks": 5000 if lockstep else 50,
+        # lockstep runs at the pace of two processes, not of the drive's clock
+        **({"feedback_wait_s": 5.0} if lockstep else {}),
         "log": {"file": str(run_dir / log_name)},
     }
     emulator = Emulator(emulator_path, run_dir / "emulator.log")

@@ -12,7 +12,15 @@ class ConfigError(DriveError, ValueError):
 
 
 class FrameError(DriveError, ValueError):
-    """A CAN frame cannot be decoded or fails its end-to-end check."""
+    """A CAN frame cannot be decoded or fails its end-to-end check.
+
+    ``repeated`` marks a frame refused only for repeating the last one (discarded, not an
+    error of the E2E state machine).
+    """
+
+    def __init__(self, message: str, repeated: bool = False) -> None:
+        super().__init__(message)
+        self.repeated = repeated
 
 
 class SafetyFault(DriveError):

@@ -1,14 +1,17 @@
-"""The emulated drive on a CAN bus: state machine, command watchdog, encoder, plant.
+"""The emulated drive on a CAN bus: state machine, command gate, watchdog, encoder, plant.
 
-States ``Disabled``, ``Enabled`` and ``Fault`` (the DBC's ``DriveState`` table).  Torque is
-applied only while enabled; no valid command within ``watchdog_ms`` faults the drive and
-zeroes the torque.  Two modes:
+States ``Disabled``, ``Enabled`` and ``Fault`` (the DBC's ``DriveState`` table).  Time is
+the drive's sample count: each feedback names its sample, and over each sample the drive
+applies the newest fresh command (:class:`emulator.command_gate.CommandGate`), or zero.
+The watchdog counts samples too: ``watchdog_ms`` worth of samples with no fresh command
+faults the drive.  Two modes, which differ only in what makes a sample pass:
 
-- ``realtime``: the plant advances one sample per period of the wall clock, and the drive
-  sends its encoder feedback every sample, whatever the controller does;
-- ``lockstep``: the plant advances one sample per valid command, and the feedback of the
-  new sample answers it, so a run is as fast as the two processes allow and repeats bit
-  for bit.
+- ``realtime``: the wall clock; the plant advances one sample per period whatever the
+  controller does, and frames are taken in at each sample boundary;
+- ``lockstep``: the controller; the plant advances when a fresh command answers the
+  current sample, and, when the feedback of a sample does not reach the bus (a fault
+  injected), at once with what the drive holds, since no answer can come.  A run repeats
+  bit for bit, losses included.
 """
 
 from __future__ import annotations
@@ -22,12 +25,14 @@ from typing import Any
 import can
 
 from drive.core.encoder import position_to_counts
+from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.runtime.timing import sleep_until
+from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
-from emulator.protocols import BuiltinSide, CiA402Side, DriveSide, ODriveSide
+from emulator.protocols import BuiltinSide, CiA402Side, DriveSide, FaultRequest, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -38,8 +43,10 @@ class NodeStats:
     steps: int = 0
     commands: int = 0
     invalid_commands: int = 0
+    stale_commands: int = 0  # refused: answering a sample too old, or one not reached
     watchdog_faults: int = 0
     frames_sent: int = 0
+    max_applied_age: int = 0  # oldest command ever applied, in samples after the one it answers
 
 
 def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
@@ -48,7 +55,7 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "cia402":
         return CiA402Side(settings.node_id, settings.rated_torque)
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque
-    return BuiltinSide(codec)
+    return BuiltinSide(codec, settings.command_hold_samples)
 
 
 class DriveNode:
@@ -72,13 +79,19 @@ class DriveNode:
         self.stop = stop or threading.Event()
         self.state = "Disabled"
         self.fault = "None"
-        self.applied = 0.0
+        self.applied = 0.0  # torque applied over the last sample (zero once stopped)
+        self.age = NO_COMMAND  # of the command applied over the last sample
+        self.gate = CommandGate(self.side.hold)
+        self.fed_at = 0  # sample at which the watchdog was last fed (a fresh command)
         self.stats = NodeStats()
+        self.last_refusal = ""
         self._commanded = False  # a valid command since the last SYNC (SYNC-driven profiles)
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
-        self._last_command_ns: int | None = None
-        self._watchdog_ns = round(settings.watchdog_ms * 1e6)
         self.faults = FaultInjector(settings.faults, settings.dt) if settings.faults.any else None
+
+    @property
+    def sample(self) -> int:
+        return self.stats.steps
 
     # --- frames ------------------------------------------------------------------------
 
@@ -89,16 +102,18 @@ class DriveNode:
         self.stats.frames_sent += 1
 
     def send_status(self) -> None:
-        for arb, data in self.side.status(self.state, self.fault, self.applied):
+        for arb, data in self.side.status(self.state, self.fault, self.applied, self.sample):
             self._send(arb, data)
 
     def _to_fault(self, fault: str) -> None:
         self.state = "Fault"
         self.fault = fault
         self.applied = 0.0
+        self.gate.reset()
         self.send_status()
 
-    def send_feedback(self) -> None:
+    def send_feedback(self) -> bool:
+        """The feedback of the current sample; whether it went on the bus (faults may drop it)."""
         counts = position_to_counts(self.plant.position, self.settings.encoder_bits)
         faults = self.faults
         if faults is not None:
@@ -108,27 +123,36 @@ class DriveNode:
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        arb, data = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied)
-        for frame in [data] if faults is None else faults.feedback(data, self.stats.steps):
+        arb, data = self.side.feedback(
+            self._delayed[0], self.plant.velocity, self.applied, self.sample, self.age
+        )
+        frames = [data] if faults is None else faults.feedback(data, self.stats.steps)
+        for frame in frames:
             self._send(arb, frame)
         if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
             bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
             self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
+        return any(frame is data for frame in frames)
 
     def handle(self, msg: can.Message) -> bool:
-        """Take in one frame; True if it is a valid torque command taken while enabled."""
+        """Take in one frame; True if it is a fresh command answering the current sample."""
         if msg.is_error_frame or msg.is_remote_frame:
             return False
         try:
-            action = self.side.action(msg)
-        except FrameError:
+            action = self.side.action(msg, self.sample)
+        except FaultRequest as exc:
             self.stats.invalid_commands += 1
+            self.last_refusal = str(exc)
+            if self.state == "Enabled":
+                self._to_fault(exc.fault)
+            return False
+        except FrameError as exc:
+            self.stats.invalid_commands += 1
+            self.last_refusal = str(exc)
             return False
         if action is None:
             return False
-        what, value = action
-        if self.side.any_frame_feeds_watchdog:
-            self._last_command_ns = time.perf_counter_ns()
+        what, value, answered = action
         if what == "sync":
             # one sample: the plant moves only under a command taken since the last SYNC
             if self.state == "Enabled" and self._commanded:
@@ -138,55 +162,73 @@ class DriveNode:
                 self.send_feedback()
             return False
         if what == "torque":
-            self._commanded = self._command(value)
+            self._commanded = self._command(value, self.sample if answered is None else answered)
             return self._commanded and not self.side.sync_driven
         if what != "other":
             self._control(what)
+        elif self.side.any_frame_feeds_watchdog:
+            self.fed_at = self.sample
         return False
 
-    def _command(self, torque: float) -> bool:
+    def _command(self, torque: float, answered: int) -> bool:
         self.stats.commands += 1
         if self.state != "Enabled":
             return False
         limit = self.settings.torque_limit
-        self.applied = min(limit, max(-limit, torque))
-        self._last_command_ns = time.perf_counter_ns()
-        return True
+        why = self.gate.offer(answered, min(limit, max(-limit, torque)), self.sample)
+        if why is not None:
+            self.stats.stale_commands += 1
+            self.last_refusal = why
+            return False
+        self.fed_at = self.sample
+        return answered == self.sample
 
     def _control(self, command: str) -> None:
         if command == "Enable" and self.state == "Disabled":
             self.state = "Enabled"
-            self._last_command_ns = time.perf_counter_ns()
+            self.fed_at = self.sample
+            self.gate.reset()
+            self.side.new_session()
+            self.age = NO_COMMAND
             self.send_status()
             if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
         elif command == "Disable" and self.state == "Enabled":
             self.state = "Disabled"
             self.applied = 0.0
+            self.gate.reset()
             self.send_status()
         elif command == "ClearFault" and self.state == "Fault":
             self.state = "Disabled"
             self.fault = "None"
+            self.side.new_session()
             self.send_status()
         elif command == "EmergencyStop":
             self._to_fault("EmergencyStop")
 
-    def _watchdog(self) -> None:
-        last = self._last_command_ns
-        if self.state == "Enabled" and last is not None and time.perf_counter_ns() - last > self._watchdog_ns:
-            self.stats.watchdog_faults += 1
-            self._to_fault("Watchdog")
-
-    def advance(self) -> None:
-        """One sample of the plant with the applied torque, then its feedback."""
-        self.plant.step(self.applied, self.settings.dt)
+    def advance(self) -> bool:
+        """One sample of the plant with what the gate selects, then its feedback; whether
+        that feedback reached the bus."""
+        s = self.sample
+        torque, age = 0.0, NO_COMMAND
+        if self.state == "Enabled":
+            if s - self.fed_at >= self.settings.watchdog_samples:
+                self.stats.watchdog_faults += 1
+                self._to_fault("Watchdog")
+            else:
+                torque, age = self.gate.select(s)
+                if age != NO_COMMAND and age > self.stats.max_applied_age:
+                    self.stats.max_applied_age = age
+        self.plant.step(torque, self.settings.dt)
+        self.applied, self.age = torque, age
         self.stats.steps += 1
         faults = self.faults
         if faults is not None and self.state == "Enabled" and faults.drive_fault(self.stats.steps):
             self._to_fault("Injected")
-        self.send_feedback()
+        delivered = self.send_feedback()
         if self.stats.steps % self.settings.status_every == 0:
             self.send_status()
+        return delivered
 
     # --- modes -------------------------------------------------------------------------
 
@@ -201,26 +243,34 @@ class DriveNode:
             "steps": self.stats.steps,
             "commands": self.stats.commands,
             "invalid_commands": self.stats.invalid_commands,
+            "stale_commands": self.stats.stale_commands,
             "watchdog_faults": self.stats.watchdog_faults,
+            "max_applied_age": self.stats.max_applied_age,
             "state": self.state,
             "fault": self.fault,
         }
 
+    def _done(self, limit: int | None) -> bool:
+        return self.stop.is_set() or (limit is not None and self.stats.steps >= limit)
+
     def _run_lockstep(self, limit: int | None) -> None:
-        while not self.stop.is_set() and (limit is None or self.stats.steps < limit):
+        while not self._done(limit):
             msg = self.bus.recv(0.05)
-            if msg is not None and self.handle(msg):
-                self.advance()
-            self._watchdog()
+            if msg is None or not self.handle(msg):
+                continue
+            # no answer can come to a sample whose feedback was lost: go on with what is held,
+            # taking in what the controller sends meanwhile (a stop)
+            while not self.advance() and self.state == "Enabled" and not self._done(limit):
+                while (msg := self.bus.recv(0.0)) is not None:
+                    self.handle(msg)
 
     def _run_realtime(self, limit: int | None) -> None:
         period = round(1e9 * self.settings.dt)
         start = time.perf_counter_ns()
         k = 0
-        while not self.stop.is_set() and (limit is None or k < limit):
+        while not self._done(limit):
             k += 1
             sleep_until(start + k * period)
             while (msg := self.bus.recv(0.0)) is not None:
                 self.handle(msg)
-            self._watchdog()
             self.advance()

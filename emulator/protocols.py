@@ -1,9 +1,11 @@
 """The emulated drive's side of each protocol: frames in as actions, state out as frames.
 
 The drive node (:mod:`emulator.node`) keeps the state machine, watchdog, plant, encoder
-and fault injection; a protocol only translates.  Actions are ``("torque", N m)``,
-``("Enable" | "Disable" | "ClearFault" | "EmergencyStop", 0)``, or ``("other", 0)`` for a
-valid frame addressed to the drive that asks for nothing.
+and fault injection; a protocol only translates.  Actions are ``("torque", N m, sample
+answered or None)``, ``("Enable" | "Disable" | "ClearFault" | "EmergencyStop", 0, None)``,
+or ``("other", 0, None)`` for a valid frame addressed to the drive that asks for nothing.
+A frame that must fault the drive (a second sender, a stream that lost its integrity)
+raises :class:`FaultRequest`.
 """
 
 from __future__ import annotations
@@ -16,65 +18,120 @@ import can
 from drive.core.encoder import TWO_PI, quantum
 from drive.errors import FrameError
 from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, command_of
-from drive.protocol.codec import Codec, DriveControl
-from drive.protocol.e2e import CounterCheck
+from drive.protocol.codec import Codec
+from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase
 from drive.protocol.profile import Frame
 
-Action = tuple[str, float]
+Action = tuple[str, float, int | None]
+
+
+class FaultRequest(FrameError):
+    """A refused frame that must also fault the drive, with the fault code ``fault``."""
+
+    def __init__(self, message: str, fault: str) -> None:
+        super().__init__(message)
+        self.fault = fault
 
 
 class DriveSide(ABC):
     #: whether any valid frame to the drive feeds its watchdog (ODrive), or only commands
     any_frame_feeds_watchdog = False
-    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``("sync", 0)``
+    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``("sync", 0, None)``
     #: action is one sample, and state reaches the controller in the next feedback only
     sync_driven = False
 
+    #: samples a command applies over after the one it answers (None: until the watchdog)
+    hold: int | None = None
+
     @abstractmethod
-    def action(self, msg: can.Message) -> Action | None:
-        """What a frame asks of the drive; ``None`` if it is not for the drive.
+    def action(self, msg: can.Message, sample: int) -> Action | None:
+        """What a frame asks of the drive, now at ``sample``; ``None`` if it is not for the drive.
 
         Raises:
             FrameError: a frame for the drive that fails its checks.
         """
 
     @abstractmethod
-    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
-        """The position frame of one sample (``applied``: the torque the drive applies)."""
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
+        """The position frame of ``sample`` (``applied``: the torque applied over the sample
+        that ended, the command ``age`` samples old)."""
 
     @abstractmethod
-    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         """The state frames (none where the feedback frame carries the state)."""
+
+    def new_session(self) -> None:
+        """The drive was enabled or its fault cleared: a new controller may count anew."""
+        return None  # protocols without counters keep nothing per session
 
 
 class BuiltinSide(DriveSide):
-    def __init__(self, codec: Codec) -> None:
-        self.codec = codec
-        self.commands = CounterCheck()
-        self.counter = 0
+    """``dbc/drive.dbc``: E2E checks on commands and control requests, sample time out.
 
-    def action(self, msg: can.Message) -> Action | None:
+    On the command stream a wrong sequence (two counters interleaved, or the same counter
+    with other content) is a second sender and faults the drive at once; CRC failures go to
+    the E2E window, and an invalid window faults it too.
+    """
+
+    def __init__(self, codec: Codec, hold: int = 2, window: int = 16, max_errors: int = 4) -> None:
+        self.codec = codec
+        self.hold = hold
+        self.commands = CounterCheck()
+        self.command_window = E2EWindow(window, max_errors)
+        self.controls = CounterCheck(max_delta=14)  # requests are events: any step but a repetition
+        self.counter = 0
+        self.status_counter = 0
+
+    def new_session(self) -> None:
+        self.commands.reset()
+        self.command_window.reset()
+
+    def _refuse(self, what: str, status: E2EStatus) -> None:
+        if not self.command_window.record(status):
+            raise FaultRequest(f"{what}: the command stream lost its integrity", "CommandIntegrity")
+
+    def action(self, msg: can.Message, sample: int) -> Action | None:
         codec = self.codec
-        if msg.arbitration_id == codec.command_id:
-            cmd = codec.decode_command(msg.data)
-            why = self.commands.check(cmd.counter)
-            if why is not None:
-                raise FrameError(f"{codec.roles.command}: {why} counter {cmd.counter}")
-            return ("torque", cmd.torque)
-        if msg.arbitration_id == codec.control_id:
-            rec = codec.decode(msg.arbitration_id, msg.data)
-            if isinstance(rec, DriveControl):
-                return (rec.command, 0.0)
+        arb = msg.arbitration_id
+        if arb == codec.command_id:
+            name = codec.roles.command
+            try:
+                cmd = codec.decode_command(msg.data)
+            except FrameError as exc:
+                self._refuse(str(exc), E2EStatus.ERROR)
+                raise
+            data = bytes(msg.data)
+            status = self.commands.check(cmd.counter, data)
+            if status is E2EStatus.WRONG_SEQUENCE:
+                raise FaultRequest(
+                    f"{name}: counter {cmd.counter} interleaves another stream", "SecondSender"
+                )
+            if not status.accepted:
+                raise FrameError(f"{name}: {status.value} counter {cmd.counter}", repeated=True)
+            self.command_window.record(status)
+            age = (sample - cmd.sample) & 0xFFFF
+            answered = sample - age if age < 0x8000 else sample + (0x10000 - age)
+            return ("torque", cmd.torque, answered)
+        if arb == codec.control_id:
+            rec = codec.decode_control(msg.data)
+            status = self.controls.check(rec.counter, bytes(msg.data))
+            if not status.accepted:
+                raise FrameError(
+                    f"{codec.roles.control}: {status.value} counter {rec.counter}", repeated=True
+                )
+            return (rec.command, 0.0, None)
         return None
 
-    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
-        data = self.codec.encode_feedback(counts, self.counter)
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
+        data = self.codec.encode_feedback(counts, self.counter, sample, age)
         self.counter = (self.counter + 1) & 0xF
         return self.codec.feedback_id, data
 
-    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
-        return [(self.codec.status_id, self.codec.encode_status(state, fault, applied))]
+    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+        data = self.codec.encode_status(state, fault, applied, self.status_counter, sample)
+        self.status_counter = (self.status_counter + 1) & 0xF
+        return [(self.codec.status_id, data)]
 
 
 # ODrive axis error bits for the emulator's faults
@@ -83,6 +140,8 @@ ODRIVE_ERRORS = {
     "EmergencyStop": 0x4000,  # ESTOP_REQUESTED
     "PositionOverflow": 0x100,  # ENCODER_FAILED
     "Injected": 0x200,  # CONTROLLER_FAILED
+    "CommandIntegrity": 0x200,
+    "SecondSender": 0x200,
 }
 
 
@@ -97,7 +156,7 @@ class ODriveSide(DriveSide):
         self.torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
         self.control_mode: int | None = None
 
-    def action(self, msg: can.Message) -> Action | None:
+    def action(self, msg: can.Message, sample: int) -> Action | None:
         name = self.db.names.get(msg.arbitration_id)
         if name is None or name in ("Heartbeat", "Get_Encoder_Estimates"):
             return None
@@ -107,30 +166,30 @@ class ODriveSide(DriveSide):
             if not math.isfinite(torque):
                 raise FrameError(f"Set_Input_Torque: {torque} is not finite")
             # an ODrive applies torque setpoints only in torque control
-            return ("torque", torque) if self.control_mode == self.torque_mode else ("other", 0.0)
+            return ("torque", torque, None) if self.control_mode == self.torque_mode else ("other", 0.0, None)
         if name == "Set_Controller_Mode":
             self.control_mode = int(v["Control_Mode"])
-            return ("other", 0.0)
+            return ("other", 0.0, None)
         if name == "Set_Axis_State":
             requested = int(v["Axis_Requested_State"])
             if requested == self.closed_loop:
-                return ("Enable", 0.0)
+                return ("Enable", 0.0, None)
             if requested == self.idle:
-                return ("Disable", 0.0)
-            return ("other", 0.0)
+                return ("Disable", 0.0, None)
+            return ("other", 0.0, None)
         if name == "Clear_Errors":
-            return ("ClearFault", 0.0)
+            return ("ClearFault", 0.0, None)
         if name == "Estop":
-            return ("EmergencyStop", 0.0)
-        return ("other", 0.0)
+            return ("EmergencyStop", 0.0, None)
+        return ("other", 0.0, None)
 
-    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         return self.db.encode(
             "Get_Encoder_Estimates",
             {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},
         )
 
-    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         error = 0 if state != "Fault" else ODRIVE_ERRORS.get(fault, 0x1)
         axis_state = self.closed_loop if state == "Enabled" else self.idle
         return [
@@ -159,17 +218,17 @@ class CiA402Side(DriveSide):
         self.mode = 0
         self.started = False  # NMT operational: PDOs are processed
 
-    def action(self, msg: can.Message) -> Action | None:
+    def action(self, msg: can.Message, sample: int) -> Action | None:
         name = self.db.names.get(msg.arbitration_id)
         if name == "NMT":
             v = self.db.decode(name, msg.data)
             if int(v["NMT_Node"]) in (0, self.db.node_id) and int(v["NMT_Command"]) == 1:
                 self.started = True
-            return ("other", 0.0)
+            return ("other", 0.0, None)
         if not self.started or name not in ("SYNC", "RPDO1"):
             return None
         if name == "SYNC":
-            return ("sync", 0.0)
+            return ("sync", 0.0, None)
         v = self.db.decode(name, msg.data)
         previous, self.controlword = self.controlword, int(v["Controlword"])
         self.mode = int(v["ModesOfOperation"])
@@ -177,16 +236,16 @@ class CiA402Side(DriveSide):
         after = TRANSITIONS.get((before, command_of(self.controlword, previous)), before)
         self.state = after
         if after == "OPERATION_ENABLED" and before != after:
-            return ("Enable", 0.0)
+            return ("Enable", 0.0, None)
         if before == "OPERATION_ENABLED" and after != before:
-            return ("Disable", 0.0)
+            return ("Disable", 0.0, None)
         if before == "FAULT" and after != before:
-            return ("ClearFault", 0.0)
+            return ("ClearFault", 0.0, None)
         if after == "OPERATION_ENABLED" and self.mode == CST:
-            return ("torque", int(v["TargetTorque"]) * self.step)
-        return ("other", 0.0)
+            return ("torque", int(v["TargetTorque"]) * self.step, None)
+        return ("other", 0.0, None)
 
-    def feedback(self, counts: int, velocity: float, applied: float) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         return self.db.encode(
             "TPDO1",
             {
@@ -196,7 +255,7 @@ class CiA402Side(DriveSide):
             },
         )
 
-    def status(self, state: str, fault: str, applied: float) -> list[Frame]:
+    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         # the drive's own faults (watchdog, injected) move the state machine to FAULT;
         # the statusword goes out with the next TPDO1
         if state == "Fault":

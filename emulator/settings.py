@@ -51,7 +51,8 @@ class EmulatorSettings:
     mode: Literal["realtime", "lockstep"] = "realtime"
     transport_delay_samples: int = 0
     torque_limit: float = 100.0
-    watchdog_ms: float = 100.0
+    watchdog_ms: float = 100.0  # counted in drive samples: no fresh command for this long faults
+    command_hold_samples: int = 2  # built-in drive: a command applies over at most this many samples
     status_every: int = 10
     truth: bool = False
     duration_s: float | None = None
@@ -67,6 +68,10 @@ class EmulatorSettings:
             raise ValueError(f"transport_delay_samples must be >= 0, got {self.transport_delay_samples}")
         if not self.watchdog_ms > 0:
             raise ValueError(f"watchdog_ms must be > 0, got {self.watchdog_ms}")
+        if not 1 <= self.command_hold_samples <= 14:
+            raise ValueError(
+                f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
+            )
         if self.status_every < 1:
             raise ValueError(f"status_every must be >= 1, got {self.status_every}")
         if not self.torque_limit > 0:
@@ -77,6 +82,10 @@ class EmulatorSettings:
     @property
     def dt(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def watchdog_samples(self) -> int:
+        return max(1, round(self.watchdog_ms * 1e-3 * self.rate_hz))
 
     def per_axis(self) -> list[EmulatorSettings]:
         """One settings object per drive node."""

@@ -17,6 +17,9 @@ import numpy as np
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import counts_to_position, position_to_counts
 from drive.core.reference import make_reference
+from drive.core.timeline import NO_COMMAND, AppliedTorques
+from emulator.command_gate import CommandGate
+from emulator.faults import FaultInjector, FaultSettings
 from emulator.plants import HydraulicPlant, Plant, make_plant
 
 SIGNALS = ("t", "r", "x1", "y", "x2", "x2hat", "theta1_hat", "theta2_hat", "torque", "excitation")
@@ -34,6 +37,8 @@ class Scenario:
     encoder_bits: int | None = None
     x1_0: float = 0.1
     x2_0: float = 0.5
+    faults: FaultSettings = field(default_factory=FaultSettings)  # feedback lost on its way
+    command_hold_samples: int = 2  # the drive's command freshness, as the emulated drive's
 
     @property
     def ticks(self) -> int:
@@ -84,8 +89,19 @@ def build(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
     return plant, AdaptiveController(config, reference)
 
 
+OFFLINE_FAULTS = ("drop_rate", "silence_s")
+
+
 def simulate(scenario: Scenario) -> SimulationResult:
-    """Run ``scenario`` and record every signal at every tick."""
+    """Run ``scenario`` and record every signal at every drive sample.
+
+    With ``scenario.faults``, feedback frames are lost as the emulated drive loses them
+    (the same seeded draws, sample for sample): the controller sees no position at those
+    samples, the drive holds or zeroes the command as its rule says, and the controller
+    bridges the gap as it does on the bus.  Only losses are modelled offline.
+    """
+    if scenario.faults.any:
+        return _simulate_lossy(scenario)
     plant, ctrl = build(scenario)
     dt = scenario.controller.dt
     bits = scenario.encoder_bits
@@ -121,6 +137,67 @@ def simulate(scenario: Scenario) -> SimulationResult:
     wall = time.perf_counter() - start
     series = {name: np.asarray(values) for name, values in rec.items()}
     return SimulationResult(scenario, series, wall)
+
+
+def _simulate_lossy(scenario: Scenario) -> SimulationResult:
+    f = scenario.faults
+    unsupported = (
+        [
+            name
+            for name in ("duplicate_rate", "corrupt_rate", "stale_rate", "reorder_rate", "delay_samples")
+            if getattr(f, name)
+        ]
+        + (["glitch_counts"] if f.glitch_counts else [])
+        + (["drive_fault"] if f.drive_fault else [])
+    )
+    if unsupported:
+        raise ValueError(
+            f"faults {', '.join(unsupported)} are not modelled offline; only {', '.join(OFFLINE_FAULTS)}"
+        )
+    plant, ctrl = build(scenario)
+    dt = scenario.controller.dt
+    bits = scenario.encoder_bits
+    hold = scenario.command_hold_samples
+    injector = FaultInjector(f, dt)
+    gate = CommandGate(hold)
+    timeline = AppliedTorques(hold)
+    obs = ctrl.observer
+    rec: dict[str, list[float]] = {name: [] for name in (*SIGNALS, "delivered")}
+    placeholder = b"feedback"
+    last: int | None = None
+    age = NO_COMMAND  # of the command applied over the last sample
+    start = time.perf_counter()
+    for k in range(scenario.ticks):
+        x1 = plant.position
+        y = x1 if bits is None else counts_to_position(position_to_counts(x1, bits), bits)
+        delivered = any(frame is placeholder for frame in injector.feedback(placeholder, k))
+        if delivered:
+            if last is None:
+                ctrl.observe(y)
+            else:
+                timeline.report(k - 1, age)
+                ctrl.observe(y, k - last, timeline.torque_sum(last, k))
+            timeline.command(k, ctrl.command())
+            gate.offer(k, ctrl.torque, k)
+            last = k
+        torque, age = gate.select(k)
+        for name, value in (
+            ("t", k * dt),
+            ("r", ctrl.r),
+            ("x1", x1),
+            ("y", y),
+            ("x2", plant.velocity),
+            ("x2hat", obs.x2hat),
+            ("theta1_hat", obs.theta1_hat),
+            ("theta2_hat", obs.theta2_hat),
+            ("torque", torque),
+            ("excitation", ctrl.excitation.level),
+            ("delivered", float(delivered)),
+        ):
+            rec[name].append(value)
+        plant.step(torque, dt)
+    wall = time.perf_counter() - start
+    return SimulationResult(scenario, {name: np.asarray(v) for name, v in rec.items()}, wall)
 
 
 def ideal_torque(result: SimulationResult) -> np.ndarray:

@@ -31,12 +31,12 @@ from typing import Any
 import can
 import yaml
 
-from drive.cli import run_controller
 from drive.core.controller import AdaptiveController
 from drive.demo import Emulator
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
-from drive.runtime.loop import ControlLoop
+from drive.runtime.app import make_loop, run_controller, run_loop
+from drive.runtime.axis import Axis
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.timing import calibration
 from emulator.node import DriveNode
@@ -69,13 +69,13 @@ class InstantDrive(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         c = self.codec
-        if msg.arbitration_id == c.control_id and c.decode(msg.arbitration_id, msg.data) is not None:
-            if bytes(msg.data) == c.encode_control("Enable"):
+        if msg.arbitration_id == c.control_id:
+            if c.decode_control(msg.data).command == "Enable":
                 self.queue.append(self._frame(c.status_id, c.encode_status("Enabled", "None", 0.0)))
-                self.queue.append(self._frame(c.feedback_id, c.encode_feedback(0, 0)))
+                self.queue.append(self._frame(c.feedback_id, c.encode_feedback(0, 0, 0, 15)))
         elif msg.arbitration_id == c.command_id:
             self.k += 1
-            self.queue.append(self._frame(c.feedback_id, c.encode_feedback(self.k, self.k)))
+            self.queue.append(self._frame(c.feedback_id, c.encode_feedback(self.k, self.k, self.k, 0)))
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return (self.queue.pop(0), False) if self.queue else (None, False)
@@ -94,7 +94,9 @@ def instant(seconds: float) -> dict[str, Any]:
     bus = InstantDrive(codec)
     try:
         summary, wall = timed(
-            lambda: ControlLoop(settings, bus, BuiltinProfile(codec, 16), ctrl, telemetry=codec).run()
+            lambda: run_loop(
+                settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec)
+            )
         )
     finally:
         bus.shutdown()
@@ -104,16 +106,18 @@ def instant(seconds: float) -> dict[str, Any]:
 
 def virtual_lockstep(seconds: float) -> dict[str, Any]:
     codec = Codec()
-    settings: DriveSettings = load_settings(None, {"duration_s": seconds, "feedback_timeout_ticks": 5000})
+    settings: DriveSettings = load_settings(None, {"duration_s": seconds, "feedback_wait_s": 5.0})
     node_bus = can.Bus(interface="virtual", channel="bench")
     ctrl_bus = can.Bus(interface="virtual", channel="bench")
-    node = DriveNode(EmulatorSettings(mode="lockstep", watchdog_ms=5000.0), node_bus, codec)
+    node = DriveNode(EmulatorSettings(mode="lockstep"), node_bus, codec)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
         summary, wall = timed(
-            lambda: ControlLoop(settings, ctrl_bus, BuiltinProfile(codec, 16), ctrl, telemetry=codec).run()
+            lambda: run_loop(
+                settings, make_loop(settings, ctrl_bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec)
+            )
         )
     finally:
         node.stop.set()
@@ -139,7 +143,6 @@ def over_server(
         "mode": mode,
         "plant": plant,
         "rate_hz": rate_hz,
-        "watchdog_ms": 5000.0 if mode == "lockstep" else 100.0,
     }
     path = workdir / f"emulator-{mode}-{plant}.yaml"
     path.write_text(yaml.safe_dump(config))
@@ -147,7 +150,7 @@ def over_server(
     overrides: dict[str, Any] = {
         "duration_s": seconds,
         "rate_hz": rate_hz,
-        "feedback_timeout_ticks": 5000 if mode == "lockstep" else 50,
+        **({"feedback_wait_s": 5.0} if mode == "lockstep" else {}),
     }
     if controller:
         overrides["controller"] = controller

@@ -22,8 +22,8 @@ from typing import Any
 
 import can
 
-from drive.cli import run_controller
 from drive.protocol.codec import Codec
+from drive.runtime.app import run_controller
 from emulator.faults import FaultSettings
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
@@ -49,9 +49,7 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
     spec = dict(SCENARIOS[name])
     emulator_overrides = spec.pop("emulator", {})
     faults = FaultSettings(seed=1, start_s=START_S, **spec)
-    settings = replace(
-        EmulatorSettings(mode="lockstep", watchdog_ms=5000.0, faults=faults), **emulator_overrides
-    )
+    settings = replace(EmulatorSettings(mode="lockstep", faults=faults), **emulator_overrides)
     codec = Codec()
     node_bus = can.Bus(interface="virtual", channel=channel)
     sniffer = can.Bus(interface="virtual", channel=channel)
@@ -76,19 +74,27 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
     sniffer.shutdown()
     first = None if node.faults is None else node.faults.first_step
     stopped = summary["error"] is not None
-    counted = summary["invalid_frames"] + summary["feedback_lost"] + summary["saturation_reports"]
-    ticks_to_safe = summary["ticks"] - first if stopped and first is not None else None
+    counted = (
+        summary["invalid_frames"]
+        + summary["repeated_frames"]
+        + summary["samples_lost"]
+        + summary["saturation_reports"]
+    )
+    heard = summary["drive_sample"]
+    to_safe = heard - first if stopped and first is not None and heard is not None else None
     return {
         "fault": name,
         "detected": stopped or counted > 0,
         "outcome": "safe stop" if stopped else "ran to the end",
-        "ticks_to_safe_state": ticks_to_safe,
+        "samples_to_safe_state": to_safe,
         "frames_refused_or_missed": counted,
         "frames_lost_from_log": on_bus - summary["log_frames"],
         "final_drive_state": node.state,
         "last_applied_torque": node.applied,
         "reason": summary["error"] or summary["saturation"] or "",
         "injected": 0 if node.faults is None else node.faults.injected,
+        "theta1_hat": summary["theta1_hat"],
+        "theta2_hat": summary["theta2_hat"],
     }
 
 
@@ -110,12 +116,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"faults injected from t = {START_S:g} s (tick {round(START_S * 1000)}), lockstep, 1 kHz, LuGre")
     print(
-        "| fault | detected | outcome | ticks to safe state | refused or missed "
+        "| fault | detected | outcome | samples to safe state | refused or missed "
         "| lost from log | drive | reason |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        ticks = "-" if r["ticks_to_safe_state"] is None else str(r["ticks_to_safe_state"])
+        ticks = "-" if r["samples_to_safe_state"] is None else str(r["samples_to_safe_state"])
         print(
             f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {r['outcome']} | {ticks} "
             f"| {r['frames_refused_or_missed']} | {r['frames_lost_from_log']} | {r['final_drive_state']} "

@@ -13,9 +13,9 @@ import can
 import pytest
 import yaml
 
-from drive.cli import run_controller
 from drive.demo import Emulator
 from drive.protocol.codec import Codec
+from drive.runtime.app import run_controller
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 
@@ -78,7 +78,7 @@ def run_against_nodes(
     try:
         summary = run_controller(
             None,
-            {"feedback_timeout_ticks": 5000, "telemetry_every": 0, **overrides},
+            {"feedback_wait_s": 5.0, "telemetry_every": 0, **overrides},
             {"interface": "virtual", "channel": channel},
             threading.Event(),
         )

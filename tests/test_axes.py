@@ -10,7 +10,7 @@ from typing import Any
 import can
 import yaml
 
-from drive.cli import run_controller
+from drive.runtime.app import run_controller
 from emulator.settings import EmulatorSettings
 from tests.conftest import run_against_nodes, run_cli
 
@@ -32,7 +32,6 @@ def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str
             profile="odrive",
             node_id=a["node_id"],
             plant=PLANTS[a["node_id"]],
-            watchdog_ms=5000.0,
         )
         for a in axes
     ]
@@ -59,7 +58,6 @@ def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., A
     emu, url = emulator_process(
         mode="lockstep",
         profile="odrive",
-        watchdog_ms=5000.0,
         axes=[{"node_id": 1, "plant": "lugre"}, {"node_id": 2, "plant": "coulomb"}],
     )
     summary = run_controller(
@@ -68,7 +66,7 @@ def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., A
             "profile": "odrive",
             "axes": AXES,
             "duration_s": 1.0,
-            "feedback_timeout_ticks": 5000,
+            "feedback_wait_s": 5.0,
             "telemetry_every": 0,
         },
         {"interface": "remote", "channel": url},

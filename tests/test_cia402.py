@@ -83,11 +83,7 @@ def run(make_bus: Callable[[str], can.BusABC], channel: str, start_in_fault: boo
     summary, (node,) = run_against_nodes(
         make_bus,
         channel,
-        [
-            EmulatorSettings(
-                mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED, watchdog_ms=5000.0
-            )
-        ],
+        [EmulatorSettings(mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED)],
         {
             "profile": "cia402",
             "node_id": NODE,

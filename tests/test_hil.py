@@ -11,11 +11,11 @@ from typing import Any
 import can
 import pytest
 
-from drive.cli import run_controller
 from drive.core.controller import AdaptiveController
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
-from drive.runtime.loop import ControlLoop
+from drive.runtime.app import make_loop, run_controller, run_loop
+from drive.runtime.axis import Axis
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.traffic_log import TrafficLog
 from emulator.node import DriveNode
@@ -45,15 +45,15 @@ def run_in_process(
 ) -> tuple[dict[str, Any], AdaptiveController, DriveNode, DriveSettings, Codec]:
     codec = Codec()
     settings = load_settings(
-        None, {"duration_s": DURATION, "controller": {"k1": 3.0}, "feedback_timeout_ticks": 5000}
+        None, {"duration_s": DURATION, "controller": {"k1": 3.0}, "feedback_wait_s": 5.0}
     )
     node = DriveNode(EmulatorSettings(mode="lockstep"), make_bus(channel), codec)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
-        profile = BuiltinProfile(codec, settings.encoder_bits)
-        summary = ControlLoop(settings, make_bus(channel), profile, ctrl, log=log, telemetry=codec).run()
+        axes = [Axis(BuiltinProfile(codec, settings.encoder_bits), ctrl)]
+        summary = run_loop(settings, make_loop(settings, make_bus(channel), axes, codec, log))
     finally:
         node.stop.set()
         thread.join(timeout=5)
@@ -113,13 +113,13 @@ def test_logged_run_reads_back_frame_for_frame(
 def test_lockstep_with_emulator_process_reproduces_offline_loop(
     emulator_process: Callable[..., Any], tmp_path: Path
 ) -> None:
-    _, url = emulator_process(mode="lockstep", watchdog_ms=5000.0)
+    _, url = emulator_process(mode="lockstep")
     log = tmp_path / "run.blf"
     overrides = {
         "duration_s": DURATION,
         "controller": {"k1": 3.0},
         "log": {"file": str(log)},
-        "feedback_timeout_ticks": 5000,
+        "feedback_wait_s": 5.0,
     }
     summary = run_controller(None, overrides, {"interface": "remote", "channel": url}, threading.Event())
     assert summary["error"] is None, summary

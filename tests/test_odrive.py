@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -71,7 +70,7 @@ def run_odrive(make_bus: Callable[[str], can.BusABC], channel: str) -> dict[str,
     summary, (node,) = run_against_nodes(
         make_bus,
         channel,
-        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=5000.0)],
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE)],
         {"profile": "odrive", "node_id": NODE, "duration_s": 2.0, "controller": {"k1": 3.0}},
     )
     summary["node_state"] = node.state
@@ -101,7 +100,7 @@ def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], c
     builtin, _ = run_against_nodes(
         virtual_buses,
         "builtin-cmp",
-        [EmulatorSettings(mode="lockstep", watchdog_ms=5000.0)],
+        [EmulatorSettings(mode="lockstep")],
         {"duration_s": 2.0, "controller": {"k1": 3.0}},
     )
     for key in ("theta1_hat", "theta2_hat"):
@@ -113,7 +112,7 @@ def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
 ) -> None:
     bus = virtual_buses("odrive-wd")
     node = DriveNode(
-        EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=1.0),
+        EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, watchdog_ms=3.0),
         virtual_buses("odrive-wd-node"),
         Codec(),
     )
@@ -121,11 +120,13 @@ def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
     for arb, data in profile.startup():
         node.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
     assert node.state == "Enabled"
-    deadline = time.perf_counter() + 1.0
-    while node.state == "Enabled" and time.perf_counter() < deadline:
-        node._watchdog()  # spins on the clock: the watchdog is a wall-clock deadline
+    # the watchdog counts drive samples: 3 ms at 1 kHz is 3 samples without a command
+    for _ in range(3):
+        node.advance()
+    assert node.state == "Enabled"
+    node.advance()
     assert node.state == "Fault" and node.fault == "Watchdog"
-    [(arb, data)] = node.side.status(node.state, node.fault, node.applied)
+    [(arb, data)] = node.side.status(node.state, node.fault, node.applied, node.sample)
     assert profile.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False)) == State(
         "Fault", "axis error 0x800"
     )

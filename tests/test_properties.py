@@ -15,26 +15,36 @@ CODEC = Codec()
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
 
-@given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15))
-def test_command_round_trip(torque: float, counter: int) -> None:
-    cmd = CODEC.decode_command(CODEC.encode_command(torque, counter))
-    assert cmd.counter == counter
+samples = st.integers(0, 2**40)
+
+
+@given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15), sample=samples)
+def test_command_round_trip(torque: float, counter: int, sample: int) -> None:
+    cmd = CODEC.decode_command(CODEC.encode_command(torque, counter, sample))
+    assert (cmd.counter, cmd.sample) == (counter, sample & 0xFFFF)
     assert abs(cmd.torque - torque) <= CODEC.torque_resolution / 2 + 1e-9
 
 
-@given(counts=st.integers(-(2**31), 2**31 - 1), counter=st.integers(0, 15))
-def test_feedback_round_trip(counts: int, counter: int) -> None:
-    fb = CODEC.decode_feedback(CODEC.encode_feedback(counts, counter))
-    assert (fb.counts, fb.counter) == (counts, counter)
+@given(
+    counts=st.integers(-(2**31), 2**31 - 1),
+    counter=st.integers(0, 15),
+    sample=samples,
+    age=st.integers(0, 15),
+)
+def test_feedback_round_trip(counts: int, counter: int, sample: int, age: int) -> None:
+    fb = CODEC.decode_feedback(CODEC.encode_feedback(counts, counter, sample, age))
+    assert (fb.counts, fb.counter, fb.sample, fb.applied_age) == (counts, counter, sample & 0xFFFF, age)
 
 
 @given(
     state=st.sampled_from(["Disabled", "Enabled", "Fault"]),
     fault=st.sampled_from(["None", "Watchdog", "EmergencyStop", "InvalidCommand", "Injected"]),
     applied=st.floats(min_value=-838.0, max_value=838.0),
+    sample=samples,
 )
-def test_status_round_trip(state: str, fault: str, applied: float) -> None:
-    status = CODEC.decode(CODEC.status_id, CODEC.encode_status(state, fault, applied))
+def test_status_round_trip(state: str, fault: str, applied: float, sample: int) -> None:
+    status = CODEC.decode(CODEC.status_id, CODEC.encode_status(state, fault, applied, sample % 16, sample))
+    assert status is not None and status.sample == sample & 0xFFFF  # type: ignore[union-attr]
     assert status is not None and status.state == state and status.fault == fault  # type: ignore[union-attr]
     assert abs(status.applied_torque - applied) <= 0.00005 + 1e-9  # type: ignore[union-attr]
 

@@ -10,7 +10,7 @@ import pytest
 
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import DEFAULT_DBC, Codec, DriveControl, DriveStatus, Telemetry, Truth
-from drive.protocol.e2e import CounterCheck
+from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow, SampleClock
 
 
 def crc8h2f(data: bytes) -> int:
@@ -54,26 +54,31 @@ def test_every_message_round_trips(codec: Codec) -> None:
 
 
 def test_torque_command_golden_bytes(codec: Codec) -> None:
-    data = codec.encode_command(12.3456, counter=3)
-    body = bytes.fromhex("0340e201000000")  # counter 3; raw 123456 = 0x01E240, little endian
+    data = codec.encode_command(12.3456, counter=3, sample=0x1234)
+    # counter 3; torque raw 123456 = 0x01E240 in bytes 2-4; answered sample in bytes 5-6
+    body = bytes.fromhex("0340e201341200")
     assert data == bytes([crc8h2f(body + bytes([49]))]) + body
-    assert codec.decode_command(data).torque == pytest.approx(12.3456)
+    cmd = codec.decode_command(data)
+    assert (cmd.torque, cmd.counter, cmd.sample) == (pytest.approx(12.3456), 3, 0x1234)
 
 
 def test_feedback_golden_bytes(codec: Codec) -> None:
-    data = codec.encode_feedback(-12345, counter=15)
-    body = bytes([0x0F]) + struct.pack("<i", -12345) + b"\x00\x00"
+    data = codec.encode_feedback(-12345, counter=15, sample=0xBEEF, applied_age=1)
+    body = bytes([0x1F]) + struct.pack("<i", -12345) + bytes.fromhex("efbe")  # age 1 in the high nibble
     assert data == bytes([crc8h2f(body + bytes([50]))]) + body
     fb = codec.decode_feedback(data)
-    assert (fb.counts, fb.counter) == (-12345, 15)
+    assert (fb.counts, fb.counter, fb.sample, fb.applied_age) == (-12345, 15, 0xBEEF, 1)
+    assert codec.decode_feedback(codec.encode_feedback(0, 0, 0, 99)).applied_age == 15  # no command
 
 
 def test_status_control_telemetry_truth_golden_bytes(codec: Codec) -> None:
-    assert codec.encode_status("Enabled", "None", 1.5) == bytes.fromhex("0100983a00000000")
-    assert codec.encode_status("Fault", "Watchdog", 0.0) == bytes.fromhex("0201000000000000")
-    assert codec.encode_control("Enable") == b"\x01"
-    assert codec.encode_control("Disable") == b"\x02"
-    assert codec.encode_control("EmergencyStop") == b"\x04"
+    status = codec.encode_status("Enabled", "None", 1.5, counter=2, sample=0x0102)
+    body = bytes.fromhex("1200983a000201")  # counter 2, state 1; fault 0; 15000 = 0x3A98; sample
+    assert status == bytes([crc8h2f(body + bytes([51]))]) + body
+    control = codec.encode_control("Enable", counter=5)
+    assert control == bytes([crc8h2f(bytes.fromhex("0501") + bytes([52]))]) + bytes.fromhex("0501")
+    assert codec.encode_control("Disable")[2] == 2
+    assert codec.encode_control("EmergencyStop")[2] == 4
     frames = codec.encode_telemetry(Telemetry(1.5, -0.25, 0.4, 1.0, 2.0, 7))
     assert frames == [
         (0x200, struct.pack("<ff", 1.5, -0.25)),
@@ -84,17 +89,18 @@ def test_status_control_telemetry_truth_golden_bytes(codec: Codec) -> None:
 
 
 def test_decode_records(codec: Codec) -> None:
-    assert codec.decode(codec.status_id, codec.encode_status("Fault", "Watchdog", -2.0)) == DriveStatus(
-        "Fault", "Watchdog", -2.0
+    status = codec.encode_status("Fault", "Watchdog", -2.0, counter=4, sample=9)
+    assert codec.decode(codec.status_id, status) == DriveStatus("Fault", "Watchdog", -2.0, 9, 4)
+    assert codec.decode(codec.control_id, codec.encode_control("ClearFault", 7)) == DriveControl(
+        "ClearFault", 7
     )
-    assert codec.decode(codec.control_id, b"\x03") == DriveControl("ClearFault")
     truth = codec.decode(codec.truth_id, codec.encode_truth(0.5, 0.25))
     assert truth == Truth(0.5, 0.25)
     assert codec.decode(0x7FF, b"") is None
 
 
 def test_corrupt_frames_are_refused(codec: Codec) -> None:
-    good = codec.encode_feedback(100, 1)
+    good = codec.encode_feedback(100, 1, 1, 0)
     bad_crc = bytes([good[0] ^ 0x01]) + good[1:]
     with pytest.raises(FrameError, match=r"EncoderFeedback \(0x102\): CRC mismatch"):
         codec.decode_feedback(bad_crc)
@@ -103,19 +109,47 @@ def test_corrupt_frames_are_refused(codec: Codec) -> None:
         codec.decode_feedback(flipped)
     with pytest.raises(FrameError, match="length 7, expected 8"):
         codec.decode_feedback(good[:7])
+    with pytest.raises(FrameError, match="CRC"):
+        codec.decode(codec.control_id, b"\x00\x00\x01")  # an unprotected request is refused
+    body = bytes.fromhex("0009")  # a protected request whose command is not in the table
     with pytest.raises(FrameError, match="not in its value table"):
-        codec.decode(codec.control_id, b"\x09")
+        codec.decode(codec.control_id, bytes([crc8h2f(body + bytes([52]))]) + body)
 
 
 def test_counter_check() -> None:
     check = CounterCheck(max_delta=3)
-    assert check.check(14) is None
-    assert check.check(15) is None
-    assert check.check(15) == "repeated"
-    assert check.check(2) is None  # 15 -> 2 wraps: two frames lost
+    assert check.check(14, b"a") is E2EStatus.OK
+    assert check.check(15, b"b") is E2EStatus.OK
+    assert check.check(15, b"b") is E2EStatus.REPEATED
+    assert check.check(15, b"c") is E2EStatus.WRONG_SEQUENCE  # same counter, other content
+    assert check.check(2, b"d") is E2EStatus.OK_SOME_LOST  # 15 -> 2 wraps: two frames lost
     assert check.lost == 2
-    assert check.check(1) == "stale"
-    assert check.check(3) is None
+    assert check.check(1, b"e") is E2EStatus.WRONG_SEQUENCE  # old, or a second stream
+    assert check.check(3, b"f") is E2EStatus.OK
+
+
+def test_e2e_window_goes_invalid_and_stays() -> None:
+    window = E2EWindow(window=8, max_errors=2)
+    for status in (E2EStatus.ERROR, E2EStatus.OK, E2EStatus.WRONG_SEQUENCE, E2EStatus.REPEATED):
+        assert window.record(status)
+    for _ in range(8):  # the two errors leave the window
+        assert window.record(E2EStatus.OK)
+    assert window.in_window == 0
+    assert window.record(E2EStatus.ERROR) and window.record(E2EStatus.ERROR)
+    assert not window.record(E2EStatus.ERROR)  # three in eight
+    assert not window.record(E2EStatus.OK)  # latched
+    window.reset()
+    assert window.record(E2EStatus.OK)
+
+
+def test_sample_clock_unwraps_and_refuses_old_frames() -> None:
+    clock = SampleClock(bits=16)
+    assert clock.advance(65534) == 1 and clock.sample == 65534
+    assert clock.advance(1) == 3 and clock.sample == 65537  # wrapped, two samples lost
+    assert clock.advance(1) == 0  # repeated
+    assert clock.advance(65535) == 0  # older
+    assert clock.near(65535) == 65535 and clock.near(5) == 65541
+    assert clock.advance(1 + 32767) == 32767 == clock.max_gap
 
 
 def test_dbc_missing_signal_is_named(tmp_path: Path) -> None:
@@ -162,7 +196,7 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
     codec = Codec(path, Roles(position_unit=unit))  # type: ignore[arg-type]
     profile = BuiltinProfile(codec, encoder_bits=16)
     msg = can.Message(
-        arbitration_id=codec.feedback_id, data=codec.encode_feedback(value, 1), is_extended_id=False
+        arbitration_id=codec.feedback_id, data=codec.encode_feedback(value, 1, 1, 15), is_extended_id=False
     )  # type: ignore[arg-type]
     event = profile.handle(msg)
     assert isinstance(event, Position)

@@ -15,11 +15,11 @@ import can
 import pytest
 import yaml
 
-from drive.cli import run_controller
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.reference import Constant
 from drive.errors import SafetyFault
 from drive.protocol.codec import Codec
+from drive.runtime.app import run_controller
 from scripts.fault_campaign import run_scenario
 
 
@@ -28,31 +28,47 @@ def campaign_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("campaign")
 
 
+@pytest.fixture(scope="module")
+def clean_row(campaign_dir: Path) -> dict[str, Any]:
+    return run_scenario("none", 1.5, campaign_dir, "safety-clean")
+
+
 @pytest.mark.parametrize("fault", ["bad CRC (5 % of feedback)", "stale counter (5 %)", "duplicated (5 %)"])
-def test_bad_frames_are_refused_counted_and_never_used(fault: str, campaign_dir: Path) -> None:
+def test_bad_frames_are_refused_counted_and_never_used(
+    fault: str, campaign_dir: Path, clean_row: dict[str, Any]
+) -> None:
     row = run_scenario(fault, 1.5, campaign_dir, f"safety-{fault[:3]}")
     assert row["outcome"] == "ran to the end"
     assert row["frames_refused_or_missed"] == row["injected"] > 10
     assert row["frames_lost_from_log"] == 0
+    assert clean_row["frames_refused_or_missed"] == 0
     # never used: the estimates equal those of the clean run, to the last bit
-    clean = run_scenario("none", 1.5, campaign_dir, f"safety-clean-{fault[:3]}")
-    assert clean["frames_refused_or_missed"] == 0
+    assert (row["theta1_hat"], row["theta2_hat"]) == (clean_row["theta1_hat"], clean_row["theta2_hat"])
+
+
+def test_lost_feedback_is_bridged_in_drive_time(campaign_dir: Path, clean_row: dict[str, Any]) -> None:
+    row = run_scenario("dropped (2 %)", 1.5, campaign_dir, "safety-drop")
+    assert row["outcome"] == "ran to the end"
+    assert row["frames_refused_or_missed"] == row["injected"] > 5  # each loss is a sample bridged
+    assert row["frames_lost_from_log"] == 0
+    # 1.5 s is still the transient (th2hat far from its final value): close, not equal
+    assert row["theta2_hat"] == pytest.approx(clean_row["theta2_hat"], rel=0.05)
 
 
 @pytest.mark.parametrize(
-    ("fault", "reason"),
+    ("fault", "reason", "within"),
     [
-        ("bus silence 0.5 s", "no valid encoder feedback for 50 ms"),
-        ("dropped (2 %)", "no valid encoder feedback"),
-        ("encoder glitch 20000 counts", "encoder jumped by 1.918 rad in one sample"),
-        ("drive fault", "the drive reports a fault: Injected"),
+        ("bus silence 0.5 s", "no valid encoder feedback for 5", 50 + 10),  # timeout, then a status
+        ("encoder glitch 20000 counts", "encoder jumped by 1.918 rad in 1 sample", 0),
+        ("drive fault", "the drive reports a fault: Injected", 0),
+        ("delayed 3 samples", "the drive reports a fault: Watchdog", 100),  # every answer stale
     ],
 )
-def test_faults_end_in_a_bounded_safe_stop(fault: str, reason: str, campaign_dir: Path) -> None:
+def test_faults_end_in_a_bounded_safe_stop(fault: str, reason: str, within: int, campaign_dir: Path) -> None:
     row = run_scenario(fault, 1.5, campaign_dir, f"safety-stop-{fault[:4]}")
     assert row["outcome"] == "safe stop"
     assert reason in row["reason"]
-    assert row["ticks_to_safe_state"] is not None and row["ticks_to_safe_state"] <= 1
+    assert row["samples_to_safe_state"] is not None and row["samples_to_safe_state"] <= within
     assert row["last_applied_torque"] == 0.0
     assert row["final_drive_state"] in ("Disabled", "Fault")
     assert row["frames_lost_from_log"] == 0

@@ -10,8 +10,8 @@ import can
 import pytest
 import yaml
 
-from drive.cli import run_controller
 from drive.protocol.codec import Codec
+from drive.runtime.app import run_controller
 from drive.tuning.traffic import read_log
 from drive.tuning.tune import tune
 from emulator.node import DriveNode
@@ -28,7 +28,7 @@ def logged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     settings = {
         "duration_s": DURATION,
         "controller": {"k1": 3.0},
-        "feedback_timeout_ticks": 5000,
+        "feedback_wait_s": 5.0,
         "log": {"file": str(log)},
     }
     (folder / "controller.yaml").write_text(yaml.safe_dump(settings))
@@ -63,11 +63,11 @@ def convert(src: Path, dst: Path, keep: Callable[[int, can.Message], bool] = lam
 
 def test_replay_with_online_gain_reproduces_logged_telemetry(logged_run: Path) -> None:
     report = tune(logged_run, None, None, None, None, progress=False)
-    # two more samples than ticks: the drive's answers to the last command and to the
-    # zero-torque command, which the safe stop logs while it waits for Disabled
-    assert report["samples"] == round(DURATION * 1000) + 2
-    assert report["unanswered_samples"] == 0  # only the very last sample has no command
+    # the run as the controller saw it: one sample per tick, up to the safe stop
+    assert report["samples"] == round(DURATION * 1000)
+    assert report["unanswered_samples"] == 0
     assert report["feedback_gaps"] == report["command_gaps"] == report["invalid_frames"] == 0
+    assert report["torque_inferred_samples"] == 0  # every sample's torque as the drive reported it
     online = [c for c in report["candidates"] if c["online"]]
     assert len(online) == 1 and online[0]["k1"] == 3.0
     assert online[0]["telemetry_max_rel_error"] < 1e-6  # float32 telemetry
@@ -107,7 +107,11 @@ def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_
     run = read_log(holed, codec)
     assert run.feedback_gaps == len(dropped_fb)
     assert run.command_gaps == len(dropped_cmd)
-    assert run.samples == round(DURATION * 1000) + 2 - len(dropped_fb)
+    assert run.samples == round(DURATION * 1000) - len(dropped_fb)
+    # two positions whose answers are missing; the drive's reports of those commands are
+    # dropped, and the torque over their samples inferred like that over the lost ones
+    assert run.unanswered == len(dropped_cmd)
+    assert run.inferred >= len(dropped_fb) + len(dropped_cmd)
     report = tune(holed, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
     full = tune(logged_run, None, str(logged_run.parent / "controller.yaml"), [3.0], None, False)
     assert report["feedback_gaps"] == 4 and report["command_gaps"] == 2

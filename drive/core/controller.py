@@ -79,12 +79,12 @@ class ControllerConfig:
 
 
 class AdaptiveController:
-    """Adaptive friction compensation from position alone, stepped once per sample.
+    """Adaptive friction compensation from position alone, stepped on the drive's samples.
 
-    Call :meth:`step` with the position measured at the start of each sample; it returns
-    the command to hold over the sample.  Between calls it remembers the command it
-    issued, which is what the observer is fed on the next call unless the caller passes
-    the torque the drive reports as actually applied.
+    Each position the drive reports is taken by :meth:`observe`, with the number of drive
+    samples since the previous one and the torque the drive held over them; :meth:`command`
+    then gives the torque to hold from that sample on.  :meth:`step` is both for one sample
+    with the previous command held (the offline loop).
     """
 
     def __init__(
@@ -110,7 +110,8 @@ class AdaptiveController:
             self.observer = HydraulicObserver(config.observer, config.hydraulic, config.theta2_bound)
             self.law = HydraulicLaw(config.gains, config.hydraulic, config.pressure_gain)
         self.excitation = ExcitationMonitor(config.excitation_window, config.dt, config.observer.vartheta)
-        self.tick = 0
+        self.tick = 0  # positions observed
+        self.sample = 0  # drive samples since the first position: the reference's time is sample * dt
         self.position = 0.0
         self.r = 0.0
         self.torque = 0.0
@@ -126,22 +127,20 @@ class AdaptiveController:
 
     @property
     def tracking_error(self) -> float:
-        """``r - x1`` at the last tick (the paper's plotted sign)."""
+        """``r - x1`` at the last command (the paper's plotted sign)."""
         return self.r - self.position
 
-    def step(self, position: float, applied_torque: float | None = None) -> float:
-        """One tick.
+    def observe(self, position: float, samples: int = 1, torque_sum: float | None = None) -> None:
+        """Take the position measured ``samples`` drive samples after the previous one.
 
         Args:
-            position: Position measured now, in the plant's unit (rad).
-            applied_torque: Torque the drive applied over the previous sample, if it
-                reports one; otherwise the previous command (after saturation) is used.
-
-        Returns:
-            The command for the coming sample, within ``[-torque_limit, torque_limit]``.
+            position: Position measured at that sample, in the plant's unit (rad).
+            samples: Drive samples since the previous position (ignored on the first).
+            torque_sum: Sum over those samples of the torque the drive applied in each;
+                ``None``: the last command, held over all of them.
 
         Raises:
-            SafetyFault: the observer state is no longer finite.
+            SafetyFault: the observer state is no longer finite, or beyond its bounds.
         """
         obs = self.observer
         if self.tick == 0:
@@ -150,10 +149,13 @@ class AdaptiveController:
             else:
                 obs.reset(self.config.initial_estimates)
         else:
-            applied = self.torque if applied_torque is None else applied_torque
-            obs.update(position - self.position, applied / self.inertia, self.dt)
+            if torque_sum is None:
+                torque_sum = self.torque * samples
+            # exact over any number of samples with x2hat held: u is the mean input
+            obs.update(position - self.position, torque_sum / (samples * self.inertia), samples * self.dt)
+            self.sample += samples
             if not obs.is_finite():
-                raise SafetyFault(f"observer state is not finite at tick {self.tick}")
+                raise SafetyFault(f"observer state is not finite at sample {self.sample}")
             cfg = self.config
             if (
                 abs(obs.x2hat) > cfg.speed_bound
@@ -161,22 +163,35 @@ class AdaptiveController:
                 or abs(obs.theta2_hat) > cfg.theta_bound
             ):
                 raise SafetyFault(
-                    f"observer diverging at tick {self.tick}: x2hat = {obs.x2hat:.3g}, "
+                    f"observer diverging at sample {self.sample}: x2hat = {obs.x2hat:.3g}, "
                     f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
                     f"(bounds {cfg.speed_bound:g}, {cfg.theta_bound:g})"
                 )
-        r, rd, rdd = self.reference(self.tick * self.dt)
-        torque = self.inertia * self.law(obs, position, r, rd, rdd)
+        self.excitation.update(obs.x2hat)
+        self.position = position
+        self.tick += 1
+
+    def command(self) -> float:
+        """The command to hold from the last observed sample on, within the torque limit.
+
+        Raises:
+            SafetyFault: the law's output is not a number.
+        """
+        r, rd, rdd = self.reference(self.sample * self.dt)
+        torque = self.inertia * self.law(self.observer, self.position, r, rd, rdd)
         if torque != torque:  # NaN would pass the clamp below as -limit
-            raise SafetyFault(f"torque command is not finite at tick {self.tick}")
+            raise SafetyFault(f"torque command is not finite at sample {self.sample}")
         limit = self.limit
         self.saturated = not -limit <= torque <= limit
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
         torque = self.as_sent(torque)
-        self.excitation.update(obs.x2hat)
-        self.position = position
         self.r = r
         self.torque = torque
-        self.tick += 1
         return torque
+
+    def step(self, position: float, applied_torque: float | None = None) -> float:
+        """One sample: :meth:`observe` with ``applied_torque`` (else the last command) held
+        over it, then :meth:`command`."""
+        self.observe(position, 1, applied_torque)
+        return self.command()

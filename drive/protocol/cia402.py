@@ -126,7 +126,7 @@ class CiA402Profile(DriveProfile):
         if not rated_torque > 0:
             raise ConfigError(f"rated_torque (0x6076) must be > 0 N m, got {rated_torque}")
         self.db = CiA402Database(node_id, dbc)
-        self.step = rated_torque / 1000.0  # N m per unit of 0x6071
+        self.step = self.quantum = rated_torque / 1000.0  # N m per unit of 0x6071
         self.rated = rated_torque
         self.q = quantum(encoder_bits)
         self._out: list[Frame] = []
@@ -145,7 +145,7 @@ class CiA402Profile(DriveProfile):
         start = self.db.encode("NMT", {"NMT_Command": 1, "NMT_Node": self.db.node_id})
         return [start, *self._rpdo(SHUTDOWN, 0.0)]
 
-    def command(self, torque: float) -> list[Frame]:
+    def command(self, torque: float, sample: int = 0) -> list[Frame]:
         return self._rpdo(ENABLE_OPERATION, torque)
 
     def shutdown(self) -> list[Frame]:

@@ -3,7 +3,8 @@
 The DBC holds every layout; this module only knows which message and signal plays which
 role (:class:`Roles`) and checks, at load time, that the DBC has them.  Encoding uses
 cantools with range checks off on the tick path (the values are clamped before they get
-here); the AUTOSAR E2E profile 2 CRC comes from ``cantools.autosar``.
+here); the AUTOSAR E2E profile 2 CRC of the command, feedback, status and control frames
+comes from ``cantools.autosar``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any, Literal
 
 from cantools.autosar.end_to_end import compute_profile2_crc
 
+from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import load_can_database
 
@@ -28,17 +30,25 @@ class Roles:
     command_torque: str = "Torque"
     command_counter: str = "TorqueCommand_Counter"
     command_crc: str = "TorqueCommand_CRC"
+    command_sample: str = "AnsweredSample"
     feedback: str = "EncoderFeedback"
     feedback_position: str = "Position"
     position_unit: Literal["counts", "revolutions", "radians"] = "counts"  # of feedback_position
     feedback_counter: str = "EncoderFeedback_Counter"
     feedback_crc: str = "EncoderFeedback_CRC"
+    feedback_sample: str = "SampleIndex"
+    feedback_applied_age: str = "AppliedAge"
     status: str = "DriveStatus"
     status_state: str = "DriveState"
     status_fault: str = "FaultCode"
     status_applied_torque: str = "AppliedTorque"
+    status_sample: str = "StatusSample"
+    status_counter: str = "DriveStatus_Counter"
+    status_crc: str = "DriveStatus_CRC"
     control: str = "DriveControl"
     control_command: str = "ControlCommand"
+    control_counter: str = "DriveControl_Counter"
+    control_crc: str = "DriveControl_CRC"
     telemetry_state: str = "TelemetryState"
     telemetry_speed: str = "SpeedEstimate"
     telemetry_error: str = "TrackingError"
@@ -57,12 +67,15 @@ class Roles:
 class TorqueCommand:
     torque: float
     counter: int
+    sample: int  # the feedback's SampleIndex it answers
 
 
 @dataclass(frozen=True, slots=True)
 class EncoderFeedback:
     counts: int  # the position signal as an integer (its value when the unit is counts)
     counter: int
+    sample: int  # SampleIndex, modulo 2**16
+    applied_age: int  # of the command applied over the sample that ended now; NO_COMMAND
     position: float = 0.0  # the position signal's value, in its unit
 
 
@@ -71,11 +84,14 @@ class DriveStatus:
     state: str
     fault: str
     applied_torque: float
+    sample: int = 0  # StatusSample, modulo 2**16
+    counter: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class DriveControl:
     command: str
+    counter: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,14 +121,35 @@ class Codec:
         self.roles = roles or Roles()
         self.db = load_can_database(self.path)
         r = self.roles
-        self._cmd = self._message("command", r.command, [r.command_torque, r.command_counter, r.command_crc])
+        self._cmd = self._message(
+            "command", r.command, [r.command_torque, r.command_counter, r.command_crc, r.command_sample]
+        )
         self._fb = self._message(
-            "feedback", r.feedback, [r.feedback_position, r.feedback_counter, r.feedback_crc]
+            "feedback",
+            r.feedback,
+            [
+                r.feedback_position,
+                r.feedback_counter,
+                r.feedback_crc,
+                r.feedback_sample,
+                r.feedback_applied_age,
+            ],
         )
         self._status = self._message(
-            "status", r.status, [r.status_state, r.status_fault, r.status_applied_torque]
+            "status",
+            r.status,
+            [
+                r.status_state,
+                r.status_fault,
+                r.status_applied_torque,
+                r.status_sample,
+                r.status_counter,
+                r.status_crc,
+            ],
         )
-        self._control = self._message("control", r.control, [r.control_command])
+        self._control = self._message(
+            "control", r.control, [r.control_command, r.control_counter, r.control_crc]
+        )
         self._tel = [
             self._message("telemetry_state", r.telemetry_state, [r.telemetry_speed, r.telemetry_error]),
             self._message(
@@ -134,6 +171,8 @@ class Codec:
         self.truth_id = self._truth.frame_id
         self._cmd_data_id = self._data_id(self._cmd)
         self._fb_data_id = self._data_id(self._fb)
+        self._status_data_id = self._data_id(self._status)
+        self._control_data_id = self._data_id(self._control)
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._states = self._choices(self._status, r.status_state)
         self._faults = self._choices(self._status, r.status_fault)
@@ -183,42 +222,61 @@ class Codec:
         assert crc is not None  # None only for payloads shorter than 2 bytes
         return bytes((crc,)) + payload[1:]
 
-    def encode_command(self, torque: float, counter: int) -> bytes:
+    def encode_command(self, torque: float, counter: int, sample: int) -> bytes:
         r = self.roles
         raw = self._cmd.encode(
-            {r.command_torque: torque, r.command_counter: counter & 0xF, r.command_crc: 0},
+            {
+                r.command_torque: torque,
+                r.command_counter: counter & 0xF,
+                r.command_crc: 0,
+                r.command_sample: sample & 0xFFFF,
+            },
             strict=False,
         )
         return self._protect(raw, self._cmd_data_id)
 
-    def encode_feedback(self, counts: int, counter: int) -> bytes:
+    def encode_feedback(self, counts: int, counter: int, sample: int, applied_age: int) -> bytes:
         r = self.roles
         raw = self._fb.encode(
-            {r.feedback_position: counts, r.feedback_counter: counter & 0xF, r.feedback_crc: 0},
+            {
+                r.feedback_position: counts,
+                r.feedback_counter: counter & 0xF,
+                r.feedback_crc: 0,
+                r.feedback_sample: sample & 0xFFFF,
+                r.feedback_applied_age: min(applied_age, NO_COMMAND),
+            },
             strict=False,
         )
         return self._protect(raw, self._fb_data_id)
 
-    def encode_status(self, state: str, fault: str, applied_torque: float) -> bytes:
+    def encode_status(
+        self, state: str, fault: str, applied_torque: float, counter: int = 0, sample: int = 0
+    ) -> bytes:
         r = self.roles
-        return bytes(
-            self._status.encode(
-                {
-                    r.status_state: self._states[state],
-                    r.status_fault: self._faults[fault],
-                    r.status_applied_torque: applied_torque,
-                }
-            )
+        raw = self._status.encode(
+            {
+                r.status_state: self._states[state],
+                r.status_fault: self._faults[fault],
+                r.status_applied_torque: applied_torque,
+                r.status_sample: sample & 0xFFFF,
+                r.status_counter: counter & 0xF,
+                r.status_crc: 0,
+            }
         )
+        return self._protect(raw, self._status_data_id)
 
-    def encode_control(self, command: str) -> bytes:
+    def encode_control(self, command: str, counter: int = 0) -> bytes:
         try:
             value = self._commands[command]
         except KeyError:
             raise ValueError(
                 f"unknown drive command {command!r}; expected one of {list(self._commands)}"
             ) from None
-        return bytes(self._control.encode({self.roles.control_command: value}))
+        r = self.roles
+        raw = self._control.encode(
+            {r.control_command: value, r.control_counter: counter & 0xF, r.control_crc: 0}
+        )
+        return self._protect(raw, self._control_data_id)
 
     def encode_telemetry(self, t: Telemetry) -> list[tuple[int, bytes]]:
         r = self.roles
@@ -252,12 +310,36 @@ class Codec:
         r = self.roles
         v = self._checked(self._fb, data, self._fb_data_id)
         value = v[r.feedback_position]
-        return EncoderFeedback(int(value), int(v[r.feedback_counter]), float(value))
+        return EncoderFeedback(
+            int(value),
+            int(v[r.feedback_counter]),
+            int(v[r.feedback_sample]),
+            int(v[r.feedback_applied_age]),
+            float(value),
+        )
 
     def decode_command(self, data: bytes | bytearray) -> TorqueCommand:
         r = self.roles
         v = self._checked(self._cmd, data, self._cmd_data_id)
-        return TorqueCommand(float(v[r.command_torque]), int(v[r.command_counter]))
+        return TorqueCommand(float(v[r.command_torque]), int(v[r.command_counter]), int(v[r.command_sample]))
+
+    def decode_status(self, data: bytes | bytearray) -> DriveStatus:
+        r = self.roles
+        v = self._checked(self._status, data, self._status_data_id)
+        return DriveStatus(
+            self._name(self._states, v[r.status_state], r.status_state),
+            self._name(self._faults, v[r.status_fault], r.status_fault),
+            float(v[r.status_applied_torque]),
+            int(v[r.status_sample]),
+            int(v[r.status_counter]),
+        )
+
+    def decode_control(self, data: bytes | bytearray) -> DriveControl:
+        r = self.roles
+        v = self._checked(self._control, data, self._control_data_id)
+        return DriveControl(
+            self._name(self._commands, v[r.control_command], r.control_command), int(v[r.control_counter])
+        )
 
     def decode(self, arbitration_id: int, data: bytes | bytearray) -> Record | None:
         """Decode any frame of the protocol; ``None`` for an id the DBC does not define.
@@ -269,23 +351,15 @@ class Codec:
             return self.decode_feedback(data)
         if arbitration_id == self.command_id:
             return self.decode_command(data)
-        r = self.roles
         if arbitration_id == self.status_id:
-            v = self._checked(self._status, data, None)
-            return DriveStatus(
-                self._name(self._states, v[r.status_state], r.status_state),
-                self._name(self._faults, v[r.status_fault], r.status_fault),
-                float(v[r.status_applied_torque]),
-            )
+            return self.decode_status(data)
         if arbitration_id == self.control_id:
-            v = self._checked(self._control, data, None)
-            return DriveControl(self._name(self._commands, v[r.control_command], r.control_command))
+            return self.decode_control(data)
         if arbitration_id == self.truth_id:
+            r = self.roles
             v = self._checked(self._truth, data, None)
             return Truth(float(v[r.truth_speed]), float(v[r.truth_bristle]))
-        if arbitration_id in self.telemetry_ids:
-            return None  # telemetry comes in three frames; see decode_values
-        return None
+        return None  # telemetry comes in three frames (see decode_values), or not ours
 
     def decode_values(self, arbitration_id: int, data: bytes | bytearray) -> dict[str, Any] | None:
         """Signal values of any DBC message by name (for logs and tools)."""

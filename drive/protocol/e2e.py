@@ -1,35 +1,154 @@
-"""Receive-side check of the AUTOSAR E2E rolling counter (the CRC is checked by the codec)."""
+"""Receive side of AUTOSAR E2E profile 2: counter check, state machine, sample time.
+
+The CRC is checked by the codec (``cantools.autosar``); this module judges the sequence.
+
+- :class:`CounterCheck` classifies each frame's 4-bit counter as profile 2 does: ``OK``
+  (advanced by one), ``OK_SOME_LOST`` (by 2 to ``max_delta``: frames were lost),
+  ``REPEATED`` (the same counter) or ``WRONG_SEQUENCE`` (further: old, reordered, or a
+  second sender interleaving its own counter).
+- :class:`E2EWindow` is the state machine over those results: the last ``window`` checks of
+  one message; more than ``max_errors`` errors (a CRC failure, a wrong sequence) among them
+  and the stream is invalid for good: the receiver goes to its safe state.
+- :class:`SampleClock` unwraps a 16-bit sample index into the drive's sample count.
+"""
 
 from __future__ import annotations
 
+from enum import Enum
+
+
+class E2EStatus(Enum):
+    OK = "ok"
+    OK_SOME_LOST = "ok, some lost"
+    REPEATED = "repeated"
+    WRONG_SEQUENCE = "wrong sequence"
+    ERROR = "error"  # CRC mismatch, wrong length, a value outside its table
+
+    @property
+    def accepted(self) -> bool:
+        return self in (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
+
+    @property
+    def is_error(self) -> bool:
+        """Counted against the window (a repetition is discarded, not counted)."""
+        return self in (E2EStatus.WRONG_SEQUENCE, E2EStatus.ERROR)
+
 
 class CounterCheck:
-    """Accepts a 4-bit counter that advanced by 1 to ``max_delta`` since the last frame.
+    """Profile 2's check of a 4-bit rolling counter against the last accepted one.
 
-    A delta of 0 is a repeated frame and is refused; a delta above ``max_delta`` is a
-    stale or reordered frame and is refused too.  Deltas of 2 or more are accepted and the
-    frames skipped are counted as lost.
+    ``lost`` counts the frames skipped by accepted counters.  A frame that repeats the
+    last accepted counter with other content is not a repetition but a second sender, and
+    is a wrong sequence.
     """
 
-    __slots__ = ("last", "lost", "max_delta")
+    __slots__ = ("last", "last_data", "lost", "max_delta")
 
     def __init__(self, max_delta: int = 3) -> None:
         if not 1 <= max_delta <= 14:
             raise ValueError(f"max_delta must be between 1 and 14, got {max_delta}")
         self.max_delta = max_delta
         self.last: int | None = None
+        self.last_data = b""
         self.lost = 0
 
-    def check(self, counter: int) -> str | None:
-        """``None`` if the frame is fresh, else why it is refused (``repeated``, ``stale``)."""
+    def reset(self) -> None:
+        """Accept the next counter as the first (a new session)."""
+        self.last = None
+
+    def check(self, counter: int, data: bytes = b"") -> E2EStatus:
+        """The status of a frame whose CRC passed; accepted frames update the state."""
         if self.last is None:
-            self.last = counter
-            return None
+            self.last, self.last_data = counter, data
+            return E2EStatus.OK
         delta = (counter - self.last) & 0xF
         if delta == 0:
-            return "repeated"
+            return E2EStatus.REPEATED if data == self.last_data else E2EStatus.WRONG_SEQUENCE
         if delta > self.max_delta:
-            return "stale"
+            return E2EStatus.WRONG_SEQUENCE
         self.lost += delta - 1
-        self.last = counter
-        return None
+        self.last, self.last_data = counter, data
+        return E2EStatus.OK if delta == 1 else E2EStatus.OK_SOME_LOST
+
+
+class E2EWindow:
+    """The E2E state machine of one received message, over its last ``window`` checks.
+
+    Invalid is latched: once more than ``max_errors`` of the last ``window`` checks were
+    errors, :attr:`valid` stays false until :meth:`reset` (a cleared fault, a new session).
+    """
+
+    __slots__ = ("_bits", "_mask", "errors", "max_errors", "valid", "window")
+
+    def __init__(self, window: int = 16, max_errors: int = 4) -> None:
+        if not 1 <= window <= 64 or not 0 <= max_errors < window:
+            raise ValueError(f"E2E window {window} with {max_errors} errors allowed is not a window")
+        self.window = window
+        self.max_errors = max_errors
+        self._mask = (1 << window) - 1
+        self._bits = 0
+        self.errors = 0  # errors counted in all, not only in the window
+        self.valid = True
+
+    def reset(self) -> None:
+        self._bits = 0
+        self.valid = True
+
+    def record(self, status: E2EStatus) -> bool:
+        """Take one check's result; False once the stream is invalid."""
+        if status is E2EStatus.REPEATED:
+            return self.valid
+        error = status.is_error
+        self._bits = ((self._bits << 1) | error) & self._mask
+        if error:
+            self.errors += 1
+            if self._bits.bit_count() > self.max_errors:
+                self.valid = False
+        return self.valid
+
+    @property
+    def in_window(self) -> int:
+        return self._bits.bit_count()
+
+
+class SampleClock:
+    """The drive's sample count from a ``bits``-wide index that wraps.
+
+    :meth:`advance` takes a new frame's index: the samples since the last accepted one
+    (at least 1), or 0 for a frame not newer than it (repeated, old or reordered), which the
+    caller refuses.  Steps of half the range or more are taken as old frames, so the index
+    must be at least twice as wide as the longest gap the receiver tolerates.
+    """
+
+    __slots__ = ("_half", "_mask", "sample")
+
+    def __init__(self, bits: int = 16) -> None:
+        self._mask = (1 << bits) - 1
+        self._half = 1 << (bits - 1)
+        self.sample: int | None = None  # unwrapped index of the last accepted frame
+
+    def reset(self) -> None:
+        self.sample = None
+
+    def advance(self, raw: int) -> int:
+        last = self.sample
+        if last is None:
+            self.sample = raw
+            return 1
+        delta = (raw - last) & self._mask
+        if delta == 0 or delta >= self._half:
+            return 0
+        self.sample = last + delta
+        return delta
+
+    def near(self, raw: int) -> int:
+        """The unwrapped sample nearest the last accepted one for ``raw`` (a status, a
+        command's answer); ``raw`` itself before any frame was accepted."""
+        last = self.sample
+        if last is None:
+            return raw
+        return last + ((raw - last + self._half) & self._mask) - self._half
+
+    @property
+    def max_gap(self) -> int:
+        return self._half - 1

@@ -87,15 +87,15 @@ class ODriveProfile(DriveProfile):
             db.encode(
                 "Set_Controller_Mode", {"Control_Mode": self._torque_mode, "Input_Mode": self._passthrough}
             ),
-            *self.command(0.0),
+            *self.command(0.0, 0),
             db.encode("Set_Axis_State", {"Axis_Requested_State": self._closed_loop}),
         ]
 
-    def command(self, torque: float) -> list[Frame]:
+    def command(self, torque: float, sample: int = 0) -> list[Frame]:
         return [(self._torque_id, bytes(self._torque_msg.encode({"Input_Torque": torque}, strict=False)))]
 
     def shutdown(self) -> list[Frame]:
-        return [*self.command(0.0), self.db.encode("Set_Axis_State", {"Axis_Requested_State": self._idle})]
+        return [*self.command(0.0, 0), self.db.encode("Set_Axis_State", {"Axis_Requested_State": self._idle})]
 
     def handle(self, msg: can.Message) -> Event | None:
         name = self.db.names.get(msg.arbitration_id)

@@ -16,27 +16,39 @@ import can
 from drive.core.controller import round_to_step
 from drive.core.encoder import TWO_PI, quantum
 from drive.errors import ConfigError, FrameError
-from drive.protocol.codec import Codec, DriveStatus
-from drive.protocol.e2e import CounterCheck
+from drive.protocol.codec import Codec
+from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
 
 Frame = tuple[int, bytes]
 
 
 @dataclass(frozen=True, slots=True)
 class State:
-    """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``; the torque it applies if known."""
+    """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``.
+
+    ``applied_torque``, where the drive reports it, is the torque it applied over the sample
+    that ended at drive sample ``sample`` (``None``: the protocol does not say which).
+    """
 
     state: str
     fault: str = "None"
     applied_torque: float | None = None
+    sample: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
 class Position:
-    """A fresh, valid position sample, in rad, and the state where the same frame tells it."""
+    """A fresh, valid position, in rad, and the state where the same frame tells it.
+
+    ``sample`` is the drive's sample count at which it was measured, where the protocol
+    carries one (else the loop places it); ``applied_age`` the drive's report of the command
+    it applied over the sample that ended then (see :mod:`drive.core.timeline`).
+    """
 
     value: float
     state: State | None = None
+    sample: int | None = None
+    applied_age: int | None = None
 
 
 Event = Position | State
@@ -46,14 +58,19 @@ class DriveProfile(ABC):
     """One drive on the bus, seen from the controller."""
 
     name: str = ""
+    #: samples over which the drive applies a command after the one it answers; ``None``:
+    #: it holds the last command until its watchdog (the inference of lost reports uses it)
+    hold: int | None = None
+    #: the step of the torque the drive reports applying (0: float32)
+    quantum: float = 0.0
 
     @abstractmethod
     def startup(self) -> list[Frame]:
         """Frames that bring the drive to torque control (then wait for ``State("Enabled")``)."""
 
     @abstractmethod
-    def command(self, torque: float) -> list[Frame]:
-        """The frames of one tick's torque command (N m, already quantised)."""
+    def command(self, torque: float, sample: int) -> list[Frame]:
+        """The frames of the torque command (N m, already quantised) answering ``sample``."""
 
     @abstractmethod
     def shutdown(self) -> list[Frame]:
@@ -93,33 +110,52 @@ class DriveProfile(ABC):
 
 
 class BuiltinProfile(DriveProfile):
-    """``dbc/drive.dbc``: E2E-protected command and feedback, status and control frames."""
+    """``dbc/drive.dbc``: E2E-protected frames that carry the drive's sample count.
+
+    Every feedback names its sample and the command applied over the sample before it,
+    every command the sample it answers; the status says over which sample its torque
+    was applied.  Frames that fail the CRC, the counter or the sample order raise
+    :class:`FrameError` and are never used.
+    """
 
     name = "builtin"
 
-    def __init__(self, codec: Codec, encoder_bits: int) -> None:
+    def __init__(self, codec: Codec, encoder_bits: int, hold: int = 2) -> None:
         self.codec = codec
         # rad per unit of the position signal, by its declared unit
         unit = codec.roles.position_unit
         self.q = {"counts": quantum(encoder_bits), "revolutions": TWO_PI, "radians": 1.0}[unit]
+        self.hold = hold
         self.counter = 0
+        self.control_counter = 0
         self.feedback_check = CounterCheck()
-        self.resolution = codec.torque_resolution
+        self.status_check = CounterCheck()
+        self.clock = SampleClock()
+        self.resolution = self.quantum = codec.torque_resolution
 
     @property
     def lost(self) -> int:
         return self.feedback_check.lost
 
-    def startup(self) -> list[Frame]:
-        return [(self.codec.control_id, self.codec.encode_control("Enable"))]
+    def _control(self, command: str) -> Frame:
+        data = self.codec.encode_control(command, self.control_counter)
+        self.control_counter = (self.control_counter + 1) & 0xF
+        return self.codec.control_id, data
 
-    def command(self, torque: float) -> list[Frame]:
-        data = self.codec.encode_command(torque, self.counter)
+    def startup(self) -> list[Frame]:
+        return [self._control("Enable")]
+
+    def command(self, torque: float, sample: int) -> list[Frame]:
+        data = self.codec.encode_command(torque, self.counter, sample)
         self.counter = (self.counter + 1) & 0xF
         return [(self.codec.command_id, data)]
 
     def shutdown(self) -> list[Frame]:
-        return [*self.command(0.0), (self.codec.control_id, self.codec.encode_control("Disable"))]
+        last = self.clock.sample
+        return [*self.command(0.0, 0 if last is None else last), self._control("Disable")]
+
+    def clear_fault(self) -> list[Frame]:
+        return [self._control("ClearFault")]
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         c = self.codec
@@ -134,15 +170,25 @@ class BuiltinProfile(DriveProfile):
         codec = self.codec
         arb = msg.arbitration_id
         if arb == codec.feedback_id:
-            fb = codec.decode_feedback(msg.data)
-            why = self.feedback_check.check(fb.counter)
-            if why is not None:
-                raise FrameError(f"{codec.roles.feedback}: {why} counter {fb.counter}")
-            return Position(fb.position * self.q)
+            data = bytes(msg.data)
+            fb = codec.decode_feedback(data)
+            name = codec.roles.feedback
+            status = self.feedback_check.check(fb.counter, data)
+            if not status.accepted:
+                raise FrameError(f"{name}: {status.value} counter {fb.counter}", status is E2EStatus.REPEATED)
+            if self.clock.advance(fb.sample) == 0:
+                raise FrameError(f"{name}: sample {fb.sample} is not after sample {self.clock.sample}")
+            return Position(fb.position * self.q, sample=self.clock.sample, applied_age=fb.applied_age)
         if arb == codec.status_id:
-            status = codec.decode(arb, msg.data)
-            if isinstance(status, DriveStatus):
-                return State(status.state, status.fault, status.applied_torque)
+            data = bytes(msg.data)
+            st = codec.decode_status(data)
+            status = self.status_check.check(st.counter, data)
+            if not status.accepted:
+                raise FrameError(
+                    f"{codec.roles.status}: {status.value} counter {st.counter}", status is E2EStatus.REPEATED
+                )
+            sample = self.clock.near(st.sample)
+            return State(st.state, st.fault, st.applied_torque, sample)
         return None
 
     def quantize(self, torque: float) -> float:
@@ -156,11 +202,13 @@ class BuiltinProfile(DriveProfile):
 
 
 def make_profile(
-    name: str, codec: Codec, encoder_bits: int, node_id: int = 0, rated_torque: float = 1.0
+    name: str, codec: Codec, encoder_bits: int, node_id: int = 0, rated_torque: float = 1.0, hold: int = 2
 ) -> DriveProfile:
-    """The profile ``name`` (``builtin``, ``odrive`` or ``cia402``); ``codec`` is the built-in DBC's."""
+    """The profile ``name`` (``builtin``, ``odrive`` or ``cia402``); ``codec`` is the built-in DBC's.
+
+    ``hold``: the built-in drive's command freshness, in samples."""
     if name == "builtin":
-        return BuiltinProfile(codec, encoder_bits)
+        return BuiltinProfile(codec, encoder_bits, hold)
     if name == "odrive":
         from drive.protocol.odrive import ODriveProfile
 

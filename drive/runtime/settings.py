@@ -70,6 +70,20 @@ class RealtimeSettings:
 
 
 @dataclass(frozen=True)
+class E2ESettings:
+    """The E2E state machine of every received protected message."""
+
+    window: int = 16  # last checks remembered
+    max_errors: int = 4  # more errors than this in the window: the stream is invalid, safe stop
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.window <= 64:
+            raise ValueError(f"window must be between 1 and 64, got {self.window}")
+        if not 0 <= self.max_errors < self.window:
+            raise ValueError(f"max_errors must be between 0 and window - 1, got {self.max_errors}")
+
+
+@dataclass(frozen=True)
 class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
@@ -88,6 +102,11 @@ class DriveSettings:
     axes: list[AxisSettings] | None = None  # several axes (node ids); else the one above
     telemetry_every: int = 10
     feedback_timeout_ticks: int = 50
+    # wall-clock wait for a position; default feedback_timeout_ticks / rate_hz. A lockstep
+    # peer runs at its own pace, not the drive's rate, and needs longer.
+    feedback_wait_s: float | None = None
+    command_hold_samples: int = 2  # the built-in drive applies a command over this many samples at most
+    e2e: E2ESettings = field(default_factory=E2ESettings)
     enable_timeout_s: float = 2.0
     max_speed: float = 200.0  # rad/s; a feedback step implying more is an encoder jump
     log: LogSettings = field(default_factory=LogSettings)
@@ -102,8 +121,17 @@ class DriveSettings:
             raise ValueError(f"duration_s must be > 0 or null, got {self.duration_s}")
         if self.telemetry_every < 0:
             raise ValueError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
-        if self.feedback_timeout_ticks < 1:
-            raise ValueError(f"feedback_timeout_ticks must be >= 1, got {self.feedback_timeout_ticks}")
+        if not 1 <= self.feedback_timeout_ticks <= 30000:
+            # the feedback's 16-bit sample index tells gaps of up to 32767 samples
+            raise ValueError(
+                f"feedback_timeout_ticks must be between 1 and 30000, got {self.feedback_timeout_ticks}"
+            )
+        if self.feedback_wait_s is not None and not 0 < self.feedback_wait_s <= 60:
+            raise ValueError(f"feedback_wait_s must be > 0 and at most 60 s, got {self.feedback_wait_s}")
+        if not 1 <= self.command_hold_samples <= 14:
+            raise ValueError(
+                f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
+            )
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes])
 

@@ -92,7 +92,7 @@ def replay(
     """Run the observer over the logged samples with ``k1`` and ``vartheta``."""
     params = ObserverParams(k1=k1, vartheta=vartheta)
     q = quantum(setup.encoder_bits)
-    y = run.counts * q
+    y = run.position
     n = y.size
     obs = FrictionObserver(params)
     obs.reset(
@@ -107,18 +107,19 @@ def replay(
     x2h[0], th1[0], th2[0] = obs.x2hat, obs.theta1_hat, obs.theta2_hat
     monitor.update(obs.x2hat)
     exc[0] = monitor.level
-    torque = run.torque
+    since = run.samples_since
+    torque_sum = run.torque_sum
     index = run.index
-    dt, inv_j = setup.dt, 1.0 / setup.inertia
-    u = 0.0
+    dt, inertia = setup.dt, setup.inertia
     step = max(1, n // 20)
     for i in range(1, n):
-        if not math.isnan(torque[i - 1]):
-            u = float(torque[i - 1]) * inv_j  # else the drive held the last command
-        h = dt * float(index[i] - index[i - 1])
+        samples = int(since[i])
+        # the controller's own expressions (AdaptiveController.observe), so the replay is exact
+        u = float(torque_sum[i]) / (samples * inertia)
+        h = samples * dt
         x = obs.x2hat
         accel = u - obs.theta1_hat * x - obs.theta2_hat * math.tanh(vartheta * x)
-        dy = float(y[i] - y[i - 1])
+        dy = float(y[i]) - float(y[i - 1])
         resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
         obs.update(dy, u, h)
         monitor.update(obs.x2hat)

@@ -34,7 +34,7 @@ def tune(
 ) -> dict[str, Any]:
     settings, source = online_settings(log, config)
     codec = Codec(dbc or settings.dbc or DEFAULT_DBC, settings.roles)
-    run = read_log(log, codec)
+    run = read_log(log, codec, settings.encoder_bits, settings.command_hold_samples)
     c = settings.controller
     setup = ReplaySetup(
         dt=settings.dt,
@@ -66,6 +66,8 @@ def tune(
         "feedback_gaps": run.feedback_gaps,
         "command_gaps": run.command_gaps,
         "unanswered_samples": run.unanswered,
+        "repeated_frames": run.repeated_frames,
+        "torque_inferred_samples": run.inferred,
         "truth_frames": int(run.truth_index.size),
         "candidates": scores,
         "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},

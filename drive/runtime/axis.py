@@ -1,0 +1,91 @@
+"""One drive and its controller, on the drive's time.
+
+Every position is placed at the drive's sample; the controller observes it with the
+number of samples since the previous one and the torque the drive held over them
+(:class:`drive.core.timeline.AppliedTorques`), and the command answers that sample.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from drive.core.controller import AdaptiveController
+from drive.core.timeline import AppliedTorques
+from drive.protocol.profile import DriveProfile, Frame, Position
+
+
+class Axis:
+    def __init__(self, profile: DriveProfile, controller: AdaptiveController, name: str = "axis0") -> None:
+        profile.check_torque_limit(controller.limit)
+        probe = 0.123456789
+        if controller.as_sent(probe) != profile.quantize(probe):
+            raise ValueError(
+                f"{name}: the controller rounds its command to {controller.as_sent(probe)!r}, the "
+                f"{profile.name} drive decodes {profile.quantize(probe)!r}: the observer must be fed "
+                "what the drive decodes"
+            )
+        self.name = name
+        self.profile = profile
+        self.ctrl = controller
+        self.timeline = AppliedTorques(profile.hold)
+        self.sample: int | None = None  # drive sample of the last position observed
+        self.heard = -1  # newest drive sample the drive told of (position or status)
+        self.answered: int | None = None  # sample the last command answered
+        self.fresh = False  # a position observed and not answered yet
+        self.pending: Position | None = None  # the newest position received before the run
+        self.state = ""
+        self.samples_lost = 0  # drive samples with no position (lost or refused frames)
+        self.tracking: list[float] = []
+
+    def place(self, event: Position, local_tick: int | None) -> int:
+        """The drive sample of ``event``: its own, else the local tick, else the next one."""
+        if event.sample is not None:
+            return event.sample
+        last = self.sample
+        if local_tick is not None:
+            return local_tick if last is None else max(local_tick, last + 1)
+        return 0 if last is None else last + 1
+
+    def observe(self, event: Position, sample: int) -> int:
+        """Step the observer to ``sample``; the samples since the last position."""
+        last = self.sample
+        if event.applied_age is not None:
+            self.timeline.report(sample - 1, event.applied_age)  # may raise ForeignCommand
+        if last is None:
+            self.ctrl.observe(event.value)
+            n = 0
+        else:
+            n = sample - last
+            self.ctrl.observe(event.value, n, self.timeline.torque_sum(last, sample))
+            self.samples_lost += n - 1
+        self.sample = sample
+        self.heard = max(self.heard, sample)
+        self.fresh = True
+        return n
+
+    def answer(self) -> list[Frame]:
+        """The command answering the last observed sample."""
+        assert self.sample is not None
+        torque = self.ctrl.command()
+        self.timeline.command(self.sample, torque)
+        self.answered = self.sample
+        self.fresh = False
+        self.tracking.append(self.ctrl.tracking_error)
+        return self.profile.command(torque, self.sample)
+
+    def summary(self) -> dict[str, Any]:
+        obs = self.ctrl.observer
+        tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
+        return {
+            "theta1_hat": obs.theta1_hat,
+            "theta2_hat": obs.theta2_hat,
+            "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
+            "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
+            "last_sample": self.sample,
+            "drive_sample": self.heard if self.heard >= 0 else None,
+            "samples_lost": self.samples_lost,
+            "torque_inferred_samples": self.timeline.inferred,
+        }

@@ -1,0 +1,115 @@
+"""When a tick happens: on the drive's feedback, or on a local clock.
+
+- :class:`DriveClock`: a tick as soon as every axis has a fresh position; waiting drains
+  whatever else is queued, so after a stall only the newest position is answered.  Real
+  time is the drive's: the wait is bounded by the feedback timeout.
+- :class:`LocalClock`: a tick at each period of the monotonic clock (absolute deadlines,
+  sleep then spin); the axes with a fresh position are answered, the others hold their
+  last command, and an axis silent for the feedback timeout stops the run.  For protocols
+  without a sample count (ODrive, CiA 402 where the controller makes the SYNC), a position
+  is placed at the local tick it arrived in.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+from drive.errors import SafetyFault
+from drive.runtime.loop import ControlLoop
+from drive.runtime.timing import sleep_until
+
+
+class Clock(Protocol):
+    def run(self, loop: ControlLoop, ticks: int | None) -> None: ...
+
+
+def _no_feedback(loop: ControlLoop, waited_s: float, limit: int) -> SafetyFault:
+    missing = [a.name for a in loop.axes if not a.fresh]
+    return SafetyFault(
+        f"no valid encoder feedback for {waited_s * 1e3:.0f} ms ({limit} ticks)"
+        + (f" from {', '.join(missing)}" if len(loop.axes) > 1 else "")
+        + "; torque set to zero"
+    )
+
+
+class DriveClock:
+    def __init__(
+        self, dt: float, feedback_timeout_ticks: int, first_timeout_s: float, wait_s: float | None = None
+    ) -> None:
+        self.limit = feedback_timeout_ticks
+        self.timeout = feedback_timeout_ticks * dt if wait_s is None else wait_s
+        self.first = max(self.timeout, first_timeout_s)
+
+    def _wait(self, loop: ControlLoop, timeout: float, since: float) -> None:
+        """Until every axis has a fresh position, then whatever else is queued; ``since``:
+        when the last tick ended (monotonic s)."""
+        before = [a.sample for a in loop.axes]
+        deadline = time.monotonic() + timeout
+        while not loop.fresh():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise _no_feedback(loop, timeout, self.limit)
+            loop.receive(remaining)
+        loop.drain()
+        if time.monotonic() - since > self.timeout:  # the loop itself was away that long
+            for axis, was in zip(loop.axes, before, strict=True):
+                if was is not None and axis.sample is not None:
+                    loop.supervisor.behind(axis.name, axis.sample - was)
+
+    def run(self, loop: ControlLoop, ticks: int | None) -> None:
+        jitter = loop.stats.jitter_ns
+        dt_ns = loop.dt_ns
+        last_in = None
+        ended = time.monotonic()
+        k = 0
+        while (ticks is None or k < ticks) and not loop.stop.is_set():
+            self._wait(loop, self.first if k == 0 else self.timeout, ended)
+            t_in = loop.port.t_rx
+            if last_in is not None:
+                jitter.append(abs(t_in - last_in - dt_ns))
+            last_in = t_in
+            loop.tick(t_in)
+            ended = time.monotonic()
+            k += 1
+
+
+class LocalClock:
+    def __init__(self, dt: float, feedback_timeout_ticks: int, first_timeout_s: float) -> None:
+        self.limit = feedback_timeout_ticks
+        self.first = max(first_timeout_s, feedback_timeout_ticks * dt)
+
+    def run(self, loop: ControlLoop, ticks: int | None) -> None:
+        loop.local_tick = 0
+        deadline_s = time.monotonic() + self.first
+        while not loop.fresh():
+            if time.monotonic() > deadline_s:
+                raise _no_feedback(loop, self.first, self.limit)
+            loop.receive(max(0.0, deadline_s - time.monotonic()))
+        silent = {axis.name: 0 for axis in loop.axes}
+        start = time.perf_counter_ns()
+        dt_ns = loop.dt_ns
+        k = 0
+        while (ticks is None or k < ticks) and not loop.stop.is_set():
+            deadline = start + k * dt_ns
+            woke = sleep_until(deadline)
+            loop.stats.jitter_ns.append(woke - deadline)
+            loop.local_tick = k
+            loop.drain()
+            for axis in loop.axes:
+                silent[axis.name] = 0 if axis.fresh else silent[axis.name] + 1
+                if silent[axis.name] > self.limit:
+                    raise SafetyFault(
+                        f"no valid encoder feedback for {silent[axis.name]} ticks; torque set to zero"
+                        + (f" ({axis.name})" if len(loop.axes) > 1 else "")
+                    )
+            loop.tick(woke)
+            k += 1
+
+
+def make_clock(
+    name: str, dt: float, feedback_timeout_ticks: int, first_timeout_s: float, wait_s: float | None = None
+) -> Clock:
+    if name == "drive":
+        return DriveClock(dt, feedback_timeout_ticks, first_timeout_s, wait_s)
+    return LocalClock(dt, feedback_timeout_ticks, first_timeout_s)

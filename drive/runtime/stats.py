@@ -1,0 +1,58 @@
+"""Counters and timings of a run, and the summary it ends with."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from drive.runtime.axis import Axis
+from drive.runtime.supervisor import SupervisorCounts
+from drive.runtime.timing import percentiles_us
+
+
+@dataclass
+class LoopStats:
+    """Per-tick timings (perf counter ns) and counts of the loop itself."""
+
+    ticks: int = 0
+    overruns: int = 0
+    error_frames: int = 0
+    jitter_ns: list[int] = field(default_factory=list)
+    compute_ns: list[int] = field(default_factory=list)  # feedback received -> command encoded
+    latency_ns: list[int] = field(default_factory=list)  # feedback received -> command sent
+
+
+def summary(
+    stats: LoopStats, counts: SupervisorCounts, axes: list[Axis], stop_reason: str, error: str | None
+) -> dict[str, Any]:
+    """The run's summary: timings, what was refused or lost, the first axis's estimates
+    (every axis's under ``axes`` when there are several); tracking errors over the last
+    20 % of the answered samples."""
+    jitter = percentiles_us(stats.jitter_ns)
+    compute = percentiles_us(stats.compute_ns)
+    latency = percentiles_us(stats.latency_ns)
+    out: dict[str, Any] = {
+        "ticks": stats.ticks,
+        "overruns": stats.overruns,
+        "invalid_frames": counts.invalid_frames,
+        "repeated_frames": counts.repeated_frames,
+        "feedback_lost": sum(a.profile.lost for a in axes),
+        "error_frames": stats.error_frames,
+        "jitter_p50_us": jitter["p50"],
+        "jitter_p99_us": jitter["p99"],
+        "jitter_max_us": jitter["max"],
+        "tick_compute_p50_us": compute["p50"],
+        "tick_compute_p99_us": compute["p99"],
+        "rx_to_tx_p50_us": latency["p50"],
+        "rx_to_tx_p99_us": latency["p99"],
+        **axes[0].summary(),
+        "stop_reason": stop_reason,
+        "drive_fault": counts.drive_fault,
+        "saturation_reports": counts.saturation_reports,
+        "saturation": counts.last_saturation or None,
+        "refused_by_message": dict(counts.by_message),
+        "error": error,
+    }
+    if len(axes) > 1:
+        out["axes"] = {axis.name: axis.summary() for axis in axes}
+    return out

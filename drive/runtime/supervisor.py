@@ -1,0 +1,147 @@
+"""What the loop must not trust, judged without I/O: events in, faults out.
+
+Each check raises :class:`SafetyFault` with the sentence the user will read, or counts
+what it tolerates.  The supervisor watches:
+
+- the E2E state machine of every received message (:class:`E2EWindow`, by id);
+- encoder jumps (a step implying more than ``max_speed``) and gaps in drive time longer
+  than the feedback timeout;
+- the drive's state: a fault at any time, and anything but Enabled while running;
+- the torque the drive says it applied against the command it answered: less, same sign,
+  is saturation (reported); more, or the other sign, is someone else's torque; beyond
+  the controller's limit is a fault either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from drive.errors import FrameError, SafetyFault
+from drive.protocol.e2e import E2EStatus, E2EWindow
+from drive.protocol.profile import State
+
+
+@dataclass
+class SupervisorCounts:
+    invalid_frames: int = 0  # refused: CRC, length, counter, sample order
+    repeated_frames: int = 0  # refused as repetitions (discarded, not errors)
+    saturation_reports: int = 0
+    last_saturation: str = ""
+    drive_fault: str | None = None
+    by_message: dict[str, int] = field(default_factory=dict)  # refusals per message name
+
+
+class Supervisor:
+    def __init__(
+        self,
+        max_speed: float,
+        dt: float,
+        max_gap: int,
+        e2e_window: int = 16,
+        e2e_max_errors: int = 4,
+        several_axes: bool = False,
+    ) -> None:
+        self.max_speed = max_speed
+        self.max_step = max_speed * dt  # rad per drive sample
+        self.max_gap = max_gap
+        self.e2e_window = e2e_window
+        self.e2e_max_errors = e2e_max_errors
+        self.several = several_axes
+        self.windows: dict[int, E2EWindow] = {}
+        self.counts = SupervisorCounts()
+        self.running = False  # between a completed enable and the stop
+
+    def _where(self, axis: str) -> str:
+        return f" ({axis})" if self.several else ""
+
+    def _window(self, arbitration_id: int) -> E2EWindow:
+        window = self.windows.get(arbitration_id)
+        if window is None:
+            window = self.windows[arbitration_id] = E2EWindow(self.e2e_window, self.e2e_max_errors)
+        return window
+
+    # --- frames ------------------------------------------------------------------------
+
+    def refused(self, axis: str, arbitration_id: int, name: str, error: FrameError) -> None:
+        c = self.counts
+        if error.repeated:
+            c.repeated_frames += 1
+            return
+        c.invalid_frames += 1
+        c.by_message[name] = c.by_message.get(name, 0) + 1
+        window = self._window(arbitration_id)
+        if not window.record(E2EStatus.ERROR):
+            raise SafetyFault(
+                f"{name}: {window.in_window} of the last {window.window} frames failed their checks "
+                f"(last: {error}): the stream cannot be trusted" + self._where(axis)
+            )
+
+    def accepted(self, arbitration_id: int) -> None:
+        window = self.windows.get(arbitration_id)
+        if window is not None:  # a window opens with the first error; until then all is well
+            window.record(E2EStatus.OK)
+
+    # --- positions ---------------------------------------------------------------------
+
+    def position(self, axis: str, samples: int, step: float) -> None:
+        """A position ``samples`` drive samples after the last one, ``step`` rad away."""
+        if samples > self.max_gap:
+            raise SafetyFault(
+                f"no valid encoder feedback for {samples} drive samples (feedback_timeout_ticks = "
+                f"{self.max_gap}); torque set to zero" + self._where(axis)
+            )
+        if abs(step) > self.max_step * max(samples, 1):
+            raise SafetyFault(
+                f"encoder jumped by {step:.4g} rad in {samples} sample{'s' if samples != 1 else ''} "
+                f"(more than max_speed = {self.max_speed:g} rad/s)" + self._where(axis)
+            )
+
+    def behind(self, axis: str, samples: int) -> None:
+        """The loop found ``samples`` positions waiting at once: a stall of its own."""
+        if samples > self.max_gap:
+            raise SafetyFault(
+                f"the controller fell {samples} samples behind the drive (feedback_timeout_ticks = "
+                f"{self.max_gap}): a stall of its own; torque set to zero" + self._where(axis)
+            )
+
+    def silent_since(self, axis: str, last_sample: int | None, drive_sample: int) -> None:
+        """The drive says it is at ``drive_sample`` (a status); the last position was at
+        ``last_sample``."""
+        if last_sample is not None and drive_sample - last_sample > self.max_gap:
+            raise SafetyFault(
+                f"no valid encoder feedback for {drive_sample - last_sample} drive samples "
+                f"(feedback_timeout_ticks = {self.max_gap}); torque set to zero" + self._where(axis)
+            )
+
+    # --- drive state and torque --------------------------------------------------------
+
+    def state(self, axis: str, state: State) -> None:
+        if state.state == "Fault":
+            self.counts.drive_fault = state.fault
+            raise SafetyFault(f"the drive reports a fault: {state.fault}" + self._where(axis))
+        if self.running and state.state != "Enabled":
+            raise SafetyFault(
+                f"the drive left Enabled during the run: it reports {state.state}" + self._where(axis)
+            )
+
+    def applied(self, axis: str, expected: float, applied: float, limit: float, resolution: float) -> None:
+        """The drive applied ``applied`` N m where this controller's command said ``expected``."""
+        tol = 1.5 * resolution + 1e-6 * abs(expected)  # a step of the signal, or float32
+        if abs(applied) > limit + tol:
+            raise SafetyFault(
+                f"the drive applied {applied:.4g} N m, beyond the torque limit {limit:g} N m"
+                + self._where(axis)
+            )
+        if abs(applied - expected) <= tol:
+            return
+        if abs(applied) < abs(expected) and applied * expected >= 0.0:
+            c = self.counts
+            c.saturation_reports += 1
+            c.last_saturation = (
+                f"the drive applied {applied:.4g} N m for a command of {expected:.4g}" + self._where(axis)
+            )
+            return
+        raise SafetyFault(
+            f"applied torque is not ours: the drive applied {applied:.4g} N m for a command of "
+            f"{expected:.4g}: another sender on the bus?" + self._where(axis)
+        )
