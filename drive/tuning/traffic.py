@@ -77,7 +77,8 @@ class _Reader:
         self.first: tuple[Position, int, float] | None = None  # newest position before Enabled
         self.held_command: tuple[int, float, float] | None = None  # the last command, not yet recorded
         self.last_counter: int | None = None
-        self.run = LoggedRun(*(np.zeros(0) for _ in range(8)))
+        empty = np.zeros(0)
+        self.run = LoggedRun(empty, empty, empty, empty, empty, empty, empty, empty)
 
     def _observe(self, event: Position, counts: int, t: float) -> None:
         assert event.sample is not None and event.applied_age is not None
