@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import random
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,76 @@ from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 
 START_S = 0.5
+CODEC = Codec()
+
+
+class Intruder:
+    """A third node on the bus: watches the traffic and sends what ``act`` decides."""
+
+    def __init__(self, bus: can.BusABC, act: Callable[[can.Message, Intruder], list[can.Message]]) -> None:
+        self.bus = bus
+        self.act = act
+        self.sent: list[tuple[int, can.Message]] = []  # (drive sample, frame)
+        self.sample = 0
+        self.counter: int | None = None
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            msg = self.bus.recv(0.01)
+            if msg is None:
+                continue
+            try:
+                if msg.arbitration_id == CODEC.feedback_id:
+                    self.sample = CODEC.decode_feedback(msg.data).sample
+                elif msg.arbitration_id == CODEC.command_id:
+                    self.counter = CODEC.decode_command(msg.data).counter
+            except ValueError:
+                continue  # someone else's garbage
+            for frame in self.act(msg, self):
+                self.bus.send(frame)
+                self.sent.append((self.sample, frame))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+
+
+def frame(arb: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=arb, data=data, is_extended_id=False)
+
+
+def second_sender(msg: can.Message, me: Intruder) -> list[can.Message]:
+    """From 1 s on, 80 N m with a valid CRC, a counter three ahead and the current sample."""
+    if msg.arbitration_id != CODEC.command_id or me.sample < 1000 or me.counter is None:
+        return []
+    return [frame(CODEC.command_id, CODEC.encode_command(80.0, me.counter + 3, me.sample))]
+
+
+_RNG = random.Random(7)
+PROTECTED = (CODEC.command_id, CODEC.feedback_id, CODEC.status_id, CODEC.control_id)
+
+
+def random_flood(msg: can.Message, me: Intruder) -> list[can.Message]:
+    """From 1 s on, a random frame on every protected id for each frame seen."""
+    if me.sample < 1000 or msg.arbitration_id != CODEC.feedback_id:
+        return []
+    return [
+        frame(arb, bytes(_RNG.getrandbits(8) for _ in range(3 if arb == CODEC.control_id else 8)))
+        for arb in PROTECTED
+    ]
+
+
+def third_disable(msg: can.Message, me: Intruder) -> list[can.Message]:
+    """At sample 1000, a valid Disable request."""
+    if msg.arbitration_id == CODEC.feedback_id and me.sample >= 1000 and not me.sent:
+        return [frame(CODEC.control_id, CODEC.encode_control("Disable", 9))]
+    return []
+
+
+INTRUDERS = {"second sender": second_sender, "flood": random_flood, "disable": third_disable}
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "none": {},
@@ -42,12 +114,16 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "encoder glitch 20000 counts": {"glitch_counts": 20000},
     "drive fault": {"drive_fault": True},
     "torque saturation at 2 N m": {"emulator": {"torque_limit": 2.0}},
+    "second sender, valid E2E (1 s)": {"intruder": "second sender"},
+    "random flood on the protected ids (1 s)": {"intruder": "flood"},
+    "Disable from a third client (1 s)": {"intruder": "disable"},
 }
 
 
 def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dict[str, Any]:
     spec = dict(SCENARIOS[name])
     emulator_overrides = spec.pop("emulator", {})
+    act = INTRUDERS.get(spec.pop("intruder", ""))
     faults = FaultSettings(seed=1, start_s=START_S, **spec)
     settings = replace(EmulatorSettings(mode="lockstep", faults=faults), **emulator_overrides)
     codec = Codec()
@@ -56,6 +132,7 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
     node = DriveNode(settings, node_bus, codec)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
+    intruder = None if act is None else Intruder(can.Bus(interface="virtual", channel=channel), act)
     log = workdir / f"{channel}.blf"
     try:
         summary = run_controller(
@@ -68,11 +145,16 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
         node.stop.set()
         thread.join(timeout=5)
         node_bus.shutdown()
+        if intruder is not None:
+            intruder.close()
+            intruder.bus.shutdown()
     on_bus = 0
     while sniffer.recv(0.0) is not None:
         on_bus += 1
     sniffer.shutdown()
     first = None if node.faults is None else node.faults.first_step
+    if intruder is not None:
+        first = intruder.sent[0][0] if intruder.sent else None
     stopped = summary["error"] is not None
     counted = (
         summary["invalid_frames"]
@@ -92,7 +174,8 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
         "final_drive_state": node.state,
         "last_applied_torque": node.applied,
         "reason": summary["error"] or summary["saturation"] or "",
-        "injected": 0 if node.faults is None else node.faults.injected,
+        "injected": (0 if node.faults is None else node.faults.injected)
+        + (0 if intruder is None else len(intruder.sent)),
         "theta1_hat": summary["theta1_hat"],
         "theta2_hat": summary["theta2_hat"],
     }

@@ -113,7 +113,7 @@ def _start_emulator(tmp_path: Path, mode: str = "realtime") -> tuple[subprocess.
     return proc, line.split()[-1]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT])
 def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Path) -> None:
     emu, url = _start_emulator(tmp_path)
     log = tmp_path / "traffic.log"
@@ -139,6 +139,9 @@ def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Pa
     assert codec.decode_command(ours[-2].data).torque == 0.0
     assert codec.decode(ours[-1].arbitration_id, ours[-1].data).command == "Disable"  # type: ignore[union-attr]
     assert '"stop_reason": "stopped"' in out
+    import json
+
+    assert json.loads(out.strip().splitlines()[-1])["log_frames"] == len(frames)  # the log is complete
 
 
 def test_emulator_killed_mid_run_stops_safely_and_loses_no_frame(tmp_path: Path) -> None:

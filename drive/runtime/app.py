@@ -92,6 +92,8 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     except (SafetyFault, BusFault) as exc:
         reason = error = str(exc)
     finally:
+        for axis in loop.axes:
+            axis.stopped_at = axis.heard
         note = sequencer.safe_stop(loop)
     out = summary(
         loop.stats, loop.supervisor.counts, loop.axes, reason + (f"; {note}" if note else ""), error

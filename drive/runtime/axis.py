@@ -33,6 +33,7 @@ class Axis:
         self.timeline = AppliedTorques(profile.hold)
         self.sample: int | None = None  # drive sample of the last position observed
         self.heard = -1  # newest drive sample the drive told of (position or status)
+        self.stopped_at = -1  # what heard was when the run stopped
         self.answered: int | None = None  # sample the last command answered
         self.fresh = False  # a position observed and not answered yet
         self.pending: Position | None = None  # the newest position received before the run
@@ -85,7 +86,7 @@ class Axis:
             "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
             "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
             "last_sample": self.sample,
-            "drive_sample": self.heard if self.heard >= 0 else None,
+            "drive_sample": self.stopped_at if self.stopped_at >= 0 else None,
             "samples_lost": self.samples_lost,
             "torque_inferred_samples": self.timeline.inferred,
         }

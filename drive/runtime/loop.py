@@ -101,6 +101,8 @@ class ControlLoop:
 
     def _state(self, axis: Axis, state: State) -> None:
         axis.state = state.state
+        if state.sample is not None:
+            axis.heard = max(axis.heard, state.sample)
         sup = self.supervisor
         sup.state(axis.name, state)
         if not sup.running or state.applied_torque is None:
@@ -108,7 +110,6 @@ class ControlLoop:
         if state.sample is None:  # the protocol does not say over which sample: the last command
             expected = axis.ctrl.torque if axis.answered is not None else None
         else:
-            axis.heard = max(axis.heard, state.sample)
             sup.silent_since(axis.name, axis.sample, state.sample)
             expected = axis.timeline.reported(state.sample - 1)
         if expected is not None:

@@ -1,0 +1,219 @@
+"""The loop trusts nothing on the bus: drive time under losses and stalls, exact replay,
+a second sender, a random flood, a drive that stops obeying."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+
+from drive.protocol.codec import Codec
+from drive.runtime.app import run_controller
+from drive.runtime.settings import load_settings
+from drive.tuning.tune import tune
+from emulator.faults import FaultSettings
+from emulator.node import DriveNode
+from emulator.plants import LuGrePlant
+from emulator.settings import EmulatorSettings
+from emulator.simulate import Scenario, simulate
+from scripts.fault_campaign import Intruder, frame, second_sender
+from tests.conftest import run_against_nodes
+
+CODEC = Codec()
+DROPS = FaultSettings(seed=3, start_s=0.5, drop_rate=0.02)
+
+
+class RecordingPlant(LuGrePlant):
+    """The LuGre plant, keeping the torque of every step (what the drive applied)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.torques: list[float] = []
+
+    def step(self, torque: float, dt: float) -> None:
+        self.torques.append(torque)
+        super().step(torque, dt)
+
+
+def lockstep(
+    make_bus: Callable[[str], can.BusABC],
+    channel: str,
+    faults: FaultSettings,
+    duration: float,
+    plant: RecordingPlant | None = None,
+    **overrides: Any,
+) -> tuple[dict[str, Any], DriveNode]:
+    def use_plant(nodes: list[DriveNode]) -> None:
+        if plant is not None:
+            plant.reset(nodes[0].settings.initial_position, nodes[0].settings.initial_velocity)
+            nodes[0].plant = plant
+
+    summary, nodes = run_against_nodes(
+        make_bus,
+        channel,
+        [EmulatorSettings(mode="lockstep", faults=faults)],
+        {"duration_s": duration, "controller": {"k1": 3.0}, **overrides},
+        prepare=use_plant,
+    )
+    return summary, nodes[0]
+
+
+def test_lossy_lockstep_equals_the_offline_loop_with_the_same_losses(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    duration = 10.0
+    summary, node = lockstep(virtual_buses, "trust-drops", DROPS, duration)
+    assert summary["error"] is None
+    lost = summary["samples_lost"]
+    assert lost == node.faults.injected > 100  # type: ignore[union-attr]
+    assert summary["last_sample"] == round(duration * 1000) - 1 + lost
+    settings = load_settings(None, {"controller": {"k1": 3.0}})
+    emu = EmulatorSettings()
+    offline = simulate(
+        Scenario(
+            plant="lugre",
+            duration=duration + 0.5,
+            controller=settings.controller_config(CODEC.torque_resolution),
+            encoder_bits=settings.encoder_bits,
+            x1_0=emu.initial_position,
+            x2_0=emu.initial_velocity,
+            faults=DROPS,
+        )
+    ).series
+    at = summary["last_sample"]
+    assert offline["delivered"][: at + 1].sum() == round(duration * 1000)  # the same samples lost
+    assert summary["theta1_hat"] == pytest.approx(offline["theta1_hat"][at], abs=1e-9)
+    assert summary["theta2_hat"] == pytest.approx(offline["theta2_hat"][at], abs=1e-9)
+    clean, _ = lockstep(virtual_buses, "trust-clean", FaultSettings(), duration)
+    for key in ("theta1_hat", "theta2_hat"):
+        assert summary[key] == pytest.approx(clean[key], rel=0.02), key
+
+
+def test_realtime_run_with_losses_and_a_stall_replays_exactly(
+    emulator_process: Callable[..., Any], tmp_path: Path, virtual_buses: Callable[[str], can.BusABC]
+) -> None:
+    duration = 10.0
+    emu, url = emulator_process(
+        mode="realtime",
+        watchdog_ms=1000.0,  # the stall must not fault the drive: this run goes on
+        faults={"seed": 3, "start_s": 0.5, "drop_rate": 0.02},
+    )
+    log = tmp_path / "traffic.blf"
+    config = tmp_path / "controller.yaml"
+    settings = {
+        "duration_s": duration,
+        "controller": {"k1": 3.0},
+        "feedback_timeout_ticks": 400,  # 0.4 s: longer than the stall
+        "log": {"file": str(log)},
+    }
+    import yaml
+
+    config.write_text(yaml.safe_dump(settings))
+
+    def stall() -> None:
+        time.sleep(2.0)  # the fault's schedule, not a wait for a result
+        os.kill(emu.proc.pid, signal.SIGSTOP)
+        time.sleep(0.2)
+        os.kill(emu.proc.pid, signal.SIGCONT)
+
+    staller = threading.Thread(target=stall, daemon=True)
+    staller.start()
+    summary = run_controller(str(config), {}, {"interface": "remote", "channel": url}, threading.Event())
+    staller.join()
+    report = emu.stop()
+    assert summary["error"] is None, summary["error"]
+    assert summary["samples_lost"] > 50  # the drops
+    assert report["stale_commands"] >= 0 and report["max_applied_age"] < 2  # never an answer older than N
+    replayed = tune(log, None, str(config), [3.0], None, progress=False)
+    assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
+    clean, _ = lockstep(virtual_buses, "trust-rt-clean", FaultSettings(), duration)
+    for key in ("theta1_hat", "theta2_hat"):
+        assert summary[key] == pytest.approx(clean[key], rel=0.05), key
+
+
+def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    # valid CRC, a counter three ahead of the genuine one, answering the current sample
+    intruder = Intruder(virtual_buses("trust-foreign"), second_sender)
+    plant = RecordingPlant()
+    try:
+        summary, node = lockstep(virtual_buses, "trust-foreign", FaultSettings(), 3.0, plant)
+    finally:
+        intruder.close()
+    assert intruder.sent, "the intruder never sent"
+    first = intruder.sent[0][0]
+    assert summary["error"] is not None  # the run was stopped
+    stopped_at = summary["drive_sample"]
+    assert stopped_at - first <= 20, (summary["error"], node.fault)
+    foreign_samples = sum(abs(t) > 50.0 for t in plant.torques)  # ours stay below 10 N m here
+    assert foreign_samples <= 20
+    assert node.fault == "SecondSender" or "another sender" in summary["error"]
+
+
+def test_a_random_flood_on_every_protected_id_applies_nothing(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
+) -> None:
+    rng = random.Random(7)
+    ids = (CODEC.command_id, CODEC.feedback_id, CODEC.status_id, CODEC.control_id)
+    flood_bus = virtual_buses("trust-flood")
+    done = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        start = time.monotonic()
+        k = 0
+        while time.monotonic() - start < 2.0 and not done.is_set():
+            for arb in ids:
+                length = 3 if arb == CODEC.control_id else 8
+                flood_bus.send(frame(arb, bytes(rng.getrandbits(8) for _ in range(length))))
+                sent[0] += 1
+            k += 1
+            # 2,500 rounds a second, 10,000 frames: paced by the flood's own clock
+            while time.monotonic() - start < k / 2500 and not done.is_set():
+                time.sleep(0.0002)
+
+    plant = RecordingPlant()
+    flooder = threading.Thread(target=flood, daemon=True)
+    log = tmp_path / "flood.blf"
+    flooder.start()
+    try:
+        summary, _ = lockstep(
+            virtual_buses, "trust-flood", FaultSettings(), 3.0, plant, log={"file": str(log)}
+        )
+    finally:
+        done.set()
+        flooder.join(timeout=5)
+    assert sent[0] > 100
+    assert summary["error"] is not None  # the feedback's or the drive's E2E window went invalid
+    ours = {
+        CODEC.decode_command(m.data).torque
+        for m in can.LogReader(str(log))
+        if not m.is_rx and m.arbitration_id == CODEC.command_id
+    }
+    assert all(t == 0.0 or t in ours for t in plant.torques)  # nothing but our commands applied
+
+
+def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    def disable(msg: can.Message, me: Intruder) -> list[can.Message]:
+        if msg.arbitration_id == CODEC.feedback_id and me.sample == 500 and not me.sent:
+            return [frame(CODEC.control_id, CODEC.encode_control("Disable", 9))]
+        return []
+
+    intruder = Intruder(virtual_buses("trust-disable"), disable)
+    try:
+        summary, node = lockstep(virtual_buses, "trust-disable", FaultSettings(), 3.0)
+    finally:
+        intruder.close()
+    assert intruder.sent
+    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled"
+    assert summary["drive_sample"] - 500 <= 10  # within one status period
+    assert node.state == "Disabled" and node.applied == 0.0
