@@ -51,9 +51,11 @@ class Emulator:
             except queue.Empty:
                 raise TimeoutError(f"the emulator did not print {prefix!r} within {timeout:g} s") from None
             if line is None:
+                self._log.flush()
+                said = [ln for ln in Path(self._log.name).read_text().splitlines() if ln.strip()]
                 raise ConnectionError(
-                    f"the emulator exited with code {self.proc.wait()} before printing {prefix!r}; "
-                    f"see {self._log.name}"
+                    f"the emulator exited with code {self.proc.wait()} before printing {prefix!r}"
+                    + (f": {said[-1].strip()[:200]}" if said else f"; see {self._log.name}")
                 )
             self.seen.append(line)
             if line.startswith(prefix):

@@ -20,10 +20,11 @@ import can
 from drive.core.controller import round_to_step
 from drive.core.encoder import quantum
 from drive.errors import ConfigError
+from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
-CIA402_DBC = Path(__file__).resolve().parents[2] / "dbc" / "cia402_cst.dbc"
+CIA402_DBC = builtin_dbc("cia402_cst.dbc")
 CST = 10  # modes of operation: cyclic synchronous torque
 
 # statusword: state -> (mask, value), CiA 402 table

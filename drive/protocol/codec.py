@@ -17,9 +17,9 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 
 from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError, FrameError
-from drive.protocol.dbcfile import load_can_database
+from drive.protocol.dbcfile import builtin_dbc, load_can_database
 
-DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "drive.dbc"
+DEFAULT_DBC = builtin_dbc("drive.dbc")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,13 @@
-"""Loading a DBC file, with errors that name the file."""
+"""Loading a DBC file, with errors that name the file; the DBC files the package ships.
+
+The top-level ``dbc/`` folder is the one source of the built-in DBC files; the package
+maps it in as ``drive.dbc`` (``pyproject.toml``), so a wheel carries them and an
+editable install reads them in place.
+"""
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import cantools
@@ -20,3 +26,11 @@ def load_can_database(path: str | Path) -> cantools.database.can.Database:
     if not isinstance(db, cantools.database.can.Database):
         raise ConfigError(f"{path}: not a CAN database")
     return db
+
+
+def builtin_dbc(name: str) -> Path:
+    """The path of the shipped DBC file ``name`` (``drive.dbc``, ``odrive_cansimple.dbc``...)."""
+    try:
+        return Path(str(resources.files("drive.dbc").joinpath(name)))
+    except ModuleNotFoundError:  # a source checkout or an editable install: dbc/ beside drive/
+        return Path(__file__).resolve().parents[2] / "dbc" / name

@@ -17,10 +17,11 @@ from pathlib import Path
 import can
 
 from drive.errors import ConfigError, FrameError
+from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
-ODRIVE_DBC = Path(__file__).resolve().parents[2] / "dbc" / "odrive_cansimple.dbc"
+ODRIVE_DBC = builtin_dbc("odrive_cansimple.dbc")
 TWO_PI = 2.0 * math.pi
 _F32 = struct.Struct("<f")
 
