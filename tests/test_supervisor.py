@@ -1,0 +1,71 @@
+"""The pure pieces of the loop's trust: the supervisor's judgements and the torque record."""
+
+from __future__ import annotations
+
+import pytest
+
+from drive.core.timeline import NO_COMMAND, AppliedTorques, ForeignCommand
+from drive.errors import FrameError, SafetyFault
+from drive.runtime.supervisor import Supervisor
+
+
+def supervisor() -> Supervisor:
+    return Supervisor(max_speed=200.0, dt=1e-3, max_gap=50, e2e_window=16, e2e_max_errors=4)
+
+
+def test_applied_torque_is_ours_saturated_foreign_or_over_the_limit() -> None:
+    sup = supervisor()
+    sup.applied("axis0", 5.0, 5.0, limit=20.0, resolution=1e-4)  # ours
+    sup.applied("axis0", 5.0, 2.0, limit=20.0, resolution=1e-4)  # clamped by the drive
+    assert sup.counts.saturation_reports == 1
+    assert sup.counts.last_saturation == "the drive applied 2 N m for a command of 5"
+    with pytest.raises(SafetyFault, match="applied torque is not ours"):
+        sup.applied("axis0", 5.0, 6.0, limit=20.0, resolution=1e-4)  # more than commanded
+    with pytest.raises(SafetyFault, match="applied torque is not ours"):
+        sup.applied("axis0", 5.0, -1.0, limit=20.0, resolution=1e-4)  # the other sign
+    with pytest.raises(SafetyFault, match="beyond the torque limit 20 N m"):
+        sup.applied("axis0", 20.0, 80.0, limit=20.0, resolution=1e-4)
+
+
+def test_e2e_window_of_a_stream_ends_the_run() -> None:
+    sup = supervisor()
+    for _ in range(4):
+        sup.refused("axis0", 0x102, "EncoderFeedback", FrameError("EncoderFeedback: CRC mismatch"))
+    sup.refused("axis0", 0x102, "EncoderFeedback", FrameError("repeat", repeated=True))  # not an error
+    assert sup.counts.invalid_frames == 4 and sup.counts.repeated_frames == 1
+    with pytest.raises(SafetyFault, match="5 of the last 16 frames failed their checks"):
+        sup.refused("axis0", 0x102, "EncoderFeedback", FrameError("EncoderFeedback: CRC mismatch"))
+
+
+def test_drive_state_gaps_and_jumps() -> None:
+    from drive.protocol.profile import State
+
+    sup = supervisor()
+    sup.state("axis0", State("Disabled"))  # before the run: expected
+    sup.running = True
+    with pytest.raises(SafetyFault, match="left Enabled during the run: it reports Disabled"):
+        sup.state("axis0", State("Disabled"))
+    sup.position("axis0", 3, 0.5)  # 0.5 rad in 3 ms is under 200 rad/s
+    with pytest.raises(SafetyFault, match="encoder jumped"):
+        sup.position("axis0", 1, 0.5)
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 51 drive samples"):
+        sup.position("axis0", 51, 0.0)
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 60 drive samples"):
+        sup.silent_since("axis0", 100, 160)
+
+
+def test_torque_record_reports_inference_and_foreign_commands() -> None:
+    t = AppliedTorques(hold=2)
+    t.command(10, 1.5)
+    t.report(10, 0)  # the answer to 10 over [10, 11]
+    t.report(11, 1)  # held over [11, 12]: feedback 11's answer never came
+    assert t.torque_sum(10, 12) == 3.0 and t.inferred == 0
+    assert t.held(12) == 0.0  # no report: 10 is two samples old, the drive zeroes it
+    assert t.held(13) == 0.0 and t.inferred == 2
+    t.report(13, NO_COMMAND)
+    assert t.reported(13) == 0.0
+    with pytest.raises(ForeignCommand, match="answering sample 12, which this controller did not send"):
+        t.report(12, 0)
+    hold_forever = AppliedTorques(hold=None)
+    hold_forever.command(10, 2.0)
+    assert hold_forever.held(40) == 2.0  # an ODrive holds its last setpoint
