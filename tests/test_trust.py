@@ -217,3 +217,49 @@ def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str]
     assert summary["error"] == "the drive left Enabled during the run: it reports Disabled"
     assert summary["drive_sample"] - 500 <= 10  # within one status period
     assert node.state == "Disabled" and node.applied == 0.0
+
+
+def test_a_stalled_controller_answers_only_fresh_samples_and_replays_exactly(
+    emulator_process: Callable[..., Any], tmp_path: Path
+) -> None:
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+
+    emu, url = emulator_process(mode="realtime", watchdog_ms=1000.0)
+    log = tmp_path / "traffic.blf"
+    config = tmp_path / "controller.yaml"
+    config.write_text(
+        yaml.safe_dump(
+            {
+                "duration_s": 4.0,
+                "controller": {"k1": 3.0},
+                "feedback_timeout_ticks": 400,
+                "bus": {"interface": "remote", "channel": url},
+                "log": {"file": str(log)},
+            }
+        )
+    )
+    ctrl = subprocess.Popen(
+        [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 30
+    while (not log.exists() or log.stat().st_size < 30_000) and time.monotonic() < deadline:
+        time.sleep(0.05)  # waiting for the run to be under way, not measuring anything
+    ctrl.send_signal(signal.SIGSTOP)
+    time.sleep(0.2)  # the stall itself
+    ctrl.send_signal(signal.SIGCONT)
+    out, err = ctrl.communicate(timeout=60)
+    report = emu.stop()
+    assert ctrl.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert report["max_applied_age"] < 2  # nothing stale was applied after the stall
+    replayed = tune(log, None, str(config), [3.0], None, progress=False)
+    assert replayed["unanswered_samples"] > 100  # the positions queued in the stall: observed, not answered
+    assert replayed["samples"] == summary["ticks"] + replayed["unanswered_samples"]
+    assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
