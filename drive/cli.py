@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -37,6 +39,28 @@ SUMMARY_ORDER = (
     "run_dir",
     "error",
 )
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``PROG: error: ...``) and exit 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
+
+
+def number(low: float, high: float) -> typing.Callable[[str], float]:
+    """An argparse type: a finite number from ``low`` to ``high``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"expected a number from {low:g} to {high:g}, got {text}")
+        return value
+
+    return parse
 
 
 def print_summary(summary: dict[str, Any], as_json: bool) -> None:
@@ -74,11 +98,14 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration is not None:
         overrides["duration_s"] = args.duration
     if args.log is not None:
-        overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
+        overrides["log"] = {"file": args.log, "max_bytes": int(args.max_bytes)}
     bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
     from drive.runtime.app import run_controller
 
-    return finish(run_controller(args.config, overrides, bus_overrides, stop_on_signals()), args.json)
+    progress = not args.json and sys.stdout.isatty()
+    return finish(
+        run_controller(args.config, overrides, bus_overrides, stop_on_signals(), progress), args.json
+    )
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -91,6 +118,7 @@ def _demo(args: argparse.Namespace) -> int:
         out=Path(args.out) if args.out else None,
         k1=args.k1,
         stop=stop_on_signals(),
+        progress=not args.json and sys.stdout.isatty(),
     )
     return finish(summary, args.json)
 
@@ -110,6 +138,18 @@ def _tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _clear_fault(args: argparse.Namespace) -> int:
+    from drive.runtime.app import clear_drive_faults
+
+    bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
+    still = clear_drive_faults(args.config, {}, bus_overrides)
+    if still:
+        print(f"drive: error: still in fault: {', '.join(still)}", file=sys.stderr)
+        return 1
+    print("drive: faults cleared; the drive reports Disabled")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from drive.tuning.report import make_report
 
@@ -126,23 +166,27 @@ def _report(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
-    parser = argparse.ArgumentParser(prog="drive", description=__doc__)
+    parser = OneLineParser(prog="drive", description=__doc__)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="the controller node on a CAN bus")
     run.add_argument("--config", help="YAML settings (see drive/runtime/settings.py); defaults if absent")
-    run.add_argument("--duration", type=float, help="seconds; default: the file's, else until a signal")
+    run.add_argument(
+        "--duration", type=number(1e-3, 1e7), help="seconds; default: the file's, else until a signal"
+    )
     run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .asc, .log, ...)")
-    run.add_argument("--max-bytes", type=int, default=0, help="rotate the log at this size (0: never)")
+    run.add_argument(
+        "--max-bytes", type=number(0, 2**40), default=0, help="rotate the log at this size (0: never)"
+    )
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     can.cli.add_bus_arguments(run)
     run.set_defaults(func=_run)
 
     demo = sub.add_parser("demo", help="the controller against the emulator in its own process")
-    demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
+    demo.add_argument("--duration", type=number(1e-3, 1e7), default=20.0, help="seconds (default 20)")
     demo.add_argument("--lockstep", action="store_true", help="advance the plant per command")
-    demo.add_argument("--k1", type=float, default=7.0, help="observer gain (default 7)")
+    demo.add_argument("--k1", type=number(1e-6, 1e6), default=7.0, help="observer gain (default 7)")
     demo.add_argument("--log", default="traffic.blf", help="log file name in the run folder")
     demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
     demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -153,12 +197,19 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--dbc", help="DBC file (default: the settings', else dbc/drive.dbc)")
     tune.add_argument("--config", help="the run's settings (default: controller.yaml beside the log)")
     tune.add_argument(
-        "--k1", type=float, nargs="+", help="candidate gains (default 1 3 7 and the online one)"
+        "--k1", type=number(1e-6, 1e6), nargs="+", help="candidate gains (default 1 3 7 and the online one)"
     )
-    tune.add_argument("--vartheta", type=float, nargs="+", help="candidate vartheta (default the online one)")
+    tune.add_argument(
+        "--vartheta", type=number(1e-3, 1e6), nargs="+", help="candidate vartheta (default the online one)"
+    )
     tune.add_argument("--out", help="folder for tune.json")
     tune.add_argument("--json", action="store_true", help="print the report as one JSON object")
     tune.set_defaults(func=_tune)
+
+    clear = sub.add_parser("clear-fault", help="ask the drive to clear a fault it latched")
+    clear.add_argument("--config", help="the YAML settings of drive run")
+    can.cli.add_bus_arguments(clear)
+    clear.set_defaults(func=_clear_fault)
 
     report = sub.add_parser("report", help="PNG plots of a run folder, from its traffic log")
     report.add_argument("run_dir")

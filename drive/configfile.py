@@ -1,13 +1,17 @@
 """YAML configuration files into frozen dataclasses, with errors that name file and key.
 
-``yaml.safe_load`` only: nothing in a configuration file can execute code.  Unknown keys,
-wrong types and out-of-range values are refused with one line naming the file, the dotted
-key and what was expected.
+YAML is read with a safe loader only: nothing in a configuration file can execute code.
+Files are capped in size and in aliases (a few bytes of nested anchors must not expand
+to gigabytes), and a key given twice is refused.  Unknown keys, wrong types, numbers that
+are not finite and values outside a field's range (a dataclass's ``RANGES``) are refused
+with one line naming the file, the dotted key and what was expected; a value quoted in an
+error is cut to a short excerpt.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import types
 import typing
@@ -20,20 +24,68 @@ from drive.errors import ConfigError
 
 T = TypeVar("T")
 
+MAX_BYTES = 1 << 20  # a settings file is a page or two, not a megabyte
+MAX_ALIASES = 32  # enough to share a block between axes; a few more expand exponentially
+
+
+def excerpt_text(text: str, limit: int = 60) -> str:
+    """``text`` cut to ``limit`` characters."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def excerpt(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters."""
+    return excerpt_text(repr(value), limit)
+
+
+class _Loader(yaml.SafeLoader):
+    """The safe loader, refusing duplicate keys and counting aliases."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self.aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self.aliases += 1
+            if self.aliases > MAX_ALIASES:
+                raise yaml.YAMLError(f"more than {MAX_ALIASES} aliases")
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                line = key_node.start_mark.line + 1
+                raise yaml.YAMLError(f"key {excerpt(key)} given twice (line {line})")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:
+        if p.stat().st_size > MAX_BYTES:
+            raise ConfigError(f"{p}: {p.stat().st_size} bytes; a settings file is at most {MAX_BYTES}")
         text = p.read_text()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file (UTF-8)") from None
     try:
-        data = yaml.safe_load(text)
+        loader = _Loader(text)
+        try:
+            data = loader.get_single_data()
+        finally:
+            loader.dispose()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{p}: malformed YAML{where}: {problem}") from None
+        if "could not determine a constructor" in problem:
+            problem = "tags are not allowed (" + problem.rsplit("2002:", 1)[-1][:40] + ")"
+        raise ConfigError(f"{p}: malformed YAML{where}: {problem[:100]}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -58,18 +110,25 @@ def _describe(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+class _Mismatch(ConfigError):
+    """A value of the wrong type (as against a value of the right type that is wrong)."""
+
+
 def _convert(tp: Any, value: Any, key: str, where: str) -> Any:
     origin = get_origin(tp)
-    fail = ConfigError(f"{where}: {key}: expected {_describe(tp)}, got {value!r}")
+    fail = _Mismatch(f"{where}: {key}: expected {_describe(tp)}, got {excerpt(value)}")
     if tp is Any:
         return value
     if origin in (typing.Union, types.UnionType):
+        specific: ConfigError | None = None
         for arg in get_args(tp):
             try:
                 return _convert(arg, value, key, where)
-            except ConfigError:
+            except _Mismatch:
                 continue
-        raise fail
+            except ConfigError as exc:  # the right type, a wrong value: say that
+                specific = specific or exc
+        raise specific or fail
     if tp is type(None):
         if value is None:
             return None
@@ -102,9 +161,14 @@ def _convert(tp: Any, value: Any, key: str, where: str) -> Any:
             return value
         raise fail
     if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise fail from None
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if isinstance(value, float) and math.isnan(value):
-                raise fail
+            if not math.isfinite(value):
+                raise ConfigError(f"{where}: {key}: expected a finite number, got {excerpt(value)}")
             return float(value)
         raise fail
     if tp is str:
@@ -122,11 +186,21 @@ def build(cls: type[T], data: dict[str, Any], where: str, prefix: str = "") -> T
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if k not in names]
     if unknown:
-        raise ConfigError(
-            f"{where}: unknown key {prefix}{unknown[0]!s}; expected one of {', '.join(sorted(names))}"
-        )
+        key = str(unknown[0])
+        close = difflib.get_close_matches(key, names, n=3)
+        known = ", ".join(sorted(names))
+        hint = f"did you mean {' or '.join(close)}?" if close else f"expected one of {known}"
+        raise ConfigError(f"{where}: unknown key {prefix}{key[:40]}; {excerpt_text(hint, 70)}")
     kwargs = {k: _convert(hints[k], v, f"{prefix}{k}", where) for k, v in data.items()}
+    ranges: dict[str, tuple[float, float]] = getattr(cls, "RANGES", {})
+    for name, (low, high) in ranges.items():
+        value = kwargs.get(name)
+        for i, v in enumerate(value if isinstance(value, list) else [value]):
+            if isinstance(v, (int, float)) and not low <= v <= high:
+                at = f"[{i}]" if isinstance(value, list) else ""
+                expected = f"expected a number from {low:g} to {high:g}"
+                raise ConfigError(f"{where}: {prefix}{name}{at}: {expected}, got {excerpt(v)}")
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{where}: {prefix.rstrip('.') or 'config'}: {exc}") from None
+        raise ConfigError(f"{where}: {prefix.rstrip('.') or 'config'}: {str(exc)[:160]}") from None

@@ -20,6 +20,7 @@ from typing import Any
 import yaml
 
 from drive.runtime.app import run_controller
+from drive.runtime.traffic_log import check_log_path
 
 
 class Emulator:
@@ -27,8 +28,11 @@ class Emulator:
 
     def __init__(self, config: Path, log: Path) -> None:
         self._log = log.open("w")
+        # the emulator watches its stdin: when this process dies, however, the pipe closes
+        # and the emulator exits with it
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "emulator", "run", "--config", str(config)],
+            [sys.executable, "-m", "emulator", "run", "--config", str(config), "--exit-with-parent"],
+            stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=self._log,
             text=True,
@@ -90,8 +94,10 @@ def run_demo(
     out: Path | None,
     k1: float,
     stop: threading.Event,
+    progress: bool = False,
 ) -> dict[str, Any]:
     run_dir = out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    check_log_path(run_dir / log_name)  # before anything is created
     run_dir.mkdir(parents=True, exist_ok=True)
     emulator_config = {
         "bus": {"interface": "virtual", "channel": f"demo-{os.getpid()}"},
@@ -115,7 +121,7 @@ def run_demo(
         controller_config["bus"] = {"interface": "remote", "channel": url}
         controller_path = run_dir / "controller.yaml"
         controller_path.write_text(yaml.safe_dump(controller_config, sort_keys=False))
-        summary = run_controller(str(controller_path), {}, {}, stop)
+        summary = run_controller(str(controller_path), {}, {}, stop, progress=progress)
     finally:
         report = emulator.stop()
     summary["watchdog_faults"] = report.get("watchdog_faults")

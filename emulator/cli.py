@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -11,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from drive import __version__
+from drive.cli import OneLineParser, number
 from drive.core.control import TrackingGains
 from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
@@ -25,9 +28,12 @@ def _ref_param(text: str) -> tuple[str, float]:
     if not sep:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     try:
-        return key.strip().replace("-", "_"), float(value)
+        number_ = float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{key}: expected a number, got {value!r}") from None
+    if not math.isfinite(number_):
+        raise argparse.ArgumentTypeError(f"{key}: expected a finite number, got {value!r}")
+    return key.strip().replace("-", "_"), number_
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,31 +48,35 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="reference parameter, e.g. --ref slope=0.1 (see drive.core.reference)",
     )
-    p.add_argument("--duration", type=float, default=150.0, help="seconds (default 150)")
-    p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
-    p.add_argument("--k1", type=float, default=1.0, help="observer gain (default 1)")
-    p.add_argument("--vartheta", type=float, default=100.0, help="tanh slope (default 100)")
-    p.add_argument("--alpha1", type=float, default=100.0)
-    p.add_argument("--alpha2", type=float, default=100.0)
+    p.add_argument("--duration", type=number(1e-3, 1e7), default=150.0, help="seconds (default 150)")
+    p.add_argument("--rate", type=number(1.0, 1e6), default=1000.0, help="loop rate in Hz (default 1000)")
+    p.add_argument("--k1", type=number(1e-6, 1e6), default=1.0, help="observer gain (default 1)")
+    p.add_argument("--vartheta", type=number(1e-3, 1e6), default=100.0, help="tanh slope (default 100)")
+    p.add_argument("--alpha1", type=number(0.0, 1e8), default=100.0)
+    p.add_argument("--alpha2", type=number(0.0, 1e8), default=100.0)
     p.add_argument(
         "--poles",
-        type=float,
+        type=number(-1e6, -1e-6),
         nargs=2,
         metavar=("P1", "P2"),
         help="real closed-loop poles instead of --alpha1/--alpha2, e.g. --poles -10 -98",
     )
-    p.add_argument("--inertia", type=float, default=1.0, help="J in kg m^2 (default 1)")
-    p.add_argument("--torque-limit", type=float, default=100.0, help="N m (default 100)")
-    p.add_argument("--encoder-bits", type=int, default=None, help="counts per rev = 2**N")
+    p.add_argument("--inertia", type=number(1e-9, 1e6), default=1.0, help="J in kg m^2 (default 1)")
+    p.add_argument("--torque-limit", type=number(1e-6, 1e6), default=100.0, help="N m (default 100)")
+    p.add_argument(
+        "--encoder-bits", type=int, choices=range(1, 32), metavar="1..31", help="counts per rev = 2**N"
+    )
     p.add_argument(
         "--initial",
         choices=("paper", "estimates"),
         default="paper",
         help="paper: integral states zero; estimates: start from zero estimates",
     )
-    p.add_argument("--x1-0", type=float, default=0.1, help="initial position (default 0.1)")
-    p.add_argument("--x2-0", type=float, default=0.5, help="initial speed (default 0.5)")
-    p.add_argument("--theta2-bound", type=float, default=1.5, help="hydraulic: upper bound of theta2")
+    p.add_argument("--x1-0", type=number(-1e6, 1e6), default=0.1, help="initial position (default 0.1)")
+    p.add_argument("--x2-0", type=number(-1e4, 1e4), default=0.5, help="initial speed (default 0.5)")
+    p.add_argument(
+        "--theta2-bound", type=number(0.0, 1e6), default=1.5, help="hydraulic: upper bound of theta2"
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -135,10 +145,26 @@ def _run(args: argparse.Namespace) -> int:
     settings = load_emulator_settings(args.config, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
+    if args.exit_with_parent:  # the parent holds our stdin: its end, however it dies, is ours
+
+        def watch_parent() -> None:
+            sys.stdin.read()
+            stop.set()
+
+        threading.Thread(target=watch_parent, daemon=True).start()
     per_axis = settings.per_axis()
-    buses = [can.Bus(**settings.bus) for _ in per_axis]  # one handle per node: each sees every frame
+    from drive.runtime.app import open_bus
+
+    buses: list[can.BusABC] = []
+    try:
+        for _ in per_axis:  # one handle per node: each sees every frame
+            buses.append(open_bus(settings.bus))
+    except BaseException:
+        for bus in buses:
+            bus.shutdown()
+        raise
     server = None
     try:
         nodes = [
@@ -146,7 +172,14 @@ def _run(args: argparse.Namespace) -> int:
             for node_settings, bus in zip(per_axis, buses, strict=True)
         ]
         if settings.serve is not None:
-            server = LoopbackServer(settings.serve.host, settings.serve.port, settings.bus).start()
+            serve = settings.serve
+            if serve.allow_remote:
+                print(
+                    f"emulator: warning: serving on {serve.host}: any host that reaches it can command "
+                    "torque on this bus, unauthenticated",
+                    file=sys.stderr,
+                )
+            server = LoopbackServer(serve.host, serve.port, settings.bus).start()
             print(f"emulator: serving {server.url}", flush=True)
         for n in nodes:
             s = n.settings
@@ -182,7 +215,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="emulator", description=__doc__)
+    parser = OneLineParser(prog="emulator", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="offline closed loop in simulated time")
     add_scenario_arguments(sim)
@@ -192,7 +226,10 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="the drive node on a CAN bus")
     run.add_argument("--config", help="emulator YAML file (see emulator/settings.py)")
     run.add_argument("--mode", choices=("realtime", "lockstep"), help="override the file's mode")
-    run.add_argument("--duration", type=float, help="stop after this many seconds of plant time")
+    run.add_argument("--duration", type=number(1e-3, 1e7), help="stop after this many seconds of plant time")
+    run.add_argument(
+        "--exit-with-parent", action="store_true", help="exit when standard input closes (the parent died)"
+    )
     run.set_defaults(func=_run)
     return parser
 
@@ -202,9 +239,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)
-    except (ValueError, ImportError, OSError) as exc:
+    except (ValueError, ImportError) as exc:
         print(f"emulator: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a bus that cannot open, a port taken
+        print(f"emulator: error: {exc}", file=sys.stderr)
+        return 1
     return code
 
 

@@ -8,10 +8,18 @@ from __future__ import annotations
 
 import random
 from dataclasses import dataclass
+from typing import ClassVar
 
 
 @dataclass(frozen=True)
 class FaultSettings:
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "start_s": (0.0, 10000000.0),
+        "delay_samples": (0, 1000),
+        "silence_s": (0.0, 10000000.0),
+        "glitch_counts": (-2147483648, 2147483647),
+    }
+
     seed: int = 0
     start_s: float = 1.0
     drop_rate: float = 0.0  # feedback frame not sent

@@ -205,6 +205,8 @@ class DriveNode:
             self.send_status()
         elif command == "EmergencyStop":
             self._to_fault("EmergencyStop")
+        else:  # a request the state does not take (Enable in fault, say): answered with the state
+            self.send_status()
 
     def advance(self) -> bool:
         """One sample of the plant with what the gate selects, then its feedback; whether
@@ -260,9 +262,13 @@ class DriveNode:
                 continue
             # no answer can come to a sample whose feedback was lost: go on with what is held,
             # taking in what the controller sends meanwhile (a stop)
-            while not self.advance() and self.state == "Enabled" and not self._done(limit):
+            delivered = self.advance()
+            while not delivered and self.state == "Enabled" and not self._done(limit):
                 while (msg := self.bus.recv(0.0)) is not None:
                     self.handle(msg)
+                if self.state != "Enabled":
+                    break
+                delivered = self.advance()
 
     def _run_realtime(self, limit: int | None) -> None:
         period = round(1e9 * self.settings.dt)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from drive.configfile import build, load_yaml
 from drive.protocol.codec import Roles
@@ -18,15 +18,29 @@ class ServeSettings:
 
     host: str = "127.0.0.1"
     port: int = 54701  # 0: any free port; the chosen one is printed
+    allow_remote: bool = False  # a host other than loopback exposes an unauthenticated torque bus
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be between 0 and 65535, got {self.port}")
+        from emulator.server import is_loopback
+
+        if not is_loopback(self.host) and not self.allow_remote:
+            raise ValueError(
+                f"host {self.host} is not a loopback address (it exposes the torque bus); "
+                "allow_remote: true to serve it"
+            )
 
 
 @dataclass(frozen=True)
 class EmulatorAxis:
     """One drive of several on the bus, with its own node id and plant."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "node_id": (0, 127),
+        "initial_position": (-1000000.0, 1000000.0),
+        "initial_velocity": (-10000.0, 10000.0),
+    }
 
     node_id: int
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
@@ -36,6 +50,21 @@ class EmulatorAxis:
 
 @dataclass(frozen=True)
 class EmulatorSettings:
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "node_id": (0, 127),
+        "rated_torque": (1e-06, 1000000.0),
+        "initial_position": (-1000000.0, 1000000.0),
+        "initial_velocity": (-10000.0, 10000.0),
+        "encoder_bits": (1, 31),
+        "rate_hz": (1.0, 100000.0),
+        "transport_delay_samples": (0, 1000),
+        "torque_limit": (1e-06, 10000.0),
+        "watchdog_ms": (0.01, 60000.0),
+        "command_hold_samples": (1, 14),
+        "status_every": (1, 100000),
+        "duration_s": (0.001, 10000000.0),
+    }
+
     bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "friction-drive"})
     serve: ServeSettings | None = None
     dbc: str | None = None

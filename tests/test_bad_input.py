@@ -1,7 +1,13 @@
-"""Bad input: one line naming the file, key or value and what was expected; exit code 2."""
+"""Bad input: one line naming the file, key or value and what was expected; exit code 2.
+
+One table: what a user (or an attacker) gives, and the line they must read.  ``{f}`` is
+the settings file written from the case's text, ``{d}`` the test's folder.
+"""
 
 from __future__ import annotations
 
+import re
+import socket
 from pathlib import Path
 
 import pytest
@@ -9,62 +15,217 @@ import pytest
 from drive.protocol.codec import DEFAULT_DBC
 from tests.conftest import run_cli
 
-
-def drive_run(tmp_path: Path, text: str) -> tuple[int, str]:
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    proc = run_cli("-m", "drive", "run", "--config", str(path), "-i", "virtual", "-c", "nowhere")
-    return proc.returncode, proc.stderr
-
-
-@pytest.mark.parametrize(
-    ("text", "expected"),
-    [
-        ("rate_hz: [1000\n", r"bad.yaml: malformed YAML at line 2"),
-        ("rate_hz: 1000\nspeed: 3\n", r"bad.yaml: unknown key speed; expected one of"),
-        ("controller:\n  kone: 3\n", r"bad.yaml: unknown key controller.kone"),
-        ("rate_hz: fast\n", r"bad.yaml: rate_hz: expected float, got 'fast'"),
-        ("encoder_bits: 40\n", r"bad.yaml: config: encoder_bits must be between 1 and 31, got 40"),
-        ("controller:\n  k1: -1\n", r"bad.yaml: observer k1 must be a finite number > 0, got -1.0"),
-        ("clock: sundial\n", r"bad.yaml: clock: expected 'drive' or 'local', got 'sundial'"),
-        ("reference:\n  type: square\n", r"bad.yaml: reference.type: expected 'chirp' or 'step-ramp'"),
-        ("controller:\n  torque_limit: 5000\n", r"cannot hold the torque limit 5000 N m"),
-        ("- a\n- b\n", r"bad.yaml: expected a mapping of keys at the top level, got list"),
-        ("!!python/object/apply:os.system ['echo owned']\n", r"bad.yaml: malformed YAML"),
-    ],
+# nested anchors: about 360 bytes that expand to 9**9 items
+BOMB = "a: &a [x,x,x,x,x,x,x,x,x]\n" + "".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [{','.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8)
 )
-def test_bad_settings_are_one_line_and_exit_2(tmp_path: Path, text: str, expected: str) -> None:
-    code, err = drive_run(tmp_path, text)
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("drive: error: ")
-    import re
 
+RUN = ("-m", "drive", "run", "--config", "{f}", "-i", "virtual", "-c", "nowhere")
+EMU = ("-m", "emulator", "run", "--config", "{f}")
+
+CASES: list[tuple[str, tuple[str, ...], str, str]] = [
+    # (id, command, file text, expected line: a regex)
+    ("malformed", RUN, "rate_hz: [1000\n", r"bad.yaml: malformed YAML at line 2"),
+    (
+        "unknown key",
+        RUN,
+        "rate_hz: 1000\nspeed: 3\n",
+        r"bad.yaml: unknown key speed; did you mean max_speed\?",
+    ),
+    ("nested key", RUN, "controller:\n  kone: 3\n", r"bad.yaml: unknown key controller.kone"),
+    ("type", RUN, "rate_hz: fast\n", r"bad.yaml: rate_hz: expected float, got 'fast'"),
+    ("bits", RUN, "encoder_bits: 40\n", r"bad.yaml: encoder_bits: expected a number from 1 to 31, got 40"),
+    ("k1 < 0", RUN, "controller:\n  k1: -1\n", r"bad.yaml: controller.k1: expected a number from 1e-06"),
+    ("clock", RUN, "clock: sundial\n", r"bad.yaml: clock: expected 'drive' or 'local', got 'sundial'"),
+    ("reference", RUN, "reference:\n  type: square\n", r"bad.yaml: reference.type: expected 'chirp'"),
+    ("torque signal", RUN, "controller:\n  torque_limit: 5000\n", r"cannot hold the torque limit 5000 N m"),
+    ("top list", RUN, "- a\n- b\n", r"bad.yaml: expected a mapping of keys at the top level, got list"),
+    ("python tag", RUN, "!!python/object/apply:os.system ['echo owned']\n", r"YAML.*: tags are not allowed"),
+    ("rate tiny", RUN, "rate_hz: 1e-300\n", r"bad.yaml: rate_hz: expected a number from 1 to 20000"),
+    ("rate huge", RUN, "rate_hz: 1e308\n", r"bad.yaml: rate_hz: expected a number from 1 to 20000"),
+    ("rate 1e9", RUN, "rate_hz: 1.0e9\n", r"bad.yaml: rate_hz: expected a number from 1 to 20000"),
+    ("duration inf", RUN, "duration_s: .inf\n", r"bad.yaml: duration_s: expected a finite number, got inf"),
+    ("duration huge", RUN, "duration_s: 1e308\n", r"bad.yaml: duration_s: expected a number from 0.001"),
+    (
+        "window inf",
+        RUN,
+        "controller: {excitation_window: .inf}\n",
+        r"controller.excitation_window: expected a fin",
+    ),
+    ("rated inf", RUN, "profile: cia402\nrated_torque: .inf\n", r"bad.yaml: rated_torque: expected a finite"),
+    ("max_speed < 0", RUN, "max_speed: -1\n", r"bad.yaml: max_speed: expected a number from 0.001 to 100000"),
+    ("max_speed inf", RUN, "max_speed: .inf\n", r"bad.yaml: max_speed: expected a finite number"),
+    ("enable < 0", RUN, "enable_timeout_s: -1\n", r"bad.yaml: enable_timeout_s: expected a number from 0.01"),
+    (
+        "timeout huge",
+        RUN,
+        "feedback_timeout_ticks: 1000000\n",
+        r"feedback_timeout_ticks: expected a number from 1",
+    ),
+    ("k1 huge", RUN, "controller: {k1: 1e308}\n", r"bad.yaml: controller.k1: expected a number from"),
+    (
+        "inertia huge",
+        RUN,
+        "controller: {inertia: 1e308}\n",
+        r"bad.yaml: controller.inertia: expected a number",
+    ),
+    ("alpha1 huge", RUN, "controller: {alpha1: 1e308}\n", r"bad.yaml: controller.alpha1: expected a number"),
+    (
+        "theta1 inf",
+        RUN,
+        "controller: {initial_theta1: .inf}\n",
+        r"controller.initial_theta1: expected a finite",
+    ),
+    (
+        "amplitude",
+        RUN,
+        "reference: {type: sine, params: {amplitude: .inf}}\n",
+        r"params.amplitude: expected a fin",
+    ),
+    (
+        "duplicate",
+        RUN,
+        "rate_hz: 100\nrate_hz: 200\n",
+        r"bad.yaml: malformed YAML: key 'rate_hz' given twice",
+    ),
+    ("anchors", RUN, BOMB, r"bad.yaml: malformed YAML: more than 32 aliases"),
+    (
+        "log format",
+        RUN,
+        "log: {file: /dev/full}\n",
+        r"/dev/full: the suffix picks the log format; expected one",
+    ),
+    ("log txt", RUN, "log: {file: '{d}/x.txt'}\n", r"x.txt: the suffix picks the log format"),
+    (
+        "log folder",
+        RUN,
+        "log: {file: '{d}/bad.yaml/x.blf'}\n",
+        r"x.blf: cannot write there \(bad.yaml is not a writable folder\)",
+    ),
+    (
+        "no bus",
+        ("-m", "drive", "run", "--config", "{f}"),
+        "duration_s: 1\n",
+        r"no CAN bus configured: give one",
+    ),
+    ("bus type", ("-m", "drive", "run", "--config", "{f}"), "bus: {interface: nosuch}\n", r"nosuch"),
+    ("emu rate inf", EMU, "rate_hz: .inf\n", r"bad.yaml: rate_hz: expected a finite number, got inf"),
+    ("emu rate tiny", EMU, "rate_hz: 1e-300\n", r"bad.yaml: rate_hz: expected a number from 1 to 100000"),
+    ("emu duration inf", EMU, "duration_s: .inf\n", r"bad.yaml: duration_s: expected a finite number"),
+    ("emu duration < 0", EMU, "duration_s: -5\n", r"bad.yaml: duration_s: expected a number from 0.001"),
+    ("emu watchdog inf", EMU, "watchdog_ms: .inf\n", r"bad.yaml: watchdog_ms: expected a finite number"),
+    (
+        "emu watchdog huge",
+        EMU,
+        "watchdog_ms: 1e12\n",
+        r"bad.yaml: watchdog_ms: expected a number from 0.01 to 60000",
+    ),
+    ("emu position huge", EMU, "initial_position: 1e308\n", r"bad.yaml: initial_position: expected a number"),
+    ("emu position inf", EMU, "initial_position: .inf\n", r"bad.yaml: initial_position: expected a finite"),
+    ("emu bus type", EMU, "bus: {interface: nosuch}\n", r"nosuch"),
+    ("emu plant", EMU, "plant: dahl\n", r"bad.yaml: plant: expected 'coulomb' or 'lugre' or 'hydraulic'"),
+    (
+        "emu drop rate",
+        EMU,
+        "faults:\n  drop_rate: 2\n",
+        r"faults: drop_rate must be between 0 and 1, got 2.0",
+    ),
+    ("emu any host", EMU, "serve: {host: 0.0.0.0}\n", r"serve: host 0.0.0.0 is not a loopback address"),
+    ("tune empty", ("-m", "drive", "tune", "{d}/empty.blf"), "", r"empty.blf: empty file, no frames"),
+    ("tune not blf", ("-m", "drive", "tune", "{d}/text.blf"), "", r"text.blf: not a readable .blf log"),
+    (
+        "tune k1",
+        ("-m", "drive", "tune", "{d}/text.blf", "--k1", "-1"),
+        "",
+        r"--k1: expected a number from 1e-06",
+    ),
+    (
+        "simulate duration",
+        ("-m", "emulator", "simulate", "--duration", "-5"),
+        "",
+        r"--duration: expected a num",
+    ),
+    ("simulate rate", ("-m", "emulator", "simulate", "--rate", "0"), "", r"--rate: expected a number from 1"),
+    (
+        "demo duration",
+        ("-m", "drive", "demo", "--duration", "-1", "--out", "{d}/run"),
+        "",
+        r"--duration: expec",
+    ),
+    (
+        "demo log",
+        ("-m", "drive", "demo", "--log", "x.txt", "--out", "{d}/run"),
+        "",
+        r"x.txt: the suffix picks",
+    ),
+]
+
+
+@pytest.mark.parametrize(("command", "text", "expected"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_is_one_line_and_exit_2(
+    tmp_path: Path, command: tuple[str, ...], text: str, expected: str
+) -> None:
+    settings = tmp_path / "bad.yaml"
+    settings.write_text(text.replace("{d}", str(tmp_path)))
+    (tmp_path / "empty.blf").write_bytes(b"")
+    (tmp_path / "text.blf").write_text("not a log\n")
+    args = [a.replace("{f}", str(settings)).replace("{d}", str(tmp_path)) for a in command]
+    proc = run_cli(*args, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    assert re.match(r"(drive|emulator): error: ", lines[0]), lines[0]
+    assert len(lines[0]) < 200, lines[0]
     assert re.search(expected, lines[0]), lines[0]
+    assert not (tmp_path / "run").exists()  # nothing was created before the check
+
+
+def test_a_huge_settings_file_is_refused_without_reading_it(tmp_path: Path) -> None:
+    path = tmp_path / "big.yaml"
+    path.write_text("controller:\n  poles: [" + ", ".join(["-1.0"] * 400_000) + "]\n")
+    proc = run_cli("-m", "drive", "run", "--config", str(path), "-i", "virtual", "-c", "x", timeout=60)
+    assert proc.returncode == 2
+    assert re.fullmatch(
+        r"drive: error: \S+big.yaml: \d+ bytes; a settings file is at most 1048576\n", proc.stderr
+    )
 
 
 def test_dbc_missing_a_signal_is_named(tmp_path: Path) -> None:
     dbc = tmp_path / "drive.dbc"
     dbc.write_text(DEFAULT_DBC.read_text().replace("SG_ Position :", "SG_ Pos :"))
-    code, err = drive_run(tmp_path, f"dbc: {dbc}\n")
-    assert code == 2
-    assert "message 'EncoderFeedback' has no signal 'Position' (role feedback)" in err
-    assert len(err.strip().splitlines()) == 1
+    settings = tmp_path / "bad.yaml"
+    settings.write_text(f"dbc: {dbc}\n")
+    proc = run_cli(*[a.replace("{f}", str(settings)) for a in RUN])
+    assert proc.returncode == 2
+    assert "message 'EncoderFeedback' has no signal 'Position' (role feedback)" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_emulator_bad_settings(tmp_path: Path) -> None:
-    path = tmp_path / "emu.yaml"
-    path.write_text("plant: dahl\n")
-    proc = run_cli("-m", "emulator", "run", "--config", str(path))
+def test_dbc_parse_error_is_printed_escaped(tmp_path: Path) -> None:
+    dbc = tmp_path / "evil.dbc"
+    dbc.write_bytes(b"BO_ \x1b[31mred\x1b[0m \x07 garbage\n")
+    settings = tmp_path / "bad.yaml"
+    settings.write_text(f"dbc: {dbc}\n")
+    proc = run_cli(*[a.replace("{f}", str(settings)) for a in RUN])
     assert proc.returncode == 2
-    assert proc.stderr.strip() == (
-        f"emulator: error: {path}: plant: expected 'coulomb' or 'lugre' or 'hydraulic', got 'dahl'"
-    )
-    path.write_text("faults:\n  drop_rate: 2\n")
-    proc = run_cli("-m", "emulator", "run", "--config", str(path))
+    assert "\x1b" not in proc.stderr and "\x07" not in proc.stderr
+    assert "evil.dbc: not a valid DBC file" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_port_in_use_is_named(tmp_path: Path) -> None:
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    try:
+        settings = tmp_path / "emu.yaml"
+        settings.write_text(f"serve: {{host: 127.0.0.1, port: {port}}}\n")
+        proc = run_cli("-m", "emulator", "run", "--config", str(settings), timeout=60)
+    finally:
+        taken.close()
     assert proc.returncode == 2
-    assert "faults: drop_rate must be between 0 and 1, got 2.0" in proc.stderr
+    assert proc.stderr.strip() == f"emulator: error: serve: port {port} on 127.0.0.1 is already in use"
 
 
 def test_missing_config_file(tmp_path: Path) -> None:

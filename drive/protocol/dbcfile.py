@@ -22,7 +22,9 @@ def load_can_database(path: str | Path) -> cantools.database.can.Database:
     except FileNotFoundError:
         raise ConfigError(f"{path}: DBC file not found") from None
     except Exception as exc:  # cantools raises several parser error types
-        raise ConfigError(f"{path}: not a valid DBC file: {exc}") from None
+        # the parser quotes the file's bytes: printed escaped and short, never raw
+        said = str(exc).encode("unicode_escape").decode("ascii")
+        raise ConfigError(f"{path}: not a valid DBC file: {said[:120]}") from None
     if not isinstance(db, cantools.database.can.Database):
         raise ConfigError(f"{path}: not a CAN database")
     return db

@@ -97,6 +97,10 @@ class DriveProfile(ABC):
         """Feedback frames known to be lost (from counters), where the protocol tells."""
         return 0
 
+    def clear_fault(self) -> list[Frame]:
+        """Frames that ask the drive to clear a latched fault (none: the start-up does)."""
+        return []
+
     def outbox(self) -> list[Frame]:
         """Frames the profile wants sent in answer to what it last handled (a state machine)."""
         return []

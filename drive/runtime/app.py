@@ -14,7 +14,7 @@ from typing import Any
 import can
 
 from drive.core.controller import AdaptiveController
-from drive.errors import SafetyFault
+from drive.errors import ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.protocol.profile import make_profile
@@ -27,7 +27,7 @@ from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import summary
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.timing import RealtimeSetup
-from drive.runtime.traffic_log import TrafficLog
+from drive.runtime.traffic_log import LogFault, TrafficLog
 
 
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
@@ -86,10 +86,10 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     reason = ""
     try:
         with rt:
-            sequencer.enable(loop, s.enable_timeout_s)
+            sequencer.enable(loop, s.enable_timeout_s, s.clear_faults)
             clock.run(loop, ticks)
         reason = "stopped" if loop.stop.is_set() else "duration reached"
-    except (SafetyFault, BusFault) as exc:
+    except (SafetyFault, BusFault, LogFault) as exc:
         reason = error = str(exc)
     finally:
         for axis in loop.axes:
@@ -107,8 +107,10 @@ def run_controller(
     overrides: dict[str, Any],
     bus_overrides: dict[str, Any],
     stop: threading.Event,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Load the settings, open the bus and the log, run, close."""
+    """Load the settings, open the bus and the log, run, close; ``progress``: one line on
+    stdout, updated in place."""
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     axes = make_axes(settings, codec)
@@ -119,17 +121,25 @@ def run_controller(
     warn = busload.warning(share, settings.rate_hz, len(axes), bitrate)
     if warn is not None:
         print(f"drive: warning: {warn}", file=sys.stderr)
+    log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     try:
-        bus = can.Bus(**bus_config)
-    except Exception as exc:  # python-can raises many types for a bus that cannot open
-        raise ConnectionError(f"cannot open the CAN bus {bus_config}: {exc}") from None
+        bus = open_bus(bus_config)
+    except BaseException:
+        if log is not None:
+            log.close()
+        raise
     sock = getattr(bus, "socket", None)  # python-can-remote: a TCP socket to the server
     if sock is not None and hasattr(sock, "setsockopt"):
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     try:
-        result = run_loop(settings, make_loop(settings, bus, axes, codec, log, stop))
+        loop = make_loop(settings, bus, axes, codec, log, stop)
+        if progress:
+            loop.progress = show_progress
+            loop.progress_every = max(1, round(settings.rate_hz / 4))
+        result = run_loop(settings, loop)
+        if progress:
+            print(flush=True)
     finally:
         try:
             bus.shutdown()
@@ -138,8 +148,61 @@ def run_controller(
         finally:
             if log is not None:
                 log.close()
-    result["bus_load"] = share
     if log is not None:
         result["log_file"] = str(log.path)
-        result["log_frames"] = log.count
+        result["log_frames"] = log.count - log.unlogged
+        if log.error is not None:
+            result["log_unlogged_frames"] = log.unlogged
+            note = f"traffic log {log.path}: {log.error}; {log.unlogged} frames not logged"
+            result["error"] = result["error"] or note
+            if note not in result["stop_reason"]:
+                result["stop_reason"] += f"; {note}"
+    result["bus_load"] = share
     return result
+
+
+def clear_drive_faults(
+    settings_path: str | None, overrides: dict[str, Any], bus_overrides: dict[str, Any]
+) -> list[str]:
+    """Ask every configured drive to clear its latched fault; the axes still in fault."""
+    settings = load_settings(settings_path, overrides)
+    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    axes = make_axes(settings, codec)
+    bus = open_bus({**settings.bus, **bus_overrides})
+    try:
+        return sequencer.clear_fault(make_loop(settings, bus, axes), settings.enable_timeout_s)
+    finally:
+        bus.shutdown()
+
+
+def show_progress(loop: ControlLoop) -> None:
+    axis = loop.axes[0]
+    obs = axis.ctrl.observer
+    t = axis.ctrl.sample * axis.ctrl.dt
+    print(
+        f"\r{t:8.2f} s  ticks {loop.stats.ticks:>8}  th1hat {obs.theta1_hat:8.4f}  "
+        f"th2hat {obs.theta2_hat:8.4f}  overruns {loop.stats.overruns:>5}  lost {axis.samples_lost:>5}",
+        end="",
+        flush=True,
+    )
+
+
+def open_bus(config: dict[str, Any]) -> can.BusABC:
+    """``can.Bus(**config)`` with python-can's configuration sources, or one clear line."""
+    context = config.get("context")
+    sources = (
+        config,
+        can.util.load_environment_config(context),
+        can.util.load_file_config(section=context or "default"),
+    )
+    if not any(source.get("interface") for source in sources):
+        raise ConfigError(
+            "no CAN bus configured: give one with -i INTERFACE -c CHANNEL, a bus: mapping in the "
+            "settings file, or python-can's can.ini / CAN_INTERFACE"
+        )
+    try:
+        return can.Bus(**config)
+    except can.CanInterfaceNotImplementedError as exc:
+        raise ConfigError(f"CAN bus {config}: {exc}") from None
+    except Exception as exc:  # python-can raises many types for a bus that cannot open
+        raise ConnectionError(f"cannot open the CAN bus {config}: {exc}") from None

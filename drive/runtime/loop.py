@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 import can
 
@@ -55,6 +56,8 @@ class ControlLoop:
         self.dt_ns = round(1e9 * dt)
         self.local_tick: int | None = None  # the local clock's tick, which places sample-less positions
         self._answers = 0
+        self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
+        self.progress_every = 250
 
     # --- frames in ---------------------------------------------------------------------
 
@@ -155,6 +158,8 @@ class ControlLoop:
             st.overruns += 1
         st.ticks += 1
         self._answers += 1
+        if self.progress is not None and st.ticks % self.progress_every == 0:
+            self.progress(self)
         if self.telemetry is not None and self._answers % self.telemetry_every == 0:
             axis = self.axes[0]
             ctrl = axis.ctrl

@@ -10,12 +10,21 @@ from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 
 
-def enable(loop: ControlLoop, timeout_s: float) -> None:
-    """Bring every drive to torque control and wait until each says so; then the run starts."""
+def _send(loop: ControlLoop, frames: list[tuple[int, bytes]]) -> None:
+    for arb, data in frames:
+        loop.port.send(arb, data)
+
+
+def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> None:
+    """Bring every drive to torque control and wait until each says so; then the run starts.
+
+    A drive in fault from before is cleared only with ``clear_faults``; else the run does
+    not start, and the message says how to clear it.
+    """
     for axis in loop.axes:
         axis.state = ""
-        for arb, data in axis.profile.startup():
-            loop.port.send(arb, data)
+        _send(loop, axis.profile.startup())
+    cleared: set[str] = set()
     deadline = time.monotonic() + timeout_s
     while not all(axis.state == "Enabled" for axis in loop.axes):
         remaining = deadline - time.monotonic()
@@ -25,12 +34,40 @@ def enable(loop: ControlLoop, timeout_s: float) -> None:
                 f"the drive did not report Enabled within {timeout_s:g} s"
                 + (f" ({', '.join(late)})" if len(loop.axes) > 1 else "")
             )
-        loop.receive(remaining)
+        try:
+            loop.receive(remaining)
+        except SafetyFault:
+            faulted = [a for a in loop.axes if a.state == "Fault" and a.name not in cleared]
+            fault = loop.supervisor.counts.drive_fault
+            if not faulted:
+                raise
+            if not clear_faults or not faulted[0].profile.clear_fault():
+                raise SafetyFault(
+                    f"the drive is in fault from before this run ({fault}): clear it with "
+                    "'drive clear-fault --config FILE', or set clear_faults: true"
+                ) from None
+            for axis in faulted:
+                cleared.add(axis.name)
+                axis.state = ""
+                _send(loop, axis.profile.clear_fault() + axis.profile.startup())
+            loop.supervisor.counts.drive_fault = None
     loop.supervisor.running = True
     for axis in loop.axes:  # the newest position so far is the run's first
         if axis.pending is not None:
             loop.observe(axis, axis.pending)
             axis.pending = None
+
+
+def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
+    """Ask every drive to clear its fault; the axes that still report Fault after ``timeout_s``."""
+    for axis in loop.axes:
+        axis.state = ""
+        _send(loop, axis.profile.clear_fault())
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not all(a.state in ("Disabled", "Enabled") for a in loop.axes):
+        with contextlib.suppress(SafetyFault):
+            loop.receive(max(0.0, deadline - time.monotonic()))
+    return [a.name for a in loop.axes if a.state not in ("Disabled", "Enabled")]
 
 
 def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
@@ -49,8 +86,12 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
         ):
             with contextlib.suppress(SafetyFault):
                 loop.receive(max(0.0, deadline - time.monotonic()))
-        with contextlib.suppress(SafetyFault):  # what the drive sent with its answer, for the log
-            loop.drain()
+        # what the drive sends after its answer (to the stop's requests, queued behind older
+        # states) goes in the log too, until it falls silent or the time is up
+        while time.monotonic() < deadline:
+            with contextlib.suppress(SafetyFault):
+                if not loop.receive(min(0.02, max(0.0, deadline - time.monotonic()))):
+                    break
     except BusFault as exc:
         return f"zero torque not delivered: {exc}"
     return ""

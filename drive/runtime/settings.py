@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from drive.configfile import build, load_yaml
 from drive.core.control import TrackingGains
@@ -20,6 +20,21 @@ from drive.protocol.profile import check_node_ids
 @dataclass(frozen=True)
 class ControllerSettings:
     """Observer and tracking law (see :class:`drive.core.controller.ControllerConfig`)."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "k1": (1e-06, 1000000.0),
+        "vartheta": (0.001, 1000000.0),
+        "alpha1": (0.0, 100000000.0),
+        "alpha2": (0.0, 100000000.0),
+        "poles": (-1000000.0, -1e-06),
+        "inertia": (1e-09, 1000000.0),
+        "torque_limit": (1e-06, 10000.0),
+        "initial_speed": (-10000.0, 10000.0),
+        "initial_theta1": (-1000000.0, 1000000.0),
+        "initial_theta2": (-1000000.0, 1000000.0),
+        "excitation_window": (0.001, 3600.0),
+        "theta2_bound": (0.0, 1000000.0),
+    }
 
     k1: float = 1.0
     vartheta: float = 100.0
@@ -58,12 +73,21 @@ class AxisSettings:
 
 @dataclass(frozen=True)
 class LogSettings:
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "max_bytes": (0, 1099511627776),
+    }
+
     file: str | None = None
     max_bytes: int = 0
 
 
 @dataclass(frozen=True)
 class RealtimeSettings:
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "fifo_priority": (1, 99),
+        "cpu": (0, 4095),
+    }
+
     gc_freeze: bool = True
     fifo_priority: int | None = None
     cpu: int | None = None
@@ -87,6 +111,20 @@ class E2ESettings:
 class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "node_id": (0, 127),
+        "rated_torque": (1e-06, 1000000.0),
+        "rate_hz": (1.0, 20000.0),
+        "duration_s": (0.001, 10000000.0),
+        "encoder_bits": (1, 31),
+        "telemetry_every": (0, 1000000),
+        "feedback_timeout_ticks": (1, 5000),
+        "feedback_wait_s": (0.001, 60.0),
+        "command_hold_samples": (1, 14),
+        "enable_timeout_s": (0.01, 60.0),
+        "max_speed": (0.001, 100000.0),
+    }
+
     bus: dict[str, Any] = field(default_factory=dict)
     profile: Literal["builtin", "odrive", "cia402"] = "builtin"
     node_id: int = 0  # the drive's node id, where the profile has one (ODrive, CiA 402)
@@ -108,6 +146,7 @@ class DriveSettings:
     command_hold_samples: int = 2  # the built-in drive applies a command over this many samples at most
     e2e: E2ESettings = field(default_factory=E2ESettings)
     enable_timeout_s: float = 2.0
+    clear_faults: bool = False  # clear a fault the drive latched before this run, then enable
     max_speed: float = 200.0  # rad/s; a feedback step implying more is an encoder jump
     log: LogSettings = field(default_factory=LogSettings)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)

@@ -1,59 +1,109 @@
 """CAN traffic logs through python-can's writers, off the tick's thread.
 
-The format follows the file suffix (``.blf``, ``.asc``, ``.log``, ``.csv``, ``.mf4``, ...)
-as ``can.Logger`` decides; with ``max_bytes`` the log rotates through
+The format follows the file suffix (``.blf``, ``.asc``, ``.log``, ``.csv``, ``.trc``,
+``.mf4``, ``.db``) as ``can.Logger`` decides; only formats that python-can also reads are
+accepted, so every log can be replayed.  With ``max_bytes`` the log rotates through
 ``can.SizedRotatingLogger``.  Frames are queued by the loop and written by a thread, so a
-slow disk never delays a command; :meth:`TrafficLog.close` writes every queued frame
-before it returns.
+slow disk never delays a command.  A write that fails (a full disk) is reported once, as
+:class:`LogFault`, on the next frame the loop logs, which stops the run safely; the frames
+that could not be written are counted.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import queue
 import threading
 from pathlib import Path
 
 import can
+from can.io.logger import MESSAGE_WRITERS
+from can.io.player import MESSAGE_READERS
+
+from drive.errors import ConfigError, DriveError
 
 _STOP = None
+FORMATS = tuple(sorted(set(MESSAGE_WRITERS) & set(MESSAGE_READERS)))
+
+
+class LogFault(DriveError):
+    """The traffic log could not be written."""
+
+
+def check_log_path(path: str | Path) -> Path:
+    """Refuse, before anything starts, a log that could not be written or read back."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in FORMATS:
+        raise ConfigError(
+            f"{p}: the suffix picks the log format; expected one of {' '.join(FORMATS)}, got {suffix!r}"
+        )
+    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
+        raise ConfigError(f"{p}: .mf4 logs need asammdf: pip install 'friction-drive[mf4]'")
+    folder = p.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise ConfigError(f"{p}: cannot write there ({folder.name} is not a writable folder)")
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a folder, not a log file")
+    return p
 
 
 class TrafficLog:
     def __init__(self, path: str | Path, max_bytes: int = 0) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.writer: can.Listener
-        if max_bytes > 0:
-            self.writer = can.SizedRotatingLogger(base_filename=str(self.path), max_bytes=max_bytes)
-        else:
-            self.writer = can.Logger(str(self.path))
-        self.count = 0
+        self.path = check_log_path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.writer: can.Listener
+            if max_bytes > 0:
+                self.writer = can.SizedRotatingLogger(base_filename=str(self.path), max_bytes=max_bytes)
+            else:
+                self.writer = can.Logger(str(self.path))
+        except OSError as exc:
+            raise ConfigError(f"{self.path}: cannot open the traffic log: {exc.strerror or exc}") from None
+        self.count = 0  # frames handed to the log
+        self.unlogged = 0  # frames that could not be written
+        self.error: str | None = None
+        self._reported = False
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
-        self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._drain, name="traffic-log", daemon=True)
         self._thread.start()
 
     def __call__(self, msg: can.Message) -> None:
         self.count += 1
         self._queue.put(msg)
+        if self.error is not None and not self._reported:
+            self._reported = True
+            raise LogFault(f"traffic log {self.path}: {self.error}")
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.error is None:
+            self.error = f"writing failed: {type(exc).__name__}: {exc}"
 
     def _drain(self) -> None:
         while True:
             msg = self._queue.get()
             if msg is _STOP:
                 return
+            if self.error is not None:
+                self.unlogged += 1
+                continue
             try:
                 self.writer.on_message_received(msg)
-            except BaseException as exc:  # keep draining; report at close
-                self._error = exc
+            except Exception as exc:  # a full disk, a removed file: counted, reported once
+                self._fail(exc)
+                self.unlogged += 1
 
     def close(self) -> None:
-        """Write what is queued, then close the file."""
+        """Write what is queued, then close the file; a failure is in :attr:`error`."""
         self._queue.put(_STOP)
         self._thread.join()
-        self.writer.stop()
-        if self._error is not None:
-            raise OSError(f"{self.path}: writing the traffic log failed: {self._error}")
+        try:
+            self.writer.stop()
+        except Exception as exc:  # the final flush can fail as the writes did
+            self._fail(exc)
 
     def __enter__(self) -> TrafficLog:
         return self

@@ -43,7 +43,11 @@ def run_settings(run_dir: Path) -> dict[str, Any]:
 
 
 def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
-    """Write the plots into ``run_dir`` and return their paths."""
+    """Write the plots into ``run_dir`` (or the folder of the log given) and return their paths."""
+    if run_dir.is_file():
+        run_dir = run_dir.parent
+    elif not run_dir.is_dir():
+        raise ConfigError(f"{run_dir}: no such run folder or log")
     plt = pyplot()
     settings = run_settings(run_dir)
     codec = Codec(dbc or settings.get("dbc") or DEFAULT_DBC)

@@ -196,10 +196,16 @@ def read_log(path: str | Path, codec: Codec, encoder_bits: int = 16, hold: int =
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: log file not found")
+    if p.is_dir():
+        raise ConfigError(f"{p}: a folder; give the log file in it")
+    if p.stat().st_size == 0:
+        raise ConfigError(f"{p}: empty file, no frames")
     try:
         reader = can.LogReader(str(p))
     except ValueError as exc:
         raise ConfigError(f"{p}: not a log format python-can reads: {exc}") from None
+    except Exception as exc:  # each reader fails its own way on a file that is not its format
+        raise ConfigError(f"{p}: not a readable {p.suffix} log: {type(exc).__name__}: {exc}") from None
     r = _Reader(codec, encoder_bits, hold)
     try:
         for msg in reader:

@@ -32,6 +32,10 @@ def tune(
     varthetas: list[float] | None,
     progress: bool = True,
 ) -> dict[str, Any]:
+    if log.is_dir():  # a run folder: its traffic log
+        from drive.tuning.report import find_log
+
+        log = find_log(log)
     settings, source = online_settings(log, config)
     codec = Codec(dbc or settings.dbc or DEFAULT_DBC, settings.roles)
     run = read_log(log, codec, settings.encoder_bits, settings.command_hold_samples)
