@@ -79,7 +79,6 @@ class BuiltinSide(DriveSide):
         self.hold = hold
         self.commands = CounterCheck()
         self.command_window = E2EWindow(window, max_errors)
-        self.controls = CounterCheck(max_delta=14)  # requests are events: any step but a repetition
         self.counter = 0
         self.status_counter = 0
 
@@ -114,12 +113,9 @@ class BuiltinSide(DriveSide):
             answered = sample - age if age < 0x8000 else sample + (0x10000 - age)
             return ("torque", cmd.torque, answered)
         if arb == codec.control_id:
+            # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
+            # the counter not judged, since each controller session starts its own
             rec = codec.decode_control(msg.data)
-            status = self.controls.check(rec.counter, bytes(msg.data))
-            if not status.accepted:
-                raise FrameError(
-                    f"{codec.roles.control}: {status.value} counter {rec.counter}", repeated=True
-                )
             return (rec.command, 0.0, None)
         return None
 

@@ -162,7 +162,7 @@ def test_unreadable_log_is_named(tmp_path: Path) -> None:
         read_log(tmp_path / "none.blf", Codec())
     empty = tmp_path / "empty.asc"
     empty.write_text("")
-    with pytest.raises(ConfigError, match="empty.asc: empty file, no frames"):
+    with pytest.raises(ConfigError, match=r"empty\.asc: empty file, no frames"):
         read_log(empty, Codec())
     header_only = tmp_path / "header.asc"
     header_only.write_text("date Sun Dec 13 07:00:00.000 am 2026\nbase hex  timestamps absolute\n")

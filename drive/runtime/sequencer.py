@@ -24,7 +24,8 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     for axis in loop.axes:
         axis.state = ""
         _send(loop, axis.profile.startup())
-    cleared: set[str] = set()
+    cleared: set[str] = set()  # axes asked to clear their fault
+    recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
     deadline = time.monotonic() + timeout_s
     while not all(axis.state == "Enabled" for axis in loop.axes):
         remaining = deadline - time.monotonic()
@@ -37,6 +38,8 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
         try:
             loop.receive(remaining)
         except SafetyFault:
+            if any(a.state == "Fault" and a.name in cleared - recovered for a in loop.axes):
+                continue  # a state sent before the drive took the clear request
             faulted = [a for a in loop.axes if a.state == "Fault" and a.name not in cleared]
             fault = loop.supervisor.counts.drive_fault
             if not faulted:
@@ -51,6 +54,7 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
                 axis.state = ""
                 _send(loop, axis.profile.clear_fault() + axis.profile.startup())
             loop.supervisor.counts.drive_fault = None
+        recovered |= {a.name for a in loop.axes if a.name in cleared and a.state in ("Disabled", "Enabled")}
     loop.supervisor.running = True
     for axis in loop.axes:  # the newest position so far is the run's first
         if axis.pending is not None:

@@ -87,14 +87,18 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     save(fig, "speed.png")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tt, tel["theta1"], label="theta1_hat")
-    ax.plot(tt, tel["theta2"], label="theta2_hat")
+    ax.plot(tt, tel["theta1"], label="theta1_hat (viscous) [1/s]")
+    ax.plot(tt, tel["theta2"], label="theta2_hat (Coulomb) [rad/s^2]")
+    ax.set_title("friction estimates (per unit inertia), from telemetry")
+    ax.set_ylabel("estimate")
     ax.set_xlabel("t [s]")
     ax.legend(loc="upper right")
     save(fig, "estimates.png")
 
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(t, run.torque, lw=0.6)
+    clip_to_bulk(ax, run.torque)
+    ax.set_title("torque command answering each sample")
     ax.set_ylabel("torque command [N m]")
     ax.set_xlabel("t [s]")
     save(fig, "torque.png")
@@ -105,19 +109,50 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     ax.set_xlabel("t [s]")
     save(fig, "excitation.png")
 
-    save(*_timing_figure(plt, run), "timing.png")
+    save(*_timing_figure(plt, run, dt * 1e6), "timing.png")
     return paths
 
 
-def _timing_figure(plt: Any, run: LoggedRun) -> tuple[Any]:
+def clip_to_bulk(ax: Any, values: np.ndarray) -> None:
+    """Limit the y axis to the bulk of ``values`` (0.5 to 99.5 %, with a margin), so that a
+    few large ones (the paper's first command) do not flatten the rest; the clipped
+    samples are marked on the edge and counted in the legend."""
+    finite = values[np.isfinite(values)]
+    if finite.size < 10:
+        return
+    low, high = np.percentile(finite, [0.5, 99.5])
+    margin = 0.1 * (high - low) or 1.0
+    low, high = low - margin, high + margin
+    if finite.min() >= low and finite.max() <= high:
+        return
+    ax.set_ylim(low, high)
+    outside = np.flatnonzero((values < low) | (values > high))
+    ax.plot(
+        ax.lines[0].get_xdata()[outside],
+        np.clip(values[outside], low, high),
+        "rv",
+        ms=4,
+        label=f"{outside.size} samples beyond the axis (max |x| {np.max(np.abs(finite)):.3g})",
+    )
+    ax.legend(loc="upper right")
+
+
+def _timing_figure(plt: Any, run: LoggedRun, period_us: float) -> tuple[Any]:
     latency = (run.command_time - run.feedback_time) * 1e6
     latency = latency[np.isfinite(latency)]
     intervals = np.diff(run.feedback_time) * 1e6
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     ax[0].hist(latency, bins=60)
+    ax[0].axvline(period_us, color="r", ls="--", lw=1, label=f"deadline: one period, {period_us:g} us")
     ax[0].set_xlabel("feedback to command [us] (log timestamps)")
+    ax[0].set_ylabel("samples (log scale)")
     ax[0].set_yscale("log")
+    ax[0].legend(loc="upper right")
     ax[1].hist(intervals, bins=60)
+    ax[1].axvline(period_us, color="r", ls="--", lw=1, label=f"period, {period_us:g} us")
     ax[1].set_xlabel("feedback interval [us]")
+    ax[1].set_ylabel("samples (log scale)")
     ax[1].set_yscale("log")
+    ax[1].legend(loc="upper right")
+    fig.suptitle("loop timing, from the log's timestamps")
     return (fig,)

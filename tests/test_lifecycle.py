@@ -1,0 +1,197 @@
+"""Processes that serve run after run and clean up after themselves, as users run them."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import re
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from drive.runtime.app import run_controller
+from emulator.settings import ServeSettings
+from tests.conftest import run_cli
+
+
+def drive(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return run_cli("-m", "drive", *args, timeout=timeout)
+
+
+def test_the_server_answers_the_websocket_upgrade_and_nothing_else(
+    emulator_process: Callable[..., Any],
+) -> None:
+    _, url = emulator_process(mode="lockstep")
+    port = int(url.rsplit(":", 1)[1].strip("/"))
+    for path in ("/", "/index.html", "/" + "../" * 20 + "etc/hostname"):
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        conn.request("GET", path)
+        response = conn.getresponse()
+        body = response.read()
+        conn.close()
+        assert response.status == 404, (path, body[:80])
+
+
+def test_only_loopback_unless_allowed() -> None:
+    assert ServeSettings(host="::1").host == "::1"
+    with pytest.raises(ValueError, match="not a loopback address"):
+        ServeSettings(host="0.0.0.0")
+    assert ServeSettings(host="0.0.0.0", allow_remote=True).allow_remote
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any], mode: str) -> None:
+    _, url = emulator_process(mode=mode)
+    bus = {"interface": "remote", "channel": url}
+    overrides: dict[str, Any] = {
+        "duration_s": 0.5,
+        **({"feedback_wait_s": 5.0} if mode == "lockstep" else {}),
+    }
+    for _ in range(3):
+        summary = run_controller(None, overrides, bus, threading.Event())
+        assert summary["error"] is None, summary["error"]
+        assert summary["ticks"] == 500
+        assert summary["rms_tracking_error"] == summary["rms_tracking_error"]  # a number, not NaN
+
+
+def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
+    emulator_process: Callable[..., Any], tmp_path: Path
+) -> None:
+    _, url = emulator_process(mode="realtime", watchdog_ms=50.0)
+    bus = ["-i", "remote", "-c", url]
+    first = subprocess.Popen(
+        [sys.executable, "-m", "drive", "run", *bus, "--duration", "30"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(1.5)  # let it run, then kill it: the drive's watchdog faults, as a real one's would
+    first.kill()
+    first.wait(timeout=10)
+    time.sleep(0.3)  # longer than the watchdog
+    again = drive("run", *bus, "--duration", "0.5")
+    assert again.returncode == 1
+    assert again.stderr.strip().splitlines()[-1] == (
+        "drive: error: the drive is in fault from before this run (Watchdog): clear it with "
+        "'drive clear-fault --config FILE', or set clear_faults: true"
+    )
+    cleared = drive("clear-fault", *bus)
+    assert cleared.returncode == 0, cleared.stderr
+    assert drive("run", *bus, "--duration", "0.5").returncode == 0
+    # or in one go, with the setting
+    killed = subprocess.Popen([sys.executable, "-m", "drive", "run", *bus, "--duration", "30"])
+    time.sleep(1.5)
+    killed.kill()
+    killed.wait(timeout=10)
+    time.sleep(0.3)
+    config = tmp_path / "c.yaml"
+    config.write_text("clear_faults: true\nduration_s: 0.5\n")
+    assert drive("run", "--config", str(config), *bus).returncode == 0
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def test_killing_the_demo_leaves_no_emulator_behind(tmp_path: Path) -> None:
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "drive", "demo", "--duration", "30", "--out", str(tmp_path / "run")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 30
+    emulators: list[int] = []
+    while not (tmp_path / "run" / "traffic.blf").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)  # waiting for the run to be under way
+    emulators = _children(demo.pid)
+    assert emulators, "the demo started no emulator"
+    demo.kill()
+    demo.wait(timeout=10)
+    deadline = time.monotonic() + 2.0
+    while any(_alive(p) for p in emulators) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in emulators)
+
+
+def test_a_full_disk_stops_the_run_and_says_which_file(
+    emulator_process: Callable[..., Any], tmp_path: Path
+) -> None:
+    _, url = emulator_process(mode="realtime")
+    log = tmp_path / "traffic.log"
+
+    def small_files() -> None:  # the disk is full at 64 KiB for this process
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536))
+
+    command = [
+        "-m",
+        "drive",
+        "run",
+        "-i",
+        "remote",
+        "-c",
+        url,
+        "--duration",
+        "10",
+        "--log",
+        str(log),
+        "--json",
+    ]
+    proc = subprocess.run(
+        [sys.executable, *command],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        preexec_fn=small_files,
+    )
+    assert proc.returncode == 1, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["ticks"] < 5000  # stopped long before the 10 s
+    assert f"traffic log {log}: writing failed" in proc.stderr
+    assert summary["log_unlogged_frames"] > 0
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path) -> None:
+    import pty
+
+    args = [sys.executable, "-m", "drive", "demo", "--lockstep", "--duration", "1", "--out"]
+    piped = subprocess.run([*args, str(tmp_path / "a")], capture_output=True, text=True, timeout=120)
+    assert piped.returncode == 0, piped.stderr
+    assert "\r" not in piped.stdout
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen([*args, str(tmp_path / "b")], stdout=follower, stderr=subprocess.DEVNULL)
+    os.close(follower)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the terminal closed: the process is done
+            break
+        if not chunk:
+            break
+        out += chunk
+    proc.wait(timeout=60)
+    os.close(leader)
+    text = out.decode()
+    assert proc.returncode == 0
+    updates = [u for u in text.split("\r") if "ticks" in u and "th1hat" in u]
+    assert len(updates) >= 2  # updated in place
+    assert re.search(r"ticks +1000 ", text)
