@@ -195,3 +195,12 @@ def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path
     updates = [u for u in text.split("\r") if "ticks" in u and "th1hat" in u]
     assert len(updates) >= 2  # updated in place
     assert re.search(r"ticks +1000 ", text)
+
+
+def test_both_commands_say_their_version() -> None:
+    from drive import __version__
+
+    for prog in ("drive", "emulator"):
+        proc = run_cli("-m", prog, "--version")
+        assert proc.returncode == 0
+        assert proc.stdout.strip() == f"{prog} {__version__}"

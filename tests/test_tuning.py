@@ -168,3 +168,13 @@ def test_unreadable_log_is_named(tmp_path: Path) -> None:
     header_only.write_text("date Sun Dec 13 07:00:00.000 am 2026\nbase hex  timestamps absolute\n")
     with pytest.raises(ConfigError, match="no valid EncoderFeedback frames"):
         read_log(header_only, Codec())
+
+
+def test_tune_takes_the_run_folder_and_report_the_log(logged_run: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from drive.tuning.report import make_report
+
+    by_folder = tune(logged_run.parent, None, None, [3.0], None, progress=False)
+    by_log = tune(logged_run, None, None, [3.0], None, progress=False)
+    assert by_folder["candidates"] == by_log["candidates"]
+    assert {p.parent for p in make_report(logged_run)} == {logged_run.parent}
