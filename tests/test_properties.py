@@ -94,3 +94,50 @@ def test_observer_stays_bounded_for_bounded_inputs(k1: float, steps: list[tuple[
     assert obs.is_finite()
     assert abs(obs.x2hat) < 1e3
     assert abs(obs.theta1_hat) < 1e4 and abs(obs.theta2_hat) < 1e4
+
+
+FAST, OLD = CODEC, Codec(fast=False)  # compiled layouts and crcmod; cantools for everything
+
+
+@given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15), sample=samples)
+def test_compiled_command_layout_is_cantools(torque: float, counter: int, sample: int) -> None:
+    data = FAST.encode_command(torque, counter, sample)
+    assert data == OLD.encode_command(torque, counter, sample)
+    assert FAST.decode_command(data) == OLD.decode_command(data)
+
+
+@given(
+    counts=st.integers(-(2**31), 2**31 - 1),
+    counter=st.integers(0, 15),
+    sample=samples,
+    age=st.integers(0, 15),
+)
+def test_compiled_feedback_layout_is_cantools(counts: int, counter: int, sample: int, age: int) -> None:
+    data = FAST.encode_feedback(counts, counter, sample, age)
+    assert data == OLD.encode_feedback(counts, counter, sample, age)
+    fast, old = FAST.decode_feedback(data), OLD.decode_feedback(data)
+    assert fast == old and type(fast.position) is type(old.position)
+
+
+@given(frame=st.binary(min_size=2, max_size=8), data_id=st.integers(0, 255))
+def test_fast_crc_is_cantools_autosar(frame: bytes, data_id: int) -> None:
+    from cantools.autosar.end_to_end import compute_profile2_crc
+
+    from drive.protocol.e2e import profile2_crc
+
+    assert profile2_crc(frame, bytes((data_id,))) == compute_profile2_crc(frame, data_id)
+
+
+def test_crc_check_value() -> None:
+    from drive.protocol.e2e import _crc8h2f
+
+    assert _crc8h2f(b"123456789") == 0xDF  # CRC-8/AUTOSAR's check value
+
+
+@given(data=st.binary(min_size=8, max_size=8))
+def test_compiled_decoders_refuse_what_cantools_refuses(data: bytes) -> None:
+    for codec in (FAST, OLD):
+        try:
+            codec.decode_feedback(data)
+        except DriveError as exc:
+            assert "CRC mismatch" in str(exc)

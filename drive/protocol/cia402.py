@@ -21,6 +21,7 @@ from drive.core.controller import round_to_step
 from drive.core.encoder import quantum
 from drive.errors import ConfigError
 from drive.protocol.dbcfile import builtin_dbc
+from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
@@ -134,11 +135,15 @@ class CiA402Profile(DriveProfile):
         self._starting = False
         self._reset_sent = False
         self._sync = self.db.encode("SYNC", {})
+        # the per-tick PDOs, compiled from the DBC and checked against cantools
+        m = self.db.messages
+        self._rpdo_id = self.db.ids["RPDO1"]
+        self._rpdo_layout = Layout(m["RPDO1"], ("Controlword", "TargetTorque", "ModesOfOperation"))
+        self._tpdo_layout = Layout(m["TPDO1"], ("Statusword", "PositionActual", "TorqueActual"))
 
     def _rpdo(self, controlword: int, torque: float) -> list[Frame]:
         permille = round(torque / self.step)
-        values = {"Controlword": controlword, "TargetTorque": permille, "ModesOfOperation": CST}
-        return [self.db.encode("RPDO1", values), self._sync]
+        return [(self._rpdo_id, self._rpdo_layout.encode((controlword, permille, CST))), self._sync]
 
     def startup(self) -> list[Frame]:
         self._starting = True
@@ -160,13 +165,12 @@ class CiA402Profile(DriveProfile):
     def handle(self, msg: can.Message) -> Event | None:
         if self.db.names.get(msg.arbitration_id) != "TPDO1":
             return None
-        v = self.db.decode("TPDO1", msg.data)
-        statusword = int(v["Statusword"])
+        statusword, position, torque = self._tpdo_layout.decode(msg.data)
         state = state_of(statusword)
-        applied = int(v["TorqueActual"]) * self.step
+        applied = torque * self.step
         if state == "OPERATION_ENABLED":
             self._starting = False
-            return Position(int(v["PositionActual"]) * self.q, State("Enabled", applied_torque=applied))
+            return Position(position * self.q, State("Enabled", applied_torque=applied))
         if state in ("FAULT", "FAULT_REACTION_ACTIVE"):
             if self._starting and not self._reset_sent:  # one fault reset at start-up
                 self._reset_sent = True

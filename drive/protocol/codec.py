@@ -1,10 +1,12 @@
 """Typed records to and from CAN frames, through the DBC file only.
 
 The DBC holds every layout; this module only knows which message and signal plays which
-role (:class:`Roles`) and checks, at load time, that the DBC has them.  Encoding uses
-cantools with range checks off on the tick path (the values are clamped before they get
-here); the AUTOSAR E2E profile 2 CRC of the command, feedback, status and control frames
-comes from ``cantools.autosar``.
+role (:class:`Roles`) and checks, at load time, that the DBC has them.  The per-tick
+frames (command, feedback) go through layouts compiled from the DBC at load time and
+checked against cantools (:mod:`drive.protocol.layout`), and their E2E CRC through
+:func:`drive.protocol.e2e.profile2_crc`; every other frame through cantools, the CRC of
+the status and control frames through ``cantools.autosar``.  ``Codec(fast=False)`` is
+the old path, cantools for everything, kept to measure against.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc, load_can_database
+from drive.protocol.e2e import profile2_crc
+from drive.protocol.layout import Layout, NotCompilable
 
 DEFAULT_DBC = builtin_dbc("drive.dbc")
 
@@ -116,7 +120,7 @@ Record = TorqueCommand | EncoderFeedback | DriveStatus | DriveControl | Telemetr
 class Codec:
     """Frames of one DBC, by role."""
 
-    def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None) -> None:
+    def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None, fast: bool = True) -> None:
         self.path = Path(dbc)
         self.roles = roles or Roles()
         self.db = load_can_database(self.path)
@@ -174,6 +178,17 @@ class Codec:
         self._status_data_id = self._data_id(self._status)
         self._control_data_id = self._data_id(self._control)
         self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._cmd_id_byte = bytes((self._cmd_data_id,))
+        self._fb_id_byte = bytes((self._fb_data_id,))
+        self._cmd_layout = self._compile(
+            fast, self._cmd, r.command_crc, (r.command_torque, r.command_counter, r.command_sample)
+        )
+        self._fb_layout = self._compile(
+            fast,
+            self._fb,
+            r.feedback_crc,
+            (r.feedback_position, r.feedback_counter, r.feedback_sample, r.feedback_applied_age),
+        )
         self._states = self._choices(self._status, r.status_state)
         self._faults = self._choices(self._status, r.status_fault)
         self._commands = self._choices(self._control, r.control_command)
@@ -193,6 +208,17 @@ class Codec:
                     f"it has {', '.join(sorted(have))}"
                 )
         return msg
+
+    def _compile(self, fast: bool, msg: Any, crc: str, signals: tuple[str, ...]) -> Layout | None:
+        """A compiled layout of ``msg``'s ``signals``, where its CRC is byte 0 as profile 2
+        puts it; ``None`` keeps cantools for the message."""
+        sig = msg.get_signal_by_name(crc)
+        if not fast or sig.start != 0 or sig.length != 8 or msg.length < 2:
+            return None
+        try:
+            return Layout(msg, signals)
+        except NotCompilable:
+            return None
 
     def _data_id(self, msg: Any) -> int:
         attr = msg.dbc.attributes.get("E2EDataID") if msg.dbc is not None else None
@@ -223,6 +249,11 @@ class Codec:
         return bytes((crc,)) + payload[1:]
 
     def encode_command(self, torque: float, counter: int, sample: int) -> bytes:
+        layout = self._cmd_layout
+        if layout is not None:
+            raw = layout.pack((torque, counter & 0xF, sample & 0xFFFF))
+            crc = profile2_crc(raw.to_bytes(layout.length, "little"), self._cmd_id_byte)
+            return (raw | crc).to_bytes(layout.length, "little")
         r = self.roles
         raw = self._cmd.encode(
             {
@@ -236,6 +267,11 @@ class Codec:
         return self._protect(raw, self._cmd_data_id)
 
     def encode_feedback(self, counts: int, counter: int, sample: int, applied_age: int) -> bytes:
+        layout = self._fb_layout
+        if layout is not None:
+            raw = layout.pack((counts, counter & 0xF, sample & 0xFFFF, min(applied_age, NO_COMMAND)))
+            crc = profile2_crc(raw.to_bytes(layout.length, "little"), self._fb_id_byte)
+            return (raw | crc).to_bytes(layout.length, "little")
         r = self.roles
         raw = self._fb.encode(
             {
@@ -307,6 +343,12 @@ class Codec:
         return values
 
     def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
+        layout = self._fb_layout
+        if layout is not None:
+            position, counter, sample, age = layout.decode(data)  # checks the length
+            if profile2_crc(bytes(data), self._fb_id_byte) != data[0]:
+                raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
+            return EncoderFeedback(int(position), counter, sample, age, float(position))
         r = self.roles
         v = self._checked(self._fb, data, self._fb_data_id)
         value = v[r.feedback_position]
@@ -319,6 +361,12 @@ class Codec:
         )
 
     def decode_command(self, data: bytes | bytearray) -> TorqueCommand:
+        layout = self._cmd_layout
+        if layout is not None:
+            torque, counter, sample = layout.decode(data)
+            if profile2_crc(bytes(data), self._cmd_id_byte) != data[0]:
+                raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
+            return TorqueCommand(torque, counter, sample)
         r = self.roles
         v = self._checked(self._cmd, data, self._cmd_data_id)
         return TorqueCommand(float(v[r.command_torque]), int(v[r.command_counter]), int(v[r.command_sample]))

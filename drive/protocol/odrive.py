@@ -18,6 +18,7 @@ import can
 
 from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc
+from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
@@ -79,7 +80,9 @@ class ODriveProfile(DriveProfile):
         self._torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
         self._passthrough = self.db.choice("Set_Controller_Mode", "Input_Mode", "PASSTHROUGH")
         self._torque_id = self.db.ids["Set_Input_Torque"]
-        self._torque_msg = self.db.messages["Set_Input_Torque"]
+        # the per-tick frames, compiled from the DBC and checked against cantools
+        self._torque = Layout(self.db.messages["Set_Input_Torque"], ("Input_Torque",))
+        self._estimates = Layout(self.db.messages["Get_Encoder_Estimates"], ("Pos_Estimate", "Vel_Estimate"))
 
     def startup(self) -> list[Frame]:
         db = self.db
@@ -93,7 +96,7 @@ class ODriveProfile(DriveProfile):
         ]
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
-        return [(self._torque_id, bytes(self._torque_msg.encode({"Input_Torque": torque}, strict=False)))]
+        return [(self._torque_id, self._torque.encode((torque,)))]
 
     def shutdown(self) -> list[Frame]:
         return [*self.command(0.0, 0), self.db.encode("Set_Axis_State", {"Axis_Requested_State": self._idle})]
@@ -101,8 +104,7 @@ class ODriveProfile(DriveProfile):
     def handle(self, msg: can.Message) -> Event | None:
         name = self.db.names.get(msg.arbitration_id)
         if name == "Get_Encoder_Estimates":
-            v = self.db.decode(name, msg.data)
-            position = float(v["Pos_Estimate"])
+            position = self._estimates.decode(msg.data)[0]
             if not math.isfinite(position):
                 raise FrameError(f"Get_Encoder_Estimates: position {position} is not finite")
             return Position(position * TWO_PI)
