@@ -258,17 +258,23 @@ class DriveNode:
     def _run_lockstep(self, limit: int | None) -> None:
         while not self._done(limit):
             msg = self.bus.recv(0.05)
-            if msg is None or not self.handle(msg):
-                continue
-            # no answer can come to a sample whose feedback was lost: go on with what is held,
-            # taking in what the controller sends meanwhile (a stop)
+            if msg is not None:
+                self.take(msg, limit)
+
+    def take(self, msg: can.Message, limit: int | None = None) -> None:
+        """Lockstep: take one frame; a fresh command for the current sample advances the
+        plant, and a sample whose feedback is lost advances it again at once, with what the
+        drive holds, since no answer can come (taking in what the controller sends
+        meanwhile: a stop)."""
+        if not self.handle(msg):
+            return
+        delivered = self.advance()
+        while not delivered and self.state == "Enabled" and not self._done(limit):
+            while (pending := self.bus.recv(0.0)) is not None:
+                self.handle(pending)
+            if self.state != "Enabled":
+                break
             delivered = self.advance()
-            while not delivered and self.state == "Enabled" and not self._done(limit):
-                while (msg := self.bus.recv(0.0)) is not None:
-                    self.handle(msg)
-                if self.state != "Enabled":
-                    break
-                delivered = self.advance()
 
     def _run_realtime(self, limit: int | None) -> None:
         period = round(1e9 * self.settings.dt)

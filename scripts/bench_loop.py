@@ -70,9 +70,12 @@ class InstantDrive(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         c = self.codec
         if msg.arbitration_id == c.control_id:
-            if c.decode_control(msg.data).command == "Enable":
+            command = c.decode_control(msg.data).command
+            if command == "Enable":
                 self.queue.append(self._frame(c.status_id, c.encode_status("Enabled", "None", 0.0)))
                 self.queue.append(self._frame(c.feedback_id, c.encode_feedback(0, 0, 0, 15)))
+            elif command == "Disable":  # acknowledged, so the safe stop does not wait
+                self.queue.append(self._frame(c.status_id, c.encode_status("Disabled", "None", 0.0, 1)))
         elif msg.arbitration_id == c.command_id:
             self.k += 1
             self.queue.append(self._frame(c.feedback_id, c.encode_feedback(self.k, self.k, self.k, 0)))
@@ -87,8 +90,10 @@ def timed(fn: Any) -> tuple[dict[str, Any], float]:
     return summary, time.perf_counter() - start
 
 
-def instant(seconds: float) -> dict[str, Any]:
-    codec = Codec()
+def instant(seconds: float, fast: bool = True) -> dict[str, Any]:
+    """The tick alone, against a bus that answers each command at once; ``fast=False``: the
+    old path (cantools encode and decode, ``cantools.autosar``'s CRC)."""
+    codec = Codec(fast=fast)
     settings = load_settings(None, {"duration_s": seconds})
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     bus = InstantDrive(codec)
@@ -100,6 +105,14 @@ def instant(seconds: float) -> dict[str, Any]:
         )
     finally:
         bus.shutdown()
+    summary["realtime_factor"] = seconds / wall
+    return summary
+
+
+def emulator_bus(seconds: float) -> dict[str, Any]:
+    """Lockstep through the in-process emulator bus (``interface: emulator``)."""
+    bus = {"interface": "emulator", "channel": "default"}
+    summary, wall = timed(lambda: run_controller(None, {"duration_s": seconds}, bus, threading.Event()))
     summary["realtime_factor"] = seconds / wall
     return summary
 

@@ -192,3 +192,25 @@ def test_candump_log_decodes_with_cantools(tmp_path: Path) -> None:
     assert decoded.count("TorqueCommand(") == 201  # 200 ticks and the final zero torque
     assert "ControlCommand: Enable" in decoded
     assert "ControlCommand: Disable" in decoded
+
+
+def test_in_process_emulator_bus_reproduces_the_offline_loop_bit_for_bit() -> None:
+    codec = Codec()
+    overrides = {"duration_s": DURATION, "controller": {"k1": 3.0}, "telemetry_every": 0}
+    summary = run_controller(
+        None, overrides, {"interface": "emulator", "channel": "default"}, threading.Event()
+    )
+    assert summary["error"] is None
+    assert summary["ticks"] == round(DURATION * 1000)
+    th1, th2 = offline(load_settings(None, overrides), codec)
+    assert (summary["theta1_hat"], summary["theta2_hat"]) == (th1, th2)
+
+
+def test_in_process_emulator_bus_takes_an_emulator_file_and_its_faults(tmp_path: Path) -> None:
+    path = tmp_path / "emulator.yaml"
+    path.write_text("plant: coulomb\nfaults: {seed: 3, start_s: 0.5, drop_rate: 0.02}\n")
+    summary = run_controller(
+        None, {"duration_s": 2.0}, {"interface": "emulator", "channel": str(path)}, threading.Event()
+    )
+    assert summary["error"] is None
+    assert summary["samples_lost"] > 10

@@ -123,6 +123,7 @@ class CiA402Database(NodeMessages):
 
 class CiA402Profile(DriveProfile):
     name = "cia402"
+    answers = True
 
     def __init__(self, node_id: int, rated_torque: float, encoder_bits: int, dbc: str | Path = CIA402_DBC):
         if not rated_torque > 0:

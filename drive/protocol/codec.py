@@ -342,13 +342,22 @@ class Codec:
             raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): cannot decode: {exc}") from None
         return values
 
-    def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
+    def feedback_fields(self, data: bytes) -> tuple[float, int, int, int]:
+        """The tick's own decode: (position in its unit, counter, sample, applied age),
+        checked (length, CRC), with no record built."""
         layout = self._fb_layout
-        if layout is not None:
-            position, counter, sample, age = layout.decode(data)  # checks the length
-            if profile2_crc(bytes(data), self._fb_id_byte) != data[0]:
-                raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
-            return EncoderFeedback(int(position), counter, sample, age, float(position))
+        if layout is None:
+            fb = self.decode_feedback(data)
+            return fb.position, fb.counter, fb.sample, fb.applied_age
+        position, counter, sample, age = layout.decode(data)  # checks the length
+        if profile2_crc(data, self._fb_id_byte) != data[0]:
+            raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
+        return float(position), counter, sample, age
+
+    def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
+        if self._fb_layout is not None:
+            position, counter, sample, age = self.feedback_fields(bytes(data))
+            return EncoderFeedback(int(position), counter, sample, age, position)
         r = self.roles
         v = self._checked(self._fb, data, self._fb_data_id)
         value = v[r.feedback_position]
@@ -364,7 +373,7 @@ class Codec:
         layout = self._cmd_layout
         if layout is not None:
             torque, counter, sample = layout.decode(data)
-            if profile2_crc(bytes(data), self._cmd_id_byte) != data[0]:
+            if profile2_crc(data, self._cmd_id_byte) != data[0]:
                 raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
             return TorqueCommand(torque, counter, sample)
         r = self.roles

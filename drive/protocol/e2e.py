@@ -25,10 +25,10 @@ import crcmod
 _crc8h2f = crcmod.mkCrcFun(0x12F, initCrc=0x00, rev=False, xorOut=0xFF)
 
 
-def profile2_crc(frame: bytes, data_id: bytes) -> int:
+def profile2_crc(frame: bytes | bytearray, data_id: bytes) -> int:
     """The profile 2 CRC of ``frame`` (byte 0, the CRC itself, left out) with ``data_id``,
     one byte."""
-    return int(_crc8h2f(data_id, _crc8h2f(frame[1:])))
+    return int(_crc8h2f(frame[1:] + data_id))
 
 
 class E2EStatus(Enum):

@@ -4,7 +4,8 @@ cantools stays the one reader of the DBC and the codec of every other frame.  Fo
 frames that go out or come in every tick, :class:`Layout` takes the cantools ``Message``
 at load time and turns its little-endian (Intel) signals into shifts and masks of one
 integer: encoding is a few integer operations and one ``int.to_bytes``, decoding one
-``int.from_bytes`` and the shifts back.  Nothing about a frame is written here by hand;
+``int.from_bytes`` and the shifts back, written out for the message's signals and
+compiled once (as ``collections.namedtuple`` does).  Nothing about a frame is written here by hand;
 every layout is checked against cantools' own encode and decode when it is built (and in
 a property test), and a message it cannot compile (big-endian or multiplexed signals)
 raises :class:`NotCompilable` so the caller keeps cantools for it.
@@ -24,6 +25,9 @@ _F64 = struct.Struct("<d")
 _U64 = struct.Struct("<Q")
 
 
+PLAIN, SCALED, FLOAT32, FLOAT64 = "plain", "scaled", "float32", "float64"  # how a signal's bits map
+
+
 class NotCompilable(ValueError):
     """The message has a signal this layout cannot express."""
 
@@ -35,7 +39,7 @@ class Layout:
     :meth:`decode` returns them; both as cantools would, ranges unchecked.
     """
 
-    __slots__ = ("_specs", "frame_id", "length", "name", "names")
+    __slots__ = ("_decode", "_pack", "_specs", "frame_id", "length", "name", "names")
 
     def __init__(self, message: Any, signals: Sequence[str]) -> None:
         self.name = str(message.name)
@@ -49,21 +53,14 @@ class Layout:
                 raise NotCompilable(f"{self.name}.{name}: only little-endian, plain signals compile")
             if sig.is_float and sig.length not in (32, 64):
                 raise NotCompilable(f"{self.name}.{name}: a float signal of {sig.length} bits")
-            scale, offset = sig.scale, sig.offset
-            plain = scale == 1 and offset == 0  # cantools keeps such values integers
-            specs.append(
-                (
-                    sig.start,
-                    sig.length,
-                    (1 << sig.length) - 1,
-                    sig.is_signed,
-                    sig.is_float,
-                    scale,
-                    offset,
-                    plain,
-                )
-            )
+            if sig.is_float:
+                kind = FLOAT32 if sig.length == 32 else FLOAT64
+            else:
+                kind = PLAIN if sig.scale == 1 and sig.offset == 0 else SCALED  # cantools keeps plain ints
+            sign = 1 << (sig.length - 1) if sig.is_signed and not sig.is_float else 0
+            specs.append((sig.start, (1 << sig.length) - 1, sign, kind, sig.scale, sig.offset))
         self._specs = tuple(specs)
+        self._generate()
         self._check(message)
 
     def encode(self, values: Sequence[float]) -> bytes:
@@ -71,48 +68,63 @@ class Layout:
 
     def pack(self, values: Sequence[float]) -> int:
         """The frame as one little-endian integer."""
-        raw = 0
-        for (start, length, mask, _, is_float, scale, offset, plain), value in zip(
-            self._specs, values, strict=True
-        ):
-            if is_float:
-                bits = _U32.unpack(_F32.pack(value))[0] if length == 32 else _U64.unpack(_F64.pack(value))[0]
-            else:
-                bits = int(value) if plain else round((value - offset) / scale)
-            raw |= (bits & mask) << start
+        raw: int = self._pack(values)
         return raw
 
-    def decode(self, data: bytes | bytearray) -> list[Any]:
+    def decode(self, data: bytes | bytearray) -> tuple[Any, ...]:
         if len(data) != self.length:
             raise FrameError(
                 f"{self.name} (0x{self.frame_id:03X}): length {len(data)}, expected {self.length}"
             )
-        raw = int.from_bytes(data, "little")
-        out: list[Any] = []
-        for start, length, mask, signed, is_float, scale, offset, plain in self._specs:
-            bits = (raw >> start) & mask
-            if is_float:
-                out.append(
-                    _F32.unpack(_U32.pack(bits))[0] if length == 32 else _F64.unpack(_U64.pack(bits))[0]
-                )
-                continue
-            if signed and bits >> (length - 1):
-                bits -= 1 << length
-            out.append(bits if plain else bits * scale + offset)
-        return out
+        values: tuple[Any, ...] = self._decode(int.from_bytes(data, "little"))
+        return values
+
+    def _generate(self) -> None:
+        """Write pack and decode for these signals, their constants in place, and compile
+        them once: the tick then runs straight-line integer code, no loop over signals."""
+        env: dict[str, Any] = {"f32": _F32, "u32": _U32, "f64": _F64, "u64": _U64}
+        args = ", ".join(f"a{i}" for i in range(len(self._specs)))
+        packed, unpacked = [], []
+        for i, (start, mask, sign, kind, scale, offset) in enumerate(self._specs):
+            env[f"s{i}"], env[f"o{i}"] = scale, offset
+            bits = {
+                PLAIN: f"int(a{i})",
+                SCALED: f"round((a{i} - o{i}) / s{i})",
+                FLOAT32: f"u32.unpack(f32.pack(a{i}))[0]",
+                FLOAT64: f"u64.unpack(f64.pack(a{i}))[0]",
+            }[kind]
+            packed.append(f"(({bits}) & {mask:#x}) << {start}")
+            field = f"(raw >> {start}) & {mask:#x}"
+            if sign:
+                field = f"((({field}) ^ {sign:#x}) - {sign:#x})"  # two's complement, no branch
+            unpacked.append(
+                {
+                    PLAIN: field,
+                    SCALED: f"({field}) * s{i} + o{i}",
+                    FLOAT32: f"f32.unpack(u32.pack({field}))[0]",
+                    FLOAT64: f"f64.unpack(u64.pack({field}))[0]",
+                }[kind]
+            )
+        source = (
+            f"def pack(values):\n    {args}, = values\n    return " + " | ".join(packed) + "\n"
+            "def decode(raw):\n    return (" + ", ".join(unpacked) + ",)\n"
+        )
+        exec(compile(source, f"<layout {self.name}>", "exec"), env)  # our own source, from the DBC
+        self._pack = env["pack"]
+        self._decode = env["decode"]
 
     def _check(self, message: Any) -> None:
         """Encode and decode probe values both ways; a layout that differs from cantools
         in one bit is refused."""
         for probe in (0.0, 1.0, -1.0, 0.4, 123.456):
             values = []
-            for _start, length, mask, signed, is_float, scale, offset, plain in self._specs:
-                if is_float:
+            for _start, mask, sign, kind, scale, offset in self._specs:
+                if kind in (FLOAT32, FLOAT64):
                     values.append(probe)
                     continue
-                top = (1 << (length - 1)) - 1 if signed else mask
-                bits = int(probe * 7919) % (top + 1) * (-1 if signed and probe < 0 else 1)
-                values.append(bits if plain else bits * scale + offset)
+                top = sign - 1 if sign else mask
+                bits = int(probe * 7919) % (top + 1) * (-1 if sign and probe < 0 else 1)
+                values.append(bits if kind is PLAIN else bits * scale + offset)
             named = dict(zip(self.names, values, strict=True))
             full = {s.name: named.get(s.name, 0) for s in message.signals}
             theirs = bytes(message.encode(full, strict=False, scaling=True))
@@ -124,7 +136,7 @@ class Layout:
             decoded = message.decode(theirs, decode_choices=False)
             mine = self.decode(theirs)
             for name, value in zip(self.names, mine, strict=True):
-                if value != decoded[name]:
+                if value != decoded[name] or type(value) is not type(decoded[name]):
                     raise NotCompilable(
                         f"{self.name}.{name}: compiled layout decodes {value!r}, cantools {decoded[name]!r}"
                     )

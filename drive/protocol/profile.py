@@ -9,7 +9,7 @@ profile and its DBC.  :class:`BuiltinProfile` is ``dbc/drive.dbc``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -19,11 +19,12 @@ from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
 
+OK, OK_SOME_LOST = E2EStatus.OK, E2EStatus.OK_SOME_LOST
+
 Frame = tuple[int, bytes]
 
 
-@dataclass(frozen=True, slots=True)
-class State:
+class State(NamedTuple):
     """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``.
 
     ``applied_torque``, where the drive reports it, is the torque it applied over the sample
@@ -36,8 +37,7 @@ class State:
     sample: int | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class Position:
+class Position(NamedTuple):
     """A fresh, valid position, in rad, and the state where the same frame tells it.
 
     ``sample`` is the drive's sample count at which it was measured, where the protocol
@@ -63,6 +63,8 @@ class DriveProfile(ABC):
     hold: int | None = None
     #: the step of the torque the drive reports applying (0: float32)
     quantum: float = 0.0
+    #: whether the profile answers frames itself (its :meth:`outbox`)
+    answers: bool = False
 
     @abstractmethod
     def startup(self) -> list[Frame]:
@@ -176,13 +178,17 @@ class BuiltinProfile(DriveProfile):
         if arb == codec.feedback_id:
             data = bytes(msg.data)
             fb = codec.decode_feedback(data)
-            name = codec.roles.feedback
             status = self.feedback_check.check(fb.counter, data)
-            if not status.accepted:
-                raise FrameError(f"{name}: {status.value} counter {fb.counter}", status is E2EStatus.REPEATED)
+            if status is not OK and status is not OK_SOME_LOST:
+                raise FrameError(
+                    f"{codec.roles.feedback}: {status.value} counter {fb.counter}",
+                    status is E2EStatus.REPEATED,
+                )
             if self.clock.advance(fb.sample) == 0:
-                raise FrameError(f"{name}: sample {fb.sample} is not after sample {self.clock.sample}")
-            return Position(fb.position * self.q, sample=self.clock.sample, applied_age=fb.applied_age)
+                raise FrameError(
+                    f"{codec.roles.feedback}: sample {fb.sample} is not after sample {self.clock.sample}"
+                )
+            return Position(fb.position * self.q, None, self.clock.sample, fb.applied_age)
         if arb == codec.status_id:
             data = bytes(msg.data)
             st = codec.decode_status(data)

@@ -73,8 +73,9 @@ class ControlLoop:
                 arb = msg.arbitration_id
                 self.supervisor.refused(axis.name, arb, axis.profile.message_name(arb), exc)
                 return
-            for arb, data in axis.profile.outbox():  # a state machine's answer
-                self.port.send(arb, data)
+            if axis.profile.answers:  # a state machine's answer (CiA 402 start-up)
+                for arb, data in axis.profile.outbox():
+                    self.port.send(arb, data)
             if event is not None:
                 self.supervisor.accepted(msg.arbitration_id)
                 self._event(axis, event)
