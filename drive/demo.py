@@ -7,6 +7,7 @@ controller package knows nothing of plants.  It hosts a python-can-remote server
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -115,6 +116,11 @@ def run_demo(
         **({"feedback_wait_s": 5.0} if lockstep else {}),
         "log": {"file": str(run_dir / log_name)},
     }
+    if lockstep:
+        # both processes on one CPU: each round trip then wakes no second, idle core
+        # (set before the emulator is spawned, which inherits it)
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     emulator = Emulator(emulator_path, run_dir / "emulator.log")
     try:
         url = emulator.wait_for("emulator: serving", timeout=20.0)

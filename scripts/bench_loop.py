@@ -1,16 +1,22 @@
-"""Latency, jitter and speed of the controller loop over CAN.
+"""Latency, jitter and speed of the controller loop over CAN, side by side in one run.
 
-    python scripts/bench_loop.py [--realtime-seconds 60] [--lockstep-seconds 10] [--json FILE]
+    python scripts/bench_loop.py [--realtime-seconds 20] [--recommended-seconds 60]
+                                 [--lockstep-seconds 10] [--json FILE]
 
-Four runs, LuGre plant, chirp, 1 kHz, the built-in DBC:
+LuGre plant, chirp, 1 kHz, the built-in DBC:
 
 1. the loop against an instant in-memory bus (no transport, no second process): the cost
-   of the tick itself, decode + observer + control + encode, and receive-to-send;
-2. lockstep on python-can's in-process ``virtual`` bus, the emulator node in a thread;
-3. lockstep with the emulator in its own process, through its python-can-remote server
-   on 127.0.0.1;
-4. real time at 1 kHz through the same server for ``--realtime-seconds``: overruns,
-   wake-up jitter (deviation of feedback arrival intervals from 1 ms), watchdog faults.
+   of the tick itself, decode + observer + control + encode, and receive-to-send; the old
+   path (cantools encode and decode, ``cantools.autosar``'s CRC) and the new one
+   (layouts compiled from the DBC, crcmod-plus), interleaved three times;
+2. lockstep through the in-process emulator bus (``interface: emulator``);
+3. lockstep on python-can's in-process ``virtual`` bus, the emulator node in a thread;
+4. lockstep with the emulator in its own process, through its python-can-remote server
+   on 127.0.0.1, the two processes on two CPUs and pinned to one;
+5. real time at 1 kHz through the same server, with each ``realtime:`` option alone for
+   ``--realtime-seconds``, and the recommended set of them for ``--recommended-seconds``:
+   overruns (a command out more than 1 ms after its feedback), stalls (a wake-up more than
+   2 ms late: the host) and the overruns outside them, wake-up jitter, watchdog faults.
 
 Percentiles over every tick of each run.  Absolute figures move with the load of this
 shared machine: each run is preceded by the fixed calibration workload of
@@ -45,6 +51,8 @@ from emulator.settings import EmulatorSettings
 KEYS = (
     "ticks",
     "overruns",
+    "stalls",
+    "overruns_outside_stalls",
     "tick_compute_p50_us",
     "tick_compute_p99_us",
     "rx_to_tx_p50_us",
@@ -148,8 +156,16 @@ def over_server(
     rate_hz: float = 1000.0,
     plant: str = "lugre",
     controller: dict[str, Any] | None = None,
+    realtime: dict[str, Any] | None = None,
+    pinned: bool = False,
 ) -> dict[str, Any]:
-    """The emulator in its own process behind its loopback server, the controller against it."""
+    """The emulator in its own process behind its loopback server, the controller against
+    it; ``pinned``: both on one CPU (set before the emulator is spawned, which inherits it)."""
+    import os
+
+    every = os.sched_getaffinity(0)
+    if pinned:
+        os.sched_setaffinity(0, {min(every)})
     config = {
         "bus": {"interface": "virtual", "channel": f"bench-{mode}-{plant}-{rate_hz:g}"},
         "serve": {"host": "127.0.0.1", "port": 0},
@@ -167,6 +183,8 @@ def over_server(
     }
     if controller:
         overrides["controller"] = controller
+    if realtime:
+        overrides["realtime"] = realtime
     try:
         url = emulator.wait_for("emulator: serving", timeout=30.0)
         summary, wall = timed(
@@ -176,34 +194,54 @@ def over_server(
         )
     finally:
         report = emulator.stop()
+        os.sched_setaffinity(0, every)
     summary["realtime_factor"] = seconds / wall
     summary["watchdog_faults"] = report.get("watchdog_faults")
     return summary
+
+
+REALTIME_OPTIONS: dict[str, dict[str, Any]] = {
+    "gc frozen only (default)": {},
+    "timer slack 1 us": {"timer_slack_ns": 1000},
+    "SCHED_FIFO 50": {"fifo_priority": 50},
+    "pinned to CPU 1": {"cpu": 1},
+    "memory locked": {"lock_memory": True},
+}
+RECOMMENDED = {"timer_slack_ns": 1000, "fifo_priority": 50, "cpu": 1, "lock_memory": True}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--realtime-seconds", type=float, default=60.0)
+    parser.add_argument("--realtime-seconds", type=float, default=20.0, help="each realtime option alone")
+    parser.add_argument("--recommended-seconds", type=float, default=60.0, help="the recommended set")
     parser.add_argument("--lockstep-seconds", type=float, default=10.0)
     parser.add_argument("--json", help="also write the results to this file")
     args = parser.parse_args(argv)
+    lock = args.lockstep_seconds
     with tempfile.TemporaryDirectory() as tmp:
-        plan = {
-            "instant bus (tick alone)": lambda: instant(args.lockstep_seconds),
-            "lockstep, virtual bus, one process": lambda: virtual_lockstep(args.lockstep_seconds),
-            "lockstep, emulator process, loopback server": lambda: over_server(
-                args.lockstep_seconds, "lockstep", Path(tmp)
-            ),
-            f"real time 1 kHz {args.realtime_seconds:g} s, loopback server": lambda: over_server(
-                args.realtime_seconds, "realtime", Path(tmp)
-            ),
-        }
+        work = Path(tmp)
+        plan: dict[str, Any] = {}
+        for i in range(3):
+            plan[f"tick alone, old path (cantools), run {i + 1}"] = lambda: instant(lock, fast=False)
+            plan[f"tick alone, new path, run {i + 1}"] = lambda: instant(lock, fast=True)
+        plan["lockstep, in-process emulator bus"] = lambda: emulator_bus(lock)
+        plan["lockstep, virtual bus, emulator thread"] = lambda: virtual_lockstep(lock)
+        plan["lockstep, loopback server, two CPUs"] = lambda: over_server(lock, "lockstep", work)
+        plan["lockstep, loopback server, one CPU"] = lambda: over_server(lock, "lockstep", work, pinned=True)
+        for name, options in REALTIME_OPTIONS.items():
+            plan[f"real time {args.realtime_seconds:g} s, {name}"] = lambda o=options: over_server(
+                args.realtime_seconds, "realtime", work, realtime=o
+            )
+        plan[f"real time {args.recommended_seconds:g} s, recommended: all four"] = lambda: over_server(
+            args.recommended_seconds, "realtime", work, realtime=RECOMMENDED
+        )
         runs = {}
         for name, fn in plan.items():
             calib_ms = 1e3 * calibration(150_000)
             runs[name] = {**fn(), "calibration_ms": calib_ms}
+            print(f"{name}: done", file=sys.stderr)
     cols = ["run", *KEYS, "realtime_factor", "watchdog_faults", "calibration_ms"]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
@@ -213,6 +251,16 @@ def main(argv: list[str] | None = None) -> int:
             v = s.get(key)
             cells.append("" if v is None else (f"{v:.1f}" if isinstance(v, float) else str(v)))
         print("| " + " | ".join(cells) + " |")
+    old = [s for n, s in runs.items() if "old path" in n]
+    new = [s for n, s in runs.items() if "new path" in n]
+    for q in ("p50", "p99"):
+        ratios = [
+            o[f"tick_compute_{q}_us"] / n[f"tick_compute_{q}_us"] for o, n in zip(old, new, strict=True)
+        ]
+        print(f"tick compute {q}, old / new, pair by pair: " + ", ".join(f"{r:.2f}" for r in ratios))
+    notes = {n: s["notes"] for n, s in runs.items() if s.get("notes")}
+    for name, said in notes.items():
+        print(f"{name}: {'; '.join(said)}")
     if args.json:
         Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "runs": runs}, indent=2))
     return 0

@@ -201,3 +201,15 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
     event = profile.handle(msg)
     assert isinstance(event, Position)
     assert event.value == pytest.approx(expected)
+
+
+def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
+    from drive.runtime.app import make_axes, socketcan_config
+    from drive.runtime.settings import load_settings
+
+    axes = make_axes(load_settings(None), codec)
+    config = socketcan_config({"interface": "socketcan", "channel": "can0"}, axes)
+    assert config["receive_own_messages"] is False
+    assert [f["can_id"] for f in config["can_filters"]] == [codec.feedback_id, codec.status_id]
+    assert socketcan_config({"interface": "virtual"}, axes) == {"interface": "virtual"}
+    assert socketcan_config({"interface": "socketcan", "can_filters": []}, axes)["can_filters"] == []

@@ -185,6 +185,9 @@ class CiA402Profile(DriveProfile):
     def quantize(self, torque: float) -> float:
         return round_to_step(torque, self.step)
 
+    def receive_ids(self) -> list[int]:
+        return [self.db.ids["TPDO1"]]
+
     def check_torque_limit(self, limit: float) -> None:
         if limit > 32.767 * self.rated:
             raise ConfigError(

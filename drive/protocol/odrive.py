@@ -120,6 +120,9 @@ class ODriveProfile(DriveProfile):
     def quantize(self, torque: float) -> float:
         return float32(torque)
 
+    def receive_ids(self) -> list[int]:
+        return [self.db.ids["Heartbeat"], self.db.ids["Get_Encoder_Estimates"]]
+
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         m = self.db.messages
         heartbeat = m["Heartbeat"]

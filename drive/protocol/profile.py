@@ -99,6 +99,10 @@ class DriveProfile(ABC):
         """Feedback frames known to be lost (from counters), where the protocol tells."""
         return 0
 
+    @abstractmethod
+    def receive_ids(self) -> list[int]:
+        """The ids the controller reads from this drive (kernel filters on SocketCAN)."""
+
     def clear_fault(self) -> list[Frame]:
         """Frames that ask the drive to clear a latched fault (none: the start-up does)."""
         return []
@@ -162,6 +166,9 @@ class BuiltinProfile(DriveProfile):
 
     def clear_fault(self) -> list[Frame]:
         return [self._control("ClearFault")]
+
+    def receive_ids(self) -> list[int]:
+        return [self.codec.feedback_id, self.codec.status_id]
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         c = self.codec

@@ -50,6 +50,16 @@ def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     return axes
 
 
+def socketcan_config(bus_config: dict[str, Any], axes: list[Axis]) -> dict[str, Any]:
+    """On SocketCAN, kernel receive filters on the ids the profiles read, and no echo of
+    the loop's own frames (unless the settings say otherwise); other buses as given."""
+    if bus_config.get("interface") != "socketcan":
+        return bus_config
+    ids = sorted({i for axis in axes for i in axis.profile.receive_ids()})
+    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+    return {"can_filters": filters, "receive_own_messages": False, **bus_config}
+
+
 def make_loop(
     settings: DriveSettings,
     bus: can.BusABC,
@@ -81,7 +91,8 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     s = settings
     ticks = None if s.duration_s is None else round(s.duration_s * s.rate_hz)
     clock = make_clock(s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s)
-    rt = RealtimeSetup(s.realtime.gc_freeze, s.realtime.fifo_priority, s.realtime.cpu)
+    r = s.realtime
+    rt = RealtimeSetup(r.gc_freeze, r.fifo_priority, r.cpu, r.timer_slack_ns, r.lock_memory)
     error: str | None = None
     reason = ""
     try:
@@ -122,6 +133,13 @@ def run_controller(
     if warn is not None:
         print(f"drive: warning: {warn}", file=sys.stderr)
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
+    if bus_config.get("interface") == "socketcan":
+        # the kernel drops what the loop never reads; the loop's own frames are not echoed
+        ids = sorted({i for axis in axes for i in axis.profile.receive_ids()})
+        bus_config.setdefault(
+            "can_filters", [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+        )
+        bus_config.setdefault("receive_own_messages", False)
     try:
         bus = open_bus(bus_config)
     except BaseException:

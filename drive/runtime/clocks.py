@@ -66,10 +66,12 @@ class DriveClock:
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             self._wait(loop, self.first if k == 0 else self.timeout, ended)
             t_in = loop.port.t_rx
+            late = 0
             if last_in is not None:
-                jitter.append(abs(t_in - last_in - dt_ns))
+                late = abs(t_in - last_in - dt_ns)
+                jitter.append(late)
             last_in = t_in
-            loop.tick(t_in)
+            loop.tick(t_in, late)
             ended = time.monotonic()
             k += 1
 
@@ -94,6 +96,7 @@ class LocalClock:
             deadline = start + k * dt_ns
             woke = sleep_until(deadline)
             loop.stats.jitter_ns.append(woke - deadline)
+            late = woke - deadline
             loop.local_tick = k
             loop.drain()
             for axis in loop.axes:
@@ -103,7 +106,7 @@ class LocalClock:
                         f"no valid encoder feedback for {silent[axis.name]} ticks; torque set to zero"
                         + (f" ({axis.name})" if len(loop.axes) > 1 else "")
                     )
-            loop.tick(woke)
+            loop.tick(woke, late)
             k += 1
 
 

@@ -23,7 +23,7 @@ from drive.protocol.codec import Codec, Telemetry
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
 from drive.runtime.port import Port
-from drive.runtime.stats import LoopStats
+from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor
 
 
@@ -140,9 +140,9 @@ class ControlLoop:
 
     # --- the tick ----------------------------------------------------------------------
 
-    def tick(self, t_in: int) -> None:
+    def tick(self, t_in: int, late_ns: int = 0) -> None:
         """Answer every axis that has a fresh position; ``t_in``: when it arrived (or the
-        wake-up), perf counter ns."""
+        wake-up), perf counter ns; ``late_ns``: how late that was."""
         frames = []
         for axis in self.axes:
             if axis.fresh:
@@ -155,8 +155,11 @@ class ControlLoop:
         st = self.stats
         st.compute_ns.append(encoded - t_in)
         st.latency_ns.append(sent - t_in)
+        stalled = late_ns > STALL_NS
+        st.stalls += stalled
         if sent - t_in > self.dt_ns:
             st.overruns += 1
+            st.overruns_in_stalls += stalled
         st.ticks += 1
         self._answers += 1
         if self.progress is not None and st.ticks % self.progress_every == 0:

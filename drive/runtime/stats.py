@@ -9,13 +9,17 @@ from drive.runtime.axis import Axis
 from drive.runtime.supervisor import SupervisorCounts
 from drive.runtime.timing import percentiles_us
 
+STALL_NS = 2_000_000  # a wake-up later than this is a stall of the host
+
 
 @dataclass
 class LoopStats:
     """Per-tick timings (perf counter ns) and counts of the loop itself."""
 
     ticks: int = 0
-    overruns: int = 0
+    overruns: int = 0  # ticks whose command went out more than a period after their wake-up
+    stalls: int = 0  # ticks woken more than STALL_NS late: the host, not the loop
+    overruns_in_stalls: int = 0
     error_frames: int = 0
     jitter_ns: list[int] = field(default_factory=list)
     compute_ns: list[int] = field(default_factory=list)  # feedback received -> command encoded
@@ -34,6 +38,8 @@ def summary(
     out: dict[str, Any] = {
         "ticks": stats.ticks,
         "overruns": stats.overruns,
+        "stalls": stats.stalls,
+        "overruns_outside_stalls": stats.overruns - stats.overruns_in_stalls,
         "invalid_frames": counts.invalid_frames,
         "repeated_frames": counts.repeated_frames,
         "feedback_lost": sum(a.profile.lost for a in axes),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import math
 import os
@@ -24,13 +26,31 @@ def sleep_until(deadline_ns: int) -> int:
     return now
 
 
-class RealtimeSetup:
-    """Freeze the garbage collector and, where permitted, ask for SCHED_FIFO and a CPU."""
+PR_SET_TIMERSLACK = 29  # prctl(2)
+MCL_CURRENT, MCL_FUTURE = 1, 2  # mlockall(2)
 
-    def __init__(self, gc_freeze: bool = True, fifo_priority: int | None = None, cpu: int | None = None):
+
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
+class RealtimeSetup:
+    """Freeze the garbage collector and, where permitted, set the timer slack, lock memory,
+    ask for SCHED_FIFO and a CPU.  What is not granted is noted, not fatal."""
+
+    def __init__(
+        self,
+        gc_freeze: bool = True,
+        fifo_priority: int | None = None,
+        cpu: int | None = None,
+        timer_slack_ns: int | None = None,
+        lock_memory: bool = False,
+    ):
         self.gc_freeze = gc_freeze
         self.fifo_priority = fifo_priority
         self.cpu = cpu
+        self.timer_slack_ns = timer_slack_ns
+        self.lock_memory = lock_memory
         self.notes: list[str] = []
         self._gc_was_enabled = gc.isenabled()
 
@@ -49,6 +69,10 @@ class RealtimeSetup:
                 os.sched_setaffinity(0, {self.cpu})
             except (OSError, AttributeError) as exc:
                 self.notes.append(f"CPU affinity {self.cpu} not set ({exc})")
+        if self.timer_slack_ns is not None and _libc().prctl(PR_SET_TIMERSLACK, self.timer_slack_ns, 0, 0, 0):
+            self.notes.append(f"timer slack not set ({os.strerror(ctypes.get_errno())})")
+        if self.lock_memory and _libc().mlockall(MCL_CURRENT | MCL_FUTURE):
+            self.notes.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
         return self
 
     def __exit__(self, *exc: object) -> None:
