@@ -154,14 +154,16 @@ class AdaptiveController:
             # exact over any number of samples with x2hat held: u is the mean input
             obs.update(position - self.position, torque_sum / (samples * self.inertia), samples * self.dt)
             self.sample += samples
-            if not obs.is_finite():
-                raise SafetyFault(f"observer state is not finite at sample {self.sample}")
             cfg = self.config
-            if (
-                abs(obs.x2hat) > cfg.speed_bound
-                or abs(obs.theta1_hat) > cfg.theta_bound
-                or abs(obs.theta2_hat) > cfg.theta_bound
+            # one chain of comparisons, false for NaN and inf too, so the tick pays for no
+            # finiteness check (a non-finite hydraulic x3hat reaches x2hat the next sample)
+            if not (
+                abs(obs.x2hat) <= cfg.speed_bound
+                and abs(obs.theta1_hat) <= cfg.theta_bound
+                and abs(obs.theta2_hat) <= cfg.theta_bound
             ):
+                if not obs.is_finite():
+                    raise SafetyFault(f"observer state is not finite at sample {self.sample}")
                 raise SafetyFault(
                     f"observer diverging at sample {self.sample}: x2hat = {obs.x2hat:.3g}, "
                     f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
