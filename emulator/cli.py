@@ -77,6 +77,12 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--theta2-bound", type=number(0.0, 1e6), default=1.5, help="hydraulic: upper bound of theta2"
     )
+    p.add_argument(
+        "--law",
+        choices=("sampled", "paper"),
+        default="sampled",
+        help="sampled: eq. (22) at the middle of the held sample (default); paper: at the sample",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -90,6 +96,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         initial=args.initial,
         hydraulic=HydraulicCoefficients() if args.plant == "hydraulic" else None,
         theta2_bound=args.theta2_bound,
+        law=args.law,
     )
     return Scenario(
         plant=args.plant,

@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| k1 | continuous time | this update | forward Euler of integral states |")
     print("|---|---|---|---|")
     for k1 in (1.0, 3.0, 7.0):
-        base = ControllerConfig(observer=ObserverParams(k1=k1))
+        base = ControllerConfig(observer=ObserverParams(k1=k1), law="paper")
         sc = Scenario(plant="lugre", duration=args.duration, controller=replace(base, dt=1.0 / args.rate))
         ct = solve_continuous(sc)
         good = run_sampled(sc, forward_euler=False)

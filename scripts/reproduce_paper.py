@@ -35,7 +35,7 @@ def run_all(reference: str, duration: float) -> dict[float, SimulationResult]:
                 plant="lugre",
                 reference=reference,
                 duration=duration,
-                controller=ControllerConfig(observer=ObserverParams(k1=k1)),
+                controller=ControllerConfig(observer=ObserverParams(k1=k1), law="paper"),
             )
         )
         for k1 in GAINS

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -44,6 +45,21 @@ def test_sampled_loop_lands_on_continuous_time_loop(plant: str, k1: float) -> No
     continuous = solve_continuous(sc)
     for key in ("theta1_hat", "theta2_hat"):
         assert sampled[key][-1] == pytest.approx(continuous[key][-1], rel=0.03), key
+    # the sampled law tracks as the continuous-time loop does (docs/sampled-law.md); the
+    # paper's law, evaluated at the sample, is several times worse at 1 kHz
+    rms = rms_tail(sampled)
+    reference = rms_tail(continuous)
+    assert rms < 1.5 * reference, (rms, reference)
+    if plant == "lugre":
+        paper = simulate(replace(sc, controller=replace(sc.controller, law="paper"))).series
+        assert rms_tail(paper) > 2.5 * reference
+
+
+def rms_tail(series: dict[str, np.ndarray]) -> float:
+    """RMS of r - x1 over the last 20 % of the run."""
+    tail = series["t"] >= 0.8 * series["t"][-1]
+    e = (series["r"] - series["x1"])[tail]
+    return float(np.sqrt(np.mean(e * e)))
 
 
 def test_forward_euler_of_integral_states_would_not_land() -> None:

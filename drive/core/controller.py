@@ -19,6 +19,7 @@ from drive.core.reference import Reference
 from drive.errors import SafetyFault
 
 InitialConditions = Literal["paper", "estimates"]
+Law = Literal["sampled", "paper"]
 
 
 def round_to_step(value: float, step: float) -> float:
@@ -48,6 +49,9 @@ class ControllerConfig:
             ``None``: no rounding.
         speed_bound: An estimated speed beyond this (rad/s) is divergence: safe stop.
         theta_bound: A parameter estimate beyond this in magnitude is divergence too.
+        law: ``"sampled"``: eq. (22) evaluated at the middle of the sample the command
+            will be held over (``docs/sampled-law.md``); ``"paper"``: at the sample, as
+            the paper's continuous-time law reads.
     """
 
     dt: float = 1e-3
@@ -64,6 +68,7 @@ class ControllerConfig:
     torque_resolution: float | None = None
     speed_bound: float = 1e3
     theta_bound: float = 1e4
+    law: Law = "sampled"
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -76,6 +81,8 @@ class ControllerConfig:
             raise ValueError(f"torque_resolution must be > 0 or None, got {self.torque_resolution!r}")
         if self.initial not in ("paper", "estimates"):
             raise ValueError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
+        if self.law not in ("sampled", "paper"):
+            raise ValueError(f"law must be 'sampled' or 'paper', got {self.law!r}")
 
 
 class AdaptiveController:
@@ -176,11 +183,26 @@ class AdaptiveController:
     def command(self) -> float:
         """The command to hold from the last observed sample on, within the torque limit.
 
+        With the sampled law, eq. (22) is evaluated at the middle of the coming sample:
+        the observer's speed already is the mean speed over the sample it is held for
+        (its exact-increment update makes it so), and the position and the reference are
+        taken there too, the position predicted with the model's acceleration under the
+        torque held until now.
+
         Raises:
             SafetyFault: the law's output is not a number.
         """
-        r, rd, rdd = self.reference(self.sample * self.dt)
-        torque = self.inertia * self.law(self.observer, self.position, r, rd, rdd)
+        obs = self.observer
+        t = self.sample * self.dt
+        r, rd, rdd = self.reference(t)
+        self.r = r
+        y = self.position
+        if self.config.law == "sampled":
+            h = self.dt
+            acc = obs.acceleration(self.torque / self.inertia)
+            y = y + 0.5 * h * obs.x2hat - 0.125 * h * h * acc  # x1(t + h/2), x2hat(t) being x2(t + h/2)
+            r, rd, rdd = self.reference(t + 0.5 * h)
+        torque = self.inertia * self.law(obs, y, r, rd, rdd)
         if torque != torque:  # NaN would pass the clamp below as -limit
             raise SafetyFault(f"torque command is not finite at sample {self.sample}")
         limit = self.limit
@@ -188,7 +210,6 @@ class AdaptiveController:
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
         torque = self.as_sent(torque)
-        self.r = r
         self.torque = torque
         return torque
 

@@ -97,3 +97,7 @@ class HydraulicObserver(FrictionObserver):
 
     def is_finite(self) -> bool:
         return super().is_finite() and math.isfinite(self.x3hat)
+
+    def acceleration(self, u: float) -> float:
+        """The model's acceleration: the load pressure drives the speed, not ``u``."""
+        return super().acceleration(self.coeffs.a1 * self.x3hat)

@@ -139,6 +139,11 @@ class FrictionObserver:
     def is_finite(self) -> bool:
         return math.isfinite(self.x2hat + self.theta1_hat + self.theta2_hat)
 
+    def acceleration(self, u: float) -> float:
+        """The model's acceleration at the estimates with input ``u`` (torque / J) held."""
+        x2 = self.x2hat
+        return u - self.theta1_hat * x2 - self.theta2_hat * math.tanh(self.vartheta * x2)
+
 
 def observer_derivative(
     params: ObserverParams, state: tuple[float, float, float], u: float, x2: float

@@ -50,6 +50,7 @@ class ControllerSettings:
     excitation_window: float = 2.0
     hydraulic: HydraulicCoefficients | None = None
     theta2_bound: float = 1.5
+    law: Literal["sampled", "paper"] = "sampled"  # eq. (22) at mid-sample, or as the paper reads
 
     def __post_init__(self) -> None:
         if self.poles is not None and len(self.poles) != 2:
@@ -204,6 +205,7 @@ class DriveSettings:
             hydraulic=c.hydraulic,
             theta2_bound=c.theta2_bound,
             torque_resolution=torque_resolution,
+            law=c.law,
         )
 
     def make_reference(self, reference: ReferenceSettings | None = None) -> Reference:
