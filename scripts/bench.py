@@ -92,6 +92,35 @@ def estimation(duration: float) -> dict[str, Any]:
     return out
 
 
+def adaptive_variants(duration: float, bits: int) -> dict[str, Any]:
+    """The adaptive loop with the paper's law, at 2 and 4 kHz, and a sample late."""
+    from dataclasses import replace
+
+    from scripts.sampled_law import run
+
+    base = Scenario(
+        plant="lugre",
+        duration=duration,
+        encoder_bits=bits,
+        controller=ControllerConfig(observer=ObserverParams(k1=K1), torque_resolution=1e-4),
+    )
+    out: dict[str, Any] = {}
+    variants = {
+        "adaptive, the paper's law (eq. 22 at the sample)": replace(
+            base, controller=replace(base.controller, law="paper")
+        ),
+        "adaptive, sampled law, 2 kHz": replace(base, controller=replace(base.controller, dt=1 / 2000)),
+        "adaptive, sampled law, 4 kHz": replace(base, controller=replace(base.controller, dt=1 / 4000)),
+    }
+    for name, sc in variants.items():
+        s = simulate(sc).series
+        m = tail(s["t"], duration)
+        out[name] = {"rms": rms((s["r"] - s["x1"])[m]), "max": float(np.max(np.abs(s["r"] - s["x1"])[m]))}
+    late = run(base, delay=1.0)
+    out["adaptive, sampled law, command 1 sample late"] = {"rms": late["rms_tracking_error"], "max": math.nan}
+    return out
+
+
 def tracking(duration: float, est: dict[str, Any]) -> dict[str, Any]:
     """Adaptive loop against PD on each baseline's speed (at its best estimation parameter),
     without and with a fixed friction feed-forward at the nominal values."""
@@ -99,7 +128,8 @@ def tracking(duration: float, est: dict[str, Any]) -> dict[str, Any]:
     nominal = (LuGreParams().sigma2, LuGreParams().fc)
     out: dict[str, Any] = {}
     for bits in BITS:
-        results = {"adaptive (I&I observer + eq. 22)": est[str(bits)]["tracking"]}
+        results = {"adaptive (I&I observer + eq. 22, sampled law)": est[str(bits)]["tracking"]}
+        results.update(adaptive_variants(duration, bits))
         ff_runs: list[tuple[float, dict[str, Any], str]] = []
         for row in est[str(bits)]["rows"][1:]:
             _, _, make = FAMILIES[row["estimator"]]
@@ -233,7 +263,7 @@ def markdown(r: dict[str, Any]) -> str:
         add(f"### {bits}-bit encoder\n")
         add("| loop | RMS tracking error [rad] | max [rad] | RMS / adaptive |")
         add("|---|---|---|---|")
-        base = block["adaptive (I&I observer + eq. 22)"]["rms"]
+        base = block["adaptive (I&I observer + eq. 22, sampled law)"]["rms"]
         for name, v in block.items():
             add(f"| {name} | {v['rms']:.3e} | {v['max']:.3e} | {v['rms'] / base:.1f} |")
         add("")
@@ -318,7 +348,7 @@ def goals(r: dict[str, Any]) -> list[str]:
         f"ratio {best['rms'] / obs:.2f})."
     )
     tr = r["tracking"]["14"]
-    adaptive = tr["adaptive (I&I observer + eq. 22)"]["rms"]
+    adaptive = tr["adaptive (I&I observer + eq. 22, sampled law)"]["rms"]
     pd_loops = [(k, v["rms"]) for k, v in tr.items() if k.startswith("PD on")]
     name, pd = min(pd_loops, key=lambda kv: kv[1])
     verdict = "met" if pd >= 10 * adaptive else "missed"
@@ -330,16 +360,22 @@ def goals(r: dict[str, Any]) -> list[str]:
         (v["rms"] for k, v in tr.items() if k.startswith("PD + friction feed-forward on")), default=math.nan
     )
     ff_off = [v["rms"] for k, v in tr.items() if " at " in k and k.startswith("PD + friction")]
+    ratio = ff_true / adaptive
+    said = (
+        "the adaptive loop is better than known friction"
+        if ratio > 1.0
+        else "known friction is as good as learnt friction, or better"
+    )
     out.append(
         f"Against PD with a fixed feed-forward at the true Table 1 friction (14 bits), the ratio is "
-        f"{ff_true / adaptive:.1f}: known friction is as good as learnt friction. With the feed-forward "
-        f"50 % off, the ratios are {', '.join(f'{x / adaptive:.1f}' for x in ff_off)}."
+        f"{ratio:.1f}: {said}. With the feed-forward 50 % off, the ratios are "
+        f"{', '.join(f'{x / adaptive:.1f}' for x in ff_off)}."
     )
     p99 = r["loop"]["runs"]["instant bus: the tick alone"]["tick_compute_p99_us"]
-    verdict = "met" if p99 <= 50 else f"missed by {p99 / 50:.1f}x"
+    verdict = "met" if p99 <= 20 else f"missed by {p99 / 20:.1f}x"
     out.append(
-        f"Tick compute p99 at most 50 us: {verdict} ({p99:.1f} us on the instant bus; about 16 us of a "
-        "tick is cantools' pure-Python E2E CRC)."
+        f"Tick compute p99 at most 20 us: {verdict} ({p99:.1f} us on the instant bus; "
+        "scripts/bench_loop.py times the old path beside it)."
     )
     realtime = next(v for k, v in r["loop"]["runs"].items() if k.startswith("real time"))
     held = [h["rate_hz"] for h in r["loop"]["rates"] if not h["overruns"] and not h["error"]]
