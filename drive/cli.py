@@ -126,7 +126,15 @@ def _demo(args: argparse.Namespace) -> int:
 def _tune(args: argparse.Namespace) -> int:
     from drive.tuning.tune import print_table, tune
 
-    report = tune(Path(args.log), args.dbc, args.config, args.k1, args.vartheta, progress=not args.json)
+    report = tune(
+        Path(args.log),
+        args.dbc,
+        args.config,
+        args.k1,
+        args.vartheta,
+        progress=not args.json,
+        bandwidth=args.bandwidth,
+    )
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -201,6 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument(
         "--vartheta", type=number(1e-3, 1e6), nargs="+", help="candidate vartheta (default the online one)"
+    )
+    tune.add_argument(
+        "--bandwidth",
+        type=number(1e-3, 1e6),
+        help="rad/s: also recommend tracking gains for it, within the delay the log shows",
     )
     tune.add_argument("--out", help="folder for tune.json")
     tune.add_argument("--json", action="store_true", help="print the report as one JSON object")

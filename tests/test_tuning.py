@@ -178,3 +178,39 @@ def test_tune_takes_the_run_folder_and_report_the_log(logged_run: Path) -> None:
     by_log = tune(logged_run, None, None, [3.0], None, progress=False)
     assert by_folder["candidates"] == by_log["candidates"]
     assert {p.parent for p in make_report(logged_run)} == {logged_run.parent}
+
+
+def test_the_horizon_residual_ranks_gains_as_their_true_speed_error(tmp_path: Path) -> None:
+    # the 20 s demo run, through the in-process emulator bus, with the emulator's truth frames
+    emulator = tmp_path / "emulator.yaml"
+    emulator.write_text("truth: true\n")
+    settings = {"duration_s": 20.0, "controller": {"k1": 7.0}, "log": {"file": str(tmp_path / "traffic.blf")}}
+    (tmp_path / "controller.yaml").write_text(yaml.safe_dump(settings))
+    summary = run_controller(
+        str(tmp_path / "controller.yaml"),
+        {},
+        {"interface": "emulator", "channel": str(emulator)},
+        threading.Event(),
+    )
+    assert summary["error"] is None
+    report = tune(tmp_path / "traffic.blf", None, None, [1.0, 3.0, 7.0], None, progress=False)
+    by_horizon = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["horizon_residual_counts"])]
+    by_truth = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["true_speed_rms_error"])]
+    assert by_horizon == by_truth == [7.0, 3.0, 1.0]
+    assert "the smallest 20-sample prediction residual" in report["recommended"]["why"]
+    one_step = [c["residual_rms_counts"] for c in report["candidates"]]
+    assert max(one_step) / min(one_step) < 1.02  # what the one-step residual could not tell
+
+
+def test_tracking_gains_from_a_bandwidth_within_the_delay() -> None:
+    from drive.tuning.tune import recommend_gains
+
+    free = recommend_gains(100.0, 0.0)
+    assert (free["alpha1"], free["alpha2"]) == (1e4, 200.0)
+    assert free["phase_margin_deg"] == pytest.approx(76.3, abs=0.05)
+    within = recommend_gains(100.0, 500e-6)
+    assert within["bandwidth"] == 100.0 and within["phase_margin_deg"] > 45.0
+    lowered = recommend_gains(5000.0, 500e-6)
+    assert lowered["bandwidth"] < 5000.0
+    assert lowered["phase_margin_deg"] == pytest.approx(45.0)
+    assert "so w = " in lowered["why"]

@@ -24,6 +24,8 @@ from drive.tuning.traffic import LoggedRun
 
 SETTLE_BAND = 0.05  # relative band around the final estimate that counts as settled
 RESIDUAL_TIE = 0.02  # residuals closer than this (relative) do not rank candidates
+HORIZON = 20  # samples the model free-runs for the horizon residual
+ANCHOR_STRIDE = 4  # an anchor every this many samples
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,8 @@ class ReplayResult:
     theta2: np.ndarray
     excitation: np.ndarray
     residual_counts: np.ndarray
+    horizon_rms_counts: float = math.nan
+    horizon: int = HORIZON
 
     def settle_time(self) -> float:
         """First time after which both estimates stay within the band of their final value."""
@@ -68,6 +72,8 @@ class ReplayResult:
             "theta2_hat": float(self.theta2[-1]),
             "settle_s": self.settle_time(),
             "residual_rms_counts": float(np.sqrt(np.mean(res * res))),
+            "horizon_residual_counts": self.horizon_rms_counts,
+            "horizon_samples": self.horizon,
             "excitation_median": float(np.median(self.excitation[tail])),
             "true_speed_rms_error": None,
         }
@@ -88,6 +94,7 @@ def replay(
     k1: float,
     vartheta: float,
     progress: Callable[[float], None] | None = None,
+    horizon: int = HORIZON,
 ) -> ReplayResult:
     """Run the observer over the logged samples with ``k1`` and ``vartheta``."""
     params = ObserverParams(k1=k1, vartheta=vartheta)
@@ -126,7 +133,44 @@ def replay(
         x2h[i], th1[i], th2[i], exc[i] = obs.x2hat, obs.theta1_hat, obs.theta2_hat, monitor.level
         if progress is not None and i % step == 0:
             progress(i / n)
-    return ReplayResult(k1, vartheta, index * dt, x2h, th1, th2, exc, resid)
+    result = ReplayResult(k1, vartheta, index * dt, x2h, th1, th2, exc, resid)
+    result.horizon = horizon
+    result.horizon_rms_counts = horizon_residual(run, result, setup, horizon)
+    return result
+
+
+def horizon_residual(run: LoggedRun, result: ReplayResult, setup: ReplaySetup, horizon: int) -> float:
+    """RMS, in counts, of the position ``horizon`` samples ahead as the observer's model
+    predicts it against the measured one, over the last 80 % of the run.
+
+    From each anchor (every ``ANCHOR_STRIDE`` samples) the model free-runs from the
+    replayed estimates there, on the torques the drive reported, and is re-anchored on
+    the measurement at the next anchor.  Over one sample the position moves by ``h``
+    times the held speed estimate (the mean speed of the sample, as the exact-increment
+    update makes it), and the speed by ``h`` times the model's acceleration.  A one-step
+    residual is all quantisation; over tens of samples, a speed or friction error adds up
+    and candidates separate.
+    """
+    y = run.position
+    n = y.size
+    since = run.samples_since
+    torque_sum = run.torque_sum
+    dt, inertia, v = setup.dt, setup.inertia, result.vartheta
+    x2h, th1, th2 = result.x2hat, result.theta1, result.theta2
+    sq = 0.0
+    count = 0
+    for i in range(int(0.2 * n), n - horizon, ANCHOR_STRIDE):
+        x, a1, a2, p = float(x2h[i]), float(th1[i]), float(th2[i]), float(y[i])
+        for j in range(i + 1, i + horizon + 1):
+            samples = int(since[j])
+            h = samples * dt
+            accel = float(torque_sum[j]) / (samples * inertia) - a1 * x - a2 * math.tanh(v * x)
+            p += h * x
+            x += h * accel
+        e = float(y[i + horizon]) - p
+        sq += e * e
+        count += 1
+    return math.sqrt(sq / count) / quantum(setup.encoder_bits) if count else math.nan
 
 
 def telemetry_mismatch(run: LoggedRun, result: ReplayResult) -> float | None:
@@ -152,31 +196,40 @@ def telemetry_mismatch(run: LoggedRun, result: ReplayResult) -> float | None:
 def recommend(scores: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
     """The candidate to use, and why in one sentence.
 
-    The smallest one-step prediction residual wins.  Where candidates' residuals lie within
-    ``RESIDUAL_TIE`` of the smallest (the encoder quantisation dominates them), the
-    residual cannot tell them apart, and the one whose estimates settle first wins.
+    The smallest horizon residual wins: the position the observer's model predicts tens
+    of samples ahead, on the logged torques, against the measured one.  Where residuals
+    lie within ``RESIDUAL_TIE`` of the smallest, they cannot rank the candidates, and the
+    one whose estimates settle first wins (and the sentence says so).
     """
-    least = min(s["residual_rms_counts"] for s in scores)
-    close = [s for s in scores if s["residual_rms_counts"] <= least * (1.0 + RESIDUAL_TIE)]
+    key = "horizon_residual_counts"
+    least = min(s[key] for s in scores)
+    close = [s for s in scores if s[key] <= least * (1.0 + RESIDUAL_TIE)]
+    best = close[0]
+    horizon = best["horizon_samples"]
     if len(close) == 1:
-        best = close[0]
-        others = sorted(s["residual_rms_counts"] for s in scores if s is not best)
+        others = sorted(s[key] for s in scores if s is not best)
         why = (
-            f"k1 = {best['k1']:g}, vartheta = {best['vartheta']:g}: the smallest one-step prediction "
-            f"residual, {best['residual_rms_counts']:.3f} counts rms"
+            f"k1 = {best['k1']:g}, vartheta = {best['vartheta']:g}: the smallest {horizon}-sample "
+            f"prediction residual, {best[key]:.3f} counts rms"
             + (f" (next {others[0]:.3f})" if others else "")
+            + f"; the one-step residuals ({least_one_step(scores):.3f} counts and up) are the encoder's "
+            "quantisation and cannot rank"
         )
     else:
         best = min(close, key=lambda s: s["settle_s"])
         why = (
             f"k1 = {best['k1']:g}, vartheta = {best['vartheta']:g}: {len(close)} candidates predict the "
-            f"position equally well (residuals within {100 * RESIDUAL_TIE:.0f} %, "
-            f"{least:.3f} counts rms, the encoder's quantisation), and its estimates settle first"
+            f"position {horizon} samples ahead equally well (residuals within {100 * RESIDUAL_TIE:.0f} %, "
+            f"{least:.3f} counts rms), and its estimates settle first"
         )
     why += f"; settled within {100 * SETTLE_BAND:.0f} % after {best['settle_s']:.1f} s"
     if best["true_speed_rms_error"] is not None:
         why += f"; true speed error {best['true_speed_rms_error']:.2e} rad/s rms"
     return best, why + "."
+
+
+def least_one_step(scores: list[dict[str, Any]]) -> float:
+    return float(min(s["residual_rms_counts"] for s in scores))
 
 
 def stderr_progress(label: str) -> Callable[[float], None] | None:

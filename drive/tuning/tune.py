@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import math
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from drive.core.observer import ObserverState
 from drive.protocol.codec import DEFAULT_DBC, Codec
@@ -24,6 +27,43 @@ def online_settings(log: Path, config: str | None) -> tuple[DriveSettings, str]:
     return load_settings(None), "defaults (no controller.yaml beside the log)"
 
 
+CROSSOVER = math.sqrt(2.0 + math.sqrt(5.0))  # crossover / pole of (2w s + w^2) / s^2
+MARGIN_DEG = 45.0  # phase margin kept against the measured delay
+
+
+def recommend_gains(bandwidth: float, delay_s: float) -> dict[str, Any]:
+    """Tracking gains for a double pole at ``-w`` (``alpha1 = w^2``, ``alpha2 = 2 w``), ``w``
+    the bandwidth asked, lowered where the loop's delay would leave less than
+    ``MARGIN_DEG`` of phase margin, with the reasoning as a sentence."""
+    free = math.degrees(math.atan(2.0 * CROSSOVER))  # the margin with no delay: 76.3 degrees
+    ceiling = math.radians(free - MARGIN_DEG) / (CROSSOVER * delay_s) if delay_s > 0 else math.inf
+    w = min(bandwidth, ceiling)
+    margin = free - math.degrees(CROSSOVER * w * delay_s)
+    why = (
+        f"a double pole at -w gives alpha1 = w^2, alpha2 = 2 w; the error loop (2 w s + w^2) / s^2 "
+        f"crosses over at {CROSSOVER:.2f} w with {free:.1f} degrees of phase margin, and the delay "
+        f"tau = {delay_s * 1e6:.0f} us (feedback to command in the log, p99, and half a sample of "
+        "hold), takes "
+        f"{CROSSOVER:.2f} w tau of it; "
+    )
+    if w < bandwidth:
+        left = free - math.degrees(CROSSOVER * bandwidth * delay_s)
+        why += (
+            f"{bandwidth:g} rad/s would leave {left:.1f} degrees, so w = {w:.4g} rad/s keeps {MARGIN_DEG:g}"
+        )
+    else:
+        why += f"at w = {w:g} rad/s {margin:.1f} degrees remain (at least {MARGIN_DEG:g} kept)"
+    return {
+        "bandwidth_asked": bandwidth,
+        "bandwidth": w,
+        "alpha1": w * w,
+        "alpha2": 2.0 * w,
+        "delay_s": delay_s,
+        "phase_margin_deg": margin,
+        "why": why + ".",
+    }
+
+
 def tune(
     log: Path,
     dbc: str | None,
@@ -31,6 +71,7 @@ def tune(
     k1s: list[float] | None,
     varthetas: list[float] | None,
     progress: bool = True,
+    bandwidth: float | None = None,
 ) -> dict[str, Any]:
     if log.is_dir():  # a run folder: its traffic log
         from drive.tuning.report import find_log
@@ -61,6 +102,10 @@ def tune(
         s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
         scores.append(s)
     best, why = recommend(scores)
+    latency = run.command_time - run.feedback_time
+    latency = latency[np.isfinite(latency) & (latency >= 0)]
+    delay = (float(np.percentile(latency, 99)) if latency.size else 0.0) + 0.5 * settings.dt
+    gains = None if bandwidth is None else recommend_gains(bandwidth, delay)
     return {
         "log": str(log),
         "settings": source,
@@ -75,6 +120,7 @@ def tune(
         "truth_frames": int(run.truth_index.size),
         "candidates": scores,
         "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},
+        "gains": gains,
     }
 
 
@@ -85,7 +131,18 @@ def print_table(report: dict[str, Any]) -> None:
         f"(counter gaps), {report['invalid_frames']} invalid, {report['unanswered_samples']} samples "
         f"without a command; settings from {report['settings']}"
     )
-    head = ("k1", "vartheta", "th1hat", "th2hat", "settle s", "resid counts", "excitation", "true v err")
+    horizon = report["candidates"][0]["horizon_samples"]
+    head = (
+        "k1",
+        "vartheta",
+        "th1hat",
+        "th2hat",
+        "settle s",
+        "resid 1",
+        f"resid {horizon}",
+        "excitation",
+        "true v err",
+    )
     print(" | ".join(f"{h:>12}" for h in head))
     for s in report["candidates"]:
         tv = s["true_speed_rms_error"]
@@ -96,6 +153,7 @@ def print_table(report: dict[str, Any]) -> None:
             f"{s['theta2_hat']:.4f}",
             f"{s['settle_s']:.1f}",
             f"{s['residual_rms_counts']:.3f}",
+            f"{s['horizon_residual_counts']:.3f}",
             f"{s['excitation_median']:.3g}",
             "n/a" if tv is None else f"{tv:.2e}",
         )
@@ -107,3 +165,9 @@ def print_table(report: dict[str, Any]) -> None:
             f"{online[0]['telemetry_max_rel_error']:.1e} (telemetry is float32)"
         )
     print(f"recommended: {report['recommended']['why']}")
+    gains = report.get("gains")
+    if gains:
+        print(
+            f"tracking gains: alpha1 = {gains['alpha1']:.4g}, alpha2 = {gains['alpha2']:.4g} "
+            f"(w = {gains['bandwidth']:.4g} rad/s): {gains['why']}"
+        )
