@@ -51,7 +51,7 @@ class NodeStats:
 
 def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "odrive":
-        return ODriveSide(settings.node_id, settings.encoder_bits)
+        return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware)
     if settings.profile == "cia402":
         return CiA402Side(settings.node_id, settings.rated_torque)
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque

@@ -20,7 +20,7 @@ from drive.errors import FrameError
 from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, command_of
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
-from drive.protocol.odrive import ODriveDatabase
+from drive.protocol.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.profile import Frame
 
 Action = tuple[str, float, int | None]
@@ -144,8 +144,8 @@ ODRIVE_ERRORS = {
 class ODriveSide(DriveSide):
     any_frame_feeds_watchdog = True
 
-    def __init__(self, node_id: int, encoder_bits: int) -> None:
-        self.db = ODriveDatabase(node_id)
+    def __init__(self, node_id: int, encoder_bits: int, firmware: str = "0.6") -> None:
+        self.db = ODriveDatabase(node_id, odrive_dbc(firmware))
         self.q = quantum(encoder_bits)
         self.closed_loop = self.db.choice("Set_Axis_State", "Axis_Requested_State", "CLOSED_LOOP_CONTROL")
         self.idle = self.db.choice("Set_Axis_State", "Axis_Requested_State", "IDLE")
@@ -188,17 +188,10 @@ class ODriveSide(DriveSide):
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         error = 0 if state != "Fault" else ODRIVE_ERRORS.get(fault, 0x1)
         axis_state = self.closed_loop if state == "Enabled" else self.idle
-        return [
-            self.db.encode(
-                "Heartbeat",
-                {
-                    "Axis_Error": error,
-                    "Axis_State": axis_state,
-                    "Procedure_Result": 0,
-                    "Trajectory_Done_Flag": 0,
-                },
-            )
-        ]
+        heartbeat = self.db.messages["Heartbeat"]
+        values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear
+        values.update(Axis_Error=error, Axis_State=axis_state)
+        return [self.db.encode("Heartbeat", values)]
 
 
 class CiA402Side(DriveSide):

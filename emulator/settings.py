@@ -71,6 +71,7 @@ class EmulatorSettings:
     roles: Roles = field(default_factory=Roles)
     profile: Literal["builtin", "odrive", "cia402"] = "builtin"
     node_id: int = 0
+    firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1

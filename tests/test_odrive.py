@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
 import cantools
 import pytest
 
+from drive.errors import FrameError
 from drive.protocol import busload
 from drive.protocol.codec import Codec
 from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile
@@ -162,3 +164,104 @@ def test_drive_run_warns_about_bus_load() -> None:
     )
     assert "drive: warning: bus load" in proc.stderr
     assert "on 125 kbit/s: the bus cannot carry it" in proc.stderr
+
+
+OFFICIAL_056 = Path(__file__).parent / "data" / "odrive-cansimple-fw-v0.5.6.dbc"
+
+
+def test_the_0_5_6_dbc_encodes_and_decodes_as_the_official_one() -> None:
+    from drive.protocol.odrive import odrive_dbc
+
+    official = cantools.database.load_file(str(OFFICIAL_056), strict=False)
+    ours = cantools.database.load_file(str(odrive_dbc("0.5.6")), strict=True)
+    theirs = {m.frame_id: m for m in official.messages if m.frame_id < 0x20}
+    shared = [m for m in ours.messages if m.frame_id in theirs]
+    assert {m.name for m in shared} == {
+        "Heartbeat",
+        "Set_Axis_State",
+        "Get_Encoder_Estimates",
+        "Set_Controller_Mode",
+        "Set_Input_Torque",
+        "Clear_Errors",
+    }
+    for m in shared:
+        o = theirs[m.frame_id]
+        assert m.length == o.length, m.name
+        values = {s.name: (1.5 if s.is_float else (1 if s.length == 1 else 8)) for s in m.signals}
+        data = m.encode(values, strict=False)
+        assert data == o.encode(values, strict=False), m.name  # same bytes, length included
+        assert o.decode(data, decode_choices=False) == m.decode(data, decode_choices=False), m.name
+    heartbeat = next(m for m in shared if m.name == "Heartbeat")
+    official_errors = theirs[heartbeat.frame_id].get_signal_by_name("Axis_Error").choices
+    assert {int(k): str(v) for k, v in heartbeat.get_signal_by_name("Axis_Error").choices.items()} == {
+        int(k): str(v) for k, v in official_errors.items()
+    }
+
+
+def test_the_emulated_odrive_takes_official_8_byte_and_4_byte_frames() -> None:
+    from emulator.protocols import ODriveSide
+
+    side = ODriveSide(NODE, 16, "0.5.6")
+    official = cantools.database.load_file(str(OFFICIAL_056), strict=False)
+    mode = official.get_message_by_name("Axis0_Set_Controller_Mode")
+    state = official.get_message_by_name("Axis0_Set_Axis_State")
+    torque = official.get_message_by_name("Axis0_Set_Input_Torque")
+
+    def frame(cmd: int, data: bytes) -> can.Message:
+        return can.Message(arbitration_id=NODE << 5 | cmd, data=data, is_extended_id=False)
+
+    side.action(frame(0x0B, mode.encode({"Control_Mode": 1, "Input_Mode": 1})), 0)
+    assert side.action(frame(0x07, state.encode({"Axis_Requested_State": 8})), 0)[0] == "Enable"
+    assert side.action(frame(0x0E, torque.encode({"Input_Torque": 0.25})), 0) == ("torque", 0.25, None)
+    # ODrive's own host code packs only the 4 bytes the firmware reads
+    assert side.action(frame(0x0E, struct.pack("<f", -0.5)), 0) == ("torque", -0.5, None)
+    assert side.action(frame(0x07, struct.pack("<I", 1)), 0)[0] == "Disable"
+    with pytest.raises(FrameError, match="length 2, expected at least 4"):
+        side.action(frame(0x0E, b"\x00\x00"), 0)
+
+
+def test_odrive_0_5_6_from_idle_to_closed_loop_and_back(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    sniffer = virtual_buses("odrive-056")
+    summary, (node,) = run_against_nodes(
+        virtual_buses,
+        "odrive-056",
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware="0.5.6")],
+        {"profile": "odrive", "firmware": "0.5.6", "node_id": NODE, "duration_s": 1.0},
+    )
+    assert summary["error"] is None and summary["ticks"] == 1000
+    assert node.state == "Disabled"
+    sent = []
+    while (m := sniffer.recv(0.0)) is not None:
+        if m.arbitration_id in (0x67, 0x6E, 0x78):
+            sent.append(m)
+    assert {len(m.data) for m in sent if m.arbitration_id in (0x67, 0x6E)} == {8}  # as the official DBC
+    assert {len(m.data) for m in sent if m.arbitration_id == 0x78} == {0}
+
+
+def test_a_mid_run_drop_to_idle_stops_the_loop(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    from scripts.fault_campaign import Intruder
+
+    def idle(msg: can.Message, me: Intruder) -> list[can.Message]:
+        if msg.arbitration_id == (NODE << 5 | 0x09) and not me.sent:
+            me.sample += 1  # this intruder counts ODrive feedback frames
+            if me.sample >= 500:
+                return [
+                    can.Message(
+                        arbitration_id=NODE << 5 | 0x07, data=struct.pack("<I", 1), is_extended_id=False
+                    )
+                ]
+        return []
+
+    intruder = Intruder(virtual_buses("odrive-idle"), idle)
+    try:
+        summary, _ = run_against_nodes(
+            virtual_buses,
+            "odrive-idle",
+            [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE)],
+            {"profile": "odrive", "node_id": NODE, "duration_s": 3.0},
+        )
+    finally:
+        intruder.close()
+    assert intruder.sent
+    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled"
+    assert summary["ticks"] < 600  # within one heartbeat period of the drop, not at the end of the run

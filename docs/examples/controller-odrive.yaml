@@ -1,12 +1,28 @@
 # drive run --config docs/examples/controller-odrive.yaml
-# A real ODrive axis on SocketCAN can0 (CAN Simple, 1 Mbit/s), node id 0.
-# On the ODrive (odrivetool), beforehand:
+# A real ODrive axis, firmware 0.5.6, on SocketCAN can0 (CAN Simple at 1 Mbit/s), node id 0.
+#
+# A factory-default ODrive 0.5.6 does not run this loop. In odrivetool, once:
+#   odrv0.can.config.baud_rate = 1000000                # the default is 250000
 #   odrv0.axis0.config.can.node_id = 0
-#   odrv0.axis0.config.can.encoder_rate_ms = 1      # one Get_Encoder_Estimates per tick
-#   odrv0.axis0.config.can.heartbeat_rate_ms = 100
-#   odrv0.axis0.config.enable_watchdog = True; odrv0.axis0.config.watchdog_timeout = 0.1
-#   odrv0.axis0.motor.config.torque_constant = <Kt of your motor>
+#   odrv0.axis0.config.can.encoder_rate_ms = 1          # one Get_Encoder_Estimates per tick
+#   odrv0.axis0.config.can.heartbeat_rate_ms = 100      # the state the loop supervises
+#   odrv0.axis0.motor.config.torque_constant = <Kt of your motor, N m / A>
+#   odrv0.axis0.requested_state = AXIS_STATE_FULL_CALIBRATION_SEQUENCE   # motor detached
+#   odrv0.axis0.motor.config.pre_calibrated = True
+#   odrv0.axis0.encoder.config.pre_calibrated = True
+#   odrv0.axis0.controller.config.control_mode = CONTROL_MODE_TORQUE_CONTROL
+#   odrv0.axis0.controller.config.input_mode = INPUT_MODE_PASSTHROUGH
+#   odrv0.axis0.controller.config.enable_torque_mode_vel_limit = False
+#       # default True: with vel_limit 2 and vel_gain 1/6 it clamps torque near 0.33 N m at
+#       # rest, silently
+#   odrv0.axis0.config.enable_watchdog = True
+#   odrv0.axis0.config.watchdog_timeout = 0.1           # s without a frame to the axis: IDLE
+#   odrv0.save_configuration()
+# The loop then sends Clear_Errors, Set_Controller_Mode (torque, passthrough), a zero
+# torque and CLOSED_LOOP_CONTROL, with the frame lengths of the official DBC of 0.5.6; any
+# axis state other than CLOSED_LOOP_CONTROL during the run stops it.
 profile: odrive
+firmware: "0.5.6"
 node_id: 0
 bus: {interface: socketcan, channel: can0, bitrate: 1000000}
 rate_hz: 1000

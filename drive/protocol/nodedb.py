@@ -24,6 +24,7 @@ class NodeMessages:
                 raise ConfigError(f"{dbc}: no message {name!r} ({what})") from None
         self.ids: dict[str, int] = {}
         self.names: dict[int, str] = {}
+        self.lenient = False  # take a frame of any length that holds the signals
 
     def _set_ids(self, ids: dict[str, int]) -> None:
         self.ids = ids
@@ -35,6 +36,10 @@ class NodeMessages:
     def decode(self, name: str, data: bytes | bytearray) -> dict[str, Any]:
         msg = self.messages[name]
         if len(data) != msg.length:
-            raise FrameError(f"{name} (0x{self.ids[name]:03X}): length {len(data)}, expected {msg.length}")
+            needed = max(((s.start + s.length + 7) // 8 for s in msg.signals), default=0)
+            if not self.lenient or len(data) < needed:
+                expected = f"at least {needed}" if self.lenient else str(msg.length)
+                raise FrameError(f"{name} (0x{self.ids[name]:03X}): length {len(data)}, expected {expected}")
+            data = bytes(data[: msg.length]).ljust(msg.length, b"\0")
         values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
         return values

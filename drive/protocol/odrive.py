@@ -23,6 +23,19 @@ from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
 
 ODRIVE_DBC = builtin_dbc("odrive_cansimple.dbc")
+# the DBC of each firmware line; 0.6 is the default
+FIRMWARE_DBC = {"0.6": ODRIVE_DBC, "0.5.6": builtin_dbc("odrive_cansimple_0.5.6.dbc")}
+
+
+def odrive_dbc(firmware: str) -> Path:
+    try:
+        return FIRMWARE_DBC[firmware]
+    except KeyError:
+        raise ConfigError(
+            f"ODrive firmware {firmware!r}: expected one of {', '.join(FIRMWARE_DBC)}"
+        ) from None
+
+
 TWO_PI = 2.0 * math.pi
 _F32 = struct.Struct("<f")
 
@@ -56,6 +69,7 @@ class ODriveDatabase(NodeMessages):
             "ODrive CAN Simple",
         )
         self.node_id = node_id
+        self.lenient = True  # the firmware reads the bytes it needs and ignores the length
         self._set_ids({name: (node_id << 5) | m.frame_id for name, m in self.messages.items()})
 
     def choice(self, message: str, signal: str, name: str) -> int:
@@ -87,7 +101,7 @@ class ODriveProfile(DriveProfile):
     def startup(self) -> list[Frame]:
         db = self.db
         return [
-            db.encode("Clear_Errors", {"Identify": 0}),
+            db.encode("Clear_Errors", {s.name: 0 for s in db.messages["Clear_Errors"].signals}),
             db.encode(
                 "Set_Controller_Mode", {"Control_Mode": self._torque_mode, "Input_Mode": self._passthrough}
             ),

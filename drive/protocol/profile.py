@@ -219,7 +219,13 @@ class BuiltinProfile(DriveProfile):
 
 
 def make_profile(
-    name: str, codec: Codec, encoder_bits: int, node_id: int = 0, rated_torque: float = 1.0, hold: int = 2
+    name: str,
+    codec: Codec,
+    encoder_bits: int,
+    node_id: int = 0,
+    rated_torque: float = 1.0,
+    hold: int = 2,
+    firmware: str = "0.6",
 ) -> DriveProfile:
     """The profile ``name`` (``builtin``, ``odrive`` or ``cia402``); ``codec`` is the built-in DBC's.
 
@@ -227,9 +233,9 @@ def make_profile(
     if name == "builtin":
         return BuiltinProfile(codec, encoder_bits, hold)
     if name == "odrive":
-        from drive.protocol.odrive import ODriveProfile
+        from drive.protocol.odrive import ODriveProfile, odrive_dbc
 
-        return ODriveProfile(node_id)
+        return ODriveProfile(node_id, odrive_dbc(firmware))
     if name == "cia402":
         from drive.protocol.cia402 import CiA402Profile
 

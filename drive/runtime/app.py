@@ -40,6 +40,7 @@ def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
             spec.node_id,
             settings.rated_torque,
             settings.command_hold_samples,
+            settings.firmware,
         )
         ctrl = AdaptiveController(
             settings.controller_config(controller=spec.controller),

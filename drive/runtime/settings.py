@@ -134,6 +134,7 @@ class DriveSettings:
     bus: dict[str, Any] = field(default_factory=dict)
     profile: Literal["builtin", "odrive", "cia402"] = "builtin"
     node_id: int = 0  # the drive's node id, where the profile has one (ODrive, CiA 402)
+    firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
     rated_torque: float = 1.0  # N m, the CiA 402 drive's 0x6076
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
