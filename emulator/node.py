@@ -248,6 +248,7 @@ class DriveNode:
             "stale_commands": self.stats.stale_commands,
             "watchdog_faults": self.stats.watchdog_faults,
             "max_applied_age": self.stats.max_applied_age,
+            "last_refusal": self.last_refusal or None,
             "state": self.state,
             "fault": self.fault,
         }

@@ -90,5 +90,15 @@ def run_against_nodes(
     return summary, nodes
 
 
+def wait_for_log(path: Path, size: int, timeout: float = 30.0) -> None:
+    """Until the traffic log at ``path`` holds ``size`` bytes: the run is under way (this
+    waits for an event, it measures nothing)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while (not path.exists() or path.stat().st_size < size) and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def run_cli(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout)

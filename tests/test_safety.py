@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from drive.errors import SafetyFault
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from scripts.fault_campaign import run_scenario
+from tests.conftest import wait_for_log
 
 
 @pytest.fixture(scope="module")
@@ -124,9 +124,7 @@ def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Pa
             stderr=subprocess.PIPE,
             text=True,
         )
-        deadline = time.monotonic() + 30
-        while (not log.exists() or log.stat().st_size < 20_000) and time.monotonic() < deadline:
-            time.sleep(0.05)  # waiting for the run to be under way, not measuring anything
+        wait_for_log(log, 20_000)
         ctrl.send_signal(sig)
         out, err = ctrl.communicate(timeout=30)
     finally:
@@ -154,9 +152,7 @@ def test_emulator_killed_mid_run_stops_safely_and_loses_no_frame(tmp_path: Path)
         text=True,
     )
     try:
-        deadline = time.monotonic() + 30
-        while (not log.exists() or log.stat().st_size < 20_000) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_for_log(log, 20_000)
         emu.kill()
         out, err = ctrl.communicate(timeout=30)
     finally:

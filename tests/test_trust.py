@@ -25,7 +25,7 @@ from emulator.plants import LuGrePlant
 from emulator.settings import EmulatorSettings
 from emulator.simulate import Scenario, simulate
 from scripts.fault_campaign import Intruder, frame, second_sender
-from tests.conftest import run_against_nodes
+from tests.conftest import run_against_nodes, wait_for_log
 
 CODEC = Codec()
 DROPS = FaultSettings(seed=3, start_s=0.5, drop_rate=0.02)
@@ -248,9 +248,7 @@ def test_a_stalled_controller_answers_only_fresh_samples_and_replays_exactly(
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 30
-    while (not log.exists() or log.stat().st_size < 30_000) and time.monotonic() < deadline:
-        time.sleep(0.05)  # waiting for the run to be under way, not measuring anything
+    wait_for_log(log, 30_000)
     ctrl.send_signal(signal.SIGSTOP)
     time.sleep(0.2)  # the stall itself
     ctrl.send_signal(signal.SIGCONT)
