@@ -15,7 +15,8 @@ from abc import ABC, abstractmethod
 
 import can
 
-from drive.core.encoder import TWO_PI, quantum
+from drive.core.encoder import quantum
+from drive.core.units import TWO_PI
 from drive.errors import FrameError
 from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, command_of
 from drive.protocol.codec import Codec

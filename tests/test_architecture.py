@@ -32,3 +32,18 @@ def test_numerical_core_and_plants_do_no_io() -> None:
         str(p.relative_to(ROOT)): sorted(imports(p) & IO_MODULES) for p in pure if imports(p) & IO_MODULES
     }
     assert offenders == {}
+
+
+def test_the_protocol_layer_takes_units_from_the_core_not_the_controller() -> None:
+    allowed = {"drive.core.units", "drive.core.encoder", "drive.core.timeline"}
+    offenders = {}
+    for p in (ROOT / "drive" / "protocol").glob("*.py"):
+        tree = ast.parse(p.read_text())
+        core = {
+            n.module
+            for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("drive.core")
+        }
+        if core - allowed:
+            offenders[p.name] = sorted(core - allowed)
+    assert offenders == {}

@@ -16,15 +16,11 @@ from drive.core.excitation import ExcitationMonitor
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.core.reference import Reference
+from drive.core.units import round_to_step
 from drive.errors import SafetyFault
 
 InitialConditions = Literal["paper", "estimates"]
 Law = Literal["sampled", "paper"]
-
-
-def round_to_step(value: float, step: float) -> float:
-    """``value`` rounded to the nearest multiple of ``step`` (ties up), as a drive decodes it."""
-    return math.floor(value / step + 0.5) * step
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-TWO_PI = 2.0 * math.pi
+from drive.core.units import TWO_PI
 
 
 def quantum(bits: int) -> float:

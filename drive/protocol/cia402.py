@@ -17,8 +17,8 @@ from pathlib import Path
 
 import can
 
-from drive.core.controller import round_to_step
 from drive.core.encoder import quantum
+from drive.core.units import round_to_step
 from drive.errors import ConfigError
 from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.layout import Layout

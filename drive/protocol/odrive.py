@@ -11,11 +11,11 @@ revolutions.  ODrive frames carry no counter and no CRC.
 from __future__ import annotations
 
 import math
-import struct
 from pathlib import Path
 
 import can
 
+from drive.core.units import TWO_PI, float32
 from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.layout import Layout
@@ -36,17 +36,9 @@ def odrive_dbc(firmware: str) -> Path:
         ) from None
 
 
-TWO_PI = 2.0 * math.pi
-_F32 = struct.Struct("<f")
-
 # Axis states and modes, by name in the DBC's value tables
 CLOSED_LOOP = "CLOSED_LOOP_CONTROL"
 IDLE = "IDLE"
-
-
-def float32(x: float) -> float:
-    """``x`` as an IEEE single, as the drive decodes a float32 signal."""
-    return float(_F32.unpack(_F32.pack(x))[0])
 
 
 class ODriveDatabase(NodeMessages):

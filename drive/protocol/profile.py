@@ -13,8 +13,8 @@ from typing import NamedTuple
 
 import can
 
-from drive.core.controller import round_to_step
-from drive.core.encoder import TWO_PI, quantum
+from drive.core.encoder import quantum
+from drive.core.units import TWO_PI, round_to_step
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
