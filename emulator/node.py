@@ -28,6 +28,7 @@ from drive.core.encoder import position_to_counts
 from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
+from drive.protocol.profile import DriveState
 from drive.runtime.timing import sleep_until
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
@@ -77,7 +78,7 @@ class DriveNode:
         self.plant = plant or make_plant(settings.plant)
         self.plant.reset(settings.initial_position, settings.initial_velocity)
         self.stop = stop or threading.Event()
-        self.state = "Disabled"
+        self.state = DriveState.DISABLED
         self.fault = "None"
         self.applied = 0.0  # torque applied over the last sample (zero once stopped)
         self.age = NO_COMMAND  # of the command applied over the last sample
@@ -106,7 +107,7 @@ class DriveNode:
             self._send(arb, data)
 
     def _to_fault(self, fault: str) -> None:
-        self.state = "Fault"
+        self.state = DriveState.FAULT
         self.fault = fault
         self.applied = 0.0
         self.gate.reset()
@@ -119,7 +120,7 @@ class DriveNode:
         if faults is not None:
             counts += faults.position_offset(self.stats.steps)
         if not INT32[0] <= counts <= INT32[1]:
-            if self.state != "Fault":
+            if self.state != DriveState.FAULT:
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
@@ -143,7 +144,7 @@ class DriveNode:
         except FaultRequest as exc:
             self.stats.invalid_commands += 1
             self.last_refusal = str(exc)
-            if self.state == "Enabled":
+            if self.state == DriveState.ENABLED:
                 self._to_fault(exc.fault)
             return False
         except FrameError as exc:
@@ -155,7 +156,7 @@ class DriveNode:
         what, value, answered = action
         if what == "sync":
             # one sample: the plant moves only under a command taken since the last SYNC
-            if self.state == "Enabled" and self._commanded:
+            if self.state == DriveState.ENABLED and self._commanded:
                 self._commanded = False
                 self.advance()
             else:
@@ -172,7 +173,7 @@ class DriveNode:
 
     def _command(self, torque: float, answered: int) -> bool:
         self.stats.commands += 1
-        if self.state != "Enabled":
+        if self.state != DriveState.ENABLED:
             return False
         limit = self.settings.torque_limit
         why = self.gate.offer(answered, min(limit, max(-limit, torque)), self.sample)
@@ -184,8 +185,8 @@ class DriveNode:
         return answered == self.sample
 
     def _control(self, command: str) -> None:
-        if command == "Enable" and self.state == "Disabled":
-            self.state = "Enabled"
+        if command == "Enable" and self.state == DriveState.DISABLED:
+            self.state = DriveState.ENABLED
             self.fed_at = self.sample
             self.gate.reset()
             self.side.new_session()
@@ -193,13 +194,13 @@ class DriveNode:
             self.send_status()
             if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
-        elif command == "Disable" and self.state == "Enabled":
-            self.state = "Disabled"
+        elif command == "Disable" and self.state == DriveState.ENABLED:
+            self.state = DriveState.DISABLED
             self.applied = 0.0
             self.gate.reset()
             self.send_status()
-        elif command == "ClearFault" and self.state == "Fault":
-            self.state = "Disabled"
+        elif command == "ClearFault" and self.state == DriveState.FAULT:
+            self.state = DriveState.DISABLED
             self.fault = "None"
             self.side.new_session()
             self.send_status()
@@ -213,7 +214,7 @@ class DriveNode:
         that feedback reached the bus."""
         s = self.sample
         torque, age = 0.0, NO_COMMAND
-        if self.state == "Enabled":
+        if self.state == DriveState.ENABLED:
             if s - self.fed_at >= self.settings.watchdog_samples:
                 self.stats.watchdog_faults += 1
                 self._to_fault("Watchdog")
@@ -225,7 +226,7 @@ class DriveNode:
         self.applied, self.age = torque, age
         self.stats.steps += 1
         faults = self.faults
-        if faults is not None and self.state == "Enabled" and faults.drive_fault(self.stats.steps):
+        if faults is not None and self.state == DriveState.ENABLED and faults.drive_fault(self.stats.steps):
             self._to_fault("Injected")
         delivered = self.send_feedback()
         if self.stats.steps % self.settings.status_every == 0:
@@ -270,10 +271,10 @@ class DriveNode:
         if not self.handle(msg):
             return
         delivered = self.advance()
-        while not delivered and self.state == "Enabled" and not self._done(limit):
+        while not delivered and self.state == DriveState.ENABLED and not self._done(limit):
             while (pending := self.bus.recv(0.0)) is not None:
                 self.handle(pending)
-            if self.state != "Enabled":
+            if self.state != DriveState.ENABLED:
                 break
             delivered = self.advance()
 

@@ -22,7 +22,7 @@ from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, 
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
-from drive.protocol.profile import Frame
+from drive.protocol.profile import DriveState, Frame
 
 Action = tuple[str, float, int | None]
 
@@ -187,8 +187,8 @@ class ODriveSide(DriveSide):
         )
 
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
-        error = 0 if state != "Fault" else ODRIVE_ERRORS.get(fault, 0x1)
-        axis_state = self.closed_loop if state == "Enabled" else self.idle
+        error = 0 if state != DriveState.FAULT else ODRIVE_ERRORS.get(fault, 0x1)
+        axis_state = self.closed_loop if state == DriveState.ENABLED else self.idle
         heartbeat = self.db.messages["Heartbeat"]
         values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear
         values.update(Axis_Error=error, Axis_State=axis_state)
@@ -248,6 +248,6 @@ class CiA402Side(DriveSide):
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         # the drive's own faults (watchdog, injected) move the state machine to FAULT;
         # the statusword goes out with the next TPDO1
-        if state == "Fault":
+        if state == DriveState.FAULT:
             self.state = "FAULT"
         return []

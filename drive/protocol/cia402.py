@@ -23,7 +23,7 @@ from drive.errors import ConfigError
 from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
-from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
+from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
 
 CIA402_DBC = builtin_dbc("cia402_cst.dbc")
 CST = 10  # modes of operation: cyclic synchronous torque
@@ -171,16 +171,16 @@ class CiA402Profile(DriveProfile):
         applied = torque * self.step
         if state == "OPERATION_ENABLED":
             self._starting = False
-            return Position(position * self.q, State("Enabled", applied_torque=applied))
+            return Position(position * self.q, State(DriveState.ENABLED, applied_torque=applied))
         if state in ("FAULT", "FAULT_REACTION_ACTIVE"):
             if self._starting and not self._reset_sent:  # one fault reset at start-up
                 self._reset_sent = True
                 self._out += self._rpdo(FAULT_RESET, 0.0)
-                return State("Disabled")
-            return State("Fault", f"statusword 0x{statusword:04X} ({state})")
+                return State(DriveState.DISABLED)
+            return State(DriveState.FAULT, f"statusword 0x{statusword:04X} ({state})")
         if self._starting and state in TOWARDS_ENABLED:
             self._out += self._rpdo(TOWARDS_ENABLED[state], 0.0)
-        return State("Disabled")
+        return State(DriveState.DISABLED)
 
     def quantize(self, torque: float) -> float:
         return round_to_step(torque, self.step)

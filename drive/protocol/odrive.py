@@ -20,7 +20,7 @@ from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
-from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
+from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
 
 ODRIVE_DBC = builtin_dbc("odrive_cansimple.dbc")
 # the DBC of each firmware line; 0.6 is the default
@@ -118,9 +118,9 @@ class ODriveProfile(DriveProfile):
             v = self.db.decode(name, msg.data)
             error = int(v["Axis_Error"])
             if error:
-                return State("Fault", f"axis error 0x{error:X}")
+                return State(DriveState.FAULT, f"axis error 0x{error:X}")
             state = int(v["Axis_State"])
-            return State("Enabled" if state == self._closed_loop else "Disabled")
+            return State(DriveState.ENABLED if state == self._closed_loop else DriveState.DISABLED)
         return None
 
     def quantize(self, torque: float) -> float:

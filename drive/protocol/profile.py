@@ -9,6 +9,7 @@ profile and its DBC.  :class:`BuiltinProfile` is ``dbc/drive.dbc``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from enum import Enum
 from typing import NamedTuple
 
 import can
@@ -22,6 +23,21 @@ from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
 OK, OK_SOME_LOST = E2EStatus.OK, E2EStatus.OK_SOME_LOST
 
 Frame = tuple[int, bytes]
+
+
+class DriveState(str, Enum):
+    """The drive's state as the loop sees it, whatever the protocol calls it; equal to the
+    names of the built-in DBC's ``DriveState`` table."""
+
+    DISABLED = "Disabled"
+    ENABLED = "Enabled"
+    FAULT = "Fault"
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self.value), spec)
 
 
 class State(NamedTuple):

@@ -6,8 +6,12 @@ import contextlib
 import time
 
 from drive.errors import SafetyFault
+from drive.protocol.profile import DriveState
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
+
+CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault
+STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 
 
 def _send(loop: ControlLoop, frames: list[tuple[int, bytes]]) -> None:
@@ -27,10 +31,10 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     cleared: set[str] = set()  # axes asked to clear their fault
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
     deadline = time.monotonic() + timeout_s
-    while not all(axis.state == "Enabled" for axis in loop.axes):
+    while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
         remaining = deadline - time.monotonic()
         if remaining <= 0:
-            late = [a.name for a in loop.axes if a.state != "Enabled"]
+            late = [a.name for a in loop.axes if a.state != DriveState.ENABLED]
             raise SafetyFault(
                 f"the drive did not report Enabled within {timeout_s:g} s"
                 + (f" ({', '.join(late)})" if len(loop.axes) > 1 else "")
@@ -38,9 +42,9 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
         try:
             loop.receive(remaining)
         except SafetyFault:
-            if any(a.state == "Fault" and a.name in cleared - recovered for a in loop.axes):
+            if any(a.state == DriveState.FAULT and a.name in cleared - recovered for a in loop.axes):
                 continue  # a state sent before the drive took the clear request
-            faulted = [a for a in loop.axes if a.state == "Fault" and a.name not in cleared]
+            faulted = [a for a in loop.axes if a.state == DriveState.FAULT and a.name not in cleared]
             fault = loop.supervisor.counts.drive_fault
             if not faulted:
                 raise
@@ -54,7 +58,11 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
                 axis.state = ""
                 _send(loop, axis.profile.clear_fault() + axis.profile.startup())
             loop.supervisor.counts.drive_fault = None
-        recovered |= {a.name for a in loop.axes if a.name in cleared and a.state in ("Disabled", "Enabled")}
+        recovered |= {
+            a.name
+            for a in loop.axes
+            if a.name in cleared and a.state in (DriveState.DISABLED, DriveState.ENABLED)
+        }
     loop.supervisor.running = True
     for axis in loop.axes:  # the newest position so far is the run's first
         if axis.pending is not None:
@@ -68,10 +76,12 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
         axis.state = ""
         _send(loop, axis.profile.clear_fault())
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not all(a.state in ("Disabled", "Enabled") for a in loop.axes):
+    while time.monotonic() < deadline and not all(
+        a.state in (DriveState.DISABLED, DriveState.ENABLED) for a in loop.axes
+    ):
         with contextlib.suppress(SafetyFault):
             loop.receive(max(0.0, deadline - time.monotonic()))
-    return [a.name for a in loop.axes if a.state not in ("Disabled", "Enabled")]
+    return [a.name for a in loop.axes if a.state not in CLEAR]
 
 
 def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
@@ -86,7 +96,8 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
             axis.state = ""
         deadline = time.monotonic() + acknowledge_s
         while (
-            not all(axis.state in ("Disabled", "Fault") for axis in loop.axes) and time.monotonic() < deadline
+            not all(axis.state in (DriveState.DISABLED, DriveState.FAULT) for axis in loop.axes)
+            and time.monotonic() < deadline
         ):
             with contextlib.suppress(SafetyFault):
                 loop.receive(max(0.0, deadline - time.monotonic()))

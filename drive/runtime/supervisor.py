@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 from drive.errors import FrameError, SafetyFault
 from drive.protocol.e2e import E2EStatus, E2EWindow
-from drive.protocol.profile import State
+from drive.protocol.profile import DriveState, State
 
 
 @dataclass
@@ -116,10 +116,10 @@ class Supervisor:
     # --- drive state and torque --------------------------------------------------------
 
     def state(self, axis: str, state: State) -> None:
-        if state.state == "Fault":
+        if state.state == DriveState.FAULT:
             self.counts.drive_fault = state.fault
             raise SafetyFault(f"the drive reports a fault: {state.fault}" + self._where(axis))
-        if self.running and state.state != "Enabled":
+        if self.running and state.state != DriveState.ENABLED:
             raise SafetyFault(
                 f"the drive left Enabled during the run: it reports {state.state}" + self._where(axis)
             )

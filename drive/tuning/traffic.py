@@ -23,7 +23,7 @@ import numpy as np
 from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile, Position, State
+from drive.protocol.profile import BuiltinProfile, DriveState, Position, State
 
 
 @dataclass
@@ -143,7 +143,7 @@ class _Reader:
                     self.run.invalid_frames += 1
             return
         if isinstance(event, State):
-            if not self.running and event.state == "Enabled":
+            if not self.running and event.state == DriveState.ENABLED:
                 self.running = True
                 if self.first is not None:
                     self._observe(*self.first)
