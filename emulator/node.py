@@ -33,7 +33,7 @@ from drive.runtime.timing import sleep_until
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
-from emulator.protocols import BuiltinSide, CiA402Side, DriveSide, FaultRequest, ODriveSide
+from emulator.protocols import Act, BuiltinSide, CiA402Side, DriveSide, FaultRequest, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -56,7 +56,7 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "cia402":
         return CiA402Side(settings.node_id, settings.rated_torque)
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque
-    return BuiltinSide(codec, settings.command_hold_samples)
+    return BuiltinSide(codec, settings.command_hold_samples, encoder_bits=settings.encoder_bits)
 
 
 class DriveNode:
@@ -154,7 +154,7 @@ class DriveNode:
         if action is None:
             return False
         what, value, answered = action
-        if what == "sync":
+        if what is Act.SYNC:
             # one sample: the plant moves only under a command taken since the last SYNC
             if self.state == DriveState.ENABLED and self._commanded:
                 self._commanded = False
@@ -162,10 +162,10 @@ class DriveNode:
             else:
                 self.send_feedback()
             return False
-        if what == "torque":
+        if what is Act.TORQUE:
             self._commanded = self._command(value, self.sample if answered is None else answered)
             return self._commanded and not self.side.sync_driven
-        if what != "other":
+        if what is not Act.OTHER:
             self._control(what)
         elif self.side.any_frame_feeds_watchdog:
             self.fed_at = self.sample
@@ -184,8 +184,8 @@ class DriveNode:
         self.fed_at = self.sample
         return answered == self.sample
 
-    def _control(self, command: str) -> None:
-        if command == "Enable" and self.state == DriveState.DISABLED:
+    def _control(self, command: Act) -> None:
+        if command is Act.ENABLE and self.state == DriveState.DISABLED:
             self.state = DriveState.ENABLED
             self.fed_at = self.sample
             self.gate.reset()
@@ -194,17 +194,17 @@ class DriveNode:
             self.send_status()
             if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
-        elif command == "Disable" and self.state == DriveState.ENABLED:
+        elif command is Act.DISABLE and self.state == DriveState.ENABLED:
             self.state = DriveState.DISABLED
             self.applied = 0.0
             self.gate.reset()
             self.send_status()
-        elif command == "ClearFault" and self.state == DriveState.FAULT:
+        elif command is Act.CLEAR_FAULT and self.state == DriveState.FAULT:
             self.state = DriveState.DISABLED
             self.fault = "None"
             self.side.new_session()
             self.send_status()
-        elif command == "EmergencyStop":
+        elif command is Act.ESTOP:
             self._to_fault("EmergencyStop")
         else:  # a request the state does not take (Enable in fault, say): answered with the state
             self.send_status()

@@ -1,9 +1,9 @@
 """The emulated drive's side of each protocol: frames in as actions, state out as frames.
 
 The drive node (:mod:`emulator.node`) keeps the state machine, watchdog, plant, encoder
-and fault injection; a protocol only translates.  Actions are ``("torque", N m, sample
-answered or None)``, ``("Enable" | "Disable" | "ClearFault" | "EmergencyStop", 0, None)``,
-or ``("other", 0, None)`` for a valid frame addressed to the drive that asks for nothing.
+and fault injection; a protocol only translates.  Actions are ``(Act.TORQUE, N m, sample
+answered or None)``, ``(Act.ENABLE | DISABLE | CLEAR_FAULT | ESTOP, 0, None)``, or
+``(Act.OTHER, 0, None)`` for a valid frame addressed to the drive that asks for nothing.
 A frame that must fault the drive (a second sender, a stream that lost its integrity)
 raises :class:`FaultRequest`.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from enum import Enum
 
 import can
 
@@ -24,7 +25,20 @@ from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.profile import DriveState, Frame
 
-Action = tuple[str, float, int | None]
+
+class Act(str, Enum):
+    """What a frame asks of the drive (the requests by the built-in DBC's table names)."""
+
+    TORQUE = "torque"
+    SYNC = "sync"
+    OTHER = "other"  # a valid frame for the drive that asks for nothing
+    ENABLE = "Enable"
+    DISABLE = "Disable"
+    CLEAR_FAULT = "ClearFault"
+    ESTOP = "EmergencyStop"
+
+
+Action = tuple[Act, float, int | None]  # what, torque (N m), the sample a command answers
 
 
 class FaultRequest(FrameError):
@@ -38,7 +52,7 @@ class FaultRequest(FrameError):
 class DriveSide(ABC):
     #: whether any valid frame to the drive feeds its watchdog (ODrive), or only commands
     any_frame_feeds_watchdog = False
-    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``("sync", 0, None)``
+    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``(Act.SYNC, 0, None)``
     #: action is one sample, and state reaches the controller in the next feedback only
     sync_driven = False
 
@@ -75,9 +89,16 @@ class BuiltinSide(DriveSide):
     the E2E window, and an invalid window faults it too.
     """
 
-    def __init__(self, codec: Codec, hold: int = 2, window: int = 16, max_errors: int = 4) -> None:
+    def __init__(
+        self, codec: Codec, hold: int = 2, window: int = 16, max_errors: int = 4, encoder_bits: int = 16
+    ) -> None:
         self.codec = codec
         self.hold = hold
+        # the position signal in its declared unit, as the controller's profile reads it
+        unit = codec.roles.position_unit
+        self.scale = (
+            None if unit == "counts" else quantum(encoder_bits) / (TWO_PI if unit == "revolutions" else 1.0)
+        )
         self.commands = CounterCheck()
         self.command_window = E2EWindow(window, max_errors)
         self.counter = 0
@@ -112,16 +133,18 @@ class BuiltinSide(DriveSide):
             self.command_window.record(status)
             age = (sample - cmd.sample) & 0xFFFF
             answered = sample - age if age < 0x8000 else sample + (0x10000 - age)
-            return ("torque", cmd.torque, answered)
+            return (Act.TORQUE, cmd.torque, answered)
         if arb == codec.control_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
             # the counter not judged, since each controller session starts its own
             rec = codec.decode_control(msg.data)
-            return (rec.command, 0.0, None)
+            known = rec.command in Act._value2member_map_
+            return (Act(rec.command) if known else Act.OTHER, 0.0, None)
         return None
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
-        data = self.codec.encode_feedback(counts, self.counter, sample, age)
+        position = counts if self.scale is None else counts * self.scale
+        data = self.codec.encode_feedback(position, self.counter, sample, age)
         self.counter = (self.counter + 1) & 0xF
         return self.codec.feedback_id, data
 
@@ -163,22 +186,26 @@ class ODriveSide(DriveSide):
             if not math.isfinite(torque):
                 raise FrameError(f"Set_Input_Torque: {torque} is not finite")
             # an ODrive applies torque setpoints only in torque control
-            return ("torque", torque, None) if self.control_mode == self.torque_mode else ("other", 0.0, None)
+            return (
+                (Act.TORQUE, torque, None)
+                if self.control_mode == self.torque_mode
+                else (Act.OTHER, 0.0, None)
+            )
         if name == "Set_Controller_Mode":
             self.control_mode = int(v["Control_Mode"])
-            return ("other", 0.0, None)
+            return (Act.OTHER, 0.0, None)
         if name == "Set_Axis_State":
             requested = int(v["Axis_Requested_State"])
             if requested == self.closed_loop:
-                return ("Enable", 0.0, None)
+                return (Act.ENABLE, 0.0, None)
             if requested == self.idle:
-                return ("Disable", 0.0, None)
-            return ("other", 0.0, None)
+                return (Act.DISABLE, 0.0, None)
+            return (Act.OTHER, 0.0, None)
         if name == "Clear_Errors":
-            return ("ClearFault", 0.0, None)
+            return (Act.CLEAR_FAULT, 0.0, None)
         if name == "Estop":
-            return ("EmergencyStop", 0.0, None)
-        return ("other", 0.0, None)
+            return (Act.ESTOP, 0.0, None)
+        return (Act.OTHER, 0.0, None)
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         return self.db.encode(
@@ -214,11 +241,11 @@ class CiA402Side(DriveSide):
             v = self.db.decode(name, msg.data)
             if int(v["NMT_Node"]) in (0, self.db.node_id) and int(v["NMT_Command"]) == 1:
                 self.started = True
-            return ("other", 0.0, None)
+            return (Act.OTHER, 0.0, None)
         if not self.started or name not in ("SYNC", "RPDO1"):
             return None
         if name == "SYNC":
-            return ("sync", 0.0, None)
+            return (Act.SYNC, 0.0, None)
         v = self.db.decode(name, msg.data)
         previous, self.controlword = self.controlword, int(v["Controlword"])
         self.mode = int(v["ModesOfOperation"])
@@ -226,14 +253,14 @@ class CiA402Side(DriveSide):
         after = TRANSITIONS.get((before, command_of(self.controlword, previous)), before)
         self.state = after
         if after == "OPERATION_ENABLED" and before != after:
-            return ("Enable", 0.0, None)
+            return (Act.ENABLE, 0.0, None)
         if before == "OPERATION_ENABLED" and after != before:
-            return ("Disable", 0.0, None)
+            return (Act.DISABLE, 0.0, None)
         if before == "FAULT" and after != before:
-            return ("ClearFault", 0.0, None)
+            return (Act.CLEAR_FAULT, 0.0, None)
         if after == "OPERATION_ENABLED" and self.mode == CST:
-            return ("torque", int(v["TargetTorque"]) * self.step, None)
-        return ("other", 0.0, None)
+            return (Act.TORQUE, int(v["TargetTorque"]) * self.step, None)
+        return (Act.OTHER, 0.0, None)
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         return self.db.encode(

@@ -10,6 +10,7 @@ from typing import Any
 
 import can
 import pytest
+import yaml
 
 from drive.core.controller import AdaptiveController
 from drive.protocol.codec import Codec
@@ -214,3 +215,28 @@ def test_in_process_emulator_bus_takes_an_emulator_file_and_its_faults(tmp_path:
     )
     assert summary["error"] is None
     assert summary["samples_lost"] > 10
+
+
+def test_the_emulated_drive_speaks_the_position_unit_the_dbc_declares(tmp_path: Path) -> None:
+    from drive.protocol.codec import DEFAULT_DBC
+
+    dbc = tmp_path / "float_position.dbc"
+    dbc.write_text(
+        DEFAULT_DBC.read_text().replace(
+            'SG_ Position : 16|32@1- (1,0) [-2147483648|2147483647] "counts"',
+            'SG_ Position : 16|32@1- (1,0) [-1E+038|1E+038] "rev"',
+        )
+        + "SIG_VALTYPE_ 258 Position : 1;\n"
+    )
+    roles = {"position_unit": "revolutions"}
+    emulator = tmp_path / "emulator.yaml"
+    emulator.write_text(yaml.safe_dump({"dbc": str(dbc), "roles": roles}))
+    overrides = {"duration_s": DURATION, "dbc": str(dbc), "roles": roles, "telemetry_every": 0}
+    bus = {"interface": "emulator", "channel": str(emulator)}
+    revolutions = run_controller(None, overrides, bus, threading.Event())
+    counts = run_controller(
+        None, {"duration_s": DURATION, "telemetry_every": 0}, {"interface": "emulator"}, threading.Event()
+    )
+    assert revolutions["error"] is None and revolutions["ticks"] == round(DURATION * 1000)
+    for key in ("theta1_hat", "theta2_hat"):  # float32 revolutions against 16-bit counts: close
+        assert revolutions[key] == pytest.approx(counts[key], rel=0.02), key

@@ -266,7 +266,8 @@ class Codec:
         )
         return self._protect(raw, self._cmd_data_id)
 
-    def encode_feedback(self, counts: int, counter: int, sample: int, applied_age: int) -> bytes:
+    def encode_feedback(self, counts: float, counter: int, sample: int, applied_age: int) -> bytes:
+        """``counts``: the position signal's value in its unit (an integer for counts)."""
         layout = self._fb_layout
         if layout is not None:
             raw = layout.pack((counts, counter & 0xF, sample & 0xFFFF, min(applied_age, NO_COMMAND)))
