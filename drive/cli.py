@@ -19,23 +19,37 @@ from drive.errors import ConfigError
 SUMMARY_ORDER = (
     "ticks",
     "overruns",
+    "stalls",
+    "overruns_outside_stalls",
     "watchdog_faults",
     "invalid_frames",
+    "repeated_frames",
+    "refused_by_message",
     "feedback_lost",
     "samples_lost",
+    "torque_inferred_samples",
+    "error_frames",
+    "saturation_reports",
+    "saturation",
     "jitter_p50_us",
     "jitter_p99_us",
     "jitter_max_us",
     "tick_compute_p50_us",
     "tick_compute_p99_us",
+    "rx_to_tx_p50_us",
+    "rx_to_tx_p99_us",
     "theta1_hat",
     "theta2_hat",
     "rms_tracking_error",
     "max_tracking_error",
+    "last_sample",
+    "drive_sample",
+    "bus_load",
     "stop_reason",
     "drive_fault",
     "log_file",
     "log_frames",
+    "log_unlogged_frames",
     "run_dir",
     "error",
 )
@@ -68,12 +82,13 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         print(json.dumps(summary))
         return
     keys = [k for k in SUMMARY_ORDER if k in summary] + [k for k in summary if k not in SUMMARY_ORDER]
+    width = max(len(k) for k in keys)
     for key in keys:
         value = summary[key]
-        if value is None or value == []:
+        if value is None or value == [] or value == {}:
             continue
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
-        print(f"{key:>20}: {text}")
+        print(f"{key:>{width}}: {text}")
 
 
 def finish(summary: dict[str, Any], as_json: bool) -> int:
