@@ -3,10 +3,10 @@
 The DBC holds every layout; this module only knows which message and signal plays which
 role (:class:`Roles`) and checks, at load time, that the DBC has them.  The per-tick
 frames (command, feedback) go through layouts compiled from the DBC at load time and
-checked against cantools (:mod:`drive.protocol.layout`), and their E2E CRC through
-:func:`drive.protocol.e2e.profile2_crc`; every other frame through cantools, the CRC of
-the status and control frames through ``cantools.autosar``.  ``Codec(fast=False)`` is
-the old path, cantools for everything, kept to measure against.
+checked against cantools (:mod:`drive.protocol.layout`); every other frame through
+cantools.  The E2E CRC of every protected frame is :func:`drive.protocol.e2e.profile2_crc`.
+``Codec(fast=False)`` is the old path, cantools for everything (``cantools.autosar``'s
+CRC included), kept to measure against.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ from drive.protocol.e2e import profile2_crc
 from drive.protocol.layout import Layout, NotCompilable
 
 DEFAULT_DBC = builtin_dbc("drive.dbc")
+
+
+def _fast_crc(payload: bytes, data_id: int) -> int:
+    return profile2_crc(payload, bytes((data_id,)))
 
 
 @dataclass(frozen=True)
@@ -178,6 +182,8 @@ class Codec:
         self._status_data_id = self._data_id(self._status)
         self._control_data_id = self._data_id(self._control)
         self._by_id = {m.frame_id: m for m in self.db.messages}
+        # one CRC for every protected frame: crcmod-plus's, or cantools' on the old path
+        self._crc = _fast_crc if fast else compute_profile2_crc
         self._cmd_id_byte = bytes((self._cmd_data_id,))
         self._fb_id_byte = bytes((self._fb_data_id,))
         self._cmd_layout = self._compile(
@@ -244,7 +250,7 @@ class Codec:
     # --- encoding ----------------------------------------------------------------------
 
     def _protect(self, payload: bytes, data_id: int) -> bytes:
-        crc = compute_profile2_crc(payload, data_id)
+        crc = self._crc(payload, data_id)
         assert crc is not None  # None only for payloads shorter than 2 bytes
         return bytes((crc,)) + payload[1:]
 
@@ -335,7 +341,7 @@ class Codec:
     def _checked(self, msg: Any, data: bytes | bytearray, data_id: int | None) -> dict[str, Any]:
         if len(data) != msg.length:
             raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): length {len(data)}, expected {msg.length}")
-        if data_id is not None and compute_profile2_crc(bytes(data), data_id) != data[0]:
+        if data_id is not None and self._crc(bytes(data), data_id) != data[0]:
             raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): CRC mismatch")
         try:
             values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)

@@ -92,7 +92,7 @@ class E2EWindow:
     errors, :attr:`valid` stays false until :meth:`reset` (a cleared fault, a new session).
     """
 
-    __slots__ = ("_bits", "_mask", "errors", "max_errors", "valid", "window")
+    __slots__ = ("_bits", "_mask", "max_errors", "valid", "window")
 
     def __init__(self, window: int = 16, max_errors: int = 4) -> None:
         if not 1 <= window <= 64 or not 0 <= max_errors < window:
@@ -101,7 +101,6 @@ class E2EWindow:
         self.max_errors = max_errors
         self._mask = (1 << window) - 1
         self._bits = 0
-        self.errors = 0  # errors counted in all, not only in the window
         self.valid = True
 
     def reset(self) -> None:
@@ -114,10 +113,8 @@ class E2EWindow:
             return self.valid
         error = status.is_error
         self._bits = ((self._bits << 1) | error) & self._mask
-        if error:
-            self.errors += 1
-            if self._bits.bit_count() > self.max_errors:
-                self.valid = False
+        if error and self._bits.bit_count() > self.max_errors:
+            self.valid = False
         return self.valid
 
     @property

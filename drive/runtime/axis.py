@@ -63,7 +63,6 @@ class Axis:
             self.ctrl.observe(event.value, n, self.timeline.torque_sum(last, sample))
             self.samples_lost += n - 1
         self.sample = sample
-        self.heard = max(self.heard, sample)
         self.fresh = True
         return n
 

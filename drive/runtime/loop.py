@@ -55,7 +55,6 @@ class ControlLoop:
         self.stats = LoopStats()
         self.dt_ns = round(1e9 * dt)
         self.local_tick: int | None = None  # the local clock's tick, which places sample-less positions
-        self._answers = 0
         self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
         self.progress_every = 250
 
@@ -161,10 +160,9 @@ class ControlLoop:
             st.overruns += 1
             st.overruns_in_stalls += stalled
         st.ticks += 1
-        self._answers += 1
         if self.progress is not None and st.ticks % self.progress_every == 0:
             self.progress(self)
-        if self.telemetry is not None and self._answers % self.telemetry_every == 0:
+        if self.telemetry is not None and st.ticks % self.telemetry_every == 0:
             axis = self.axes[0]
             ctrl = axis.ctrl
             obs = ctrl.observer
