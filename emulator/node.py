@@ -33,7 +33,7 @@ from drive.runtime.timing import sleep_until
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
-from emulator.protocols import Act, BuiltinSide, CiA402Side, DriveSide, FaultRequest, ODriveSide
+from emulator.protocols import Act, BuiltinSide, DriveSide, FaultRequest, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -54,7 +54,11 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "odrive":
         return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware)
     if settings.profile == "cia402":
-        return CiA402Side(settings.node_id, settings.rated_torque)
+        from emulator.cia402_drive import CiA402Side
+
+        return CiA402Side(
+            settings.node_id, settings.rated_torque, settings.encoder_bits, settings.rate_hz, settings.cia402
+        )
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque
     return BuiltinSide(codec, settings.command_hold_samples, encoder_bits=settings.encoder_bits)
 
@@ -124,9 +128,10 @@ class DriveNode:
                 self._to_fault("PositionOverflow")
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        arb, data = self.side.feedback(
-            self._delayed[0], self.plant.velocity, self.applied, self.sample, self.age
-        )
+        out = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied, self.sample, self.age)
+        if out is None:
+            return False
+        arb, data = out
         frames = [data] if faults is None else faults.feedback(data, self.stats.steps)
         for frame in frames:
             self._send(arb, frame)
@@ -135,6 +140,10 @@ class DriveNode:
             self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
         return any(frame is data for frame in frames)
 
+    def _answer(self) -> None:
+        for arb, data in self.side.outbox():
+            self._send(arb, data)
+
     def handle(self, msg: can.Message) -> bool:
         """Take in one frame; True if it is a fresh command answering the current sample."""
         if msg.is_error_frame or msg.is_remote_frame:
@@ -142,15 +151,18 @@ class DriveNode:
         try:
             action = self.side.action(msg, self.sample)
         except FaultRequest as exc:
+            self._answer()
             self.stats.invalid_commands += 1
             self.last_refusal = str(exc)
             if self.state == DriveState.ENABLED:
                 self._to_fault(exc.fault)
             return False
         except FrameError as exc:
+            self._answer()
             self.stats.invalid_commands += 1
             self.last_refusal = str(exc)
             return False
+        self._answer()
         if action is None:
             return False
         what, value, answered = action

@@ -19,7 +19,6 @@ import can
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI
 from drive.errors import FrameError
-from drive.protocol.cia402 import CST, STATUSWORD, TRANSITIONS, CiA402Database, command_of
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
@@ -68,13 +67,17 @@ class DriveSide(ABC):
         """
 
     @abstractmethod
-    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame | None:
         """The position frame of ``sample`` (``applied``: the torque applied over the sample
-        that ended, the command ``age`` samples old)."""
+        that ended, the command ``age`` samples old); ``None`` if the drive sends none now."""
 
     @abstractmethod
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
         """The state frames (none where the feedback frame carries the state)."""
+
+    def outbox(self) -> list[Frame]:
+        """Frames the drive sends in answer to the frame it just took (SDO, heartbeat)."""
+        return []
 
     def new_session(self) -> None:
         """The drive was enabled or its fault cleared: a new controller may count anew."""
@@ -103,6 +106,10 @@ class BuiltinSide(DriveSide):
         self.command_window = E2EWindow(window, max_errors)
         self.counter = 0
         self.status_counter = 0
+
+    def outbox(self) -> list[Frame]:
+        """Frames the drive sends in answer to the frame it just took (SDO, heartbeat)."""
+        return []
 
     def new_session(self) -> None:
         self.commands.reset()
@@ -220,61 +227,3 @@ class ODriveSide(DriveSide):
         values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear
         values.update(Axis_Error=error, Axis_State=axis_state)
         return [self.db.encode("Heartbeat", values)]
-
-
-class CiA402Side(DriveSide):
-    """A CiA 402 drive in cyclic synchronous torque: RPDO1 in, SYNC as the clock, TPDO1 out."""
-
-    sync_driven = True
-
-    def __init__(self, node_id: int, rated_torque: float) -> None:
-        self.db = CiA402Database(node_id)
-        self.step = rated_torque / 1000.0
-        self.state = "SWITCH_ON_DISABLED"
-        self.controlword = 0
-        self.mode = 0
-        self.started = False  # NMT operational: PDOs are processed
-
-    def action(self, msg: can.Message, sample: int) -> Action | None:
-        name = self.db.names.get(msg.arbitration_id)
-        if name == "NMT":
-            v = self.db.decode(name, msg.data)
-            if int(v["NMT_Node"]) in (0, self.db.node_id) and int(v["NMT_Command"]) == 1:
-                self.started = True
-            return (Act.OTHER, 0.0, None)
-        if not self.started or name not in ("SYNC", "RPDO1"):
-            return None
-        if name == "SYNC":
-            return (Act.SYNC, 0.0, None)
-        v = self.db.decode(name, msg.data)
-        previous, self.controlword = self.controlword, int(v["Controlword"])
-        self.mode = int(v["ModesOfOperation"])
-        before = self.state
-        after = TRANSITIONS.get((before, command_of(self.controlword, previous)), before)
-        self.state = after
-        if after == "OPERATION_ENABLED" and before != after:
-            return (Act.ENABLE, 0.0, None)
-        if before == "OPERATION_ENABLED" and after != before:
-            return (Act.DISABLE, 0.0, None)
-        if before == "FAULT" and after != before:
-            return (Act.CLEAR_FAULT, 0.0, None)
-        if after == "OPERATION_ENABLED" and self.mode == CST:
-            return (Act.TORQUE, int(v["TargetTorque"]) * self.step, None)
-        return (Act.OTHER, 0.0, None)
-
-    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
-        return self.db.encode(
-            "TPDO1",
-            {
-                "Statusword": STATUSWORD[self.state],
-                "PositionActual": counts,
-                "TorqueActual": round(applied / self.step),
-            },
-        )
-
-    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
-        # the drive's own faults (watchdog, injected) move the state machine to FAULT;
-        # the statusword goes out with the next TPDO1
-        if state == DriveState.FAULT:
-            self.state = "FAULT"
-        return []

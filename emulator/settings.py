@@ -9,6 +9,7 @@ from typing import Any, ClassVar, Literal
 from drive.configfile import build, load_yaml
 from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
+from emulator.cia402_drive import CiA402Quirks
 from emulator.faults import FaultSettings
 
 
@@ -73,6 +74,7 @@ class EmulatorSettings:
     node_id: int = 0
     firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
+    cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5

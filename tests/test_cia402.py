@@ -1,4 +1,5 @@
-"""CiA 402 cyclic synchronous torque: tables, golden bytes, end to end against the emulator."""
+"""CiA 402 cyclic synchronous torque: tables, golden bytes against python-canopen, the SDO
+start-up from a drive's factory state, its quirks, and end to end against the emulator."""
 
 from __future__ import annotations
 
@@ -7,11 +8,15 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+import canopen
 import cantools
 import pytest
 
+from drive.errors import ConfigError
+from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
-from drive.protocol.profile import Position, State
+from drive.protocol.profile import DriveState, Position, State
+from emulator.cia402_drive import CiA402Quirks
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 from tests.conftest import run_against_nodes
@@ -27,9 +32,45 @@ def test_dbc_loads_strictly_and_ids_follow_the_node() -> None:
         "SYNC": 0x80,
         "TPDO1": 0x181,
         "RPDO1": 0x201,
+        "Heartbeat": 0x701,
     }
-    p = CiA402Profile(NODE, RATED, 16)
-    assert (p.db.ids["TPDO1"], p.db.ids["RPDO1"]) == (0x185, 0x205)
+    ids = CiA402Profile(NODE, RATED, 16).db.ids
+    assert (ids["TPDO1"], ids["RPDO1"], ids["Heartbeat"], ids["SYNC"]) == (0x185, 0x205, 0x705, 0x80)
+
+
+@pytest.mark.parametrize(("message", "mapping"), [("RPDO1", p.RPDO1_MAPPING), ("TPDO1", p.TPDO1_MAPPING)])
+def test_the_mapping_written_by_sdo_is_the_dbc_layout(message: str, mapping: Any) -> None:
+    """The objects the set-up maps, in order and size, are the DBC's signals, bit for bit."""
+    db = cantools.database.load_file(str(CIA402_DBC), strict=True)
+    signals = sorted(db.get_message_by_name(message).signals, key=lambda s: s.start)
+    offset = 0
+    for signal, (_, _, bits) in zip(signals, mapping, strict=True):
+        assert (signal.start, signal.length) == (offset, bits)
+        offset += bits
+    assert db.get_message_by_name(message).length == offset // 8
+
+
+def test_pdo_bytes_equal_python_canopen_pdomap() -> None:
+    """RPDO1 as the profile sends it and TPDO1 as it reads it are the bytes python-canopen's
+    PdoMap makes from the EDS with the loop's mapping."""
+    node = canopen.LocalNode(NODE, str(p.CIA402_EDS))
+    rpdo, tpdo = node.rpdo[1], node.tpdo[1]
+    for pdo, mapping in ((rpdo, p.RPDO1_MAPPING), (tpdo, p.TPDO1_MAPPING)):
+        pdo.clear()
+        for index, subindex, bits in mapping:
+            pdo.add_variable(index, subindex, bits)
+    rpdo[p.CONTROLWORD].raw = p.ENABLE_OPERATION
+    rpdo[p.TARGET_TORQUE].raw = -123
+    rpdo[p.MODES_OF_OPERATION].raw = p.CST
+    profile = CiA402Profile(NODE, RATED, 16)
+    assert profile.command(-1.23) == [(0x205, bytes(rpdo.data))]
+    tpdo[p.STATUSWORD_OBJECT].raw = 0x1237
+    tpdo[p.POSITION_ACTUAL].raw = -4096
+    tpdo[p.TORQUE_ACTUAL].raw = 250
+    event = profile.handle(can.Message(arbitration_id=0x185, data=bytes(tpdo.data), is_extended_id=False))
+    assert isinstance(event, Position)
+    assert event.value == pytest.approx(-4096 * 2 * 3.141592653589793 / 65536)
+    assert event.state == State(DriveState.ENABLED, applied_torque=pytest.approx(2.5))
 
 
 @pytest.mark.parametrize(
@@ -59,74 +100,238 @@ def test_controlword_commands() -> None:
     assert command_of(0x80, 0x80) == "disable_voltage"  # no rising edge, no reset
 
 
-def test_golden_bytes_and_events() -> None:
-    p = CiA402Profile(NODE, RATED, 16)
-    assert p.command(1.23) == [(0x205, struct.pack("<HhB", 0x0F, 123, 10)), (0x80, b"")]
-    assert p.startup()[0] == (0x000, bytes([1, NODE]))  # NMT start node
-    tpdo = can.Message(
-        arbitration_id=0x185, data=struct.pack("<Hih", 0x0027, -4096, 250), is_extended_id=False
+@pytest.mark.parametrize(
+    ("dt", "period"),
+    [(1e-3, (1, -3)), (5e-4, (5, -4)), (2.5e-4, (25, -5)), (2e-3, (2, -3)), (1.25e-4, (125, -6))],
+)
+def test_interpolation_period_from_the_rate(dt: float, period: tuple[int, int]) -> None:
+    assert p.interpolation_period(dt) == period
+
+
+def test_interpolation_period_refuses_a_rate_0x60c2_cannot_say() -> None:
+    with pytest.raises(ConfigError, match=r"rate_hz 3000: the period 333.333 µs is not value × 10\^index"):
+        p.interpolation_period(1 / 3000)
+
+
+def tpdo(statusword: int, position: int = 0, torque: int = 0) -> can.Message:
+    return can.Message(
+        arbitration_id=0x185, data=struct.pack("<Hih", statusword, position, torque), is_extended_id=False
     )
-    event = p.handle(tpdo)
-    assert isinstance(event, Position)
-    assert event.value == pytest.approx(-4096 * 2 * 3.141592653589793 / 65536)
-    assert event.state == State("Enabled", applied_torque=pytest.approx(2.5))
-    assert p.quantize(1.234567) == pytest.approx(1.23)
-    with pytest.raises(Exception, match="cannot hold the torque limit 500 N m"):
-        p.check_torque_limit(500.0)
 
 
-def run(make_bus: Callable[[str], can.BusABC], channel: str, start_in_fault: bool = False) -> dict[str, Any]:
-    def prepare(nodes: list[DriveNode]) -> None:
-        if start_in_fault:
-            nodes[0].side.state = "FAULT"  # type: ignore[attr-defined]
+def controlwords(frames: list[tuple[int, bytes]]) -> list[int]:
+    return [struct.unpack_from("<H", data)[0] for arb, data in frames if arb == 0x205]
 
+
+def test_torque_not_followed_is_a_fault_in_the_run() -> None:
+    profile = CiA402Profile(NODE, RATED, 16)
+    profile.startup()
+    assert profile.handle(tpdo(0x0027)) == State(DriveState.DISABLED)  # start-up waits for bit 12
+    assert "bit 12 clear" in profile.waiting_for
+    assert isinstance(profile.handle(tpdo(0x1027)), Position)
+    event = profile.handle(tpdo(0x0027))
+    assert isinstance(event, State) and event.state == DriveState.FAULT
+    assert "bit 12 clear: the drive does not follow the target torque" in event.fault
+
+
+def test_fault_reset_retries_then_gives_up() -> None:
+    """Rising edges of bit 7, each given fault_reset_s of drive time (TPDO1s), then a final fault."""
+    profile = CiA402Profile(NODE, RATED, 16, rate_hz=1000.0, fault_reset_s=0.01, fault_reset_tries=3)
+    assert profile.handle(tpdo(0x0208)) == State(DriveState.FAULT, "statusword 0x0208 (FAULT)")
+    sent = profile.clear_fault()
+    events = []
+    for _ in range(40):
+        events.append(profile.handle(tpdo(0x0208)))
+        sent += profile.outbox()
+    words = controlwords(sent)
+    assert words == [0x06, 0x80, 0x06, 0x80, 0x06, 0x80]  # three edges, each from low
+    first = next(i for i, e in enumerate(events) if e is not None)
+    assert first == 3 * 10 + 2  # 10 samples per try, plus the two low edges between them
+    assert events[first] == State(
+        DriveState.FAULT, "statusword 0x0208 (FAULT): still in fault after 3 fault resets, 10 ms each"
+    )
+    assert events[-1] == State(DriveState.FAULT, "statusword 0x0208 (FAULT)")  # then the plain fault
+
+
+def test_no_reset_while_the_fault_reaction_runs() -> None:
+    profile = CiA402Profile(NODE, RATED, 16)
+    sent = profile.clear_fault()
+    for _ in range(5):
+        assert profile.handle(tpdo(0x000F)) is None  # fault reaction active: the standard ignores a reset
+        sent += profile.outbox()
+    assert controlwords(sent) == [0x06]
+    profile.handle(tpdo(0x0008))
+    assert controlwords(profile.outbox()) == [0x80]
+
+
+def test_heartbeat_consumer() -> None:
+    profile = CiA402Profile(NODE, RATED, 16, rate_hz=1000.0)
+    profile.monitor_heartbeat(100)
+    beat = can.Message(arbitration_id=0x705, data=bytes([5]), is_extended_id=False)
+    for _ in range(150):
+        assert isinstance(profile.handle(tpdo(0x1237)), Position)
+    assert profile.handle(beat) is None
+    for _ in range(150):
+        profile.handle(tpdo(0x1237))
+    event = profile.handle(tpdo(0x1237))
+    assert isinstance(event, State) and event.state == DriveState.FAULT
+    assert event.fault.startswith("no heartbeat for 151 samples (producer time 0x1017 = 100 ms)")
+    left = profile.handle(can.Message(arbitration_id=0x705, data=bytes([0x7F]), is_extended_id=False))
+    assert left == State(DriveState.FAULT, "the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL")
+
+
+# --- against the emulated drive ----------------------------------------------------------------
+
+
+def run(
+    make_bus: Callable[[str], can.BusABC],
+    channel: str,
+    quirks: CiA402Quirks | None = None,
+    prepare: Callable[[list[DriveNode]], None] | None = None,
+    **overrides: Any,
+) -> tuple[dict[str, Any], DriveNode, list[can.Message]]:
+    sniffer = make_bus(channel)
+    emulated = EmulatorSettings(
+        mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED, cia402=quirks or CiA402Quirks()
+    )
     summary, (node,) = run_against_nodes(
         make_bus,
         channel,
-        [EmulatorSettings(mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED)],
-        {
-            "profile": "cia402",
-            "node_id": NODE,
-            "rated_torque": RATED,
-            "duration_s": 1.0,
-            "controller": {"k1": 3.0},
-        },
+        [emulated],
+        {"profile": "cia402", "node_id": NODE, "duration_s": 1.0, "controller": {"k1": 3.0}, **overrides},
         prepare,
     )
-    summary["drive_state"] = node.side.state  # type: ignore[attr-defined]
-    return summary
+    frames = []
+    while (m := sniffer.recv(0.0)) is not None:
+        frames.append(m)
+    return summary, node, frames
 
 
-def rpdo_controlwords(frames: list[can.Message]) -> list[int]:
-    return [struct.unpack_from("<H", m.data)[0] for m in frames if m.arbitration_id == 0x205]
+def pdo_words(frames: list[can.Message]) -> list[int]:
+    return controlwords([(m.arbitration_id, bytes(m.data)) for m in frames])
 
 
-def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> None:
-    sniffer = virtual_buses("cia-e2e")
-    summary = run(virtual_buses, "cia-e2e")
-    assert summary["error"] is None
+def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, node, frames = run(virtual_buses, "cia-factory")
+    assert summary["error"] is None, summary["error"]
     assert summary["ticks"] == 1000
     assert summary["saturation_reports"] == 0
-    assert summary["drive_state"] == "READY_TO_SWITCH_ON"
-    frames = []
-    while (m := sniffer.recv(0.0)) is not None:
-        frames.append(m)
-    words = rpdo_controlwords(frames)
+    side = node.side
+    od = side.node.sdo  # type: ignore[attr-defined]
+    # the drive's dictionary now holds the loop's mapping, synchronous, and the timing
+    for number, mapping in ((0x1600, p.RPDO1_MAPPING), (0x1A00, p.TPDO1_MAPPING)):
+        entries = [od[number][k].raw for k in range(1, od[number][0].raw + 1)]
+        assert entries == [i << 16 | s << 8 | b for i, s, b in mapping]
+    assert od[0x1400][2].raw == od[0x1800][2].raw == 1
+    assert (od[0x60C2][1].raw, od[0x60C2][2].raw, od[0x1006].raw) == (1, -3, 1000)
+    assert od[0x1017].raw == 100
+    assert side.state == "READY_TO_SWITCH_ON"  # type: ignore[attr-defined]
+    # SDO before NMT start, PDOs only after it
+    ids = [m.arbitration_id for m in frames]
+    start = next(i for i, m in enumerate(frames) if m.arbitration_id == 0 and m.data[0] == 1)
+    assert 0x605 in ids[:start] and 0x585 in ids[:start]
+    assert 0x205 not in ids[:start] and 0x185 not in ids[:start]
+    # the per-tick frames are unchanged: RPDO1 (5 bytes) then one SYNC; one TPDO1 per SYNC
+    ticks = [(m.arbitration_id, len(m.data)) for m in frames[start:] if m.arbitration_id in (0x205, 0x80)]
+    assert ticks[-4:] == [(0x205, 5), (0x80, 0), (0x205, 5), (0x80, 0)]
+    tpdos = [m for m in frames[start:] if m.arbitration_id == 0x185]
+    syncs = [m for m in frames[start:] if m.arbitration_id == 0x80]
+    assert len(tpdos) == len(syncs) and {len(m.data) for m in tpdos} == {8}
+    assert any(m.arbitration_id == 0x705 and m.data[0] == 5 for m in frames)  # heartbeat, operational
+    words = pdo_words(frames)
     assert words[:3] == [0x06, 0x07, 0x0F]  # shutdown, switch on, enable operation
-    assert words[-1] == 0x06  # back to ready to switch on
-    last_torque = [struct.unpack_from("<h", m.data, 2)[0] for m in frames if m.arbitration_id == 0x205][-2]
-    assert last_torque == 0
-    syncs = sum(1 for m in frames if m.arbitration_id == 0x80)
-    tpdos = [m for m in frames if m.arbitration_id == 0x185]
-    assert len(tpdos) == syncs  # one TPDO1 per SYNC: the drive is clocked by the controller
-    assert struct.unpack_from("<H", tpdos[-1].data)[0] == STATUSWORD["READY_TO_SWITCH_ON"]
+    assert words[-1] == 0x06  # the stop: out of operation enabled, target torque zero
+    assert struct.unpack_from("<h", [m for m in frames if m.arbitration_id == 0x205][-1].data, 2)[0] == 0
+    assert struct.unpack_from("<H", tpdos[-1].data)[0] & 0x6F == STATUSWORD["READY_TO_SWITCH_ON"]
 
 
-def test_fault_reset_at_start_up(virtual_buses: Callable[[str], can.BusABC]) -> None:
-    sniffer = virtual_buses("cia-fault")
-    summary = run(virtual_buses, "cia-fault", start_in_fault=True)
-    assert summary["error"] is None
-    frames = []
-    while (m := sniffer.recv(0.0)) is not None:
-        frames.append(m)
-    assert rpdo_controlwords(frames)[:4] == [0x06, 0x80, 0x06, 0x07]  # reset, then the usual walk
+def test_check_only_refuses_the_factory_mapping(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, _, frames = run(virtual_buses, "cia-check", cia402={"pdo_mapping": "check"})
+    assert summary["error"] == (
+        "CiA 402 node 5: RPDO1 is 0x6040:0 (controlword, 16 bits), transmission type 255, COB-ID 0x205 "
+        "enabled; the loop needs 0x6040:0 (controlword, 16 bits), 0x6071:0 (target torque, 16 bits), "
+        "0x6060:0 (modes of operation, 8 bits), synchronous (transmission type 1), COB-ID 0x205: set "
+        "cia402.pdo_mapping: write, or map it with the vendor's tool"
+    )
+    assert summary["ticks"] == 0
+    assert p.ENABLE_OPERATION not in pdo_words(frames)
+
+
+def test_rated_torque_comes_from_the_drive(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, _, _ = run(virtual_buses, "cia-rated", rated_torque=20.0)
+    assert summary["error"] == (
+        "CiA 402 node 5: 0x6076 (motor rated torque) reads 10 N m, the settings say rated_torque: 20; "
+        "remove rated_torque to use the drive's"
+    )
+
+
+def test_position_scaling_is_checked(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, _, _ = run(virtual_buses, "cia-scale", encoder_bits=17)
+    assert summary["error"] == (
+        "CiA 402 node 5: 0x608F (position encoder resolution) reads 65536 increments per 1 revolution(s), "
+        "but encoder_bits: 17 means 131072: set encoder_bits: 16"
+    )
+
+
+def test_quirk_starts_in_fault(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    quirks = CiA402Quirks(start_in_fault=True)
+    summary, _, frames = run(virtual_buses, "cia-fault", quirks)
+    assert summary["error"] == (
+        "the drive is in fault from before this run (statusword 0x0208 (FAULT)): clear it with "
+        "'drive clear-fault --config FILE', or set clear_faults: true"
+    )
+    assert p.ENABLE_OPERATION not in pdo_words(frames)
+    summary, _, frames = run(virtual_buses, "cia-fault-cleared", quirks, clear_faults=True)
+    assert summary["error"] is None, summary["error"]
+    words = pdo_words(frames)
+    reset = words.index(0x80)
+    assert words[reset - 1] == 0x06 and words[reset + 1 :][:3] == [0x06, 0x07, 0x0F]
+
+
+def test_quirk_statusword_lags_two_syncs(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """A lagging statusword is no fault: the reset waits for it, the walk repeats a step."""
+    quirks = CiA402Quirks(start_in_fault=True, statusword_lag=2)
+    summary, _, frames = run(virtual_buses, "cia-lag", quirks, clear_faults=True)
+    assert summary["error"] is None, summary["error"]
+    assert summary["ticks"] == 1000
+    assert pdo_words(frames).count(0x80) == 1  # one reset was enough, though the statusword lagged
+
+
+def test_quirk_refuses_mode_10(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, _, frames = run(virtual_buses, "cia-mode", CiA402Quirks(refuse_cst=True))
+    assert summary["error"] == (
+        "CiA 402 node 5: it does not take cyclic synchronous torque: 0x6061 (modes of operation display) "
+        "reads 0 after 0x6060 = 10; 0x6502 (supported drive modes) reads 0x00000180, bit 9 (CST) clear"
+    )
+    assert p.ENABLE_OPERATION not in pdo_words(frames)
+
+
+def test_a_silent_bus_names_the_node(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    summary, _, _ = run(virtual_buses, "cia-absent", node_id=6, cia402={"sdo_timeout_s": 0.05})
+    assert summary["error"] == (
+        "CiA 402 node 6: reading 0x1000: no SDO answer (No SDO response received); is the drive on the bus, "
+        "at this node id and bit rate?"
+    )
+
+
+def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """Another master sends the drive to pre-operational mid-run: its heartbeat says so."""
+    intruder = virtual_buses("cia-nmt")
+
+    def prepare(nodes: list[DriveNode]) -> None:
+        side = nodes[0].side
+        original = side.feedback
+
+        def feedback(*args: Any) -> Any:
+            frame = original(*args)
+            if nodes[0].sample == 300:
+                intruder.send(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
+            return frame
+
+        side.feedback = feedback  # type: ignore[method-assign]
+
+    summary, _, _ = run(virtual_buses, "cia-nmt", prepare=prepare, clock="local", feedback_timeout_ticks=1000)
+    assert summary["error"] == (
+        "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
+    )
+    assert 300 <= summary["ticks"] <= 300 + 100 + 5  # within one heartbeat period

@@ -1,18 +1,23 @@
-"""CiA 402 cyclic synchronous torque (mode 10) as a drive profile, over CANopen PDOs.
+"""CiA 402 cyclic synchronous torque (mode 10) over CANopen: the one description both the
+controller's profile and the emulated drive use.
 
 ``dbc/cia402_cst.dbc`` holds the frames (node 1; TPDO1 is 0x180 + node, RPDO1 0x200 +
-node).  Each tick the controller sends RPDO1 (controlword, target torque 0x6071 in
-thousandths of the rated torque, mode 10) and then SYNC; the drive applies the RPDO at
-the SYNC and answers with TPDO1 (statusword, position actual value 0x6064, torque actual
-value 0x6077).  Start-up: NMT start, then the controlword walks the state machine as
-the statusword answers (shutdown, switch on, enable operation; one fault reset if the
-drive starts in fault).  Shutdown: zero torque, then the shutdown command.
+node, the heartbeat 0x700 + node); this module holds the rest of the protocol: the
+object indices, the PDO mapping those frames need, the statusword and controlword tables
+of the device-control state machine, and the scaling of torque and time.
 
-The state machine is written as plain tables of masks and values.
+Each tick the controller sends RPDO1 (controlword, target torque 0x6071 in thousandths of
+the rated torque 0x6076, mode 10) and the bus gets one SYNC; the drive applies the RPDO
+at the SYNC and answers with TPDO1 (statusword, position actual value 0x6064, torque
+actual value 0x6077).  Before that, :mod:`drive.runtime.canopen_setup` configures the
+drive by SDO (mapping, mode, interpolation period, heartbeat) and starts it (NMT); the
+profile then walks the state machine in answer to each TPDO1, under SYNCs produced at the
+loop's rate, resets a fault with retries when asked to, and consumes the heartbeat.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import can
@@ -26,7 +31,47 @@ from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
 
 CIA402_DBC = builtin_dbc("cia402_cst.dbc")
+CIA402_EDS = builtin_dbc("cia402_cst.eds")  # a generic CST drive; the emulated drive's
 CST = 10  # modes of operation: cyclic synchronous torque
+
+# Objects (CiA 301 communication, CiA 402 drive profile)
+DEVICE_TYPE = 0x1000  # low 16 bits: the device profile, 402
+COMMUNICATION_CYCLE = 0x1006  # SYNC period, µs
+HEARTBEAT_TIME = 0x1017  # producer heartbeat time, ms
+RPDO1_COMMUNICATION, RPDO1_MAPPING_OBJECT = 0x1400, 0x1600
+TPDO1_COMMUNICATION, TPDO1_MAPPING_OBJECT = 0x1800, 0x1A00
+CONTROLWORD = 0x6040
+STATUSWORD_OBJECT = 0x6041
+MODES_OF_OPERATION = 0x6060
+MODES_DISPLAY = 0x6061
+POSITION_ACTUAL = 0x6064
+VELOCITY_ACTUAL = 0x606C
+TARGET_TORQUE = 0x6071
+RATED_TORQUE = 0x6076  # mN m
+TORQUE_ACTUAL = 0x6077
+ENCODER_RESOLUTION = 0x608F  # sub 1 increments per sub 2 motor revolutions
+INTERPOLATION_PERIOD = 0x60C2  # sub 1 value, sub 2 index: value × 10^index s
+SUPPORTED_MODES = 0x6502  # bit CST - 1 set: mode 10 supported
+
+# The PDO mapping the DBC's frames need: (index, subindex, bits) in the order of the
+# DBC's signals (a test holds the two together); both synchronous
+RPDO1_MAPPING = ((CONTROLWORD, 0, 16), (TARGET_TORQUE, 0, 16), (MODES_OF_OPERATION, 0, 8))
+TPDO1_MAPPING = ((STATUSWORD_OBJECT, 0, 16), (POSITION_ACTUAL, 0, 32), (TORQUE_ACTUAL, 0, 16))
+SYNCHRONOUS = 1  # transmission type: every SYNC
+OBJECT_NAMES = {
+    CONTROLWORD: "controlword",
+    STATUSWORD_OBJECT: "statusword",
+    MODES_OF_OPERATION: "modes of operation",
+    MODES_DISPLAY: "modes of operation display",
+    POSITION_ACTUAL: "position actual value",
+    VELOCITY_ACTUAL: "velocity actual value",
+    TARGET_TORQUE: "target torque",
+    TORQUE_ACTUAL: "torque actual value",
+}
+
+# NMT states in the heartbeat (CiA 301)
+NMT_OPERATIONAL = 5
+NMT_STATE_NAMES = {0: "BOOT-UP", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
 
 # statusword: state -> (mask, value), CiA 402 table
 STATES: dict[str, tuple[int, int]] = {
@@ -41,6 +86,8 @@ STATES: dict[str, tuple[int, int]] = {
 }
 # the statusword a drive reports in each state
 STATUSWORD = {name: value for name, (_, value) in STATES.items()}
+# statusword bit 12 in the cyclic synchronous modes: the drive follows the target value
+FOLLOWS_TARGET = 0x1000
 
 # controlword commands
 SHUTDOWN = 0x06
@@ -101,40 +148,102 @@ TRANSITIONS: dict[tuple[str, str], str] = {
 }
 
 
+# --- scaling ---------------------------------------------------------------------------
+
+
+def torque_step(rated_torque: float) -> float:
+    """N m per unit of 0x6071 and 0x6077: a thousandth of the rated torque."""
+    return rated_torque / 1000.0
+
+
+def counts_per_revolution(encoder_bits: int) -> int:
+    return 1 << encoder_bits
+
+
+def interpolation_period(dt: float) -> tuple[int, int]:
+    """0x60C2 for the period ``dt`` (s): ``(value, index)`` with value × 10^index = dt,
+    value an UNSIGNED8."""
+    for index in range(0, -10, -1):
+        value = round(dt / 10.0**index)
+        if 1 <= value <= 255 and math.isclose(value * 10.0**index, dt, rel_tol=1e-9):
+            return value, index
+    raise ConfigError(
+        f"rate_hz {1 / dt:g}: the period {dt * 1e6:g} µs is not value × 10^index with value "
+        "1 to 255, as 0x60C2 (interpolation time period) needs; choose a rate such as 1000, 2000 or 4000"
+    )
+
+
+def describe_mapping(mapping: tuple[tuple[int, int, int], ...]) -> str:
+    return ", ".join(f"0x{i:04X}:{s} ({OBJECT_NAMES.get(i, 'object')}, {b} bits)" for i, s, b in mapping) or (
+        "nothing"
+    )
+
+
 class CiA402Database(NodeMessages):
-    """The PDO, SYNC and NMT frames of one node."""
+    """The PDO, SYNC, NMT and heartbeat frames of one node."""
+
+    MESSAGES = ("NMT", "SYNC", "TPDO1", "RPDO1", "Heartbeat")
 
     def __init__(self, node_id: int, dbc: str | Path = CIA402_DBC) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigError(f"CANopen node_id must be between 1 and 127, got {node_id}")
-        super().__init__(dbc, ("NMT", "SYNC", "TPDO1", "RPDO1"), "CiA 402 profile")
+        super().__init__(dbc, self.MESSAGES, "CiA 402 profile")
         self.node_id = node_id
-        # the DBC is written for node 1: PDO ids move with the node id, NMT and SYNC do not
+        # the DBC is written for node 1: node-addressed ids move with the node id, NMT and SYNC do not
         m = self.messages
         self._set_ids(
             {
-                "NMT": m["NMT"].frame_id,
-                "SYNC": m["SYNC"].frame_id,
-                "TPDO1": m["TPDO1"].frame_id + node_id - 1,
-                "RPDO1": m["RPDO1"].frame_id + node_id - 1,
+                name: m[name].frame_id + (node_id - 1 if name not in ("NMT", "SYNC") else 0)
+                for name in self.MESSAGES
             }
         )
+        self.sdo_response = 0x580 + node_id  # python-canopen's SDO client reads these
 
 
 class CiA402Profile(DriveProfile):
+    """The controller's side; :meth:`set_rated` and :meth:`monitor_heartbeat` take what the
+    SDO set-up read from the drive.
+
+    ``rated_torque`` ``None``: 0x6076 is read from the drive at set-up.  A fault is reset
+    only when asked (:meth:`clear_fault`), with up to ``fault_reset_tries`` rising edges of
+    controlword bit 7, each given ``fault_reset_s`` of drive time, as python-canopen's
+    ``BaseNode402.reset_from_fault`` does; the statusword may lag meanwhile.
+    """
+
     name = "cia402"
     answers = True
+    resets_itself = True  # retries and times out its own fault reset
 
-    def __init__(self, node_id: int, rated_torque: float, encoder_bits: int, dbc: str | Path = CIA402_DBC):
-        if not rated_torque > 0:
-            raise ConfigError(f"rated_torque (0x6076) must be > 0 N m, got {rated_torque}")
+    def __init__(
+        self,
+        node_id: int,
+        rated_torque: float | None,
+        encoder_bits: int,
+        rate_hz: float = 1000.0,
+        fault_reset_s: float = 0.4,
+        fault_reset_tries: int = 3,
+        dbc: str | Path = CIA402_DBC,
+    ) -> None:
         self.db = CiA402Database(node_id, dbc)
-        self.step = self.quantum = rated_torque / 1000.0  # N m per unit of 0x6071
-        self.rated = rated_torque
+        self.rated: float | None = None
+        self.step = self.quantum = torque_step(1.0)
+        if rated_torque is not None:
+            self.set_rated(rated_torque)
         self.q = quantum(encoder_bits)
+        self.encoder_bits = encoder_bits
+        self.rate_hz = rate_hz
+        self.reset_samples = max(1, math.ceil(fault_reset_s * rate_hz))
+        self.reset_tries = fault_reset_tries
+        self.heartbeat_ms = 0
+        self._heartbeat_limit = 0  # TPDO1s without a heartbeat before the drive is lost (0: off)
+        self._since_heartbeat = 0
         self._out: list[Frame] = []
         self._starting = False
-        self._reset_sent = False
+        self._resetting = False
+        self._tries = 0
+        self._waited = 0
+        self._edge_high = False
+        self.waiting_for = ""  # what start-up waits for, for the timeout's message
         self._sync = self.db.encode("SYNC", {})
         # the per-tick PDOs, compiled from the DBC and checked against cantools
         m = self.db.messages
@@ -142,54 +251,128 @@ class CiA402Profile(DriveProfile):
         self._rpdo_layout = Layout(m["RPDO1"], ("Controlword", "TargetTorque", "ModesOfOperation"))
         self._tpdo_layout = Layout(m["TPDO1"], ("Statusword", "PositionActual", "TorqueActual"))
 
-    def _rpdo(self, controlword: int, torque: float) -> list[Frame]:
+    def set_rated(self, rated_torque: float) -> None:
+        if not rated_torque > 0:
+            raise ConfigError(f"rated_torque (0x6076) must be > 0 N m, got {rated_torque}")
+        self.rated = rated_torque
+        self.step = self.quantum = torque_step(rated_torque)
+
+    def monitor_heartbeat(self, period_ms: int) -> None:
+        """Consume the heartbeat: silent for 1.5 periods (counted in TPDO1s, the drive's
+        samples) is a lost drive."""
+        self.heartbeat_ms = period_ms
+        self._heartbeat_limit = math.ceil(1.5 * period_ms * self.rate_hz / 1000.0) if period_ms else 0
+        self._since_heartbeat = 0
+
+    def _rpdo(self, controlword: int, torque: float) -> Frame:
         permille = round(torque / self.step)
-        return [(self._rpdo_id, self._rpdo_layout.encode((controlword, permille, CST))), self._sync]
+        return self._rpdo_id, self._rpdo_layout.encode((controlword, permille, CST))
 
     def startup(self) -> list[Frame]:
         self._starting = True
-        self._reset_sent = False
-        start = self.db.encode("NMT", {"NMT_Command": 1, "NMT_Node": self.db.node_id})
-        return [start, *self._rpdo(SHUTDOWN, 0.0)]
+        self.waiting_for = "no TPDO1 yet"
+        return [self._rpdo(SHUTDOWN, 0.0)]
+
+    def cycle_frames(self) -> list[Frame]:
+        return [self._sync]
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
-        return self._rpdo(ENABLE_OPERATION, torque)
+        return [self._rpdo(ENABLE_OPERATION, torque)]
 
     def shutdown(self) -> list[Frame]:
-        self._starting = False
-        return [*self._rpdo(ENABLE_OPERATION, 0.0), *self._rpdo(SHUTDOWN, 0.0)]
+        # one PDO, taken at the next SYNC: target torque zero, and out of operation enabled
+        self._starting = self._resetting = False
+        return [self._rpdo(SHUTDOWN, 0.0)]
+
+    def clear_fault(self) -> list[Frame]:
+        self._resetting = True
+        self._tries = self._waited = 0
+        self._edge_high = False
+        return [self._rpdo(SHUTDOWN, 0.0)]  # bit 7 low: the reset is its rising edge
 
     def outbox(self) -> list[Frame]:
         out, self._out = self._out, []
         return out
 
     def handle(self, msg: can.Message) -> Event | None:
-        if self.db.names.get(msg.arbitration_id) != "TPDO1":
-            return None
-        statusword, position, torque = self._tpdo_layout.decode(msg.data)
+        name = self.db.names.get(msg.arbitration_id)
+        if name == "TPDO1":
+            return self._tpdo(msg.data)
+        if name == "Heartbeat" and msg.data:
+            self._since_heartbeat = 0
+            nmt = msg.data[0] & 0x7F
+            if self._heartbeat_limit and nmt != NMT_OPERATIONAL:
+                said = NMT_STATE_NAMES.get(nmt, f"state {nmt}")
+                return State(DriveState.FAULT, f"the drive left OPERATIONAL: its heartbeat says {said}")
+        return None
+
+    def _tpdo(self, data: bytes | bytearray) -> Event | None:
+        statusword, position, torque = self._tpdo_layout.decode(data)
+        self._since_heartbeat += 1
+        if self._heartbeat_limit and self._since_heartbeat > self._heartbeat_limit:
+            return State(
+                DriveState.FAULT,
+                f"no heartbeat for {self._since_heartbeat} samples (producer time 0x1017 = "
+                f"{self.heartbeat_ms} ms): the drive's NMT state is unknown",
+            )
         state = state_of(statusword)
-        applied = torque * self.step
-        if state == "OPERATION_ENABLED":
-            self._starting = False
-            return Position(position * self.q, State(DriveState.ENABLED, applied_torque=applied))
+        said = f"statusword 0x{statusword:04X} ({state})"
         if state in ("FAULT", "FAULT_REACTION_ACTIVE"):
-            if self._starting and not self._reset_sent:  # one fault reset at start-up
-                self._reset_sent = True
-                self._out += self._rpdo(FAULT_RESET, 0.0)
-                return State(DriveState.DISABLED)
-            return State(DriveState.FAULT, f"statusword 0x{statusword:04X} ({state})")
-        if self._starting and state in TOWARDS_ENABLED:
-            self._out += self._rpdo(TOWARDS_ENABLED[state], 0.0)
+            return self._fault(state, said)
+        self._resetting = False
+        if state == "OPERATION_ENABLED":
+            if statusword & FOLLOWS_TARGET:
+                self._starting = False
+                return Position(
+                    position * self.q, State(DriveState.ENABLED, applied_torque=torque * self.step)
+                )
+            why = f"{said}, bit 12 clear: the drive does not follow the target torque"
+            if not self._starting:
+                return State(DriveState.FAULT, why)
+            self.waiting_for = why
+            return State(DriveState.DISABLED)
+        if self._starting:
+            self.waiting_for = said
+            if state in TOWARDS_ENABLED:
+                self._out.append(self._rpdo(TOWARDS_ENABLED[state], 0.0))
         return State(DriveState.DISABLED)
+
+    def _fault(self, state: str, said: str) -> State | None:
+        """The fault as the loop should see it; ``None`` while a reset is under way (the
+        state is neither the fault from before nor a new one yet)."""
+        if not self._resetting:
+            return State(DriveState.FAULT, said)
+        self.waiting_for = f"{said}, fault reset {self._tries} of {self.reset_tries}"
+        if state == "FAULT_REACTION_ACTIVE":  # the standard ignores a reset until the reaction ends
+            return None
+        if not self._edge_high:
+            self._out.append(self._rpdo(FAULT_RESET, 0.0))
+            self._edge_high = True
+            self._tries += 1
+            self._waited = 0
+            return None
+        self._waited += 1
+        if self._waited < self.reset_samples:  # the reset under way, or a statusword that lags
+            return None
+        if self._tries >= self.reset_tries:
+            self._resetting = False
+            ms = 1e3 * self.reset_samples / self.rate_hz
+            return State(
+                DriveState.FAULT, f"{said}: still in fault after {self._tries} fault resets, {ms:g} ms each"
+            )
+        self._out.append(self._rpdo(SHUTDOWN, 0.0))  # bit 7 low again, for the next edge
+        self._edge_high = False
+        return None
 
     def quantize(self, torque: float) -> float:
         return round_to_step(torque, self.step)
 
     def receive_ids(self) -> list[int]:
-        return [self.db.ids["TPDO1"]]
+        ids = self.db.ids
+        return [ids["TPDO1"], ids["Heartbeat"], self.db.sdo_response]
 
     def check_torque_limit(self, limit: float) -> None:
-        if limit > 32.767 * self.rated:
+        if self.rated is not None and limit > 32.767 * self.rated:
             raise ConfigError(
                 f"target torque 0x6071 spans ±32767 thousandths of the rated {self.rated:g} N m, "
                 f"which cannot hold the torque limit {limit:g} N m"

@@ -16,7 +16,7 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI, round_to_step
-from drive.errors import ConfigError, FrameError
+from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
 
@@ -81,6 +81,11 @@ class DriveProfile(ABC):
     quantum: float = 0.0
     #: whether the profile answers frames itself (its :meth:`outbox`)
     answers: bool = False
+    #: whether :meth:`clear_fault` retries and times out by itself (then a Fault reported
+    #: after it is final, not a state the drive sent before it took the request)
+    resets_itself: bool = False
+    #: what the start-up waits for, said when it times out ("" where the state says it)
+    waiting_for: str = ""
 
     @abstractmethod
     def startup(self) -> list[Frame]:
@@ -125,6 +130,11 @@ class DriveProfile(ABC):
 
     def outbox(self) -> list[Frame]:
         """Frames the profile wants sent in answer to what it last handled (a state machine)."""
+        return []
+
+    def cycle_frames(self) -> list[Frame]:
+        """Frames the bus needs once per period whatever the axes do (CiA 402: the SYNC):
+        after each tick's commands, and between frames while the loop waits to start or stop."""
         return []
 
     @abstractmethod
@@ -232,31 +242,6 @@ class BuiltinProfile(DriveProfile):
 
     def message_name(self, arbitration_id: int) -> str:
         return self.codec.message_name(arbitration_id) or super().message_name(arbitration_id)
-
-
-def make_profile(
-    name: str,
-    codec: Codec,
-    encoder_bits: int,
-    node_id: int = 0,
-    rated_torque: float = 1.0,
-    hold: int = 2,
-    firmware: str = "0.6",
-) -> DriveProfile:
-    """The profile ``name`` (``builtin``, ``odrive`` or ``cia402``); ``codec`` is the built-in DBC's.
-
-    ``hold``: the built-in drive's command freshness, in samples."""
-    if name == "builtin":
-        return BuiltinProfile(codec, encoder_bits, hold)
-    if name == "odrive":
-        from drive.protocol.odrive import ODriveProfile, odrive_dbc
-
-        return ODriveProfile(node_id, odrive_dbc(firmware))
-    if name == "cia402":
-        from drive.protocol.cia402 import CiA402Profile
-
-        return CiA402Profile(node_id, rated_torque, encoder_bits)
-    raise ConfigError(f"unknown drive profile {name!r}; expected builtin, odrive or cia402")
 
 
 def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:

@@ -17,7 +17,7 @@ from drive.core.controller import AdaptiveController
 from drive.errors import ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
-from drive.protocol.profile import make_profile
+from drive.protocol.registry import ProfileOptions, make_profile
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
 from drive.runtime.clocks import make_clock
@@ -33,15 +33,17 @@ from drive.runtime.traffic_log import LogFault, TrafficLog
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     axes = []
     for spec in settings.axis_list():
-        profile = make_profile(
-            settings.profile,
-            codec,
-            settings.encoder_bits,
+        options = ProfileOptions(
             spec.node_id,
-            settings.rated_torque,
+            settings.encoder_bits,
             settings.command_hold_samples,
             settings.firmware,
+            settings.rated_torque,
+            settings.rate_hz,
+            settings.cia402.fault_reset_s,
+            settings.cia402.fault_reset_tries,
         )
+        profile = make_profile(settings.profile, codec, options)
         ctrl = AdaptiveController(
             settings.controller_config(controller=spec.controller),
             settings.make_reference(spec.reference),
@@ -83,6 +85,14 @@ def make_loop(
     return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
 
 
+def configure_drives(loop: ControlLoop, settings: DriveSettings) -> None:
+    """What a drive needs before its start-up sequence: CiA 402 drives are set up by SDO."""
+    if settings.profile == "cia402":
+        from drive.runtime import canopen_setup
+
+        canopen_setup.configure(loop, settings)
+
+
 def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     """Enable, run until the duration, a stop or a fault, then stop safely.
 
@@ -98,6 +108,7 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     reason = ""
     try:
         with rt:
+            configure_drives(loop, s)
             sequencer.enable(loop, s.enable_timeout_s, s.clear_faults)
             clock.run(loop, ticks)
         reason = "stopped" if loop.stop.is_set() else "duration reached"
@@ -134,13 +145,7 @@ def run_controller(
     if warn is not None:
         print(f"drive: warning: {warn}", file=sys.stderr)
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
-    if bus_config.get("interface") == "socketcan":
-        # the kernel drops what the loop never reads; the loop's own frames are not echoed
-        ids = sorted({i for axis in axes for i in axis.profile.receive_ids()})
-        bus_config.setdefault(
-            "can_filters", [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
-        )
-        bus_config.setdefault("receive_own_messages", False)
+    bus_config = socketcan_config(bus_config, axes)
     try:
         bus = open_bus(bus_config)
     except BaseException:
@@ -187,9 +192,11 @@ def clear_drive_faults(
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     axes = make_axes(settings, codec)
-    bus = open_bus({**settings.bus, **bus_overrides})
+    bus = open_bus(socketcan_config({**settings.bus, **bus_overrides}, axes))
     try:
-        return sequencer.clear_fault(make_loop(settings, bus, axes), settings.enable_timeout_s)
+        loop = make_loop(settings, bus, axes)
+        configure_drives(loop, settings)
+        return sequencer.clear_fault(loop, settings.enable_timeout_s)
     finally:
         bus.shutdown()
 

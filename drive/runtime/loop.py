@@ -57,6 +57,10 @@ class ControlLoop:
         self.local_tick: int | None = None  # the local clock's tick, which places sample-less positions
         self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
         self.progress_every = 250
+        # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
+        self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
+        self._next_cycle = 0.0  # when wait() sends them next (monotonic s)
+        self._dt = dt
 
     # --- frames in ---------------------------------------------------------------------
 
@@ -129,6 +133,21 @@ class ControlLoop:
         self.handle(msg)
         return True
 
+    def wait(self, timeout: float) -> bool:
+        """:meth:`receive` between runs of ticks (start-up, stop): the bus's cycle frames go
+        out every period meanwhile, so a drive clocked by SYNC keeps answering."""
+        if self.cycle:
+            now = time.monotonic()
+            if now >= self._next_cycle:
+                self.send_cycle()
+            timeout = min(timeout, self._next_cycle - now)
+        return self.receive(max(0.0, timeout))
+
+    def send_cycle(self) -> None:
+        for arb, data in self.cycle:
+            self.port.send(arb, data)
+        self._next_cycle = time.monotonic() + self._dt
+
     def drain(self) -> None:
         """Handle every frame already waiting."""
         while self.receive(0.0):
@@ -146,6 +165,7 @@ class ControlLoop:
         for axis in self.axes:
             if axis.fresh:
                 frames += axis.answer()
+        frames += self.cycle
         encoded = time.perf_counter_ns()
         port = self.port
         for arb, data in frames:

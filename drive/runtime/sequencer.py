@@ -34,29 +34,39 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
         remaining = deadline - time.monotonic()
         if remaining <= 0:
-            late = [a.name for a in loop.axes if a.state != DriveState.ENABLED]
+            several = len(loop.axes) > 1
+            said = [
+                ": ".join(filter(None, (a.name if several else "", a.profile.waiting_for)))
+                for a in loop.axes
+                if a.state != DriveState.ENABLED
+            ]
+            detail = "; ".join(filter(None, said))
             raise SafetyFault(
                 f"the drive did not report Enabled within {timeout_s:g} s"
-                + (f" ({', '.join(late)})" if len(loop.axes) > 1 else "")
+                + (f" ({detail})" if detail else "")
             )
         try:
-            loop.receive(remaining)
+            loop.wait(remaining)
         except SafetyFault:
-            if any(a.state == DriveState.FAULT and a.name in cleared - recovered for a in loop.axes):
+            if any(
+                a.state == DriveState.FAULT and a.name in cleared - recovered and not a.profile.resets_itself
+                for a in loop.axes
+            ):
                 continue  # a state sent before the drive took the clear request
             faulted = [a for a in loop.axes if a.state == DriveState.FAULT and a.name not in cleared]
             fault = loop.supervisor.counts.drive_fault
             if not faulted:
                 raise
-            if not clear_faults or not faulted[0].profile.clear_fault():
+            requests = [axis.profile.clear_fault() for axis in faulted] if clear_faults else []
+            if not requests or not all(requests):
                 raise SafetyFault(
                     f"the drive is in fault from before this run ({fault}): clear it with "
                     "'drive clear-fault --config FILE', or set clear_faults: true"
                 ) from None
-            for axis in faulted:
+            for axis, frames in zip(faulted, requests, strict=True):
                 cleared.add(axis.name)
                 axis.state = ""
-                _send(loop, axis.profile.clear_fault() + axis.profile.startup())
+                _send(loop, frames + axis.profile.startup())
             loop.supervisor.counts.drive_fault = None
         recovered |= {
             a.name
@@ -80,7 +90,7 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
         a.state in (DriveState.DISABLED, DriveState.ENABLED) for a in loop.axes
     ):
         with contextlib.suppress(SafetyFault):
-            loop.receive(max(0.0, deadline - time.monotonic()))
+            loop.wait(max(0.0, deadline - time.monotonic()))
     return [a.name for a in loop.axes if a.state not in CLEAR]
 
 
@@ -94,18 +104,20 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
             for arb, data in axis.profile.shutdown():
                 loop.port.send(arb, data)
             axis.state = ""
+        if loop.cycle:
+            loop.send_cycle()  # a SYNC-clocked drive takes the stop at once
         deadline = time.monotonic() + acknowledge_s
         while (
             not all(axis.state in (DriveState.DISABLED, DriveState.FAULT) for axis in loop.axes)
             and time.monotonic() < deadline
         ):
             with contextlib.suppress(SafetyFault):
-                loop.receive(max(0.0, deadline - time.monotonic()))
+                loop.wait(max(0.0, deadline - time.monotonic()))
         # what the drive sends after its answer (to the stop's requests, queued behind older
         # states) goes in the log too, until it falls silent or the time is up
         while time.monotonic() < deadline:
             with contextlib.suppress(SafetyFault):
-                if not loop.receive(min(0.02, max(0.0, deadline - time.monotonic()))):
+                if not loop.wait(min(0.02, max(0.0, deadline - time.monotonic()))):
                     break
     except BusFault as exc:
         return f"zero torque not delivered: {exc}"

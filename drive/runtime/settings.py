@@ -114,6 +114,25 @@ class E2ESettings:
 
 
 @dataclass(frozen=True)
+class CiA402Settings:
+    """How a CiA 402 drive is configured by SDO before the run (profile cia402)."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "heartbeat_ms": (1, 65535),
+        "fault_reset_s": (0.001, 60.0),
+        "fault_reset_tries": (1, 100),
+        "sdo_timeout_s": (0.001, 60.0),
+    }
+
+    eds: str | None = None  # the drive's EDS file; default: the shipped generic CST drive
+    pdo_mapping: Literal["write", "check"] = "write"  # write RPDO1/TPDO1 by SDO, or only check them
+    heartbeat_ms: int = 100  # producer heartbeat time 0x1017 to set; silent for 1.5 of it: a lost drive
+    fault_reset_s: float = 0.4  # drive time given to each fault reset (python-canopen waits 0.4 s)
+    fault_reset_tries: int = 3
+    sdo_timeout_s: float = 0.5  # per SDO answer
+
+
+@dataclass(frozen=True)
 class DriveSettings:
     """Everything ``drive run`` needs; every key has a default."""
 
@@ -135,7 +154,8 @@ class DriveSettings:
     profile: Literal["builtin", "odrive", "cia402"] = "builtin"
     node_id: int = 0  # the drive's node id, where the profile has one (ODrive, CiA 402)
     firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
-    rated_torque: float = 1.0  # N m, the CiA 402 drive's 0x6076
+    rated_torque: float | None = None  # N m, the CiA 402 drive's 0x6076 (None: read from the drive)
+    cia402: CiA402Settings = field(default_factory=CiA402Settings)
     dbc: str | None = None
     roles: Roles = field(default_factory=Roles)
     rate_hz: float = 1000.0

@@ -1,0 +1,289 @@
+"""CiA 402 start-up by SDO, with python-canopen: each drive configured for the loop's PDOs.
+
+Before the first SYNC, per node: pre-operational; the device type (is it a CiA 402
+drive, is it there); RPDO1 and TPDO1 mapped as ``dbc/cia402_cst.dbc`` needs and
+synchronous (written, or checked with ``cia402.pdo_mapping: check``); the SYNC period
+0x1006 and the interpolation time period 0x60C2 from the loop's rate; 0x6060 = 10 and
+0x6061 read back; the rated torque 0x6076 read; the position scaling checked against
+0x608F; the producer heartbeat 0x1017 set and consumed; then NMT start.  The per-tick
+path stays on the PDO frames: no SDO once the loop runs.
+
+python-canopen talks through the loop's :class:`~drive.runtime.port.Port`, so the SDO
+exchange is in the traffic log like every other frame; a thread hands it the received
+frames while the set-up waits for answers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import can
+
+from drive.errors import ConfigError, SafetyFault
+from drive.protocol import cia402 as p
+from drive.runtime.port import BusFault, Port
+
+if TYPE_CHECKING:
+    from drive.runtime.loop import ControlLoop
+    from drive.runtime.settings import DriveSettings
+
+T = TypeVar("T")
+
+
+class SetupError(SafetyFault):
+    """A drive refused, or failed, the configuration the loop needs."""
+
+
+def _canopen() -> Any:
+    try:
+        import canopen
+    except ImportError:
+        raise ConfigError(
+            "profile cia402 needs python-canopen: pip install 'friction-drive[cia402]'"
+        ) from None
+    return canopen
+
+
+def load_eds(path: str | Path, node_id: int) -> Any:
+    """The object dictionary of ``path`` for ``node_id``, or a ConfigError naming the file."""
+    canopen = _canopen()
+    if not Path(path).is_file():
+        raise ConfigError(f"cia402.eds: {path}: no such file")
+    try:
+        return canopen.import_od(str(path), node_id)
+    except Exception as exc:  # the EDS parser raises several types
+        raise ConfigError(f"cia402.eds: {path}: not a readable EDS file: {exc}") from None
+
+
+class _PortBus:
+    """What python-canopen sends through: the loop's port, which logs every frame."""
+
+    def __init__(self, port: Port) -> None:
+        self.port = port
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.port.send(msg.arbitration_id, bytes(msg.data))
+
+
+@contextlib.contextmanager
+def _network(port: Port) -> Iterator[Any]:
+    """A python-canopen network on ``port``, fed by a thread until the block ends."""
+    canopen = _canopen()
+    network = canopen.Network()
+    network.bus = _PortBus(port)
+    log, lock = port.log, threading.Lock()
+    if log is not None:  # the writer is called from two threads while this lasts
+
+        def locked(msg: can.Message) -> None:
+            with lock:
+                log(msg)
+
+        port.log = locked
+    stop = threading.Event()
+    failure: list[BusFault] = []
+
+    def feed() -> None:
+        while not stop.is_set():
+            try:
+                msg = port.recv(0.005)
+            except BusFault as exc:
+                failure.append(exc)
+                return
+            if msg is not None and not msg.is_error_frame:
+                network.notify(msg.arbitration_id, bytes(msg.data), msg.timestamp)
+
+    thread = threading.Thread(target=feed, name="canopen-setup", daemon=True)
+    thread.start()
+    try:
+        yield network
+    except SetupError:
+        if failure:  # the bus died under the SDO exchange: say that, not the timeout
+            raise failure[0] from None
+        raise
+    finally:
+        stop.set()
+        thread.join()
+        port.log = log
+
+
+def configure(loop: ControlLoop, settings: DriveSettings) -> None:
+    """Configure and start every CiA 402 drive of ``loop``; a :class:`SetupError` names the
+    node, the object and what was expected."""
+    c = settings.cia402
+    eds = c.eds or p.CIA402_EDS
+    canopen = _canopen()
+    with _network(loop.port) as network:
+        for axis in loop.axes:
+            profile = axis.profile
+            assert isinstance(profile, p.CiA402Profile)
+            node = canopen.RemoteNode(profile.db.node_id, load_eds(eds, profile.db.node_id))
+            node.sdo.RESPONSE_TIMEOUT = c.sdo_timeout_s
+            network.add_node(node)
+            _Node(node, profile, settings).configure()
+            try:
+                profile.check_torque_limit(axis.ctrl.limit)
+            except ConfigError as exc:
+                raise SetupError(f"CiA 402 node {profile.db.node_id}: {exc}") from None
+
+
+class _Node:
+    def __init__(self, node: Any, profile: p.CiA402Profile, settings: DriveSettings) -> None:
+        self.node = node
+        self.profile = profile
+        self.settings = settings
+        self.id = profile.db.node_id
+        self.canopen = _canopen()
+
+    def _sdo(self, what: str, call: Callable[[], T]) -> T:
+        try:
+            return call()
+        except self.canopen.SdoAbortedError as exc:
+            raise SetupError(f"CiA 402 node {self.id}: {what}: the drive aborted the SDO ({exc})") from None
+        except self.canopen.SdoCommunicationError as exc:
+            raise SetupError(
+                f"CiA 402 node {self.id}: {what}: no SDO answer ({exc}); is the drive on the bus, "
+                "at this node id and bit rate?"
+            ) from None
+
+    def read(self, index: int, subindex: int | None = None) -> int:
+        def call() -> int:
+            entry = self.node.sdo[index] if subindex is None else self.node.sdo[index][subindex]
+            return int(entry.raw)
+
+        where = f"0x{index:04X}" + ("" if subindex is None else f":{subindex:02X}")
+        return self._sdo(f"reading {where}", call)
+
+    def write(self, index: int, value: int, subindex: int | None = None) -> None:
+        def call() -> None:
+            entry = self.node.sdo[index] if subindex is None else self.node.sdo[index][subindex]
+            entry.raw = value
+
+        where = f"0x{index:04X}" + ("" if subindex is None else f":{subindex:02X}")
+        self._sdo(f"writing {value} to {where}", call)
+
+    def has(self, index: int) -> bool:
+        return index in self.node.object_dictionary
+
+    def fail(self, text: str) -> SetupError:
+        return SetupError(f"CiA 402 node {self.id}: {text}")
+
+    def configure(self) -> None:
+        self.node.nmt.state = "PRE-OPERATIONAL"  # PDO mappings change only here
+        device = self.read(p.DEVICE_TYPE)
+        if device & 0xFFFF != 402:
+            raise self.fail(
+                f"not a CiA 402 drive: 0x1000 (device type) reads 0x{device:08X}, expected profile 402"
+            )
+        self.map_pdos()
+        self.set_timing()
+        self.set_mode()
+        self.read_scaling()
+        self.set_heartbeat()
+        self.node.nmt.state = "OPERATIONAL"
+
+    # --- steps -------------------------------------------------------------------------
+
+    def map_pdos(self) -> None:
+        node, ids = self.node, self.profile.db.ids
+        for name, pdo, mapping, cob_id in (
+            ("RPDO1", node.rpdo[1], p.RPDO1_MAPPING, ids["RPDO1"]),
+            ("TPDO1", node.tpdo[1], p.TPDO1_MAPPING, ids["TPDO1"]),
+        ):
+            self._sdo(f"reading the {name} parameters", pdo.read)
+            if self._pdo_as_needed(pdo, mapping, cob_id):
+                continue
+            found = self._pdo_said(pdo)
+            if self.settings.cia402.pdo_mapping == "check":
+                raise self.fail(
+                    f"{name} is {found}; the loop needs {p.describe_mapping(mapping)}, synchronous "
+                    f"(transmission type {p.SYNCHRONOUS}), COB-ID 0x{cob_id:03X}: set cia402.pdo_mapping: "
+                    "write, or map it with the vendor's tool"
+                )
+            pdo.clear()
+            for index, subindex, bits in mapping:
+                pdo.add_variable(index, subindex, bits)
+            pdo.cob_id, pdo.trans_type, pdo.enabled = cob_id, p.SYNCHRONOUS, True
+            self._sdo(f"writing the {name} mapping (it was {found})", pdo.save)
+            self._sdo(f"reading the {name} mapping back", pdo.read)
+            if not self._pdo_as_needed(pdo, mapping, cob_id):
+                raise self.fail(f"{name} reads back as {self._pdo_said(pdo)} after the mapping was written")
+
+    @staticmethod
+    def _mapping(pdo: Any) -> tuple[tuple[int, int, int], ...]:
+        return tuple((v.index, v.subindex, v.length) for v in pdo.map)
+
+    def _pdo_as_needed(self, pdo: Any, mapping: tuple[tuple[int, int, int], ...], cob_id: int) -> bool:
+        return bool(
+            pdo.enabled
+            and pdo.cob_id == cob_id
+            and pdo.trans_type == p.SYNCHRONOUS
+            and self._mapping(pdo) == mapping
+        )
+
+    def _pdo_said(self, pdo: Any) -> str:
+        state = "enabled" if pdo.enabled else "disabled"
+        return (
+            f"{p.describe_mapping(self._mapping(pdo))}, transmission type {pdo.trans_type}, "
+            f"COB-ID 0x{pdo.cob_id or 0:03X} {state}"
+        )
+
+    def set_timing(self) -> None:
+        dt = self.settings.dt
+        value, index = p.interpolation_period(dt)
+        if self.has(p.COMMUNICATION_CYCLE):
+            self.write(p.COMMUNICATION_CYCLE, round(dt * 1e6))
+        if not self.has(p.INTERPOLATION_PERIOD):
+            raise self.fail("its EDS has no 0x60C2 (interpolation time period), which CST needs")
+        self.write(p.INTERPOLATION_PERIOD, value, 1)
+        self.write(p.INTERPOLATION_PERIOD, index, 2)
+
+    def set_mode(self) -> None:
+        self.write(p.MODES_OF_OPERATION, p.CST)
+        shown = self.read(p.MODES_DISPLAY)
+        for _ in range(9):  # a drive may take a few ms to switch; each read is a round trip
+            if shown == p.CST:
+                return
+            shown = self.read(p.MODES_DISPLAY)
+        supported = ""
+        if self.has(p.SUPPORTED_MODES):
+            modes = self.read(p.SUPPORTED_MODES)
+            cst = "set" if modes >> (p.CST - 1) & 1 else "clear"
+            supported = f"; 0x6502 (supported drive modes) reads 0x{modes:08X}, bit 9 (CST) {cst}"
+        raise self.fail(
+            f"it does not take cyclic synchronous torque: 0x6061 (modes of operation display) reads "
+            f"{shown} after 0x6060 = {p.CST}{supported}"
+        )
+
+    def read_scaling(self) -> None:
+        s = self.settings
+        rated = self.read(p.RATED_TORQUE) / 1000.0  # mN m
+        if not rated > 0:
+            raise self.fail("0x6076 (motor rated torque) reads 0: the drive's torque scaling is not set")
+        if s.rated_torque is not None and not math.isclose(rated, s.rated_torque, rel_tol=1e-3):
+            raise self.fail(
+                f"0x6076 (motor rated torque) reads {rated:g} N m, the settings say rated_torque: "
+                f"{s.rated_torque:g}; remove rated_torque to use the drive's"
+            )
+        self.profile.set_rated(rated)
+        if self.has(p.ENCODER_RESOLUTION):
+            increments = self.read(p.ENCODER_RESOLUTION, 1)
+            revolutions = self.read(p.ENCODER_RESOLUTION, 2)
+            expected = p.counts_per_revolution(s.encoder_bits)
+            if revolutions <= 0 or increments != expected * revolutions:
+                bits = math.log2(increments / revolutions) if revolutions > 0 and increments > 0 else math.nan
+                hint = f"set encoder_bits: {bits:.0f}" if bits.is_integer() else "it is not a power of two"
+                raise self.fail(
+                    f"0x608F (position encoder resolution) reads {increments} increments per {revolutions} "
+                    f"revolution(s), but encoder_bits: {s.encoder_bits} means {expected}: {hint}"
+                )
+
+    def set_heartbeat(self) -> None:
+        want = self.settings.cia402.heartbeat_ms
+        if self.read(p.HEARTBEAT_TIME) != want:
+            self.write(p.HEARTBEAT_TIME, want)
+        self.profile.monitor_heartbeat(want)

@@ -1,0 +1,219 @@
+"""The emulated CiA 402 drive: a python-canopen ``LocalNode`` built from an EDS, started
+the way a real drive is.
+
+It answers SDOs from its object dictionary, whose PDO mapping is the EDS's factory
+default until a master writes another one; it takes PDOs only once NMT has started it,
+and reads its RPDO1 and writes its TPDO1 by the mapping in its dictionary at that moment
+(python-canopen's ``PdoMap``).  SYNC is its clock: one SYNC, one sample, one TPDO1 (if
+synchronous), and a heartbeat every 0x1017 ms of those samples.  The device-control
+state machine is :mod:`drive.protocol.cia402`'s tables.  Quirks of real drives, for
+tests (``cia402`` in the emulator settings): start in FAULT, a statusword that lags the
+state by some SYNCs, a drive that takes 0x6060 = 10 but stays in its old mode.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, cast
+
+import can
+
+from drive.core.units import TWO_PI
+from drive.errors import ConfigError, FrameError
+from drive.protocol import cia402 as p
+from drive.protocol.profile import DriveState, Frame
+from emulator.protocols import Act, Action, DriveSide
+
+
+@dataclass(frozen=True)
+class CiA402Quirks:
+    """How the emulated drive departs from the ideal one (``cia402:`` in its settings)."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"statusword_lag": (0, 16)}
+
+    eds: str | None = None  # the drive's EDS; default the shipped generic CST drive
+    start_in_fault: bool = False  # as after a power cycle with an error latched
+    statusword_lag: int = 0  # SYNCs by which the statusword in TPDO1 lags the state
+    refuse_cst: bool = False  # takes 0x6060 = 10, but 0x6061 stays at its old mode
+
+
+class _Outbox:
+    """The bus python-canopen's network sends through: frames queue for the node to send."""
+
+    def __init__(self) -> None:
+        self.frames: list[Frame] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.frames.append((msg.arbitration_id, bytes(msg.data)))
+
+
+class CiA402Side(DriveSide):
+    sync_driven = True
+
+    def __init__(
+        self,
+        node_id: int,
+        rated_torque: float,
+        encoder_bits: int = 16,
+        rate_hz: float = 1000.0,
+        quirks: CiA402Quirks | None = None,
+    ) -> None:
+        try:
+            import canopen
+        except ImportError:
+            raise ConfigError(
+                "the emulated CiA 402 drive needs python-canopen: pip install 'friction-drive[cia402]'"
+            ) from None
+        self.quirks = quirks or CiA402Quirks()
+        self.db = p.CiA402Database(node_id)
+        self.step = p.torque_step(rated_torque)
+        self.rate_hz = rate_hz
+        self.counts_per_revolution = p.counts_per_revolution(encoder_bits)
+        eds = Path(self.quirks.eds) if self.quirks.eds else p.CIA402_EDS
+        self.node = cast(Any, canopen.LocalNode(node_id, str(eds)))  # python-canopen is partly typed
+        # its heartbeat counts SYNCs (drive time) here, not python-canopen's wall-clock task
+        self.node._write_callbacks.remove(self.node.nmt.on_write)
+        self._bus = _Outbox()
+        network: Any = canopen.Network()
+        network.bus = self._bus
+        network.add_node(self.node)
+        self.network = network
+        self.node.nmt.state = "PRE-OPERATIONAL"  # after boot-up
+        data: Any = self.node.sdo
+        data[p.RATED_TORQUE].raw = round(rated_torque * 1000)  # mN m
+        if p.ENCODER_RESOLUTION in self.node.object_dictionary:
+            data[p.ENCODER_RESOLUTION][1].raw = self.counts_per_revolution
+            data[p.ENCODER_RESOLUTION][2].raw = 1
+        self.node.add_read_callback(self._read)
+        self.node.add_write_callback(self._write)
+        self.state = "FAULT" if self.quirks.start_in_fault else "SWITCH_ON_DISABLED"
+        self.controlword = 0
+        self.mode = 0  # 0x6061, the mode in use
+        self.values: dict[int, int] = {}  # the drive's live objects, by index
+        self.operational = False
+        self.rpdo: Any = None  # the PDO maps, read from the dictionary at NMT start
+        self.tpdo: Any = None
+        self._syncs = 0
+        self._last_tpdo = b""
+        self._shown: deque[int] = deque(maxlen=self.quirks.statusword_lag + 1)
+
+    # --- the object dictionary -----------------------------------------------------------
+
+    def statusword(self) -> int:
+        word = p.STATUSWORD[self.state] | 0x0200  # bit 9: remote, the controlword is obeyed
+        if self.state == "OPERATION_ENABLED" and self.mode == p.CST:
+            word |= p.FOLLOWS_TARGET
+        return word
+
+    def _read(self, index: int, subindex: int, od: Any) -> int | None:
+        if index == p.STATUSWORD_OBJECT:
+            return self.statusword()
+        if index == p.MODES_DISPLAY:
+            return self.mode
+        if index == p.SUPPORTED_MODES and self.quirks.refuse_cst:
+            return int(od.default) & ~(1 << (p.CST - 1))
+        return self.values.get(index)
+
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index == p.MODES_OF_OPERATION:
+            self._set_mode(int(od.decode_raw(data)))
+
+    def _set_mode(self, mode: int) -> None:
+        if mode == p.CST and self.quirks.refuse_cst:
+            return
+        self.mode = mode
+
+    # --- frames ------------------------------------------------------------------------
+
+    def outbox(self) -> list[Frame]:
+        out, self._bus.frames = self._bus.frames, []
+        return out
+
+    def _nmt_changed(self) -> Action:
+        operational = self.node.nmt.state == "OPERATIONAL"
+        if operational and not self.operational:
+            self.rpdo, self.tpdo = self.node.rpdo[1], self.node.tpdo[1]
+            self.rpdo.read()
+            self.tpdo.read()
+            self._last_tpdo = b""
+        was_enabled = self.state == "OPERATION_ENABLED"
+        self.operational = operational
+        if not operational and was_enabled:  # PDOs stop: the drive disables itself
+            self.state = "SWITCH_ON_DISABLED"
+            return (Act.DISABLE, 0.0, None)
+        return (Act.OTHER, 0.0, None)
+
+    def action(self, msg: can.Message, sample: int) -> Action | None:
+        arb = msg.arbitration_id
+        name = self.db.names.get(arb)
+        if arb == self.node.sdo.rx_cobid or name == "NMT":
+            self.network.notify(arb, bytes(msg.data), msg.timestamp)
+            return self._nmt_changed() if name == "NMT" else (Act.OTHER, 0.0, None)
+        if name == "SYNC":
+            self._heartbeat()
+            return (Act.SYNC, 0.0, None) if self.operational else None
+        if name != "RPDO1" or not self.operational or not self.rpdo.enabled:
+            return None
+        needed = (self.rpdo.length + 7) // 8
+        if len(msg.data) < needed:  # a real drive raises EMCY 0x8210 and ignores it
+            raise FrameError(f"RPDO1: {len(msg.data)} bytes, its mapping needs {needed}")
+        self.rpdo.data = bytearray(msg.data[:needed])
+        for var in self.rpdo.map:
+            self.values[var.index] = int(var.raw)
+        previous, self.controlword = self.controlword, self.values.get(p.CONTROLWORD, 0)
+        if p.MODES_OF_OPERATION in self.values:
+            self._set_mode(self.values[p.MODES_OF_OPERATION])
+        before = self.state
+        after = p.TRANSITIONS.get((before, p.command_of(self.controlword, previous)), before)
+        self.state = after
+        if after == "OPERATION_ENABLED" and before != after:
+            return (Act.ENABLE, 0.0, None)
+        if before == "OPERATION_ENABLED" and after != before:
+            return (Act.DISABLE, 0.0, None)
+        if before == "FAULT" and after != before:
+            return (Act.CLEAR_FAULT, 0.0, None)
+        if after == "OPERATION_ENABLED" and self.mode == p.CST:
+            return (Act.TORQUE, self.values.get(p.TARGET_TORQUE, 0) * self.step, None)
+        return (Act.OTHER, 0.0, None)
+
+    def _heartbeat(self) -> None:
+        self._syncs += 1
+        period_ms = int(self.node.sdo[p.HEARTBEAT_TIME].raw)
+        every = max(1, round(period_ms * self.rate_hz / 1000.0)) if period_ms else 0
+        if every and self._syncs % every == 0:
+            state = {"OPERATIONAL": 5, "STOPPED": 4}.get(self.node.nmt.state, 127)
+            self._bus.frames.append((self.db.ids["Heartbeat"], bytes([state])))
+
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame | None:
+        if not self.operational or not self.tpdo.enabled:
+            return None
+        self._shown.append(self.statusword())
+        self.values.update(
+            {
+                p.STATUSWORD_OBJECT: self._shown[0],
+                p.POSITION_ACTUAL: counts,
+                p.TORQUE_ACTUAL: round(applied / self.step),
+                p.MODES_DISPLAY: self.mode,
+                p.VELOCITY_ACTUAL: round(velocity / TWO_PI * self.counts_per_revolution),  # inc/s
+            }
+        )
+        for var in self.tpdo.map:
+            var.raw = self.values.get(var.index, 0)
+        data = bytes(self.tpdo.data)
+        every = self.tpdo.trans_type
+        if 1 <= every <= 240:  # synchronous: every so many SYNCs
+            if self._syncs % every:
+                return None
+        elif data == self._last_tpdo:  # acyclic or event-driven: sent on change
+            return None
+        self._last_tpdo = data
+        return self.tpdo.cob_id, data
+
+    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+        # the drive's own faults (watchdog, injected) move the state machine to FAULT;
+        # the statusword goes out with the next TPDO1
+        if state == DriveState.FAULT:
+            self.state = "FAULT"
+        return []
