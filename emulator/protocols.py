@@ -18,7 +18,7 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI
-from drive.errors import FrameError
+from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
@@ -161,27 +161,38 @@ class BuiltinSide(DriveSide):
         return [(self.codec.status_id, data)]
 
 
-# ODrive axis error bits for the emulator's faults
+# The axis error each of the emulator's faults raises, by the names of either firmware
+# line (the first its DBC's Axis_Error table has)
 ODRIVE_ERRORS = {
-    "Watchdog": 0x800,  # WATCHDOG_TIMER_EXPIRED
-    "EmergencyStop": 0x4000,  # ESTOP_REQUESTED
-    "PositionOverflow": 0x100,  # ENCODER_FAILED
-    "Injected": 0x200,  # CONTROLLER_FAILED
-    "CommandIntegrity": 0x200,
-    "SecondSender": 0x200,
+    "Watchdog": ("WATCHDOG_TIMER_EXPIRED",),
+    "EmergencyStop": ("ESTOP_REQUESTED",),
+    "PositionOverflow": ("ENCODER_FAILED", "MISSING_ESTIMATE"),  # 0.5.6, 0.6
+    "Injected": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    "CommandIntegrity": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    "SecondSender": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
 }
 
 
 class ODriveSide(DriveSide):
+    """An ODrive of either firmware line; with the 0.6 line's Get_Torques, it reports the
+    torque it used with each heartbeat."""
+
     any_frame_feeds_watchdog = True
 
     def __init__(self, node_id: int, encoder_bits: int, firmware: str = "0.6") -> None:
         self.db = ODriveDatabase(node_id, odrive_dbc(firmware))
         self.q = quantum(encoder_bits)
-        self.closed_loop = self.db.choice("Set_Axis_State", "Axis_Requested_State", "CLOSED_LOOP_CONTROL")
-        self.idle = self.db.choice("Set_Axis_State", "Axis_Requested_State", "IDLE")
-        self.torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
-        self.control_mode: int | None = None
+        # factory default of both lines: position control, in which Set_Input_Torque is no torque command
+        self.control_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "POSITION_CONTROL")
+        self.errors = {fault: self._error_bit(names) for fault, names in ODRIVE_ERRORS.items()}
+
+    def _error_bit(self, names: tuple[str, ...]) -> int:
+        for name in names:
+            try:
+                return self.db.choice("Heartbeat", "Axis_Error", name)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{self.db.path}: Heartbeat.Axis_Error has none of {', '.join(names)}")
 
     def action(self, msg: can.Message, sample: int) -> Action | None:
         name = self.db.names.get(msg.arbitration_id)
@@ -195,7 +206,7 @@ class ODriveSide(DriveSide):
             # an ODrive applies torque setpoints only in torque control
             return (
                 (Act.TORQUE, torque, None)
-                if self.control_mode == self.torque_mode
+                if self.control_mode == self.db.torque_control
                 else (Act.OTHER, 0.0, None)
             )
         if name == "Set_Controller_Mode":
@@ -203,9 +214,9 @@ class ODriveSide(DriveSide):
             return (Act.OTHER, 0.0, None)
         if name == "Set_Axis_State":
             requested = int(v["Axis_Requested_State"])
-            if requested == self.closed_loop:
+            if requested == self.db.closed_loop:
                 return (Act.ENABLE, 0.0, None)
-            if requested == self.idle:
+            if requested == self.db.idle:
                 return (Act.DISABLE, 0.0, None)
             return (Act.OTHER, 0.0, None)
         if name == "Clear_Errors":
@@ -221,9 +232,14 @@ class ODriveSide(DriveSide):
         )
 
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
-        error = 0 if state != DriveState.FAULT else ODRIVE_ERRORS.get(fault, 0x1)
-        axis_state = self.closed_loop if state == DriveState.ENABLED else self.idle
+        error = 0 if state != DriveState.FAULT else self.errors.get(fault, self.errors["Injected"])
+        axis_state = self.db.closed_loop if state == DriveState.ENABLED else self.db.idle
         heartbeat = self.db.messages["Heartbeat"]
         values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear
         values.update(Axis_Error=error, Axis_State=axis_state)
-        return [self.db.encode("Heartbeat", values)]
+        frames = [self.db.encode("Heartbeat", values)]
+        if "Get_Torques" in self.db.messages:
+            frames.append(
+                self.db.encode("Get_Torques", {"Torque_Target": applied, "Torque_Estimate": applied})
+            )
+        return frames

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Callable
 from pathlib import Path
@@ -14,7 +15,7 @@ import pytest
 from drive.errors import FrameError
 from drive.protocol import busload
 from drive.protocol.codec import Codec
-from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile
+from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
@@ -34,22 +35,24 @@ def test_dbc_loads_strictly_with_can_simple_ids() -> None:
         "Set_Controller_Mode": 0x0B,
         "Set_Input_Torque": 0x0E,
         "Clear_Errors": 0x18,
+        "Get_Torques": 0x1C,
     }
     profile = ODriveProfile(NODE)
     assert profile.db.ids["Set_Input_Torque"] == (NODE << 5) | 0x0E == 0x6E
 
 
 def test_golden_bytes() -> None:
-    p = ODriveProfile(NODE)
-    assert p.command(1.5) == [(0x6E, struct.pack("<f", 1.5))]
+    p = ODriveProfile(NODE)  # 0.6: 8-byte frames, as ODrive's definitions of the line say
+    assert p.command(1.5) == [(0x6E, struct.pack("<fI", 1.5, 0))]
     start = p.startup()
     assert start == [
         (0x78, b"\x00"),  # Clear_Errors
         (0x6B, struct.pack("<II", 1, 1)),  # Set_Controller_Mode: TORQUE_CONTROL, PASSTHROUGH
-        (0x6E, struct.pack("<f", 0.0)),  # zero torque before closing the loop
-        (0x67, struct.pack("<I", 8)),  # Set_Axis_State: CLOSED_LOOP_CONTROL
+        (0x6E, struct.pack("<fI", 0.0, 0)),  # zero torque before closing the loop
+        (0x67, struct.pack("<II", 8, 0)),  # Set_Axis_State: CLOSED_LOOP_CONTROL
     ]
-    assert p.shutdown() == [(0x6E, struct.pack("<f", 0.0)), (0x67, struct.pack("<I", 1))]  # then IDLE
+    # then IDLE
+    assert p.shutdown() == [(0x6E, struct.pack("<fI", 0.0, 0)), (0x67, struct.pack("<II", 1, 0))]
 
 
 def test_events() -> None:
@@ -59,10 +62,19 @@ def test_events() -> None:
     assert isinstance(event, Position) and event.value == pytest.approx(0.25 * 2 * 3.141592653589793)
     beat = can.Message(arbitration_id=0x61, data=struct.pack("<IBBBB", 0, 8, 0, 0, 0), is_extended_id=False)
     assert p.handle(beat) == State("Enabled")
+    torques = can.Message(arbitration_id=0x7C, data=struct.pack("<ff", 0.5, 0.4), is_extended_id=False)
+    assert p.handle(torques) == State("Enabled", applied_torque=0.5)  # the setpoint the drive used
+    idle = can.Message(arbitration_id=0x61, data=struct.pack("<IBBBB", 0, 1, 0, 0, 0), is_extended_id=False)
+    assert p.handle(idle) == State("Disabled", detail="axis state IDLE")
     fault = can.Message(
-        arbitration_id=0x61, data=struct.pack("<IBBBB", 0x800, 1, 0, 0, 0), is_extended_id=False
+        arbitration_id=0x61, data=struct.pack("<IBBBB", 0x01000100, 1, 0, 0, 0), is_extended_id=False
     )
-    assert p.handle(fault) == State("Fault", "axis error 0x800")
+    assert p.handle(fault) == State(
+        "Fault", "axis error 0x1000100 (DC_BUS_OVER_VOLTAGE | WATCHDOG_TIMER_EXPIRED)"
+    )
+    old = ODriveProfile(NODE, odrive_dbc("0.5.6"))
+    assert old.handle(fault) == State("Fault", "axis error 0x1000100 (ENCODER_FAILED | bit 24)")
+    assert old.handle(torques) is None  # 0.5.6 has no Get_Torques: cmd 0x1C is Get_ADC_Voltage
     other_node = can.Message(arbitration_id=0x29, data=bytes(8), is_extended_id=False)
     assert p.handle(other_node) is None
     assert p.quantize(0.1) == struct.unpack("<f", struct.pack("<f", 0.1))[0]
@@ -92,8 +104,8 @@ def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> N
     sent = [m for m in frames if m.arbitration_id in (0x78, 0x6B, 0x6E, 0x67)]
     assert [m.arbitration_id for m in sent[:4]] == [0x78, 0x6B, 0x6E, 0x67]
     assert (sent[-2].arbitration_id, sent[-1].arbitration_id) == (0x6E, 0x67)
-    assert struct.unpack("<f", sent[-2].data)[0] == 0.0
-    assert struct.unpack("<I", sent[-1].data)[0] == 1  # IDLE
+    assert struct.unpack_from("<f", sent[-2].data)[0] == 0.0
+    assert struct.unpack_from("<I", sent[-1].data)[0] == 1  # IDLE
 
 
 def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -128,9 +140,9 @@ def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
     assert node.state == "Enabled"
     node.advance()
     assert node.state == "Fault" and node.fault == "Watchdog"
-    [(arb, data)] = node.side.status(node.state, node.fault, node.applied, node.sample)
+    (arb, data), _torques = node.side.status(node.state, node.fault, node.applied, node.sample)
     assert profile.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False)) == State(
-        "Fault", "axis error 0x800"
+        "Fault", "axis error 0x1000000 (WATCHDOG_TIMER_EXPIRED)"
     )
     del bus
 
@@ -140,8 +152,8 @@ def test_bus_load_figures_and_warning() -> None:
     assert busload.frame_bits(0) == (47, 55)
     profile = ODriveProfile(0)
     share = busload.load(profile.frames_per_tick(0), 1000.0, 1, 500_000)
-    # Set_Input_Torque (4 bytes) and Get_Encoder_Estimates (8) each ms, a heartbeat per 100 ms
-    expected = (busload.frame_bits(4)[1] + busload.frame_bits(8)[1] + busload.frame_bits(8)[1] / 100) * 1000
+    # Set_Input_Torque and Get_Encoder_Estimates each ms, Get_Torques per 10 ms, a heartbeat per 100 ms
+    expected = busload.frame_bits(8)[1] * (2 + 1 / 10 + 1 / 100) * 1000
     assert share == pytest.approx(expected / 500_000)
     assert busload.warning(share, 1000.0, 1, 500_000) is None
     text = busload.warning(busload.load(profile.frames_per_tick(0), 4000.0, 2, 500_000), 4000.0, 2, 500_000)
@@ -220,25 +232,158 @@ def test_the_emulated_odrive_takes_official_8_byte_and_4_byte_frames() -> None:
         side.action(frame(0x0E, b"\x00\x00"), 0)
 
 
-def test_odrive_0_5_6_from_idle_to_closed_loop_and_back(virtual_buses: Callable[[str], can.BusABC]) -> None:
-    sniffer = virtual_buses("odrive-056")
+HEADER_06 = Path(__file__).parent / "data" / "ros_odrive-can_simple_messages.hpp"
+ENUMS_06 = Path(__file__).parent / "data" / "ros_odrive-odrive_enums.h"
+ENUMS_056 = Path(__file__).parent / "data" / "odrive-enums-fw-v0.5.6.py"
+SIGNAL = re.compile(
+    r"can_set_signal_raw<(\w+)>\(buf, (\w+), (\d+), (\d+), true(?:, ([\d.e-]+)f, ([\d.e-]+)f)?\)"
+)
+
+
+def official_06_messages() -> dict[str, tuple[int, int, list[tuple[str, str, int, int, float]]]]:
+    """ODrive's own message definitions of the 0.6 line: name -> (cmd id, length, signals)."""
+    out = {}
+    for block in HEADER_06.read_text().split("struct ")[1:]:
+        name = block.split("_msg_t", 1)[0]
+        cmd = int(re.search(r"cmd_id = (0x[0-9A-Fa-f]+);", block).group(1), 16)  # type: ignore[union-attr]
+        length = int(re.search(r"msg_length = (\d+);", block).group(1))  # type: ignore[union-attr]
+        encode = block.split("void decode_buf", 1)[0]
+        signals = [
+            (ctype, sig, int(start), int(bits), float(scale or 1.0))
+            for ctype, sig, start, bits, scale, _ in SIGNAL.findall(encode)
+        ]
+        out[name] = (cmd, length, signals)
+    return out
+
+
+def official_06_enum(enum: str, prefix: str) -> dict[int, str]:
+    text = ENUMS_06.read_text()
+    body = text[text.index(f"enum {enum} {{") :].split("};", 1)[0]
+    return {int(v, 0): n for n, v in re.findall(prefix + r"(\w+)\s*=\s*(0x[0-9A-Fa-f]+|\d+)", body)}
+
+
+def choices(db: Any, message: str, signal: str) -> dict[int, str]:
+    return {
+        int(k): str(v) for k, v in db.get_message_by_name(message).get_signal_by_name(signal).choices.items()
+    }
+
+
+def test_the_0_6_dbc_is_odrives_own_definition_of_the_line() -> None:
+    """Every message of dbc/odrive_cansimple.dbc has ODrive's id, length and signals, and
+    encodes to the bytes ODrive's definition packs; decodes back the same."""
+    official = official_06_messages()
+    ours = cantools.database.load_file(str(ODRIVE_DBC), strict=True)
+    for m in ours.messages:
+        cmd, length, signals = official[m.name]
+        assert (m.frame_id, m.length) == (cmd, length), m.name
+        spec = sorted((s.name, s.start, s.length, s.scale, s.is_float, s.is_signed) for s in m.signals)
+        theirs = sorted(
+            (sig, start, bits, scale, ctype == "float", ctype == "float" or ctype.startswith("int"))
+            for ctype, sig, start, bits, scale in signals
+        )
+        assert spec == theirs, m.name
+        # the bytes: packed by ODrive's layout (little endian, fields at their bit offsets)
+        values = {s.name: (1.5 if s.is_float else 1 if s.length == 1 else 7) for s in m.signals}
+        raw = 0
+        for ctype, sig, start, bits, _ in signals:
+            field = (
+                struct.unpack("<I", struct.pack("<f", values[sig]))[0] if ctype == "float" else values[sig]
+            )
+            raw |= (field & ((1 << bits) - 1)) << start
+        expected = raw.to_bytes(length, "little")
+        assert m.encode(values, strict=False) == expected, m.name
+        assert m.decode(expected, decode_choices=False) == values, m.name
+
+
+def test_the_0_6_value_tables_are_the_firmwares_enums() -> None:
+    db = cantools.database.load_file(str(ODRIVE_DBC), strict=True)
+    states = official_06_enum("ODriveAxisState", "AXIS_STATE_")
+    assert choices(db, "Heartbeat", "Axis_State") == states
+    assert choices(db, "Set_Axis_State", "Axis_Requested_State") == states
+    assert choices(db, "Heartbeat", "Axis_Error") == official_06_enum("ODriveError", "ODRIVE_ERROR_")
+    assert choices(db, "Set_Controller_Mode", "Control_Mode") == official_06_enum(
+        "ODriveControlMode", "CONTROL_MODE_"
+    )
+    assert choices(db, "Set_Controller_Mode", "Input_Mode") == official_06_enum(
+        "ODriveInputMode", "INPUT_MODE_"
+    )
+    # the bits that moved between the lines
+    assert (db.get_message_by_name("Heartbeat").get_signal_by_name("Axis_Error").choices[0x01000000]) == (
+        "WATCHDOG_TIMER_EXPIRED"
+    )
+
+
+def test_the_0_5_6_value_tables_are_the_firmwares_enums() -> None:
+    text = ENUMS_056.read_text()
+    db = cantools.database.load_file(str(odrive_dbc("0.5.6")), strict=True)
+
+    def enum(prefix: str) -> dict[int, str]:
+        return {
+            int(v, 0): n for n, v in re.findall(rf"^{prefix}(\w+)\s*=\s*(0x[0-9A-Fa-f]+|\d+)", text, re.M)
+        }
+
+    assert choices(db, "Heartbeat", "Axis_Error") == enum("AXIS_ERROR_")
+    assert choices(db, "Heartbeat", "Axis_State") == enum("AXIS_STATE_")
+    assert choices(db, "Set_Controller_Mode", "Control_Mode") == enum("CONTROL_MODE_")
+
+
+def test_the_emulated_0_6_odrive_takes_odrives_8_byte_and_4_byte_frames() -> None:
+    from emulator.protocols import ODriveSide
+
+    side = ODriveSide(NODE, 16, "0.6")
+
+    def frame(cmd: int, data: bytes) -> can.Message:
+        return can.Message(arbitration_id=NODE << 5 | cmd, data=data, is_extended_id=False)
+
+    side.action(frame(0x0B, struct.pack("<II", 1, 1)), 0)  # as ODrive's definition packs it: 8 bytes
+    assert side.action(frame(0x07, struct.pack("<II", 8, 0)), 0)[0] == "Enable"
+    assert side.action(frame(0x0E, struct.pack("<fI", 0.25, 0)), 0) == ("torque", 0.25, None)
+    assert side.action(frame(0x0E, struct.pack("<f", -0.5)), 0) == ("torque", -0.5, None)  # 4 bytes
+    assert side.action(frame(0x07, struct.pack("<I", 1)), 0)[0] == "Disable"
+
+
+@pytest.mark.parametrize(("firmware", "clear_length"), [("0.5.6", 0), ("0.6", 1)])
+def test_odrive_from_idle_to_closed_loop_and_back(
+    virtual_buses: Callable[[str], can.BusABC], firmware: str, clear_length: int
+) -> None:
+    channel = f"odrive-{firmware}"
+    sniffer = virtual_buses(channel)
     summary, (node,) = run_against_nodes(
         virtual_buses,
-        "odrive-056",
-        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware="0.5.6")],
-        {"profile": "odrive", "firmware": "0.5.6", "node_id": NODE, "duration_s": 1.0},
+        channel,
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware=firmware)],  # type: ignore[arg-type]
+        {"profile": "odrive", "firmware": firmware, "node_id": NODE, "duration_s": 1.0},
     )
     assert summary["error"] is None and summary["ticks"] == 1000
+    assert summary["saturation_reports"] == 0
     assert node.state == "Disabled"
-    sent = []
+    sent, torques = [], 0
     while (m := sniffer.recv(0.0)) is not None:
         if m.arbitration_id in (0x67, 0x6E, 0x78):
             sent.append(m)
-    assert {len(m.data) for m in sent if m.arbitration_id in (0x67, 0x6E)} == {8}  # as the official DBC
-    assert {len(m.data) for m in sent if m.arbitration_id == 0x78} == {0}
+        torques += m.arbitration_id == 0x7C
+    assert {len(m.data) for m in sent if m.arbitration_id in (0x67, 0x6E)} == {8}  # as the official DBCs
+    assert {len(m.data) for m in sent if m.arbitration_id == 0x78} == {clear_length}
+    assert (torques > 0) == (firmware == "0.6")  # Get_Torques is a 0.6 message
 
 
-def test_a_mid_run_drop_to_idle_stops_the_loop(virtual_buses: Callable[[str], can.BusABC]) -> None:
+def test_get_torques_shows_a_clamped_torque(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """The 0.6 drive says which torque it used: a drive-side limit is seen as saturation."""
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        "odrive-clamp",
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, torque_limit=0.01)],
+        {"profile": "odrive", "node_id": NODE, "duration_s": 1.0},
+    )
+    assert summary["error"] is None
+    assert summary["saturation_reports"] > 0
+    assert summary["saturation"].startswith("the drive applied 0.01 N m for a command of")
+
+
+@pytest.mark.parametrize("firmware", ["0.5.6", "0.6"])
+def test_a_mid_run_drop_to_idle_stops_the_loop(
+    virtual_buses: Callable[[str], can.BusABC], firmware: str
+) -> None:
     from scripts.fault_campaign import Intruder
 
     def idle(msg: can.Message, me: Intruder) -> list[can.Message]:
@@ -252,16 +397,17 @@ def test_a_mid_run_drop_to_idle_stops_the_loop(virtual_buses: Callable[[str], ca
                 ]
         return []
 
-    intruder = Intruder(virtual_buses("odrive-idle"), idle)
+    channel = f"odrive-idle-{firmware}"
+    intruder = Intruder(virtual_buses(channel), idle)
     try:
         summary, _ = run_against_nodes(
             virtual_buses,
-            "odrive-idle",
-            [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE)],
-            {"profile": "odrive", "node_id": NODE, "duration_s": 3.0},
+            channel,
+            [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware=firmware)],  # type: ignore[arg-type]
+            {"profile": "odrive", "firmware": firmware, "node_id": NODE, "duration_s": 3.0},
         )
     finally:
         intruder.close()
     assert intruder.sent
-    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled"
+    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled (axis state IDLE)"
     assert summary["ticks"] < 600  # within one heartbeat period of the drop, not at the end of the run

@@ -1,16 +1,30 @@
 # drive run --config docs/examples/controller-cia402-two-axes.yaml
 # Two CiA 402 drives (nodes 1 and 2) in cyclic synchronous torque on can0, 1 Mbit/s.
-# Each drive's PDO mapping must match dbc/cia402_cst.dbc (set it once with the vendor's
-# tool or CANopen SDOs): RPDO1 = 0x6040, 0x6071, 0x6060; TPDO1 = 0x6041, 0x6064, 0x6077;
-# both synchronous (transmission type 1). 0x6076 (rated torque) is given below.
+# Against the emulator instead:
+#   emulator run --config docs/examples/emulator-cia402-two-axes.yaml     (one shell)
+#   drive run --config docs/examples/controller-cia402-two-axes.yaml -i remote -c ws://127.0.0.1:54701/
+#
+# Needs python-canopen: pip install 'friction-drive[cia402]'. Before the first SYNC the
+# controller sets each drive up by SDO from its factory state: NMT pre-operational; RPDO1
+# mapped to 0x6040, 0x6071, 0x6060 and TPDO1 to 0x6041, 0x6064, 0x6077, both synchronous
+# (or, with cia402.pdo_mapping: check, only checked); 0x1006 and 0x60C2 from rate_hz;
+# 0x6060 = 10 with 0x6061 read back; 0x6076 read (the rated torque that scales 0x6071 and
+# 0x6077); 0x608F checked against encoder_bits; 0x1017 set; then NMT start. Give the EDS
+# of your drive; the default is the generic one the emulator plays (dbc/cia402_cst.eds).
 profile: cia402
-rated_torque: 2.0          # N m, the drives' 0x6076
-encoder_bits: 17           # increments per revolution of 0x6064 = 2**17
+encoder_bits: 17           # increments per revolution of 0x6064 = 2**17 (0x608F must agree)
 bus: {interface: socketcan, channel: can0, bitrate: 1000000}
-rate_hz: 1000
+rate_hz: 1000              # the SYNC period, 0x1006 = 1000 µs, 0x60C2 = 1 × 10^-3 s
 clock: local               # the controller produces SYNC: it ticks on its own deadlines
 telemetry_every: 0
 duration_s: 20
+clear_faults: false        # true: reset a fault the drives latched before this run
+cia402:
+  eds: null                # your drive's EDS file
+  pdo_mapping: write       # or check: refuse a drive whose mapping is not the loop's
+  heartbeat_ms: 100        # 0x1017; a drive silent for 150 ms is lost
+  fault_reset_s: 0.4       # drive time given to each fault reset
+  fault_reset_tries: 3
 axes:
   - node_id: 1
     controller: {k1: 7.0, inertia: 0.0004, torque_limit: 1.5}

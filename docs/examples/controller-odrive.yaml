@@ -1,5 +1,9 @@
 # drive run --config docs/examples/controller-odrive.yaml
-# A real ODrive axis, firmware 0.5.6, on SocketCAN can0 (CAN Simple at 1 Mbit/s), node id 0.
+# A real ODrive axis, firmware 0.5.6 (ODrive v3), on SocketCAN can0 (CAN Simple at
+# 1 Mbit/s), node id 0; docs/examples/controller-odrive-0.6.yaml is the 0.6 line's.
+# Against the emulator instead:
+#   emulator run --config docs/examples/emulator-odrive.yaml     (one shell)
+#   drive run --config docs/examples/controller-odrive.yaml -i remote -c ws://127.0.0.1:54701/
 #
 # A factory-default ODrive 0.5.6 does not run this loop. In odrivetool, once:
 #   odrv0.can.config.baud_rate = 1000000                # the default is 250000

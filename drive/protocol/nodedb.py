@@ -13,7 +13,10 @@ from drive.protocol.profile import Frame
 class NodeMessages:
     """Messages ``names`` of ``dbc``; subclasses set ``ids`` (name -> id on the bus)."""
 
-    def __init__(self, dbc: str | Path, names: tuple[str, ...], what: str) -> None:
+    def __init__(
+        self, dbc: str | Path, names: tuple[str, ...], what: str, optional: tuple[str, ...] = ()
+    ) -> None:
+        """``optional``: messages taken where the DBC has them (a later firmware's)."""
         db = load_can_database(dbc)
         self.path = Path(dbc)
         self.messages: dict[str, Any] = {}
@@ -22,6 +25,8 @@ class NodeMessages:
                 self.messages[name] = db.get_message_by_name(name)
             except KeyError:
                 raise ConfigError(f"{dbc}: no message {name!r} ({what})") from None
+        have = {m.name for m in db.messages}
+        self.messages.update({name: db.get_message_by_name(name) for name in optional if name in have})
         self.ids: dict[str, int] = {}
         self.names: dict[int, str] = {}
         self.lenient = False  # take a frame of any length that holds the signals

@@ -1,17 +1,24 @@
-"""ODrive CAN Simple (``dbc/odrive_cansimple.dbc``) as a drive profile.
+"""ODrive CAN Simple as a drive profile, one DBC per firmware line: the one description
+both the controller's profile and the emulated ODrive use.
 
-Ids are ``node_id << 5 | cmd_id``; the DBC holds node 0.  Start-up: Clear_Errors, then
-Set_Controller_Mode (torque control, passthrough), a zero torque, and Set_Axis_State
-CLOSED_LOOP_CONTROL; the drive is enabled when its Heartbeat reports that state with no
-axis error.  Each tick sends Set_Input_Torque (float32 N m), which also feeds the axis
-watchdog.  Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates, float32
-revolutions.  ODrive frames carry no counter and no CRC.
+``dbc/odrive_cansimple_0.5.6.dbc`` and ``dbc/odrive_cansimple.dbc`` (0.6) hold the frames
+and the value tables (axis states, axis error bits, modes), each checked against ODrive
+Robotics' own definitions of its line (``tests/data``).  Ids are ``node_id << 5 |
+cmd_id``; the DBCs hold node 0.  Start-up: Clear_Errors, then Set_Controller_Mode (torque
+control, passthrough), a zero torque, and Set_Axis_State CLOSED_LOOP_CONTROL; the drive is
+enabled when its Heartbeat reports that state with no axis error, and any other state
+during the run stops it.  Each tick sends Set_Input_Torque (float32 N m), which also feeds
+the axis watchdog.  Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates,
+float32 revolutions.  The 0.6 line's Get_Torques reports the torque setpoint the drive
+uses, which the loop holds against its own commands.  ODrive frames carry no counter and
+no CRC.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -36,44 +43,49 @@ def odrive_dbc(firmware: str) -> Path:
         ) from None
 
 
-# Axis states and modes, by name in the DBC's value tables
-CLOSED_LOOP = "CLOSED_LOOP_CONTROL"
-IDLE = "IDLE"
-
-
 class ODriveDatabase(NodeMessages):
     """The CAN Simple messages of one node, with the node's ids."""
+
+    REQUIRED = (
+        "Heartbeat",
+        "Estop",
+        "Set_Axis_State",
+        "Get_Encoder_Estimates",
+        "Set_Controller_Mode",
+        "Set_Input_Torque",
+        "Clear_Errors",
+    )
 
     def __init__(self, node_id: int, dbc: str | Path = ODRIVE_DBC) -> None:
         if not 0 <= node_id <= 0x3F:
             raise ConfigError(f"ODrive node_id must be between 0 and 63, got {node_id}")
-        super().__init__(
-            dbc,
-            (
-                "Heartbeat",
-                "Estop",
-                "Set_Axis_State",
-                "Get_Encoder_Estimates",
-                "Set_Controller_Mode",
-                "Set_Input_Torque",
-                "Clear_Errors",
-            ),
-            "ODrive CAN Simple",
-        )
+        super().__init__(dbc, self.REQUIRED, "ODrive CAN Simple", optional=("Get_Torques",))
         self.node_id = node_id
         self.lenient = True  # the firmware reads the bytes it needs and ignores the length
         self._set_ids({name: (node_id << 5) | m.frame_id for name, m in self.messages.items()})
+        # the values the loop uses, by their names in the DBC's tables
+        self.closed_loop = self.choice("Set_Axis_State", "Axis_Requested_State", "CLOSED_LOOP_CONTROL")
+        self.idle = self.choice("Set_Axis_State", "Axis_Requested_State", "IDLE")
+        self.torque_control = self.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
+        self.passthrough = self.choice("Set_Controller_Mode", "Input_Mode", "PASSTHROUGH")
+
+    def _choices(self, message: str, signal: str) -> dict[Any, Any]:
+        return dict(self.messages[message].get_signal_by_name(signal).choices or {})
 
     def choice(self, message: str, signal: str, name: str) -> int:
-        sig = self.messages[message].get_signal_by_name(signal)
-        for value, label in sig.choices.items():
+        for value, label in self._choices(message, signal).items():
             if str(label) == name:
                 return int(value)
         raise ConfigError(f"{self.path}: {message}.{signal} has no value {name!r}")
 
     def label(self, message: str, signal: str, value: int) -> str:
-        choices = self.messages[message].get_signal_by_name(signal).choices or {}
-        return str(choices.get(value, value))
+        return str(self._choices(message, signal).get(value, value))
+
+    def axis_error(self, bits: int) -> str:
+        """``bits`` of Heartbeat.Axis_Error with the names the firmware line gives them."""
+        names = {int(v): str(n) for v, n in self._choices("Heartbeat", "Axis_Error").items() if int(v)}
+        said = [names.get(1 << b, f"bit {b}") for b in range(32) if bits >> b & 1]
+        return f"0x{bits:X} ({' | '.join(said)})"
 
 
 class ODriveProfile(DriveProfile):
@@ -81,31 +93,37 @@ class ODriveProfile(DriveProfile):
 
     def __init__(self, node_id: int = 0, dbc: str | Path = ODRIVE_DBC) -> None:
         self.db = ODriveDatabase(node_id, dbc)
-        self._closed_loop = self.db.choice("Set_Axis_State", "Axis_Requested_State", CLOSED_LOOP)
-        self._idle = self.db.choice("Set_Axis_State", "Axis_Requested_State", IDLE)
-        self._torque_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
-        self._passthrough = self.db.choice("Set_Controller_Mode", "Input_Mode", "PASSTHROUGH")
         self._torque_id = self.db.ids["Set_Input_Torque"]
         # the per-tick frames, compiled from the DBC and checked against cantools
-        self._torque = Layout(self.db.messages["Set_Input_Torque"], ("Input_Torque",))
-        self._estimates = Layout(self.db.messages["Get_Encoder_Estimates"], ("Pos_Estimate", "Vel_Estimate"))
+        m = self.db.messages
+        self._torque = Layout(m["Set_Input_Torque"], ("Input_Torque",))
+        self._estimates = Layout(m["Get_Encoder_Estimates"], ("Pos_Estimate", "Vel_Estimate"))
+        self._torques = (
+            Layout(m["Get_Torques"], ("Torque_Target", "Torque_Estimate")) if "Get_Torques" in m else None
+        )
+        self._state: DriveState | None = None  # by the last heartbeat
 
     def startup(self) -> list[Frame]:
         db = self.db
+        self._state = None
         return [
             db.encode("Clear_Errors", {s.name: 0 for s in db.messages["Clear_Errors"].signals}),
             db.encode(
-                "Set_Controller_Mode", {"Control_Mode": self._torque_mode, "Input_Mode": self._passthrough}
+                "Set_Controller_Mode",
+                {"Control_Mode": self.db.torque_control, "Input_Mode": self.db.passthrough},
             ),
             *self.command(0.0, 0),
-            db.encode("Set_Axis_State", {"Axis_Requested_State": self._closed_loop}),
+            db.encode("Set_Axis_State", {"Axis_Requested_State": self.db.closed_loop}),
         ]
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
         return [(self._torque_id, self._torque.encode((torque,)))]
 
     def shutdown(self) -> list[Frame]:
-        return [*self.command(0.0, 0), self.db.encode("Set_Axis_State", {"Axis_Requested_State": self._idle})]
+        return [
+            *self.command(0.0, 0),
+            self.db.encode("Set_Axis_State", {"Axis_Requested_State": self.db.idle}),
+        ]
 
     def handle(self, msg: can.Message) -> Event | None:
         name = self.db.names.get(msg.arbitration_id)
@@ -118,25 +136,38 @@ class ODriveProfile(DriveProfile):
             v = self.db.decode(name, msg.data)
             error = int(v["Axis_Error"])
             if error:
-                return State(DriveState.FAULT, f"axis error 0x{error:X}")
+                self._state = DriveState.FAULT
+                return State(DriveState.FAULT, f"axis error {self.db.axis_error(error)}")
             state = int(v["Axis_State"])
-            return State(DriveState.ENABLED if state == self._closed_loop else DriveState.DISABLED)
+            if state == self.db.closed_loop:
+                self._state = DriveState.ENABLED
+                return State(DriveState.ENABLED)
+            self._state = DriveState.DISABLED
+            label = self.db.label("Heartbeat", "Axis_State", state)
+            return State(DriveState.DISABLED, detail=f"axis state {label}")
+        if name == "Get_Torques" and self._torques is not None:
+            target = self._torques.decode(msg.data)[0]
+            if not math.isfinite(target):
+                raise FrameError(f"Get_Torques: torque target {target} is not finite")
+            # the heartbeat says the state; this says the torque the controller used
+            return None if self._state is None else State(self._state, applied_torque=target)
         return None
 
     def quantize(self, torque: float) -> float:
         return float32(torque)
 
     def receive_ids(self) -> list[int]:
-        return [self.db.ids["Heartbeat"], self.db.ids["Get_Encoder_Estimates"]]
+        ids = self.db.ids
+        return [ids[name] for name in ("Heartbeat", "Get_Encoder_Estimates", "Get_Torques") if name in ids]
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         m = self.db.messages
-        heartbeat = m["Heartbeat"]
-        # the heartbeat's cycle is in ms, and so is a 1 kHz tick; good enough for a warning
+        # cycle times are in ms, and so is a 1 kHz tick; good enough for a warning
+        cyclic = [m[name] for name in ("Heartbeat", "Get_Torques") if name in m]
         return [
             (m["Set_Input_Torque"].length, 1.0),
             (m["Get_Encoder_Estimates"].length, 1.0),
-            (heartbeat.length, 1.0 / (heartbeat.cycle_time or 100)),
+            *[(c.length, 1.0 / (c.cycle_time or 100)) for c in cyclic],
         ] + ([(8, 1.0 / telemetry_every)] * 3 if telemetry_every else [])
 
     def check_torque_limit(self, limit: float) -> None:

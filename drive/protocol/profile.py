@@ -41,7 +41,7 @@ class DriveState(str, Enum):
 
 
 class State(NamedTuple):
-    """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``.
+    """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``, with the fault's text.
 
     ``applied_torque``, where the drive reports it, is the torque it applied over the sample
     that ended at drive sample ``sample`` (``None``: the protocol does not say which).
@@ -51,6 +51,7 @@ class State(NamedTuple):
     fault: str = "None"
     applied_torque: float | None = None
     sample: int | None = None
+    detail: str = ""  # what the protocol calls the state, where it says more (ODrive: the axis state)
 
 
 class Position(NamedTuple):

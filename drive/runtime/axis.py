@@ -8,6 +8,7 @@ number of samples since the previous one and the torque the drive held over them
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,7 @@ class Axis:
         self.state = ""
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking: list[float] = []
+        self.recent: deque[float] = deque(maxlen=4)  # the last commands, newest last
 
     def place(self, event: Position, local_tick: int | None) -> int:
         """The drive sample of ``event``: its own, else the local tick, else the next one."""
@@ -74,7 +76,17 @@ class Axis:
         self.answered = self.sample
         self.fresh = False
         self.tracking.append(self.ctrl.tracking_error)
+        self.recent.append(torque)
         return self.profile.command(torque, self.sample)
+
+    def nearest_command(self, applied: float) -> float | None:
+        """Of the last few commands, the one nearest ``applied``: where a protocol does not say
+        which command a report of the applied torque is about, one of those in flight."""
+        best = None
+        for torque in self.recent:
+            if best is None or abs(torque - applied) < abs(best - applied):
+                best = torque
+        return best
 
     def summary(self) -> dict[str, Any]:
         obs = self.ctrl.observer

@@ -114,8 +114,8 @@ class ControlLoop:
         sup.state(axis.name, state)
         if not sup.running or state.applied_torque is None:
             return
-        if state.sample is None:  # the protocol does not say over which sample: the last command
-            expected = axis.ctrl.torque if axis.answered is not None else None
+        if state.sample is None:  # the protocol does not say over which sample: a recent command
+            expected = axis.nearest_command(state.applied_torque)
         else:
             sup.silent_since(axis.name, axis.sample, state.sample)
             expected = axis.timeline.reported(state.sample - 1)

@@ -121,7 +121,9 @@ class Supervisor:
             raise SafetyFault(f"the drive reports a fault: {state.fault}" + self._where(axis))
         if self.running and state.state != DriveState.ENABLED:
             raise SafetyFault(
-                f"the drive left Enabled during the run: it reports {state.state}" + self._where(axis)
+                f"the drive left Enabled during the run: it reports {state.state}"
+                + (f" ({state.detail})" if state.detail else "")
+                + self._where(axis)
             )
 
     def applied(self, axis: str, expected: float, applied: float, limit: float, resolution: float) -> None:

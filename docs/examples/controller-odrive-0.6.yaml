@@ -1,0 +1,40 @@
+# drive run --config docs/examples/controller-odrive-0.6.yaml
+# A real ODrive axis, firmware 0.6 (ODrive Pro, S1, Micro), on SocketCAN can0 (CAN Simple
+# at 1 Mbit/s), node id 0.  Against the emulator instead:
+#   emulator run --config docs/examples/emulator-odrive-0.6.yaml     (one shell)
+#   drive run --config docs/examples/controller-odrive-0.6.yaml -i remote -c ws://127.0.0.1:54701/
+#
+# A factory-default ODrive does not run this loop. In odrivetool (0.6 names), once:
+#   odrv0.can.config.baud_rate = 1000000                 # the factory setting is 250000
+#   odrv0.axis0.config.can.node_id = 0
+#   odrv0.axis0.config.can.encoder_msg_rate_ms = 1       # one Get_Encoder_Estimates per tick
+#   odrv0.axis0.config.can.heartbeat_msg_rate_ms = 100   # the state the loop supervises
+#   odrv0.axis0.config.can.torques_msg_rate_ms = 10      # Get_Torques: the torque the drive used
+#       # (0: none, and the loop cannot see the drive clamp or replace its commands)
+#   odrv0.axis0.config.motor.torque_constant = <Kt of your motor, N m / A>
+#   odrv0.axis0.requested_state = AxisState.FULL_CALIBRATION_SEQUENCE   # motor free to turn
+#   odrv0.axis0.controller.config.control_mode = ControlMode.TORQUE_CONTROL
+#   odrv0.axis0.controller.config.input_mode = InputMode.PASSTHROUGH
+#   odrv0.axis0.controller.config.enable_torque_mode_vel_limit = False
+#       # on by default: it limits the torque by vel_limit and vel_gain, silently
+#   odrv0.axis0.config.enable_watchdog = True
+#   odrv0.axis0.config.watchdog_timeout = 0.1            # s without a frame to the axis: IDLE
+#   odrv0.save_configuration()
+# The loop then sends Clear_Errors, Set_Controller_Mode (torque, passthrough), a zero
+# torque and CLOSED_LOOP_CONTROL, in the 8-byte frames ODrive defines for the line. Any axis
+# state other than CLOSED_LOOP_CONTROL during the run stops it, and so does a Get_Torques
+# that is none of the loop's recent commands (another sender).
+profile: odrive
+firmware: "0.6"
+node_id: 0
+bus: {interface: socketcan, channel: can0, bitrate: 1000000}
+rate_hz: 1000
+clock: drive               # one tick per Get_Encoder_Estimates frame
+telemetry_every: 0         # telemetry ids 0x200-0x202 are ODrive node 16's: keep them off the bus
+duration_s: 20
+controller:
+  k1: 7.0
+  inertia: 0.0005          # kg m^2 of rotor and load
+  torque_limit: 1.0        # N m
+reference: {type: sine, params: {amplitude: 1.0, frequency: 0.2}}
+log: {file: runs/odrive.blf}

@@ -1,0 +1,21 @@
+# emulator run --config docs/examples/emulator-cia402-two-axes.yaml
+# Two CiA 402 drives, nodes 1 and 2, for docs/examples/controller-cia402-two-axes.yaml.
+# Each is a python-canopen LocalNode built from dbc/cia402_cst.eds, in its factory state:
+# pre-operational, its PDOs mapped otherwise than the loop needs, heartbeat off. SYNC is its
+# clock. The quirks of real drives can be switched on under cia402:.
+bus: {interface: virtual, channel: friction-drive}
+serve: {host: 127.0.0.1, port: 54701}   # the controller joins with -i remote -c ws://127.0.0.1:54701/
+profile: cia402
+rated_torque: 2.0             # N m, 0x6076 (2000 mN m)
+encoder_bits: 17              # 0x608F: 131072 increments per revolution
+rate_hz: 1000
+torque_limit: 1.5
+watchdog_ms: 100.0
+cia402:
+  eds: null                   # the generic CST drive
+  start_in_fault: false       # as after a power cycle with an error latched
+  statusword_lag: 0           # SYNCs by which TPDO1's statusword lags the state
+  refuse_cst: false           # takes 0x6060 = 10 but stays in its old mode
+axes:
+  - {node_id: 1, plant: lugre, initial_position: 0.1, initial_velocity: 0.5}
+  - {node_id: 2, plant: coulomb, initial_position: -0.2, initial_velocity: 0.0}

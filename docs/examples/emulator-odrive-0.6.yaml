@@ -1,0 +1,16 @@
+# emulator run --config docs/examples/emulator-odrive-0.6.yaml
+# An ODrive axis of the 0.6 line, node 0, for docs/examples/controller-odrive-0.6.yaml.
+# It starts in IDLE, as a drive does after power-up; the controller's start-up takes it to
+# CLOSED_LOOP_CONTROL. Its watchdog, like the firmware's, is fed by any frame to the axis.
+bus: {interface: virtual, channel: friction-drive}
+serve: {host: 127.0.0.1, port: 54701}   # the controller joins with -i remote -c ws://127.0.0.1:54701/
+profile: odrive
+firmware: "0.6"
+node_id: 0
+plant: lugre
+encoder_bits: 16
+rate_hz: 1000
+mode: realtime
+torque_limit: 1.0             # N m
+watchdog_ms: 100.0            # the axis's watchdog_timeout
+status_every: 100             # heartbeat_msg_rate_ms and torques_msg_rate_ms at 1 kHz

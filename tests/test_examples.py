@@ -1,0 +1,60 @@
+"""Each example controller file runs against the emulator started from its example file,
+as the files' own comments say (one process each, joined through the emulator's server)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
+
+
+@pytest.mark.parametrize(
+    ("controller", "emulator", "axes"),
+    [
+        ("controller-odrive.yaml", "emulator-odrive.yaml", 1),
+        ("controller-odrive-0.6.yaml", "emulator-odrive-0.6.yaml", 1),
+        ("controller-cia402-two-axes.yaml", "emulator-cia402-two-axes.yaml", 2),
+    ],
+)
+def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: Path) -> None:
+    config = yaml.safe_load((EXAMPLES / emulator).read_text())
+    config["serve"]["port"] = 0  # any free port: tests run side by side
+    config["bus"]["channel"] = f"examples-{tmp_path.name}"
+    emulator_file = tmp_path / emulator
+    emulator_file.write_text(yaml.safe_dump(config))
+    # the comments of the controller file say how to join the emulator
+    assert f"emulator run --config docs/examples/{emulator}" in (EXAMPLES / controller).read_text()
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "run", "--config", str(emulator_file)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert emu.stdout is not None
+        line = emu.stdout.readline()
+        assert line.startswith("emulator: serving"), line
+        url = line.split()[-1]
+        run = [sys.executable, "-m", "drive", "run", "--config", str(EXAMPLES / controller)]
+        proc = subprocess.run(
+            [*run, "-i", "remote", "-c", url, "--duration", "1", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=tmp_path,  # the example's log goes to runs/ here
+        )
+    finally:
+        emu.terminate()
+        emu.wait(timeout=10)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["error"] is None and summary["stop_reason"] == "duration reached"
+    assert summary["ticks"] == 1000
+    assert len(summary.get("axes") or {"axis0": None}) == axes
+    assert summary["log_frames"] > 2000 * axes
