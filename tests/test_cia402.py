@@ -335,3 +335,26 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
         "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
     )
     assert 300 <= summary["ticks"] <= 300 + 100 + 5  # within one heartbeat period
+
+
+def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    sniffer = virtual_buses("cia-two")
+    drives = [
+        EmulatorSettings(mode="lockstep", profile="cia402", node_id=n, rated_torque=RATED) for n in (1, 2)
+    ]
+    axes = [{"node_id": n, "controller": {"k1": 3.0}} for n in (1, 2)]
+    summary, nodes = run_against_nodes(
+        virtual_buses, "cia-two", drives, {"profile": "cia402", "duration_s": 0.5, "axes": axes}
+    )
+    assert summary["error"] is None, summary["error"]
+    assert summary["ticks"] == 500
+    frames = []
+    while (m := sniffer.recv(0.0)) is not None:
+        frames.append(m)
+    start = max(i for i, m in enumerate(frames) if m.arbitration_id == 0 and m.data[0] == 1)
+    syncs = sum(m.arbitration_id == 0x80 for m in frames[start:])
+    assert summary["ticks"] <= syncs < 1.2 * summary["ticks"]  # one per tick (and a few to start, stop)
+    for node in (1, 2):
+        assert sum(m.arbitration_id == 0x180 + node for m in frames[start:]) == syncs  # one TPDO1 per SYNC
+    # both drives ran on the same SYNCs: as many samples each as the bus had SYNCs with both enabled
+    assert nodes[0].sample == nodes[1].sample >= 500

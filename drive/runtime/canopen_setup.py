@@ -57,7 +57,8 @@ def load_eds(path: str | Path, node_id: int) -> Any:
     try:
         return canopen.import_od(str(path), node_id)
     except Exception as exc:  # the EDS parser raises several types
-        raise ConfigError(f"cia402.eds: {path}: not a readable EDS file: {exc}") from None
+        said = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"cia402.eds: {path}: not a readable EDS file: {said[:100]}") from None
 
 
 class _PortBus:

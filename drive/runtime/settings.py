@@ -240,6 +240,9 @@ def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = No
     where = str(path) if path is not None else "defaults"
     data.update(overrides or {})
     settings = build(DriveSettings, data, where)
+    eds = settings.cia402.eds
+    if settings.profile == "cia402" and eds is not None and not Path(eds).is_file():
+        raise ConfigError(f"{where}: cia402.eds: {eds}: no such file (the drive's EDS)")
     try:
         for axis in settings.axis_list():
             settings.controller_config(controller=axis.controller)
