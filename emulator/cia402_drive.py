@@ -216,4 +216,6 @@ class CiA402Side(DriveSide):
         # the statusword goes out with the next TPDO1
         if state == DriveState.FAULT:
             self.state = "FAULT"
+        elif state == DriveState.DISABLED and self.state == "OPERATION_ENABLED":  # disabled itself
+            self.state = "SWITCH_ON_DISABLED"
         return []

@@ -31,6 +31,9 @@ class FaultSettings:
     silence_s: float = 0.0  # from start_s, no feedback at all for this long
     glitch_counts: int = 0  # at start_s, the encoder jumps by this many counts
     drive_fault: bool = False  # at start_s, the drive faults by itself ("Injected")
+    # at start_s, the drive disables itself with no error (an ODrive drops to IDLE, a CiA 402
+    # drive to switch on disabled), as after a brown-out of its power stage
+    drive_disable: bool = False
 
     def __post_init__(self) -> None:
         for name in ("drop_rate", "duplicate_rate", "corrupt_rate", "stale_rate", "reorder_rate"):
@@ -53,6 +56,7 @@ class FaultSettings:
                 self.silence_s,
                 self.glitch_counts,
                 self.drive_fault,
+                self.drive_disable,
             )
         )
 
@@ -90,6 +94,12 @@ class FaultInjector:
 
     def drive_fault(self, step: int) -> bool:
         if self.s.drive_fault and self.active(step):
+            self._hit(step)
+            return True
+        return False
+
+    def drive_disables(self, step: int) -> bool:
+        if self.s.drive_disable and self.active(step):
             self._hit(step)
             return True
         return False

@@ -196,6 +196,12 @@ class DriveNode:
         self.fed_at = self.sample
         return answered == self.sample
 
+    def _disable(self) -> None:
+        self.state = DriveState.DISABLED
+        self.applied = 0.0
+        self.gate.reset()
+        self.send_status()
+
     def _control(self, command: Act) -> None:
         if command is Act.ENABLE and self.state == DriveState.DISABLED:
             self.state = DriveState.ENABLED
@@ -207,10 +213,7 @@ class DriveNode:
             if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
         elif command is Act.DISABLE and self.state == DriveState.ENABLED:
-            self.state = DriveState.DISABLED
-            self.applied = 0.0
-            self.gate.reset()
-            self.send_status()
+            self._disable()
         elif command is Act.CLEAR_FAULT and self.state == DriveState.FAULT:
             self.state = DriveState.DISABLED
             self.fault = "None"
@@ -238,8 +241,11 @@ class DriveNode:
         self.applied, self.age = torque, age
         self.stats.steps += 1
         faults = self.faults
-        if faults is not None and self.state == DriveState.ENABLED and faults.drive_fault(self.stats.steps):
-            self._to_fault("Injected")
+        if faults is not None and self.state == DriveState.ENABLED:
+            if faults.drive_fault(self.stats.steps):
+                self._to_fault("Injected")
+            elif faults.drive_disables(self.stats.steps):
+                self._disable()
         delivered = self.send_feedback()
         if self.stats.steps % self.settings.status_every == 0:
             self.send_status()

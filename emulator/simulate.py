@@ -149,6 +149,7 @@ def _simulate_lossy(scenario: Scenario) -> SimulationResult:
         ]
         + (["glitch_counts"] if f.glitch_counts else [])
         + (["drive_fault"] if f.drive_fault else [])
+        + (["drive_disable"] if f.drive_disable else [])
     )
     if unsupported:
         raise ValueError(

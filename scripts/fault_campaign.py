@@ -113,6 +113,7 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "bus silence 0.5 s": {"silence_s": 0.5},
     "encoder glitch 20000 counts": {"glitch_counts": 20000},
     "drive fault": {"drive_fault": True},
+    "drive disables itself, no error": {"drive_disable": True},
     "torque saturation at 2 N m": {"emulator": {"torque_limit": 2.0}},
     "second sender, valid E2E (1 s)": {"intruder": "second sender"},
     "random flood on the protected ids (1 s)": {"intruder": "flood"},

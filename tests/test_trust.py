@@ -261,3 +261,35 @@ def test_a_stalled_controller_answers_only_fresh_samples_and_replays_exactly(
     assert replayed["unanswered_samples"] > 100  # the positions queued in the stall: observed, not answered
     assert replayed["samples"] == summary["ticks"] + replayed["unanswered_samples"]
     assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
+
+
+@pytest.mark.parametrize(
+    ("profile", "said", "within"),
+    [
+        ({}, "it reports Disabled", 10),  # the status comes every 10 samples
+        ({"profile": "odrive", "firmware": "0.5.6"}, "it reports Disabled (axis state IDLE)", 10),
+        ({"profile": "odrive", "firmware": "0.6"}, "it reports Disabled (axis state IDLE)", 10),
+        (
+            {"profile": "cia402", "node_id": 1},
+            "it reports Disabled (statusword 0x0240 (SWITCH_ON_DISABLED))",
+            1,
+        ),
+    ],
+    ids=["builtin", "odrive-0.5.6", "odrive-0.6", "cia402"],
+)
+def test_a_drive_that_disables_itself_stops_the_run(
+    virtual_buses: Callable[[str], can.BusABC], profile: dict[str, Any], said: str, within: int
+) -> None:
+    """No error, no fault: the drive just stops obeying (a brown-out of its power stage)."""
+    emulated = {k: v for k, v in profile.items() if k in ("profile", "firmware", "node_id")}
+    faults = FaultSettings(start_s=0.5, drive_disable=True)
+    channel = f"disable-{'-'.join(map(str, profile.values())) or 'builtin'}"
+    summary, (node,) = run_against_nodes(
+        virtual_buses,
+        channel,
+        [EmulatorSettings(mode="lockstep", faults=faults, **emulated)],
+        {**profile, "duration_s": 2.0, "controller": {"torque_limit": 10.0}},
+    )
+    assert summary["error"] == f"the drive left Enabled during the run: {said}"
+    assert 500 <= summary["ticks"] <= 500 + within + 1
+    assert node.state == "Disabled"

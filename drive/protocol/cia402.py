@@ -335,7 +335,7 @@ class CiA402Profile(DriveProfile):
             self.waiting_for = said
             if state in TOWARDS_ENABLED:
                 self._out.append(self._rpdo(TOWARDS_ENABLED[state], 0.0))
-        return State(DriveState.DISABLED)
+        return State(DriveState.DISABLED, detail=said)
 
     def _fault(self, state: str, said: str) -> State | None:
         """The fault as the loop should see it; ``None`` while a reset is under way (the
