@@ -168,6 +168,18 @@ def test_unreadable_log_is_named(tmp_path: Path) -> None:
     header_only.write_text("date Sun Dec 13 07:00:00.000 am 2026\nbase hex  timestamps absolute\n")
     with pytest.raises(ConfigError, match="no valid EncoderFeedback frames"):
         read_log(header_only, Codec())
+    # a CiA 402 log: RPDO1 of node 1 shares the id 0x201 with a telemetry frame
+    cia = tmp_path / "cia402.asc"
+    with can.ASCWriter(str(cia)) as writer:
+        for k in range(20):
+            writer.on_message_received(
+                can.Message(timestamp=k * 1e-3, arbitration_id=0x201, data=bytes(5), is_extended_id=False)
+            )
+            writer.on_message_received(
+                can.Message(timestamp=k * 1e-3, arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+            )
+    with pytest.raises(ConfigError, match=r"in 40 frames; drive tune reads runs of the built-in drive"):
+        read_log(cia, Codec())
 
 
 def test_tune_takes_the_run_folder_and_report_the_log(logged_run: Path) -> None:

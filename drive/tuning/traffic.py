@@ -48,6 +48,7 @@ class LoggedRun:
     command_gaps: int = 0  # commands missing, from counter gaps
     unanswered: int = 0  # positions observed but never answered (queued behind a newer one)
     inferred: int = 0  # samples whose torque was inferred (the drive's report was lost)
+    foreign_frames: int = 0  # frames on the telemetry or truth ids that are not those
 
     @property
     def samples(self) -> int:
@@ -123,13 +124,11 @@ class _Reader:
             if self.running:
                 self.held_command = (self.profile.clock.near(cmd.sample), cmd.torque, t)
             return
-        if arb in codec.telemetry_ids:
-            self._telemetry(arb, data)
-            return
-        if arb == codec.truth_id:
-            v = codec.decode_values(arb, data) or {}
-            self.truth_i.append(self.profile.clock.sample or 0)
-            self.truth_v.append(float(v[codec.roles.truth_speed]))
+        if arb in codec.telemetry_ids or arb == codec.truth_id:
+            try:
+                self._unprotected(arb, data)
+            except FrameError:  # another protocol's frame on the same id (CiA 402 RPDO1 of node 1)
+                self.run.foreign_frames += 1
             return
         if arb not in (codec.feedback_id, codec.status_id):
             return
@@ -154,6 +153,15 @@ class _Reader:
                 self._observe(event, counts, t)
             else:
                 self.first = (event, counts, t)
+
+    def _unprotected(self, arb: int, data: bytes) -> None:
+        codec = self.codec
+        if arb == codec.truth_id:
+            v = codec.decode_values(arb, data) or {}
+            self.truth_i.append(self.profile.clock.sample or 0)
+            self.truth_v.append(float(v[codec.roles.truth_speed]))
+        else:
+            self._telemetry(arb, data)
 
     def _telemetry(self, arb: int, data: bytes) -> None:
         codec = self.codec
@@ -218,7 +226,8 @@ def read_log(path: str | Path, codec: Codec, encoder_bits: int = 16, hold: int =
         raise ConfigError(f"{p}: cannot read the log after {r.run.frames} frames: {exc}") from None
     if not r.index:
         raise ConfigError(
-            f"{p}: no valid {codec.roles.feedback} frames "
-            f"(id 0x{codec.feedback_id:03X}) in a run, in {r.run.frames} frames"
+            f"{p}: no valid {codec.roles.feedback} frames (id 0x{codec.feedback_id:03X}) in a run, in "
+            f"{r.run.frames} frames; drive tune reads runs of the built-in drive (dbc/drive.dbc), "
+            "not yet ODrive or CiA 402 logs"
         )
     return r.result()
