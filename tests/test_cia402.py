@@ -3,8 +3,10 @@ start-up from a drive's factory state, its quirks, and end to end against the em
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
@@ -358,3 +360,32 @@ def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.Bus
         assert sum(m.arbitration_id == 0x180 + node for m in frames[start:]) == syncs  # one TPDO1 per SYNC
     # both drives ran on the same SYNCs: as many samples each as the bus had SYNCs with both enabled
     assert nodes[0].sample == nodes[1].sample >= 500
+
+
+def eds_without(path: Path, *objects: str) -> Path:
+    """The shipped EDS with ``objects`` (and their sub-entries) taken out: a drive's own EDS
+    that lacks them."""
+    text = p.CIA402_EDS.read_text()
+    for obj in objects:
+        text = re.sub(rf"\n\[{obj}(sub\d+)?\]\n(?:[^\[\n].*\n)*", "\n", text)
+        text = re.sub(rf"\n\d+=0x{obj}\n", "\n", text)
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("objects", "said"),
+    [
+        (("6077",), "its EDS has no 0x6077 (torque actual value), which the loop's PDOs map"),
+        (("1400", "1600"), "its EDS has no RPDO1 or TPDO1 (0x1400/0x1600, 0x1800/0x1A00)"),
+        (("6076",), "reading 0x6076: the object is not in its EDS (cia402.eds: give the drive's own)"),
+        (("60C2",), "its EDS has no 0x60C2 (interpolation time period), which CST needs"),
+    ],
+)
+def test_an_eds_that_lacks_what_the_loop_needs(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path, objects: tuple[str, ...], said: str
+) -> None:
+    eds = eds_without(tmp_path / "drive.eds", *objects)
+    summary, _, frames = run(virtual_buses, f"cia-eds-{'-'.join(objects)}", cia402={"eds": str(eds)})
+    assert summary["error"] == f"CiA 402 node 5: {said}"
+    assert p.ENABLE_OPERATION not in pdo_words(frames)

@@ -29,6 +29,20 @@ from drive.runtime.supervisor import Supervisor
 from drive.runtime.timing import RealtimeSetup
 from drive.runtime.traffic_log import LogFault, TrafficLog
 
+# buses to real drives (python-can interface names), as opposed to the emulator's
+HARDWARE = (
+    "socketcan",
+    "pcan",
+    "kvaser",
+    "vector",
+    "ixxat",
+    "nican",
+    "slcan",
+    "gs_usb",
+    "canalystii",
+    "seeedstudio",
+)
+
 
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     axes = []
@@ -144,6 +158,12 @@ def run_controller(
     warn = busload.warning(share, settings.rate_hz, len(axes), bitrate)
     if warn is not None:
         print(f"drive: warning: {warn}", file=sys.stderr)
+    if settings.profile == "cia402" and settings.clock == "drive" and bus_config.get("interface") in HARDWARE:
+        print(
+            "drive: warning: clock: drive sends a SYNC only in answer to each TPDO1; a real CiA 402 "
+            "drive wants it periodic (0x1006, 0x60C2): set clock: local",
+            file=sys.stderr,
+        )
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     bus_config = socketcan_config(bus_config, axes)
     try:
@@ -226,9 +246,13 @@ def open_bus(config: dict[str, Any]) -> can.BusABC:
             "no CAN bus configured: give one with -i INTERFACE -c CHANNEL, a bus: mapping in the "
             "settings file, or python-can's can.ini / CAN_INTERFACE"
         )
+    # the bus by what names it, not the filters and options added for it
+    named = ", ".join(
+        f"{k} {config[k]}" for k in ("interface", "channel", "bitrate", "context") if k in config
+    )
     try:
         return can.Bus(**config)
     except can.CanInterfaceNotImplementedError as exc:
-        raise ConfigError(f"CAN bus {config}: {exc}") from None
+        raise ConfigError(f"CAN bus ({named}): {exc}") from None
     except Exception as exc:  # python-can raises many types for a bus that cannot open
-        raise ConnectionError(f"cannot open the CAN bus {config}: {exc}") from None
+        raise ConnectionError(f"cannot open the CAN bus ({named}): {exc}") from None

@@ -150,6 +150,11 @@ class _Node:
                 f"CiA 402 node {self.id}: {what}: no SDO answer ({exc}); is the drive on the bus, "
                 "at this node id and bit rate?"
             ) from None
+        except KeyError:  # python-canopen looks objects up in the EDS first
+            raise SetupError(
+                f"CiA 402 node {self.id}: {what}: the object is not in its EDS "
+                "(cia402.eds: give the drive's own)"
+            ) from None
 
     def read(self, index: int, subindex: int | None = None) -> int:
         def call() -> int:
@@ -191,6 +196,12 @@ class _Node:
 
     def map_pdos(self) -> None:
         node, ids = self.node, self.profile.db.ids
+        if 1 not in node.rpdo.map or 1 not in node.tpdo.map:
+            raise self.fail("its EDS has no RPDO1 or TPDO1 (0x1400/0x1600, 0x1800/0x1A00)")
+        for index, _, _ in p.RPDO1_MAPPING + p.TPDO1_MAPPING:
+            if not self.has(index):
+                name = p.OBJECT_NAMES.get(index, "object")
+                raise self.fail(f"its EDS has no 0x{index:04X} ({name}), which the loop's PDOs map")
         for name, pdo, mapping, cob_id in (
             ("RPDO1", node.rpdo[1], p.RPDO1_MAPPING, ids["RPDO1"]),
             ("TPDO1", node.tpdo[1], p.TPDO1_MAPPING, ids["TPDO1"]),
