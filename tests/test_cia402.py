@@ -221,10 +221,13 @@ def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[
     side = node.side
     od = side.node.sdo  # type: ignore[attr-defined]
     # the drive's dictionary now holds the loop's mapping, synchronous, and the timing
-    for number, mapping in ((0x1600, p.RPDO1_MAPPING), (0x1A00, p.TPDO1_MAPPING)):
+    for number, mapping in (
+        (p.RPDO1_MAPPING_OBJECT, p.RPDO1_MAPPING),
+        (p.TPDO1_MAPPING_OBJECT, p.TPDO1_MAPPING),
+    ):
         entries = [od[number][k].raw for k in range(1, od[number][0].raw + 1)]
         assert entries == [i << 16 | s << 8 | b for i, s, b in mapping]
-    assert od[0x1400][2].raw == od[0x1800][2].raw == 1
+    assert od[p.RPDO1_COMMUNICATION][2].raw == od[p.TPDO1_COMMUNICATION][2].raw == p.SYNCHRONOUS
     assert (od[0x60C2][1].raw, od[0x60C2][2].raw, od[0x1006].raw) == (1, -3, 1000)
     assert od[0x1017].raw == 100
     assert side.state == "READY_TO_SWITCH_ON"  # type: ignore[attr-defined]

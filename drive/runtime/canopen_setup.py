@@ -197,7 +197,15 @@ class _Node:
     def map_pdos(self) -> None:
         node, ids = self.node, self.profile.db.ids
         if 1 not in node.rpdo.map or 1 not in node.tpdo.map:
-            raise self.fail("its EDS has no RPDO1 or TPDO1 (0x1400/0x1600, 0x1800/0x1A00)")
+            objects = (
+                p.RPDO1_COMMUNICATION,
+                p.RPDO1_MAPPING_OBJECT,
+                p.TPDO1_COMMUNICATION,
+                p.TPDO1_MAPPING_OBJECT,
+            )
+            raise self.fail(
+                "its EDS has no RPDO1 or TPDO1 (0x{:04X}/0x{:04X}, 0x{:04X}/0x{:04X})".format(*objects)
+            )
         for index, _, _ in p.RPDO1_MAPPING + p.TPDO1_MAPPING:
             if not self.has(index):
                 name = p.OBJECT_NAMES.get(index, "object")
