@@ -21,7 +21,7 @@ from typing import Any, ClassVar, cast
 import can
 
 from drive.core.units import TWO_PI
-from drive.errors import ConfigError, FrameError
+from drive.errors import FrameError
 from drive.protocol import cia402 as p
 from drive.protocol.profile import DriveState, Frame
 from emulator.protocols import Act, Action, DriveSide
@@ -60,12 +60,7 @@ class CiA402Side(DriveSide):
         rate_hz: float = 1000.0,
         quirks: CiA402Quirks | None = None,
     ) -> None:
-        try:
-            import canopen
-        except ImportError:
-            raise ConfigError(
-                "the emulated CiA 402 drive needs python-canopen: pip install 'friction-drive[cia402]'"
-            ) from None
+        canopen = p.import_canopen()
         self.quirks = quirks or CiA402Quirks()
         self.db = p.CiA402Database(node_id)
         self.step = p.torque_step(rated_torque)
@@ -86,6 +81,7 @@ class CiA402Side(DriveSide):
         if p.ENCODER_RESOLUTION in self.node.object_dictionary:
             data[p.ENCODER_RESOLUTION][1].raw = self.counts_per_revolution
             data[p.ENCODER_RESOLUTION][2].raw = 1
+        self.heartbeat_ms = int(data[p.HEARTBEAT_TIME].raw)  # 0x1017, kept as it is written
         self.node.add_read_callback(self._read)
         self.node.add_write_callback(self._write)
         self.state = "FAULT" if self.quirks.start_in_fault else "SWITCH_ON_DISABLED"
@@ -113,12 +109,14 @@ class CiA402Side(DriveSide):
         if index == p.MODES_DISPLAY:
             return self.mode
         if index == p.SUPPORTED_MODES and self.quirks.refuse_cst:
-            return int(od.default) & ~(1 << (p.CST - 1))
+            return int(od.default) & ~p.CST_SUPPORTED
         return self.values.get(index)
 
     def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         if index == p.MODES_OF_OPERATION:
             self._set_mode(int(od.decode_raw(data)))
+        elif index == p.HEARTBEAT_TIME:
+            self.heartbeat_ms = int(od.decode_raw(data))
 
     def _set_mode(self, mode: int) -> None:
         if mode == p.CST and self.quirks.refuse_cst:
@@ -180,11 +178,11 @@ class CiA402Side(DriveSide):
 
     def _heartbeat(self) -> None:
         self._syncs += 1
-        period_ms = int(self.node.sdo[p.HEARTBEAT_TIME].raw)
+        period_ms = self.heartbeat_ms
         every = max(1, round(period_ms * self.rate_hz / 1000.0)) if period_ms else 0
         if every and self._syncs % every == 0:
-            state = {"OPERATIONAL": 5, "STOPPED": 4}.get(self.node.nmt.state, 127)
-            self._bus.frames.append((self.db.ids["Heartbeat"], bytes([state])))
+            state = self.db.nmt_codes.get(self.node.nmt.state, self.db.nmt_codes["PRE-OPERATIONAL"])
+            self._bus.frames.append(self.db.encode("Heartbeat", {"NMT_State": state}))
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame | None:
         if not self.operational or not self.tpdo.enabled:

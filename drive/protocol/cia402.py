@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -52,6 +53,7 @@ TORQUE_ACTUAL = 0x6077
 ENCODER_RESOLUTION = 0x608F  # sub 1 increments per sub 2 motor revolutions
 INTERPOLATION_PERIOD = 0x60C2  # sub 1 value, sub 2 index: value × 10^index s
 SUPPORTED_MODES = 0x6502  # bit CST - 1 set: mode 10 supported
+CST_SUPPORTED = 1 << (CST - 1)  # that bit of 0x6502
 
 # The PDO mapping the DBC's frames need: (index, subindex, bits) in the order of the
 # DBC's signals (a test holds the two together); both synchronous
@@ -68,10 +70,6 @@ OBJECT_NAMES = {
     TARGET_TORQUE: "target torque",
     TORQUE_ACTUAL: "torque actual value",
 }
-
-# NMT states in the heartbeat (CiA 301)
-NMT_OPERATIONAL = 5
-NMT_STATE_NAMES = {0: "BOOT-UP", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
 
 # statusword: state -> (mask, value), CiA 402 table
 STATES: dict[str, tuple[int, int]] = {
@@ -148,6 +146,18 @@ TRANSITIONS: dict[tuple[str, str], str] = {
 }
 
 
+def import_canopen() -> Any:
+    """python-canopen, which the SDO set-up and the emulated drive use; a ConfigError that
+    names the extra if it is not installed."""
+    try:
+        import canopen
+    except ImportError:
+        raise ConfigError(
+            "profile cia402 needs python-canopen: pip install 'friction-drive[cia402]'"
+        ) from None
+    return canopen
+
+
 # --- scaling ---------------------------------------------------------------------------
 
 
@@ -198,6 +208,10 @@ class CiA402Database(NodeMessages):
             }
         )
         self.sdo_response = 0x580 + node_id  # python-canopen's SDO client reads these
+        # NMT states of the heartbeat (CiA 301), by the names of the DBC's table
+        choices = m["Heartbeat"].get_signal_by_name("NMT_State").choices or {}
+        self.nmt_states = {int(value): str(name) for value, name in choices.items()}
+        self.nmt_codes = {name: value for value, name in self.nmt_states.items()}
 
 
 class CiA402Profile(DriveProfile):
@@ -230,7 +244,6 @@ class CiA402Profile(DriveProfile):
         if rated_torque is not None:
             self.set_rated(rated_torque)
         self.q = quantum(encoder_bits)
-        self.encoder_bits = encoder_bits
         self.rate_hz = rate_hz
         self.reset_samples = max(1, math.ceil(fault_reset_s * rate_hz))
         self.reset_tries = fault_reset_tries
@@ -301,8 +314,8 @@ class CiA402Profile(DriveProfile):
         if name == "Heartbeat" and msg.data:
             self._since_heartbeat = 0
             nmt = msg.data[0] & 0x7F
-            if self._heartbeat_limit and nmt != NMT_OPERATIONAL:
-                said = NMT_STATE_NAMES.get(nmt, f"state {nmt}")
+            if self._heartbeat_limit and nmt != self.db.nmt_codes["OPERATIONAL"]:
+                said = self.db.nmt_states.get(nmt, f"state {nmt}")
                 return State(DriveState.FAULT, f"the drive left OPERATIONAL: its heartbeat says {said}")
         return None
 

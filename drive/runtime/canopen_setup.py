@@ -39,21 +39,9 @@ class SetupError(SafetyFault):
     """A drive refused, or failed, the configuration the loop needs."""
 
 
-def _canopen() -> Any:
-    try:
-        import canopen
-    except ImportError:
-        raise ConfigError(
-            "profile cia402 needs python-canopen: pip install 'friction-drive[cia402]'"
-        ) from None
-    return canopen
-
-
 def load_eds(path: str | Path, node_id: int) -> Any:
     """The object dictionary of ``path`` for ``node_id``, or a ConfigError naming the file."""
-    canopen = _canopen()
-    if not Path(path).is_file():
-        raise ConfigError(f"cia402.eds: {path}: no such file")
+    canopen = p.import_canopen()
     try:
         return canopen.import_od(str(path), node_id)
     except Exception as exc:  # the EDS parser raises several types
@@ -74,7 +62,7 @@ class _PortBus:
 @contextlib.contextmanager
 def _network(port: Port) -> Iterator[Any]:
     """A python-canopen network on ``port``, fed by a thread until the block ends."""
-    canopen = _canopen()
+    canopen = p.import_canopen()
     network = canopen.Network()
     network.bus = _PortBus(port)
     log, lock = port.log, threading.Lock()
@@ -117,7 +105,7 @@ def configure(loop: ControlLoop, settings: DriveSettings) -> None:
     node, the object and what was expected."""
     c = settings.cia402
     eds = c.eds or p.CIA402_EDS
-    canopen = _canopen()
+    canopen = p.import_canopen()
     with _network(loop.port) as network:
         for axis in loop.axes:
             profile = axis.profile
@@ -138,7 +126,7 @@ class _Node:
         self.profile = profile
         self.settings = settings
         self.id = profile.db.node_id
-        self.canopen = _canopen()
+        self.canopen = p.import_canopen()
 
     def _sdo(self, what: str, call: Callable[[], T]) -> T:
         try:
@@ -272,7 +260,7 @@ class _Node:
         supported = ""
         if self.has(p.SUPPORTED_MODES):
             modes = self.read(p.SUPPORTED_MODES)
-            cst = "set" if modes >> (p.CST - 1) & 1 else "clear"
+            cst = "set" if modes & p.CST_SUPPORTED else "clear"
             supported = f"; 0x6502 (supported drive modes) reads 0x{modes:08X}, bit 9 (CST) {cst}"
         raise self.fail(
             f"it does not take cyclic synchronous torque: 0x6061 (modes of operation display) reads "

@@ -116,6 +116,7 @@ def tune(
         "command_gaps": run.command_gaps,
         "unanswered_samples": run.unanswered,
         "repeated_frames": run.repeated_frames,
+        "foreign_frames": run.foreign_frames,
         "torque_inferred_samples": run.inferred,
         "truth_frames": int(run.truth_index.size),
         "candidates": scores,
