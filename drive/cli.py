@@ -29,6 +29,10 @@ SUMMARY_ORDER = (
     "samples_lost",
     "torque_inferred_samples",
     "error_frames",
+    "bus_errors",
+    "send_retries",
+    "send_failures",
+    "untrusted_timestamps",
     "saturation_reports",
     "saturation",
     "jitter_p50_us",
@@ -100,6 +104,17 @@ def finish(summary: dict[str, Any], as_json: bool) -> int:
     return 0
 
 
+BUS_ARGUMENTS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
+
+
+def bus_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``can.Bus`` that python-can's ``add_bus_arguments`` parsed
+    (``-i/-c/-b``, ``--bus-kwargs KEY=VALUE ...``), as ``can.cli`` itself reads them."""
+    found = {k: getattr(args, k) for k in BUS_ARGUMENTS if k in args}
+    found.update(getattr(args, "bus_kwargs", None) or {})
+    return found
+
+
 def stop_on_signals() -> threading.Event:
     """An event set by SIGINT, SIGTERM, SIGHUP or SIGQUIT, so the loop ends with a safe stop."""
     stop = threading.Event()
@@ -114,7 +129,7 @@ def _run(args: argparse.Namespace) -> int:
         overrides["duration_s"] = args.duration
     if args.log is not None:
         overrides["log"] = {"file": args.log, "max_bytes": int(args.max_bytes)}
-    bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
+    bus_overrides = bus_arguments(args)
     from drive.runtime.app import run_controller
 
     progress = not args.json and sys.stdout.isatty()
@@ -164,7 +179,7 @@ def _tune(args: argparse.Namespace) -> int:
 def _clear_fault(args: argparse.Namespace) -> int:
     from drive.runtime.app import clear_drive_faults
 
-    bus_overrides = {k: getattr(args, k) for k in ("interface", "channel", "bitrate") if k in args}
+    bus_overrides = bus_arguments(args)
     still = clear_drive_faults(args.config, {}, bus_overrides)
     if still:
         print(f"drive: error: still in fault: {', '.join(still)}", file=sys.stderr)

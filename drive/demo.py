@@ -1,8 +1,9 @@
 """``drive demo``: the emulator in its own process, the controller against it over loopback.
 
 The emulator is started as a command (``python -m emulator run``), not imported: the
-controller package knows nothing of plants.  It hosts a python-can-remote server on
-127.0.0.1 at a free port and prints the address; the controller connects there.
+controller package knows nothing of plants.  It serves its bus over socketcand on
+127.0.0.1 at a free port and prints the address; the controller connects there with
+python-can's own ``socketcand`` interface.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ def run_demo(
     emulator = Emulator(emulator_path, run_dir / "emulator.log")
     try:
         url = emulator.wait_for("emulator: serving", timeout=20.0)
-        controller_config["bus"] = {"interface": "remote", "channel": url}
+        controller_config["bus"] = {"interface": "socketcand", "channel": url}
         controller_path = run_dir / "controller.yaml"
         controller_path.write_text(yaml.safe_dump(controller_config, sort_keys=False))
         summary = run_controller(str(controller_path), {}, {}, stop, progress=progress)

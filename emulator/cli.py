@@ -8,7 +8,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,8 +19,15 @@ from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.core.reference import REFERENCES
+from emulator.node import DriveNode
 from emulator.plants import PLANTS
+from emulator.settings import EmulatorSettings
 from emulator.simulate import Scenario, simulate
+
+if TYPE_CHECKING:
+    import threading
+
+    from drive.protocol.codec import Codec
 
 
 def _ref_param(text: str) -> tuple[str, float]:
@@ -137,11 +144,8 @@ def _run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    import can
-
+    from drive.cli import bus_arguments
     from drive.protocol.codec import DEFAULT_DBC, Codec
-    from emulator.node import DriveNode
-    from emulator.server import LoopbackServer
     from emulator.settings import load_emulator_settings
 
     overrides: dict[str, object] = {}
@@ -149,7 +153,7 @@ def _run(args: argparse.Namespace) -> int:
         overrides["mode"] = args.mode
     if args.duration is not None:
         overrides["duration_s"] = args.duration
-    settings = load_emulator_settings(args.config, overrides)
+    settings = load_emulator_settings(args.config, overrides, bus_arguments(args))
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -161,67 +165,118 @@ def _run(args: argparse.Namespace) -> int:
             stop.set()
 
         threading.Thread(target=watch_parent, daemon=True).start()
-    per_axis = settings.per_axis()
-    from drive.runtime.app import open_bus
-
-    buses: list[can.BusABC] = []
-    try:
-        for _ in per_axis:  # one handle per node: each sees every frame
-            buses.append(open_bus(settings.bus))
-    except BaseException:
-        for bus in buses:
-            bus.shutdown()
-        raise
-    server = None
-    try:
-        nodes = [
-            DriveNode(node_settings, bus, codec, stop=stop)
-            for node_settings, bus in zip(per_axis, buses, strict=True)
-        ]
-        if settings.serve is not None:
-            serve = settings.serve
-            if serve.allow_remote:
-                print(
-                    f"emulator: warning: serving on {serve.host}: any host that reaches it can command "
-                    "torque on this bus, unauthenticated",
-                    file=sys.stderr,
-                )
-            server = LoopbackServer(serve.host, serve.port, settings.bus).start()
-            print(f"emulator: serving {server.url}", flush=True)
-        for n in nodes:
-            s = n.settings
-            where = f"node {s.node_id}, " if settings.axes else ""
-            print(f"emulator: {where}{s.plant} plant, {s.mode}, {s.rate_hz:g} Hz", flush=True)
-        results: list[dict[str, Any]] = [{} for _ in nodes]
-
-        def run_node(i: int) -> None:
-            results[i] = nodes[i].run()
-            stop.set()  # one node's end (its duration) ends them all
-
-        threads = [threading.Thread(target=run_node, args=(i,), daemon=True) for i in range(1, len(nodes))]
-        for t in threads:
-            t.start()
-        run_node(0)
-        for t in threads:
-            t.join(timeout=5)
-    finally:
-        if server is not None:
-            server.close()
-        for bus in buses:
-            bus.shutdown()
+    run = _run_served if settings.serve is not None else _run_on_bus
+    results, extra = run(settings, codec, stop)
     result = (
         results[0]
         if len(results) == 1
         else {
             "watchdog_faults": sum(int(r.get("watchdog_faults", 0)) for r in results),
-            "axes": {f"node{n.settings.node_id}": r for n, r in zip(nodes, results, strict=True)},
+            "axes": {f"node{r['node_id']}": r for r in results},
         }
     )
+    result.update(extra)
     print("emulator: " + json.dumps(result), flush=True)
     return 0
 
 
+def _say_nodes(settings: EmulatorSettings, nodes: list[DriveNode]) -> None:
+    for n in nodes:
+        s = n.settings
+        where = f"node {s.node_id}, " if settings.axes else ""
+        print(f"emulator: {where}{s.plant} plant, {s.mode}, {s.rate_hz:g} Hz", flush=True)
+
+
+def _run_threads(nodes: list[DriveNode], stop: threading.Event) -> list[dict[str, Any]]:
+    """Each node on a thread of its own (the first on this one); one node's end (its
+    duration) ends them all."""
+    results: list[dict[str, Any]] = [{} for _ in nodes]
+
+    def run_node(i: int) -> None:
+        results[i] = nodes[i].run()
+        stop.set()
+
+    threads = [threading.Thread(target=run_node, args=(i,), daemon=True) for i in range(1, len(nodes))]
+    for t in threads:
+        t.start()
+    run_node(0)
+    for t in threads:
+        t.join(timeout=5)
+    return results
+
+
+def _run_on_bus(
+    settings: EmulatorSettings, codec: Codec, stop: threading.Event
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The drives on the configured bus (SocketCAN, say), one handle each: each sees every frame."""
+    import can
+
+    from drive.runtime.bus import open_bus
+
+    per_axis = settings.per_axis()
+    buses: list[can.BusABC] = []
+    try:
+        for _ in per_axis:
+            buses.append(open_bus(settings.bus))
+        nodes = [DriveNode(s, bus, codec, stop=stop) for s, bus in zip(per_axis, buses, strict=True)]
+        _say_nodes(settings, nodes)
+        results = _run_threads(nodes, stop)
+    finally:
+        for bus in buses:
+            bus.shutdown()
+    return [{"node_id": n.settings.node_id, **r} for n, r in zip(nodes, results, strict=True)], {}
+
+
+def _run_served(
+    settings: EmulatorSettings, codec: Codec, stop: threading.Event
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The drives on the emulator's own bus, served to other processes over socketcand."""
+    from emulator.hub import Hub, LockstepMember, NodePort
+    from emulator.server import SocketcandServer
+
+    serve = settings.serve
+    assert serve is not None
+    hub = Hub()
+    server = SocketcandServer(  # listening from here: a port in use is said before anything else
+        hub, serve.host, serve.port, serve.channel, serve.max_clients, serve.queue_bytes, serve.handshake_s
+    )
+    nodes: list[DriveNode] = []
+    for s in settings.per_axis():
+        member = None
+        if s.mode == "lockstep" or s.profile == "cia402":  # answered on the server's thread
+            member = LockstepMember(hub, stop)
+            nodes.append(DriveNode(s, member.port, codec, stop=stop))
+            member.attach(nodes[-1])
+        else:
+            nodes.append(DriveNode(s, NodePort(hub, f"node {s.node_id}"), codec, stop=stop))
+    if serve.allow_remote:
+        print(
+            f"emulator: warning: serving on {serve.host}: any host that reaches it can command "
+            "torque on this bus, unauthenticated",
+            file=sys.stderr,
+        )
+    server.start()
+    try:
+        print(f"emulator: serving {server.url}", flush=True)
+        _say_nodes(settings, nodes)
+        if all(n.lockstep for n in nodes):
+            while not stop.wait(0.25):  # woken by a signal, the parent's end or the duration
+                pass
+            results = [n.report() for n in nodes]
+        else:
+            results = _run_threads(nodes, stop)
+    finally:
+        server.close()
+        for n in nodes:
+            n.bus.shutdown()
+    return [{"node_id": n.settings.node_id, **r} for n, r in zip(nodes, results, strict=True)], {
+        "server": server.report()
+    }
+
+
 def build_parser() -> argparse.ArgumentParser:
+    import can.cli
+
     parser = OneLineParser(prog="emulator", description=__doc__)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -237,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--exit-with-parent", action="store_true", help="exit when standard input closes (the parent died)"
     )
+    can.cli.add_bus_arguments(run)
     run.set_defaults(func=_run)
     return parser
 

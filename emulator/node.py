@@ -254,12 +254,26 @@ class DriveNode:
     # --- modes -------------------------------------------------------------------------
 
     def run(self) -> dict[str, Any]:
-        s = self.settings
-        limit = None if s.duration_s is None else round(s.duration_s * s.rate_hz)
-        if s.mode == "lockstep" or self.side.sync_driven:  # SYNC is the clock of a CiA 402 drive
+        limit = self.limit
+        if self.lockstep:
             self._run_lockstep(limit)
         else:
             self._run_realtime(limit)
+        return self.report()
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether frames pace the plant (lockstep, or SYNC: the clock of a CiA 402 drive)."""
+        return self.settings.mode == "lockstep" or self.side.sync_driven
+
+    @property
+    def limit(self) -> int | None:
+        """The samples the settings' duration allows (``None``: no end)."""
+        s = self.settings
+        return None if s.duration_s is None else round(s.duration_s * s.rate_hz)
+
+    def report(self) -> dict[str, Any]:
+        """The node's counters and state, as ``emulator run`` prints them at the end."""
         return {
             "steps": self.stats.steps,
             "commands": self.stats.commands,

@@ -1,21 +1,56 @@
-"""Hosting a python-can-remote server so other processes reach the emulator's bus.
+"""The emulator's bus served to other processes over the socketcand protocol.
 
-Each client that connects gets, inside this process, a python-can bus on the emulator's
-own virtual channel; frames cross between them as on one bus.  The server answers the
-websocket upgrade and nothing else: python-can-remote's own handler also serves files by
-URL path, unchecked, which is not for a torque bus.  It binds 127.0.0.1 unless the
-settings say otherwise (and then ``allow_remote`` must say so too).
+socketcand (linux-can) carries CAN frames over TCP as short ASCII messages; python-can's
+built-in ``socketcand`` interface is its client, so a controller in another process
+joins the emulated drive's bus with ``interface: socketcand`` and no extra package.  The
+part of the protocol served here is what a raw-mode client uses: ``< hi >``, ``< open
+CHANNEL >``, ``< rawmode >``, ``< send ID DLC B0 .. >`` from the client, ``< frame ID
+SECONDS DATA >`` to it, ``< echo >``.  No UDP beacon is sent.
+
+The server lives next to a torque bus, so no client can break it or the drive:
+
+- it binds loopback unless ``allow_remote`` says otherwise (see :mod:`emulator.settings`);
+- at most ``max_clients`` clients; one more gets ``< error >`` and is closed (counted);
+- a client must finish its handshake within ``handshake_s``;
+- a message is at most :data:`MAX_MESSAGE` bytes; anything that is not the protocol
+  (bytes outside ``< >``, a malformed frame, an id, DLC or data byte out of range, a
+  command a raw client does not send) closes the client with ``< error WHY >``: its frame
+  is never passed on;
+- a client may not send more frames than a CAN bus could carry (:data:`MAX_FRAME_RATE`);
+- each client's send queue is capped (``queue_bytes``): a client that does not read is
+  disconnected and counted, never waited for, so it cannot hold up the drive;
+- a client that closes, resets or dies is reaped at once (its end of the socket closes
+  with its process), and a connection that goes silent is found by TCP keepalive.
+
+One thread serves every client.  Frames from the drives are written to the clients'
+sockets on the drive's own thread (no hand-off); what a socket does not take at once is
+queued and flushed by the server's thread.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import ipaddress
+import itertools
+import selectors
 import socket
 import threading
+import time
+from collections import Counter
 from typing import Any
 
+import can
+
 from drive.errors import ConfigError
+from emulator.hub import Hub
+
+MAX_MESSAGE = 128  # bytes from '<' to '>': the longest valid one is about 50
+MAX_FRAME_RATE = 20_000.0  # frames/s a client may send: above a 1 Mbit/s bus's ~17,000
+FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applies
+READ_SIZE = 65536
+_HEX = itertools.repeat(16)
+KEEPALIVE = {"TCP_KEEPIDLE": 5, "TCP_KEEPINTVL": 1, "TCP_KEEPCNT": 3}
 
 
 def is_loopback(host: str) -> bool:
@@ -27,52 +62,369 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-class LoopbackServer:
-    def __init__(self, host: str, port: int, bus_config: dict[str, Any]) -> None:
-        try:
-            from can_remote.server import ClientRequestHandler, RemoteServer
-        except ImportError as exc:
-            raise ImportError(
-                "serving the bus to other processes needs python-can-remote: "
-                "pip install 'friction-drive[remote]'"
-            ) from exc
+class Violation(Exception):
+    """What a client sent is not the protocol; the message says what was expected."""
 
-        class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
-            def do_GET(self) -> None:  # noqa: N802 (http.server's name)
-                if self.headers.get("Upgrade", "").lower() == "websocket":
-                    self.start_websocket()
-                else:
-                    self.send_error(404)
 
+def format_frame(msg: can.Message) -> bytes:
+    """``< frame ID SECONDS.MICROSECONDS DATA >`` as socketcand sends it."""
+    arb = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+    return f"< frame {arb} {msg.timestamp:.6f} {bytes(msg.data).hex().upper()} >".encode("ascii")
+
+
+def parse_send(words: list[str]) -> can.Message:
+    """The frame of ``send ID DLC B0 B1 ..`` (``words`` after ``send``), checked."""
+    if len(words) < 2:
+        raise Violation("send: expected ID DLC and the data bytes")
+    arb_text, dlc_text, *data_text = words
+    try:
+        arb = int(arb_text, 16)
+        dlc = int(dlc_text, 16)
+        data = bytes(map(int, data_text, _HEX))  # a value outside 0..255 raises too
+    except ValueError:
+        raise Violation("send: ID, DLC and data bytes must be hexadecimal, each byte 0 to ff") from None
+    extended = len(arb_text) > 3
+    if len(arb_text) > 8 or arb > (0x1FFFFFFF if extended else 0x7FF) or arb < 0:
+        raise Violation(f"send: id {arb_text} out of range")
+    if not 0 <= dlc <= 8 or len(data) != dlc:
+        raise Violation(
+            f"send: DLC {dlc_text} with {len(data_text)} data bytes (0 to 8 bytes, as the DLC says)"
+        )
+    return can.Message(arbitration_id=arb, is_extended_id=extended, data=data, timestamp=time.time())
+
+
+class Client:
+    """One connection: its protocol state, its queue of bytes to send, its frame budget."""
+
+    def __init__(self, server: SocketcandServer, sock: socket.socket, peer: Any) -> None:
+        self.server = server
+        self.sock = sock
+        self.peer = peer
+        self.fileno = sock.fileno()
+        self.state = "hello"  # hello -> open -> raw
+        self.opened_at = self.raw_at = time.monotonic()
+        self.inbuf = b""
+        self.outbuf = bytearray()
+        self.lock = threading.Lock()
+        self.closed = False
+        self.drop_reason = ""  # set by a writer on another thread; the server closes
+        self.held = False  # raw mode answered, frames held until the client speaks (below)
+        self.tokens = FRAME_BURST
+        self.refill_at = time.monotonic()
+
+    # --- to the client ------------------------------------------------------------------
+
+    def write(self, data: bytes) -> None:
+        """Send now what the socket takes; queue the rest, up to the cap."""
+        with self.lock:
+            if self.closed or self.drop_reason:
+                return
+            if self.outbuf or self.held:
+                self.outbuf += data
+            else:
+                try:
+                    sent = self.sock.send(data)
+                except BlockingIOError:
+                    sent = 0
+                except OSError as exc:
+                    self._drop(f"send failed: {exc.strerror}")
+                    return
+                if sent < len(data):
+                    self.outbuf += data[sent:]
+                    self.server.want_write(self)
+            if len(self.outbuf) > self.server.queue_bytes:
+                self._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
+
+    def deliver(self, msg: can.Message) -> None:
+        self.write(format_frame(msg))
+
+    def flush(self) -> None:
+        with self.lock:
+            if not self.outbuf or self.closed or self.held:
+                return
+            try:
+                sent = self.sock.send(self.outbuf)
+            except BlockingIOError:
+                return
+            except OSError as exc:
+                self._drop(f"send failed: {exc.strerror}")
+                return
+            del self.outbuf[:sent]
+
+    def _drop(self, reason: str) -> None:
+        self.drop_reason = reason
+        self.server.wake()
+
+    # --- from the client ----------------------------------------------------------------
+
+    def take(self, data: bytes) -> None:
+        """Handle what the socket gave; raises Violation."""
+        buf = self.inbuf + data
+        while buf:
+            start = buf.find(b"<")
+            if start < 0:
+                if buf.strip():
+                    raise Violation("bytes outside '< >'")
+                buf = b""
+                break
+            if buf[:start].strip():
+                raise Violation("bytes outside '< >'")
+            end = buf.find(b">", start)
+            if end < 0:
+                if len(buf) - start > MAX_MESSAGE:
+                    raise Violation(f"a message longer than {MAX_MESSAGE} bytes")
+                buf = buf[start:]
+                break
+            if end - start > MAX_MESSAGE:
+                raise Violation(f"a message longer than {MAX_MESSAGE} bytes")
+            try:
+                text = buf[start + 1 : end].decode("ascii")
+            except UnicodeDecodeError:
+                raise Violation("bytes that are not ASCII") from None
+            buf = buf[end + 1 :]
+            self.command(text.split())
+        self.inbuf = buf
+
+    def command(self, words: list[str]) -> None:
+        if not words:
+            raise Violation("an empty message")
+        verb, args = words[0], words[1:]
+        server = self.server
+        if self.state == "hello":
+            if verb != "open" or len(args) != 1:
+                raise Violation("expected 'open CHANNEL' first")
+            if args[0] != server.channel:
+                raise Violation(f"could not open bus '{args[0]}': this server serves '{server.channel}'")
+            self.state = "open"
+            self.write(b"< ok >")
+            return
+        if verb == "echo" and not args:
+            self.write(b"< echo >")
+            return
+        if self.state == "open" and verb == "rawmode" and not args:
+            self.state = "raw"
+            self.raw_at = time.monotonic()
+            # python-can's client reads this answer alone (one recv, compared whole): frames
+            # are held back until it speaks, or briefly for one that only listens
+            self.write(b"< ok >")
+            with self.lock:
+                self.held = True
+            server.joined(self)
+            return
+        if verb == "send":
+            if self.held:
+                self.release()
+            self.spend()
+            server.hub.send(parse_send(args), self)
+            server.frames_in += 1
+            return
+        raise Violation(f"'{verb}' is not served here (raw mode only: open, rawmode, send, echo)")
+
+    def release(self) -> None:
+        with self.lock:
+            self.held = False
+        self.flush()
+        if self.outbuf:
+            self.server.want_write(self)
+
+    def spend(self) -> None:
+        now = time.monotonic()
+        self.tokens = min(FRAME_BURST, self.tokens + (now - self.refill_at) * MAX_FRAME_RATE)
+        self.refill_at = now
+        if self.tokens < 1.0:
+            raise Violation(f"more than {MAX_FRAME_RATE:.0f} frames/s (no CAN bus carries that)")
+        self.tokens -= 1.0
+
+
+class SocketcandServer:
+    """The socketcand server of the emulator's :class:`Hub`, on its own thread."""
+
+    def __init__(
+        self,
+        hub: Hub,
+        host: str,
+        port: int,
+        channel: str = "emulator",
+        max_clients: int = 16,
+        queue_bytes: int = 65536,
+        handshake_s: float = 2.0,
+        hold_s: float = 0.2,
+    ) -> None:
+        self.hub = hub
+        self.channel = channel
+        self.max_clients = max_clients
+        self.queue_bytes = queue_bytes
+        self.handshake_s = handshake_s
+        self.hold_s = hold_s
+        self.counts: Counter[str] = Counter()  # accepted, refused, dropped_slow, violations, closed
+        self.reasons: Counter[str] = Counter()  # why clients were closed by the server
+        self.frames_in = 0
         try:
-            self.server = RemoteServer(host, port, **bus_config)
+            self.listener = socket.create_server((host, port), backlog=64)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
                 raise ConfigError(f"serve: port {port} on {host} is already in use") from None
             raise ConfigError(f"serve: cannot listen on {host}:{port}: {exc.strerror}") from None
-        self.server.RequestHandlerClass = WebsocketOnly
-        accept = self.server.get_request
-
-        def get_request() -> tuple[socket.socket, Any]:
-            # one frame per websocket message: Nagle's algorithm would hold each one back
-            sock, address = accept()
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            return sock, address
-
-        self.server.get_request = get_request
+        self.listener.setblocking(False)
         self.host = host
-        self.port = int(self.server.server_port)
-        self._thread = threading.Thread(target=self.server.serve_forever, name="can-remote", daemon=True)
+        self.port = int(self.listener.getsockname()[1])
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.listener, selectors.EVENT_READ, None)
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
+        self.clients: dict[int, Client] = {}
+        self._want: set[Client] = set()
+        self._want_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="socketcand", daemon=True)
 
     @property
     def url(self) -> str:
-        return f"ws://{self.host}:{self.port}/"
+        """What ``drive`` takes as the channel of ``interface: socketcand``."""
+        return f"socketcand://{self.host}:{self.port}/{self.channel}"
 
-    def start(self) -> LoopbackServer:
+    def start(self) -> SocketcandServer:
         self._thread.start()
         return self
 
     def close(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
-        self._thread.join(timeout=2.0)
+        self._stop.set()
+        self.wake()
+        self._thread.join(timeout=5.0)
+        for client in list(self.clients.values()):
+            self._close(client, "")
+        self.selector.close()
+        self.listener.close()
+        self._wake_r.close()
+        self._wake_w.close()
+
+    def report(self) -> dict[str, Any]:
+        return {
+            **{k: self.counts[k] for k in ("accepted", "refused", "dropped_slow", "violations", "reaped")},
+            "clients": len(self.clients),
+            "frames_from_clients": self.frames_in,
+            "closed_because": dict(self.reasons.most_common(8)),
+        }
+
+    # --- called from other threads ------------------------------------------------------
+
+    def wake(self) -> None:
+        with contextlib.suppress(BlockingIOError, OSError):
+            self._wake_w.send(b"\0")
+
+    def want_write(self, client: Client) -> None:
+        with self._want_lock:
+            self._want.add(client)
+        self.wake()
+
+    def joined(self, client: Client) -> None:
+        self.hub.join(client)
+
+    # --- the server's thread ------------------------------------------------------------
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            for key, events in self.selector.select(timeout=0.1):
+                if key.data is None:
+                    self._accept()
+                elif key.data == "wake":
+                    with contextlib.suppress(BlockingIOError, OSError):
+                        while self._wake_r.recv(4096):
+                            pass
+                else:
+                    client: Client = key.data
+                    if events & selectors.EVENT_READ and not client.closed:
+                        self._read(client)
+                    if events & selectors.EVENT_WRITE and not client.closed:
+                        client.flush()
+                        if not client.outbuf:
+                            self._interest(client, selectors.EVENT_READ)
+            self._housekeeping()
+
+    def _housekeeping(self) -> None:
+        with self._want_lock:
+            want, self._want = self._want, set()
+        for client in want:
+            if not client.closed and client.outbuf and not client.held:
+                self._interest(client, selectors.EVENT_READ | selectors.EVENT_WRITE)
+        now = time.monotonic()
+        for client in list(self.clients.values()):
+            if client.drop_reason:
+                self.counts["dropped_slow"] += client.drop_reason.startswith("does not read")
+                self._close(client, client.drop_reason)
+            elif client.state != "raw" and now - client.opened_at > self.handshake_s:
+                self.counts["violations"] += 1
+                self._close(client, f"no handshake within {self.handshake_s:g} s", tell=True)
+            elif client.held and now - client.raw_at > self.hold_s:
+                client.release()
+                if client.outbuf:
+                    self._interest(client, selectors.EVENT_READ | selectors.EVENT_WRITE)
+
+    def _interest(self, client: Client, events: int) -> None:
+        with contextlib.suppress(KeyError, ValueError, OSError):
+            self.selector.modify(client.sock, events, client)
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                sock, peer = self.listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # out of file descriptors, say: try again at the next wake-up
+                return
+            if len(self.clients) >= self.max_clients:
+                self.counts["refused"] += 1
+                with contextlib.suppress(OSError):
+                    sock.setblocking(False)
+                    sock.send(f"< error at most {self.max_clients} clients >".encode())
+                sock.close()
+                continue
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+            for name, value in KEEPALIVE.items():
+                if hasattr(socket, name):
+                    sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
+            client = Client(self, sock, peer)
+            self.clients[client.fileno] = client
+            self.counts["accepted"] += 1
+            self.selector.register(sock, selectors.EVENT_READ, client)
+            client.write(b"< hi >")
+
+    def _read(self, client: Client) -> None:
+        try:
+            data = client.sock.recv(READ_SIZE)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:  # a reset: the peer is gone
+            self.counts["reaped"] += 1
+            self._close(client, f"connection {exc.strerror or 'reset'}")
+            return
+        if not data:
+            self.counts["reaped"] += 1
+            self._close(client, "closed by the client")
+            return
+        try:
+            client.take(data)
+        except Violation as exc:
+            self.counts["violations"] += 1
+            self._close(client, str(exc), tell=True)
+
+    def _close(self, client: Client, reason: str, tell: bool = False) -> None:
+        if client.closed:
+            return
+        self.hub.leave(client)
+        with client.lock:
+            client.closed = True
+            client.outbuf.clear()
+        if tell:
+            with contextlib.suppress(OSError):
+                client.sock.send(f"< error {reason.replace('>', ')')} >".encode("ascii", "replace"))
+        if reason:
+            self.reasons[reason.split(":")[0]] += 1
+        with contextlib.suppress(KeyError, ValueError, OSError):
+            self.selector.unregister(client.sock)
+        client.sock.close()
+        self.clients.pop(client.fileno, None)

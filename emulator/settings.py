@@ -15,11 +15,22 @@ from emulator.faults import FaultSettings
 
 @dataclass(frozen=True)
 class ServeSettings:
-    """The python-can-remote server the emulator hosts for other processes."""
+    """The socketcand server through which other processes join the emulated drive's bus."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "port": (0, 65535),
+        "max_clients": (1, 1024),
+        "queue_bytes": (1024, 16 * 2**20),
+        "handshake_s": (0.01, 60.0),
+    }
 
     host: str = "127.0.0.1"
-    port: int = 54701  # 0: any free port; the chosen one is printed
+    port: int = 29536  # socketcand's own; 0: any free port, the chosen one is printed
+    channel: str = "emulator"  # the bus name a client opens
     allow_remote: bool = False  # a host other than loopback exposes an unauthenticated torque bus
+    max_clients: int = 16  # one more is refused
+    queue_bytes: int = 65536  # bytes queued for a client that does not read, then it is dropped
+    handshake_s: float = 2.0  # to open the bus and enter raw mode, from connecting
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -31,6 +42,8 @@ class ServeSettings:
                 f"host {self.host} is not a loopback address (it exposes the torque bus); "
                 "allow_remote: true to serve it"
             )
+        if not self.channel or any(c.isspace() or c in "<>" for c in self.channel):
+            raise ValueError(f"channel must be a name without spaces or '<>', got {self.channel!r}")
 
 
 @dataclass(frozen=True)
@@ -110,6 +123,12 @@ class EmulatorSettings:
             raise ValueError(f"torque_limit must be > 0, got {self.torque_limit}")
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
+        interface = self.bus.get("interface")
+        if self.serve is not None and interface not in (None, "virtual"):
+            raise ValueError(
+                f"serve hosts the emulator's own bus, so the drive cannot also be on bus interface "
+                f"{interface}: drop serve, or the bus"
+            )
 
     @property
     def dt(self) -> float:
@@ -137,8 +156,13 @@ class EmulatorSettings:
 
 
 def load_emulator_settings(
-    path: str | Path | None, overrides: dict[str, Any] | None = None
+    path: str | Path | None, overrides: dict[str, Any] | None = None, bus: dict[str, Any] | None = None
 ) -> EmulatorSettings:
+    """The file's settings (defaults where absent), ``overrides`` on top; ``bus``: keys of
+    the bus from the command line, over the file's."""
     data: dict[str, Any] = load_yaml(path) if path is not None else {}
     data.update(overrides or {})
+    if bus:
+        base = data.get("bus")
+        data["bus"] = {**(base if isinstance(base, dict) else {"interface": "virtual"}), **bus}
     return build(EmulatorSettings, data, str(path) if path is not None else "defaults")

@@ -36,7 +36,7 @@ def emulator_process(tmp_path: Path) -> Iterator[Callable[..., tuple[Emulator, s
         emu = Emulator(path, tmp_path / f"emulator{len(started)}.log")
         started.append(emu)
         url = emu.wait_for("emulator: serving", timeout=30.0)
-        assert url.startswith("ws://127.0.0.1:")
+        assert url.startswith("socketcand://127.0.0.1:")
         return emu, url
 
     yield start

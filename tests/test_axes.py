@@ -69,7 +69,7 @@ def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., A
             "feedback_wait_s": 5.0,
             "telemetry_every": 0,
         },
-        {"interface": "remote", "channel": url},
+        {"interface": "socketcand", "channel": url},
         threading.Event(),
     )
     report = emu.stop()

@@ -320,8 +320,31 @@ def test_a_silent_bus_names_the_node(virtual_buses: Callable[[str], can.BusABC])
 
 
 def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
-    """Another master sends the drive to pre-operational mid-run: its heartbeat says so."""
-    intruder = virtual_buses("cia-nmt")
+    """A master the controller cannot hear (behind a gateway, say) sends the drive to
+    pre-operational mid-run: its heartbeat says so."""
+
+    def prepare(nodes: list[DriveNode]) -> None:
+        node = nodes[0]
+        original = node.advance
+
+        def advance() -> bool:
+            delivered = original()
+            if node.sample == 300:
+                node.handle(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
+            return delivered
+
+        node.advance = advance  # type: ignore[method-assign]
+
+    summary, _, _ = run(virtual_buses, "cia-nmt", prepare=prepare, clock="local", feedback_timeout_ticks=1000)
+    assert summary["error"] == (
+        "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
+    )
+    assert 300 <= summary["ticks"] <= 300 + 100 + 5  # within one heartbeat period
+
+
+def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """NMT is the controller's id: a second master's command on it is another sender."""
+    intruder = virtual_buses("cia-nmt-foreign")
 
     def prepare(nodes: list[DriveNode]) -> None:
         side = nodes[0].side
@@ -335,11 +358,12 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
 
         side.feedback = feedback  # type: ignore[method-assign]
 
-    summary, _, _ = run(virtual_buses, "cia-nmt", prepare=prepare, clock="local", feedback_timeout_ticks=1000)
-    assert summary["error"] == (
-        "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
+    summary, _, _ = run(
+        virtual_buses, "cia-nmt-foreign", prepare=prepare, clock="local", feedback_timeout_ticks=1000
     )
-    assert 300 <= summary["ticks"] <= 300 + 100 + 5  # within one heartbeat period
+    assert summary["error"].startswith("NMT (0x000) came from the bus, and this controller sends that id")
+    assert "another sender" in summary["error"]
+    assert 300 <= summary["ticks"] < 350  # at the frame, not a heartbeat period (100) later
 
 
 def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.BusABC]) -> None:

@@ -43,7 +43,7 @@ def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: 
         url = line.split()[-1]
         run = [sys.executable, "-m", "drive", "run", "--config", str(EXAMPLES / controller)]
         proc = subprocess.run(
-            [*run, "-i", "remote", "-c", url, "--duration", "1", "--json"],
+            [*run, "-i", "socketcand", "-c", url, "--duration", "1", "--json"],
             capture_output=True,
             text=True,
             timeout=120,

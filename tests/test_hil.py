@@ -122,7 +122,7 @@ def test_lockstep_with_emulator_process_reproduces_offline_loop(
         "log": {"file": str(log)},
         "feedback_wait_s": 5.0,
     }
-    summary = run_controller(None, overrides, {"interface": "remote", "channel": url}, threading.Event())
+    summary = run_controller(None, overrides, {"interface": "socketcand", "channel": url}, threading.Event())
     assert summary["error"] is None, summary
     settings = load_settings(None, overrides)
     th1, th2 = offline(settings, Codec())
@@ -136,7 +136,7 @@ def test_realtime_run_ends_without_watchdog_fault(emulator_process: Callable[...
     summary = run_controller(
         None,
         {"duration_s": 2.0, "feedback_timeout_ticks": 100},
-        {"interface": "remote", "channel": url},
+        {"interface": "socketcand", "channel": url},
         threading.Event(),
     )
     report = emu.stop()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import http.client
 import json
 import os
 import re
@@ -27,20 +26,6 @@ def drive(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]
     return run_cli("-m", "drive", *args, timeout=timeout)
 
 
-def test_the_server_answers_the_websocket_upgrade_and_nothing_else(
-    emulator_process: Callable[..., Any],
-) -> None:
-    _, url = emulator_process(mode="lockstep")
-    port = int(url.rsplit(":", 1)[1].strip("/"))
-    for path in ("/", "/index.html", "/" + "../" * 20 + "etc/hostname"):
-        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        conn.request("GET", path)
-        response = conn.getresponse()
-        body = response.read()
-        conn.close()
-        assert response.status == 404, (path, body[:80])
-
-
 def test_only_loopback_unless_allowed() -> None:
     assert ServeSettings(host="::1").host == "::1"
     with pytest.raises(ValueError, match="not a loopback address"):
@@ -51,7 +36,7 @@ def test_only_loopback_unless_allowed() -> None:
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any], mode: str) -> None:
     _, url = emulator_process(mode=mode)
-    bus = {"interface": "remote", "channel": url}
+    bus = {"interface": "socketcand", "channel": url}
     overrides: dict[str, Any] = {
         "duration_s": 0.5,
         **({"feedback_wait_s": 5.0} if mode == "lockstep" else {}),
@@ -67,7 +52,7 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     emulator_process: Callable[..., Any], tmp_path: Path
 ) -> None:
     _, url = emulator_process(mode="realtime", watchdog_ms=50.0)
-    bus = ["-i", "remote", "-c", url]
+    bus = ["-i", "socketcand", "-c", url]
     first = subprocess.Popen(
         [sys.executable, "-m", "drive", "run", *bus, "--duration", "30"],
         stdout=subprocess.DEVNULL,
@@ -145,7 +130,7 @@ def test_a_full_disk_stops_the_run_and_says_which_file(
         "drive",
         "run",
         "-i",
-        "remote",
+        "socketcand",
         "-c",
         url,
         "--duration",

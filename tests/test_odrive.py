@@ -381,7 +381,7 @@ def test_get_torques_shows_a_clamped_torque(virtual_buses: Callable[[str], can.B
 
 
 @pytest.mark.parametrize("firmware", ["0.5.6", "0.6"])
-def test_a_mid_run_drop_to_idle_stops_the_loop(
+def test_another_senders_drop_to_idle_stops_the_loop_at_once(
     virtual_buses: Callable[[str], can.BusABC], firmware: str
 ) -> None:
     from scripts.fault_campaign import Intruder
@@ -409,5 +409,7 @@ def test_a_mid_run_drop_to_idle_stops_the_loop(
     finally:
         intruder.close()
     assert intruder.sent
-    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled (axis state IDLE)"
-    assert summary["ticks"] < 600  # within one heartbeat period of the drop, not at the end of the run
+    # Set_Axis_State is the controller's id: another sender's is seen in the frame it comes in
+    assert summary["error"].startswith(f"Set_Axis_State (0x{NODE << 5 | 0x07:03X}) came from the bus")
+    assert "another sender" in summary["error"]
+    assert summary["ticks"] <= 501

@@ -204,12 +204,19 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
 
 
 def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
-    from drive.runtime.app import make_axes, socketcan_config
+    from drive.runtime.app import make_axes, own_ids
+    from drive.runtime.bus import socketcan_config
     from drive.runtime.settings import load_settings
 
-    axes = make_axes(load_settings(None), codec)
-    config = socketcan_config({"interface": "socketcan", "channel": "can0"}, axes)
+    settings = load_settings(None)
+    axes = make_axes(settings, codec)
+    watched = own_ids(settings, axes, codec)
+    assert watched == {codec.command_id, codec.control_id, *codec.telemetry_ids}
+    config = socketcan_config({"interface": "socketcan", "channel": "can0"}, axes, watched)
     assert config["receive_own_messages"] is False
-    assert [f["can_id"] for f in config["can_filters"]] == [codec.feedback_id, codec.status_id]
-    assert socketcan_config({"interface": "virtual"}, axes) == {"interface": "virtual"}
-    assert socketcan_config({"interface": "socketcan", "can_filters": []}, axes)["can_filters"] == []
+    # what the loop reads, and its own ids, which it watches for another sender
+    assert [f["can_id"] for f in config["can_filters"]] == sorted(
+        {codec.feedback_id, codec.status_id} | watched
+    )
+    assert socketcan_config({"interface": "virtual"}, axes, watched) == {"interface": "virtual"}
+    assert socketcan_config({"interface": "socketcan", "can_filters": []}, axes, watched)["can_filters"] == []

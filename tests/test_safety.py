@@ -119,7 +119,19 @@ def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Pa
     log = tmp_path / "traffic.log"
     try:
         ctrl = subprocess.Popen(
-            [sys.executable, "-m", "drive", "run", "-i", "remote", "-c", url, "--log", str(log), "--json"],
+            [
+                sys.executable,
+                "-m",
+                "drive",
+                "run",
+                "-i",
+                "socketcand",
+                "-c",
+                url,
+                "--log",
+                str(log),
+                "--json",
+            ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -146,7 +158,7 @@ def test_emulator_killed_mid_run_stops_safely_and_loses_no_frame(tmp_path: Path)
     emu, url = _start_emulator(tmp_path)
     log = tmp_path / "traffic.blf"
     ctrl = subprocess.Popen(
-        [sys.executable, "-m", "drive", "run", "-i", "remote", "-c", url, "--log", str(log), "--json"],
+        [sys.executable, "-m", "drive", "run", "-i", "socketcand", "-c", url, "--log", str(log), "--json"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -169,14 +181,27 @@ def test_emulator_killed_mid_run_stops_safely_and_loses_no_frame(tmp_path: Path)
 
 def test_bus_that_cannot_open_is_a_clear_error(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "drive", "run", "-i", "remote", "-c", "ws://127.0.0.1:9/", "--duration", "1"],
+        [
+            sys.executable,
+            "-m",
+            "drive",
+            "run",
+            "-i",
+            "socketcand",
+            "-c",
+            "socketcand://127.0.0.1:9/emulator",
+            "--duration",
+            "1",
+        ],
         capture_output=True,
         text=True,
         timeout=60,
     )
-    assert proc.returncode == 1
-    assert proc.stderr.startswith("drive: error: cannot open the CAN bus")
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        "drive: error: CAN bus (interface socketcand, channel emulator): nothing answers on 127.0.0.1:9 "
+        "(Connection refused)"
+    )
 
 
 def run_in_thread(fn: Callable[[], Any]) -> threading.Thread:

@@ -126,7 +126,7 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
 
     staller = threading.Thread(target=stall, daemon=True)
     staller.start()
-    summary = run_controller(str(config), {}, {"interface": "remote", "channel": url}, threading.Event())
+    summary = run_controller(str(config), {}, {"interface": "socketcand", "channel": url}, threading.Event())
     staller.join()
     report = emu.stop()
     assert summary["error"] is None, summary["error"]
@@ -214,8 +214,9 @@ def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str]
     finally:
         intruder.close()
     assert intruder.sent
-    assert summary["error"] == "the drive left Enabled during the run: it reports Disabled"
-    assert summary["drive_sample"] - 500 <= 10  # within one status period
+    # DriveControl is the controller's id: the Disable is another sender's, seen in its frame
+    assert summary["error"].startswith("DriveControl (0x120) came from the bus, and this controller sends")
+    assert summary["drive_sample"] - 500 <= 1
     assert node.state == "Disabled" and node.applied == 0.0
 
 
@@ -237,7 +238,7 @@ def test_a_stalled_controller_answers_only_fresh_samples_and_replays_exactly(
                 "duration_s": 4.0,
                 "controller": {"k1": 3.0},
                 "feedback_timeout_ticks": 400,
-                "bus": {"interface": "remote", "channel": url},
+                "bus": {"interface": "socketcand", "channel": url},
                 "log": {"file": str(log)},
             }
         )

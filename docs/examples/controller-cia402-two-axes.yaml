@@ -2,7 +2,7 @@
 # Two CiA 402 drives (nodes 1 and 2) in cyclic synchronous torque on can0, 1 Mbit/s.
 # Against the emulator instead:
 #   emulator run --config docs/examples/emulator-cia402-two-axes.yaml     (one shell)
-#   drive run --config docs/examples/controller-cia402-two-axes.yaml -i remote -c ws://127.0.0.1:54701/
+#   drive run --config docs/examples/controller-cia402-two-axes.yaml -i socketcand -c socketcand://127.0.0.1:29536/emulator
 #
 # Needs python-canopen: pip install 'friction-drive[cia402]'. Before the first SYNC the
 # controller sets each drive up by SDO from its factory state: NMT pre-operational; RPDO1

@@ -2,7 +2,7 @@
 # A real ODrive axis, firmware 0.6 (ODrive Pro, S1, Micro), on SocketCAN can0 (CAN Simple
 # at 1 Mbit/s), node id 0.  Against the emulator instead:
 #   emulator run --config docs/examples/emulator-odrive-0.6.yaml     (one shell)
-#   drive run --config docs/examples/controller-odrive-0.6.yaml -i remote -c ws://127.0.0.1:54701/
+#   drive run --config docs/examples/controller-odrive-0.6.yaml -i socketcand -c socketcand://127.0.0.1:29536/emulator
 #
 # A factory-default ODrive does not run this loop. In odrivetool (0.6 names), once:
 #   odrv0.can.config.baud_rate = 1000000                 # the factory setting is 250000

@@ -3,7 +3,7 @@
 # 1 Mbit/s), node id 0; docs/examples/controller-odrive-0.6.yaml is the 0.6 line's.
 # Against the emulator instead:
 #   emulator run --config docs/examples/emulator-odrive.yaml     (one shell)
-#   drive run --config docs/examples/controller-odrive.yaml -i remote -c ws://127.0.0.1:54701/
+#   drive run --config docs/examples/controller-odrive.yaml -i socketcand -c socketcand://127.0.0.1:29536/emulator
 #
 # A factory-default ODrive 0.5.6 does not run this loop. In odrivetool, once:
 #   odrv0.can.config.baud_rate = 1000000                # the default is 250000

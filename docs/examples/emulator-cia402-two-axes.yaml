@@ -4,7 +4,7 @@
 # pre-operational, its PDOs mapped otherwise than the loop needs, heartbeat off. SYNC is its
 # clock. The quirks of real drives can be switched on under cia402:.
 bus: {interface: virtual, channel: friction-drive}
-serve: {host: 127.0.0.1, port: 54701}   # the controller joins with -i remote -c ws://127.0.0.1:54701/
+serve: {host: 127.0.0.1, port: 29536}   # the controller joins with -i socketcand -c socketcand://127.0.0.1:29536/emulator
 profile: cia402
 rated_torque: 2.0             # N m, 0x6076 (2000 mN m)
 encoder_bits: 17              # 0x608F: 131072 increments per revolution

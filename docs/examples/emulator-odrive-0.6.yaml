@@ -3,7 +3,7 @@
 # It starts in IDLE, as a drive does after power-up; the controller's start-up takes it to
 # CLOSED_LOOP_CONTROL. Its watchdog, like the firmware's, is fed by any frame to the axis.
 bus: {interface: virtual, channel: friction-drive}
-serve: {host: 127.0.0.1, port: 54701}   # the controller joins with -i remote -c ws://127.0.0.1:54701/
+serve: {host: 127.0.0.1, port: 29536}   # the controller joins with -i socketcand -c socketcand://127.0.0.1:29536/emulator
 profile: odrive
 firmware: "0.6"
 node_id: 0

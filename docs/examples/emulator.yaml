@@ -1,6 +1,6 @@
 # emulator run --config docs/examples/emulator.yaml
 bus: {interface: virtual, channel: friction-drive}
-serve: {host: 127.0.0.1, port: 54701}   # python-can-remote server for other processes
+serve: {host: 127.0.0.1, port: 29536}   # socketcand server for other processes (-i socketcand -c socketcand://127.0.0.1:29536/emulator)
 plant: lugre                  # coulomb | lugre | hydraulic
 initial_position: 0.1
 initial_velocity: 0.5

@@ -208,6 +208,7 @@ class CiA402Database(NodeMessages):
             }
         )
         self.sdo_response = 0x580 + node_id  # python-canopen's SDO client reads these
+        self.sdo_request = 0x600 + node_id  # and sends these
         # NMT states of the heartbeat (CiA 301), by the names of the DBC's table
         choices = m["Heartbeat"].get_signal_by_name("NMT_State").choices or {}
         self.nmt_states = {int(value): str(name) for value, name in choices.items()}
@@ -383,6 +384,10 @@ class CiA402Profile(DriveProfile):
     def receive_ids(self) -> list[int]:
         ids = self.db.ids
         return [ids["TPDO1"], ids["Heartbeat"], self.db.sdo_response]
+
+    def send_ids(self) -> list[int]:
+        ids = self.db.ids
+        return [ids["RPDO1"], ids["SYNC"], ids["NMT"], self.db.sdo_request]
 
     def check_torque_limit(self, limit: float) -> None:
         if self.rated is not None and limit > 32.767 * self.rated:

@@ -160,6 +160,13 @@ class ODriveProfile(DriveProfile):
         ids = self.db.ids
         return [ids[name] for name in ("Heartbeat", "Get_Encoder_Estimates", "Get_Torques") if name in ids]
 
+    def send_ids(self) -> list[int]:
+        ids = self.db.ids
+        return [
+            ids[name]
+            for name in ("Estop", "Set_Axis_State", "Set_Controller_Mode", "Set_Input_Torque", "Clear_Errors")
+        ]
+
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         m = self.db.messages
         # cycle times are in ms, and so is a 1 kHz tick; good enough for a warning

@@ -125,6 +125,11 @@ class DriveProfile(ABC):
     def receive_ids(self) -> list[int]:
         """The ids the controller reads from this drive (kernel filters on SocketCAN)."""
 
+    @abstractmethod
+    def send_ids(self) -> list[int]:
+        """The ids the controller sends to this drive: a frame on one of them from the bus is
+        another sender's (watched, so in the kernel filters too)."""
+
     def clear_fault(self) -> list[Frame]:
         """Frames that ask the drive to clear a latched fault (none: the start-up does)."""
         return []
@@ -196,6 +201,9 @@ class BuiltinProfile(DriveProfile):
 
     def receive_ids(self) -> list[int]:
         return [self.codec.feedback_id, self.codec.status_id]
+
+    def send_ids(self) -> list[int]:
+        return [self.codec.command_id, self.codec.control_id]
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         c = self.codec

@@ -4,8 +4,6 @@ tests call.  Load, connect, enable, run, stop safely, close; the summary says ho
 
 from __future__ import annotations
 
-import contextlib
-import socket
 import sys
 import threading
 from collections.abc import Callable
@@ -14,12 +12,13 @@ from typing import Any
 import can
 
 from drive.core.controller import AdaptiveController
-from drive.errors import ConfigError, SafetyFault
+from drive.errors import SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.protocol.registry import ProfileOptions, make_profile
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
+from drive.runtime.bus import HARDWARE, open_bus, socketcan_config
 from drive.runtime.clocks import make_clock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
@@ -28,20 +27,6 @@ from drive.runtime.stats import summary
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.timing import RealtimeSetup
 from drive.runtime.traffic_log import LogFault, TrafficLog
-
-# buses to real drives (python-can interface names), as opposed to the emulator's
-HARDWARE = (
-    "socketcan",
-    "pcan",
-    "kvaser",
-    "vector",
-    "ixxat",
-    "nican",
-    "slcan",
-    "gs_usb",
-    "canalystii",
-    "seeedstudio",
-)
 
 
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
@@ -67,14 +52,12 @@ def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     return axes
 
 
-def socketcan_config(bus_config: dict[str, Any], axes: list[Axis]) -> dict[str, Any]:
-    """On SocketCAN, kernel receive filters on the ids the profiles read, and no echo of
-    the loop's own frames (unless the settings say otherwise); other buses as given."""
-    if bus_config.get("interface") != "socketcan":
-        return bus_config
-    ids = sorted({i for axis in axes for i in axis.profile.receive_ids()})
-    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
-    return {"can_filters": filters, "receive_own_messages": False, **bus_config}
+def own_ids(settings: DriveSettings, axes: list[Axis], telemetry: Codec | None) -> set[int]:
+    """The ids this controller sends: the profiles' and the telemetry's."""
+    ids = {i for axis in axes for i in axis.profile.send_ids()}
+    if telemetry is not None and settings.telemetry_every:
+        ids |= set(telemetry.telemetry_ids)
+    return ids
 
 
 def make_loop(
@@ -84,9 +67,11 @@ def make_loop(
     telemetry: Codec | None = None,
     log: Callable[[can.Message], None] | None = None,
     stop: threading.Event | None = None,
+    echo: bool = False,
 ) -> ControlLoop:
     """The loop of ``axes`` on ``bus``, with its supervisor; ``telemetry``: the built-in
-    codec, to send the first axis's telemetry."""
+    codec, to send the first axis's telemetry; ``echo``: the bus hands the loop its own
+    frames back, so a frame on its ids cannot be told for another sender's."""
     supervisor = Supervisor(
         settings.max_speed,
         settings.dt,
@@ -95,7 +80,8 @@ def make_loop(
         settings.e2e.max_errors,
         several_axes=len(axes) > 1,
     )
-    port = Port(bus, log, axes[0].profile.message_name)
+    watched = () if echo else own_ids(settings, axes, telemetry)
+    port = Port(bus, log, axes[0].profile.message_name, watched)
     return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
 
 
@@ -133,7 +119,12 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
             axis.stopped_at = axis.heard
         note = sequencer.safe_stop(loop)
     out = summary(
-        loop.stats, loop.supervisor.counts, loop.axes, reason + (f"; {note}" if note else ""), error
+        loop.stats,
+        loop.supervisor.counts,
+        loop.port.counts,
+        loop.axes,
+        reason + (f"; {note}" if note else ""),
+        error,
     )
     out["notes"] = rt.notes
     return out
@@ -165,19 +156,22 @@ def run_controller(
             file=sys.stderr,
         )
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
-    bus_config = socketcan_config(bus_config, axes)
+    bus_config = socketcan_config(bus_config, axes, own_ids(settings, axes, codec))
+    echo = bool(bus_config.get("receive_own_messages"))
+    if echo:
+        print(
+            "drive: warning: receive_own_messages is on: a frame on an id this controller sends "
+            "cannot be told from its own echo, so another sender there goes unseen",
+            file=sys.stderr,
+        )
     try:
         bus = open_bus(bus_config)
     except BaseException:
         if log is not None:
             log.close()
         raise
-    sock = getattr(bus, "socket", None)  # python-can-remote: a TCP socket to the server
-    if sock is not None and hasattr(sock, "setsockopt"):
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     try:
-        loop = make_loop(settings, bus, axes, codec, log, stop)
+        loop = make_loop(settings, bus, axes, codec, log, stop, echo)
         if progress:
             loop.progress = show_progress
             loop.progress_every = max(1, round(settings.rate_hz / 4))
@@ -212,9 +206,10 @@ def clear_drive_faults(
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     axes = make_axes(settings, codec)
-    bus = open_bus(socketcan_config({**settings.bus, **bus_overrides}, axes))
+    config = socketcan_config({**settings.bus, **bus_overrides}, axes, own_ids(settings, axes, None))
+    bus = open_bus(config)
     try:
-        loop = make_loop(settings, bus, axes)
+        loop = make_loop(settings, bus, axes, echo=bool(config.get("receive_own_messages")))
         configure_drives(loop, settings)
         return sequencer.clear_fault(loop, settings.enable_timeout_s)
     finally:
@@ -231,28 +226,3 @@ def show_progress(loop: ControlLoop) -> None:
         end="",
         flush=True,
     )
-
-
-def open_bus(config: dict[str, Any]) -> can.BusABC:
-    """``can.Bus(**config)`` with python-can's configuration sources, or one clear line."""
-    context = config.get("context")
-    sources = (
-        config,
-        can.util.load_environment_config(context),
-        can.util.load_file_config(section=context or "default"),
-    )
-    if not any(source.get("interface") for source in sources):
-        raise ConfigError(
-            "no CAN bus configured: give one with -i INTERFACE -c CHANNEL, a bus: mapping in the "
-            "settings file, or python-can's can.ini / CAN_INTERFACE"
-        )
-    # the bus by what names it, not the filters and options added for it
-    named = ", ".join(
-        f"{k} {config[k]}" for k in ("interface", "channel", "bitrate", "context") if k in config
-    )
-    try:
-        return can.Bus(**config)
-    except can.CanInterfaceNotImplementedError as exc:
-        raise ConfigError(f"CAN bus ({named}): {exc}") from None
-    except Exception as exc:  # python-can raises many types for a bus that cannot open
-        raise ConnectionError(f"cannot open the CAN bus ({named}): {exc}") from None

@@ -66,8 +66,7 @@ class ControlLoop:
 
     def handle(self, msg: can.Message) -> None:
         """Take in one received frame."""
-        if msg.is_error_frame or msg.is_remote_frame:
-            self.stats.error_frames += msg.is_error_frame
+        if msg.is_error_frame or msg.is_remote_frame:  # the port counted and judged error frames
             return
         for axis in self.axes:
             try:

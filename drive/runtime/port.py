@@ -1,24 +1,57 @@
-"""Frames to and from the bus, each logged; any backend failure becomes one :class:`BusFault`."""
+"""Frames to and from the bus, each logged; any backend failure becomes one :class:`BusFault`.
+
+What the port does not trust about the bus it judges here, since every frame of every
+phase (set-up, start, run, stop) passes through it:
+
+- a frame received on an id the controller sends is someone else's (:class:`ForeignSender`):
+  with the echo off, no transport hands a sender its own frames back;
+- an error frame is counted by what it reports, and bus-off or error-passive ends the run;
+- a send the backend refuses (a full transmit queue: ENOBUFS, "Transmit buffer full") is
+  retried within the tick; the frame is given up after ``send_tries`` and counted, and
+  ``max_send_failures`` frames given up in a row end the run naming the error;
+- a frame's arrival is the backend's receive timestamp (the kernel's on SocketCAN), not the
+  moment the process read it; a timestamp that is not this host's recent past is counted
+  and replaced by the read time.
+"""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 
 import can
 
 from drive.errors import DriveError
+from drive.protocol import buserrors
+
+TIMESTAMP_WINDOW_S = 1.0  # a receive timestamp older than this, or in the future, is not trusted
 
 
 class BusFault(DriveError):
-    """The bus failed (python-can operation error, server gone)."""
+    """The bus failed (python-can operation error, server gone, bus-off)."""
+
+
+class ForeignSender(BusFault):
+    """A frame on an id this controller sends came from the bus: another sender is on it."""
+
+
+@dataclass
+class PortCounts:
+    error_frames: int = 0
+    bus_errors: Counter[str] = field(default_factory=Counter)  # by what the error frames report
+    send_retries: int = 0  # sends the backend refused and that were tried again
+    send_failures: int = 0  # frames given up after every try
+    untrusted_timestamps: int = 0  # receive timestamps replaced by the read time
 
 
 class Port:
     """The loop's only door to the bus.
 
     ``log`` gets every frame sent and received, in that order; ``name`` names an id in
-    error messages.  :attr:`t_rx` is when the last frame was received (perf counter, ns).
+    error messages; ``own_ids``: the ids this controller sends, which nobody else may.
+    :attr:`t_rx` is when the last frame arrived (perf counter, ns).
     """
 
     def __init__(
@@ -26,11 +59,21 @@ class Port:
         bus: can.BusABC,
         log: Callable[[can.Message], None] | None = None,
         name: Callable[[int], str] = lambda arb: f"0x{arb:03X}",
+        own_ids: Iterable[int] = (),
+        send_tries: int = 3,
+        max_send_failures: int = 10,
+        retry_wait_s: float = 100e-6,
     ) -> None:
         self.bus = bus
         self.log = log
         self.name = name
+        self.own_ids = frozenset(own_ids)
+        self.send_tries = send_tries
+        self.max_send_failures = max_send_failures
+        self.retry_wait_s = retry_wait_s
+        self.counts = PortCounts()
         self.t_rx = 0
+        self._failed_in_a_row = 0
 
     def send(self, arbitration_id: int, data: bytes) -> None:
         msg = can.Message(
@@ -38,20 +81,76 @@ class Port:
         )
         try:
             self.bus.send(msg)
+        except can.CanOperationError as exc:  # a full transmit queue, say: worth another try
+            if not self._retry(msg, exc):
+                return
         except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
             raise BusFault(
                 f"sending {self.name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
             ) from exc
+        self._failed_in_a_row = 0
         if self.log is not None:
             self.log(msg)
+
+    def _retry(self, msg: can.Message, exc: Exception) -> bool:
+        """Whether ``msg`` went out on another try; raises after too many frames given up."""
+        c = self.counts
+        for _ in range(self.send_tries - 1):
+            c.send_retries += 1
+            time.sleep(self.retry_wait_s)  # a transmit queue drains at the bus's pace
+            try:
+                self.bus.send(msg)
+                return True
+            except can.CanOperationError as again:
+                exc = again
+            except Exception as other:
+                raise BusFault(
+                    f"sending {self.name(msg.arbitration_id)} failed: {type(other).__name__}: {other}"
+                ) from other
+        c.send_failures += 1
+        self._failed_in_a_row += 1
+        if self._failed_in_a_row >= self.max_send_failures:
+            raise BusFault(
+                f"sending failed for {self._failed_in_a_row} frames in a row, {self.send_tries} tries "
+                f"each (last {self.name(msg.arbitration_id)}): {exc}"
+            ) from exc
+        return False
 
     def recv(self, timeout: float) -> can.Message | None:
         try:
             msg = self.bus.recv(timeout)
         except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
             raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
-        if msg is not None:
-            self.t_rx = time.perf_counter_ns()
-            if self.log is not None:
-                self.log(msg)
+        if msg is None:
+            return None
+        now = time.perf_counter_ns()
+        age = time.time() - msg.timestamp
+        if -0.001 < age < TIMESTAMP_WINDOW_S:
+            self.t_rx = now - max(0, int(age * 1e9))
+        else:
+            self.t_rx = now
+            self.counts.untrusted_timestamps += 1
+        if self.log is not None:
+            self.log(msg)
+        if msg.is_error_frame:
+            self._error_frame(msg)
+        elif msg.arbitration_id in self.own_ids:
+            arb = msg.arbitration_id
+            raise ForeignSender(
+                f"{self.name(arb)} (0x{arb:03X}) came from the bus, and this controller sends that id: "
+                "another sender is on the bus (a second controller or master, or a misconfigured node)"
+            )
         return msg
+
+    def _error_frame(self, msg: can.Message) -> None:
+        c = self.counts
+        c.error_frames += 1
+        found = buserrors.kinds(msg)
+        c.bus_errors.update(found)
+        fatal = [k for k in found if k in buserrors.FATAL]
+        if fatal:
+            detail = bytes(msg.data[1:2]).hex() or "none"
+            raise BusFault(
+                f"the CAN controller reports {' and '.join(fatal)} (error frame class "
+                f"0x{msg.arbitration_id:03X}, controller status {detail}): this node is off the bus"
+            )

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drive.runtime.axis import Axis
+from drive.runtime.port import PortCounts
 from drive.runtime.supervisor import SupervisorCounts
 from drive.runtime.timing import percentiles_us
 
@@ -20,14 +21,18 @@ class LoopStats:
     overruns: int = 0  # ticks whose command went out more than a period after their wake-up
     stalls: int = 0  # ticks woken more than STALL_NS late: the host, not the loop
     overruns_in_stalls: int = 0
-    error_frames: int = 0
     jitter_ns: list[int] = field(default_factory=list)
     compute_ns: list[int] = field(default_factory=list)  # feedback received -> command encoded
     latency_ns: list[int] = field(default_factory=list)  # feedback received -> command sent
 
 
 def summary(
-    stats: LoopStats, counts: SupervisorCounts, axes: list[Axis], stop_reason: str, error: str | None
+    stats: LoopStats,
+    counts: SupervisorCounts,
+    port: PortCounts,
+    axes: list[Axis],
+    stop_reason: str,
+    error: str | None,
 ) -> dict[str, Any]:
     """The run's summary: timings, what was refused or lost, the first axis's estimates
     (every axis's under ``axes`` when there are several); tracking errors over the last
@@ -43,7 +48,11 @@ def summary(
         "invalid_frames": counts.invalid_frames,
         "repeated_frames": counts.repeated_frames,
         "feedback_lost": sum(a.profile.lost for a in axes),
-        "error_frames": stats.error_frames,
+        "error_frames": port.error_frames,
+        "bus_errors": dict(port.bus_errors),
+        "send_retries": port.send_retries,
+        "send_failures": port.send_failures,
+        "untrusted_timestamps": port.untrusted_timestamps,
         "jitter_p50_us": jitter["p50"],
         "jitter_p99_us": jitter["p99"],
         "jitter_max_us": jitter["max"],

@@ -1,0 +1,11 @@
+# drive run --config docs/examples/controller-socketcand.yaml
+# Against `emulator run --config docs/examples/emulator.yaml` in another shell: the
+# emulator serves its bus over socketcand, and python-can's own socketcand interface joins it.
+bus:
+  interface: socketcand
+  channel: socketcand://127.0.0.1:29536/emulator   # host, port and channel in one
+duration_s: 20
+controller:
+  k1: 7.0
+log:
+  file: runs/socketcand.blf

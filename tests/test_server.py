@@ -1,0 +1,233 @@
+"""The emulator's socketcand server: python-can's own client on one side, hostile ones on
+the other.  Real sockets on 127.0.0.1; every wait is for an event (a frame, a closed
+socket, a count), bounded so that a broken server fails the test instead of hanging it."""
+
+from __future__ import annotations
+
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import can
+import pytest
+from can.interfaces.socketcand.socketcand import (
+    convert_ascii_message_to_can_message,
+    convert_can_message_to_ascii_message,
+)
+from hypothesis import given
+from hypothesis import strategies as st
+
+from emulator.hub import Hub
+from emulator.server import SocketcandServer, Violation, format_frame, parse_send
+
+
+class Recorder:
+    """A member of the hub that keeps what it is given (the drive's place, in these tests)."""
+
+    def __init__(self) -> None:
+        self.frames: list[can.Message] = []
+
+    def deliver(self, msg: can.Message) -> None:
+        self.frames.append(msg)
+
+
+def until(condition: Callable[[], bool], what: str, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+@pytest.fixture
+def served() -> Iterator[tuple[Hub, SocketcandServer, Recorder]]:
+    hub = Hub()
+    drive = Recorder()
+    hub.join(drive)
+    server = SocketcandServer(hub, "127.0.0.1", 0, max_clients=4, queue_bytes=4096, handshake_s=0.5).start()
+    yield hub, server, drive
+    server.close()
+
+
+def client(server: SocketcandServer) -> can.BusABC:
+    return can.Bus(
+        interface="socketcand", channel="emulator", host="127.0.0.1", port=server.port, tcp_tune=True
+    )
+
+
+def raw(server: SocketcandServer, *say: bytes) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+    assert sock.recv(64) == b"< hi >"
+    for text in say:
+        sock.sendall(text)
+    return sock
+
+
+def read_until_closed(sock: socket.socket) -> bytes:
+    got = b""
+    while chunk := sock.recv(4096):
+        got += chunk
+    return got
+
+
+def test_python_cans_client_joins_the_bus_and_never_hears_itself(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
+    hub, server, drive = served
+    a, b = client(server), client(server)
+    try:
+        sent = can.Message(arbitration_id=0x101, data=bytes(range(8)), is_extended_id=False)
+        a.send(sent)
+        got = b.recv(5.0)
+        assert got is not None and got.arbitration_id == 0x101 and bytes(got.data) == bytes(range(8))
+        until(lambda: len(drive.frames) == 1, "the drive to get the frame")
+        assert drive.frames[0].arbitration_id == 0x101 and bytes(drive.frames[0].data) == bytes(range(8))
+        # the drive's answer reaches both clients, stamped by the bus
+        answer = can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\x01\x02", timestamp=12.5)
+        hub.send(answer, drive)
+        for bus in (a, b):
+            msg = bus.recv(5.0)
+            assert msg is not None and msg.arbitration_id == 0x1ABCDE and msg.is_extended_id
+            assert bytes(msg.data) == b"\x01\x02" and msg.timestamp == 12.5
+        assert a.recv(0.2) is None  # its own frame never came back
+    finally:
+        a.shutdown()
+        b.shutdown()
+    until(lambda: not server.clients, "both clients to be reaped")
+    assert server.counts["reaped"] == 2
+
+
+@pytest.mark.parametrize(
+    "hostile, why",
+    [
+        (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "bytes outside"),
+        (b"< open emulator >< rawmode >< send 101 9 1 2 3 4 5 6 7 8 9 >", "DLC 9"),
+        (b"< open emulator >< rawmode >< send 801 1 0 >", "out of range"),
+        (b"< open emulator >< rawmode >< send 101 2 1 >", "DLC 2 with 1 data bytes"),
+        (b"< open emulator >< rawmode >< send 101 1 100 >", "each byte 0 to ff"),
+        (b"< open emulator >< rawmode >< send 1g1 1 0 >", "hexadecimal"),
+        (b"< open emulator >< rawmode >< " + b"x" * 200, "longer than 128 bytes"),
+        (b"< open emulator >< rawmode >< \xff\xfe >", "not ASCII"),
+        (b"< open emulator >< bcmmode >< add 1 0 101 0 >", "not served here"),
+        (b"< rawmode >", "expected 'open CHANNEL' first"),
+        (b"< open vcan0 >", "could not open bus 'vcan0'"),
+    ],
+)
+def test_what_is_not_the_protocol_closes_the_client_and_is_never_passed_on(
+    served: tuple[Hub, SocketcandServer, Recorder], hostile: bytes, why: str
+) -> None:
+    _, server, drive = served
+    listener = client(server)
+    try:
+        sock = raw(server, hostile)
+        said = read_until_closed(sock)
+        sock.close()
+        assert why in said.decode("ascii", "replace"), said
+        assert listener.recv(0.2) is None
+    finally:
+        listener.shutdown()
+    assert drive.frames == []
+    assert server.counts["violations"] == 1
+
+
+def test_one_client_more_than_the_cap_is_refused(served: tuple[Hub, SocketcandServer, Recorder]) -> None:
+    _, server, _ = served
+    held = [raw(server, b"< open emulator >< rawmode >") for _ in range(server.max_clients)]
+    try:
+        extra = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+        assert read_until_closed(extra) == b"< error at most 4 clients >"
+        extra.close()
+        assert server.counts["refused"] == 1
+    finally:
+        for sock in held:
+            sock.close()
+    until(lambda: not server.clients, "the held clients to be reaped")
+
+
+def test_a_client_that_does_not_finish_its_handshake_is_closed(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
+    _, server, _ = served
+    sock = raw(server, b"< open emulator >")  # and then nothing
+    said = read_until_closed(sock)
+    sock.close()
+    assert said.startswith(b"< ok >< error no handshake within 0.5 s >")
+
+
+def test_a_client_that_does_not_read_is_dropped_and_the_others_get_every_frame(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
+    hub, server, drive = served
+    stuck = raw(server, b"< open emulator >< rawmode >< echo >")
+    stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    reader = client(server)
+    reader.send(can.Message(arbitration_id=0x101, is_extended_id=False))  # as a controller does first
+    try:
+        frames = 5000  # about 200 kB: far beyond what the stuck client's socket and queue hold
+        got: list[can.Message] = []
+
+        def read() -> None:
+            while len(got) < frames and (msg := reader.recv(5.0)) is not None:
+                got.append(msg)
+
+        thread = threading.Thread(target=read)
+        thread.start()
+        for k in range(frames):
+            hub.send(
+                can.Message(arbitration_id=0x102, data=struct.pack("<Q", k), is_extended_id=False), drive
+            )
+            if k % 100 == 0:
+                time.sleep(0.001)  # at the pace of a bus, not of a loop
+        thread.join(timeout=30)
+        assert [struct.unpack("<Q", bytes(m.data))[0] for m in got] == list(range(frames))
+        until(lambda: server.counts["dropped_slow"] == 1, "the stuck client to be dropped")
+    finally:
+        reader.shutdown()
+        stuck.close()
+
+
+def test_a_client_that_resets_or_floods_is_reaped(served: tuple[Hub, SocketcandServer, Recorder]) -> None:
+    _, server, drive = served
+    gone = raw(server, b"< open emulator >< rawmode >")
+    gone.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    gone.close()  # RST, as a process killed mid-stream leaves it
+    until(lambda: not server.clients, "the reset client to be reaped")
+    flood = raw(server, b"< open emulator >< rawmode >")
+    frame = b"< send 101 1 0 >"
+    try:
+        for _ in range(100):
+            flood.sendall(frame * 1000)  # 100,000 frames at once: no CAN bus carries that
+    except OSError:
+        pass  # the server closed it on the way
+    until(lambda: not server.clients, "the flooding client to be closed")
+    flood.close()
+    assert server.reasons["more than 20000 frames/s (no CAN bus carries that)"] == 1
+    assert len(drive.frames) < 10_000  # its burst and the rate, not the flood of 100,000
+
+
+@given(
+    arb=st.integers(0, 0x7FF),
+    extended=st.booleans(),
+    data=st.binary(max_size=8),
+)
+def test_frames_cross_with_python_cans_own_conversions(arb: int, extended: bool, data: bytes) -> None:
+    if extended:
+        arb |= 0x1F000000
+    msg = can.Message(arbitration_id=arb, is_extended_id=extended, data=data, timestamp=1234.5)
+    said = convert_can_message_to_ascii_message(msg)
+    parsed = parse_send(said.strip("<> ").split()[1:])
+    assert (parsed.arbitration_id, parsed.is_extended_id, bytes(parsed.data)) == (arb, extended, data)
+    back = convert_ascii_message_to_can_message(format_frame(msg).decode())
+    assert (back.arbitration_id, back.is_extended_id, bytes(back.data), back.timestamp) == (
+        arb,
+        extended,
+        data,
+        1234.5,
+    )
+
+
+def test_parse_send_refuses_an_id_longer_than_29_bits() -> None:
+    with pytest.raises(Violation, match="out of range"):
+        parse_send(["20000000", "0"])
