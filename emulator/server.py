@@ -22,9 +22,10 @@ The server lives next to a torque bus, so no client can break it or the drive:
 - a client that closes, resets or dies is reaped at once (its end of the socket closes
   with its process), and a connection that goes silent is found by TCP keepalive.
 
-One thread serves every client.  Frames from the drives are written to the clients'
-sockets on the drive's own thread (no hand-off); what a socket does not take at once is
-queued and flushed by the server's thread.
+One thread serves every client and does every socket write: a drive's thread only queues
+its frames and wakes it (a thread that wrote to sockets itself would wait for the GIL after
+each write while another thread computes).  A drive in lockstep is answered on the
+server's thread itself, and each client's queue goes out in one send per turn.
 """
 
 from __future__ import annotations
@@ -109,47 +110,42 @@ class Client:
         self.closed = False
         self.drop_reason = ""  # set by a writer on another thread; the server closes
         self.held = False  # raw mode answered, frames held until the client speaks (below)
+        self.writing = False  # the server watches the socket for room
         self.tokens = FRAME_BURST
         self.refill_at = time.monotonic()
 
     # --- to the client ------------------------------------------------------------------
 
     def write(self, data: bytes) -> None:
-        """Send now what the socket takes; queue the rest, up to the cap."""
+        """Queue ``data``, up to the cap; the server's thread sends it (all socket writes are
+        its own: a drive's thread that wrote to sockets itself would wait for the GIL after
+        each one)."""
         with self.lock:
             if self.closed or self.drop_reason:
                 return
-            if self.outbuf or self.held:
-                self.outbuf += data
-            else:
-                try:
-                    sent = self.sock.send(data)
-                except BlockingIOError:
-                    sent = 0
-                except OSError as exc:
-                    self._drop(f"send failed: {exc.strerror}")
-                    return
-                if sent < len(data):
-                    self.outbuf += data[sent:]
-                    self.server.want_write(self)
+            self.outbuf += data
             if len(self.outbuf) > self.server.queue_bytes:
                 self._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
+                return
+        self.server.dirty()
 
     def deliver(self, msg: can.Message) -> None:
         self.write(format_frame(msg))
 
-    def flush(self) -> None:
+    def flush(self) -> bool:
+        """Send what the socket takes; whether some is left for when it can take more."""
         with self.lock:
             if not self.outbuf or self.closed or self.held:
-                return
+                return False
             try:
                 sent = self.sock.send(self.outbuf)
             except BlockingIOError:
-                return
+                return True
             except OSError as exc:
                 self._drop(f"send failed: {exc.strerror}")
-                return
+                return False
             del self.outbuf[:sent]
+            return bool(self.outbuf)
 
     def _drop(self, reason: str) -> None:
         self.drop_reason = reason
@@ -207,6 +203,7 @@ class Client:
             # python-can's client reads this answer alone (one recv, compared whole): frames
             # are held back until it speaks, or briefly for one that only listens
             self.write(b"< ok >")
+            self.flush()  # now, alone; frames follow once it has been read
             with self.lock:
                 self.held = True
             server.joined(self)
@@ -223,9 +220,7 @@ class Client:
     def release(self) -> None:
         with self.lock:
             self.held = False
-        self.flush()
-        if self.outbuf:
-            self.server.want_write(self)
+        self.server.dirty()
 
     def spend(self) -> None:
         now = time.monotonic()
@@ -275,8 +270,7 @@ class SocketcandServer:
         self._wake_w.setblocking(False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
         self.clients: dict[int, Client] = {}
-        self._want: set[Client] = set()
-        self._want_lock = threading.Lock()
+        self._woken = threading.Event()  # a wake-up byte is on its way: no need for another
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="socketcand", daemon=True)
 
@@ -314,10 +308,11 @@ class SocketcandServer:
         with contextlib.suppress(BlockingIOError, OSError):
             self._wake_w.send(b"\0")
 
-    def want_write(self, client: Client) -> None:
-        with self._want_lock:
-            self._want.add(client)
-        self.wake()
+    def dirty(self) -> None:
+        """Some client has bytes to send: the server's thread flushes them at its next turn."""
+        if threading.current_thread() is not self._thread and not self._woken.is_set():
+            self._woken.set()
+            self.wake()
 
     def joined(self, client: Client) -> None:
         self.hub.join(client)
@@ -333,22 +328,25 @@ class SocketcandServer:
                     with contextlib.suppress(BlockingIOError, OSError):
                         while self._wake_r.recv(4096):
                             pass
-                else:
-                    client: Client = key.data
-                    if events & selectors.EVENT_READ and not client.closed:
-                        self._read(client)
-                    if events & selectors.EVENT_WRITE and not client.closed:
-                        client.flush()
-                        if not client.outbuf:
-                            self._interest(client, selectors.EVENT_READ)
+                    # after draining: a writer that saw the flag still set queued its bytes
+                    # before this, so the flush below sends them; one that sees it clear wakes us
+                    self._woken.clear()
+                elif events & selectors.EVENT_READ:
+                    self._read(key.data)
+            self._flush()
             self._housekeeping()
 
+    def _flush(self) -> None:
+        """Every client's queued bytes, one send each; a socket that takes only part of
+        them is watched for room."""
+        for client in list(self.clients.values()):
+            if client.outbuf and not client.closed:
+                left = client.flush()
+                if left != client.writing:
+                    client.writing = left
+                    self._interest(client, selectors.EVENT_READ | (selectors.EVENT_WRITE if left else 0))
+
     def _housekeeping(self) -> None:
-        with self._want_lock:
-            want, self._want = self._want, set()
-        for client in want:
-            if not client.closed and client.outbuf and not client.held:
-                self._interest(client, selectors.EVENT_READ | selectors.EVENT_WRITE)
         now = time.monotonic()
         for client in list(self.clients.values()):
             if client.drop_reason:
@@ -359,8 +357,6 @@ class SocketcandServer:
                 self._close(client, f"no handshake within {self.handshake_s:g} s", tell=True)
             elif client.held and now - client.raw_at > self.hold_s:
                 client.release()
-                if client.outbuf:
-                    self._interest(client, selectors.EVENT_READ | selectors.EVENT_WRITE)
 
     def _interest(self, client: Client, events: int) -> None:
         with contextlib.suppress(KeyError, ValueError, OSError):
@@ -383,6 +379,8 @@ class SocketcandServer:
                 continue
             sock.setblocking(False)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            # the kernel's buffer small too, so a client that does not read is found in seconds
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.queue_bytes)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
             for name, value in KEEPALIVE.items():
                 if hasattr(socket, name):

@@ -46,7 +46,7 @@ def served() -> Iterator[tuple[Hub, SocketcandServer, Recorder]]:
     hub = Hub()
     drive = Recorder()
     hub.join(drive)
-    server = SocketcandServer(hub, "127.0.0.1", 0, max_clients=4, queue_bytes=4096, handshake_s=0.5).start()
+    server = SocketcandServer(hub, "127.0.0.1", 0, max_clients=4, handshake_s=0.5).start()
     yield hub, server, drive
     server.close()
 
@@ -165,7 +165,7 @@ def test_a_client_that_does_not_read_is_dropped_and_the_others_get_every_frame(
     reader = client(server)
     reader.send(can.Message(arbitration_id=0x101, is_extended_id=False))  # as a controller does first
     try:
-        frames = 5000  # about 200 kB: far beyond what the stuck client's socket and queue hold
+        frames = 10000  # about 400 kB: far beyond what the stuck client's socket and queue hold
         got: list[can.Message] = []
 
         def read() -> None:
@@ -178,8 +178,8 @@ def test_a_client_that_does_not_read_is_dropped_and_the_others_get_every_frame(
             hub.send(
                 can.Message(arbitration_id=0x102, data=struct.pack("<Q", k), is_extended_id=False), drive
             )
-            if k % 100 == 0:
-                time.sleep(0.001)  # at the pace of a bus, not of a loop
+            if k % 8 == 0:
+                time.sleep(0.001)  # at most a 1 Mbit/s bus's pace, not a loop's
         thread.join(timeout=30)
         assert [struct.unpack("<Q", bytes(m.data))[0] for m in got] == list(range(frames))
         until(lambda: server.counts["dropped_slow"] == 1, "the stuck client to be dropped")
@@ -231,3 +231,28 @@ def test_frames_cross_with_python_cans_own_conversions(arb: int, extended: bool,
 def test_parse_send_refuses_an_id_longer_than_29_bits() -> None:
     with pytest.raises(Violation, match="out of range"):
         parse_send(["20000000", "0"])
+
+
+def test_a_lockstep_run_through_the_server_under_attack_equals_the_offline_loop() -> None:
+    """60 sessions held open, 10 that never read, 20 killed with SIGKILL, random bytes, resets,
+    an oversized message and malformed frames, in waves, while the controller runs in
+    lockstep through the emulator's server: the run's numbers are the offline loop's, to
+    the last bit, and the emulator's memory stays put (``scripts/server_attack.py`` runs the
+    same against the real-time demo)."""
+    from drive.protocol.codec import Codec
+    from drive.runtime.settings import load_settings
+    from scripts.server_attack import run
+    from tests.test_hil import offline
+
+    result = run(3.0, "lockstep")
+    assert result["run_error"] is None and result["drive_fault"] is None
+    assert result["ticks"] == 3000
+    assert result["attack_waves"] >= 1
+    th1, th2 = offline(load_settings(None, {"duration_s": 3.0}), Codec())
+    assert (result["theta1_hat"], result["theta2_hat"]) == (th1, th2)
+    server = result["server"]
+    waves = result["attack_waves"]
+    assert server["violations"] >= 4 * waves  # random bytes, oversized, DLC 300, 12-bit id
+    assert result["sessions"]["held open"] == 60 * waves and result["sessions"]["killed"] == 20 * waves
+    assert server["clients"] == 0  # every one reaped by the end
+    assert result["rss_growth_mib"] < 64

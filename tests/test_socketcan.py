@@ -1,0 +1,220 @@
+"""SocketCAN as users meet it, on a kernel CAN bus: ``vcan0``.
+
+These run where vcan0 exists: inside the qemu guest that ``scripts/vcan_guest.py`` boots
+(CI does), or on a Linux machine after ``modprobe vcan; ip link add dev vcan0 type vcan;
+ip link set up vcan0``.  Elsewhere they are skipped, except where FRICTION_DRIVE_VCAN is
+``required`` (the guest sets it): there a missing vcan0 fails them.  Python runs some 50x
+slower in the guest, so nothing here measures time; runs are short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+import yaml
+
+from drive.protocol import buserrors
+from drive.protocol.codec import Codec
+from drive.runtime.app import make_axes, own_ids, run_controller
+from drive.runtime.bus import open_bus, socketcan_config
+from drive.runtime.port import BusFault, ForeignSender, Port
+from drive.runtime.settings import load_settings
+from emulator.node import DriveNode
+from emulator.settings import EmulatorSettings
+from tests.test_hil import offline
+
+pytestmark = pytest.mark.vcan
+CHANNEL = "vcan0"
+CODEC = Codec()
+
+
+@pytest.fixture(autouse=True)
+def vcan0() -> None:
+    if not Path("/sys/class/net", CHANNEL).exists():
+        message = f"no {CHANNEL} here: python scripts/vcan_guest.py -- python -m pytest -m vcan"
+        if os.environ.get("FRICTION_DRIVE_VCAN") == "required":
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+@pytest.fixture
+def other_node() -> Iterator[can.BusABC]:
+    """Another node on vcan0: sees everything, sends what a test makes it send."""
+    bus = can.Bus(interface="socketcan", channel=CHANNEL)
+    yield bus
+    bus.shutdown()
+
+
+def controller_port() -> tuple[Port, can.BusABC]:
+    """The controller's port on vcan0, configured as ``drive run`` configures it."""
+    settings = load_settings(None)
+    axes = make_axes(settings, CODEC)
+    watched = own_ids(settings, axes, CODEC)
+    bus = open_bus(socketcan_config({"interface": "socketcan", "channel": CHANNEL}, axes, watched))
+    return Port(bus, None, CODEC.message_name, watched), bus
+
+
+def ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True)
+
+
+def test_kernel_filters_keep_other_ids_out_and_own_frames_are_not_echoed(other_node: can.BusABC) -> None:
+    port, bus = controller_port()
+    try:
+        for k in range(500):  # a busy bus of other nodes
+            other_node.send(can.Message(arbitration_id=0x300 + k % 200, data=b"\0" * 8, is_extended_id=False))
+        other_node.send(can.Message(arbitration_id=CODEC.feedback_id, data=b"\1" * 8, is_extended_id=False))
+        port.send(CODEC.command_id, bytes(8))  # ours: the kernel does not hand it back
+        got = []
+        while (msg := bus.recv(1.0)) is not None:
+            got.append(msg)
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(CODEC.feedback_id, b"\1" * 8)]
+        seen = other_node.recv(1.0)
+        while seen is not None and seen.arbitration_id != CODEC.command_id:
+            seen = other_node.recv(1.0)
+        assert seen is not None  # the other node saw the command on the bus
+    finally:
+        bus.shutdown()
+
+
+@pytest.mark.parametrize("arb", [CODEC.command_id, CODEC.control_id])
+def test_a_frame_on_an_id_the_controller_sends_is_another_sender(other_node: can.BusABC, arb: int) -> None:
+    port, bus = controller_port()
+    try:
+        other_node.send(can.Message(arbitration_id=arb, data=bytes(8), is_extended_id=False))
+        with pytest.raises(ForeignSender, match=f"0x{arb:03X}.*another sender"):
+            while port.recv(2.0) is not None:
+                pass
+    finally:
+        bus.shutdown()
+
+
+def test_arrival_is_the_kernels_receive_timestamp(other_node: can.BusABC) -> None:
+    port, bus = controller_port()
+    try:
+        other_node.send(can.Message(arbitration_id=CODEC.feedback_id, data=bytes(8), is_extended_id=False))
+        after_send = time.perf_counter_ns()
+        time.sleep(0.05)  # the process is busy elsewhere: the frame waits in the socket
+        before_read = time.perf_counter_ns()
+        assert port.recv(2.0) is not None
+        assert port.t_rx <= after_send < before_read  # when it arrived, not when it was read
+        assert port.counts.untrusted_timestamps == 0
+    finally:
+        bus.shutdown()
+
+
+def test_error_frames_are_counted_and_bus_off_stops(other_node: can.BusABC) -> None:
+    port, bus = controller_port()
+    try:
+        other_node.send(buserrors.error_frame(buserrors.CAN_ERR_CRTL, buserrors.CRTL_TX_WARNING))
+        other_node.send(buserrors.error_frame(buserrors.CAN_ERR_ACK))
+        other_node.send(buserrors.error_frame(buserrors.CAN_ERR_BUSOFF))
+        assert port.recv(2.0) is not None
+        assert port.recv(2.0) is not None
+        with pytest.raises(BusFault, match="bus-off"):
+            port.recv(2.0)
+        assert port.counts.error_frames == 3
+        assert port.counts.bus_errors == {"error-warning": 1, "no-ack": 1, "bus-off": 1}
+    finally:
+        bus.shutdown()
+
+
+def test_error_passive_stops(other_node: can.BusABC) -> None:
+    port, bus = controller_port()
+    try:
+        other_node.send(buserrors.error_frame(buserrors.CAN_ERR_CRTL, buserrors.CRTL_RX_PASSIVE))
+        with pytest.raises(BusFault, match="error-passive"):
+            port.recv(2.0)
+    finally:
+        bus.shutdown()
+
+
+def test_sends_refused_by_the_kernel_are_retried_then_stop_naming_the_error() -> None:
+    port, bus = controller_port()
+    port.retry_wait_s = 0.0
+    ip("link", "set", CHANNEL, "down")
+    try:
+        for _ in range(port.max_send_failures - 1):
+            port.send(CODEC.command_id, bytes(8))  # refused, retried, given up, counted
+        with pytest.raises(BusFault, match=r"sending failed for 10 frames in a row.*Network is down"):
+            port.send(CODEC.command_id, bytes(8))
+        assert port.counts.send_failures == port.max_send_failures
+        assert port.counts.send_retries == port.max_send_failures * (port.send_tries - 1)
+    finally:
+        ip("link", "set", CHANNEL, "up")
+        bus.shutdown()
+
+
+def test_lockstep_on_vcan0_equals_the_offline_loop() -> None:
+    node_bus = can.Bus(interface="socketcan", channel=CHANNEL)
+    node = DriveNode(EmulatorSettings(mode="lockstep"), node_bus, CODEC)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    overrides: dict[str, Any] = {"duration_s": 0.5, "controller": {"k1": 3.0}, "feedback_wait_s": 30.0}
+    try:
+        summary = run_controller(
+            None, overrides, {"interface": "socketcan", "channel": CHANNEL}, threading.Event()
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=30)
+        node_bus.shutdown()
+    assert summary["error"] is None, summary["error"]
+    assert summary["ticks"] == 500
+    th1, th2 = offline(load_settings(None, overrides), CODEC)
+    assert (summary["theta1_hat"], summary["theta2_hat"]) == (th1, th2)  # to the last bit
+
+
+def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:
+    """``emulator run`` and ``drive run`` as users start them, in lockstep over the kernel bus,
+    and bad channels said in one line each."""
+    emulator = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "run", "-i", "socketcan", "-c", CHANNEL, "--mode", "lockstep"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    ip("link", "add", "dev", "vcan1", "type", "vcan")  # down
+    try:
+        assert emulator.stdout is not None
+        assert emulator.stdout.readline().startswith("emulator: lugre plant, lockstep")
+        config = tmp_path / "controller.yaml"
+        config.write_text(yaml.safe_dump({"feedback_wait_s": 30.0, "controller": {"k1": 3.0}}))
+        run = [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"]
+        procs = {
+            "run": subprocess.Popen([*run, "-i", "socketcan", "-c", CHANNEL, "--duration", "0.3"], **PIPES),
+            "absent": subprocess.Popen([*run, "-i", "socketcan", "-c", "vcan9"], **PIPES),
+            "down": subprocess.Popen([*run, "-i", "socketcan", "-c", "vcan1"], **PIPES),
+        }
+        done = {name: p.communicate(timeout=240) for name, p in procs.items()}
+    finally:
+        emulator.terminate()
+        emulator.communicate(timeout=60)
+        ip("link", "delete", "vcan1")
+    summary = json.loads(done["run"][0].strip().splitlines()[-1])
+    assert procs["run"].returncode == 0, done["run"][1]
+    assert summary["ticks"] == 300 and summary["error"] is None
+    assert procs["absent"].returncode == 2
+    assert (
+        done["absent"][1]
+        .strip()
+        .startswith("drive: error: CAN bus (interface socketcan, channel vcan9): no network interface vcan9")
+    )
+    assert procs["down"].returncode == 2
+    assert done["down"][1].strip() == (
+        "drive: error: CAN bus (interface socketcan, channel vcan1): vcan1 is down "
+        "(ip link set vcan1 up type can bitrate ...)"
+    )
+
+
+PIPES: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
