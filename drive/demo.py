@@ -28,12 +28,13 @@ from drive.runtime.traffic_log import check_log_path
 class Emulator:
     """The emulator process; its stdout lines are collected by a thread."""
 
-    def __init__(self, config: Path, log: Path) -> None:
+    def __init__(self, config: Path, log: Path, argv: list[str] | None = None) -> None:
+        """``argv``: another command to start instead (a benchmark's baseline server)."""
         self._log = log.open("w")
         # the emulator watches its stdin: when this process dies, however, the pipe closes
         # and the emulator exits with it
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "emulator", "run", "--config", str(config), "--exit-with-parent"],
+            argv or [sys.executable, "-m", "emulator", "run", "--config", str(config), "--exit-with-parent"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=self._log,

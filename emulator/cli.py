@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import sys
@@ -166,6 +167,10 @@ def _run(args: argparse.Namespace) -> int:
 
         threading.Thread(target=watch_parent, daemon=True).start()
     run = _run_served if settings.serve is not None else _run_on_bus
+    # what is loaded now (DBC, dictionaries, plants) is never garbage: a full collection
+    # that walked it would stop the drive for tens of ms; cycles made later are still freed
+    gc.collect()
+    gc.freeze()
     results, extra = run(settings, codec, stop)
     result = (
         results[0]

@@ -2,6 +2,7 @@
 
     python scripts/bench_loop.py [--realtime-seconds 20] [--recommended-seconds 60]
                                  [--lockstep-seconds 10] [--json FILE]
+    python scripts/vcan_guest.py -- .venv/bin/python scripts/bench_loop.py --guest --lockstep-seconds 1
 
 LuGre plant, chirp, 1 kHz, the built-in DBC:
 
@@ -11,9 +12,11 @@ LuGre plant, chirp, 1 kHz, the built-in DBC:
    (layouts compiled from the DBC, crcmod-plus), interleaved three times;
 2. lockstep through the in-process emulator bus (``interface: emulator``);
 3. lockstep on python-can's in-process ``virtual`` bus, the emulator node in a thread;
-4. lockstep with the emulator in its own process, through its python-can-remote server
-   on 127.0.0.1, the two processes on two CPUs and pinned to one;
-5. real time at 1 kHz through the same server, with each ``realtime:`` option alone for
+4. lockstep with the emulator in its own process, through its socketcand server on
+   127.0.0.1, and through python-can-remote's server (the old one, kept in
+   ``scripts/remote_emulator.py`` to be measured against), interleaved, the two processes
+   pinned to one CPU, then on two;
+5. real time at 1 kHz through the socketcand server, with each ``realtime:`` option alone for
    ``--realtime-seconds``, and the recommended set of them for ``--recommended-seconds``:
    overruns (a command out more than 1 ms after its feedback), stalls (a wake-up more than
    2 ms late: the host) and the overruns outside them, wake-up jitter, watchdog faults.
@@ -158,40 +161,57 @@ def over_server(
     controller: dict[str, Any] | None = None,
     realtime: dict[str, Any] | None = None,
     pinned: bool = False,
+    server: str = "socketcand",
 ) -> dict[str, Any]:
     """The emulator in its own process behind its loopback server, the controller against
-    it; ``pinned``: both on one CPU (set before the emulator is spawned, which inherits it)."""
+    it; ``pinned``: both on one CPU (set before the emulator is spawned, which inherits it);
+    ``server``: ``socketcand`` (the emulator's), ``remote`` (python-can-remote's, the old
+    one: ``scripts/remote_emulator.py``) or ``vcan0`` (no server: both on the kernel bus)."""
     import os
 
     every = os.sched_getaffinity(0)
     if pinned:
         os.sched_setaffinity(0, {min(every)})
-    config = {
-        "bus": {"interface": "virtual", "channel": f"bench-{mode}-{plant}-{rate_hz:g}"},
-        "serve": {"host": "127.0.0.1", "port": 0},
-        "mode": mode,
-        "plant": plant,
-        "rate_hz": rate_hz,
-    }
-    path = workdir / f"emulator-{mode}-{plant}.yaml"
+    config: dict[str, Any] = {"mode": mode, "plant": plant, "rate_hz": rate_hz}
+    if server != "vcan0":
+        config["serve"] = {"host": "127.0.0.1", "port": 0}
+    path = workdir / f"emulator-{mode}-{plant}-{server}.yaml"
     path.write_text(yaml.safe_dump(config))
-    emulator = Emulator(path, workdir / f"emulator-{mode}-{plant}.log")
+    log = workdir / f"emulator-{mode}-{plant}-{server}.log"
+    argv = {
+        "remote": [sys.executable, str(Path(__file__).with_name("remote_emulator.py")), str(path)],
+        "vcan0": [
+            sys.executable,
+            "-m",
+            "emulator",
+            "run",
+            "--config",
+            str(path),
+            "-i",
+            "socketcan",
+            "-c",
+            "vcan0",
+            "--exit-with-parent",
+        ],
+    }.get(server)
+    emulator = Emulator(path, log, argv)
     overrides: dict[str, Any] = {
         "duration_s": seconds,
         "rate_hz": rate_hz,
-        **({"feedback_wait_s": 5.0} if mode == "lockstep" else {}),
+        **({"feedback_wait_s": 30.0} if mode == "lockstep" else {}),
     }
     if controller:
         overrides["controller"] = controller
     if realtime:
         overrides["realtime"] = realtime
     try:
-        url = emulator.wait_for("emulator: serving", timeout=30.0)
-        summary, wall = timed(
-            lambda: run_controller(
-                None, overrides, {"interface": "remote", "channel": url}, threading.Event()
-            )
-        )
+        if server == "vcan0":
+            emulator.wait_for("emulator: ", timeout=120.0)
+            bus = {"interface": "socketcan", "channel": "vcan0"}
+        else:
+            url = emulator.wait_for("emulator: serving", timeout=120.0)
+            bus = {"interface": "remote" if server == "remote" else "socketcand", "channel": url}
+        summary, wall = timed(lambda: run_controller(None, overrides, bus, threading.Event()))
     finally:
         report = emulator.stop()
         os.sched_setaffinity(0, every)
@@ -200,6 +220,7 @@ def over_server(
     return summary
 
 
+SERVERS = {"socketcand server": "socketcand", "python-can-remote server (old)": "remote"}
 REALTIME_OPTIONS: dict[str, dict[str, Any]] = {
     "gc frozen only (default)": {},
     "timer slack 1 us": {"timer_slack_ns": 1000},
@@ -218,8 +239,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recommended-seconds", type=float, default=60.0, help="the recommended set")
     parser.add_argument("--lockstep-seconds", type=float, default=10.0)
     parser.add_argument("--json", help="also write the results to this file")
+    parser.add_argument(
+        "--guest",
+        action="store_true",
+        help="only lockstep on vcan0 against the socketcand server (inside scripts/vcan_guest.py)",
+    )
     args = parser.parse_args(argv)
     lock = args.lockstep_seconds
+    if args.guest:
+        return guest(lock, args.json)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         plan: dict[str, Any] = {}
@@ -228,8 +256,15 @@ def main(argv: list[str] | None = None) -> int:
             plan[f"tick alone, new path, run {i + 1}"] = lambda: instant(lock, fast=True)
         plan["lockstep, in-process emulator bus"] = lambda: emulator_bus(lock)
         plan["lockstep, virtual bus, emulator thread"] = lambda: virtual_lockstep(lock)
-        plan["lockstep, loopback server, two CPUs"] = lambda: over_server(lock, "lockstep", work)
-        plan["lockstep, loopback server, one CPU"] = lambda: over_server(lock, "lockstep", work, pinned=True)
+        for i in range(3):  # the new server and the old, interleaved
+            for name, server in SERVERS.items():
+                plan[f"lockstep, {name}, one CPU, run {i + 1}"] = lambda v=server: over_server(
+                    lock, "lockstep", work, pinned=True, server=v
+                )
+        for name, server in SERVERS.items():
+            plan[f"lockstep, {name}, two CPUs"] = lambda v=server: over_server(
+                lock, "lockstep", work, server=v
+            )
         for name, options in REALTIME_OPTIONS.items():
             plan[f"real time {args.realtime_seconds:g} s, {name}"] = lambda o=options: over_server(
                 args.realtime_seconds, "realtime", work, realtime=o
@@ -258,11 +293,43 @@ def main(argv: list[str] | None = None) -> int:
             o[f"tick_compute_{q}_us"] / n[f"tick_compute_{q}_us"] for o, n in zip(old, new, strict=True)
         ]
         print(f"tick compute {q}, old / new, pair by pair: " + ", ".join(f"{r:.2f}" for r in ratios))
+    ratio(runs, "socketcand server", "python-can-remote server (old)", "cross-process lockstep, one CPU")
     notes = {n: s["notes"] for n, s in runs.items() if s.get("notes")}
     for name, said in notes.items():
         print(f"{name}: {'; '.join(said)}")
     if args.json:
         Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "runs": runs}, indent=2))
+    return 0
+
+
+def ratio(runs: dict[str, dict[str, Any]], new: str, old: str, what: str) -> None:
+    """The real-time factor of ``new`` over ``old``, pair by pair (runs named ``..., run N``)."""
+    pairs = [
+        (s["realtime_factor"], runs[n.replace(new, old)]["realtime_factor"])
+        for n, s in runs.items()
+        if new in n and "run " in n and n.replace(new, old) in runs
+    ]
+    if pairs:
+        print(
+            f"{what}: real-time factor {new} / {old}, pair by pair: "
+            + ", ".join(f"{a:.3g}x / {b:.3g}x = {a / b:.2f}" for a, b in pairs)
+        )
+
+
+def guest(seconds: float, out: str | None) -> int:
+    """Inside the qemu guest: lockstep with both processes on vcan0, against the same through
+    the socketcand server, interleaved; the guest is slow, so only the ratio means anything."""
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        runs = {}
+        for i in range(2):
+            for name, server in {"vcan0": "vcan0", "socketcand server": "socketcand"}.items():
+                key = f"guest lockstep, {name}, run {i + 1}"
+                runs[key] = over_server(seconds, "lockstep", work, server=server)
+                print(f"{key}: {runs[key]['realtime_factor']:.3f}x real time", file=sys.stderr)
+    ratio(runs, "vcan0", "socketcand server", "inside the guest (software emulation, ~50x slower)")
+    if out:
+        Path(out).write_text(json.dumps({"command": " ".join(sys.argv), "runs": runs}, indent=2))
     return 0
 
 

@@ -6,12 +6,15 @@ the settings file written from the case's text, ``{d}`` the test's folder.
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import socket
 from pathlib import Path
 
 import pytest
 
+from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC
 from tests.conftest import run_cli
 
@@ -268,3 +271,48 @@ def test_missing_config_file(tmp_path: Path) -> None:
     proc = run_cli("-m", "drive", "run", "--config", str(tmp_path / "none.yaml"))
     assert proc.returncode == 2
     assert "none.yaml: cannot read: No such file or directory" in proc.stderr
+
+
+def test_a_socketcan_bitrate_other_than_the_interfaces_is_named(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As ``ip -details -json`` reports a CAN adapter at 500 kbit/s (the interface and ``ip``
+    are stand-ins: this machine's kernel has no CAN)."""
+    from drive.runtime import bus
+
+    net = tmp_path / "net" / "can0"
+    net.mkdir(parents=True)
+    (net / "flags").write_text("0x40c1\n")  # up
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    bittiming = {"bittiming": {"bitrate": 500000}}
+    link = {"ifname": "can0", "linkinfo": {"info_kind": "can", "info_data": bittiming}}
+    shown = json.dumps([link])
+    (fake / "ip").write_text(f"#!/bin/sh\necho '{shown}'\n")
+    (fake / "ip").chmod(0o755)
+    monkeypatch.setattr(bus, "SYS_NET", tmp_path / "net")
+    monkeypatch.setenv("PATH", f"{fake}:{os.environ['PATH']}")
+    with pytest.raises(ConfigError) as caught:
+        bus.open_bus({"interface": "socketcan", "channel": "can0", "bitrate": 1000000})
+    assert str(caught.value) == (
+        "CAN bus (interface socketcan, channel can0, bitrate 1000000): can0 runs at 500000 bit/s, not the "
+        "1000000 asked for (ip link set can0 down; ip link set can0 up type can bitrate 1000000)"
+    )
+
+
+def test_a_socketcand_channel_the_server_does_not_serve_is_named(tmp_path: Path) -> None:
+    from emulator.hub import Hub
+    from emulator.server import SocketcandServer
+
+    server = SocketcandServer(Hub(), "127.0.0.1", 0).start()
+    try:
+        proc = run_cli(
+            "-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{server.port}/vcan0"
+        )
+    finally:
+        server.close()
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith(
+        "drive: error: cannot open the CAN bus (interface socketcand, channel vcan0): Expected '< ok >' got: "
+        "'< error could not open bus 'vcan0': this server serves 'emulator' >'"
+    )

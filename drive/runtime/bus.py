@@ -45,6 +45,7 @@ HARDWARE = (
 )
 SOCKETCAND_PORT = 29536
 IFF_UP = 0x1
+SYS_NET = Path("/sys/class/net")  # where Linux lists network interfaces, CAN ones too
 
 
 def socketcan_config(config: dict[str, Any], axes: Iterable[Any], watched: Iterable[int]) -> dict[str, Any]:
@@ -88,7 +89,7 @@ def _check_socketcan(config: dict[str, Any]) -> None:
     if not channel:
         return  # python-can reads it from its own configuration
     where = f"CAN bus ({_named(config)})"
-    net = Path("/sys/class/net") / str(channel)
+    net = SYS_NET / str(channel)
     if not net.exists():
         raise ConfigError(
             f"{where}: no network interface {channel} (a virtual one: modprobe vcan; "

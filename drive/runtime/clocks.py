@@ -71,7 +71,7 @@ class DriveClock:
                 late = abs(t_in - last_in - dt_ns)
                 jitter.append(late)
             last_in = t_in
-            loop.tick(t_in, late)
+            loop.tick(t_in, late, loop.port.t_read)
             ended = time.monotonic()
             k += 1
 

@@ -157,9 +157,10 @@ class ControlLoop:
 
     # --- the tick ----------------------------------------------------------------------
 
-    def tick(self, t_in: int, late_ns: int = 0) -> None:
+    def tick(self, t_in: int, late_ns: int = 0, t_start: int | None = None) -> None:
         """Answer every axis that has a fresh position; ``t_in``: when it arrived (or the
-        wake-up), perf counter ns; ``late_ns``: how late that was."""
+        wake-up), perf counter ns; ``late_ns``: how late that was; ``t_start``: when the
+        process got to it (the tick's own compute time counts from there; default ``t_in``)."""
         frames = []
         for axis in self.axes:
             if axis.fresh:
@@ -171,7 +172,7 @@ class ControlLoop:
             port.send(arb, data)
         sent = time.perf_counter_ns()
         st = self.stats
-        st.compute_ns.append(encoded - t_in)
+        st.compute_ns.append(encoded - (t_in if t_start is None else t_start))
         st.latency_ns.append(sent - t_in)
         stalled = late_ns > STALL_NS
         st.stalls += stalled

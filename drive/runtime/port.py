@@ -51,7 +51,8 @@ class Port:
 
     ``log`` gets every frame sent and received, in that order; ``name`` names an id in
     error messages; ``own_ids``: the ids this controller sends, which nobody else may.
-    :attr:`t_rx` is when the last frame arrived (perf counter, ns).
+    :attr:`t_rx` is when the last frame arrived (its receive timestamp, on the perf
+    counter, ns), :attr:`t_read` when the process read it.
     """
 
     def __init__(
@@ -72,7 +73,7 @@ class Port:
         self.max_send_failures = max_send_failures
         self.retry_wait_s = retry_wait_s
         self.counts = PortCounts()
-        self.t_rx = 0
+        self.t_rx = self.t_read = 0
         self._failed_in_a_row = 0
 
     def send(self, arbitration_id: int, data: bytes) -> None:
@@ -123,7 +124,7 @@ class Port:
             raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
-        now = time.perf_counter_ns()
+        self.t_read = now = time.perf_counter_ns()
         age = time.time() - msg.timestamp
         if -0.001 < age < TIMESTAMP_WINDOW_S:
             self.t_rx = now - max(0, int(age * 1e9))

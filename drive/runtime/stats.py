@@ -18,12 +18,12 @@ class LoopStats:
     """Per-tick timings (perf counter ns) and counts of the loop itself."""
 
     ticks: int = 0
-    overruns: int = 0  # ticks whose command went out more than a period after their wake-up
+    overruns: int = 0  # ticks whose command went out more than a period after the feedback (or wake-up)
     stalls: int = 0  # ticks woken more than STALL_NS late: the host, not the loop
     overruns_in_stalls: int = 0
     jitter_ns: list[int] = field(default_factory=list)
-    compute_ns: list[int] = field(default_factory=list)  # feedback received -> command encoded
-    latency_ns: list[int] = field(default_factory=list)  # feedback received -> command sent
+    compute_ns: list[int] = field(default_factory=list)  # feedback read -> command encoded
+    latency_ns: list[int] = field(default_factory=list)  # feedback on the bus -> command sent
 
 
 def summary(

@@ -1,0 +1,68 @@
+"""The emulator behind python-can-remote's websocket server: the benchmark's baseline.
+
+    python scripts/remote_emulator.py CONFIG
+
+Until the socketcand server replaced it, this is how ``emulator run`` served other
+processes: the drive nodes on a python-can ``virtual`` channel, and python-can-remote's
+``RemoteServer`` giving each client a bus on the same channel.  It lives here, not in the
+package, only so that ``scripts/bench_loop.py`` can measure the new server against it in
+the same run.  It answers only the websocket upgrade and binds 127.0.0.1.  It prints
+``emulator: serving ws://127.0.0.1:PORT/`` and runs until SIGTERM or SIGINT.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import sys
+import threading
+from typing import Any
+
+import can
+from can_remote.server import ClientRequestHandler, RemoteServer
+
+from drive.protocol.codec import DEFAULT_DBC, Codec
+from emulator.node import DriveNode
+from emulator.settings import load_emulator_settings
+
+
+class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
+    def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+        if self.headers.get("Upgrade", "").lower() == "websocket":
+            self.start_websocket()
+        else:
+            self.send_error(404)
+
+
+def main(argv: list[str]) -> int:
+    settings = load_emulator_settings(argv[0])
+    settings_bus = {"interface": "virtual", "channel": "remote-baseline"}
+    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    server = RemoteServer("127.0.0.1", 0, **settings_bus)
+    server.RequestHandlerClass = WebsocketOnly
+    accept = server.get_request
+
+    def get_request() -> tuple[socket.socket, Any]:
+        sock, address = accept()
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one frame per message
+        return sock, address
+
+    server.get_request = get_request
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    bus = can.Bus(**settings_bus)
+    node = DriveNode(settings.per_axis()[0], bus, codec, stop=stop)
+    print(f"emulator: serving ws://127.0.0.1:{server.server_port}/", flush=True)
+    try:
+        node.run()
+    finally:
+        server.shutdown()
+        server.server_close()
+        bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
