@@ -157,6 +157,8 @@ def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
     foreign_samples = sum(abs(t) > 50.0 for t in plant.torques)  # ours stay below 10 N m here
     assert foreign_samples <= 20
     assert node.fault == "SecondSender" or "another sender" in summary["error"]
+    # the intruder goes on during the safe stop: its frames are logged, the stop still waits
+    assert "not delivered" not in summary["stop_reason"]
 
 
 def test_a_random_flood_on_every_protected_id_applies_nothing(
@@ -217,6 +219,7 @@ def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str]
     # DriveControl is the controller's id: the Disable is another sender's, seen in its frame
     assert summary["error"].startswith("DriveControl (0x120) came from the bus, and this controller sends")
     assert summary["drive_sample"] - 500 <= 1
+    assert "not delivered" not in summary["stop_reason"]  # the stop went out, its answers logged
     assert node.state == "Disabled" and node.applied == 0.0
 
 

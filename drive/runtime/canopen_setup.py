@@ -74,13 +74,13 @@ def _network(port: Port) -> Iterator[Any]:
 
         port.log = locked
     stop = threading.Event()
-    failure: list[BusFault] = []
+    failure: list[BusFault | SafetyFault] = []
 
     def feed() -> None:
         while not stop.is_set():
             try:
                 msg = port.recv(0.005)
-            except BusFault as exc:
+            except (BusFault, SafetyFault) as exc:  # a dead bus, another sender on ours
                 failure.append(exc)
                 return
             if msg is not None and not msg.is_error_frame:
