@@ -247,13 +247,13 @@ def _run_served(
     )
     nodes: list[DriveNode] = []
     for s in settings.per_axis():
-        member = None
-        if s.mode == "lockstep" or s.profile == "cia402":  # answered on the server's thread
-            member = LockstepMember(hub, stop)
-            nodes.append(DriveNode(s, member.port, codec, stop=stop))
-            member.attach(nodes[-1])
-        else:
-            nodes.append(DriveNode(s, NodePort(hub, f"node {s.node_id}"), codec, stop=stop))
+        member = LockstepMember(hub, stop)
+        node = DriveNode(s, member.port, codec, stop=stop)
+        if node.lockstep:  # answered on the server's thread
+            member.attach(node)
+        else:  # paced by its own thread, reading a queue
+            node.bus = NodePort(hub, f"node {s.node_id}")
+        nodes.append(node)
     if serve.allow_remote:
         print(
             f"emulator: warning: serving on {serve.host}: any host that reaches it can command "

@@ -27,7 +27,6 @@ class Hub:
     def __init__(self) -> None:
         self._members: tuple[Member, ...] = ()
         self._lock = threading.Lock()
-        self.frames = 0  # frames sent on the hub, by any member
 
     def join(self, member: Member) -> None:
         with self._lock:
@@ -38,7 +37,6 @@ class Hub:
             self._members = tuple(m for m in self._members if m is not member)
 
     def send(self, msg: can.Message, origin: object) -> None:
-        self.frames += 1
         for member in self._members:
             if member is not origin:
                 member.deliver(msg)

@@ -206,7 +206,7 @@ class Client:
             self.flush()  # now, alone; frames follow once it has been read
             with self.lock:
                 self.held = True
-            server.joined(self)
+            server.hub.join(self)
             return
         if verb == "send":
             if self.held:
@@ -313,9 +313,6 @@ class SocketcandServer:
         if threading.current_thread() is not self._thread and not self._woken.is_set():
             self._woken.set()
             self.wake()
-
-    def joined(self, client: Client) -> None:
-        self.hub.join(client)
 
     # --- the server's thread ------------------------------------------------------------
 

@@ -242,3 +242,39 @@ def test_rotating_log_keeps_every_frame(tmp_path: Path) -> None:
     assert len(files) > 5  # it did rotate
     back = [m for f in files for m in can.LogReader(str(f))]
     assert sorted(bytes(m.data) for m in back) == sorted(bytes(m.data) for m in sent)
+
+
+def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence() -> None:
+    """The host stops the controller for the whole feedback timeout (a recv that returns
+    nothing until the deadline), while the feedback is already queued: the run goes on."""
+    import time
+
+    from drive.core.controller import AdaptiveController
+    from drive.protocol.codec import Codec
+    from drive.protocol.profile import BuiltinProfile
+    from drive.runtime.app import make_loop, run_loop
+    from drive.runtime.axis import Axis
+    from drive.runtime.settings import load_settings
+    from scripts.bench_loop import InstantDrive
+
+    class StoppedOnce(InstantDrive):
+        stopped = False
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            if self.k == 100 and timeout and not self.stopped:
+                self.stopped = True
+                time.sleep(timeout)  # away until past the deadline; the frame waits meanwhile
+                return None, False
+            return super()._recv_internal(timeout)
+
+    codec = Codec()
+    settings = load_settings(None, {"duration_s": 0.2, "telemetry_every": 0})
+    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
+    bus = StoppedOnce(codec)
+    try:
+        summary = run_loop(settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec))
+    finally:
+        bus.shutdown()
+    assert bus.stopped
+    assert summary["error"] is None, summary["error"]
+    assert summary["ticks"] == 200

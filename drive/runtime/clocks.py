@@ -33,6 +33,20 @@ def _no_feedback(loop: ControlLoop, waited_s: float, limit: int) -> SafetyFault:
     )
 
 
+LATE_LOOK = 64  # frames taken in, at most, after a deadline passed
+
+
+def _late_look(loop: ControlLoop) -> bool:
+    """Past the deadline, a last look at what is already queued (a host that stopped this
+    process past it left the frames that came meanwhile waiting, and they are not
+    silence); bounded, so that a stream of frames that are not fresh cannot hold the
+    timeout off.  Whether every axis is fresh then."""
+    for _ in range(LATE_LOOK):
+        if loop.fresh() or not loop.receive(0.0):
+            break
+    return loop.fresh()
+
+
 class DriveClock:
     def __init__(
         self, dt: float, feedback_timeout_ticks: int, first_timeout_s: float, wait_s: float | None = None
@@ -49,7 +63,9 @@ class DriveClock:
         while not loop.fresh():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise _no_feedback(loop, timeout, self.limit)
+                if not _late_look(loop):
+                    raise _no_feedback(loop, timeout, self.limit)
+                break
             loop.receive(remaining)
         loop.drain()
         if time.monotonic() - since > self.timeout:  # the loop itself was away that long
@@ -86,7 +102,9 @@ class LocalClock:
         deadline_s = time.monotonic() + self.first
         while not loop.fresh():
             if time.monotonic() > deadline_s:
-                raise _no_feedback(loop, self.first, self.limit)
+                if not _late_look(loop):
+                    raise _no_feedback(loop, self.first, self.limit)
+                break
             loop.receive(max(0.0, deadline_s - time.monotonic()))
         silent = {axis.name: 0 for axis in loop.axes}
         start = time.perf_counter_ns()
