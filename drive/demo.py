@@ -90,6 +90,20 @@ class Emulator:
         return report
 
 
+def new_run_dir(parent: Path, name: str) -> Path:
+    """``parent/name``, created by this call and no other: two demos started in the same
+    second get ``name`` and ``name-2``."""
+    parent.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 1000):
+        path = parent / (name if n == 1 else f"{name}-{n}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"{parent}: {name} and 998 more run folders exist already")
+
+
 def run_demo(
     duration: float,
     lockstep: bool,
@@ -99,9 +113,13 @@ def run_demo(
     stop: threading.Event,
     progress: bool = False,
 ) -> dict[str, Any]:
-    run_dir = out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
-    check_log_path(run_dir / log_name)  # before anything is created
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if out is None:
+        check_log_path(Path("runs") / log_name)  # before anything is created
+        run_dir = new_run_dir(Path("runs"), time.strftime("demo-%Y%m%d-%H%M%S"))
+    else:
+        run_dir = out
+        check_log_path(run_dir / log_name)
+        run_dir.mkdir(parents=True, exist_ok=True)
     emulator_config = {
         "bus": {"interface": "virtual", "channel": f"demo-{os.getpid()}"},
         "serve": {"host": "127.0.0.1", "port": 0},

@@ -25,3 +25,8 @@ class FrameError(DriveError, ValueError):
 
 class SafetyFault(DriveError):
     """The loop detected a condition that requires a safe stop."""
+
+
+class AnotherSender(SafetyFault):
+    """A second sender is on the bus: a frame on an id this controller sends, or frames
+    interleaved with a stream it receives (two counters on one stream)."""

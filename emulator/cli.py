@@ -160,6 +160,9 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
     if args.exit_with_parent:  # the parent holds our stdin: its end, however it dies, is ours
+        # Ctrl-C at a terminal reaches the whole process group: the parent's safe stop needs
+        # the drive to take its zero torque and Disable, and to answer, so the parent ends us
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         def watch_parent() -> None:
             sys.stdin.read()

@@ -131,12 +131,13 @@ class BuiltinSide(DriveSide):
                 raise
             data = bytes(msg.data)
             status = self.commands.check(cmd.counter, data)
+            if status is E2EStatus.INTERLEAVED:  # the rule the controller applies to our streams
+                raise FaultRequest(f"{name}: {self.commands.describe(cmd.counter)}", "SecondSender")
             if status is E2EStatus.WRONG_SEQUENCE:
-                raise FaultRequest(
-                    f"{name}: counter {cmd.counter} interleaves another stream", "SecondSender"
-                )
+                self._refuse(f"{name}: wrong sequence, counter {cmd.counter}", status)
             if not status.accepted:
-                raise FrameError(f"{name}: {status.value} counter {cmd.counter}", repeated=True)
+                repeated = status is E2EStatus.REPEATED
+                raise FrameError(f"{name}: {status.value} counter {cmd.counter}", repeated)
             self.command_window.record(status)
             age = (sample - cmd.sample) & 0xFFFF
             answered = sample - age if age < 0x8000 else sample + (0x10000 - age)

@@ -19,7 +19,7 @@ import pytest
 
 from drive.runtime.app import run_controller
 from emulator.settings import ServeSettings
-from tests.conftest import run_cli
+from tests.conftest import run_cli, wait_for_log
 
 
 def drive(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
@@ -51,8 +51,12 @@ def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any],
 def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     emulator_process: Callable[..., Any], tmp_path: Path
 ) -> None:
-    _, url = emulator_process(mode="realtime", watchdog_ms=50.0)
-    bus = ["-i", "socketcand", "-c", url]
+    # real time: the watchdog of a drive whose controller died is the wall clock's; the
+    # runs that must go on tolerate a stall of this host of up to 0.5 s
+    _, url = emulator_process(mode="realtime", watchdog_ms=200.0)
+    tolerant = tmp_path / "tolerant.yaml"
+    tolerant.write_text("feedback_timeout_ticks: 500\n")
+    bus = ["--config", str(tolerant), "-i", "socketcand", "-c", url]
     first = subprocess.Popen(
         [sys.executable, "-m", "drive", "run", *bus, "--duration", "30"],
         stdout=subprocess.DEVNULL,
@@ -61,7 +65,7 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     time.sleep(1.5)  # let it run, then kill it: the drive's watchdog faults, as a real one's would
     first.kill()
     first.wait(timeout=10)
-    time.sleep(0.3)  # longer than the watchdog
+    time.sleep(0.6)  # longer than the watchdog
     again = drive("run", *bus, "--duration", "0.5")
     assert again.returncode == 1
     assert again.stderr.strip().splitlines()[-1] == (
@@ -76,10 +80,10 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     time.sleep(1.5)
     killed.kill()
     killed.wait(timeout=10)
-    time.sleep(0.3)
+    time.sleep(0.6)
     config = tmp_path / "c.yaml"
-    config.write_text("clear_faults: true\nduration_s: 0.5\n")
-    assert drive("run", "--config", str(config), *bus).returncode == 0
+    config.write_text("clear_faults: true\nduration_s: 0.5\nfeedback_timeout_ticks: 500\n")
+    assert drive("run", "--config", str(config), *bus[2:]).returncode == 0
 
 
 def _children(pid: int) -> list[int]:
@@ -189,3 +193,55 @@ def test_both_commands_say_their_version() -> None:
         proc = run_cli("-m", prog, "--version")
         assert proc.returncode == 0
         assert proc.stdout.strip() == f"{prog} {__version__}"
+
+
+def test_ctrl_c_at_a_terminal_lets_the_demos_safe_stop_reach_the_drive(tmp_path: Path) -> None:
+    """SIGINT to the demo's whole process group, as Ctrl-C at a terminal sends it: the
+    emulator waits for the controller's safe stop, so the log ends with zero torque,
+    Disable and the drive's answer that it is Disabled."""
+    import can
+
+    from drive.protocol.codec import Codec
+
+    out = tmp_path / "run"
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "drive", "demo", "--duration", "30", "--out", str(out), "--log", "t.log"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a shell gives a job
+    )
+    try:
+        wait_for_log(out / "t.log", 20_000)
+        (emulator,) = _children(demo.pid)
+        status = Path(f"/proc/{emulator}/status").read_text()
+        ignored = int(re.search(r"SigIgn:\s*([0-9a-f]+)", status).group(1), 16)  # type: ignore[union-attr]
+        assert ignored & (1 << (signal.SIGINT - 1)), "the demo's emulator must outlive a Ctrl-C"
+        os.killpg(demo.pid, signal.SIGINT)
+        _, err = demo.communicate(timeout=60)
+    finally:
+        if demo.poll() is None:
+            os.killpg(demo.pid, signal.SIGKILL)
+    assert demo.returncode == 0, err
+    codec = Codec()
+    frames = list(can.LogReader(str(out / "t.log")))
+    ours = [m for m in frames if not m.is_rx]
+    assert codec.decode_command(ours[-2].data).torque == 0.0
+    assert codec.decode_control(ours[-1].data).command == "Disable"
+    after = [m for m in frames[frames.index(ours[-1]) :] if m.arbitration_id == codec.status_id]
+    assert after and codec.decode_status(after[-1].data).state == "Disabled"
+
+
+def test_two_demos_in_the_same_second_get_their_own_run_folders(tmp_path: Path) -> None:
+    from drive.demo import new_run_dir
+
+    first = new_run_dir(tmp_path / "runs", "demo-20261215-120000")
+    second = new_run_dir(tmp_path / "runs", "demo-20261215-120000")
+    assert first != second and first.is_dir() and second.is_dir()
+    assert second.name == "demo-20261215-120000-2"
+
+
+def test_clear_fault_with_no_drive_on_the_bus_says_no_drive_answered() -> None:
+    proc = drive("clear-fault", "-i", "virtual", "-c", "nobody-here")
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == "drive: error: no drive answered the fault reset: axis0"

@@ -121,11 +121,16 @@ def test_counter_check() -> None:
     assert check.check(14, b"a") is E2EStatus.OK
     assert check.check(15, b"b") is E2EStatus.OK
     assert check.check(15, b"b") is E2EStatus.REPEATED
-    assert check.check(15, b"c") is E2EStatus.WRONG_SEQUENCE  # same counter, other content
+    assert check.check(15, b"c") is E2EStatus.INTERLEAVED  # same counter, other content
     assert check.check(2, b"d") is E2EStatus.OK_SOME_LOST  # 15 -> 2 wraps: two frames lost
     assert check.lost == 2
-    assert check.check(1, b"e") is E2EStatus.WRONG_SEQUENCE  # old, or a second stream
+    assert check.check(0, b"e") is E2EStatus.INTERLEAVED  # a skipped one came back: two senders
+    assert check.check(1, b"e") is E2EStatus.INTERLEAVED
+    assert check.describe(1) == "counter 1 after 2, which jumped 3: a skipped one came back"
+    assert check.check(15, b"e") is E2EStatus.WRONG_SEQUENCE  # older than the jump: a replay
     assert check.check(3, b"f") is E2EStatus.OK
+    assert check.check(2, b"g") is E2EStatus.WRONG_SEQUENCE  # old, after a step of one
+    assert check.check(12, b"h") is E2EStatus.WRONG_SEQUENCE  # far ahead
 
 
 def test_e2e_window_goes_invalid_and_stays() -> None:

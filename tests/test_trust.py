@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import signal
 import threading
 import time
@@ -297,3 +298,47 @@ def test_a_drive_that_disables_itself_stops_the_run(
     assert summary["error"] == f"the drive left Enabled during the run: {said}"
     assert 500 <= summary["ticks"] <= 500 + within + 1
     assert node.state == "Disabled"
+
+
+def test_forged_feedback_interleaved_with_the_drives_stops_at_the_next_genuine_frame(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """A third node that, after every 8th genuine EncoderFeedback, sends one of its own with
+    the counter and the sample two ahead, a valid CRC, the position moved by 546 counts and
+    no applied command reported, skipping the samples a DriveStatus cross-checks: the
+    controller takes at most that first forged frame, and stops at the next genuine one,
+    naming the stream.  In real time: in lockstep the drive would wait for an answer to
+    the sample the forged frame hid, and never send the next genuine one."""
+    from scripts.fault_campaign import Intruder, frame
+
+    seen = {"genuine": 0}
+
+    def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
+        if msg.arbitration_id != CODEC.feedback_id or me.sample < 300:
+            return []
+        fb = CODEC.decode_feedback(msg.data)
+        seen["genuine"] += 1
+        if seen["genuine"] % 8 or (fb.sample + 2) % 10 == 0:
+            return []
+        counter, sample = (fb.counter + 2) & 0xF, (fb.sample + 2) & 0xFFFF
+        return [frame(CODEC.feedback_id, CODEC.encode_feedback(fb.position + 546, counter, sample, 15))]
+
+    intruder = Intruder(virtual_buses("trust-forged"), forge)
+    try:
+        summary, nodes = run_against_nodes(
+            virtual_buses,
+            "trust-forged",
+            [EmulatorSettings(mode="realtime")],
+            {"duration_s": 2.0, "controller": {"k1": 3.0}, "feedback_wait_s": None},
+        )
+    finally:
+        intruder.close()
+    first = intruder.sent[0][0] + 2  # the sample the first forged frame claimed
+    assert summary["last_sample"] <= first  # nothing observed after it: the next genuine frame stopped it
+    assert re.fullmatch(
+        r"EncoderFeedback \(0x102\): counter \d+ after \d+, which jumped 2: a skipped one came back: "
+        r"two senders on the drive's stream \(a forged or replayed frame\)",
+        summary["error"],
+    ), summary["error"]
+    assert summary["ticks"] < 1000  # long before the end of the run
+    assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0

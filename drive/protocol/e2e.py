@@ -6,8 +6,12 @@
 
 - :class:`CounterCheck` classifies each frame's 4-bit counter as profile 2 does: ``OK``
   (advanced by one), ``OK_SOME_LOST`` (by 2 to ``max_delta``: frames were lost),
-  ``REPEATED`` (the same counter) or ``WRONG_SEQUENCE`` (further: old, reordered, or a
-  second sender interleaving its own counter).
+  ``REPEATED`` (the same counter, the same content) or ``WRONG_SEQUENCE`` (further, or
+  old).  One pattern it names apart, ``INTERLEAVED``: the same counter with other
+  content, or a counter that goes back into the counters a jump skipped.  One sender on
+  CAN never does either (its frames on one id go out in order, and a lost one does not
+  come back), so two senders are on the stream; both sides stop at once on it, the drive
+  on the command stream and the controller on the drive's feedback and status.
 - :class:`E2EWindow` is the state machine over those results: the last ``window`` checks of
   one message; more than ``max_errors`` errors (a CRC failure, a wrong sequence) among them
   and the stream is invalid for good: the receiver goes to its safe state.
@@ -36,6 +40,7 @@ class E2EStatus(Enum):
     OK_SOME_LOST = "ok, some lost"
     REPEATED = "repeated"
     WRONG_SEQUENCE = "wrong sequence"
+    INTERLEAVED = "interleaved"  # two senders on one stream: see CounterCheck
     ERROR = "error"  # CRC mismatch, wrong length, a value outside its table
 
     @property
@@ -45,18 +50,17 @@ class E2EStatus(Enum):
     @property
     def is_error(self) -> bool:
         """Counted against the window (a repetition is discarded, not counted)."""
-        return self in (E2EStatus.WRONG_SEQUENCE, E2EStatus.ERROR)
+        return self in (E2EStatus.WRONG_SEQUENCE, E2EStatus.INTERLEAVED, E2EStatus.ERROR)
 
 
 class CounterCheck:
     """Profile 2's check of a 4-bit rolling counter against the last accepted one.
 
-    ``lost`` counts the frames skipped by accepted counters.  A frame that repeats the
-    last accepted counter with other content is not a repetition but a second sender, and
-    is a wrong sequence.
+    ``lost`` counts the frames skipped by accepted counters; ``jump`` is how far the last
+    accepted counter advanced, so that a counter going back into what it skipped is seen.
     """
 
-    __slots__ = ("last", "last_data", "lost", "max_delta")
+    __slots__ = ("jump", "last", "last_data", "lost", "max_delta")
 
     def __init__(self, max_delta: int = 3) -> None:
         if not 1 <= max_delta <= 14:
@@ -65,24 +69,34 @@ class CounterCheck:
         self.last: int | None = None
         self.last_data = b""
         self.lost = 0
+        self.jump = 1
 
     def reset(self) -> None:
         """Accept the next counter as the first (a new session)."""
         self.last = None
+        self.jump = 1
 
     def check(self, counter: int, data: bytes = b"") -> E2EStatus:
         """The status of a frame whose CRC passed; accepted frames update the state."""
-        if self.last is None:
+        last = self.last
+        if last is None:
             self.last, self.last_data = counter, data
             return E2EStatus.OK
-        delta = (counter - self.last) & 0xF
+        delta = (counter - last) & 0xF
         if delta == 0:
-            return E2EStatus.REPEATED if data == self.last_data else E2EStatus.WRONG_SEQUENCE
+            return E2EStatus.REPEATED if data == self.last_data else E2EStatus.INTERLEAVED
         if delta > self.max_delta:
-            return E2EStatus.WRONG_SEQUENCE
+            back = 16 - delta
+            return E2EStatus.INTERLEAVED if back < self.jump else E2EStatus.WRONG_SEQUENCE
         self.lost += delta - 1
-        self.last, self.last_data = counter, data
+        self.last, self.last_data, self.jump = counter, data, delta
         return E2EStatus.OK if delta == 1 else E2EStatus.OK_SOME_LOST
+
+    def describe(self, counter: int) -> str:
+        """Why ``counter`` was judged INTERLEAVED, in words."""
+        if counter == self.last:
+            return f"counter {counter} again with other content"
+        return f"counter {counter} after {self.last}, which jumped {self.jump}: a skipped one came back"
 
 
 class E2EWindow:

@@ -16,7 +16,7 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI, round_to_step
-from drive.errors import FrameError
+from drive.errors import AnotherSender, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
 
@@ -221,6 +221,8 @@ class BuiltinProfile(DriveProfile):
             data = bytes(msg.data)
             fb = codec.decode_feedback(data)
             status = self.feedback_check.check(fb.counter, data)
+            if status is E2EStatus.INTERLEAVED:
+                raise self._interleaved(codec.roles.feedback, arb, self.feedback_check, fb.counter)
             if status is not OK and status is not OK_SOME_LOST:
                 raise FrameError(
                     f"{codec.roles.feedback}: {status.value} counter {fb.counter}",
@@ -235,6 +237,8 @@ class BuiltinProfile(DriveProfile):
             data = bytes(msg.data)
             st = codec.decode_status(data)
             status = self.status_check.check(st.counter, data)
+            if status is E2EStatus.INTERLEAVED:
+                raise self._interleaved(codec.roles.status, arb, self.status_check, st.counter)
             if not status.accepted:
                 raise FrameError(
                     f"{codec.roles.status}: {status.value} counter {st.counter}", status is E2EStatus.REPEATED
@@ -242,6 +246,13 @@ class BuiltinProfile(DriveProfile):
             sample = self.clock.near(st.sample)
             return State(st.state, st.fault, st.applied_torque, sample)
         return None
+
+    @staticmethod
+    def _interleaved(name: str, arb: int, check: CounterCheck, counter: int) -> AnotherSender:
+        return AnotherSender(
+            f"{name} (0x{arb:03X}): {check.describe(counter)}: two senders on the drive's stream "
+            "(a forged or replayed frame)"
+        )
 
     def quantize(self, torque: float) -> float:
         return round_to_step(torque, self.resolution)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from drive.errors import DriveError, SafetyFault
+from drive.errors import AnotherSender, DriveError
 from drive.protocol import buserrors
 
 TIMESTAMP_WINDOW_S = 1.0  # a receive timestamp older than this, or in the future, is not trusted
@@ -33,7 +33,7 @@ class BusFault(DriveError):
     """The bus failed (python-can operation error, server gone, bus-off)."""
 
 
-class ForeignSender(SafetyFault):
+class ForeignSender(AnotherSender):
     """A frame on an id this controller sends came from the bus: another sender is on it."""
 
 

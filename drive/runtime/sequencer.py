@@ -81,7 +81,8 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
 
 
 def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
-    """Ask every drive to clear its fault; the axes that still report Fault after ``timeout_s``."""
+    """Ask every drive to clear its fault; the axes not clear after ``timeout_s``, each with
+    what it reports, or that it did not answer."""
     for axis in loop.axes:
         axis.state = ""
         _send(loop, axis.profile.clear_fault())
@@ -91,7 +92,11 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
     ):
         with contextlib.suppress(SafetyFault):
             loop.wait(max(0.0, deadline - time.monotonic()))
-    return [a.name for a in loop.axes if a.state not in CLEAR]
+    return [
+        f"{a.name} ({'no answer' if not a.state else f'reports {a.state}'})"
+        for a in loop.axes
+        if a.state not in CLEAR
+    ]
 
 
 def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:

@@ -88,7 +88,8 @@ class Supervisor:
         if samples > self.max_gap:
             raise SafetyFault(
                 f"no valid encoder feedback for {samples} drive samples (feedback_timeout_ticks = "
-                f"{self.max_gap}); torque set to zero" + self._where(axis)
+                f"{self.max_gap}): the bus was silent that long, or this position is another "
+                "sender's; torque set to zero" + self._where(axis)
             )
         if abs(step) > self.max_step * max(samples, 1):
             raise SafetyFault(
