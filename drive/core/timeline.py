@@ -13,6 +13,8 @@ same torques, to the bit.  Pure: no clock, no bus.
 
 from __future__ import annotations
 
+from array import array
+
 NO_COMMAND = 15
 
 
@@ -32,10 +34,11 @@ class AppliedTorques:
             raise ValueError(f"size must be a power of two, got {size}")
         self.hold = hold
         self._mask = size - 1
-        self._cmd_at = [-1] * size
-        self._cmd_torque = [0.0] * size
-        self._rep_at = [-1] * size
-        self._rep_age = [0] * size
+        # C arrays: the ring's memory is taken here, whole, not as the run fills it
+        self._cmd_at = array("q", [-1]) * size
+        self._cmd_torque = array("d", [0.0]) * size
+        self._rep_at = array("q", [-1]) * size
+        self._rep_age = array("q", [0]) * size
         self.newest = -1  # sample answered by the newest command
         self.inferred = 0  # samples whose torque was inferred (their report was lost)
 

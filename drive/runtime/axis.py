@@ -7,15 +7,13 @@ number of samples since the previous one and the torque the drive held over them
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any
-
-import numpy as np
 
 from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
 from drive.protocol.profile import DriveProfile, Frame, Position
+from drive.runtime.streaming import TailRms
 
 
 class Axis:
@@ -40,7 +38,7 @@ class Axis:
         self.pending: Position | None = None  # the newest position received before the run
         self.state = ""
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
-        self.tracking: list[float] = []
+        self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=4)  # the last commands, newest last
 
     def place(self, event: Position, local_tick: int | None) -> int:
@@ -75,7 +73,7 @@ class Axis:
         self.timeline.command(self.sample, torque)
         self.answered = self.sample
         self.fresh = False
-        self.tracking.append(self.ctrl.tracking_error)
+        self.tracking.add(self.ctrl.tracking_error)
         self.recent.append(torque)
         return self.profile.command(torque, self.sample)
 
@@ -90,12 +88,12 @@ class Axis:
 
     def summary(self) -> dict[str, Any]:
         obs = self.ctrl.observer
-        tail = np.asarray(self.tracking[int(0.8 * len(self.tracking)) :])
+        rms, largest = self.tracking.tail(0.2)
         return {
             "theta1_hat": obs.theta1_hat,
             "theta2_hat": obs.theta2_hat,
-            "rms_tracking_error": float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan,
-            "max_tracking_error": float(np.max(np.abs(tail))) if tail.size else math.nan,
+            "rms_tracking_error": rms,
+            "max_tracking_error": largest,
             "last_sample": self.sample,
             "drive_sample": self.stopped_at if self.stopped_at >= 0 else None,
             "samples_lost": self.samples_lost,

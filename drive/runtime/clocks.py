@@ -85,7 +85,7 @@ class DriveClock:
             late = 0
             if last_in is not None:
                 late = abs(t_in - last_in - dt_ns)
-                jitter.append(late)
+                jitter.add(late)
             last_in = t_in
             loop.tick(t_in, late, loop.port.t_read)
             ended = time.monotonic()
@@ -113,7 +113,7 @@ class LocalClock:
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             deadline = start + k * dt_ns
             woke = sleep_until(deadline)
-            loop.stats.jitter_ns.append(woke - deadline)
+            loop.stats.jitter_ns.add(woke - deadline)
             late = woke - deadline
             loop.local_tick = k
             loop.drain()

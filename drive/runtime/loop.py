@@ -172,8 +172,8 @@ class ControlLoop:
             port.send(arb, data)
         sent = time.perf_counter_ns()
         st = self.stats
-        st.compute_ns.append(encoded - (t_in if t_start is None else t_start))
-        st.latency_ns.append(sent - t_in)
+        st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
+        st.latency_ns.add(sent - t_in)
         stalled = late_ns > STALL_NS
         st.stalls += stalled
         if sent - t_in > self.dt_ns:

@@ -7,8 +7,8 @@ from typing import Any
 
 from drive.runtime.axis import Axis
 from drive.runtime.port import PortCounts
+from drive.runtime.streaming import Histogram
 from drive.runtime.supervisor import SupervisorCounts
-from drive.runtime.timing import percentiles_us
 
 STALL_NS = 2_000_000  # a wake-up later than this is a stall of the host
 
@@ -21,9 +21,10 @@ class LoopStats:
     overruns: int = 0  # ticks whose command went out more than a period after the feedback (or wake-up)
     stalls: int = 0  # ticks woken more than STALL_NS late: the host, not the loop
     overruns_in_stalls: int = 0
-    jitter_ns: list[int] = field(default_factory=list)
-    compute_ns: list[int] = field(default_factory=list)  # feedback read -> command encoded
-    latency_ns: list[int] = field(default_factory=list)  # feedback on the bus -> command sent
+    # in fixed memory, whatever the run's length
+    jitter_ns: Histogram = field(default_factory=Histogram)
+    compute_ns: Histogram = field(default_factory=Histogram)  # feedback read -> command encoded
+    latency_ns: Histogram = field(default_factory=Histogram)  # feedback on the bus -> command sent
 
 
 def summary(
@@ -37,9 +38,9 @@ def summary(
     """The run's summary: timings, what was refused or lost, the first axis's estimates
     (every axis's under ``axes`` when there are several); tracking errors over the last
     20 % of the answered samples."""
-    jitter = percentiles_us(stats.jitter_ns)
-    compute = percentiles_us(stats.compute_ns)
-    latency = percentiles_us(stats.latency_ns)
+    jitter = stats.jitter_ns.summary_us()
+    compute = stats.compute_ns.summary_us()
+    latency = stats.latency_ns.summary_us()
     out: dict[str, Any] = {
         "ticks": stats.ticks,
         "overruns": stats.overruns,

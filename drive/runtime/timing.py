@@ -8,9 +8,6 @@ import gc
 import math
 import os
 import time
-from collections.abc import Sequence
-
-import numpy as np
 
 SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
 
@@ -80,16 +77,6 @@ class RealtimeSetup:
             gc.unfreeze()
             if self._gc_was_enabled:
                 gc.enable()
-
-
-def percentiles_us(samples_ns: Sequence[int], qs: Sequence[float] = (50.0, 99.0)) -> dict[str, float]:
-    """``{"p50": .., "p99": .., "max": ..}`` in microseconds (NaN when empty)."""
-    if len(samples_ns) == 0:
-        return {**{f"p{q:g}": float("nan") for q in qs}, "max": float("nan")}
-    a = np.asarray(samples_ns, dtype=float) * 1e-3
-    out = {f"p{q:g}": float(np.percentile(a, q)) for q in qs}
-    out["max"] = float(a.max())
-    return out
 
 
 def _calibration_tick(x: float) -> float:

@@ -1,0 +1,99 @@
+"""Per-tick statistics in fixed memory, against numpy on the whole record; and a run long
+enough to see a per-tick leak, measured with tracemalloc."""
+
+from __future__ import annotations
+
+import math
+import threading
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from drive.runtime.streaming import Histogram, TailRms
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_histogram_percentiles_are_within_one_bucket_of_the_exact_ones(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    values = np.concatenate(
+        [rng.lognormal(np.log(20_000), 0.5, 20_000), rng.integers(0, 200, 500), [5e9]]
+    ).astype(np.int64)
+    h = Histogram()
+    for v in values:
+        h.add(int(v))
+    assert h.count == values.size and h.max == values.max()
+    for q in (1.0, 50.0, 90.0, 99.0, 99.9):
+        exact = float(np.percentile(values, q, method="inverted_cdf"))
+        assert h.percentile(q) == pytest.approx(exact, rel=1 / 64, abs=1.0), q
+    summary = h.summary_us()
+    assert summary["max"] == pytest.approx(5e6)
+
+
+def test_small_durations_have_a_bucket_each_and_an_empty_histogram_says_nan() -> None:
+    h = Histogram()
+    assert math.isnan(h.percentile(50.0)) and math.isnan(h.summary_us()["max"])
+    for v in (3, 3, 7, 100):
+        h.add(v)
+    assert [h.percentile(q) for q in (25.0, 50.0, 75.0, 100.0)] == [3.0, 3.0, 7.0, 100.0]
+
+
+@pytest.mark.parametrize("count", [0, 1, 7, 4095, 4096, 50_000])
+def test_tail_rms_is_exact_while_it_has_room_and_within_a_block_after(count: int) -> None:
+    rng = np.random.default_rng(count)
+    x = rng.normal(0.0, 1.0, count) * np.linspace(1.0, 3.0, count)  # growing: the tail matters
+    tail = TailRms(room=4096)
+    for v in x:
+        tail.add(float(v))
+    rms, largest = tail.tail(0.2)
+    exact = x[int(0.8 * count) :]
+    if count == 0:
+        assert math.isnan(rms) and math.isnan(largest)
+        return
+    if count <= 4096:
+        assert rms == pytest.approx(float(np.sqrt(np.mean(exact * exact))), rel=1e-12)
+        assert largest == float(np.max(np.abs(exact)))
+    else:  # the tail starts up to one block (count / 2048 values) earlier
+        assert rms == pytest.approx(float(np.sqrt(np.mean(exact * exact))), rel=2e-3)
+        assert largest >= float(np.max(np.abs(exact)))
+
+
+def test_a_nan_in_the_tail_shows() -> None:
+    tail = TailRms(room=4)
+    for v in (1.0, 2.0, float("nan"), 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0):
+        tail.add(v)
+    rms, largest = tail.tail(1.0)
+    assert math.isnan(rms) and math.isnan(largest)
+
+
+def test_a_long_run_allocates_nothing_per_tick() -> None:
+    """60,000 ticks through the in-process emulator bus (controller, drive and plant in this
+    process): what is allocated and kept between tick 10,000 and tick 60,000 stays under
+    256 KiB (per-tick lists kept about 160 bytes a tick: 8 MB here)."""
+    from drive.runtime.app import run_controller
+
+    marks: dict[int, int] = {}
+
+    def progress(loop: object) -> None:
+        ticks = loop.stats.ticks  # type: ignore[attr-defined]
+        if ticks in (10_000, 60_000):
+            marks[ticks] = tracemalloc.get_traced_memory()[0]
+
+    import drive.runtime.app as app
+
+    shown = app.show_progress
+    app.show_progress = progress  # called every quarter second of drive time, here
+    tracemalloc.start()
+    try:
+        summary = run_controller(
+            None,
+            {"duration_s": 60.0, "telemetry_every": 0},
+            {"interface": "emulator", "channel": "default"},
+            threading.Event(),
+            progress=True,
+        )
+    finally:
+        tracemalloc.stop()
+        app.show_progress = shown
+    assert summary["error"] is None and summary["ticks"] == 60_000
+    assert marks[60_000] - marks[10_000] < 256 * 1024, marks
