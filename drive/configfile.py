@@ -1,8 +1,9 @@
 """YAML configuration files into frozen dataclasses, with errors that name file and key.
 
 YAML is read with a safe loader only: nothing in a configuration file can execute code.
-Files are capped in size and in aliases (a few bytes of nested anchors must not expand
-to gigabytes), and a key given twice is refused.  Unknown keys, wrong types, numbers that
+Files must be regular files (a FIFO or a device is refused before it is read), and are
+capped in size, in nesting depth and in aliases (a few bytes of nested anchors must not
+expand to gigabytes), and a key given twice is refused.  Unknown keys, wrong types, numbers that
 are not finite and values outside a field's range (a dataclass's ``RANGES``) are refused
 with one line naming the file, the dotted key and what was expected; a value quoted in an
 error is cut to a short excerpt.
@@ -21,11 +22,13 @@ from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 import yaml
 
 from drive.errors import ConfigError
+from drive.files import read_capped
 
 T = TypeVar("T")
 
 MAX_BYTES = 1 << 20  # a settings file is a page or two, not a megabyte
 MAX_ALIASES = 32  # enough to share a block between axes; a few more expand exponentially
+MAX_DEPTH = 32  # settings nest three or four levels; deeper only exhausts the parser's stack
 
 
 def excerpt_text(text: str, limit: int = 60) -> str:
@@ -44,13 +47,20 @@ class _Loader(yaml.SafeLoader):
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self.aliases = 0
+        self.depth = 0
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
             self.aliases += 1
             if self.aliases > MAX_ALIASES:
                 raise yaml.YAMLError(f"more than {MAX_ALIASES} aliases")
-        return super().compose_node(parent, index)
+        self.depth += 1
+        try:
+            if self.depth > MAX_DEPTH:
+                raise yaml.YAMLError(f"nested deeper than {MAX_DEPTH} levels")
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
 
     def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
         seen: set[Any] = set()
@@ -66,11 +76,7 @@ class _Loader(yaml.SafeLoader):
 def load_yaml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:
-        if p.stat().st_size > MAX_BYTES:
-            raise ConfigError(f"{p}: {p.stat().st_size} bytes; a settings file is at most {MAX_BYTES}")
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+        text = read_capped(p, "a settings file", MAX_BYTES).decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: not a text file (UTF-8)") from None
     try:

@@ -11,6 +11,7 @@ import os
 import re
 import socket
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -219,13 +220,13 @@ def test_bad_input_is_one_line_and_exit_2(
     assert not (tmp_path / "run").exists()  # nothing was created before the check
 
 
-def test_a_huge_settings_file_is_refused_without_reading_it(tmp_path: Path) -> None:
+def test_a_huge_settings_file_is_refused_without_reading_it_whole(tmp_path: Path) -> None:
     path = tmp_path / "big.yaml"
     path.write_text("controller:\n  poles: [" + ", ".join(["-1.0"] * 400_000) + "]\n")
     proc = run_cli("-m", "drive", "run", "--config", str(path), "-i", "virtual", "-c", "x", timeout=60)
     assert proc.returncode == 2
     assert re.fullmatch(
-        r"drive: error: \S+big.yaml: \d+ bytes; a settings file is at most 1048576\n", proc.stderr
+        r"drive: error: \S+big.yaml: more than 1048576 bytes; a settings file is at most that\n", proc.stderr
     )
 
 
@@ -270,7 +271,7 @@ def test_a_port_in_use_is_named(tmp_path: Path) -> None:
 def test_missing_config_file(tmp_path: Path) -> None:
     proc = run_cli("-m", "drive", "run", "--config", str(tmp_path / "none.yaml"))
     assert proc.returncode == 2
-    assert "none.yaml: cannot read: No such file or directory" in proc.stderr
+    assert "none.yaml: no such file (a settings file)" in proc.stderr
 
 
 def test_a_socketcan_bitrate_other_than_the_interfaces_is_named(
@@ -316,3 +317,50 @@ def test_a_socketcand_channel_the_server_does_not_serve_is_named(tmp_path: Path)
         "drive: error: cannot open the CAN bus (interface socketcand, channel vcan0): Expected '< ok >' got: "
         "'< error could not open bus 'vcan0': this server serves 'emulator' >'"
     )
+
+
+@pytest.mark.parametrize(
+    "make, said",
+    [
+        (lambda p: os.mkfifo(p), "a FIFO, not a file (a settings file)"),
+        (lambda p: os.symlink("/dev/zero", p), "a character device, not a file (a settings file)"),
+        (lambda p: p.mkdir(), "a folder, not a file (a settings file)"),
+    ],
+)
+def test_a_settings_file_that_is_no_file_is_refused_at_once(tmp_path: Path, make: Any, said: str) -> None:
+    """A FIFO would hang the reader, /dev/zero would read until memory runs out."""
+    path = tmp_path / "settings.yaml"
+    make(path)
+    for program in ("drive", "emulator"):
+        proc = run_cli("-m", program, "run", "--config", str(path), timeout=30)
+        assert proc.returncode == 2
+        assert proc.stderr == f"{program}: error: {path}: {said}\n"
+
+
+def test_a_dbc_or_eds_that_is_no_file_is_refused_at_once(tmp_path: Path) -> None:
+    fifo = tmp_path / "drive.dbc"
+    os.mkfifo(fifo)
+    settings = tmp_path / "s.yaml"
+    settings.write_text("dbc: /dev/zero\n")
+    proc = run_cli("-m", "drive", "run", "--config", str(settings), "-i", "virtual", "-c", "x", timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr == "drive: error: /dev/zero: a character device, not a file (a DBC file)\n"
+    settings.write_text(f"dbc: {fifo}\n")
+    proc = run_cli("-m", "drive", "run", "--config", str(settings), "-i", "virtual", "-c", "x", timeout=30)
+    assert proc.stderr == f"drive: error: {fifo}: a FIFO, not a file (a DBC file)\n"
+    settings.write_text(f"profile: cia402\nnode_id: 1\ncia402: {{eds: {fifo}}}\n")
+    proc = run_cli("-m", "drive", "run", "--config", str(settings), "-i", "virtual", "-c", "x", timeout=30)
+    assert proc.returncode == 2
+    assert (
+        proc.stderr == f"drive: error: {settings}: cia402.eds: {fifo}: a FIFO, not a file (the drive's EDS)\n"
+    )
+
+
+def test_yaml_nested_ten_thousand_deep_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "deep.yaml"
+    path.write_text("a: " + "[" * 10_000 + "]" * 10_000 + "\n")
+    proc = run_cli("-m", "drive", "run", "--config", str(path), timeout=30)
+    assert proc.returncode == 2
+    assert re.fullmatch(
+        r"drive: error: \S+deep.yaml: malformed YAML: nested deeper than 32 levels\n", proc.stderr
+    ), proc.stderr

@@ -13,6 +13,7 @@ from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference
 from drive.errors import ConfigError
+from drive.files import read_capped
 from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
 
@@ -234,6 +235,9 @@ class DriveSettings:
         return make_reference(r.type, **r.params)
 
 
+MAX_EDS_BYTES = 4 << 20  # an EDS lists a drive's objects: a few hundred kB at most
+
+
 def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = None) -> DriveSettings:
     """Settings from a YAML file (or defaults), with top-level ``overrides`` applied."""
     data: dict[str, Any] = load_yaml(path) if path is not None else {}
@@ -241,8 +245,11 @@ def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = No
     data.update(overrides or {})
     settings = build(DriveSettings, data, where)
     eds = settings.cia402.eds
-    if settings.profile == "cia402" and eds is not None and not Path(eds).is_file():
-        raise ConfigError(f"{where}: cia402.eds: {eds}: no such file (the drive's EDS)")
+    if settings.profile == "cia402" and eds is not None:
+        try:
+            read_capped(eds, "the drive's EDS", MAX_EDS_BYTES)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: cia402.eds: {exc}") from None
     try:
         for axis in settings.axis_list():
             settings.controller_config(controller=axis.controller)
