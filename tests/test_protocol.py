@@ -166,7 +166,7 @@ def test_dbc_missing_signal_is_named(tmp_path: Path) -> None:
 
 
 def test_missing_and_malformed_dbc(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="DBC file not found"):
+    with pytest.raises(ConfigError, match=r"none\.dbc: no such file \(a DBC file\)"):
         Codec(tmp_path / "none.dbc")
     bad = tmp_path / "bad.dbc"
     bad.write_text("BO_ this is not a dbc")
