@@ -4,8 +4,10 @@ enough to see a per-tick leak, measured with tracemalloc."""
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,3 +99,33 @@ def test_a_long_run_allocates_nothing_per_tick() -> None:
         app.show_progress = shown
     assert summary["error"] is None and summary["ticks"] == 60_000
     assert marks[60_000] - marks[10_000] < 256 * 1024, marks
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+def test_the_traffic_log_reaches_the_file_while_the_run_goes_on(tmp_path: Path, suffix: str) -> None:
+    """Without a close (a process killed with SIGKILL gets none), what was logged is in the
+    file within the flush period: BLF alone would hold its 128 KiB container (here all of
+    it) until the end."""
+    import time
+
+    import can
+
+    from drive.runtime.traffic_log import TrafficLog
+
+    path = tmp_path / f"t{suffix}"
+    log = TrafficLog(path)
+    try:
+        for k in range(300):
+            log(can.Message(arbitration_id=0x102, data=bytes([k % 256]) * 8, timestamp=1e9 + k * 1e-3))
+        deadline = time.monotonic() + 10.0
+        readable = 0
+        while readable < 300 and time.monotonic() < deadline:
+            time.sleep(0.02)
+            try:
+                readable = sum(1 for _ in can.LogReader(str(path)))
+            except (struct.error, ValueError):  # caught in the middle of a write: look again
+                continue
+        assert readable == 300
+    finally:
+        log.close()
+    assert sum(1 for _ in can.LogReader(str(path))) == 300

@@ -15,6 +15,7 @@ import importlib.util
 import os
 import queue
 import threading
+import time
 from pathlib import Path
 
 import can
@@ -51,6 +52,9 @@ def check_log_path(path: str | Path) -> Path:
     return p
 
 
+FLUSH_S = 0.05  # the writer's buffers go to the file at least this often
+
+
 class TrafficLog:
     def __init__(self, path: str | Path, max_bytes: int = 0) -> None:
         self.path = check_log_path(path)
@@ -83,8 +87,19 @@ class TrafficLog:
             self.error = f"writing failed: {type(exc).__name__}: {exc}"
 
     def _drain(self) -> None:
+        flushed = time.monotonic()
         while True:
-            msg = self._queue.get()
+            try:
+                msg = self._queue.get(timeout=FLUSH_S)
+                idle = False
+            except queue.Empty:
+                idle = True
+            now = time.monotonic()
+            if idle or now - flushed >= FLUSH_S:
+                self._flush()
+                flushed = now
+            if idle:
+                continue
             if msg is _STOP:
                 return
             if self.error is not None:
@@ -95,6 +110,25 @@ class TrafficLog:
             except Exception as exc:  # a full disk, a removed file: counted, reported once
                 self._fail(exc)
                 self.unlogged += 1
+
+    def _flush(self) -> None:
+        """What the writer holds, to the file: a process killed without a word loses at
+        most ``FLUSH_S`` of traffic.  BLF packs frames into compressed containers of up to
+        128 KiB (seconds of traffic) and writes a container only when full, so its pending
+        one is written now, as the writer itself does when it closes."""
+        if self.error is not None:
+            return
+        writer = getattr(self.writer, "writer", self.writer)  # a rotating logger's current file
+        try:
+            pending = getattr(writer, "_flush", None)  # python-can's BLFWriter
+            held: int = getattr(writer, "_buffer_size", 0)
+            if pending is not None and held:
+                pending()
+            file = getattr(writer, "file", None)
+            if file is not None:
+                file.flush()
+        except Exception as exc:  # a full disk: as a failed write
+            self._fail(exc)
 
     def close(self) -> None:
         """Write what is queued, then close the file; a failure is in :attr:`error`."""

@@ -1,0 +1,94 @@
+"""How much of its traffic a controller killed with SIGKILL leaves out of its log.
+
+    python scripts/log_after_kill.py [--seconds 4]
+
+For .blf and .asc: the emulator (real time) serving on 127.0.0.1, a second listener on
+its bus recording every frame, and ``drive run --log FILE``; after ``--seconds`` the
+controller is killed with SIGKILL (no close, no flush).  The log's last frame is found in
+the listener's record: how long before the kill it was on the bus, and how many frames
+came after it (those the file lacks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import can
+import yaml
+
+from drive.runtime.bus import open_bus
+
+
+def one(suffix: str, seconds: float, work: Path) -> str:
+    (work / "emulator.yaml").write_text(
+        yaml.safe_dump({"serve": {"host": "127.0.0.1", "port": 0}, "mode": "realtime"})
+    )
+    emulator = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "run", "--config", str(work / "emulator.yaml")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert emulator.stdout is not None
+    url = emulator.stdout.readline().split()[-1]
+    listener = open_bus({"interface": "socketcand", "channel": url})
+    listener.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))  # frames flow at once
+    seen: list[tuple[float, int, bytes]] = []
+    stop = threading.Event()
+
+    def record() -> None:
+        while not stop.is_set():
+            msg = listener.recv(0.05)
+            if msg is not None:
+                seen.append((time.time(), msg.arbitration_id, bytes(msg.data)))
+
+    thread = threading.Thread(target=record)
+    thread.start()
+    log = work / f"traffic{suffix}"
+    controller = subprocess.Popen(
+        [sys.executable, "-m", "drive", "run", "-i", "socketcand", "-c", url, "--log", str(log)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(seconds)
+        controller.send_signal(signal.SIGKILL)
+        killed = time.time()
+        controller.wait()
+        time.sleep(0.3)
+    finally:
+        stop.set()
+        thread.join()
+        listener.shutdown()
+        emulator.terminate()
+        emulator.wait()
+    frames = list(can.LogReader(str(log)))
+    last = (frames[-1].arbitration_id, bytes(frames[-1].data))
+    before = [x for x in seen if x[0] <= killed]
+    at = max(i for i, x in enumerate(before) if (x[1], x[2]) == last)
+    return (
+        f"{suffix}: {len(frames)} frames in the file; its last frame was on the bus "
+        f"{1e3 * (killed - before[at][0]):.0f} ms before the SIGKILL; {len(before) - at - 1} frames "
+        "after it are missing"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=4.0, help="how long the controller runs")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        for suffix in (".blf", ".asc"):
+            print(one(suffix, args.seconds, Path(tmp)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
