@@ -251,11 +251,12 @@ class SocketcandServer:
         self.queue_bytes = queue_bytes
         self.handshake_s = handshake_s
         self.hold_s = hold_s
-        self.counts: Counter[str] = Counter()  # accepted, refused, dropped_slow, violations, closed
+        self.counts: Counter[str] = Counter()  # accepted, refused, dropped_slow, violations, reaped
         self.reasons: Counter[str] = Counter()  # why clients were closed by the server
         self.frames_in = 0
         try:
-            self.listener = socket.create_server((host, port), backlog=64)
+            family = socket.AF_INET6 if ":" in host else socket.AF_INET
+            self.listener = socket.create_server((host, port), family=family, backlog=64)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
                 raise ConfigError(f"serve: port {port} on {host} is already in use") from None
@@ -277,7 +278,8 @@ class SocketcandServer:
     @property
     def url(self) -> str:
         """What ``drive`` takes as the channel of ``interface: socketcand``."""
-        return f"socketcand://{self.host}:{self.port}/{self.channel}"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"socketcand://{host}:{self.port}/{self.channel}"
 
     def start(self) -> SocketcandServer:
         self._thread.start()
