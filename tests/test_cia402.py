@@ -238,6 +238,8 @@ def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[
     assert 0x205 not in ids[:start] and 0x185 not in ids[:start]
     # the per-tick frames are unchanged: RPDO1 (5 bytes) then one SYNC; one TPDO1 per SYNC
     ticks = [(m.arbitration_id, len(m.data)) for m in frames[start:] if m.arbitration_id in (0x205, 0x80)]
+    while ticks[-2:] == [(0x80, 0), (0x80, 0)]:  # the SYNCs the stop sends, one a period, while it waits
+        ticks.pop()
     assert ticks[-4:] == [(0x205, 5), (0x80, 0), (0x205, 5), (0x80, 0)]
     tpdos = [m for m in frames[start:] if m.arbitration_id == 0x185]
     syncs = [m for m in frames[start:] if m.arbitration_id == 0x80]
@@ -384,7 +386,11 @@ def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.Bus
     syncs = sum(m.arbitration_id == 0x80 for m in frames[start:])
     assert summary["ticks"] <= syncs < 1.2 * summary["ticks"]  # one per tick (and a few to start, stop)
     for node in (1, 2):
-        assert sum(m.arbitration_id == 0x180 + node for m in frames[start:]) == syncs  # one TPDO1 per SYNC
+        # one TPDO1 per SYNC, up to the drive's last (a SYNC the stop sends as the drives stop
+        # may go unanswered)
+        tpdos = [i for i, m in enumerate(frames) if i >= start and m.arbitration_id == 0x180 + node]
+        answered = sum(m.arbitration_id == 0x80 for m in frames[start : tpdos[-1]])
+        assert len(tpdos) == answered >= summary["ticks"]
     # both drives ran on the same SYNCs: as many samples each as the bus had SYNCs with both enabled
     assert nodes[0].sample == nodes[1].sample >= 500
 
