@@ -181,12 +181,13 @@ def _clear_fault(args: argparse.Namespace) -> int:
 
     bus_overrides = bus_arguments(args)
     still = clear_drive_faults(args.config, {}, bus_overrides)
-    if still and all(s.endswith("(no answer)") for s in still):
-        names = ", ".join(s.removesuffix(" (no answer)") for s in still)
+    if still and not any(state for _, state in still):
+        names = ", ".join(name for name, _ in still)
         print(f"drive: error: no drive answered the fault reset: {names}", file=sys.stderr)
         return 1
     if still:
-        print(f"drive: error: not cleared: {', '.join(still)}", file=sys.stderr)
+        said = ", ".join(f"{name} ({f'reports {state}' if state else 'no answer'})" for name, state in still)
+        print(f"drive: error: not cleared: {said}", file=sys.stderr)
         return 1
     print("drive: faults cleared; the drive reports Disabled")
     return 0

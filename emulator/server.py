@@ -97,10 +97,9 @@ def parse_send(words: list[str]) -> can.Message:
 class Client:
     """One connection: its protocol state, its queue of bytes to send, its frame budget."""
 
-    def __init__(self, server: SocketcandServer, sock: socket.socket, peer: Any) -> None:
+    def __init__(self, server: SocketcandServer, sock: socket.socket) -> None:
         self.server = server
         self.sock = sock
-        self.peer = peer
         self.fileno = sock.fileno()
         self.state = "hello"  # hello -> open -> raw
         self.opened_at = self.raw_at = time.monotonic()
@@ -364,7 +363,7 @@ class SocketcandServer:
     def _accept(self) -> None:
         while True:
             try:
-                sock, peer = self.listener.accept()
+                sock, _ = self.listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # out of file descriptors, say: try again at the next wake-up
@@ -384,7 +383,7 @@ class SocketcandServer:
             for name, value in KEEPALIVE.items():
                 if hasattr(socket, name):
                     sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
-            client = Client(self, sock, peer)
+            client = Client(self, sock)
             self.clients[client.fileno] = client
             self.counts["accepted"] += 1
             self.selector.register(sock, selectors.EVENT_READ, client)

@@ -23,6 +23,7 @@ from pathlib import Path
 import can
 import yaml
 
+from drive.demo import Emulator
 from drive.runtime.bus import open_bus
 
 
@@ -30,14 +31,8 @@ def one(suffix: str, seconds: float, work: Path) -> str:
     (work / "emulator.yaml").write_text(
         yaml.safe_dump({"serve": {"host": "127.0.0.1", "port": 0}, "mode": "realtime"})
     )
-    emulator = subprocess.Popen(
-        [sys.executable, "-m", "emulator", "run", "--config", str(work / "emulator.yaml")],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    assert emulator.stdout is not None
-    url = emulator.stdout.readline().split()[-1]
+    emulator = Emulator(work / "emulator.yaml", work / "emulator.log")
+    url = emulator.wait_for("emulator: serving", timeout=60.0)
     listener = open_bus({"interface": "socketcand", "channel": url})
     listener.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))  # frames flow at once
     seen: list[tuple[float, int, bytes]] = []
@@ -67,8 +62,7 @@ def one(suffix: str, seconds: float, work: Path) -> str:
         stop.set()
         thread.join()
         listener.shutdown()
-        emulator.terminate()
-        emulator.wait()
+        emulator.stop()
     frames = list(can.LogReader(str(log)))
     last = (frames[-1].arbitration_id, bytes(frames[-1].data))
     before = [x for x in seen if x[0] <= killed]

@@ -38,10 +38,13 @@ from typing import Any
 
 import yaml
 
+from drive.demo import Emulator
+
 HOST = "127.0.0.1"
 
 
-def rss_mib(pid: int) -> float:
+def rss_mib(pid: int | str = "self") -> float:
+    """The resident memory of process ``pid``, MiB."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
@@ -179,14 +182,8 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
     # tests show the cap); so the server carries 60 readers beside the run
     config = {"serve": {"host": HOST, "port": 0, "max_clients": 100}, "mode": mode, "plant": "lugre"}
     (work / "emulator.yaml").write_text(yaml.safe_dump(config))
-    emulator = subprocess.Popen(
-        [sys.executable, "-m", "emulator", "run", "--config", str(work / "emulator.yaml")],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    assert emulator.stdout is not None
-    url = emulator.stdout.readline().strip().removeprefix("emulator: serving ")
+    emulator = Emulator(work / "emulator.yaml", work / "emulator.log")
+    url = emulator.wait_for("emulator: serving", timeout=60.0)
     port = int(url.rsplit(":", 1)[1].split("/")[0])
     channel = url.rsplit("/", 1)[1]
     (work / "controller.yaml").write_text(
@@ -219,7 +216,7 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
     tally: dict[str, int] = {"held open": 0, "refused": 0, "never read": 0, "killed": 0}
     try:
         time.sleep(min(2.0, duration / 5) if mode == "realtime" else 0.5)  # the run is under way
-        memory["before"] = rss_mib(emulator.pid)
+        memory["before"] = rss_mib(emulator.proc.pid)
         end = time.monotonic() + duration * 0.6
         while (time.monotonic() < end or mode == "lockstep") and controller.poll() is None:
             held = Readers()  # 60 sessions at once: the cap admits some, refuses the rest
@@ -246,22 +243,17 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
             for name, n in hostile(port, channel, rng).items():
                 tally[name] = tally.get(name, 0) + n
             waves += 1
-            memory[f"wave {waves}"] = rss_mib(emulator.pid)
-        memory["after attacks"] = rss_mib(emulator.pid)
+            memory[f"wave {waves}"] = rss_mib(emulator.proc.pid)
+        memory["after attacks"] = rss_mib(emulator.proc.pid)
         out, err = controller.communicate(timeout=duration + 60)
-        memory["at the end"] = rss_mib(emulator.pid)
+        memory["at the end"] = rss_mib(emulator.proc.pid)
     finally:
         for sock in quiet:
             sock.close()
         if controller.poll() is None:
             controller.kill()
-        emulator.send_signal(signal.SIGTERM)
-        emu_out, _ = emulator.communicate(timeout=30)
+        report = emulator.stop()
     summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
-    report = next(
-        (json.loads(ln[len("emulator: ") :]) for ln in emu_out.splitlines() if ln.startswith("emulator: {")),
-        {},
-    )
     return {
         "duration_s": duration,
         "attack_waves": waves,

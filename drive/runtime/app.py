@@ -201,9 +201,9 @@ def run_controller(
 
 def clear_drive_faults(
     settings_path: str | None, overrides: dict[str, Any], bus_overrides: dict[str, Any]
-) -> list[str]:
-    """Ask every configured drive to clear its latched fault; the axes not clear, with what
-    each reports (or that it did not answer)."""
+) -> list[tuple[str, str]]:
+    """Ask every configured drive to clear its latched fault; the axes not clear, with the
+    state each reports ("" if it did not answer)."""
     settings = load_settings(settings_path, overrides)
     codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
     axes = make_axes(settings, codec)

@@ -80,9 +80,9 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
             axis.pending = None
 
 
-def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
+def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, str]]:
     """Ask every drive to clear its fault; the axes not clear after ``timeout_s``, each with
-    what it reports, or that it did not answer."""
+    the state it reports ("" if it did not answer)."""
     for axis in loop.axes:
         axis.state = ""
         _send(loop, axis.profile.clear_fault())
@@ -92,11 +92,7 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[str]:
     ):
         with contextlib.suppress(SafetyFault):
             loop.wait(max(0.0, deadline - time.monotonic()))
-    return [
-        f"{a.name} ({'no answer' if not a.state else f'reports {a.state}'})"
-        for a in loop.axes
-        if a.state not in CLEAR
-    ]
+    return [(a.name, a.state) for a in loop.axes if a.state not in CLEAR]
 
 
 def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
