@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import can
 import pytest
 
 from drive.runtime.app import run_controller
@@ -119,11 +120,12 @@ def test_killing_the_demo_leaves_no_emulator_behind(tmp_path: Path) -> None:
     assert not any(_alive(p) for p in emulators)
 
 
-def test_a_full_disk_stops_the_run_and_says_which_file(
-    emulator_process: Callable[..., Any], tmp_path: Path
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
+def test_a_full_disk_stops_the_run_names_the_file_and_counts_what_it_holds(
+    emulator_process: Callable[..., Any], tmp_path: Path, suffix: str
 ) -> None:
-    _, url = emulator_process(mode="realtime")
-    log = tmp_path / "traffic.log"
+    _, url = emulator_process(mode="lockstep")
+    log = tmp_path / f"traffic{suffix}"
 
     def small_files() -> None:  # the disk is full at 64 KiB for this process
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -156,6 +158,11 @@ def test_a_full_disk_stops_the_run_and_says_which_file(
     assert f"traffic log {log}: writing failed" in proc.stderr
     assert summary["log_unlogged_frames"] > 0
     assert len(proc.stderr.strip().splitlines()) == 1
+    # the file holds exactly what the summary says, and reads back whole
+    assert summary["log_frames"] == sum(1 for _ in can.LogReader(str(log))) > 100
+    if suffix == ".blf":  # and its header says so, as a cleanly closed file's does
+        with can.BLFReader(str(log)) as blf:
+            assert blf.object_count == summary["log_frames"]
 
 
 def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path) -> None:

@@ -188,7 +188,7 @@ def run_controller(
                 log.close()
     if log is not None:
         result["log_file"] = str(log.path)
-        result["log_frames"] = log.count - log.unlogged
+        result["log_frames"] = log.logged
         if log.error is not None:
             result["log_unlogged_frames"] = log.unlogged
             note = f"traffic log {log.path}: {log.error}; {log.unlogged} frames not logged"

@@ -5,8 +5,10 @@ The format follows the file suffix (``.blf``, ``.asc``, ``.log``, ``.csv``, ``.t
 accepted, so every log can be replayed.  With ``max_bytes`` the log rotates through
 ``can.SizedRotatingLogger``.  Frames are queued by the loop and written by a thread, so a
 slow disk never delays a command.  A write that fails (a full disk) is reported once, as
-:class:`LogFault`, on the next frame the loop logs, which stops the run safely; the frames
-that could not be written are counted.
+:class:`LogFault`, on the next frame the loop logs, which stops the run safely.  The file is
+then cut back to the last flush that reached the disk, so it ends on a whole frame, reads
+back whole, and holds exactly :attr:`TrafficLog.logged` frames; the rest are counted as not
+logged.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ import os
 import queue
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 from can.io.logger import MESSAGE_WRITERS
@@ -55,6 +59,16 @@ def check_log_path(path: str | Path) -> Path:
 FLUSH_S = 0.05  # the writer's buffers go to the file at least this often
 
 
+@dataclass(frozen=True)
+class _Mark:
+    """What one file of the log held on the disk after a flush that succeeded."""
+
+    writer: Any  # the python-can writer of that file
+    size: int | None  # its size then; None: nothing of it known to be on the disk
+    frames: int  # frames of the whole log (all files) in that size
+    blf: tuple[int, int, float | None] | None  # BLF's header counts at that point
+
+
 class TrafficLog:
     def __init__(self, path: str | Path, max_bytes: int = 0) -> None:
         self.path = check_log_path(path)
@@ -68,9 +82,12 @@ class TrafficLog:
         except OSError as exc:
             raise ConfigError(f"{self.path}: cannot open the traffic log: {exc.strerror or exc}") from None
         self.count = 0  # frames handed to the log
-        self.unlogged = 0  # frames that could not be written
+        self.logged = 0  # frames the file holds, set by close()
+        self.unlogged = 0  # frames handed that the file does not hold, set by close()
         self.error: str | None = None
         self._reported = False
+        self._written = 0  # frames the writer took without an error
+        self._mark = _Mark(self._current(), None, 0, None)
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._drain, name="traffic-log", daemon=True)
         self._thread.start()
@@ -103,13 +120,19 @@ class TrafficLog:
             if msg is _STOP:
                 return
             if self.error is not None:
-                self.unlogged += 1
                 continue
+            before = self._current()
             try:
                 self.writer.on_message_received(msg)
-            except Exception as exc:  # a full disk, a removed file: counted, reported once
+            except Exception as exc:  # a full disk, a removed file: reported once
                 self._fail(exc)
-                self.unlogged += 1
+                continue
+            if self._current() is not before:  # rotated: the closed files hold all before this
+                self._mark = _Mark(self._current(), None, self._written, None)
+            self._written += 1
+
+    def _current(self) -> Any:
+        return getattr(self.writer, "writer", self.writer)  # a rotating logger's current file
 
     def _flush(self) -> None:
         """What the writer holds, to the file: a process killed without a word loses at
@@ -118,29 +141,73 @@ class TrafficLog:
         one is written now, as the writer itself does when it closes."""
         if self.error is not None:
             return
-        writer = getattr(self.writer, "writer", self.writer)  # a rotating logger's current file
+        writer = self._current()
         try:
             pending = getattr(writer, "_flush", None)  # python-can's BLFWriter
-            held: int = getattr(writer, "_buffer_size", 0)
-            if pending is not None and held:
+            if pending is not None and getattr(writer, "_buffer_size", 0):
                 pending()
             file = getattr(writer, "file", None)
-            if file is not None:
-                file.flush()
+            if file is None:
+                return
+            file.flush()
+            if getattr(writer, "_buffer_size", 0) == 0:  # all taken is in the file: a mark
+                blf = None
+                if pending is not None:
+                    blf = (writer.object_count, writer.uncompressed_size, writer.stop_timestamp)
+                self._mark = _Mark(writer, os.fstat(file.fileno()).st_size, self._written, blf)
         except Exception as exc:  # a full disk: as a failed write
             self._fail(exc)
 
     def close(self) -> None:
-        """Write what is queued, then close the file; a failure is in :attr:`error`."""
+        """Write what is queued, then close the file; a failure is in :attr:`error`, and
+        :attr:`logged` is what the file holds."""
         self._queue.put(_STOP)
         self._thread.join()
         try:
             self.writer.stop()
         except Exception as exc:  # the final flush can fail as the writes did
             self._fail(exc)
+        self.logged = self._written if self.error is None else self._cut_back()
+        self.unlogged = self.count - self.logged
+
+    def _cut_back(self) -> int:
+        """After a failed write: the current file cut to its last mark, its header made
+        good; the frames the log then holds."""
+        writer = self._current()
+        file = getattr(writer, "file", None)
+        if file is None:  # a database or MF4 log: what python-can reads back of it
+            return self._mark.frames + _count_back(self.path)
+        try:
+            file.close()  # a writer whose stop failed midway left it open
+        except OSError:
+            pass  # its buffer cannot be written; the cut below drops it anyway
+        path = Path(file.name)
+        mark = self._mark
+        if mark.writer is not writer or mark.size is None:  # rotated after the last mark
+            return mark.frames + _count_back(path)
+        try:
+            os.truncate(path, mark.size)
+            if mark.blf is not None:
+                writer.object_count, writer.uncompressed_size, writer.stop_timestamp = mark.blf
+                with path.open("r+b") as writer.file:
+                    writer._write_header(mark.size)
+        except OSError:
+            return mark.frames + _count_back(path)
+        return mark.frames
 
     def __enter__(self) -> TrafficLog:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _count_back(path: Path) -> int:
+    """Frames python-can reads from a log file, up to where it stops making sense."""
+    count = 0
+    try:
+        for _ in can.LogReader(str(path)):
+            count += 1
+    except Exception:  # a torn tail: what came before it is what the file holds
+        pass
+    return count
