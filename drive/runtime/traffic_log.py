@@ -13,6 +13,7 @@ logged.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import queue
@@ -144,7 +145,8 @@ class TrafficLog:
         writer = self._current()
         try:
             pending = getattr(writer, "_flush", None)  # python-can's BLFWriter
-            if pending is not None and getattr(writer, "_buffer_size", 0):
+            held: int = getattr(writer, "_buffer_size", 0)
+            if pending is not None and held:
                 pending()
             file = getattr(writer, "file", None)
             if file is None:
@@ -177,10 +179,8 @@ class TrafficLog:
         file = getattr(writer, "file", None)
         if file is None:  # a database or MF4 log: what python-can reads back of it
             return self._mark.frames + _count_back(self.path)
-        try:
+        with contextlib.suppress(OSError):  # its buffer cannot be written; the cut drops it
             file.close()  # a writer whose stop failed midway left it open
-        except OSError:
-            pass  # its buffer cannot be written; the cut below drops it anyway
         path = Path(file.name)
         mark = self._mark
         if mark.writer is not writer or mark.size is None:  # rotated after the last mark
