@@ -54,6 +54,20 @@ def test_drive_state_gaps_and_jumps() -> None:
         sup.silent_since("axis0", 100, 160)
 
 
+def test_a_gap_the_bus_saw_pass_is_silence_one_it_did_not_is_a_jump() -> None:
+    sup = supervisor()  # 1 kHz, a timeout of 50 samples
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 1000 drive samples"):
+        sup.position("axis0", 1000, 0.0, bus_s=0.999)  # a second of silence, as the bus saw
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 1000 drive samples"):
+        sup.position("axis0", 1000, 0.0, bus_s=0.951)  # within the timeout of the claim
+    with pytest.raises(SafetyFault, match=r"a position 1000 drive samples \(1000 ms\) .* came 1\.0 ms"):
+        sup.position("axis0", 1000, 0.0, bus_s=0.001)
+    with pytest.raises(SafetyFault, match=r"a status 300 drive samples .* a sample count that jumped"):
+        sup.silent_since("axis0", 100, 400, bus_s=0.002)
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 300 drive samples"):
+        sup.silent_since("axis0", 100, 400, bus_s=None)  # no time known: silence, as before
+
+
 def test_torque_record_reports_inference_and_foreign_commands() -> None:
     t = AppliedTorques(hold=2)
     t.command(10, 1.5)

@@ -342,3 +342,39 @@ def test_forged_feedback_interleaved_with_the_drives_stops_at_the_next_genuine_f
     ), summary["error"]
     assert summary["ticks"] < 1000  # long before the end of the run
     assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
+
+
+def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sample(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """One frame, a millisecond after a genuine one, with the next counter, a valid CRC and
+    the sample 1000 ahead: not a drive silent for a second (the bus saw no second pass),
+    and the summary's drive sample is the last one the controller trusted, not the forged."""
+    from scripts.fault_campaign import Intruder, frame
+
+    def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
+        if msg.arbitration_id != CODEC.feedback_id or me.sample < 300 or me.sent:
+            return []
+        fb = CODEC.decode_feedback(msg.data)
+        counter, sample = (fb.counter + 1) & 0xF, (fb.sample + 1000) & 0xFFFF
+        return [frame(CODEC.feedback_id, CODEC.encode_feedback(fb.position, counter, sample, 15))]
+
+    intruder = Intruder(virtual_buses("trust-jump"), forge)
+    try:
+        summary, nodes = run_against_nodes(
+            virtual_buses,
+            "trust-jump",
+            [EmulatorSettings(mode="realtime")],
+            {"duration_s": 2.0, "controller": {"k1": 3.0}, "feedback_wait_s": None},
+        )
+    finally:
+        intruder.close()
+    genuine = intruder.sent[0][0]  # the sample of the genuine frame the forged one followed
+    assert re.fullmatch(
+        r"a position 1000 drive samples \(1000 ms\) after the last position came \d+\.\d ms after it: "
+        r"a sample count that jumped, not the drive's clock; another sender's or a corrupt frame; "
+        r"torque set to zero",
+        summary["error"],
+    ), summary["error"]
+    assert genuine <= summary["drive_sample"] <= genuine + 2
+    assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0

@@ -97,29 +97,34 @@ class ControlLoop:
     def observe(self, axis: Axis, event: Position) -> None:
         """Place a valid position at its drive sample, check it, and step the observer."""
         sample = axis.place(event, self.local_tick)
-        axis.heard = max(axis.heard, sample)
         if axis.sample is not None:
-            self.supervisor.position(axis.name, sample - axis.sample, event.value - axis.ctrl.position)
+            step = event.value - axis.ctrl.position
+            self.supervisor.position(axis.name, sample - axis.sample, step, self._since(axis))
         try:
             axis.observe(event, sample)
         except ForeignCommand as exc:
             raise SafetyFault(f"{exc}: another sender on the bus?" + self._which(axis)) from None
+        axis.t_rx = self.port.t_rx
+        axis.heard = max(axis.heard, sample)  # only a position that passed every check
 
     def _state(self, axis: Axis, state: State) -> None:
         axis.state = state.state
-        if state.sample is not None:
-            axis.heard = max(axis.heard, state.sample)
         sup = self.supervisor
         sup.state(axis.name, state)
-        if not sup.running or state.applied_torque is None:
-            return
-        if state.sample is None:  # the protocol does not say over which sample: a recent command
-            expected = axis.nearest_command(state.applied_torque)
-        else:
-            sup.silent_since(axis.name, axis.sample, state.sample)
-            expected = axis.timeline.reported(state.sample - 1)
-        if expected is not None:
-            sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)
+        if sup.running and state.applied_torque is not None:
+            if state.sample is None:  # the protocol does not say over which sample: a recent command
+                expected = axis.nearest_command(state.applied_torque)
+            else:
+                sup.silent_since(axis.name, axis.sample, state.sample, self._since(axis))
+                expected = axis.timeline.reported(state.sample - 1)
+            if expected is not None:
+                sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)
+        if state.sample is not None:
+            axis.heard = max(axis.heard, state.sample)  # only a status that passed every check
+
+    def _since(self, axis: Axis) -> float | None:
+        """Seconds of bus time since the axis's last position arrived (None before one)."""
+        return (self.port.t_rx - axis.t_rx) * 1e-9 if axis.t_rx else None
 
     def _which(self, axis: Axis) -> str:
         return f" ({axis.name})" if len(self.axes) > 1 else ""

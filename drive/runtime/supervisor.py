@@ -42,6 +42,7 @@ class Supervisor:
         several_axes: bool = False,
     ) -> None:
         self.max_speed = max_speed
+        self.dt = dt
         self.max_step = max_speed * dt  # rad per drive sample
         self.max_gap = max_gap
         self.e2e_window = e2e_window
@@ -83,9 +84,11 @@ class Supervisor:
 
     # --- positions ---------------------------------------------------------------------
 
-    def position(self, axis: str, samples: int, step: float) -> None:
-        """A position ``samples`` drive samples after the last one, ``step`` rad away."""
+    def position(self, axis: str, samples: int, step: float, bus_s: float | None = None) -> None:
+        """A position ``samples`` drive samples after the last one, ``step`` rad away,
+        arriving ``bus_s`` seconds after it (receive timestamps; None if unknown)."""
         if samples > self.max_gap:
+            self._jumped("position", axis, samples, bus_s)
             raise SafetyFault(
                 f"no valid encoder feedback for {samples} drive samples (feedback_timeout_ticks = "
                 f"{self.max_gap}): the bus was silent that long, or this position is another "
@@ -105,13 +108,27 @@ class Supervisor:
                 f"{self.max_gap}): a stall of its own; torque set to zero" + self._where(axis)
             )
 
-    def silent_since(self, axis: str, last_sample: int | None, drive_sample: int) -> None:
-        """The drive says it is at ``drive_sample`` (a status); the last position was at
-        ``last_sample``."""
+    def silent_since(
+        self, axis: str, last_sample: int | None, drive_sample: int, bus_s: float | None = None
+    ) -> None:
+        """The drive says it is at ``drive_sample`` (a status, ``bus_s`` seconds after the
+        last position arrived); the last position was at ``last_sample``."""
         if last_sample is not None and drive_sample - last_sample > self.max_gap:
+            self._jumped("status", axis, drive_sample - last_sample, bus_s)
             raise SafetyFault(
                 f"no valid encoder feedback for {drive_sample - last_sample} drive samples "
                 f"(feedback_timeout_ticks = {self.max_gap}); torque set to zero" + self._where(axis)
+            )
+
+    def _jumped(self, what: str, axis: str, samples: int, bus_s: float | None) -> None:
+        """A gap the bus did not see pass (by more than the feedback timeout) is not the
+        drive's silence but a sample count that jumped."""
+        claimed = samples * self.dt
+        if bus_s is not None and claimed > bus_s + self.max_gap * self.dt:
+            raise SafetyFault(
+                f"a {what} {samples} drive samples ({claimed * 1e3:.0f} ms) after the last position "
+                f"came {bus_s * 1e3:.1f} ms after it: a sample count that jumped, not the drive's "
+                "clock; another sender's or a corrupt frame; torque set to zero" + self._where(axis)
             )
 
     # --- drive state and torque --------------------------------------------------------
