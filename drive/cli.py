@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import threading
 import typing
@@ -15,6 +14,7 @@ from typing import Any
 
 from drive import __version__
 from drive.errors import ConfigError
+from drive.runtime.stop import Interrupted
 
 SUMMARY_ORDER = (
     "ticks",
@@ -116,11 +116,11 @@ def bus_arguments(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT, SIGTERM, SIGHUP or SIGQUIT, so the loop ends with a safe stop."""
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
+    """An event set by SIGINT, SIGTERM, SIGHUP or SIGQUIT, so the loop ends with a safe
+    stop; before the loop runs a drive, the signal ends the command at once."""
+    from drive.runtime.stop import StopRequest
+
+    return StopRequest().install()
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -273,6 +273,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"drive: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:  # as a shell reports a command a signal ended
+        print(f"drive: {exc}", file=sys.stderr)
+        return 128 + exc.signum
     except (ConnectionError, OSError, ImportError) as exc:
         print(f"drive: error: {exc}", file=sys.stderr)
         return 1

@@ -31,6 +31,7 @@ class Emulator:
     def __init__(self, config: Path, log: Path, argv: list[str] | None = None) -> None:
         """``argv``: another command to start instead (a benchmark's baseline server)."""
         self._log = log.open("w")
+        self._ours = argv is None or "--exit-with-parent" in argv
         # the emulator watches its stdin: when this process dies, however, the pipe closes
         # and the emulator exits with it
         self.proc = subprocess.Popen(
@@ -69,9 +70,15 @@ class Emulator:
                 return line[len(prefix) :].strip()
 
     def stop(self) -> dict[str, Any]:
-        """SIGTERM, wait, and the emulator's final report (its counters)."""
+        """End it (our emulator by closing its stdin: it ignores the signals a process
+        group receives; another server by SIGTERM), wait, and its final report (its counters)."""
         if self.proc.poll() is None:
-            self.proc.terminate()
+            if self._ours:
+                assert self.proc.stdin is not None
+                with contextlib.suppress(OSError):
+                    self.proc.stdin.close()
+            else:
+                self.proc.terminate()
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:

@@ -160,9 +160,11 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
     if args.exit_with_parent:  # the parent holds our stdin: its end, however it dies, is ours
-        # Ctrl-C at a terminal reaches the whole process group: the parent's safe stop needs
-        # the drive to take its zero torque and Disable, and to answer, so the parent ends us
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # Ctrl-C at a terminal, a hang-up, and timeout(1) or systemd stopping a unit signal
+        # the whole process group: the parent's safe stop needs the drive to take its zero
+        # torque and Disable, and to answer, so the parent ends us, by closing our stdin
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
 
         def watch_parent() -> None:
             sys.stdin.read()
@@ -255,6 +257,7 @@ def _run_served(
         if node.lockstep:  # answered on the server's thread
             member.attach(node)
         else:  # paced by its own thread, reading a queue
+            member.port.shutdown()
             node.bus = NodePort(hub, f"node {s.node_id}")
         nodes.append(node)
     if serve.allow_remote:

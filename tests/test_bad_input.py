@@ -6,10 +6,15 @@ the settings file written from the case's text, ``{d}`` the test's folder.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import signal
 import socket
+import subprocess
+import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -364,3 +369,60 @@ def test_yaml_nested_ten_thousand_deep_is_one_line(tmp_path: Path) -> None:
     assert re.fullmatch(
         r"drive: error: \S+deep.yaml: malformed YAML: nested deeper than 32 levels\n", proc.stderr
     ), proc.stderr
+
+
+def _silent_server(greeted: int = 0) -> tuple[socket.socket, threading.Event]:
+    """A TCP server on 127.0.0.1 that greets its first ``greeted`` connections as socketcand
+    does and then says not a word; the event is set once it holds a silent one."""
+    server = socket.create_server(("127.0.0.1", 0))
+    taken = threading.Event()
+    held: list[socket.socket] = []
+
+    def accept() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                held.append(server.accept()[0])
+                if len(held) <= greeted:
+                    held[-1].sendall(b"< hi >")
+                else:
+                    taken.set()
+
+    threading.Thread(target=accept, daemon=True).start()
+    return server, taken
+
+
+def test_a_server_that_never_greets_is_not_waited_for_forever() -> None:
+    server, _ = _silent_server()
+    port = server.getsockname()[1]
+    try:
+        proc = run_cli(
+            "-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/emulator"
+        )
+    finally:
+        server.close()
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        f"drive: error: CAN bus (interface socketcand, channel emulator): 127.0.0.1:{port} took the "
+        "connection and said nothing for 2 s: not a socketcand server (expected '< hi >')"
+    )
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_loading_ends_the_command_at_once(sig: signal.Signals) -> None:
+    """Blocked in python-can's wait for a server's greeting, which has no bound (the
+    server greeted the controller's probe, not the bus): the signal ends the command there,
+    rather than being noted for a loop that never starts."""
+    server, taken = _silent_server(greeted=1)
+    port = server.getsockname()[1]
+    args = ["-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/emulator"]
+    proc = subprocess.Popen([sys.executable, *args], stderr=subprocess.PIPE, text=True)
+    try:
+        assert taken.wait(60), "the controller never connected"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        server.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + sig
+    assert err.strip() == f"drive: stopped by {sig.name} before the run began: no drive was commanded"

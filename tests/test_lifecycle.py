@@ -202,8 +202,12 @@ def test_both_commands_say_their_version() -> None:
         assert proc.stdout.strip() == f"{prog} {__version__}"
 
 
-def test_ctrl_c_at_a_terminal_lets_the_demos_safe_stop_reach_the_drive(tmp_path: Path) -> None:
-    """SIGINT to the demo's whole process group, as Ctrl-C at a terminal sends it: the
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_to_the_demos_process_group_lets_its_safe_stop_reach_the_drive(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    """A signal to the demo's whole process group, as Ctrl-C at a terminal (SIGINT), a
+    closed terminal (SIGHUP), timeout(1) or systemd stopping a unit (SIGTERM) send it: the
     emulator waits for the controller's safe stop, so the log ends with zero torque,
     Disable and the drive's answer that it is Disabled."""
     import can
@@ -223,8 +227,8 @@ def test_ctrl_c_at_a_terminal_lets_the_demos_safe_stop_reach_the_drive(tmp_path:
         (emulator,) = _children(demo.pid)
         status = Path(f"/proc/{emulator}/status").read_text()
         ignored = int(re.search(r"SigIgn:\s*([0-9a-f]+)", status).group(1), 16)  # type: ignore[union-attr]
-        assert ignored & (1 << (signal.SIGINT - 1)), "the demo's emulator must outlive a Ctrl-C"
-        os.killpg(demo.pid, signal.SIGINT)
+        assert ignored & (1 << (sig - 1)), f"the demo's emulator must outlive {sig.name}"
+        os.killpg(demo.pid, sig)
         _, err = demo.communicate(timeout=60)
     finally:
         if demo.poll() is None:

@@ -24,6 +24,7 @@ from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import summary
+from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.timing import RealtimeSetup
 from drive.runtime.traffic_log import LogFault, TrafficLog
@@ -106,6 +107,7 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     rt = RealtimeSetup(r.gc_freeze, r.fifo_priority, r.cpu, r.timer_slack_ns, r.lock_memory)
     error: str | None = None
     reason = ""
+    arm(loop.stop)  # from here a signal asks for the safe stop
     try:
         with rt:
             configure_drives(loop, s)

@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 
 import can
 
-from drive.errors import ConfigError
+from drive.errors import ConfigError, DriveError
 
 # buses to real drives (python-can interface names), as opposed to the emulator's
 HARDWARE = (
@@ -123,6 +123,9 @@ def _check_socketcan(config: dict[str, Any]) -> None:
         )
 
 
+GREETING_S = 2.0  # how long a socketcand server may take to say hello
+
+
 def _check_socketcand(config: dict[str, Any]) -> None:
     host, port = config.get("host"), config.get("port")
     if host is None or port is None:
@@ -131,12 +134,22 @@ def _check_socketcand(config: dict[str, Any]) -> None:
             "(channel socketcand://HOST:PORT/NAME, or --bus-kwargs host=... port=...)"
         )
     try:
-        with socket.create_connection((str(host), int(port)), timeout=2.0):
-            pass
+        with socket.create_connection((str(host), int(port)), timeout=GREETING_S) as probe:
+            greeting = probe.recv(64)  # python-can's client would wait for it without a bound
+    except TimeoutError:
+        raise ConfigError(
+            f"CAN bus ({_named(config)}): {host}:{port} took the connection and said nothing "
+            f"for {GREETING_S:g} s: not a socketcand server (expected '< hi >')"
+        ) from None
     except OSError as exc:
         raise ConfigError(
             f"CAN bus ({_named(config)}): nothing answers on {host}:{port} ({exc.strerror or exc})"
         ) from None
+    if not greeting.startswith(b"< hi >"):
+        raise ConfigError(
+            f"CAN bus ({_named(config)}): {host}:{port} greeted with {greeting[:32]!r}: not a "
+            "socketcand server (expected '< hi >')"
+        )
 
 
 def open_bus(config: dict[str, Any]) -> can.BusABC:
@@ -166,5 +179,7 @@ def open_bus(config: dict[str, Any]) -> can.BusABC:
         raise ConfigError(f"CAN bus ({_named(config)}): {exc}") from None
     except (can.CanError, ValueError, TypeError) as exc:  # what the backend or the server refuses
         raise ConfigError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None
+    except DriveError:  # a signal that ended the opening: not the bus's failure
+        raise
     except Exception as exc:  # python-can raises many types for a bus that cannot open
         raise ConnectionError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None

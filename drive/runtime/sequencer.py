@@ -32,6 +32,8 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
     deadline = time.monotonic() + timeout_s
     while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
+        if loop.stop.is_set():  # asked to stop before the run began: the safe stop follows
+            return
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             several = len(loop.axes) > 1
