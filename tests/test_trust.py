@@ -9,6 +9,7 @@ import re
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -378,3 +379,66 @@ def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sa
     ), summary["error"]
     assert genuine <= summary["drive_sample"] <= genuine + 2
     assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
+
+
+def _reports_late(statuses: int) -> Callable[[list[DriveNode]], None]:
+    """The drive's reports of the applied torque say what it applied ``statuses`` status
+    periods before (its positions stay on time)."""
+
+    def prepare(nodes: list[DriveNode]) -> None:
+        side = nodes[0].side
+        status = side.status
+        past: deque[float] = deque(maxlen=statuses + 1)
+
+        def late(state: str, fault: str, applied: float, sample: int) -> list[Any]:
+            past.append(applied)
+            return status(state, fault, past[0], sample)
+
+        side.status = late  # type: ignore[method-assign]
+
+    return prepare
+
+
+@pytest.mark.parametrize(
+    ("drive", "clock", "faults", "prepare"),
+    [
+        ({"mode": "realtime", "profile": "odrive", "firmware": "0.6", "node_id": 3}, "drive", {}, 3),
+        (
+            {"mode": "lockstep", "profile": "cia402", "node_id": 1, "rated_torque": 1.0},
+            "local",
+            {"start_s": 0.3, "delay_samples": 30},
+            0,
+        ),
+    ],
+    ids=["odrive-0.6", "cia402"],
+)
+def test_a_late_report_of_the_applied_torque_is_not_another_senders(
+    virtual_buses: Callable[[str], can.BusABC],
+    drive: dict[str, Any],
+    clock: str,
+    faults: dict[str, Any],
+    prepare: int,
+) -> None:
+    """Reports of the applied torque that do not say which command they are about
+    (ODrive's Get_Torques, CiA 402's 0x6077), about one sent up to 30 ticks before the
+    newest: a 0.6 ODrive whose Get_Torques (every 10 samples) lags by 30 samples, as its
+    example runs it; a
+    CiA 402 drive, commanded on the controller's clock, each of whose frames goes out 30
+    frames late from 0.3 s on (a loaded drive or gateway; or, the same to the loop, a host
+    catching up a burst of ticks).  Ours, late: each run goes to its end."""
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        f"trust-late-{drive['profile']}",
+        [EmulatorSettings(faults=FaultSettings(**faults), torque_limit=20.0, **drive)],
+        {
+            "profile": drive["profile"],
+            "node_id": drive["node_id"],
+            "clock": clock,
+            "duration_s": 1.5,
+            "feedback_wait_s": None,
+            "controller": {"k1": 3.0, "torque_limit": 20.0},  # never saturated: each command differs
+        },
+        _reports_late(prepare) if prepare else None,
+    )
+    assert summary["error"] is None, summary["error"]
+    assert summary["stop_reason"] == "duration reached"

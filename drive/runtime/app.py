@@ -49,7 +49,8 @@ def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
             settings.make_reference(spec.reference),
             quantize=profile.quantize,
         )
-        axes.append(Axis(profile, ctrl, "axis0" if settings.axes is None else f"node{spec.node_id}"))
+        name = "axis0" if settings.axes is None else f"node{spec.node_id}"
+        axes.append(Axis(profile, ctrl, name, in_flight=settings.feedback_timeout_ticks))
     return axes
 
 

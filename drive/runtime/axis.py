@@ -17,7 +17,12 @@ from drive.runtime.streaming import TailRms
 
 
 class Axis:
-    def __init__(self, profile: DriveProfile, controller: AdaptiveController, name: str = "axis0") -> None:
+    def __init__(
+        self, profile: DriveProfile, controller: AdaptiveController, name: str = "axis0", in_flight: int = 50
+    ) -> None:
+        """``in_flight``: how many of the last commands a report of the applied torque that
+        does not say which it is about may be about (the feedback timeout, in ticks: a
+        drive or host that late has stopped the run anyway)."""
         profile.check_torque_limit(controller.limit)
         probe = 0.123456789
         if controller.as_sent(probe) != profile.quantize(probe):
@@ -40,7 +45,7 @@ class Axis:
         self.state = ""
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
-        self.recent: deque[float] = deque(maxlen=4)  # the last commands, newest last
+        self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last
 
     def place(self, event: Position, local_tick: int | None) -> int:
         """The drive sample of ``event``: its own, else the local tick, else the next one."""
@@ -78,11 +83,14 @@ class Axis:
         self.recent.append(torque)
         return self.profile.command(torque, self.sample)
 
-    def nearest_command(self, applied: float) -> float | None:
-        """Of the last few commands, the one nearest ``applied``: where a protocol does not say
-        which command a report of the applied torque is about, one of those in flight."""
+    def nearest_command(self, applied: float, tol: float) -> float | None:
+        """Of the last commands, one within ``tol`` of ``applied`` (the newest first: mostly
+        the first looked at), else the nearest: where a protocol does not say which command
+        a report of the applied torque is about, it is about one of those in flight."""
         best = None
-        for torque in self.recent:
+        for torque in reversed(self.recent):
+            if abs(torque - applied) <= tol:
+                return torque
             if best is None or abs(torque - applied) < abs(best - applied):
                 best = torque
         return best

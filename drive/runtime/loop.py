@@ -24,7 +24,7 @@ from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
 from drive.runtime.port import Port
 from drive.runtime.stats import STALL_NS, LoopStats
-from drive.runtime.supervisor import Supervisor
+from drive.runtime.supervisor import Supervisor, torque_tolerance
 
 
 class ControlLoop:
@@ -113,7 +113,8 @@ class ControlLoop:
         sup.state(axis.name, state)
         if sup.running and state.applied_torque is not None:
             if state.sample is None:  # the protocol does not say over which sample: a recent command
-                expected = axis.nearest_command(state.applied_torque)
+                tol = torque_tolerance(axis.profile.quantum, state.applied_torque)
+                expected = axis.nearest_command(state.applied_torque, tol)
             else:
                 sup.silent_since(axis.name, axis.sample, state.sample, self._since(axis))
                 expected = axis.timeline.reported(state.sample - 1)

@@ -21,6 +21,12 @@ from drive.protocol.e2e import E2EStatus, E2EWindow
 from drive.protocol.profile import DriveState, State
 
 
+def torque_tolerance(resolution: float, torque: float) -> float:
+    """How far a reported applied torque may be from the command it is about: a step of
+    the signal, or float32's rounding."""
+    return 1.5 * resolution + 1e-6 * abs(torque)
+
+
 @dataclass
 class SupervisorCounts:
     invalid_frames: int = 0  # refused: CRC, length, counter, sample order
@@ -146,7 +152,7 @@ class Supervisor:
 
     def applied(self, axis: str, expected: float, applied: float, limit: float, resolution: float) -> None:
         """The drive applied ``applied`` N m where this controller's command said ``expected``."""
-        tol = 1.5 * resolution + 1e-6 * abs(expected)  # a step of the signal, or float32
+        tol = torque_tolerance(resolution, expected)
         if abs(applied) > limit + tol:
             raise SafetyFault(
                 f"the drive applied {applied:.4g} N m, beyond the torque limit {limit:g} N m"
