@@ -147,6 +147,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from drive.cli import bus_arguments
     from drive.protocol.codec import DEFAULT_DBC, Codec
+    from drive.runtime.timing import RealtimeSetup
     from emulator.settings import load_emulator_settings
 
     overrides: dict[str, object] = {}
@@ -176,7 +177,11 @@ def _run(args: argparse.Namespace) -> int:
     # that walked it would stop the drive for tens of ms; cycles made later are still freed
     gc.collect()
     gc.freeze()
-    results, extra = run(settings, codec, stop)
+    r = settings.realtime  # entered before any thread starts: each inherits the policy
+    with RealtimeSetup(False, r.fifo_priority, r.cpu, r.timer_slack_ns, r.lock_memory) as rt:
+        for note in rt.notes:
+            print(f"emulator: note: {note}", file=sys.stderr)
+        results, extra = run(settings, codec, stop)
     result = (
         results[0]
         if len(results) == 1

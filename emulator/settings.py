@@ -9,6 +9,7 @@ from typing import Any, ClassVar, Literal
 from drive.configfile import build, load_yaml
 from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
+from drive.runtime.settings import RealtimeSettings
 from emulator.cia402_drive import CiA402Quirks
 from emulator.faults import FaultSettings
 
@@ -103,6 +104,9 @@ class EmulatorSettings:
     duration_s: float | None = None
     faults: FaultSettings = field(default_factory=FaultSettings)
     axes: list[EmulatorAxis] | None = None  # several drives (node ids); else the one above
+    # as the controller asks the kernel for real time (a drive's firmware is not starved by
+    # the other programs of the machine; the emulator playing it should not be either)
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:

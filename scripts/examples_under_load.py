@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 import subprocess
 import sys
 import tempfile
@@ -34,19 +35,22 @@ PAIRS = [
 
 
 def _spin() -> None:
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     while True:
         pass
 
 
-def one(controller: str, emulator: str, seconds: float, work: Path) -> dict[str, object]:
+def one(controller: str, emulator: str, seconds: float, work: Path, fifo: int | None) -> dict[str, object]:
+    chrt = ["chrt", "-f", str(fifo)] if fifo else []
     config = yaml.safe_load((EXAMPLES / emulator).read_text())
     config["serve"]["port"] = 0
     path = work / emulator
     path.write_text(yaml.safe_dump(config))
-    emu = Emulator(path, work / "emulator.log")
+    argv = [*chrt, sys.executable, "-m", "emulator", "run", "--config", str(path), "--exit-with-parent"]
+    emu = Emulator(path, work / "emulator.log", argv)
     try:
         url = emu.wait_for("emulator: serving", timeout=60.0)
-        run = [sys.executable, "-m", "drive", "run", "--config", str(EXAMPLES / controller)]
+        run = [*chrt, sys.executable, "-m", "drive", "run", "--config", str(EXAMPLES / controller)]
         proc = subprocess.run(
             [*run, "-i", "socketcand", "-c", url, "--duration", str(seconds), "--json"],
             capture_output=True,
@@ -68,6 +72,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--hogs", type=int, default=2)
+    parser.add_argument("--fifo", type=int, help="run both programs under chrt -f PRIORITY")
     args = parser.parse_args()
     hogs = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.hogs)]
     for hog in hogs:
@@ -79,7 +84,7 @@ def main() -> int:
             overruns = []
             for k in range(args.runs):
                 with tempfile.TemporaryDirectory() as tmp:
-                    summary = one(controller, emulator, args.seconds, Path(tmp))
+                    summary = one(controller, emulator, args.seconds, Path(tmp), args.fifo)
                 reason = str(summary["stop_reason"])
                 reasons[reason] += 1
                 overruns.append(summary.get("overruns", 0))

@@ -325,6 +325,8 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
     """A master the controller cannot hear (behind a gateway, say) sends the drive to
     pre-operational mid-run: its heartbeat says so."""
 
+    syncs = {}
+
     def prepare(nodes: list[DriveNode]) -> None:
         node = nodes[0]
         original = node.advance
@@ -332,6 +334,7 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
         def advance() -> bool:
             delivered = original()
             if node.sample == 300:
+                syncs["at_nmt"] = node.side._syncs  # type: ignore[attr-defined]
                 node.handle(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
             return delivered
 
@@ -341,7 +344,9 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
     assert summary["error"] == (
         "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
     )
-    assert 300 <= summary["ticks"] <= 300 + 100 + 5  # within one heartbeat period
+    # within one heartbeat period (100 SYNCs: one a tick) of the SYNC the NMT came after,
+    # counted in SYNCs, since under load a tick may pass without the drive stepping
+    assert syncs["at_nmt"] <= summary["ticks"] <= syncs["at_nmt"] + 100 + 5
 
 
 def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str], can.BusABC]) -> None:

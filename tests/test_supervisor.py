@@ -83,3 +83,16 @@ def test_torque_record_reports_inference_and_foreign_commands() -> None:
     hold_forever = AppliedTorques(hold=None)
     hold_forever.command(10, 2.0)
     assert hold_forever.held(40) == 2.0  # an ODrive holds its last setpoint
+
+
+def test_positions_found_at_once_are_named_by_who_held_them() -> None:
+    sup = supervisor()
+    sup.behind("axis0", 50, ours=True)  # within the timeout: nothing to say
+    with pytest.raises(
+        SafetyFault, match="the controller fell 73 samples behind the drive .* a stall of its own"
+    ):
+        sup.behind("axis0", 73, ours=True)
+    with pytest.raises(
+        SafetyFault, match="73 drive samples of encoder feedback came at once, late .* the drive, a"
+    ):
+        sup.behind("axis0", 73, ours=False)

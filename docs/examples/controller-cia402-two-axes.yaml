@@ -33,3 +33,6 @@ axes:
     controller: {k1: 3.0, inertia: 0.0010, torque_limit: 1.5}
     reference: {type: chirp}
 log: {file: runs/cia402.blf}
+realtime:
+  fifo_priority: 40      # SCHED_FIFO where permitted (root or CAP_SYS_NICE; else a note): a
+                         # loaded machine does not starve the loop

@@ -9,3 +9,6 @@ controller:
   k1: 7.0
 log:
   file: runs/socketcand.blf
+realtime:
+  fifo_priority: 40      # SCHED_FIFO where permitted (root or CAP_SYS_NICE; else a note): a
+                         # loaded machine does not starve the loop

@@ -19,3 +19,6 @@ cia402:
 axes:
   - {node_id: 1, plant: lugre, initial_position: 0.1, initial_velocity: 0.5}
   - {node_id: 2, plant: coulomb, initial_position: -0.2, initial_velocity: 0.0}
+realtime:
+  fifo_priority: 40      # SCHED_FIFO where permitted (else a note), as the controller: the
+                         # drive it plays is not starved by the other programs either

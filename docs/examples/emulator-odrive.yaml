@@ -14,3 +14,6 @@ mode: realtime
 torque_limit: 1.0             # N m
 watchdog_ms: 100.0            # the axis's watchdog_timeout
 status_every: 100             # heartbeat_rate_ms at 1 kHz
+realtime:
+  fifo_priority: 40      # SCHED_FIFO where permitted (else a note), as the controller: the
+                         # drive it plays is not starved by the other programs either

@@ -12,3 +12,6 @@ torque_limit: 100.0
 watchdog_ms: 50.0
 status_every: 10
 truth: true                   # EmulatorTruth frames (true speed, bristle state)
+realtime:
+  fifo_priority: 40      # SCHED_FIFO where permitted (else a note), as the controller: the
+                         # drive it plays is not starved by the other programs either

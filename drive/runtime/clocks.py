@@ -60,18 +60,21 @@ class DriveClock:
         when the last tick ended (monotonic s)."""
         before = [a.sample for a in loop.axes]
         deadline = time.monotonic() + timeout
+        queued_ns = -1  # how long the first frame read had waited for this process
         while not loop.fresh():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 if not _late_look(loop):
                     raise _no_feedback(loop, timeout, self.limit)
                 break
-            loop.receive(remaining)
+            if loop.receive(remaining) and queued_ns < 0:
+                queued_ns = loop.port.t_read - loop.port.t_rx
         loop.drain()
-        if time.monotonic() - since > self.timeout:  # the loop itself was away that long
+        if time.monotonic() - since > self.timeout:  # that long since the last tick
+            ours = queued_ns * 1e-9 > self.timeout  # the frames waited for us, or came late
             for axis, was in zip(loop.axes, before, strict=True):
                 if was is not None and axis.sample is not None:
-                    loop.supervisor.behind(axis.name, axis.sample - was)
+                    loop.supervisor.behind(axis.name, axis.sample - was, ours)
 
     def run(self, loop: ControlLoop, ticks: int | None) -> None:
         jitter = loop.stats.jitter_ns

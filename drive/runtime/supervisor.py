@@ -106,13 +106,21 @@ class Supervisor:
                 f"(more than max_speed = {self.max_speed:g} rad/s)" + self._where(axis)
             )
 
-    def behind(self, axis: str, samples: int) -> None:
-        """The loop found ``samples`` positions waiting at once: a stall of its own."""
-        if samples > self.max_gap:
+    def behind(self, axis: str, samples: int, ours: bool = True) -> None:
+        """The loop found ``samples`` positions at once; ``ours``: they had waited for this
+        process (a stall of its own), else they came late, together."""
+        if samples <= self.max_gap:
+            return
+        if ours:
             raise SafetyFault(
                 f"the controller fell {samples} samples behind the drive (feedback_timeout_ticks = "
                 f"{self.max_gap}): a stall of its own; torque set to zero" + self._where(axis)
             )
+        raise SafetyFault(
+            f"{samples} drive samples of encoder feedback came at once, late (feedback_timeout_ticks "
+            f"= {self.max_gap}): the drive, a gateway or the bus held them; torque set to zero"
+            + self._where(axis)
+        )
 
     def silent_since(
         self, axis: str, last_sample: int | None, drive_sample: int, bus_s: float | None = None

@@ -27,6 +27,14 @@ PR_SET_TIMERSLACK = 29  # prctl(2)
 MCL_CURRENT, MCL_FUTURE = 1, 2  # mlockall(2)
 
 
+def _threads() -> list[int]:
+    """The kernel's ids of this process's threads (this one alone where /proc is absent)."""
+    try:
+        return [int(tid) for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
 def _libc() -> ctypes.CDLL:
     return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
 
@@ -57,8 +65,12 @@ class RealtimeSetup:
             gc.freeze()
             gc.disable()
         if self.fifo_priority is not None:
+            # every thread of the process, not this one alone: a thread left at the default
+            # policy, preempted by another program while it holds the GIL, would hold up the
+            # loop as long (a priority inversion), which no priority of the loop's cures
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.fifo_priority))
+                for tid in _threads():
+                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.fifo_priority))
             except (PermissionError, OSError, AttributeError) as exc:
                 self.notes.append(f"SCHED_FIFO not granted ({exc}); running with the default policy")
         if self.cpu is not None:
