@@ -89,10 +89,10 @@ def test_positions_found_at_once_are_named_by_who_held_them() -> None:
     sup = supervisor()
     sup.behind("axis0", 50, ours=True)  # within the timeout: nothing to say
     with pytest.raises(
-        SafetyFault, match="the controller fell 73 samples behind the drive .* a stall of its own"
+        SafetyFault, match=r"the controller fell 73 samples behind the drive .* a stall of its own"
     ):
         sup.behind("axis0", 73, ours=True)
     with pytest.raises(
-        SafetyFault, match="73 drive samples of encoder feedback came at once, late .* the drive, a"
+        SafetyFault, match=r"73 drive samples of encoder feedback came at once, late .* the drive, a"
     ):
         sup.behind("axis0", 73, ours=False)
