@@ -1,4 +1,4 @@
-"""Reading the files a user names (settings, DBC, EDS): regular files only, capped.
+"""Reading the files a user names (settings, DBC, EDS, logs): regular files only, capped.
 
 A FIFO, a device or a socket given as a settings file would hang the program or read
 forever (``/dev/zero``); a file is opened without blocking, refused unless it is a
@@ -46,3 +46,19 @@ def read_capped(path: str | Path, what: str, max_bytes: int) -> bytes:
     if len(data) > max_bytes:
         raise ConfigError(f"{p}: more than {max_bytes} bytes; {what} is at most that")
     return data
+
+
+def check_regular(path: str | Path, what: str) -> Path:
+    """``path`` if it is a regular file (one a reader may open without hanging); else a
+    ConfigError naming the file and ``what`` it should have been."""
+    p = Path(path)
+    try:
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file ({what})") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror} ({what})") from None
+    if not stat.S_ISREG(mode):
+        kind = KINDS.get(stat.S_IFMT(mode), "not a regular file")
+        raise ConfigError(f"{p}: {kind}, not a file ({what})")
+    return p

@@ -178,6 +178,9 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
     ("emu any host", EMU, "serve: {host: 0.0.0.0}\n", r"serve: host 0.0.0.0 is not a loopback address"),
     ("tune empty", ("-m", "drive", "tune", "{d}/empty.blf"), "", r"empty.blf: empty file, no frames"),
     ("tune not blf", ("-m", "drive", "tune", "{d}/text.blf"), "", r"text.blf: not a readable .blf log"),
+    ("tune fifo", ("-m", "drive", "tune", "{d}/fifo.blf"), "", r"fifo.blf: a FIFO, not a file \(a traffic"),
+    ("tune device", ("-m", "drive", "tune", "/dev/zero"), "", r"/dev/zero: a character device, not a file"),
+    ("report fifo", ("-m", "drive", "report", "{d}/folder"), "", r"traffic.blf: a FIFO, not a file"),
     (
         "tune k1",
         ("-m", "drive", "tune", "{d}/text.blf", "--k1", "-1"),
@@ -214,6 +217,9 @@ def test_bad_input_is_one_line_and_exit_2(
     settings.write_text(text.replace("{d}", str(tmp_path)))
     (tmp_path / "empty.blf").write_bytes(b"")
     (tmp_path / "text.blf").write_text("not a log\n")
+    os.mkfifo(tmp_path / "fifo.blf")  # a reader that opened it would wait for a writer forever
+    (tmp_path / "folder").mkdir()
+    os.mkfifo(tmp_path / "folder" / "traffic.blf")
     args = [a.replace("{f}", str(settings)).replace("{d}", str(tmp_path)) for a in command]
     proc = run_cli(*args, timeout=60)
     lines = proc.stderr.strip().splitlines()
@@ -424,5 +430,5 @@ def test_a_signal_while_loading_ends_the_command_at_once(sig: signal.Signals) ->
         server.close()
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 128 + sig
+    assert proc.returncode == 128 + sig, err
     assert err.strip() == f"drive: stopped by {sig.name} before the run began: no drive was commanded"

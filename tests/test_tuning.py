@@ -158,7 +158,7 @@ def test_report_without_matplotlib_names_the_extra(logged_run: Path, monkeypatch
 def test_unreadable_log_is_named(tmp_path: Path) -> None:
     from drive.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="log file not found"):
+    with pytest.raises(ConfigError, match=r"none\.blf: no such file \(a traffic log\)"):
         read_log(tmp_path / "none.blf", Codec())
     empty = tmp_path / "empty.asc"
     empty.write_text("")

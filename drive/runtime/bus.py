@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 
 import can
 
-from drive.errors import ConfigError, DriveError
+from drive.errors import ConfigError
 
 # buses to real drives (python-can interface names), as opposed to the emulator's
 HARDWARE = (
@@ -179,7 +179,5 @@ def open_bus(config: dict[str, Any]) -> can.BusABC:
         raise ConfigError(f"CAN bus ({_named(config)}): {exc}") from None
     except (can.CanError, ValueError, TypeError) as exc:  # what the backend or the server refuses
         raise ConfigError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None
-    except DriveError:  # a signal that ended the opening: not the bus's failure
-        raise
     except Exception as exc:  # python-can raises many types for a bus that cannot open
         raise ConnectionError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None

@@ -13,13 +13,16 @@ import signal
 import threading
 from types import FrameType
 
-from drive.errors import DriveError
-
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
-class Interrupted(DriveError):
-    """A signal came before any drive was commanded."""
+class Interrupted(BaseException):
+    """A signal came before any drive was commanded.
+
+    Not a :class:`~drive.errors.DriveError`, for the reason ``KeyboardInterrupt`` is not
+    an ``Exception``: libraries catch ``Exception`` broadly (python-can's socketcand client
+    retries its connect on any, for 10 s), and a signal must get through them.
+    """
 
     def __init__(self, signum: int) -> None:
         self.signum = signum

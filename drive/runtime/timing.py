@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -58,6 +59,7 @@ class RealtimeSetup:
         self.lock_memory = lock_memory
         self.notes: list[str] = []
         self._gc_was_enabled = gc.isenabled()
+        self._policies: dict[int, tuple[int, os.sched_param]] = {}  # each thread's, before
 
     def __enter__(self) -> RealtimeSetup:
         if self.gc_freeze:
@@ -70,7 +72,9 @@ class RealtimeSetup:
             # loop as long (a priority inversion), which no priority of the loop's cures
             try:
                 for tid in _threads():
+                    was = (os.sched_getscheduler(tid), os.sched_getparam(tid))
                     os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.fifo_priority))
+                    self._policies[tid] = was
             except (PermissionError, OSError, AttributeError) as exc:
                 self.notes.append(f"SCHED_FIFO not granted ({exc}); running with the default policy")
         if self.cpu is not None:
@@ -85,6 +89,10 @@ class RealtimeSetup:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        for tid, (policy, param) in self._policies.items():
+            with contextlib.suppress(OSError):  # a thread that has ended since
+                os.sched_setscheduler(tid, policy, param)
+        self._policies.clear()
         if self.gc_freeze:
             gc.unfreeze()
             if self._gc_was_enabled:

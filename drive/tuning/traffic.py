@@ -22,6 +22,7 @@ import numpy as np
 
 from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError, FrameError
+from drive.files import check_regular
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile, DriveState, Position, State
 
@@ -201,11 +202,7 @@ class _Reader:
 def read_log(path: str | Path, codec: Codec, encoder_bits: int = 16, hold: int = 2) -> LoggedRun:
     """Decode ``path`` into a :class:`LoggedRun`; ``encoder_bits`` and ``hold`` as the run's
     settings had them (the position scale, the drive's command freshness)."""
-    p = Path(path)
-    if not p.exists():
-        raise ConfigError(f"{p}: log file not found")
-    if p.is_dir():
-        raise ConfigError(f"{p}: a folder; give the log file in it")
+    p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
     if p.stat().st_size == 0:
         raise ConfigError(f"{p}: empty file, no frames")
     try:
