@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from drive import __version__
+from drive.core.reference import REFERENCES
 from drive.errors import ConfigError
 from drive.runtime.stop import Interrupted
 
@@ -138,6 +139,9 @@ def _run(args: argparse.Namespace) -> int:
     )
 
 
+DEMO_PLANTS = ("coulomb", "lugre", "hydraulic")  # the emulator's (drive never imports it)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from drive.demo import run_demo
 
@@ -147,6 +151,8 @@ def _demo(args: argparse.Namespace) -> int:
         log_name=args.log,
         out=Path(args.out) if args.out else None,
         k1=args.k1,
+        plant=args.plant,
+        reference=args.reference,
         stop=stop_on_signals(),
         progress=not args.json and sys.stdout.isatty(),
     )
@@ -165,6 +171,8 @@ def _tune(args: argparse.Namespace) -> int:
         progress=not args.json,
         bandwidth=args.bandwidth,
     )
+    if report["warning"]:
+        print(f"drive: warning: {report['warning']}", file=sys.stderr)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -209,7 +217,12 @@ def _report(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
-    parser = OneLineParser(prog="drive", description=__doc__)
+    parser = OneLineParser(
+        prog="drive",
+        description="Adaptive friction compensation with no speed sensor, for a motor drive on "
+        "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
+        epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -230,6 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=number(1e-3, 1e7), default=20.0, help="seconds (default 20)")
     demo.add_argument("--lockstep", action="store_true", help="advance the plant per command")
     demo.add_argument("--k1", type=number(1e-6, 1e6), default=7.0, help="observer gain (default 7)")
+    demo.add_argument("--plant", choices=DEMO_PLANTS, default="lugre", help="emulated plant (default lugre)")
+    demo.add_argument(
+        "--reference", choices=sorted(REFERENCES), default="chirp", help="what to track (default chirp)"
+    )
     demo.add_argument("--log", default="traffic.blf", help="log file name in the run folder")
     demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
     demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -119,6 +119,8 @@ def run_demo(
     k1: float,
     stop: threading.Event,
     progress: bool = False,
+    plant: str = "lugre",
+    reference: str = "chirp",
 ) -> dict[str, Any]:
     if out is None:
         check_log_path(Path("runs") / log_name)  # before anything is created
@@ -130,7 +132,7 @@ def run_demo(
     emulator_config = {
         "bus": {"interface": "virtual", "channel": f"demo-{os.getpid()}"},
         "serve": {"host": "127.0.0.1", "port": 0},
-        "plant": "lugre",
+        "plant": plant,
         "mode": "lockstep" if lockstep else "realtime",
         "truth": True,
     }
@@ -138,7 +140,8 @@ def run_demo(
     emulator_path.write_text(yaml.safe_dump(emulator_config, sort_keys=False))
     controller_config: dict[str, Any] = {
         "duration_s": duration,
-        "controller": {"k1": k1},
+        "controller": {"k1": k1, **({"hydraulic": {}} if plant == "hydraulic" else {})},
+        "reference": {"type": reference},
         # lockstep runs at the pace of two processes, not of the drive's clock
         **({"feedback_wait_s": 5.0} if lockstep else {}),
         "log": {"file": str(run_dir / log_name)},

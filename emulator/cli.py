@@ -293,7 +293,12 @@ def _run_served(
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
-    parser = OneLineParser(prog="emulator", description=__doc__)
+    parser = OneLineParser(
+        prog="emulator",
+        description="The drive and its friction plant: on a CAN bus or served to other "
+        "processes (run), or in a closed loop offline (simulate).",
+        epilog="Each command's options: emulator COMMAND --help.",
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="offline closed loop in simulated time")

@@ -58,3 +58,21 @@ def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: 
     assert summary["ticks"] == 1000
     assert len(summary.get("axes") or {"axis0": None}) == axes
     assert summary["log_frames"] > 2000 * axes
+
+
+@pytest.mark.parametrize(("plant", "reference"), [("coulomb", "sine"), ("hydraulic", "step-ramp")])
+def test_the_demo_plays_the_plant_and_reference_asked_for(tmp_path: Path, plant: str, reference: str) -> None:
+    from drive.cli import DEMO_PLANTS
+    from emulator.plants import PLANTS
+
+    assert set(DEMO_PLANTS) == set(PLANTS)  # drive cannot import the emulator's list
+    out = tmp_path / "run"
+    args = ["--lockstep", "--duration", "1", "--plant", plant, "--reference", reference, "--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "drive", "demo", *args, "--json"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["stop_reason"] == "duration reached" and summary["ticks"] == 1000
+    assert yaml.safe_load((out / "emulator.yaml").read_text())["plant"] == plant
+    assert yaml.safe_load((out / "controller.yaml").read_text())["reference"] == {"type": reference}

@@ -413,3 +413,43 @@ def test_another_senders_drop_to_idle_stops_the_loop_at_once(
     assert summary["error"].startswith(f"Set_Axis_State (0x{NODE << 5 | 0x07:03X}) came from the bus")
     assert "another sender" in summary["error"]
     assert summary["ticks"] <= 501
+
+
+@pytest.mark.parametrize(
+    ("firmware", "setting"), [("0.5.6", "encoder_rate_ms"), ("0.6", "encoder_msg_rate_ms")]
+)
+def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
+    virtual_buses: Callable[[str], can.BusABC], firmware: str, setting: str
+) -> None:
+    """ODrive 0.5.6's default encoder rate is 10 ms: against rate_hz 1000 each position
+    would count as one sample where ten passed.  The start-up says so, and which setting."""
+
+    def every_tenth(nodes: list[DriveNode]) -> None:
+        side = nodes[0].side
+        feedback = side.feedback
+
+        def sparse(counts: int, velocity: float, applied: float, sample: int, age: int) -> Any:
+            return feedback(counts, velocity, applied, sample, age) if sample % 10 == 0 else None
+
+        side.feedback = sparse  # type: ignore[method-assign]
+
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        f"odrive-sparse-{firmware}",
+        [EmulatorSettings(mode="realtime", profile="odrive", firmware=firmware, node_id=NODE)],
+        {
+            "profile": "odrive",
+            "firmware": firmware,
+            "node_id": NODE,
+            "duration_s": 1.0,
+            "feedback_wait_s": None,
+        },
+        every_tenth,
+    )
+    assert re.fullmatch(
+        r"the drive sends a position every (9\.\d|10\.\d) ms and rate_hz = 1000 wants one every 1 ms, so "
+        rf"each would count as one sample where 10 passed: set odrv0\.axis{NODE}\.config\.can\.{setting} = 1, "
+        r"or set rate_hz = \d+",
+        summary["error"],
+    ), summary["error"]
+    assert summary["ticks"] == 0

@@ -16,6 +16,7 @@ from drive.tuning.traffic import read_log
 from drive.tuning.tune import tune
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
+from tests.conftest import run_cli
 
 DURATION = 2.0
 
@@ -75,6 +76,24 @@ def test_replay_with_online_gain_reproduces_logged_telemetry(logged_run: Path) -
     assert report["truth_frames"] > 0
     assert all(c["true_speed_rms_error"] is not None for c in report["candidates"])
     assert report["recommended"]["k1"] in (1.0, 3.0, 7.0)
+    assert report["warning"] is None
+
+
+def test_a_log_without_its_settings_is_said_so_and_claims_no_online_gain(
+    logged_run: Path, tmp_path: Path
+) -> None:
+    """Alone in a folder, the log's run settings are unknown: the defaults' k1 = 1 is not
+    passed off as the run's own gain (a 22x mismatch against the telemetry, before)."""
+    alone = tmp_path / "traffic.blf"
+    alone.write_bytes(logged_run.read_bytes())
+    proc = run_cli("-m", "drive", "tune", str(alone), timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"drive: warning: {alone}: no controller.yaml beside the log and no --config: the run's "
+        "gains, encoder and rate are taken as the defaults, and no candidate is compared with the "
+        "logged telemetry as the online one"
+    )
+    assert "*" not in proc.stdout and "online gain" not in proc.stdout
 
 
 def test_same_run_in_other_formats_gives_same_replay(logged_run: Path, tmp_path: Path) -> None:

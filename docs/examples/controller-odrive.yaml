@@ -38,7 +38,7 @@ controller:
   inertia: 0.0005          # kg m^2 of rotor and load
   torque_limit: 1.0        # N m
 reference: {type: sine, params: {amplitude: 1.0, frequency: 0.2}}
-log: {file: runs/odrive.blf}
+log: {file: runs/odrive-0.5.6.blf}
 realtime:
   fifo_priority: 40      # SCHED_FIFO where permitted (root or CAP_SYS_NICE; else a note): a
                          # loaded machine does not starve the loop

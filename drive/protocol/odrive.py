@@ -102,6 +102,8 @@ class ODriveProfile(DriveProfile):
             Layout(m["Get_Torques"], ("Torque_Target", "Torque_Estimate")) if "Get_Torques" in m else None
         )
         self._state: DriveState | None = None  # by the last heartbeat
+        line = "encoder_msg_rate_ms" if self._torques is not None else "encoder_rate_ms"  # 0.6, 0.5.6
+        self.position_rate_setting = f"odrv0.axis{node_id}.config.can.{line}"
 
     def startup(self) -> list[Frame]:
         db = self.db

@@ -87,6 +87,8 @@ class DriveProfile(ABC):
     resets_itself: bool = False
     #: what the start-up waits for, said when it times out ("" where the state says it)
     waiting_for: str = ""
+    #: the drive's setting of how often it sends its position, named when that is too slow
+    position_rate_setting: str = ""
 
     @abstractmethod
     def startup(self) -> list[Frame]:

@@ -42,6 +42,7 @@ class Axis:
         self.answered: int | None = None  # sample the last command answered
         self.fresh = False  # a position observed and not answered yet
         self.pending: Position | None = None  # the newest position received before the run
+        self.arrivals: deque[int] = deque(maxlen=16)  # of sample-less positions before the run
         self.state = ""
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory

@@ -91,6 +91,8 @@ class ControlLoop:
             self._state(axis, event.state)
         if not self.supervisor.running:
             axis.pending = event  # the newest before the run starts is its first
+            if event.sample is None:
+                axis.arrivals.append(self.port.t_rx)
             return
         self.observe(axis, event)
 

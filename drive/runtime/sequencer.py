@@ -10,6 +10,7 @@ from drive.protocol.profile import DriveState
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 
+CADENCE_SEEN = 5  # positions timed before the run, where they carry no sample count
 CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault
 STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 
@@ -75,6 +76,15 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
             for a in loop.axes
             if a.name in cleared and a.state in (DriveState.DISABLED, DriveState.ENABLED)
         }
+    if not loop.cycle:  # positions on the drive's own clock: as often as the loop ticks?
+        while time.monotonic() < deadline and any(
+            a.pending is not None and a.pending.sample is None and len(a.arrivals) < CADENCE_SEEN
+            for a in loop.axes
+        ):
+            loop.wait(deadline - time.monotonic())
+        for axis in loop.axes:
+            setting = axis.profile.position_rate_setting
+            loop.supervisor.cadence(axis.name, list(axis.arrivals), loop.dt_ns * 1e-9, setting)
     loop.supervisor.running = True
     for axis in loop.axes:  # the newest position so far is the run's first
         if axis.pending is not None:

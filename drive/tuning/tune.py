@@ -16,15 +16,18 @@ from drive.runtime.settings import DriveSettings, load_settings
 from drive.tuning.replay import ReplaySetup, recommend, replay, stderr_progress, telemetry_mismatch
 from drive.tuning.traffic import read_log
 
+NO_SETTINGS = "defaults (no controller.yaml beside the log)"
+
 
 def online_settings(log: Path, config: str | None) -> tuple[DriveSettings, str]:
-    """The settings the run was made with: ``config``, else ``controller.yaml`` beside the log."""
+    """The settings the run was made with: ``config``, else ``controller.yaml`` beside the
+    log, else the defaults (said so: :data:`NO_SETTINGS`)."""
     if config is not None:
         return load_settings(config), config
     beside = log.parent / "controller.yaml"
     if beside.exists():
         return load_settings(beside), str(beside)
-    return load_settings(None), "defaults (no controller.yaml beside the log)"
+    return load_settings(None), NO_SETTINGS
 
 
 CROSSOVER = math.sqrt(2.0 + math.sqrt(5.0))  # crossover / pole of (2w s + w^2) / s^2
@@ -89,7 +92,8 @@ def tune(
         initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
         excitation_window=c.excitation_window,
     )
-    k1s = sorted(set(k1s or [1.0, 3.0, 7.0, c.k1]))
+    known = source != NO_SETTINGS  # else the run's own gains are not known: none is "online"
+    k1s = sorted(set(k1s or [1.0, 3.0, 7.0, *([c.k1] if known else [])]))
     varthetas = sorted(set(varthetas or [c.vartheta]))
     scores = []
     for k1, vartheta in itertools.product(k1s, varthetas):
@@ -98,7 +102,7 @@ def tune(
         if show is not None:
             print(file=sys.stderr)
         s = result.scores(run)
-        s["online"] = k1 == c.k1 and vartheta == c.vartheta
+        s["online"] = known and k1 == c.k1 and vartheta == c.vartheta
         s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
         scores.append(s)
     best, why = recommend(scores)
@@ -106,9 +110,17 @@ def tune(
     latency = latency[np.isfinite(latency) & (latency >= 0)]
     delay = (float(np.percentile(latency, 99)) if latency.size else 0.0) + 0.5 * settings.dt
     gains = None if bandwidth is None else recommend_gains(bandwidth, delay)
+    warning = None
+    if not known:
+        warning = (
+            f"{log}: no controller.yaml beside the log and no --config: the run's gains, encoder "
+            "and rate are taken as the defaults, and no candidate is compared with the logged "
+            "telemetry as the online one"
+        )
     return {
         "log": str(log),
         "settings": source,
+        "warning": warning,
         "frames": run.frames,
         "samples": run.samples,
         "invalid_frames": run.invalid_frames,
