@@ -447,9 +447,9 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
         every_tenth,
     )
     assert re.fullmatch(
-        r"the drive sends a position every (9\.\d|10\.\d) ms and rate_hz = 1000 wants one every 1 ms, so "
-        rf"each would count as one sample where 10 passed: set odrv0\.axis{NODE}\.config\.can\.{setting} = 1, "
-        r"or set rate_hz = \d+",
+        r"the drive sends a position every (9\.\d|10\.\d) ms and rate_hz = 1000 wants one every 1 ms, "
+        r"so each would count as one sample where 10 passed: "
+        rf"set odrv0\.axis{NODE}\.config\.can\.{setting} = 1, or set rate_hz = \d+",
         summary["error"],
     ), summary["error"]
     assert summary["ticks"] == 0
