@@ -427,9 +427,13 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
     def every_tenth(nodes: list[DriveNode]) -> None:
         side = nodes[0].side
         feedback = side.feedback
+        sent = [-1]
 
         def sparse(counts: int, velocity: float, applied: float, sample: int, age: int) -> Any:
-            return feedback(counts, velocity, applied, sample, age) if sample % 10 == 0 else None
+            if sample % 10 or sample == sent[0]:  # once per 10 samples, as the firmware's timer
+                return None
+            sent[0] = sample
+            return feedback(counts, velocity, applied, sample, age)
 
         side.feedback = sparse  # type: ignore[method-assign]
 

@@ -10,7 +10,7 @@ from drive.protocol.profile import DriveState
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 
-CADENCE_SEEN = 5  # positions timed before the run, where they carry no sample count
+CADENCE_SEEN = 8  # positions timed before the run, where they carry no sample count
 CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault
 STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 

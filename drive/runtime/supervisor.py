@@ -113,6 +113,8 @@ class Supervisor:
         Slower would make each position count as one sample where several passed."""
         if len(arrivals_ns) < 4:
             return
+        # the median gap: a frame sent early (in answer to a start-up request) or a few
+        # bunched by the bus do not move it
         gaps = sorted(b - a for a, b in itertools.pairwise(arrivals_ns))
         every = gaps[len(gaps) // 2] * 1e-9
         if every > 1.5 * dt:
