@@ -1,3 +1,87 @@
-"""Motor drive control over CAN with adaptive friction compensation without velocity measurement."""
+"""Motor drive control over CAN with adaptive friction compensation without velocity measurement.
+
+The public names, stable from one release to the next (each is loaded when first used,
+so ``import drive`` stays light for the command line):
+
+- the numerical core, offline on your own data: :class:`AdaptiveController`,
+  :class:`ControllerConfig`, :class:`FrictionObserver`, :class:`ObserverParams`,
+  :class:`ObserverState`, :class:`TrackingGains`, :func:`make_reference`;
+- the loop on your own python-can bus: :class:`Loop`, with :class:`DriveSettings` and
+  :func:`load_settings`;
+- a traffic log as arrays: :func:`read_log`, :class:`LoggedRun`;
+- what it raises: :class:`DriveError` (the root), :class:`ConfigError`,
+  :class:`SafetyFault`, :class:`BusFault`.
+
+The emulated drive, for your own tests, is a python-can interface:
+``can.Bus(interface="emulator")`` (see :mod:`emulator.canbus`).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+_PUBLIC = {
+    "AdaptiveController": "drive.core.controller",
+    "ControllerConfig": "drive.core.controller",
+    "FrictionObserver": "drive.core.observer",
+    "ObserverParams": "drive.core.observer",
+    "ObserverState": "drive.core.observer",
+    "TrackingGains": "drive.core.control",
+    "make_reference": "drive.core.reference",
+    "Loop": "drive.api",
+    "read_log": "drive.api",
+    "LoggedRun": "drive.tuning.traffic",
+    "DriveSettings": "drive.runtime.settings",
+    "load_settings": "drive.runtime.settings",
+    "DriveError": "drive.errors",
+    "ConfigError": "drive.errors",
+    "SafetyFault": "drive.errors",
+    "BusFault": "drive.runtime.port",
+}
+
+__all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
+    "AdaptiveController",
+    "BusFault",
+    "ConfigError",
+    "ControllerConfig",
+    "DriveError",
+    "DriveSettings",
+    "FrictionObserver",
+    "LoggedRun",
+    "Loop",
+    "ObserverParams",
+    "ObserverState",
+    "SafetyFault",
+    "TrackingGains",
+    "__version__",
+    "load_settings",
+    "make_reference",
+    "read_log",
+]
+
+if TYPE_CHECKING:
+    from drive.api import Loop, read_log
+    from drive.core.control import TrackingGains
+    from drive.core.controller import AdaptiveController, ControllerConfig
+    from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
+    from drive.core.reference import make_reference
+    from drive.errors import ConfigError, DriveError, SafetyFault
+    from drive.runtime.port import BusFault
+    from drive.runtime.settings import DriveSettings, load_settings
+    from drive.tuning.traffic import LoggedRun
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'drive' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

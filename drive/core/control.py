@@ -47,6 +47,7 @@ class TrackingGains:
         return cls(alpha1=complex(product).real, alpha2=-complex(total).real)
 
     def poles(self) -> tuple[complex, complex]:
+        """The roots of ``s^2 + alpha2 s + alpha1``: the tracking error's own dynamics."""
         d = cmath.sqrt(self.alpha2 * self.alpha2 - 4.0 * self.alpha1)
         return (-self.alpha2 + d) / 2.0, (-self.alpha2 - d) / 2.0
 

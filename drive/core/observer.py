@@ -112,12 +112,14 @@ class FrictionObserver:
         self.theta2_hat = s.theta2_hat
 
     def reset(self, state: ObserverState) -> None:
+        """Start again from ``state`` (the integral states follow from it)."""
         self.x2hat = state.x2hat
         self.theta1_hat = state.theta1_hat
         self.theta2_hat = state.theta2_hat
 
     @property
     def state(self) -> ObserverState:
+        """The estimates now: speed (rad/s), viscous and Coulomb coefficients (per J)."""
         return ObserverState(self.x2hat, self.theta1_hat, self.theta2_hat)
 
     def update(self, dy: float, u: float, dt: float) -> None:
@@ -137,6 +139,7 @@ class FrictionObserver:
         self.theta2_hat += vw * tv
 
     def is_finite(self) -> bool:
+        """Whether every estimate is a finite number (a diverged observer is not)."""
         return math.isfinite(self.x2hat + self.theta1_hat + self.theta2_hat)
 
     def acceleration(self, u: float) -> float:

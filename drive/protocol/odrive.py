@@ -102,8 +102,7 @@ class ODriveProfile(DriveProfile):
             Layout(m["Get_Torques"], ("Torque_Target", "Torque_Estimate")) if "Get_Torques" in m else None
         )
         self._state: DriveState | None = None  # by the last heartbeat
-        line = "encoder_msg_rate_ms" if self._torques is not None else "encoder_rate_ms"  # 0.6, 0.5.6
-        self.position_rate_setting = f"odrv0.axis{node_id}.config.can.{line}"
+        self._node_id = node_id
 
     def startup(self) -> list[Frame]:
         db = self.db
@@ -154,6 +153,10 @@ class ODriveProfile(DriveProfile):
             # the heartbeat says the state; this says the torque the controller used
             return None if self._state is None else State(self._state, applied_torque=target)
         return None
+
+    def position_rate_advice(self, period_ms: float) -> str:
+        line = "encoder_msg_rate_ms" if self._torques is not None else "encoder_rate_ms"  # 0.6, 0.5.6
+        return f"set config.can.{line} = {period_ms:g} on the ODrive axis of node_id {self._node_id}"
 
     def quantize(self, torque: float) -> float:
         return float32(torque)

@@ -87,8 +87,10 @@ class DriveProfile(ABC):
     resets_itself: bool = False
     #: what the start-up waits for, said when it times out ("" where the state says it)
     waiting_for: str = ""
-    #: the drive's setting of how often it sends its position, named when that is too slow
-    position_rate_setting: str = ""
+
+    def position_rate_advice(self, period_ms: float) -> str:
+        """What makes the drive send its position every ``period_ms`` (said when it is slower)."""
+        return f"make the drive send its position every {period_ms:g} ms"
 
     @abstractmethod
     def startup(self) -> list[Frame]:

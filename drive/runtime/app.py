@@ -12,7 +12,7 @@ from typing import Any
 import can
 
 from drive.core.controller import AdaptiveController
-from drive.errors import SafetyFault
+from drive.errors import ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.protocol.registry import ProfileOptions, make_profile
@@ -74,6 +74,8 @@ def make_loop(
     """The loop of ``axes`` on ``bus``, with its supervisor; ``telemetry``: the built-in
     codec, to send the first axis's telemetry; ``echo``: the bus hands the loop its own
     frames back, so a frame on its ids cannot be told for another sender's."""
+    if telemetry is not None and settings.telemetry_every:
+        _check_telemetry_ids(telemetry, axes)
     supervisor = Supervisor(
         settings.max_speed,
         settings.dt,
@@ -87,12 +89,43 @@ def make_loop(
     return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
 
 
+def _check_telemetry_ids(telemetry: Codec, axes: list[Axis]) -> None:
+    """The built-in telemetry on a drive's own ids would be frames that drive takes for its
+    own (CiA 402 node 1's RPDO1 is 0x201, the telemetry's second frame): refused."""
+    for axis in axes:
+        p = axis.profile
+        clash = sorted(set(telemetry.telemetry_ids) & {*p.send_ids(), *p.receive_ids()})
+        if clash:
+            said = ", ".join(f"0x{i:03X} ({p.message_name(i)})" for i in clash)
+            raise ConfigError(
+                f"telemetry_every: the telemetry's frames would go out on {said}, an id of the "
+                f"{p.name} drive {axis.name}: set telemetry_every: 0"
+            )
+
+
 def configure_drives(loop: ControlLoop, settings: DriveSettings) -> None:
     """What a drive needs before its start-up sequence: CiA 402 drives are set up by SDO."""
     if settings.profile == "cia402":
         from drive.runtime import canopen_setup
 
         canopen_setup.configure(loop, settings)
+
+
+def start_drives(loop: ControlLoop, settings: DriveSettings) -> None:
+    """Set the drives up (CiA 402 by SDO) and enable them; the run starts when each says so."""
+    configure_drives(loop, settings)
+    sequencer.enable(loop, settings.enable_timeout_s, settings.clear_faults)
+
+
+def stop_drives(loop: ControlLoop) -> str:
+    """The safe stop, whatever ended the run; a note if it could not be delivered."""
+    for axis in loop.axes:
+        axis.stopped_at = axis.heard
+    return sequencer.safe_stop(loop)
+
+
+def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> dict[str, Any]:
+    return summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
 
 
 def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
@@ -111,24 +144,14 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     arm(loop.stop)  # from here a signal asks for the safe stop
     try:
         with rt:
-            configure_drives(loop, s)
-            sequencer.enable(loop, s.enable_timeout_s, s.clear_faults)
+            start_drives(loop, s)
             clock.run(loop, ticks)
         reason = "stopped" if loop.stop.is_set() else "duration reached"
     except (SafetyFault, BusFault, LogFault) as exc:
         reason = error = str(exc)
     finally:
-        for axis in loop.axes:
-            axis.stopped_at = axis.heard
-        note = sequencer.safe_stop(loop)
-    out = summary(
-        loop.stats,
-        loop.supervisor.counts,
-        loop.port.counts,
-        loop.axes,
-        reason + (f"; {note}" if note else ""),
-        error,
-    )
+        note = stop_drives(loop)
+    out = loop_summary(loop, reason + (f"; {note}" if note else ""), error)
     out["notes"] = rt.notes
     return out
 

@@ -83,8 +83,9 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
         ):
             loop.wait(deadline - time.monotonic())
         for axis in loop.axes:
-            setting = axis.profile.position_rate_setting
-            loop.supervisor.cadence(axis.name, list(axis.arrivals), loop.dt_ns * 1e-9, setting)
+            dt = loop.dt_ns * 1e-9
+            advice = axis.profile.position_rate_advice(dt * 1e3)
+            loop.supervisor.cadence(axis.name, list(axis.arrivals), dt, advice)
     loop.supervisor.running = True
     for axis in loop.axes:  # the newest position so far is the run's first
         if axis.pending is not None:

@@ -166,7 +166,9 @@ class DriveSettings:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
     axes: list[AxisSettings] | None = None  # several axes (node ids); else the one above
-    telemetry_every: int = 10
+    # the built-in telemetry every this many answered samples, 0: off; default 10 for the
+    # built-in drive, off for the others (their bus is the drive's: its ids are the drive's)
+    telemetry_every: int = None  # type: ignore[assignment]  # resolved in __post_init__
     feedback_timeout_ticks: int = 50
     # wall-clock wait for a position; default feedback_timeout_ticks / rate_hz. A lockstep
     # peer runs at its own pace, not the drive's rate, and needs longer.
@@ -186,6 +188,8 @@ class DriveSettings:
             raise ValueError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0 or null, got {self.duration_s}")
+        if self.telemetry_every is None:
+            object.__setattr__(self, "telemetry_every", 10 if self.profile == "builtin" else 0)
         if self.telemetry_every < 0:
             raise ValueError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
         if not 1 <= self.feedback_timeout_ticks <= 30000:
@@ -204,6 +208,7 @@ class DriveSettings:
 
     @property
     def dt(self) -> float:
+        """The sample time, s."""
         return 1.0 / self.rate_hz
 
     def axis_list(self) -> list[AxisSettings]:
@@ -213,6 +218,7 @@ class DriveSettings:
     def controller_config(
         self, torque_resolution: float | None = None, controller: ControllerSettings | None = None
     ) -> ControllerConfig:
+        """The :class:`ControllerConfig` of ``controller`` (default: the file's top-level one)."""
         c = controller or self.controller
         gains = TrackingGains.from_poles(*c.poles) if c.poles else TrackingGains(c.alpha1, c.alpha2)
         return ControllerConfig(
@@ -231,6 +237,7 @@ class DriveSettings:
         )
 
     def make_reference(self, reference: ReferenceSettings | None = None) -> Reference:
+        """The reference of ``reference`` (default: the file's top-level one)."""
         r = reference or self.reference
         return make_reference(r.type, **r.params)
 
@@ -238,10 +245,13 @@ class DriveSettings:
 MAX_EDS_BYTES = 4 << 20  # an EDS lists a drive's objects: a few hundred kB at most
 
 
-def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = None) -> DriveSettings:
-    """Settings from a YAML file (or defaults), with top-level ``overrides`` applied."""
+def load_settings(
+    path: str | Path | None, overrides: dict[str, Any] | None = None, where: str | None = None
+) -> DriveSettings:
+    """Settings from a YAML file (or defaults), with top-level ``overrides`` applied;
+    ``where``: how errors name them (default: the file, else "defaults")."""
     data: dict[str, Any] = load_yaml(path) if path is not None else {}
-    where = str(path) if path is not None else "defaults"
+    where = where or (str(path) if path is not None else "defaults")
     data.update(overrides or {})
     settings = build(DriveSettings, data, where)
     eds = settings.cia402.eds

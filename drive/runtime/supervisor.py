@@ -107,10 +107,11 @@ class Supervisor:
                 f"(more than max_speed = {self.max_speed:g} rad/s)" + self._where(axis)
             )
 
-    def cadence(self, axis: str, arrivals_ns: list[int], dt: float, setting: str = "") -> None:
+    def cadence(self, axis: str, arrivals_ns: list[int], dt: float, advice: str) -> None:
         """Before the run: positions that carry no sample count, from a drive that sends
         them on its own clock, arriving at ``arrivals_ns``; the loop wants one every ``dt``.
-        Slower would make each position count as one sample where several passed."""
+        Slower would make each position count as one sample where several passed;
+        ``advice``: what the user should change, said in the stop."""
         if len(arrivals_ns) < 4:
             return
         # the median gap: a frame sent early (in answer to a start-up request) or a few
@@ -118,11 +119,10 @@ class Supervisor:
         gaps = sorted(b - a for a, b in itertools.pairwise(arrivals_ns))
         every = gaps[len(gaps) // 2] * 1e-9
         if every > 1.5 * dt:
-            how = f"set {setting} = {dt * 1e3:g}" if setting else "make the drive send one a tick"
             raise SafetyFault(
                 f"the drive sends a position every {every * 1e3:.1f} ms and rate_hz = {1 / dt:g} wants "
                 f"one every {dt * 1e3:g} ms, so each would count as one sample where "
-                f"{round(every / dt)} passed: {how}, or set rate_hz = {1 / every:.0f}" + self._where(axis)
+                f"{round(every / dt)} passed: {advice}, or set rate_hz = {1 / every:.0f}" + self._where(axis)
             )
 
     def behind(self, axis: str, samples: int, ours: bool = True) -> None:

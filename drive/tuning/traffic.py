@@ -53,6 +53,7 @@ class LoggedRun:
 
     @property
     def samples(self) -> int:
+        """Positions observed (the length of each series)."""
         return int(self.index.size)
 
 
