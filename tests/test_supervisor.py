@@ -66,6 +66,9 @@ def test_a_gap_the_bus_saw_pass_is_silence_one_it_did_not_is_a_jump() -> None:
         sup.silent_since("axis0", 100, 400, bus_s=0.002)
     with pytest.raises(SafetyFault, match="no valid encoder feedback for 300 drive samples"):
         sup.silent_since("axis0", 100, 400, bus_s=None)  # no time known: silence, as before
+    lockstep = Supervisor(200.0, 1e-3, 50, drive_time_is_wall_time=False)  # a peer at its own pace
+    with pytest.raises(SafetyFault, match="no valid encoder feedback for 51 drive samples"):
+        lockstep.silent_since("axis0", 100, 151, bus_s=0.001)  # 51 samples in 1 ms: lockstep's pace
 
 
 def test_torque_record_reports_inference_and_foreign_commands() -> None:

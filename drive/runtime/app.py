@@ -83,6 +83,7 @@ def make_loop(
         settings.e2e.window,
         settings.e2e.max_errors,
         several_axes=len(axes) > 1,
+        drive_time_is_wall_time=settings.feedback_wait_s is None,
     )
     watched = () if echo else own_ids(settings, axes, telemetry)
     port = Port(bus, log, axes[0].profile.message_name, watched)

@@ -47,7 +47,11 @@ class Supervisor:
         e2e_window: int = 16,
         e2e_max_errors: int = 4,
         several_axes: bool = False,
+        drive_time_is_wall_time: bool = True,
     ) -> None:
+        """``drive_time_is_wall_time``: the drive's samples pass at ``dt`` of real time, so
+        receive timestamps can witness a gap (not so for a lockstep peer, which steps at
+        the pace of the programs: ``feedback_wait_s`` set)."""
         self.max_speed = max_speed
         self.dt = dt
         self.max_step = max_speed * dt  # rad per drive sample
@@ -55,6 +59,7 @@ class Supervisor:
         self.e2e_window = e2e_window
         self.e2e_max_errors = e2e_max_errors
         self.several = several_axes
+        self.wall_time = drive_time_is_wall_time
         self.windows: dict[int, E2EWindow] = {}
         self.counts = SupervisorCounts()
         self.running = False  # between a completed enable and the stop
@@ -157,7 +162,7 @@ class Supervisor:
         """A gap the bus did not see pass (by more than the feedback timeout) is not the
         drive's silence but a sample count that jumped."""
         claimed = samples * self.dt
-        if bus_s is not None and claimed > bus_s + self.max_gap * self.dt:
+        if self.wall_time and bus_s is not None and claimed > bus_s + self.max_gap * self.dt:
             raise SafetyFault(
                 f"a {what} {samples} drive samples ({claimed * 1e3:.0f} ms) after the last position "
                 f"came {bus_s * 1e3:.1f} ms after it: a sample count that jumped, not the drive's "

@@ -42,6 +42,25 @@ def run_settings(run_dir: Path) -> dict[str, Any]:
     return load_yaml(path) if path.exists() else {}
 
 
+def _context(run_dir: Path, settings: dict[str, Any]) -> tuple[str, bool, str]:
+    """The title every plot carries (run, profile, k1, mode), whether the run was in
+    lockstep, and what ended it (from summary.json, "" if unknown)."""
+    emulator = run_dir / "emulator.yaml"
+    lockstep = emulator.exists() and load_yaml(emulator).get("mode") == "lockstep"
+    controller = settings.get("controller") or {}
+    profile = settings.get("profile", "builtin")
+    title = (
+        f"{run_dir.name}: {profile} drive, k1 = {controller.get('k1', 1.0):g}, "
+        f"vartheta = {controller.get('vartheta', 100.0):g}, {'lockstep' if lockstep else 'real time'}"
+    )
+    ended = ""
+    summary = run_dir / "summary.json"
+    if summary.exists():
+        said = json.loads(summary.read_text())
+        ended = str(said.get("error") or said.get("stop_reason") or "")
+    return title, lockstep, ended
+
+
 def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     """Write the plots into ``run_dir`` (or the folder of the log given) and return their paths."""
     if run_dir.is_file():
@@ -55,14 +74,23 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     dt = 1.0 / float(settings.get("rate_hz", 1000.0))
     y = run.counts * quantum(int(settings.get("encoder_bits", 16)))
     t = run.index * dt
+    title, lockstep, ended = _context(run_dir, settings)
+    t_end = float(t[-1]) if t.size else 0.0
     paths: list[Path] = []
 
-    def save(fig: Any, name: str) -> None:
+    def save(fig: Any, name: str, what: str) -> None:
+        fig.suptitle(f"{what}\n{title}", fontsize=10)
         fig.tight_layout()
         path = run_dir / name
         fig.savefig(path, dpi=100)
         plt.close(fig)
         paths.append(path)
+
+    def mark_stop(ax: Any) -> None:
+        """The end of the run, and what ended it, on each panel over time."""
+        if ended:
+            short = ended if len(ended) <= 70 else ended[:67] + "..."
+            ax.axvline(t_end, color="r", ls=":", lw=1, label=f"end: {short}")
 
     tel = run.telemetry
     tt = tel["tick"] * dt
@@ -71,49 +99,73 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     ax[0].plot(tt, y[pos] + tel["error"], "k-", lw=0.8, label="reference r")
     ax[0].plot(t, y, "--", lw=0.8, label="position y")
     ax[0].set_ylabel("rad")
-    ax[0].legend(loc="upper right")
-    ax[1].plot(tt, tel["error"], lw=0.8)
-    ax[1].set_ylabel("tracking error r - y [rad]")
+    mark_stop(ax[0])
+    ax[0].legend(loc="upper right", fontsize=8)
+    error = np.abs(tel["error"])
+    ax[1].semilogy(tt, np.maximum(error, 1e-12), lw=0.6)  # the steady state is orders below the start
+    ax[1].set_ylabel("|r - y| [rad], log scale")
     ax[1].set_xlabel("t [s]")
-    save(fig, "tracking.png")
+    save(fig, "tracking.png", "tracking: reference, position and the error")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tt, tel["speed"], lw=0.8, label="x2hat (telemetry)")
+    ax.plot(tt, tel["speed"], lw=0.8, label="x2hat, estimated (telemetry)")
     if run.truth_index.size:
-        ax.plot(run.truth_index * dt, run.truth_speed, "--", lw=0.8, label="true speed (emulator)")
+        ax.plot(
+            run.truth_index * dt, run.truth_speed, "--", lw=0.8, label="true speed (emulator's truth frames)"
+        )
     ax.set_ylabel("rad/s")
     ax.set_xlabel("t [s]")
-    ax.legend(loc="upper right")
-    save(fig, "speed.png")
+    mark_stop(ax)
+    ax.legend(loc="upper right", fontsize=8)
+    save(
+        fig,
+        "speed.png",
+        "speed: the observer's estimate" + (" against the truth" if run.truth_index.size else ""),
+    )
 
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(tt, tel["theta1"], label="theta1_hat (viscous) [1/s]")
     ax.plot(tt, tel["theta2"], label="theta2_hat (Coulomb) [rad/s^2]")
-    ax.set_title("friction estimates (per unit inertia), from telemetry")
-    ax.set_ylabel("estimate")
+    ax.set_ylabel("estimate, per unit inertia")
     ax.set_xlabel("t [s]")
-    ax.legend(loc="upper right")
-    save(fig, "estimates.png")
+    mark_stop(ax)
+    ax.legend(loc="upper right", fontsize=8)
+    save(fig, "estimates.png", "friction estimates, from telemetry")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(t, run.torque, lw=0.6)
-    clip_to_bulk(ax, run.torque)
-    ax.set_title("torque command answering each sample")
-    ax.set_ylabel("torque command [N m]")
+    ax.plot(t, run.torque, lw=0.6, label="commanded")
+    held = np.where(run.samples_since > 0, run.torque_sum / np.maximum(run.samples_since, 1), np.nan)
+    ax.plot(t, held, lw=0.6, alpha=0.8, label="applied, as the drive reported (mean over the samples)")
+    clip_to_bulk(ax, run.torque, "N m")
+    ax.set_ylabel("torque [N m]")
     ax.set_xlabel("t [s]")
-    save(fig, "torque.png")
+    mark_stop(ax)
+    ax.legend(loc="upper right", fontsize=8)
+    save(fig, "torque.png", "torque: the command answering each sample, and what the drive applied")
 
+    vartheta = float((settings.get("controller") or {}).get("vartheta", 100.0))
+    k1 = float((settings.get("controller") or {}).get("k1", 1.0))
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tt, tel["level"])
-    ax.set_ylabel("excitation: lambda_min of windowed phi phi^T")
+    ax.semilogy(tt, np.maximum(tel["level"], 1e-12), lw=0.8, label="lambda_min(M)")
+    ax.axhline(k1 / vartheta, color="r", ls="--", lw=1, label=f"k1 / vartheta = {k1 / vartheta:.3g}")
+    ax.set_ylabel("lambda_min(M), log scale")
     ax.set_xlabel("t [s]")
-    save(fig, "excitation.png")
+    mark_stop(ax)
+    ax.legend(loc="lower right", fontsize=8)
+    save(
+        fig,
+        "excitation.png",
+        "excitation: M = integral of phi phi^T over the last 2 s, phi = (x2hat, tanh(vartheta x2hat));\n"
+        "above k1 / vartheta the friction errors shrink by e or more a window (theta~' = -(vartheta/k1) "
+        "phi phi^T theta~, once the speed error has settled)",
+    )
 
-    save(*_timing_figure(plt, run, dt * 1e6), "timing.png")
+    fig = _timing_figure(plt, run, dt * 1e6, lockstep)
+    save(fig, "timing.png", "loop timing, from the log's timestamps")
     return paths
 
 
-def clip_to_bulk(ax: Any, values: np.ndarray) -> None:
+def clip_to_bulk(ax: Any, values: np.ndarray, unit: str = "") -> None:
     """Limit the y axis to the bulk of ``values`` (0.5 to 99.5 %, with a margin), so that a
     few large ones (the paper's first command) do not flatten the rest; the clipped
     samples are marked on the edge and counted in the legend."""
@@ -127,32 +179,38 @@ def clip_to_bulk(ax: Any, values: np.ndarray) -> None:
         return
     ax.set_ylim(low, high)
     outside = np.flatnonzero((values < low) | (values > high))
+    largest = f"{np.max(np.abs(finite)):.3g}" + (f" {unit}" if unit else "")
     ax.plot(
         ax.lines[0].get_xdata()[outside],
         np.clip(values[outside], low, high),
         "rv",
         ms=4,
-        label=f"{outside.size} samples beyond the axis (max |x| {np.max(np.abs(finite)):.3g})",
+        label=f"{outside.size} samples beyond the axis, shown on its edge (largest |value| {largest})",
     )
-    ax.legend(loc="upper right")
 
 
-def _timing_figure(plt: Any, run: LoggedRun, period_us: float) -> tuple[Any]:
+def _timing_figure(plt: Any, run: LoggedRun, period_us: float, lockstep: bool) -> Any:
+    """Feedback to command, and the feedback's intervals.  In lockstep the drive waits for
+    each command, so a period is no deadline there, and no line says it is."""
     latency = (run.command_time - run.feedback_time) * 1e6
     latency = latency[np.isfinite(latency)]
     intervals = np.diff(run.feedback_time) * 1e6
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     ax[0].hist(latency, bins=60)
-    ax[0].axvline(period_us, color="r", ls="--", lw=1, label=f"deadline: one period, {period_us:g} us")
     ax[0].set_xlabel("feedback to command [us] (log timestamps)")
     ax[0].set_ylabel("samples (log scale)")
     ax[0].set_yscale("log")
-    ax[0].legend(loc="upper right")
     ax[1].hist(intervals, bins=60)
-    ax[1].axvline(period_us, color="r", ls="--", lw=1, label=f"period, {period_us:g} us")
     ax[1].set_xlabel("feedback interval [us]")
     ax[1].set_ylabel("samples (log scale)")
     ax[1].set_yscale("log")
-    ax[1].legend(loc="upper right")
-    fig.suptitle("loop timing, from the log's timestamps")
-    return (fig,)
+    if lockstep:
+        ax[1].set_title(
+            "lockstep: the drive steps on each command, at the pace of the two programs", fontsize=8
+        )
+    else:
+        ax[0].axvline(period_us, color="r", ls="--", lw=1, label=f"deadline: one period, {period_us:g} us")
+        ax[1].axvline(period_us, color="r", ls="--", lw=1, label=f"period, {period_us:g} us")
+        ax[0].legend(loc="upper right", fontsize=8)
+        ax[1].legend(loc="upper right", fontsize=8)
+    return fig
