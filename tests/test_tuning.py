@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -155,6 +156,45 @@ def test_report_writes_plots(logged_run: Path) -> None:
         "timing.png",
     }
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_each_plot_says_what_run_it_is_and_marks_its_end(
+    logged_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Titled with run, profile, k1 and mode; the end named; applied beside commanded
+    torque; the excitation's threshold drawn; no period line in lockstep."""
+    pytest.importorskip("matplotlib")
+    import json
+
+    from matplotlib.figure import Figure
+
+    from drive.tuning.report import make_report
+
+    run = tmp_path / "run-7"
+    run.mkdir()
+    for name in ("traffic.blf", "controller.yaml"):
+        (run / name).write_bytes((logged_run.parent / name).read_bytes())
+    (run / "emulator.yaml").write_text("mode: lockstep\n")
+    (run / "summary.json").write_text(json.dumps({"stop_reason": "duration reached", "error": None}))
+    seen: dict[str, tuple[str, list[str]]] = {}
+    save = Figure.savefig
+
+    def record(fig: Figure, path: Any, **kwargs: Any) -> None:
+        labels = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+        seen[Path(path).name] = (fig._suptitle.get_text() if fig._suptitle else "", labels)
+        save(fig, path, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    make_report(run)
+    for title, _ in seen.values():
+        assert title.endswith("run-7: builtin drive, k1 = 3, vartheta = 100, lockstep"), title
+    for name in ("tracking.png", "speed.png", "estimates.png", "torque.png", "excitation.png"):
+        assert "end: duration reached" in seen[name][1], name
+    assert {"commanded", "applied, as the drive reported (mean over the samples)"} <= set(
+        seen["torque.png"][1]
+    )
+    assert "k1 / vartheta = 0.03" in seen["excitation.png"][1]
+    assert seen["timing.png"][1] == []  # lockstep: no deadline drawn
 
 
 def test_report_without_matplotlib_names_the_extra(logged_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -133,9 +133,9 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     save(fig, "estimates.png", "friction estimates, from telemetry")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(t, run.torque, lw=0.6, label="commanded")
+    ax.plot(t, run.torque, color="0.6", lw=2.0, label="commanded")
     held = np.where(run.samples_since > 0, run.torque_sum / np.maximum(run.samples_since, 1), np.nan)
-    ax.plot(t, held, lw=0.6, alpha=0.8, label="applied, as the drive reported (mean over the samples)")
+    ax.plot(t, held, "k--", lw=0.6, label="applied, as the drive reported (mean over the samples)")
     clip_to_bulk(ax, run.torque, "N m")
     ax.set_ylabel("torque [N m]")
     ax.set_xlabel("t [s]")
@@ -145,7 +145,7 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
 
     vartheta = float((settings.get("controller") or {}).get("vartheta", 100.0))
     k1 = float((settings.get("controller") or {}).get("k1", 1.0))
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(9, 4.6))
     ax.semilogy(tt, np.maximum(tel["level"], 1e-12), lw=0.8, label="lambda_min(M)")
     ax.axhline(k1 / vartheta, color="r", ls="--", lw=1, label=f"k1 / vartheta = {k1 / vartheta:.3g}")
     ax.set_ylabel("lambda_min(M), log scale")
@@ -155,9 +155,9 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     save(
         fig,
         "excitation.png",
-        "excitation: M = integral of phi phi^T over the last 2 s, phi = (x2hat, tanh(vartheta x2hat));\n"
-        "above k1 / vartheta the friction errors shrink by e or more a window (theta~' = -(vartheta/k1) "
-        "phi phi^T theta~, once the speed error has settled)",
+        "excitation: M = integral of phi phi^T over the last 2 s, phi = (x2hat, tanh(vartheta x2hat))\n"
+        "above k1 / vartheta the friction errors shrink about e-fold a window\n"
+        "(theta~' ~ -(vartheta / k1) phi phi^T theta~ once the speed error has settled)",
     )
 
     fig = _timing_figure(plt, run, dt * 1e6, lockstep)
