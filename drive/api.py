@@ -70,6 +70,7 @@ class Loop:
             s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
         )
         self._ran = False
+        self._closed = False
         self._reason = "not started"
         self._error: str | None = None
 
@@ -102,8 +103,15 @@ class Loop:
         return {axis.name: axis.ctrl.observer.state for axis in self.axes}
 
     def summary(self) -> dict[str, Any]:
-        """What ``drive run --json`` prints: timings, what was refused or lost, estimates."""
-        return loop_summary(self._loop, self._reason, self._error)
+        """What ``drive run --json`` prints: timings, what was refused or lost, estimates;
+        after the block, the traffic log's count of frames (what the file holds)."""
+        out = loop_summary(self._loop, self._reason, self._error)
+        if self._log is not None and self._closed:
+            out["log_file"] = str(self._log.path)
+            out["log_frames"] = self._log.logged
+            if self._log.error is not None:
+                out["log_unlogged_frames"] = self._log.unlogged
+        return out
 
     def __exit__(
         self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
@@ -117,6 +125,7 @@ class Loop:
         finally:
             if self._log is not None:
                 self._log.close()
+                self._closed = True
 
 
 def read_log(path: str | Path, settings: Settings = None) -> LoggedRun:

@@ -201,6 +201,13 @@ def _clear_fault(args: argparse.Namespace) -> int:
     return 0
 
 
+def _monitor(args: argparse.Namespace) -> int:
+    from drive.runtime.app import watch_bus
+
+    watch_bus(args.config, bus_arguments(args), args.seconds, args.every)
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from drive.tuning.report import make_report
 
@@ -275,6 +282,15 @@ def build_parser() -> argparse.ArgumentParser:
     clear.add_argument("--config", help="the YAML settings of drive run")
     can.cli.add_bus_arguments(clear)
     clear.set_defaults(func=_clear_fault)
+
+    monitor = sub.add_parser("monitor", help="a live view of a running loop; it only listens")
+    monitor.add_argument("--config", help="the YAML settings of the run (profile, node, DBC, bus)")
+    monitor.add_argument("--seconds", type=number(1e-3, 1e7), help="stop after this long (default: Ctrl-C)")
+    monitor.add_argument(
+        "--every", type=number(0.02, 60.0), default=0.25, help="refresh period, s (default 0.25)"
+    )
+    can.cli.add_bus_arguments(monitor)
+    monitor.set_defaults(func=_monitor)
 
     report = sub.add_parser("report", help="PNG plots of a run folder, from its traffic log")
     report.add_argument("run_dir")

@@ -278,6 +278,11 @@ class CiA402Profile(DriveProfile):
         self._heartbeat_limit = math.ceil(1.5 * period_ms * self.rate_hz / 1000.0) if period_ms else 0
         self._since_heartbeat = 0
 
+    def commanded(self, msg: can.Message) -> float | None:
+        if msg.arbitration_id != self._rpdo_id:
+            return None
+        return float(self._rpdo_layout.decode(msg.data)[1]) * self.step
+
     def _rpdo(self, controlword: int, torque: float) -> Frame:
         permille = round(torque / self.step)
         return self._rpdo_id, self._rpdo_layout.encode((controlword, permille, CST))

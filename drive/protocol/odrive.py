@@ -154,6 +154,11 @@ class ODriveProfile(DriveProfile):
             return None if self._state is None else State(self._state, applied_torque=target)
         return None
 
+    def commanded(self, msg: can.Message) -> float | None:
+        if msg.arbitration_id != self._torque_id:
+            return None
+        return float(self._torque.decode(msg.data)[0])
+
     def position_rate_advice(self, period_ms: float) -> str:
         line = "encoder_msg_rate_ms" if self._torques is not None else "encoder_rate_ms"  # 0.6, 0.5.6
         return f"set config.can.{line} = {period_ms:g} on the ODrive axis of node_id {self._node_id}"

@@ -88,6 +88,11 @@ class DriveProfile(ABC):
     #: what the start-up waits for, said when it times out ("" where the state says it)
     waiting_for: str = ""
 
+    def commanded(self, msg: can.Message) -> float | None:
+        """The torque a command frame of this profile carries, as a listener sees it on the
+        bus (``drive monitor``); ``None`` for any other frame."""
+        return None
+
     def position_rate_advice(self, period_ms: float) -> str:
         """What makes the drive send its position every ``period_ms`` (said when it is slower)."""
         return f"make the drive send its position every {period_ms:g} ms"
@@ -190,6 +195,11 @@ class BuiltinProfile(DriveProfile):
 
     def startup(self) -> list[Frame]:
         return [self._control("Enable")]
+
+    def commanded(self, msg: can.Message) -> float | None:
+        if msg.arbitration_id != self.codec.command_id:
+            return None
+        return self.codec.decode_command(msg.data).torque  # FrameError on a bad CRC or length
 
     def command(self, torque: float, sample: int) -> list[Frame]:
         data = self.codec.encode_command(torque, self.counter, sample)

@@ -4,6 +4,7 @@ tests call.  Load, connect, enable, run, stop safely, close; the summary says ho
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 from collections.abc import Callable
@@ -224,6 +225,26 @@ def run_controller(
                 result["stop_reason"] += f"; {note}"
     result["bus_load"] = share
     return result
+
+
+def watch_bus(
+    settings_path: str | None, bus_overrides: dict[str, Any], seconds: float | None, every_s: float
+) -> None:
+    """``drive monitor``: the bus of the settings (command-line keys over them), listened
+    to for ``seconds`` (until Ctrl-C if ``None``), the view on stdout."""
+    from drive.monitor import View, run_monitor
+
+    settings = load_settings(settings_path)
+    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    axes = make_axes(settings, codec)
+    config = {**settings.bus, **bus_overrides}
+    bus = open_bus(config)
+    try:
+        view = View(axes[0].profile, codec, float(config.get("bitrate") or 1_000_000))
+        with contextlib.suppress(KeyboardInterrupt):
+            run_monitor(bus, view, seconds, every_s)
+    finally:
+        bus.shutdown()
 
 
 def clear_drive_faults(

@@ -1,0 +1,137 @@
+"""``drive monitor``: what it shows of a run, that it sends nothing, and its screen in a terminal."""
+
+from __future__ import annotations
+
+import os
+import pty
+import signal
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+
+import drive
+from drive.monitor import BARS, CLEAR, View, run_monitor, sparkline
+from drive.protocol.codec import Codec
+from drive.protocol.profile import BuiltinProfile
+from tests.conftest import wait_for_log
+
+
+def test_a_sparkline_scales_to_its_own_range() -> None:
+    assert sparkline([0.0, 1.0, 2.0, 3.0], 10) == BARS[0] + BARS[2] + BARS[5] + BARS[7]
+    assert sparkline([5.0] * 3, 10) == BARS[0] * 3  # flat
+    assert sparkline([1.0, float("nan")], 10) == BARS[0]
+    assert len(sparkline(range(100), 20)) == 20
+
+
+def test_the_view_of_a_logged_run_says_what_its_summary_says(tmp_path: Path) -> None:
+    log = tmp_path / "t.blf"
+    bus = can.Bus(interface="emulator")
+    try:
+        with drive.Loop(bus, {"controller": {"k1": 7.0}}, log=log) as loop:
+            loop.run(seconds=1.0)
+    finally:
+        bus.shutdown()
+    summary = loop.summary()
+    codec = Codec()
+    view = View(BuiltinProfile(codec, 16), codec, 1e6)
+    shown = []
+    for msg in can.LogReader(str(log)):
+        view.feed(msg)
+        if view.state == "Enabled":
+            shown.append(view.estimates.get("theta1_hat"))
+    assert view.frames == summary["log_frames"] and view.refused == 0 and view.lost == 0
+    assert view.state == "Disabled" and view.commanded == 0.0  # the safe stop, as the bus saw it
+    last = [x for x in shown if x is not None][-1]
+    assert last == pytest.approx(summary["theta1_hat"], rel=1e-5)  # telemetry is float32
+    assert any(line.startswith("estimates   x2hat") for line in view.lines())
+
+
+class _ListenOnly(can.BusABC):
+    """Frames from a list; a send would fail the test."""
+
+    def __init__(self, frames: list[can.Message]) -> None:
+        self._frames = frames
+        super().__init__(channel="listen-only")
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self._frames.pop(0) if self._frames else None), False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise AssertionError(f"the monitor sent 0x{msg.arbitration_id:X}")
+
+
+def test_the_monitor_sends_nothing() -> None:
+    codec = Codec()
+    frames = [
+        can.Message(arbitration_id=codec.command_id, data=codec.encode_command(0.5, k & 0xF, k), timestamp=k)
+        for k in range(50)
+    ]
+    bus = _ListenOnly(frames)
+    view = View(BuiltinProfile(codec, 16), codec, 1e6)
+
+    class Sink:
+        text = ""
+
+        def write(self, s: str) -> None:
+            self.text += s
+
+        def flush(self) -> None:
+            pass
+
+        def isatty(self) -> bool:
+            return False
+
+    sink = Sink()
+    run_monitor(bus, view, seconds=0.3, every_s=0.05, out=sink)  # type: ignore[arg-type]
+    assert view.frames == 50 and view.commanded == 0.5
+    assert "commanded=0.5" in sink.text
+
+
+def test_in_a_terminal_the_screen_is_redrawn_with_the_runs_state(
+    emulator_process: Callable[..., Any], tmp_path: Path
+) -> None:
+    _, url = emulator_process(mode="realtime")
+    log = tmp_path / "run.blf"
+    bus = ["-i", "socketcand", "-c", url]
+    controller = subprocess.Popen(
+        [sys.executable, "-m", "drive", "run", *bus, "--duration", "30", "--log", str(log)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        wait_for_log(log, 20_000)  # the run is under way
+        leader, follower = pty.openpty()
+        monitor = subprocess.Popen(
+            [sys.executable, "-m", "drive", "monitor", *bus, "--seconds", "1", "--every", "0.2"],
+            stdout=follower,
+            stderr=subprocess.PIPE,
+        )
+        os.close(follower)
+        out = b""
+        while True:
+            try:
+                chunk = os.read(leader, 4096)
+            except OSError:  # the terminal closed: the monitor is done
+                break
+            if not chunk:
+                break
+            out += chunk
+        monitor.wait(timeout=60)
+        os.close(leader)
+    finally:
+        controller.send_signal(signal.SIGINT)
+        controller.wait(timeout=60)
+    assert monitor.returncode == 0, monitor.stderr.read() if monitor.stderr else ""
+    screens = out.decode().split(CLEAR)[1:]
+    assert len(screens) >= 3  # redrawn in place
+    last = screens[-1]
+    assert "drive monitor: builtin drive, listening (sends nothing)" in last
+    assert "state       Enabled" in last
+    assert "theta1_hat" in last and "|r - y|" in last
+    assert any(bar in last for bar in BARS)  # the small plots
+    assert controller.returncode == 0  # the run went on, untouched, to its stop
