@@ -37,6 +37,7 @@ class Axis:
         self.timeline = AppliedTorques(profile.hold)
         self.sample: int | None = None  # drive sample of the last position observed
         self.t_rx = 0  # when the last position observed arrived (perf counter, ns)
+        self.first: tuple[int, int] | None = None  # (sample, t_rx) of the first position observed
         self.heard = -1  # newest drive sample the drive told of (a position or status trusted)
         self.stopped_at = -1  # what heard was when the run stopped
         self.answered: int | None = None  # sample the last command answered

@@ -26,6 +26,8 @@ from drive.runtime.port import Port
 from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor, torque_tolerance
 
+PACE_SEEN_S = 0.2  # of drive samples timed against the wall clock before bus time may witness a gap
+
 
 class ControlLoop:
     """One controller per axis, on one bus.
@@ -107,6 +109,8 @@ class ControlLoop:
         except ForeignCommand as exc:
             raise SafetyFault(f"{exc}: another sender on the bus?" + self._which(axis)) from None
         axis.t_rx = self.port.t_rx
+        if axis.first is None:
+            axis.first = (sample, axis.t_rx)
         axis.heard = max(axis.heard, sample)  # only a position that passed every check
 
     def _state(self, axis: Axis, state: State) -> None:
@@ -126,8 +130,19 @@ class ControlLoop:
             axis.heard = max(axis.heard, state.sample)  # only a status that passed every check
 
     def _since(self, axis: Axis) -> float | None:
-        """Seconds of bus time since the axis's last position arrived (None before one)."""
-        return (self.port.t_rx - axis.t_rx) * 1e-9 if axis.t_rx else None
+        """Seconds of bus time since the axis's last position arrived, where the drive's
+        samples have been passing at the wall clock's pace (else None: a lockstep peer,
+        whose samples pass at the programs' pace, lets bus time witness nothing)."""
+        if not axis.t_rx or axis.first is None or axis.sample is None:
+            return None
+        first_sample, first_t = axis.first
+        wall = (axis.t_rx - first_t) * 1e-9
+        if wall < PACE_SEEN_S:
+            return None
+        pace = (axis.sample - first_sample) * self._dt / wall
+        if not 0.8 <= pace <= 1.25:  # a drive on its own clock keeps the wall's pace closely
+            return None
+        return (self.port.t_rx - axis.t_rx) * 1e-9
 
     def _which(self, axis: Axis) -> str:
         return f" ({axis.name})" if len(self.axes) > 1 else ""
