@@ -55,6 +55,7 @@ class View:
         self.applied: float | None = None
         self.estimates: dict[str, float] = {}
         self.lost = 0  # drive samples with no position, where the protocol counts them
+        self.last: float | None = None  # timestamp of the last frame heard
         self._sample: int | None = None
         self._bits: deque[tuple[float, int]] = deque()  # (time, bits) of the last second
         self._tel: dict[str, float] = {}
@@ -64,7 +65,7 @@ class View:
 
     def feed(self, msg: can.Message) -> None:
         self.frames += 1
-        t = msg.timestamp
+        t = self.last = msg.timestamp
         self._bits.append((t, frame_bits(msg.dlc)[0]))
         while self._bits and self._bits[0][0] < t - 1.0:
             self._bits.popleft()
@@ -119,7 +120,15 @@ class View:
         """Share of the bus's bit rate the frames of the last second took (no stuffing)."""
         return sum(b for _, b in self._bits) / self.bitrate
 
-    def lines(self) -> list[str]:
+    def quiet(self, now: float) -> str:
+        """How long the bus has been silent, said where it is more than a second: what is
+        shown is then that old."""
+        if self.last is None:
+            return "no frame heard yet"
+        silent = now - self.last
+        return f"no frame for {silent:.1f} s" if silent > 1.0 else ""
+
+    def lines(self, now: float | None = None) -> list[str]:
         def num(x: float | None, unit: str = "") -> str:
             return "n/a" if x is None else f"{x:.4g}{unit}"
 
@@ -143,16 +152,20 @@ class View:
         lost = f"{self.lost} samples lost" if self._sample is not None else "samples lost: n/a"
         load = f"load {100 * self.bus_load:.1f} %"
         out.append(f"bus         {self.frames} frames, {self.refused} refused, {lost}, {load}")
+        quiet = "" if now is None else self.quiet(now)
+        if quiet:
+            out.append(f"            {quiet}: what is shown is that old")
         return out
 
-    def line(self) -> str:
+    def line(self, now: float | None = None) -> str:
         """One line, for a pipe."""
+        quiet = "" if now is None else self.quiet(now)
         e = self.estimates
         est = f" theta1_hat={e['theta1_hat']:.4g} theta2_hat={e['theta2_hat']:.4g}" if e else ""
         return (
             f"state={self.state} position={self.position} commanded={self.commanded} "
             f"applied={self.applied}{est} frames={self.frames} refused={self.refused} "
-            f"lost={self.lost} load={100 * self.bus_load:.1f}%"
+            f"lost={self.lost} load={100 * self.bus_load:.1f}%" + (f" ({quiet})" if quiet else "")
         )
 
 
@@ -170,8 +183,9 @@ def run_monitor(
         now = time.monotonic()
         if now - shown >= every_s:
             shown = now
+            wall = time.time()  # the clock receive timestamps are on
             if tty:
-                out.write(CLEAR + "\n".join(view.lines()) + "\n")
+                out.write(CLEAR + "\n".join(view.lines(wall)) + "\n")
             else:
-                out.write(view.line() + "\n")
+                out.write(view.line(wall) + "\n")
             out.flush()

@@ -135,3 +135,17 @@ def test_in_a_terminal_the_screen_is_redrawn_with_the_runs_state(
     assert "theta1_hat" in last and "|r - y|" in last
     assert any(bar in last for bar in BARS)  # the small plots
     assert controller.returncode == 0  # the run went on, untouched, to its stop
+
+
+def test_a_silent_bus_is_said_so_and_what_is_shown_is_that_old() -> None:
+    """The server gone, python-can's client reads nothing and raises nothing: the view
+    says how long nothing came, so stale values are not taken for live ones."""
+    codec = Codec()
+    view = View(BuiltinProfile(codec, 16), codec, 1e6)
+    assert view.quiet(0.0) == "no frame heard yet"
+    view.feed(
+        can.Message(arbitration_id=codec.command_id, data=codec.encode_command(0.5, 0, 0), timestamp=100.0)
+    )
+    assert view.quiet(100.5) == ""
+    assert "no frame for 3.0 s: what is shown is that old" in view.lines(103.0)[-1]
+    assert view.line(103.0).endswith("(no frame for 3.0 s)")

@@ -243,6 +243,8 @@ def watch_bus(
         view = View(axes[0].profile, codec, float(config.get("bitrate") or 1_000_000))
         with contextlib.suppress(KeyboardInterrupt):
             run_monitor(bus, view, seconds, every_s)
+    except can.CanError as exc:  # the server gone, the interface down: one line, exit 1
+        raise ConnectionError(f"the CAN bus failed while listening: {exc}".splitlines()[0]) from None
     finally:
         bus.shutdown()
 
