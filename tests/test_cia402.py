@@ -345,13 +345,15 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
         "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
     )
     # within one heartbeat period (100 SYNCs: one a tick) of the SYNC the NMT came after,
-    # counted in SYNCs, since under load a tick may pass without the drive stepping
-    assert syncs["at_nmt"] <= summary["ticks"] <= syncs["at_nmt"] + 100 + 5
+    # counted in SYNCs, since under load a tick may pass without the drive stepping (and
+    # the drive steps at most once a tick: sample 300 is at tick 300 or later)
+    assert 300 <= summary["ticks"] <= syncs["at_nmt"] + 100 + 5
 
 
 def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str], can.BusABC]) -> None:
     """NMT is the controller's id: a second master's command on it is another sender."""
     intruder = virtual_buses("cia-nmt-foreign")
+    syncs = {}
 
     def prepare(nodes: list[DriveNode]) -> None:
         side = nodes[0].side
@@ -359,7 +361,8 @@ def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str]
 
         def feedback(*args: Any) -> Any:
             frame = original(*args)
-            if nodes[0].sample == 300:
+            if nodes[0].sample == 300 and not syncs:
+                syncs["at_nmt"] = side._syncs  # type: ignore[attr-defined]
                 intruder.send(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
             return frame
 
@@ -370,7 +373,10 @@ def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str]
     )
     assert summary["error"].startswith("NMT (0x000) came from the bus, and this controller sends that id")
     assert "another sender" in summary["error"]
-    assert 300 <= summary["ticks"] < 350  # at the frame, not a heartbeat period (100) later
+    # at the frame, not a heartbeat period (100) later; counted in SYNCs (one a tick), since
+    # under load a tick may pass without the drive stepping
+    # (the drive steps at most once a tick: sample 300 is at tick 300 or later)
+    assert 300 <= summary["ticks"] < syncs["at_nmt"] + 50
 
 
 def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.BusABC]) -> None:
