@@ -216,7 +216,20 @@ def test_a_signal_to_the_demos_process_group_lets_its_safe_stop_reach_the_drive(
 
     out = tmp_path / "run"
     demo = subprocess.Popen(
-        [sys.executable, "-m", "drive", "demo", "--duration", "30", "--out", str(out), "--log", "t.log"],
+        # lockstep: no wall-clock timeout to trip on a loaded machine; the signals are the same
+        [
+            sys.executable,
+            "-m",
+            "drive",
+            "demo",
+            "--lockstep",
+            "--duration",
+            "60",
+            "--out",
+            str(out),
+            "--log",
+            "t.log",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

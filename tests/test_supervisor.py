@@ -99,3 +99,15 @@ def test_positions_found_at_once_are_named_by_who_held_them() -> None:
         SafetyFault, match=r"73 drive samples of encoder feedback came at once, late .* the drive, a"
     ):
         sup.behind("axis0", 73, ours=False)
+
+
+def test_a_slow_drive_is_slow_by_the_median_and_the_mean_alike() -> None:
+    sup = supervisor()  # 1 kHz
+    ms = 1_000_000
+    steady = [k * ms for k in range(8)]
+    sup.cadence("axis0", steady, 1e-3, "advice")  # every 1 ms: nothing to say
+    stalled = [*range(0, 4 * ms, ms), 30 * ms, *range(30 * ms, 33 * ms, ms)]  # a 26 ms stall, a burst
+    sup.cadence("axis0", stalled, 1e-3, "advice")  # the mean is long, the median is not
+    bunched = [0, 10 * ms, 20 * ms, 20 * ms, 20 * ms, 50 * ms, 60 * ms, 70 * ms]  # a 10 ms drive, bunched
+    with pytest.raises(SafetyFault, match=r"every 10\.0 ms .* where 10 passed: advice, or set rate_hz = 100"):
+        sup.cadence("axis0", bunched, 1e-3, "advice")

@@ -77,6 +77,8 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
             if a.name in cleared and a.state in (DriveState.DISABLED, DriveState.ENABLED)
         }
     if not loop.cycle:  # positions on the drive's own clock: as often as the loop ticks?
+        for axis in loop.axes:  # timed from Enabled on: not the answers to the start-up's requests
+            axis.arrivals.clear()
         while time.monotonic() < deadline and any(
             a.pending is not None and a.pending.sample is None and len(a.arrivals) < CADENCE_SEEN
             for a in loop.axes

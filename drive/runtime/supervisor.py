@@ -119,11 +119,12 @@ class Supervisor:
         ``advice``: what the user should change, said in the stop."""
         if len(arrivals_ns) < 4:
             return
-        # the median gap: a frame sent early (in answer to a start-up request) or a few
-        # bunched by the bus do not move it
+        # slow by the median gap and by the mean over the span alike: a stall of the sender
+        # or the bus lengthens the mean alone, and the burst after it shortens the median
         gaps = sorted(b - a for a, b in itertools.pairwise(arrivals_ns))
-        every = gaps[len(gaps) // 2] * 1e-9
-        if every > 1.5 * dt:
+        median = gaps[len(gaps) // 2] * 1e-9
+        every = (arrivals_ns[-1] - arrivals_ns[0]) / (len(arrivals_ns) - 1) * 1e-9
+        if min(median, every) > 1.5 * dt:
             raise SafetyFault(
                 f"the drive sends a position every {every * 1e3:.1f} ms and rate_hz = {1 / dt:g} wants "
                 f"one every {dt * 1e3:g} ms, so each would count as one sample where "
