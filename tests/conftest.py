@@ -102,3 +102,21 @@ def wait_for_log(path: Path, size: int, timeout: float = 30.0) -> None:
 
 def run_cli(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def read_terminal(leader: int) -> bytes:
+    """Everything written to a pseudo-terminal until the program on it ends (then the
+    terminal closes); ``leader`` is closed after."""
+    import os
+
+    out = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the terminal closed: the program is done
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.close(leader)
+    return out

@@ -312,15 +312,18 @@ def test_a_socketcan_bitrate_other_than_the_interfaces_is_named(
     )
 
 
+def _run_on_server(port: int, channel: str) -> subprocess.CompletedProcess[str]:
+    """``drive run`` joined to a socketcand server on 127.0.0.1."""
+    return run_cli("-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/{channel}")
+
+
 def test_a_socketcand_channel_the_server_does_not_serve_is_named(tmp_path: Path) -> None:
     from emulator.hub import Hub
     from emulator.server import SocketcandServer
 
     server = SocketcandServer(Hub(), "127.0.0.1", 0).start()
     try:
-        proc = run_cli(
-            "-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{server.port}/vcan0"
-        )
+        proc = _run_on_server(server.port, "vcan0")
     finally:
         server.close()
     assert proc.returncode == 2
@@ -401,9 +404,7 @@ def test_a_server_that_never_greets_is_not_waited_for_forever() -> None:
     server, _ = _silent_server()
     port = server.getsockname()[1]
     try:
-        proc = run_cli(
-            "-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/emulator"
-        )
+        proc = _run_on_server(port, "emulator")
     finally:
         server.close()
     assert proc.returncode == 2

@@ -20,7 +20,7 @@ import pytest
 
 from drive.runtime.app import run_controller
 from emulator.settings import ServeSettings
-from tests.conftest import run_cli, wait_for_log
+from tests.conftest import read_terminal, run_cli, wait_for_log
 
 
 def drive(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
@@ -175,17 +175,8 @@ def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path
     leader, follower = pty.openpty()
     proc = subprocess.Popen([*args, str(tmp_path / "b")], stdout=follower, stderr=subprocess.DEVNULL)
     os.close(follower)
-    out = b""
-    while True:
-        try:
-            chunk = os.read(leader, 4096)
-        except OSError:  # the terminal closed: the process is done
-            break
-        if not chunk:
-            break
-        out += chunk
+    out = read_terminal(leader)
     proc.wait(timeout=60)
-    os.close(leader)
     text = out.decode()
     assert proc.returncode == 0
     updates = [u for u in text.split("\r") if "ticks" in u and "th1hat" in u]

@@ -18,7 +18,7 @@ import drive
 from drive.monitor import BARS, CLEAR, View, run_monitor, sparkline
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
-from tests.conftest import wait_for_log
+from tests.conftest import read_terminal, wait_for_log
 
 
 def test_a_sparkline_scales_to_its_own_range() -> None:
@@ -112,17 +112,8 @@ def test_in_a_terminal_the_screen_is_redrawn_with_the_runs_state(
             stderr=subprocess.PIPE,
         )
         os.close(follower)
-        out = b""
-        while True:
-            try:
-                chunk = os.read(leader, 4096)
-            except OSError:  # the terminal closed: the monitor is done
-                break
-            if not chunk:
-                break
-            out += chunk
+        out = read_terminal(leader)
         monitor.wait(timeout=60)
-        os.close(leader)
     finally:
         controller.send_signal(signal.SIGINT)
         controller.wait(timeout=60)
