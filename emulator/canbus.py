@@ -41,6 +41,8 @@ class EmulatorBus(can.BusABC):
         path = None if channel in (None, "", "default") else str(channel)
         overrides = {k: v for k, v in kwargs.items() if k not in ("can_filters", "receive_own_messages")}
         overrides["mode"] = "lockstep"
+        if isinstance(overrides.get("firmware"), float):  # python-can casts "0.6" to a number
+            overrides["firmware"] = f"{overrides['firmware']:g}"
         overrides.pop("bitrate", None)
         settings = load_emulator_settings(path, overrides)
         codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)

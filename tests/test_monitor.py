@@ -140,3 +140,35 @@ def test_a_silent_bus_is_said_so_and_what_is_shown_is_that_old() -> None:
     assert view.quiet(100.5) == ""
     assert "no frame for 3.0 s: what is shown is that old" in view.lines(103.0)[-1]
     assert view.line(103.0).endswith("(no frame for 3.0 s)")
+
+
+@pytest.mark.parametrize(
+    "profile",
+    [{"profile": "odrive", "firmware": "0.6", "node_id": 3}, {"profile": "cia402", "node_id": 1}],
+    ids=["odrive-0.6", "cia402"],
+)
+def test_the_view_decodes_each_profile_with_its_own_code(tmp_path: Path, profile: dict[str, Any]) -> None:
+    from drive.protocol.registry import ProfileOptions, make_profile
+
+    log = tmp_path / "t.blf"
+    cia = profile["profile"] == "cia402"
+    bus = can.Bus(interface="emulator", torque_limit=1.0, rated_torque=1.0, **profile)
+    settings = {**profile, "clock": "local" if cia else "drive", "controller": {"torque_limit": 1.0}}
+    try:
+        with drive.Loop(bus, settings, log=log) as loop:
+            loop.run(seconds=0.5)
+    finally:
+        bus.shutdown()
+    codec = Codec()
+    options = ProfileOptions(int(profile["node_id"]), 16, 2, str(profile.get("firmware", "0.6")), 1.0, 1000.0)
+    view = View(make_profile(str(profile["profile"]), codec, options), codec, 1e6)
+    states = set()
+    for msg in can.LogReader(str(log)):
+        view.feed(msg)
+        states.add(view.state)
+    assert {"Enabled", "Disabled"} <= states
+    assert view.frames == loop.summary()["log_frames"] and view.refused == 0
+    assert view.commanded == 0.0 and view.position is not None  # the safe stop's zero, seen on the bus
+    assert view.applied is not None
+    assert view.estimates == {}  # no built-in telemetry on a drive's bus
+    assert "n/a: no built-in telemetry on this bus" in "\n".join(view.lines())
