@@ -14,7 +14,7 @@ from typing import Any
 
 from drive import __version__
 from drive.core.reference import REFERENCES
-from drive.errors import ConfigError
+from drive.errors import ConfigError, DriveError
 from drive.runtime.stop import Interrupted
 
 SUMMARY_ORDER = (
@@ -309,6 +309,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Interrupted as exc:  # as a shell reports a command a signal ended
         print(f"drive: {exc}", file=sys.stderr)
         return 128 + exc.signum
+    except DriveError as exc:  # a fault or a dead bus outside a run (clear-fault, set-up)
+        print(f"drive: error: {exc}", file=sys.stderr)
+        return 1
     except (ConnectionError, OSError, ImportError) as exc:
         print(f"drive: error: {exc}", file=sys.stderr)
         return 1

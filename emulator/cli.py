@@ -20,6 +20,7 @@ from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.core.reference import REFERENCES
+from drive.errors import DriveError
 from emulator.node import DriveNode
 from emulator.plants import PLANTS
 from emulator.settings import EmulatorSettings
@@ -326,7 +327,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, ImportError) as exc:
         print(f"emulator: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # a bus that cannot open, a port taken
+    except (OSError, DriveError) as exc:  # a bus that cannot open, a port taken, a bus fault
         print(f"emulator: error: {exc}", file=sys.stderr)
         return 1
     return code

@@ -433,3 +433,19 @@ def test_a_signal_while_loading_ends_the_command_at_once(sig: signal.Signals) ->
             proc.kill()
     assert proc.returncode == 128 + sig, err
     assert err.strip() == f"drive: stopped by {sig.name} before the run began: no drive was commanded"
+
+
+@pytest.mark.parametrize("command", ["run", "clear-fault"])
+def test_a_cia402_drive_that_is_not_there_is_one_line(tmp_path: Path, command: str) -> None:
+    """No SDO answer: the set-up's own line, not python-canopen's log of its abort too."""
+    settings = tmp_path / "cia.yaml"
+    settings.write_text("profile: cia402\nnode_id: 1\nrated_torque: 1.0\ncontroller: {torque_limit: 1.0}\n")
+    proc = run_cli(
+        "-m", "drive", command, "--config", str(settings), "-i", "virtual", "-c", f"none-{command}"
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "drive: error: CiA 402 node 1: reading 0x1000: no SDO answer (No SDO response received); is the "
+        "drive on the bus, at this node id and bit rate?"
+    )
+    assert len(proc.stderr.strip().splitlines()) == 1

@@ -15,10 +15,12 @@ from __future__ import annotations
 
 from array import array
 
+from drive.errors import DriveError
+
 NO_COMMAND = 15
 
 
-class ForeignCommand(ValueError):
+class ForeignCommand(DriveError, ValueError):
     """The drive reports applying a command this controller never sent."""
 
 

@@ -17,7 +17,7 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
-from drive.errors import FrameError
+from drive.errors import DriveError, FrameError
 
 _F32 = struct.Struct("<f")
 _U32 = struct.Struct("<I")
@@ -28,7 +28,7 @@ _U64 = struct.Struct("<Q")
 PLAIN, SCALED, FLOAT32, FLOAT64 = "plain", "scaled", "float32", "float64"  # how a signal's bits map
 
 
-class NotCompilable(ValueError):
+class NotCompilable(DriveError, ValueError):
     """The message has a signal this layout cannot express."""
 
 

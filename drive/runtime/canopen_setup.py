@@ -16,6 +16,7 @@ frames while the set-up waits for answers.
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import threading
 from collections.abc import Callable, Iterator
@@ -33,6 +34,9 @@ if TYPE_CHECKING:
     from drive.runtime.settings import DriveSettings
 
 T = TypeVar("T")
+
+# python-canopen logs each SDO it aborts on stderr; the set-up says what failed, in one line
+logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
 
 
 class SetupError(SafetyFault):
