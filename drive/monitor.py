@@ -102,18 +102,16 @@ class View:
 
     def _telemetry(self, msg: can.Message) -> None:
         """The built-in telemetry: three frames a tick (state, estimates, level)."""
-        codec, r = self.codec, self.codec.roles
-        first, second, _ = codec.telemetry_ids
-        v = codec.decode_values(msg.arbitration_id, msg.data) or {}
-        if msg.arbitration_id == first:
-            self._tel = {"x2hat": v[r.telemetry_speed], "error": v[r.telemetry_error]}
-        elif msg.arbitration_id == second:
-            self._tel.update(theta1_hat=v[r.telemetry_theta1], theta2_hat=v[r.telemetry_theta2])
-        elif len(self._tel) == 4:
-            self._tel["excitation"] = v[r.telemetry_level]
-            self.estimates = {k: float(x) for k, x in self._tel.items()}
-            self.errors.append(abs(self.estimates["error"]))
-            self._tel = {}
+        t = self.codec.decode_telemetry(msg.arbitration_id, msg.data, self._tel)
+        if t is not None:
+            self.estimates = {
+                "x2hat": t.speed,
+                "error": t.tracking_error,
+                "theta1_hat": t.theta1,
+                "theta2_hat": t.theta2,
+                "excitation": t.excitation,
+            }
+            self.errors.append(abs(t.tracking_error))
 
     @property
     def bus_load(self) -> float:

@@ -425,6 +425,35 @@ class Codec:
             return Truth(float(v[r.truth_speed]), float(v[r.truth_bristle]))
         return None  # telemetry comes in three frames (see decode_values), or not ours
 
+    def decode_telemetry(
+        self, arbitration_id: int, data: bytes | bytearray, pending: dict[str, float]
+    ) -> Telemetry | None:
+        """One of the telemetry's three frames (the inverse of :meth:`encode_telemetry`):
+        ``pending``, the caller's, holds the tick's first two; the whole record comes with
+        the third, and a third without the two before it is dropped."""
+        r = self.roles
+        first, second, _ = self.telemetry_ids
+        v = self._checked(self._by_id[arbitration_id], data, None)
+        if arbitration_id == first:
+            pending.clear()
+            pending.update(speed=v[r.telemetry_speed], error=v[r.telemetry_error])
+        elif arbitration_id == second:
+            pending.update(theta1=v[r.telemetry_theta1], theta2=v[r.telemetry_theta2])
+        elif len(pending) == 4:
+            p = {k: float(x) for k, x in pending.items()}
+            pending.clear()
+            return Telemetry(
+                p["speed"],
+                p["error"],
+                p["theta1"],
+                p["theta2"],
+                float(v[r.telemetry_level]),
+                int(v[r.telemetry_tick]),
+            )
+        else:
+            pending.clear()
+        return None
+
     def decode_values(self, arbitration_id: int, data: bytes | bytearray) -> dict[str, Any] | None:
         """Signal values of any DBC message by name (for logs and tools)."""
         msg = self._by_id.get(arbitration_id)

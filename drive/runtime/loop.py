@@ -102,8 +102,9 @@ class ControlLoop:
         """Place a valid position at its drive sample, check it, and step the observer."""
         sample = axis.place(event, self.local_tick)
         if axis.sample is not None:
-            step = event.value - axis.ctrl.position
-            self.supervisor.position(axis.name, sample - axis.sample, step, self._since(axis))
+            gap = sample - axis.sample
+            bus_s = self._since(axis) if gap > self.supervisor.max_gap else None  # only a gap needs it
+            self.supervisor.position(axis.name, gap, event.value - axis.ctrl.position, bus_s)
         try:
             axis.observe(event, sample)
         except ForeignCommand as exc:
@@ -122,7 +123,9 @@ class ControlLoop:
                 tol = torque_tolerance(axis.profile.quantum, state.applied_torque)
                 expected = axis.nearest_command(state.applied_torque, tol)
             else:
-                sup.silent_since(axis.name, axis.sample, state.sample, self._since(axis))
+                gap = state.sample - (axis.sample if axis.sample is not None else state.sample)
+                bus_s = self._since(axis) if gap > sup.max_gap else None  # only a gap needs it
+                sup.silent_since(axis.name, axis.sample, state.sample, bus_s)
                 expected = axis.timeline.reported(state.sample - 1)
             if expected is not None:
                 sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)

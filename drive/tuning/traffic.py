@@ -166,20 +166,14 @@ class _Reader:
             self._telemetry(arb, data)
 
     def _telemetry(self, arb: int, data: bytes) -> None:
-        codec = self.codec
-        r = codec.roles
-        tel_state, tel_est, _ = codec.telemetry_ids
-        v = codec.decode_values(arb, data) or {}
-        pending = self.pending_tel
-        if arb == tel_state:
-            self.pending_tel = {"speed": v[r.telemetry_speed], "error": v[r.telemetry_error]}
-        elif arb == tel_est:
-            pending.update(theta1=v[r.telemetry_theta1], theta2=v[r.telemetry_theta2])
-        elif len(pending) == 4:
-            pending.update(level=v[r.telemetry_level], tick=v[r.telemetry_tick])
-            for key, value in pending.items():
+        t = self.codec.decode_telemetry(arb, data, self.pending_tel)
+        if t is not None:
+            for key, value in zip(
+                ("speed", "error", "theta1", "theta2", "level", "tick"),
+                (t.speed, t.tracking_error, t.theta1, t.theta2, t.excitation, t.tick),
+                strict=True,
+            ):
                 self.tel[key].append(float(value))
-            self.pending_tel = {}
 
     def result(self) -> LoggedRun:
         run = self.run
