@@ -29,10 +29,11 @@ from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.app import loop_summary, make_axes, make_loop, start_drives, stop_drives
 from drive.runtime.axis import Axis
 from drive.runtime.clocks import make_clock
+from drive.runtime.record import Recorder
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.traffic_log import TrafficLog
 from drive.tuning.traffic import LoggedRun
-from drive.tuning.traffic import read_log as _read_log
+from drive.tuning.tune import online_settings
 
 Settings = DriveSettings | Mapping[str, Any] | str | Path | None
 
@@ -65,6 +66,8 @@ class Loop:
         codec = Codec(s.dbc or DEFAULT_DBC, s.roles)
         self.axes: list[Axis] = make_axes(s, codec)
         self._log = TrafficLog(log) if log is not None else None
+        source = str(settings) if isinstance(settings, str | Path) else "settings"
+        self._recorder = Recorder(self._log.path, s, source) if self._log is not None else None
         self._loop = make_loop(s, bus, self.axes, codec, self._log, stop or threading.Event())
         self._clock = make_clock(
             s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
@@ -77,6 +80,8 @@ class Loop:
     def __enter__(self) -> Loop:
         try:
             start_drives(self._loop, self.settings)
+            if self._recorder is not None:
+                self._recorder.started(self.axes)
         except BaseException as exc:  # no __exit__ follows a failed __enter__: stop here
             self.__exit__(type(exc), exc, exc.__traceback__)
             raise
@@ -122,19 +127,19 @@ class Loop:
             note = stop_drives(self._loop)
             if note:
                 self._reason += f"; {note}"
+            if self._recorder is not None:
+                self._recorder.ended(self.axes, self._reason)
         finally:
             if self._log is not None:
                 self._log.close()
                 self._closed = True
 
 
-def read_log(path: str | Path, settings: Settings = None) -> LoggedRun:
-    """A traffic log of the built-in drive as arrays, one entry per position the controller
-    observed (:class:`~drive.tuning.traffic.LoggedRun`); ``settings``: the run's, for its
-    DBC, encoder and command hold (default: ``controller.yaml`` beside the log, else the
-    defaults)."""
+def read_log(path: str | Path, settings: Settings = None, axis: str | None = None) -> LoggedRun:
+    """A traffic log as arrays, one entry per position the controller observed
+    (:class:`~drive.tuning.traffic.LoggedRun`), of ``axis`` (default: the first); any
+    profile.  ``settings``: the run's (default: its run record beside the log, else
+    ``controller.yaml`` beside it, else the defaults)."""
     p = Path(path)
-    if settings is None and (p.parent / "controller.yaml").exists():
-        settings = p.parent / "controller.yaml"
-    s = settings_of(settings)
-    return _read_log(p, Codec(s.dbc or DEFAULT_DBC, s.roles), s.encoder_bits, s.command_hold_samples)
+    run = online_settings(p, None if settings is None else settings_of(settings))
+    return run.read(axis)

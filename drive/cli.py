@@ -170,6 +170,7 @@ def _tune(args: argparse.Namespace) -> int:
         args.vartheta,
         progress=not args.json,
         bandwidth=args.bandwidth,
+        axis=args.axis,
     )
     if report["warning"]:
         print(f"drive: warning: {report['warning']}", file=sys.stderr)
@@ -212,7 +213,7 @@ def _report(args: argparse.Namespace) -> int:
     from drive.tuning.report import make_report
 
     try:
-        paths = make_report(Path(args.run_dir), args.dbc)
+        paths = make_report(Path(args.run_dir), args.dbc, args.axis)
     except ImportError as exc:
         print(f"drive: {exc}", file=sys.stderr)
         return 1
@@ -262,7 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
     tune = sub.add_parser("tune", help="replay a logged run with candidate observer gains")
     tune.add_argument("log", help="any log python-can reads: .blf .asc .log .csv .trc .mf4")
     tune.add_argument("--dbc", help="DBC file (default: the settings', else dbc/drive.dbc)")
-    tune.add_argument("--config", help="the run's settings (default: controller.yaml beside the log)")
+    tune.add_argument(
+        "--config",
+        help="the run's settings (default: its record beside the log, LOG.run.json, else controller.yaml)",
+    )
+    tune.add_argument("--axis", help="the axis to tune, as the summary names it (default: the first)")
     tune.add_argument(
         "--k1", type=number(1e-6, 1e6), nargs="+", help="candidate gains (default 1 3 7 and the online one)"
     )
@@ -295,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="PNG plots of a run folder, from its traffic log")
     report.add_argument("run_dir")
     report.add_argument("--dbc", help="DBC file (default dbc/drive.dbc)")
+    report.add_argument("--axis", help="the axis to plot, as the summary names it (default: the first)")
     report.set_defaults(func=_report)
     return parser
 

@@ -80,7 +80,7 @@ class View:
             if msg.arbitration_id in self.codec.telemetry_ids:
                 self._telemetry(msg)
                 return
-            event = self.profile.handle(msg)
+            event = self.profile.listen(msg)
         except FrameError:
             self.refused += 1
             return

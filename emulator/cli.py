@@ -232,8 +232,11 @@ def _run_on_bus(
     per_axis = settings.per_axis()
     buses: list[can.BusABC] = []
     try:
+        config = dict(settings.bus)
+        if config.get("interface") == "virtual":  # frames keep the drive's stamps (DriveNode)
+            config.setdefault("preserve_timestamps", True)
         for _ in per_axis:
-            buses.append(open_bus(settings.bus))
+            buses.append(open_bus(config))
         nodes = [DriveNode(s, bus, codec, stop=stop) for s, bus in zip(per_axis, buses, strict=True)]
         _say_nodes(settings, nodes)
         results = _run_threads(nodes, stop)

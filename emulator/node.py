@@ -93,6 +93,8 @@ class DriveNode:
         self._commanded = False  # a valid command since the last SYNC (SYNC-driven profiles)
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self.faults = FaultInjector(settings.faults, settings.dt) if settings.faults.any else None
+        # in real time, the time of the current sample on the drive's clock: its frames carry it
+        self._stamp: float | None = None
 
     @property
     def sample(self) -> int:
@@ -101,8 +103,9 @@ class DriveNode:
     # --- frames ------------------------------------------------------------------------
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
+        stamp = time.time() if self._stamp is None else self._stamp
         self.bus.send(
-            can.Message(timestamp=time.time(), arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False)
         )
         self.stats.frames_sent += 1
 
@@ -311,11 +314,18 @@ class DriveNode:
             delivered = self.advance()
 
     def _run_realtime(self, limit: int | None) -> None:
+        """A sample every period of the drive's clock, which is exact: a frame is stamped
+        with its sample's time on it, as a hardware drive's regular schedule and a kernel's
+        receive timestamp show it (where the bus keeps the stamp: the emulator's virtual
+        bus), not with this process's lateness (a Python program on a shared host, which a
+        drive on its own timer does not have)."""
         period = round(1e9 * self.settings.dt)
         start = time.perf_counter_ns()
+        wall = time.time()
         k = 0
         while not self._done(limit):
             k += 1
+            self._stamp = wall + k * period * 1e-9
             sleep_until(start + k * period)
             while (msg := self.bus.recv(0.0)) is not None:
                 self.handle(msg)

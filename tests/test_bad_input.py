@@ -182,6 +182,24 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
     ("tune device", ("-m", "drive", "tune", "/dev/zero"), "", r"/dev/zero: a character device, not a file"),
     ("report fifo", ("-m", "drive", "report", "{d}/folder"), "", r"traffic.blf: a FIFO, not a file"),
     (
+        "record json",
+        ("-m", "drive", "tune", "{d}/rec.blf"),
+        "",
+        r"rec.blf.run.json: not a run record \(JSON\)",
+    ),
+    (
+        "record format",
+        ("-m", "drive", "tune", "{d}/old.blf"),
+        "",
+        r"old.blf.run.json: not a run record of format 1 \(expected a settings mapping\)",
+    ),
+    (
+        "record settings",
+        ("-m", "drive", "tune", "{d}/lies.blf"),
+        "",
+        r"lies.blf.run.json: rate_hz: expected a number from 1 to 20000, got -1",
+    ),
+    (
         "tune k1",
         ("-m", "drive", "tune", "{d}/text.blf", "--k1", "-1"),
         "",
@@ -220,6 +238,13 @@ def test_bad_input_is_one_line_and_exit_2(
     os.mkfifo(tmp_path / "fifo.blf")  # a reader that opened it would wait for a writer forever
     (tmp_path / "folder").mkdir()
     os.mkfifo(tmp_path / "folder" / "traffic.blf")
+    for name, record in (
+        ("rec", "{not json"),
+        ("old", '{"format": 0}'),
+        ("lies", '{"format": 1, "settings": {"rate_hz": -1}}'),
+    ):
+        (tmp_path / f"{name}.blf").write_text("not a log\n")
+        (tmp_path / f"{name}.blf.run.json").write_text(record)
     args = [a.replace("{f}", str(settings)).replace("{d}", str(tmp_path)) for a in command]
     proc = run_cli(*args, timeout=60)
     lines = proc.stderr.strip().splitlines()

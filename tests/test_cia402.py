@@ -115,6 +115,14 @@ def test_interpolation_period_refuses_a_rate_0x60c2_cannot_say() -> None:
         p.interpolation_period(1 / 3000)
 
 
+def synced(profile: CiA402Profile, msg: can.Message) -> Any:
+    """``msg`` handled as the answer to a SYNC of its own (the drive's next sample)."""
+    t = profile.syncs.sent + 1.0
+    profile.cycle_sent(0x80, t)
+    msg.timestamp = t + 0.5
+    return profile.handle(msg)
+
+
 def tpdo(statusword: int, position: int = 0, torque: int = 0) -> can.Message:
     return can.Message(
         arbitration_id=0x185, data=struct.pack("<Hih", statusword, position, torque), is_extended_id=False
@@ -171,11 +179,11 @@ def test_heartbeat_consumer() -> None:
     profile.monitor_heartbeat(100)
     beat = can.Message(arbitration_id=0x705, data=bytes([5]), is_extended_id=False)
     for _ in range(150):
-        assert isinstance(profile.handle(tpdo(0x1237)), Position)
+        assert isinstance(synced(profile, tpdo(0x1237)), Position)
     assert profile.handle(beat) is None
     for _ in range(150):
-        profile.handle(tpdo(0x1237))
-    event = profile.handle(tpdo(0x1237))
+        synced(profile, tpdo(0x1237))
+    event = synced(profile, tpdo(0x1237))
     assert isinstance(event, State) and event.state == DriveState.FAULT
     assert event.fault.startswith("no heartbeat for 151 samples (producer time 0x1017 = 100 ms)")
     left = profile.handle(can.Message(arbitration_id=0x705, data=bytes([0x7F]), is_extended_id=False))
@@ -433,3 +441,48 @@ def test_an_eds_that_lacks_what_the_loop_needs(
     summary, _, frames = run(virtual_buses, f"cia-eds-{'-'.join(objects)}", cia402={"eds": str(eds)})
     assert summary["error"] == f"CiA 402 node 5: {said}"
     assert p.ENABLE_OPERATION not in pdo_words(frames)
+
+
+def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_run(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
+) -> None:
+    """CiA 402 drive time is counted in SYNCs: with 2 % of the TPDO1s dropped, the loop
+    counts each lost one (not one sample per TPDO1, nor the tick it happened to read it
+    in), and the log, read with the same profile, replays the run to its final estimates."""
+    from drive.tuning.tune import tune
+    from emulator.faults import FaultSettings
+
+    log = tmp_path / "drops.blf"
+    emulated = EmulatorSettings(
+        mode="lockstep",
+        profile="cia402",
+        node_id=NODE,
+        rated_torque=RATED,
+        faults=FaultSettings(seed=5, drop_rate=0.02, start_s=0.05),
+    )
+    summary, (node,) = run_against_nodes(
+        virtual_buses,
+        "cia-drops",
+        [emulated],
+        {
+            "profile": "cia402",
+            "node_id": NODE,
+            "clock": "local",
+            "duration_s": 2.0,
+            "controller": {"k1": 3.0},
+            "log": {"file": str(log)},
+            "feedback_timeout_ticks": 200,  # the drive steps once a SYNC: under load, late
+        },
+    )
+    assert summary["error"] is None, summary["error"]
+    assert node.faults is not None
+    dropped = node.faults.injected  # over the drive's whole run, its stop included
+    # a TPDO1 the drive's thread sent after the next SYNC went out is that SYNC's, and the
+    # one answering it is refused (one a SYNC): an extra sample lost, counted as invalid
+    late = summary["invalid_frames"]
+    assert summary["refused_by_message"] == ({"TPDO1": late} if late else {})
+    assert dropped > 20 and dropped - 2 <= summary["samples_lost"] - late <= dropped
+    report = tune(log, None, None, None, None, progress=False)
+    assert report["feedback_gaps"] == summary["samples_lost"]
+    online = next(c for c in report["candidates"] if c["online"])
+    assert online["final_max_rel_error"] == 0.0

@@ -459,3 +459,52 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
         summary["error"],
     ), summary["error"]
     assert summary["ticks"] == 0
+
+
+def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the_run(
+    emulator_process: Callable[..., Any], tmp_path: Path
+) -> None:
+    """ODrive positions carry no sample count: each is placed by the stream's cadence.
+    With 2 % of them dropped, every position the loop observed sits at the drive sample it
+    was measured at (the emulated drive stamps each frame with its sample's time on its
+    own clock), the samples lost are the frames dropped, and the replay of the log with the
+    run's gains lands on the run's final estimates."""
+    import threading
+
+    from drive.runtime.app import run_controller
+    from drive.tuning.tune import online_settings, tune
+
+    _, url = emulator_process(
+        profile="odrive",
+        firmware="0.6",
+        node_id=NODE,
+        mode="realtime",
+        torque_limit=1.0,
+        faults={"seed": 3, "drop_rate": 0.02, "start_s": 0.2},
+    )
+    log = tmp_path / "drops.blf"
+    summary = run_controller(
+        None,
+        {
+            "profile": "odrive",
+            "firmware": "0.6",
+            "node_id": NODE,
+            "telemetry_every": 0,
+            "duration_s": 3.0,
+            "controller": {"torque_limit": 1.0, "k1": 7.0},
+            "log": {"file": str(log)},
+        },
+        {"interface": "socketcand", "channel": url},
+        threading.Event(),
+    )
+    assert summary["error"] is None, summary["error"]
+    run = online_settings(log, None).read()
+    estimates = [m for m in can.LogReader(str(log)) if m.arbitration_id == (NODE << 5 | 0x09)]
+    t0 = estimates[0].timestamp
+    true_sample = {round(m.timestamp, 6): round((m.timestamp - t0) * 1e3) for m in estimates}
+    truth = [true_sample[round(t, 6)] for t in run.feedback_time]
+    assert [int(i) - int(run.index[0]) for i in run.index] == [s - truth[0] for s in truth]
+    missing = (truth[-1] - truth[0] + 1) - len(truth)
+    assert missing > 20 and summary["samples_lost"] == missing == run.feedback_gaps
+    online = next(c for c in tune(log, None, None, None, None, progress=False)["candidates"] if c["online"])
+    assert online["final_max_rel_error"] == 0.0

@@ -90,9 +90,9 @@ def test_a_log_without_its_settings_is_said_so_and_claims_no_online_gain(
     proc = run_cli("-m", "drive", "tune", str(alone), timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.strip().splitlines()[-1] == (
-        f"drive: warning: {alone}: no controller.yaml beside the log and no --config: the run's "
-        "gains, encoder and rate are taken as the defaults, and no candidate is compared with the "
-        "logged telemetry as the online one"
+        f"drive: warning: {alone}: no run record or controller.yaml beside the log and no --config: "
+        "the run's gains, encoder and rate are taken as the defaults, and no candidate is compared "
+        "with the logged telemetry as the online one"
     )
     assert "*" not in proc.stdout and "online gain" not in proc.stdout
 
@@ -124,7 +124,7 @@ def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_
 
     holed = tmp_path / "holed.blf"
     convert(logged_run, holed, keep)
-    run = read_log(holed, codec)
+    run = read_log(holed, codec=codec)
     assert run.feedback_gaps == len(dropped_fb)
     assert run.command_gaps == len(dropped_cmd)
     assert run.samples == round(DURATION * 1000) - len(dropped_fb)
@@ -218,15 +218,15 @@ def test_unreadable_log_is_named(tmp_path: Path) -> None:
     from drive.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"none\.blf: no such file \(a traffic log\)"):
-        read_log(tmp_path / "none.blf", Codec())
+        read_log(tmp_path / "none.blf")
     empty = tmp_path / "empty.asc"
     empty.write_text("")
     with pytest.raises(ConfigError, match=r"empty\.asc: empty file, no frames"):
-        read_log(empty, Codec())
+        read_log(empty)
     header_only = tmp_path / "header.asc"
     header_only.write_text("date Sun Dec 13 07:00:00.000 am 2026\nbase hex  timestamps absolute\n")
-    with pytest.raises(ConfigError, match="no valid EncoderFeedback frames"):
-        read_log(header_only, Codec())
+    with pytest.raises(ConfigError, match="no position of the builtin drive in a run"):
+        read_log(header_only)
     # a CiA 402 log: RPDO1 of node 1 shares the id 0x201 with a telemetry frame
     cia = tmp_path / "cia402.asc"
     with can.ASCWriter(str(cia)) as writer:
@@ -237,8 +237,8 @@ def test_unreadable_log_is_named(tmp_path: Path) -> None:
             writer.on_message_received(
                 can.Message(timestamp=k * 1e-3, arbitration_id=0x181, data=bytes(8), is_extended_id=False)
             )
-    with pytest.raises(ConfigError, match=r"in 40 frames; drive tune reads runs of the built-in drive"):
-        read_log(cia, Codec())
+    with pytest.raises(ConfigError, match=r"no position of the builtin drive in a run .* in 40 frames"):
+        read_log(cia)
 
 
 def test_tune_takes_the_run_folder_and_report_the_log(logged_run: Path) -> None:
@@ -285,3 +285,67 @@ def test_tracking_gains_from_a_bandwidth_within_the_delay() -> None:
     assert lowered["bandwidth"] < 5000.0
     assert lowered["phase_margin_deg"] == pytest.approx(45.0)
     assert "so w = " in lowered["why"]
+
+
+DRIVES = {
+    "odrive-0.5.6": ({"profile": "odrive", "firmware": "0.5.6", "node_id": 3}, None),
+    "odrive-0.6": ({"profile": "odrive", "firmware": "0.6", "node_id": 3}, None),
+    "cia402": ({"profile": "cia402", "node_id": 1, "clock": "local"}, None),
+    "cia402-two-axes": ({}, "cia402-two-axes"),
+}
+
+
+@pytest.mark.parametrize("drive", DRIVES, ids=list(DRIVES))
+def test_tune_reads_each_drives_log_and_its_online_candidate_is_the_run(tmp_path: Path, drive: str) -> None:
+    """ODrive and CiA 402 logs are read with the loop's own profiles (placed by the drive's
+    cadence, counted in SYNCs), and the replay with the run's gains lands on its final
+    estimates, for every axis: the run record beside the log holds the settings and the
+    rated torque its set-up read by SDO, the log itself nothing but the bus."""
+    import drive as api
+
+    profile, example = DRIVES[drive]
+    examples = Path(__file__).resolve().parents[1] / "docs" / "examples"
+    if example:
+        channel = str(examples / f"emulator-{example}.yaml")
+        settings: Any = yaml.safe_load((examples / f"controller-{example}.yaml").read_text())
+        settings.pop("realtime")
+    else:
+        channel = "default"
+        settings = {**profile, "controller": {"torque_limit": 1.0, "k1": 7.0}}
+    emu = {k: v for k, v in profile.items() if k != "clock"}
+    bus = can.Bus(interface="emulator", channel=channel, torque_limit=1.0, rated_torque=2.0, **emu)
+    log = tmp_path / "run.blf"
+    try:
+        with api.Loop(bus, settings, log=log) as loop:
+            loop.run(seconds=1.5)
+    finally:
+        bus.shutdown()
+    summary = loop.summary()
+    assert summary["error"] is None
+    per_axis = summary.get("axes") or {"axis0": summary}
+    for name, axis in per_axis.items():
+        report = tune(log, None, None, None, None, progress=False, axis=name)
+        assert report["axis"] == name and report["settings"].endswith("run.blf.run.json")
+        online = next(c for c in report["candidates"] if c["online"])
+        assert online["final_max_rel_error"] == 0.0
+        assert (online["theta1_hat"], online["theta2_hat"]) == (axis["theta1_hat"], axis["theta2_hat"])
+        assert report["samples"] == axis["last_sample"] - api.read_log(log, axis=name).index[0] + 1
+    if len(per_axis) > 1:  # the axes are told apart: each its own estimates
+        assert len({a["theta1_hat"] for a in per_axis.values()}) == len(per_axis)
+
+
+def test_report_plots_an_odrive_run_from_its_replay(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    import drive as api
+    from drive.tuning.report import make_report
+
+    bus = can.Bus(interface="emulator", torque_limit=1.0, profile="odrive", node_id=3)
+    log = tmp_path / "run.blf"
+    settings = {"profile": "odrive", "node_id": 3, "controller": {"torque_limit": 1.0, "k1": 7.0}}
+    try:
+        with api.Loop(bus, settings, log=log) as loop:
+            loop.run(seconds=0.5)
+    finally:
+        bus.shutdown()
+    paths = make_report(log)
+    assert {p.name for p in paths} >= {"tracking.png", "speed.png", "estimates.png", "torque.png"}

@@ -9,7 +9,9 @@ of the device-control state machine, and the scaling of torque and time.
 Each tick the controller sends RPDO1 (controlword, target torque 0x6071 in thousandths of
 the rated torque 0x6076, mode 10) and the bus gets one SYNC; the drive applies the RPDO
 at the SYNC and answers with TPDO1 (statusword, position actual value 0x6064, torque
-actual value 0x6077).  Before that, :mod:`drive.runtime.canopen_setup` configures the
+actual value 0x6077).  The drive's time is counted in SYNCs: a TPDO1 is placed at the
+newest SYNC sent before it arrived (:class:`drive.protocol.drivetime.SyncGrid`), so a
+lost one counts as a gap.  Before that, :mod:`drive.runtime.canopen_setup` configures the
 drive by SDO (mapping, mode, interpolation period, heartbeat) and starts it (NMT); the
 profile then walks the state machine in answer to each TPDO1, under SYNCs produced at the
 loop's rate, resets a fault with retries when asked to, and consumes the heartbeat.
@@ -25,8 +27,9 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import round_to_step
-from drive.errors import ConfigError
+from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc
+from drive.protocol.drivetime import SyncGrid
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
@@ -259,6 +262,9 @@ class CiA402Profile(DriveProfile):
         self._edge_high = False
         self.waiting_for = ""  # what start-up waits for, for the timeout's message
         self._sync = self.db.encode("SYNC", {})
+        self._sync_id = self._sync[0]
+        self.syncs = SyncGrid()
+        self._sample = -1  # of the last TPDO1 placed
         # the per-tick PDOs, compiled from the DBC and checked against cantools
         m = self.db.messages
         self._rpdo_id = self.db.ids["RPDO1"]
@@ -283,6 +289,12 @@ class CiA402Profile(DriveProfile):
             return None
         return float(self._rpdo_layout.decode(msg.data)[1]) * self.step
 
+    def stops(self, msg: can.Message) -> bool:
+        if msg.arbitration_id != self._rpdo_id:
+            return False
+        controlword = int(self._rpdo_layout.decode(msg.data)[0])
+        return controlword & ENABLE_OPERATION != ENABLE_OPERATION  # out of operation enabled
+
     def _rpdo(self, controlword: int, torque: float) -> Frame:
         permille = round(torque / self.step)
         return self._rpdo_id, self._rpdo_layout.encode((controlword, permille, CST))
@@ -294,6 +306,10 @@ class CiA402Profile(DriveProfile):
 
     def cycle_frames(self) -> list[Frame]:
         return [self._sync]
+
+    def cycle_sent(self, arbitration_id: int, t: float) -> None:
+        if arbitration_id == self._sync_id:
+            self.syncs.synced(t)
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
         return [self._rpdo(ENABLE_OPERATION, torque)]
@@ -316,7 +332,7 @@ class CiA402Profile(DriveProfile):
     def handle(self, msg: can.Message) -> Event | None:
         name = self.db.names.get(msg.arbitration_id)
         if name == "TPDO1":
-            return self._tpdo(msg.data)
+            return self._tpdo(msg.data, float(msg.timestamp))
         if name == "Heartbeat" and msg.data:
             self._since_heartbeat = 0
             nmt = msg.data[0] & 0x7F
@@ -325,7 +341,19 @@ class CiA402Profile(DriveProfile):
                 return State(DriveState.FAULT, f"the drive left OPERATIONAL: its heartbeat says {said}")
         return None
 
-    def _tpdo(self, data: bytes | bytearray) -> Event | None:
+    def _place(self, t: float) -> int:
+        """The SYNC a TPDO1 answers; a second TPDO1 for one SYNC is refused (synchronous
+        transmission sends one: a repetition, or another sender's)."""
+        sample = self.syncs.place(t)
+        if sample <= self._sample:
+            raise FrameError(
+                f"TPDO1: a second frame for SYNC {sample} (the drive sends one per SYNC): "
+                "a repetition, a late answer or another sender's"
+            )
+        self._sample = sample
+        return sample
+
+    def _tpdo(self, data: bytes | bytearray, t: float) -> Event | None:
         statusword, position, torque = self._tpdo_layout.decode(data)
         self._since_heartbeat += 1
         if self._heartbeat_limit and self._since_heartbeat > self._heartbeat_limit:
@@ -343,7 +371,9 @@ class CiA402Profile(DriveProfile):
             if statusword & FOLLOWS_TARGET:
                 self._starting = False
                 return Position(
-                    position * self.q, State(DriveState.ENABLED, applied_torque=torque * self.step)
+                    position * self.q,
+                    State(DriveState.ENABLED, applied_torque=torque * self.step),
+                    self._place(t),
                 )
             why = f"{said}, bit 12 clear: the drive does not follow the target torque"
             if not self._starting:

@@ -9,9 +9,11 @@ control, passthrough), a zero torque, and Set_Axis_State CLOSED_LOOP_CONTROL; th
 enabled when its Heartbeat reports that state with no axis error, and any other state
 during the run stops it.  Each tick sends Set_Input_Torque (float32 N m), which also feeds
 the axis watchdog.  Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates,
-float32 revolutions.  The 0.6 line's Get_Torques reports the torque setpoint the drive
-uses, which the loop holds against its own commands.  ODrive frames carry no counter and
-no CRC.
+float32 revolutions, sent on the drive's own clock with no sample count: each is placed
+at its sample by the stream's cadence, from its receive timestamp
+(:class:`drive.protocol.drivetime.Cadence`), so a lost one counts as a gap.  The 0.6
+line's Get_Torques reports the torque setpoint the drive uses, which the loop holds
+against its own commands.  ODrive frames carry no counter and no CRC.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import can
 from drive.core.units import TWO_PI, float32
 from drive.errors import ConfigError, FrameError
 from drive.protocol.dbcfile import builtin_dbc
+from drive.protocol.drivetime import Cadence
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
@@ -89,10 +92,18 @@ class ODriveDatabase(NodeMessages):
 
 
 class ODriveProfile(DriveProfile):
-    name = "odrive"
+    """``period_s``: the period of Get_Encoder_Estimates (the loop's); ``wall_time`` False
+    for a lockstep peer, whose frames each count one sample."""
 
-    def __init__(self, node_id: int = 0, dbc: str | Path = ODRIVE_DBC) -> None:
+    name = "odrive"
+    placed_by_arrival = True
+
+    def __init__(
+        self, node_id: int = 0, dbc: str | Path = ODRIVE_DBC, period_s: float = 1e-3, wall_time: bool = True
+    ) -> None:
         self.db = ODriveDatabase(node_id, dbc)
+        self.cadence = Cadence(period_s, wall_time)
+        self._last_estimate = b""
         self._torque_id = self.db.ids["Set_Input_Torque"]
         # the per-tick frames, compiled from the DBC and checked against cantools
         m = self.db.messages
@@ -132,7 +143,7 @@ class ODriveProfile(DriveProfile):
             position = self._estimates.decode(msg.data)[0]
             if not math.isfinite(position):
                 raise FrameError(f"Get_Encoder_Estimates: position {position} is not finite")
-            return Position(position * TWO_PI)
+            return Position(position * TWO_PI, sample=self._place(msg))
         if name == "Heartbeat":
             v = self.db.decode(name, msg.data)
             error = int(v["Axis_Error"])
@@ -154,10 +165,39 @@ class ODriveProfile(DriveProfile):
             return None if self._state is None else State(self._state, applied_torque=target)
         return None
 
+    def _place(self, msg: can.Message) -> int:
+        """The drive sample of a position, by the stream's cadence; a second frame in one
+        sample's slot is refused: a repetition if it is the same bytes, else another sender's."""
+        cadence = self.cadence
+        last = cadence.sample
+        sample = cadence.place(float(msg.timestamp))
+        data = bytes(msg.data)
+        if sample == last:
+            ms = cadence.period * 1e3
+            repeated = data == self._last_estimate
+            raise FrameError(
+                f"Get_Encoder_Estimates: a second frame within one sample ({ms:g} ms) of the drive's "
+                "cadence: "
+                + (
+                    "a repetition"
+                    if repeated
+                    else "the last one late by more than a sample, or another sender's"
+                ),
+                repeated,
+            )
+        self._last_estimate = data
+        return sample
+
     def commanded(self, msg: can.Message) -> float | None:
         if msg.arbitration_id != self._torque_id:
             return None
         return float(self._torque.decode(msg.data)[0])
+
+    def stops(self, msg: can.Message) -> bool:
+        if self.db.names.get(msg.arbitration_id) != "Set_Axis_State":
+            return False
+        requested = self.db.decode("Set_Axis_State", msg.data)["Axis_Requested_State"]
+        return int(requested) != self.db.closed_loop
 
     def position_rate_advice(self, period_ms: float) -> str:
         line = "encoder_msg_rate_ms" if self._torques is not None else "encoder_rate_ms"  # 0.6, 0.5.6

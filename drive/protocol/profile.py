@@ -87,11 +87,19 @@ class DriveProfile(ABC):
     resets_itself: bool = False
     #: what the start-up waits for, said when it times out ("" where the state says it)
     waiting_for: str = ""
+    #: positions placed by their arrival on the drive's own clock (no sample count in the
+    #: frame): the loop times them before the run, against the rate it wants
+    placed_by_arrival: bool = False
 
     def commanded(self, msg: can.Message) -> float | None:
         """The torque a command frame of this profile carries, as a listener sees it on the
         bus (``drive monitor``); ``None`` for any other frame."""
         return None
+
+    def stops(self, msg: can.Message) -> bool:
+        """Whether a frame of this profile, as a listener sees it on the bus, is its
+        shutdown's (the run ends there): the replay of a log ends on it."""
+        return False
 
     def position_rate_advice(self, period_ms: float) -> str:
         """What makes the drive send its position every ``period_ms`` (said when it is slower)."""
@@ -152,6 +160,19 @@ class DriveProfile(ABC):
         after each tick's commands, and between frames while the loop waits to start or stop."""
         return []
 
+    def cycle_sent(self, arbitration_id: int, t: float) -> None:  # noqa: B027 (most have no cycle)
+        """A frame on an id of :meth:`cycle_frames` went out, stamped ``t`` (s, the frame's
+        timestamp as the traffic log keeps it): the drive's time, where a SYNC counts it."""
+
+    def listen(self, msg: can.Message) -> Event | None:
+        """:meth:`handle` for a listener to the bus (``drive monitor``, the replay of a log),
+        which sees the cycle frames the controller sent among the drive's."""
+        for arb, _ in self.cycle_frames():
+            if msg.arbitration_id == arb:
+                self.cycle_sent(arb, float(msg.timestamp))
+                return None
+        return self.handle(msg)
+
     @abstractmethod
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         """(DLC, frames per tick) of the steady traffic, both directions, for the bus load."""
@@ -200,6 +221,11 @@ class BuiltinProfile(DriveProfile):
         if msg.arbitration_id != self.codec.command_id:
             return None
         return self.codec.decode_command(msg.data).torque  # FrameError on a bad CRC or length
+
+    def stops(self, msg: can.Message) -> bool:
+        if msg.arbitration_id != self.codec.control_id:
+            return False
+        return self.codec.decode_control(bytes(msg.data)).command == "Disable"
 
     def command(self, torque: float, sample: int) -> list[Frame]:
         data = self.codec.encode_command(torque, self.counter, sample)

@@ -26,9 +26,10 @@ class ProfileOptions:
     hold: int = 2  # builtin: the drive's command freshness, in samples
     firmware: str = "0.6"  # odrive: the firmware line
     rated_torque: float | None = None  # cia402: 0x6076 in N m (None: read from the drive)
-    rate_hz: float = 1000.0  # cia402: the SYNC rate, which counts the drive's time
+    rate_hz: float = 1000.0  # cia402: the SYNC rate; odrive: the rate of its positions
     fault_reset_s: float = 0.4  # cia402: drive time given to each fault reset
     fault_reset_tries: int = 3
+    wall_time: bool = True  # odrive: the drive's samples pass at the wall clock's pace (not lockstep)
 
 
 def make_profile(name: str, codec: Codec, options: ProfileOptions) -> DriveProfile:
@@ -37,7 +38,7 @@ def make_profile(name: str, codec: Codec, options: ProfileOptions) -> DriveProfi
     if name == "builtin":
         return BuiltinProfile(codec, o.encoder_bits, o.hold)
     if name == "odrive":
-        return ODriveProfile(o.node_id, odrive_dbc(o.firmware))
+        return ODriveProfile(o.node_id, odrive_dbc(o.firmware), 1.0 / o.rate_hz, o.wall_time)
     if name == "cia402":
         return CiA402Profile(
             o.node_id, o.rated_torque, o.encoder_bits, o.rate_hz, o.fault_reset_s, o.fault_reset_tries

@@ -16,13 +16,14 @@ from drive.core.controller import AdaptiveController
 from drive.errors import ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
-from drive.protocol.registry import ProfileOptions, make_profile
+from drive.protocol.registry import make_profile
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
 from drive.runtime.bus import HARDWARE, open_bus, socketcan_config
 from drive.runtime.clocks import make_clock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
+from drive.runtime.record import Recorder
 from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import summary
 from drive.runtime.stop import arm
@@ -34,24 +35,13 @@ from drive.runtime.traffic_log import LogFault, TrafficLog
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     axes = []
     for spec in settings.axis_list():
-        options = ProfileOptions(
-            spec.node_id,
-            settings.encoder_bits,
-            settings.command_hold_samples,
-            settings.firmware,
-            settings.rated_torque,
-            settings.rate_hz,
-            settings.cia402.fault_reset_s,
-            settings.cia402.fault_reset_tries,
-        )
-        profile = make_profile(settings.profile, codec, options)
+        profile = make_profile(settings.profile, codec, settings.profile_options(spec.node_id))
         ctrl = AdaptiveController(
             settings.controller_config(controller=spec.controller),
             settings.make_reference(spec.reference),
             quantize=profile.quantize,
         )
-        name = "axis0" if settings.axes is None else f"node{spec.node_id}"
-        axes.append(Axis(profile, ctrl, name, in_flight=settings.feedback_timeout_ticks))
+        axes.append(Axis(profile, ctrl, settings.axis_name(spec.node_id), settings.feedback_timeout_ticks))
     return axes
 
 
@@ -130,8 +120,9 @@ def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> dict[str,
     return summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
 
 
-def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
-    """Enable, run until the duration, a stop or a fault, then stop safely.
+def run_loop(settings: DriveSettings, loop: ControlLoop, recorder: Recorder | None = None) -> dict[str, Any]:
+    """Enable, run until the duration, a stop or a fault, then stop safely; ``recorder``
+    keeps the run record beside the traffic log.
 
     ``summary["error"]`` holds what stopped the loop early (a safety fault or a bus
     failure), else ``None``.
@@ -147,12 +138,16 @@ def run_loop(settings: DriveSettings, loop: ControlLoop) -> dict[str, Any]:
     try:
         with rt:
             start_drives(loop, s)
+            if recorder is not None:
+                recorder.started(loop.axes)
             clock.run(loop, ticks)
         reason = "stopped" if loop.stop.is_set() else "duration reached"
     except (SafetyFault, BusFault, LogFault) as exc:
         reason = error = str(exc)
     finally:
         note = stop_drives(loop)
+        if recorder is not None:
+            recorder.ended(loop.axes, reason + (f"; {note}" if note else ""))
     out = loop_summary(loop, reason + (f"; {note}" if note else ""), error)
     out["notes"] = rt.notes
     return out
@@ -184,6 +179,7 @@ def run_controller(
             file=sys.stderr,
         )
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
+    recorder = Recorder(log.path, settings, settings_path or "defaults") if log is not None else None
     bus_config = socketcan_config(bus_config, axes, own_ids(settings, axes, codec))
     echo = bool(bus_config.get("receive_own_messages"))
     if echo:
@@ -203,7 +199,7 @@ def run_controller(
         if progress:
             loop.progress = show_progress
             loop.progress_every = max(1, round(settings.rate_hz / 4))
-        result = run_loop(settings, loop)
+        result = run_loop(settings, loop, recorder)
         if progress:
             print(flush=True)
     finally:
@@ -217,6 +213,8 @@ def run_controller(
     if log is not None:
         result["log_file"] = str(log.path)
         result["log_frames"] = log.logged
+        if recorder is not None and recorder.error is not None:
+            result["notes"] = [*result.get("notes", []), recorder.error]
         if log.error is not None:
             result["log_unlogged_frames"] = log.unlogged
             note = f"traffic log {log.path}: {log.error}; {log.unlogged} frames not logged"

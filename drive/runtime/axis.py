@@ -43,19 +43,18 @@ class Axis:
         self.answered: int | None = None  # sample the last command answered
         self.fresh = False  # a position observed and not answered yet
         self.pending: Position | None = None  # the newest position received before the run
-        self.arrivals: deque[int] = deque(maxlen=16)  # of sample-less positions before the run
+        self.arrivals: deque[int] = deque(maxlen=16)  # of positions placed by arrival, before the run
         self.state = ""
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last
 
-    def place(self, event: Position, local_tick: int | None) -> int:
-        """The drive sample of ``event``: its own, else the local tick, else the next one."""
+    def place(self, event: Position) -> int:
+        """The drive sample of ``event``: its own, else the next one (a profile that cannot
+        tell the drive's time counts every position one sample)."""
         if event.sample is not None:
             return event.sample
         last = self.sample
-        if local_tick is not None:
-            return local_tick if last is None else max(local_tick, last + 1)
         return 0 if last is None else last + 1
 
     def observe(self, event: Position, sample: int) -> int:

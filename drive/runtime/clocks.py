@@ -5,9 +5,9 @@
   time is the drive's: the wait is bounded by the feedback timeout.
 - :class:`LocalClock`: a tick at each period of the monotonic clock (absolute deadlines,
   sleep then spin); the axes with a fresh position are answered, the others hold their
-  last command, and an axis silent for the feedback timeout stops the run.  For protocols
-  without a sample count (ODrive, CiA 402 where the controller makes the SYNC), a position
-  is placed at the local tick it arrived in.
+  last command, and an axis silent for the feedback timeout stops the run.  Positions are
+  placed at their drive sample by the profile, whatever the clock: from the frame's count,
+  the SYNCs sent, or the drive's cadence (:mod:`drive.protocol.drivetime`).
 """
 
 from __future__ import annotations
@@ -101,7 +101,6 @@ class LocalClock:
         self.first = max(first_timeout_s, feedback_timeout_ticks * dt)
 
     def run(self, loop: ControlLoop, ticks: int | None) -> None:
-        loop.local_tick = 0
         deadline_s = time.monotonic() + self.first
         while not loop.fresh():
             if time.monotonic() > deadline_s:
@@ -118,7 +117,6 @@ class LocalClock:
             woke = sleep_until(deadline)
             loop.stats.jitter_ns.add(woke - deadline)
             late = woke - deadline
-            loop.local_tick = k
             loop.drain()
             for axis in loop.axes:
                 silent[axis.name] = 0 if axis.fresh else silent[axis.name] + 1

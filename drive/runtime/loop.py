@@ -56,11 +56,11 @@ class ControlLoop:
         self.stop = stop or threading.Event()
         self.stats = LoopStats()
         self.dt_ns = round(1e9 * dt)
-        self.local_tick: int | None = None  # the local clock's tick, which places sample-less positions
         self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
         self.progress_every = 250
         # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
         self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
+        self._profiles = [axis.profile for axis in axes]
         self._next_cycle = 0.0  # when wait() sends them next (monotonic s)
         self._dt = dt
 
@@ -93,14 +93,14 @@ class ControlLoop:
             self._state(axis, event.state)
         if not self.supervisor.running:
             axis.pending = event  # the newest before the run starts is its first
-            if event.sample is None:
+            if axis.profile.placed_by_arrival:
                 axis.arrivals.append(self.port.t_rx)
             return
         self.observe(axis, event)
 
     def observe(self, axis: Axis, event: Position) -> None:
         """Place a valid position at its drive sample, check it, and step the observer."""
-        sample = axis.place(event, self.local_tick)
+        sample = axis.place(event)
         if axis.sample is not None:
             gap = sample - axis.sample
             bus_s = self._since(axis) if gap > self.supervisor.max_gap else None  # only a gap needs it
@@ -169,9 +169,15 @@ class ControlLoop:
         return self.receive(max(0.0, timeout))
 
     def send_cycle(self) -> None:
-        for arb, data in self.cycle:
-            self.port.send(arb, data)
+        self._send_cycle()
         self._next_cycle = time.monotonic() + self._dt
+
+    def _send_cycle(self) -> None:
+        """The cycle frames, each stamp told to the profiles (a SYNC counts the drive's time)."""
+        for arb, data in self.cycle:
+            t = self.port.send(arb, data)
+            for profile in self._profiles:
+                profile.cycle_sent(arb, t)
 
     def drain(self) -> None:
         """Handle every frame already waiting."""
@@ -191,11 +197,12 @@ class ControlLoop:
         for axis in self.axes:
             if axis.fresh:
                 frames += axis.answer()
-        frames += self.cycle
         encoded = time.perf_counter_ns()
         port = self.port
         for arb, data in frames:
             port.send(arb, data)
+        if self.cycle:
+            self._send_cycle()
         sent = time.perf_counter_ns()
         st = self.stats
         st.compute_ns.add(encoded - (t_in if t_start is None else t_start))

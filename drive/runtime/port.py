@@ -11,7 +11,13 @@ phase (set-up, start, run, stop) passes through it:
   ``max_send_failures`` frames given up in a row end the run naming the error;
 - a frame's arrival is the backend's receive timestamp (the kernel's on SocketCAN), not the
   moment the process read it; a timestamp that is not this host's recent past is counted
-  and replaced by the read time.
+  and replaced by the read time;
+- received frames' timestamps are made non-decreasing in the order they pass here (a
+  frame older than the last one received is given its time), as the placing of the
+  drive's time by them needs (:mod:`drive.protocol.drivetime`).  A traffic log keeps
+  them as they are, so its replay places every frame as the loop did; except python-can's
+  ASC and candump writers, which write a frame older than the frame before it (one sent
+  meanwhile) at that frame's time.
 """
 
 from __future__ import annotations
@@ -74,9 +80,11 @@ class Port:
         self.retry_wait_s = retry_wait_s
         self.counts = PortCounts()
         self.t_rx = self.t_read = 0
+        self.stamp = 0.0  # the last received frame's timestamp (time.time() s): none goes below it
         self._failed_in_a_row = 0
 
-    def send(self, arbitration_id: int, data: bytes) -> None:
+    def send(self, arbitration_id: int, data: bytes) -> float:
+        """Send a frame; its timestamp (as logged), also where it was given up."""
         msg = can.Message(
             timestamp=time.time(), arbitration_id=arbitration_id, data=data, is_extended_id=False, is_rx=False
         )
@@ -84,7 +92,7 @@ class Port:
             self.bus.send(msg)
         except can.CanOperationError as exc:  # a full transmit queue, say: worth another try
             if not self._retry(msg, exc):
-                return
+                return msg.timestamp
         except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
             raise BusFault(
                 f"sending {self.name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
@@ -92,6 +100,7 @@ class Port:
         self._failed_in_a_row = 0
         if self.log is not None:
             self.log(msg)
+        return msg.timestamp
 
     def _retry(self, msg: can.Message, exc: Exception) -> bool:
         """Whether ``msg`` went out on another try; raises after too many frames given up."""
@@ -125,12 +134,16 @@ class Port:
         if msg is None:
             return None
         self.t_read = now = time.perf_counter_ns()
-        age = time.time() - msg.timestamp
-        if -0.001 < age < TIMESTAMP_WINDOW_S:
-            self.t_rx = now - max(0, int(age * 1e9))
-        else:
-            self.t_rx = now
+        wall = time.time()
+        age = wall - msg.timestamp
+        stamp = msg.timestamp
+        if not -0.001 < age < TIMESTAMP_WINDOW_S:
+            stamp = wall
             self.counts.untrusted_timestamps += 1
+        if stamp < self.stamp:
+            stamp = self.stamp
+        msg.timestamp = self.stamp = stamp
+        self.t_rx = now - max(0, int((wall - stamp) * 1e9))
         if self.log is not None:
             self.log(msg)
         if msg.is_error_frame:

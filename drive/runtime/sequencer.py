@@ -80,7 +80,7 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
         for axis in loop.axes:  # timed from Enabled on: not the answers to the start-up's requests
             axis.arrivals.clear()
         while time.monotonic() < deadline and any(
-            a.pending is not None and a.pending.sample is None and len(a.arrivals) < CADENCE_SEEN
+            a.pending is not None and a.profile.placed_by_arrival and len(a.arrivals) < CADENCE_SEEN
             for a in loop.axes
         ):
             loop.wait(deadline - time.monotonic())

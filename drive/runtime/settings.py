@@ -16,6 +16,7 @@ from drive.errors import ConfigError
 from drive.files import read_capped
 from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
+from drive.protocol.registry import ProfileOptions
 
 
 @dataclass(frozen=True)
@@ -210,6 +211,24 @@ class DriveSettings:
     def dt(self) -> float:
         """The sample time, s."""
         return 1.0 / self.rate_hz
+
+    def profile_options(self, node_id: int) -> ProfileOptions:
+        """What the profile of the drive at ``node_id`` takes from these settings."""
+        return ProfileOptions(
+            node_id,
+            self.encoder_bits,
+            self.command_hold_samples,
+            self.firmware,
+            self.rated_torque,
+            self.rate_hz,
+            self.cia402.fault_reset_s,
+            self.cia402.fault_reset_tries,
+            wall_time=self.feedback_wait_s is None,  # a lockstep peer's samples pass at its pace
+        )
+
+    def axis_name(self, node_id: int) -> str:
+        """How the summary, the log's reader and the messages name the axis at ``node_id``."""
+        return "axis0" if self.axes is None else f"node{node_id}"
 
     def axis_list(self) -> list[AxisSettings]:
         """The axes to run: ``axes``, or the single one of the top-level keys."""

@@ -28,6 +28,7 @@ from can.io.logger import MESSAGE_WRITERS
 from can.io.player import MESSAGE_READERS
 
 from drive.errors import ConfigError, DriveError
+from drive.runtime.port import TIMESTAMP_WINDOW_S
 
 _STOP = None
 FORMATS = tuple(sorted(set(MESSAGE_WRITERS) & set(MESSAGE_READERS)))
@@ -80,6 +81,11 @@ class TrafficLog:
                 self.writer = can.SizedRotatingLogger(base_filename=str(self.path), max_bytes=max_bytes)
             else:
                 self.writer = can.Logger(str(self.path))
+                if isinstance(self.writer, can.BLFWriter):
+                    # BLF keeps times from its first frame on: a frame received before it (a
+                    # kernel's receive stamp, read after the first frame sent) would be written
+                    # at that frame's time; the window the port trusts goes before it
+                    self.writer.start_timestamp = int((time.time() - TIMESTAMP_WINDOW_S) * 1000) / 1000
         except OSError as exc:
             raise ConfigError(f"{self.path}: cannot open the traffic log: {exc.strerror or exc}") from None
         self.count = 0  # frames handed to the log

@@ -20,6 +20,7 @@ import numpy as np
 from drive.core.encoder import quantum
 from drive.core.excitation import ExcitationMonitor
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
+from drive.errors import ConfigError
 from drive.tuning.traffic import LoggedRun
 
 SETTLE_BAND = 0.05  # relative band around the final estimate that counts as settled
@@ -63,6 +64,10 @@ class ReplayResult:
         return float(self.t[idx[-1] + 1]) if idx.size and idx[-1] + 1 < self.t.size else float(self.t[0])
 
     def scores(self, run: LoggedRun) -> dict[str, Any]:
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged replay scores inf or nan
+            return self._scores(run)
+
+    def _scores(self, run: LoggedRun) -> dict[str, Any]:
         tail = slice(int(0.2 * self.t.size), None)
         res = self.residual_counts[tail]
         out: dict[str, Any] = {
@@ -199,9 +204,18 @@ def recommend(scores: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
     The smallest horizon residual wins: the position the observer's model predicts tens
     of samples ahead, on the logged torques, against the measured one.  Where residuals
     lie within ``RESIDUAL_TIE`` of the smallest, they cannot rank the candidates, and the
-    one whose estimates settle first wins (and the sentence says so).
+    one whose estimates settle first wins (and the sentence says so).  A candidate whose
+    replay diverged (a residual that is not finite) is never recommended.
     """
     key = "horizon_residual_counts"
+    finite = [s for s in scores if math.isfinite(s[key])]
+    if not finite:
+        raise ConfigError(
+            "every candidate's replay diverged (its residuals are not finite): try larger k1, or "
+            "check the run's settings (inertia, encoder, rate)"
+        )
+    diverged = len(scores) - len(finite)
+    scores = finite
     least = min(s[key] for s in scores)
     close = [s for s in scores if s[key] <= least * (1.0 + RESIDUAL_TIE)]
     best = close[0]
@@ -223,6 +237,8 @@ def recommend(scores: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
             f"{least:.3f} counts rms), and its estimates settle first"
         )
     why += f"; settled within {100 * SETTLE_BAND:.0f} % after {best['settle_s']:.1f} s"
+    if diverged:
+        why += f"; {diverged} candidate{'s' if diverged > 1 else ''} diverged in the replay"
     if best["true_speed_rms_error"] is not None:
         why += f"; true speed error {best['true_speed_rms_error']:.2e} rad/s rms"
     return best, why + "."

@@ -1,9 +1,12 @@
-"""``drive report RUN_DIR``: PNG plots of a run, from its traffic log alone.
+"""``drive report RUN_DIR``: PNG plots of a run, from its traffic log and its settings.
 
-The reference is rebuilt from the telemetry (``r = y + e``, the controller's tracking
-error being ``r - y``), the speed estimate and parameters from the telemetry, the truth
-from the emulator's truth frames where the log has them, the loop timing from the log's
-timestamps (feedback received to command sent, as the controller logged them).
+Where the log holds the built-in telemetry, the reference is rebuilt from it (``r = y +
+e``, the controller's tracking error being ``r - y``) and so are the speed estimate and
+the parameters.  Else (ODrive and CiA 402 runs, whose bus carries no telemetry) the
+observer is replayed over the log with the run's own gains, which reproduces the
+controller's estimates, and the reference is the settings' at each drive sample.  The
+truth comes from the emulator's truth frames where the log has them, the loop timing from
+the log's timestamps (feedback received to command sent, as the controller logged them).
 """
 
 from __future__ import annotations
@@ -15,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from drive.configfile import load_yaml
-from drive.core.encoder import quantum
 from drive.errors import ConfigError
 from drive.plotting import pyplot
-from drive.protocol.codec import DEFAULT_DBC, Codec
-from drive.tuning.traffic import LoggedRun, read_log
+from drive.tuning.replay import replay
+from drive.tuning.traffic import LoggedRun
+from drive.tuning.tune import online_settings, replay_setup
 
 LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
 
@@ -37,21 +40,14 @@ def find_log(run_dir: Path) -> Path:
     raise ConfigError(f"{run_dir}: no traffic log ({', '.join(LOG_SUFFIXES)}) in the run folder")
 
 
-def run_settings(run_dir: Path) -> dict[str, Any]:
-    path = run_dir / "controller.yaml"
-    return load_yaml(path) if path.exists() else {}
-
-
-def _context(run_dir: Path, settings: dict[str, Any]) -> tuple[str, bool, str]:
+def _context(run_dir: Path, profile: str, k1: float, vartheta: float, axis: str) -> tuple[str, bool, str]:
     """The title every plot carries (run, profile, k1, mode), whether the run was in
     lockstep, and what ended it (from summary.json, "" if unknown)."""
     emulator = run_dir / "emulator.yaml"
     lockstep = emulator.exists() and load_yaml(emulator).get("mode") == "lockstep"
-    controller = settings.get("controller") or {}
-    profile = settings.get("profile", "builtin")
     title = (
-        f"{run_dir.name}: {profile} drive, k1 = {controller.get('k1', 1.0):g}, "
-        f"vartheta = {controller.get('vartheta', 100.0):g}, {'lockstep' if lockstep else 'real time'}"
+        f"{run_dir.name}: {profile} drive{axis}, k1 = {k1:g}, "
+        f"vartheta = {vartheta:g}, {'lockstep' if lockstep else 'real time'}"
     )
     ended = ""
     summary = run_dir / "summary.json"
@@ -61,20 +57,28 @@ def _context(run_dir: Path, settings: dict[str, Any]) -> tuple[str, bool, str]:
     return title, lockstep, ended
 
 
-def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
-    """Write the plots into ``run_dir`` (or the folder of the log given) and return their paths."""
+def make_report(run_dir: Path, dbc: str | Path | None = None, axis: str | None = None) -> list[Path]:
+    """Write the plots of ``axis`` (default: the first) into ``run_dir`` (or the folder of
+    the log given) and return their paths."""
     if run_dir.is_file():
+        log: Path | None = run_dir
         run_dir = run_dir.parent
     elif not run_dir.is_dir():
         raise ConfigError(f"{run_dir}: no such run folder or log")
+    else:
+        log = None
     plt = pyplot()
-    settings = run_settings(run_dir)
-    codec = Codec(dbc or settings.get("dbc") or DEFAULT_DBC)
-    run = read_log(find_log(run_dir), codec)
-    dt = 1.0 / float(settings.get("rate_hz", 1000.0))
-    y = run.counts * quantum(int(settings.get("encoder_bits", 16)))
+    online = online_settings(log or find_log(run_dir), None, None if dbc is None else str(dbc))
+    settings = online.settings
+    name, spec = online.axis(axis)
+    run = online.read(name)
+    dt = settings.dt
+    y = run.position
     t = run.index * dt
-    title, lockstep, ended = _context(run_dir, settings)
+    c = spec.controller
+    several = len(settings.axis_list()) > 1
+    which = f" {name}" if several else ""
+    title, lockstep, ended = _context(run_dir, settings.profile, c.k1, c.vartheta, which)
     t_end = float(t[-1]) if t.size else 0.0
     paths: list[Path] = []
 
@@ -93,6 +97,20 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
             ax.axvline(t_end, color="r", ls=":", lw=1, label=f"end: {short}")
 
     tel = run.telemetry
+    source = "telemetry"
+    if not tel or not tel["tick"].size:  # no telemetry on this drive's bus: the replay with the run's gains
+        source = "replayed with the run's gains"
+        result = replay(run, replay_setup(settings, spec), c.k1, c.vartheta)
+        reference = settings.make_reference(spec.reference)
+        r = np.asarray([reference((i - run.index[0]) * dt)[0] for i in run.index])
+        tel = {
+            "tick": run.index,
+            "speed": result.x2hat,
+            "theta1": result.theta1,
+            "theta2": result.theta2,
+            "level": result.excitation,
+            "error": r - y,
+        }
     tt = tel["tick"] * dt
     pos = np.clip(np.searchsorted(run.index, tel["tick"]), 0, max(run.samples - 1, 0))
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
@@ -108,7 +126,7 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     save(fig, "tracking.png", "tracking: reference, position and the error")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tt, tel["speed"], lw=0.8, label="x2hat, estimated (telemetry)")
+    ax.plot(tt, tel["speed"], lw=0.8, label=f"x2hat, estimated ({source})")
     if run.truth_index.size:
         ax.plot(
             run.truth_index * dt, run.truth_speed, "--", lw=0.8, label="true speed (emulator's truth frames)"
@@ -130,7 +148,7 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     ax.set_xlabel("t [s]")
     mark_stop(ax)
     ax.legend(loc="upper right", fontsize=8)
-    save(fig, "estimates.png", "friction estimates, from telemetry")
+    save(fig, "estimates.png", f"friction estimates ({source})")
 
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(t, run.torque, color="0.6", lw=2.0, label="commanded")
@@ -143,8 +161,7 @@ def make_report(run_dir: Path, dbc: str | Path | None = None) -> list[Path]:
     ax.legend(loc="upper right", fontsize=8)
     save(fig, "torque.png", "torque: the command answering each sample, and what the drive applied")
 
-    vartheta = float((settings.get("controller") or {}).get("vartheta", 100.0))
-    k1 = float((settings.get("controller") or {}).get("k1", 1.0))
+    vartheta, k1 = c.vartheta, c.k1
     fig, ax = plt.subplots(figsize=(9, 4.6))
     ax.semilogy(tt, np.maximum(tel["level"], 1e-12), lw=0.8, label="lambda_min(M)")
     ax.axhline(k1 / vartheta, color="r", ls="--", lw=1, label=f"k1 / vartheta = {k1 / vartheta:.3g}")

@@ -14,17 +14,23 @@ loop's, real time or lockstep, losses and stalls included.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
 
+from drive.core.encoder import quantum
 from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError, FrameError
 from drive.files import check_regular
-from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile, DriveState, Position, State
+from drive.protocol.cia402 import CiA402Profile
+from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.protocol.profile import BuiltinProfile, DriveProfile, DriveState, Event, Position, State
+from drive.protocol.registry import make_profile
+from drive.runtime.sequencer import CADENCE_SEEN
+from drive.runtime.settings import DriveSettings, load_settings
 
 
 @dataclass
@@ -57,10 +63,10 @@ class LoggedRun:
         return int(self.index.size)
 
 
-class _Reader:
-    def __init__(self, codec: Codec, encoder_bits: int, hold: int) -> None:
-        self.codec = codec
-        self.profile = BuiltinProfile(codec, encoder_bits, hold)
+class _Series:
+    """The series of one axis, as the loop observed its positions."""
+
+    def __init__(self, hold: int | None) -> None:
         self.timeline = AppliedTorques(hold)
         self.index: list[int] = []
         self.counts: list[int] = []
@@ -68,28 +74,17 @@ class _Reader:
         self.since: list[int] = []
         self.torque_sum: list[float] = []
         self.fb_time: list[float] = []
-        self.tel: dict[str, list[float]] = {
-            k: [] for k in ("tick", "speed", "error", "theta1", "theta2", "level")
-        }
-        self.pending_tel: dict[str, float] = {}
-        self.truth_i: list[int] = []
-        self.truth_v: list[float] = []
         self.commands: dict[int, tuple[float, float]] = {}  # answered sample -> (torque, time)
-        self.running = False
-        self.ended = False
-        self.first: tuple[Position, int, float] | None = None  # newest position before Enabled
-        self.held_command: tuple[int, float, float] | None = None  # the last command, not yet recorded
-        self.last_counter: int | None = None
         empty = np.zeros(0)
         self.run = LoggedRun(empty, empty, empty, empty, empty, empty, empty, empty)
 
     def _observe(self, event: Position, counts: int, t: float) -> None:
-        assert event.sample is not None and event.applied_age is not None
-        sample = event.sample
+        """As :meth:`drive.runtime.axis.Axis.observe`: the torque held since the last."""
+        sample = event.sample if event.sample is not None else (self.index[-1] + 1 if self.index else 0)
         if self.index:
             last = self.index[-1]
-            # a command missing from the log leaves its samples to inference, counted
-            self.timeline.report(sample - 1, event.applied_age, strict=False)
+            if event.applied_age is not None:  # a command missing from the log: its samples inferred
+                self.timeline.report(sample - 1, event.applied_age, strict=False)
             self.since.append(sample - last)
             self.torque_sum.append(self.timeline.torque_sum(last, sample))
             self.run.feedback_gaps += sample - last - 1
@@ -100,6 +95,39 @@ class _Reader:
         self.counts.append(counts)
         self.position.append(event.value)
         self.fb_time.append(t)
+
+    def result(self) -> LoggedRun:
+        run = self.run
+        run.index = np.asarray(self.index)
+        run.counts = np.asarray(self.counts)
+        run.position = np.asarray(self.position)
+        run.samples_since = np.asarray(self.since)
+        run.torque_sum = np.asarray(self.torque_sum)
+        answered = [self.commands.get(i, (math.nan, math.nan)) for i in self.index]
+        run.torque = np.asarray([a[0] for a in answered])
+        run.command_time = np.asarray([a[1] for a in answered])
+        run.unanswered = int(np.isnan(run.torque).sum())
+        run.feedback_time = np.asarray(self.fb_time)
+        run.inferred = self.timeline.inferred
+        return run
+
+
+class _Reader(_Series):
+    def __init__(self, codec: Codec, encoder_bits: int, hold: int) -> None:
+        super().__init__(hold)
+        self.codec = codec
+        self.profile = BuiltinProfile(codec, encoder_bits, hold)
+        self.tel: dict[str, list[float]] = {
+            k: [] for k in ("tick", "speed", "error", "theta1", "theta2", "level")
+        }
+        self.pending_tel: dict[str, float] = {}
+        self.truth_i: list[int] = []
+        self.truth_v: list[float] = []
+        self.running = False
+        self.ended = False
+        self.first: tuple[Position, int, float] | None = None  # newest position before Enabled
+        self.held_command: tuple[int, float, float] | None = None  # the last command, not yet recorded
+        self.last_counter: int | None = None
 
     def _flush_command(self) -> None:
         if self.held_command is not None:
@@ -176,50 +204,173 @@ class _Reader:
                 self.tel[key].append(float(value))
 
     def result(self) -> LoggedRun:
-        run = self.run
-        run.index = np.asarray(self.index)
-        run.counts = np.asarray(self.counts)
-        run.position = np.asarray(self.position)
-        run.samples_since = np.asarray(self.since)
-        run.torque_sum = np.asarray(self.torque_sum)
-        answered = [self.commands.get(i, (math.nan, math.nan)) for i in self.index]
-        run.torque = np.asarray([a[0] for a in answered])
-        run.command_time = np.asarray([a[1] for a in answered])
-        run.unanswered = int(np.isnan(run.torque).sum())
-        run.feedback_time = np.asarray(self.fb_time)
+        run = super().result()
         run.telemetry = {key: np.asarray(values) for key, values in self.tel.items()}
         run.truth_index = np.asarray(self.truth_i)
         run.truth_speed = np.asarray(self.truth_v)
-        run.inferred = self.timeline.inferred
         return run
 
 
-def read_log(path: str | Path, codec: Codec, encoder_bits: int = 16, hold: int = 2) -> LoggedRun:
-    """Decode ``path`` into a :class:`LoggedRun`; ``encoder_bits`` and ``hold`` as the run's
-    settings had them (the position scale, the drive's command freshness)."""
-    p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
+class _AxisSeries(_Series):
+    """One axis of a drive profile other than the built-in, as a listener follows it."""
+
+    def __init__(self, name: str, profile: DriveProfile, q: float) -> None:
+        super().__init__(profile.hold)
+        self.name = name
+        self.profile = profile
+        self.q = q  # rad per count, for the counts series
+        self.state = ""
+        self.pending: tuple[Position, int, float] | None = None  # the newest position before the run
+        self.arrivals = 0  # positions since every axis said Enabled
+        self.sends = set(profile.send_ids()) - {arb for arb, _ in profile.cycle_frames()}
+
+    def positioned(self, event: Position, t: float, running: bool) -> None:
+        entry = (event, round(event.value / self.q), t)
+        if running:
+            self._observe(*entry)
+        else:
+            self.pending = entry
+            self.arrivals += 1
+
+
+class _Listener:
+    """The loop's view of a CiA 402 or ODrive run, rebuilt from its log: each frame goes
+    through the axes' profiles as the loop's :meth:`ControlLoop.handle` takes it (the
+    first axis it belongs to), the run starts as the sequencer starts it (every axis
+    Enabled, then the positions timed where they carry no sample count) with each axis's
+    newest position, and ends at the first frame of a safe stop."""
+
+    def __init__(self, settings: DriveSettings, codec: Codec, rated: dict[str, float]) -> None:
+        q = quantum(settings.encoder_bits)
+        self.axes: list[_AxisSeries] = []
+        for spec in settings.axis_list():
+            name = settings.axis_name(spec.node_id)
+            profile = make_profile(settings.profile, codec, settings.profile_options(spec.node_id))
+            if isinstance(profile, CiA402Profile):
+                torque = rated.get(name, settings.rated_torque)
+                if torque is None:
+                    raise ConfigError(
+                        f"{name}: the rated torque 0x6076 is not in the settings, nor in a run record "
+                        "beside the log: set rated_torque"
+                    )
+                profile.set_rated(torque)
+            profile.startup()  # the state machine as the loop's, waiting for Enabled
+            self.axes.append(_AxisSeries(name, profile, q))
+        self.timed = all(a.profile.placed_by_arrival and not a.profile.cycle_frames() for a in self.axes)
+        self.running = False
+        self.ended = False
+        self.enabled = False  # every axis said Enabled, the positions being timed (ODrive)
+
+    def take(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_remote_frame:
+            return
+        arb = msg.arbitration_id
+        t = float(msg.timestamp)
+        for axis in self.axes:
+            profile = axis.profile
+            if self.running and profile.stops(msg):
+                self.ended = True
+                return
+            torque = profile.commanded(msg)
+            if torque is not None:
+                if self.running and axis.index:  # the command answers the axis's newest position
+                    axis.timeline.command(axis.index[-1], torque)
+                    axis.commands[axis.index[-1]] = (torque, t)
+                return
+            if arb in axis.sends:  # the loop's own request: the state it waits for is to come
+                if not self.running:
+                    axis.state = ""
+                return
+            try:
+                event = profile.listen(msg)
+            except FrameError as exc:
+                if exc.repeated:
+                    axis.run.repeated_frames += 1
+                else:
+                    axis.run.invalid_frames += 1
+                return
+            if event is None:
+                continue
+            self._event(axis, event, t)
+            return
+
+    def _event(self, axis: _AxisSeries, event: Event, t: float) -> None:
+        state = event.state if isinstance(event, Position) else event
+        if state is not None:
+            axis.state = state.state
+        if isinstance(event, Position):
+            axis.positioned(event, t, self.running)
+        if not self.running:
+            self._start()
+
+    def _start(self) -> None:
+        """As :func:`drive.runtime.sequencer.enable`: every axis Enabled, then (positions on
+        the drive's own clock) ``CADENCE_SEEN`` of them timed on each, then the run."""
+        if not self.enabled:
+            if not all(a.state == DriveState.ENABLED for a in self.axes):
+                return
+            self.enabled = True
+            for a in self.axes:
+                a.arrivals = 0
+        if self.timed and any(a.pending is not None and a.arrivals < CADENCE_SEEN for a in self.axes):
+            return
+        self.running = True
+        for a in self.axes:
+            if a.pending is not None:
+                a._observe(*a.pending)
+                a.pending = None
+
+
+def _log_reader(p: Path) -> Iterable[can.Message]:
     if p.stat().st_size == 0:
         raise ConfigError(f"{p}: empty file, no frames")
     try:
-        reader = can.LogReader(str(p))
+        return can.LogReader(str(p))
     except ValueError as exc:
         raise ConfigError(f"{p}: not a log format python-can reads: {exc}") from None
     except Exception as exc:  # each reader fails its own way on a file that is not its format
         raise ConfigError(f"{p}: not a readable {p.suffix} log: {type(exc).__name__}: {exc}") from None
-    r = _Reader(codec, encoder_bits, hold)
+
+
+def read_log(
+    path: str | Path,
+    settings: DriveSettings | None = None,
+    axis: str | None = None,
+    codec: Codec | None = None,
+    rated_torque: dict[str, float] | None = None,
+) -> LoggedRun:
+    """Decode ``path`` into a :class:`LoggedRun` of ``axis`` (default: the first), read with
+    the profile, encoder, rate and axes of ``settings`` (default: the defaults) as the run
+    had them; ``codec``: the built-in DBC's (default: the settings'); ``rated_torque``: a
+    CiA 402 drive's 0x6076 by axis, as read at the run's set-up (else the settings')."""
+    s = settings if settings is not None else load_settings(None)
+    codec = codec or Codec(s.dbc or DEFAULT_DBC, s.roles)
+    p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
+    reader = _log_reader(p)
+    names = [s.axis_name(spec.node_id) for spec in s.axis_list()]
+    if axis is not None and axis not in names:
+        raise ConfigError(f"{p}: no axis {axis!r} in the settings; expected one of {', '.join(names)}")
+    r: _Reader | _Listener = (
+        _Reader(codec, s.encoder_bits, s.command_hold_samples)
+        if s.profile == "builtin"
+        else _Listener(s, codec, rated_torque or {})
+    )
+    frames = 0
     try:
         for msg in reader:
-            r.run.frames += 1
+            frames += 1
             if not r.ended:
                 r.take(msg)
     except Exception as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"{p}: cannot read the log after {r.run.frames} frames: {exc}") from None
-    if not r.index:
+        raise ConfigError(f"{p}: cannot read the log after {frames} frames: {exc}") from None
+    series: _Series = r if isinstance(r, _Reader) else r.axes[names.index(axis or names[0])]
+    series.run.frames = frames
+    if not series.index:
+        said = f"{s.profile} drive" + (f" {axis or names[0]}" if len(names) > 1 else "")
         raise ConfigError(
-            f"{p}: no valid {codec.roles.feedback} frames (id 0x{codec.feedback_id:03X}) in a run, in "
-            f"{r.run.frames} frames; drive tune reads runs of the built-in drive (dbc/drive.dbc), "
-            "not yet ODrive or CiA 402 logs"
+            f"{p}: no position of the {said} in a run (its drive reporting Enabled), in {frames} "
+            "frames: is it a log of that drive, read with the run's settings (profile, node ids)?"
         )
-    return r.result()
+    return series.result()

@@ -5,29 +5,92 @@ from __future__ import annotations
 import itertools
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drive.core.observer import ObserverState
+from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC, Codec
-from drive.runtime.settings import DriveSettings, load_settings
-from drive.tuning.replay import ReplaySetup, recommend, replay, stderr_progress, telemetry_mismatch
-from drive.tuning.traffic import read_log
+from drive.runtime.record import RunRecord, read_record, record_path
+from drive.runtime.settings import AxisSettings, DriveSettings, load_settings
+from drive.tuning.replay import (
+    ReplayResult,
+    ReplaySetup,
+    recommend,
+    replay,
+    stderr_progress,
+    telemetry_mismatch,
+)
+from drive.tuning.traffic import LoggedRun, read_log
 
-NO_SETTINGS = "defaults (no controller.yaml beside the log)"
+NO_SETTINGS = "defaults (no run record or controller.yaml beside the log)"
 
 
-def online_settings(log: Path, config: str | None) -> tuple[DriveSettings, str]:
-    """The settings the run was made with: ``config``, else ``controller.yaml`` beside the
-    log, else the defaults (said so: :data:`NO_SETTINGS`)."""
+@dataclass
+class OnlineRun:
+    """A log and what its run was: the settings, where they came from, and the run record
+    (rated torques, final estimates) if one is beside the log."""
+
+    log: Path
+    settings: DriveSettings
+    source: str
+    record: RunRecord | None = None
+    dbc: str | None = None  # the built-in DBC asked for on the command line
+
+    def read(self, axis: str | None = None) -> LoggedRun:
+        s = self.settings
+        codec = Codec(self.dbc or s.dbc or DEFAULT_DBC, s.roles)
+        rated = self.record.rated_torque if self.record is not None else {}
+        return read_log(self.log, s, axis, codec, rated)
+
+    def axis(self, name: str | None) -> tuple[str, AxisSettings]:
+        """The axis ``name`` (default: the first) and its settings."""
+        s = self.settings
+        specs = {s.axis_name(a.node_id): a for a in s.axis_list()}
+        if name is None:
+            name = next(iter(specs))
+        if name not in specs:
+            raise ConfigError(f"{self.log}: no axis {name!r} in the run; expected one of {', '.join(specs)}")
+        return name, specs[name]
+
+    def final(self, name: str) -> dict[str, Any] | None:
+        """The run's own final estimates of axis ``name``, where its record holds them."""
+        if self.record is None:
+            return None
+        return self.record.estimates.get(name)
+
+
+def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
+    """What the online controller of the axis ``spec`` was, besides its gains."""
+    c = spec.controller
+    return ReplaySetup(
+        dt=settings.dt,
+        encoder_bits=settings.encoder_bits,
+        inertia=c.inertia,
+        initial=c.initial,
+        initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
+        excitation_window=c.excitation_window,
+    )
+
+
+def online_settings(log: Path, config: str | DriveSettings | None, dbc: str | None = None) -> OnlineRun:
+    """The settings the run was made with: ``config``, else its run record beside the log,
+    else ``controller.yaml`` beside it, else the defaults (said so: :data:`NO_SETTINGS`)."""
+    record = read_record(log)
+    if isinstance(config, DriveSettings):
+        return OnlineRun(log, config, "settings", record, dbc)
     if config is not None:
-        return load_settings(config), config
+        return OnlineRun(log, load_settings(config), config, record, dbc)
+    if record is not None:
+        where = str(record_path(log))
+        return OnlineRun(log, load_settings(None, record.settings, where=where), where, record, dbc)
     beside = log.parent / "controller.yaml"
     if beside.exists():
-        return load_settings(beside), str(beside)
-    return load_settings(None), NO_SETTINGS
+        return OnlineRun(log, load_settings(beside), str(beside), None, dbc)
+    return OnlineRun(log, load_settings(None), NO_SETTINGS, None, dbc)
 
 
 CROSSOVER = math.sqrt(2.0 + math.sqrt(5.0))  # crossover / pole of (2w s + w^2) / s^2
@@ -75,23 +138,18 @@ def tune(
     varthetas: list[float] | None,
     progress: bool = True,
     bandwidth: float | None = None,
+    axis: str | None = None,
 ) -> dict[str, Any]:
     if log.is_dir():  # a run folder: its traffic log
         from drive.tuning.report import find_log
 
         log = find_log(log)
-    settings, source = online_settings(log, config)
-    codec = Codec(dbc or settings.dbc or DEFAULT_DBC, settings.roles)
-    run = read_log(log, codec, settings.encoder_bits, settings.command_hold_samples)
-    c = settings.controller
-    setup = ReplaySetup(
-        dt=settings.dt,
-        encoder_bits=settings.encoder_bits,
-        inertia=c.inertia,
-        initial=c.initial,
-        initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
-        excitation_window=c.excitation_window,
-    )
+    online = online_settings(log, config, dbc)
+    settings, source = online.settings, online.source
+    name, spec = online.axis(axis)
+    run = online.read(name)
+    c = spec.controller
+    setup = replay_setup(settings, spec)
     known = source != NO_SETTINGS  # else the run's own gains are not known: none is "online"
     k1s = sorted(set(k1s or [1.0, 3.0, 7.0, *([c.k1] if known else [])]))
     varthetas = sorted(set(varthetas or [c.vartheta]))
@@ -104,6 +162,8 @@ def tune(
         s = result.scores(run)
         s["online"] = known and k1 == c.k1 and vartheta == c.vartheta
         s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
+        final = online.final(name) if s["online"] else None
+        s["final_max_rel_error"] = final_mismatch(final, result) if final else None
         scores.append(s)
     best, why = recommend(scores)
     latency = run.command_time - run.feedback_time
@@ -113,13 +173,16 @@ def tune(
     warning = None
     if not known:
         warning = (
-            f"{log}: no controller.yaml beside the log and no --config: the run's gains, encoder "
-            "and rate are taken as the defaults, and no candidate is compared with the logged "
-            "telemetry as the online one"
+            f"{log}: no run record or controller.yaml beside the log and no --config: the run's "
+            "gains, encoder and rate are taken as the defaults, and no candidate is compared with "
+            "the logged telemetry as the online one"
         )
     return {
         "log": str(log),
         "settings": source,
+        "profile": settings.profile,
+        "axis": name,
+        "axes": [settings.axis_name(a.node_id) for a in settings.axis_list()],
         "warning": warning,
         "frames": run.frames,
         "samples": run.samples,
@@ -137,12 +200,27 @@ def tune(
     }
 
 
+def final_mismatch(final: dict[str, Any], result: ReplayResult) -> float:
+    """Largest relative difference between the run's own final estimates (its record) and
+    the replay's last."""
+    worst = 0.0
+    replayed = {"x2hat": result.x2hat, "theta1_hat": result.theta1, "theta2_hat": result.theta2}
+    for key, series in replayed.items():
+        logged = float(final[key])
+        last = float(series[-1])
+        worst = max(worst, abs(logged - last) / max(abs(last), 1e-3))
+    return worst
+
+
 def print_table(report: dict[str, Any]) -> None:
+    several = len(report.get("axes", [])) > 1
+    axis = f" axis {report['axis']} of {', '.join(report['axes'])} (--axis to choose);" if several else ""
     print(
-        f"{report['log']}: {report['frames']} frames, {report['samples']} samples; "
-        f"{report['feedback_gaps']} feedback and {report['command_gaps']} command frames missing "
-        f"(counter gaps), {report['invalid_frames']} invalid, {report['unanswered_samples']} samples "
-        f"without a command; settings from {report['settings']}"
+        f"{report['log']}: {report['profile']} drive;{axis} {report['frames']} frames, "
+        f"{report['samples']} samples; {report['feedback_gaps']} drive samples without a position, "
+        f"{report['command_gaps']} commands missing (counter gaps), {report['invalid_frames']} "
+        f"invalid, {report['unanswered_samples']} samples without a command; settings from "
+        f"{report['settings']}"
     )
     horizon = report["candidates"][0]["horizon_samples"]
     head = (
@@ -176,6 +254,11 @@ def print_table(report: dict[str, Any]) -> None:
         print(
             f"* online gain; replay vs logged telemetry: max relative difference "
             f"{online[0]['telemetry_max_rel_error']:.1e} (telemetry is float32)"
+        )
+    if online and online[0].get("final_max_rel_error") is not None:
+        print(
+            f"* online gain; replay vs the run's own final estimates (its run record): max relative "
+            f"difference {online[0]['final_max_rel_error']:.1e}"
         )
     print(f"recommended: {report['recommended']['why']}")
     gains = report.get("gains")
