@@ -478,9 +478,9 @@ def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_ru
     assert node.faults is not None
     dropped = node.faults.injected  # over the drive's whole run, its stop included
     # a TPDO1 the drive's thread sent after the next SYNC went out is that SYNC's, and the
-    # one answering it is refused (one a SYNC): an extra sample lost, counted as invalid
-    late = summary["invalid_frames"]
-    assert summary["refused_by_message"] == ({"TPDO1": late} if late else {})
+    # one answering it is dropped (one a SYNC): an extra sample lost, counted as repeated
+    late = summary["repeated_frames"]
+    assert summary["invalid_frames"] == 0
     assert dropped > 20 and dropped - 2 <= summary["samples_lost"] - late <= dropped
     report = tune(log, None, None, None, None, progress=False)
     assert report["feedback_gaps"] == summary["samples_lost"]

@@ -50,7 +50,7 @@ def test_a_frame_later_than_the_tolerance_takes_the_next_slot() -> None:
     stream[50] = (50, stream[50][1] + 0.9 * DT)  # later than LATE: it cannot be told from a loss
     cadence = Cadence(DT)
     samples = placed(cadence, stream)
-    assert samples[50] == 51 and samples[51] == 51  # the next frame comes within that slot: refused
+    assert samples[50] == 51 and samples[51] == 51  # the next frame comes within that slot: dropped
     assert samples[52:] == list(range(52, 100))
 
 
@@ -94,7 +94,7 @@ def estimate(t: float, data: bytes = bytes(8), node: int = 0) -> can.Message:
     return can.Message(timestamp=t, arbitration_id=(node << 5) | 0x09, data=data, is_extended_id=False)
 
 
-def test_odrive_positions_carry_the_cadences_sample_and_a_second_frame_in_a_slot_is_refused() -> None:
+def test_odrive_positions_carry_the_cadences_sample_and_a_second_frame_in_a_slot_is_dropped() -> None:
     profile = ODriveProfile(0, period_s=DT)
     samples = []
     for k, t in arrivals(40, jitter=0.2):
@@ -108,6 +108,6 @@ def test_odrive_positions_carry_the_cadences_sample_and_a_second_frame_in_a_slot
     with pytest.raises(FrameError, match="a repetition") as repeated:
         profile.handle(estimate(t_last + 0.1 * DT))
     assert repeated.value.repeated
-    with pytest.raises(FrameError, match="another sender") as forged:
+    with pytest.raises(FrameError, match="the one before came late, or another sender") as other:
         profile.handle(estimate(t_last + 0.2 * DT, bytes([1] * 8)))
-    assert not forged.value.repeated
+    assert other.value.repeated  # dropped, not an error: a late frame looks the same

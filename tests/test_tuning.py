@@ -349,3 +349,27 @@ def test_report_plots_an_odrive_run_from_its_replay(tmp_path: Path) -> None:
         bus.shutdown()
     paths = make_report(log)
     assert {p.name for p in paths} >= {"tracking.png", "speed.png", "estimates.png", "torque.png"}
+
+
+def test_the_grid_in_one_pass_equals_each_candidate_replayed_alone(logged_run: Path) -> None:
+    """``drive tune``'s vectorised pass over the log gives each candidate what its own
+    replay gives (numpy's tanh may round one ulp off math's: a few 1e-12 relative at most)."""
+    import numpy as np
+
+    from drive.tuning.replay import replay, replay_many
+    from drive.tuning.tune import online_settings, replay_setup
+
+    online = online_settings(logged_run, None)
+    run = online.read()
+    _, spec = online.axis(None)
+    setup = replay_setup(online.settings, spec)
+    grid = [(k1, v) for k1 in (1.0, 3.0, 20.0) for v in (30.0, 100.0)]
+    for together, alone in zip(
+        replay_many(run, setup, grid), [replay(run, setup, *g) for g in grid], strict=True
+    ):
+        assert (together.k1, together.vartheta) == (alone.k1, alone.vartheta)
+        for key in ("x2hat", "theta1", "theta2", "excitation", "residual_counts"):
+            a, b = getattr(together, key), getattr(alone, key)
+            assert np.allclose(a, b, rtol=1e-9, atol=1e-12), (together.k1, together.vartheta, key)
+        assert together.horizon_rms_counts == pytest.approx(alone.horizon_rms_counts, rel=1e-9)
+        assert together.scores(run)["settle_s"] == alone.scores(run)["settle_s"]

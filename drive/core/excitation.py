@@ -73,6 +73,16 @@ class ExcitationMonitor:
         self._count = 0
 
     @property
+    def block(self) -> int:
+        """Samples a block."""
+        return self._block
+
+    @property
+    def blocks(self) -> int:
+        """Complete blocks in the window."""
+        return len(self._b11)
+
+    @property
     def level(self) -> float:
         """Smallest eigenvalue of the windowed matrix (0 while nothing has moved)."""
         dt = self.dt

@@ -342,13 +342,16 @@ class CiA402Profile(DriveProfile):
         return None
 
     def _place(self, t: float) -> int:
-        """The SYNC a TPDO1 answers; a second TPDO1 for one SYNC is refused (synchronous
-        transmission sends one: a repetition, or another sender's)."""
+        """The SYNC a TPDO1 answers.  A second TPDO1 for one SYNC (synchronous transmission
+        sends one) is dropped, as a repetition is: the one before it answered the SYNC
+        before and came after this one went out (a drive or a host late by a period), or
+        it is a repetition or another sender's; the drive's time goes on from the SYNCs."""
         sample = self.syncs.place(t)
         if sample <= self._sample:
             raise FrameError(
-                f"TPDO1: a second frame for SYNC {sample} (the drive sends one per SYNC): "
-                "a repetition, a late answer or another sender's"
+                f"TPDO1: a second frame for SYNC {sample} (the drive sends one per SYNC): the one "
+                "before came late, or a repetition, or another sender's",
+                True,
             )
         self._sample = sample
         return sample

@@ -9,7 +9,7 @@
   counts two samples; a frame late by up to ``LATE`` periods is still its own sample; a
   frame the program reads late still carries its own receive time.  A frame later than
   that takes the next slot, and the frame of that slot, coming within it, is the
-  caller's to refuse (as it refuses a repetition or another sender's).  Until
+  caller's to drop (as it drops a repetition or another sender's).  Until
   ``PACE_FRAMES`` frames in a row are seen to come at the period asked (a lockstep peer
   steps at the programs' pace, not the wall clock's; frames queued before the program
   first read share one stamp), frames are counted one sample each.

@@ -166,24 +166,25 @@ class ODriveProfile(DriveProfile):
         return None
 
     def _place(self, msg: can.Message) -> int:
-        """The drive sample of a position, by the stream's cadence; a second frame in one
-        sample's slot is refused: a repetition if it is the same bytes, else another sender's."""
+        """The drive sample of a position, by the stream's cadence.  A second frame in one
+        sample's slot is dropped, as a repetition is: the one before was late by more than
+        the cadence's tolerance and took this one's slot, or it is a repetition (the same
+        bytes) or another sender's; the drive's time goes on from the cadence."""
         cadence = self.cadence
         last = cadence.sample
         sample = cadence.place(float(msg.timestamp))
         data = bytes(msg.data)
         if sample == last:
             ms = cadence.period * 1e3
-            repeated = data == self._last_estimate
+            said = (
+                "a repetition"
+                if data == self._last_estimate
+                else "the one before came late, or another sender's"
+            )
             raise FrameError(
                 f"Get_Encoder_Estimates: a second frame within one sample ({ms:g} ms) of the drive's "
-                "cadence: "
-                + (
-                    "a repetition"
-                    if repeated
-                    else "the last one late by more than a sample, or another sender's"
-                ),
-                repeated,
+                f"cadence: {said}",
+                True,
             )
         self._last_estimate = data
         return sample

@@ -144,6 +144,140 @@ def replay(
     return result
 
 
+def replay_many(
+    run: LoggedRun,
+    setup: ReplaySetup,
+    candidates: list[tuple[float, float]],
+    progress: Callable[[float], None] | None = None,
+    horizon: int = HORIZON,
+) -> list[ReplayResult]:
+    """:func:`replay` of every ``(k1, vartheta)`` candidate in one pass over the log, the
+    candidates side by side in numpy arrays: the same expressions, so each result equals
+    its one-at-a-time replay to the last bits of rounding (``tests/test_tuning.py``)."""
+    if not candidates:
+        return []
+    k1 = np.array([c[0] for c in candidates], dtype=float)
+    v = np.array([c[1] for c in candidates], dtype=float)
+    q = quantum(setup.encoder_bits)
+    y = run.position
+    n, m = y.size, k1.size
+    starts = [
+        paper_initial_state(ObserverParams(k1=a, vartheta=b), float(y[0]))
+        if setup.initial == "paper"
+        else setup.initial_estimates
+        for a, b in candidates
+    ]
+    x = np.array([s.x2hat for s in starts])
+    th1 = np.array([s.theta1_hat for s in starts])
+    th2 = np.array([s.theta2_hat for s in starts])
+    x2h, t1, t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+    x2h[0], t1[0], t2[0] = x, th1, th2
+    since = run.samples_since.astype(float)
+    h_all = since * setup.dt
+    u_all = run.torque_sum / (np.maximum(since, 1.0) * setup.inertia)
+    dy_all = np.diff(y, prepend=y[0])
+    tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    mul, sub, add = np.multiply, np.subtract, np.add
+    step = max(1, n // 20)
+    inputs = zip(u_all.tolist(), h_all.tolist(), dy_all.tolist(), strict=True)
+    next(inputs)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate goes to inf, alone
+        for i, (u, h, dy) in enumerate(inputs, start=1):
+            # FrictionObserver.update for every candidate, its expressions in its order; a
+            # few ufuncs into buffers, since at a hundred candidates each call's overhead
+            # is the cost
+            xp, a1, a2, row = x2h[i - 1], t1[i - 1], t2[i - 1], x2h[i]
+            mul(v, xp, out=tv)
+            np.tanh(tv, out=tv)
+            mul(a1, xp, out=acc)
+            sub(u, acc, out=acc)
+            mul(a2, tv, out=tmp)
+            acc -= tmp  # u - th1 x - th2 tanh(v x)
+            mul(h, xp, out=w)
+            w -= dy  # h x - dy
+            mul(h, acc, out=row)
+            row += xp
+            mul(k1, w, out=tmp)
+            row -= tmp  # x + h accel - k1 w
+            w *= v
+            mul(w, xp, out=tmp)
+            add(a1, tmp, out=t1[i])
+            mul(w, tv, out=tmp)
+            add(a2, tmp, out=t2[i])
+            if progress is not None and i % step == 0:
+                progress(i / n)
+        # the one-sample residual of each sample, from the estimates before it
+        xp, a1, a2 = x2h[:-1], t1[:-1], t2[:-1]
+        hs, us = h_all[1:, None], u_all[1:, None]
+        accel = us - a1 * xp - a2 * np.tanh(v * xp)
+        resid = np.zeros((n, m))
+        resid[1:] = (dy_all[1:, None] - (hs * xp + 0.5 * hs * hs * accel)) / q
+        horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
+        series = [np.ascontiguousarray(a.T) for a in (x2h, t1, t2, resid)]  # a row a candidate
+        # one candidate at a time: its rows stay in the cache, and no array of them all is made
+        levels = [_excitation_level(x, float(b), setup) for x, b in zip(series[0], v, strict=True)]
+        series.insert(3, np.array(levels))
+    results = []
+    t = run.index * setup.dt
+    for j, (a, b) in enumerate(candidates):
+        r = ReplayResult(a, b, t, *(s[j] for s in series))
+        r.horizon, r.horizon_rms_counts = horizon, float(horizons[j])
+        results.append(r)
+    return results
+
+
+def _excitation_level(x2h: np.ndarray, vartheta: float, setup: ReplaySetup) -> np.ndarray:
+    """:class:`ExcitationMonitor`'s level after each sample of one candidate's ``x2hat``
+    series: the same window of blocks, its sums from cumulative sums."""
+    probe = ExcitationMonitor(setup.excitation_window, setup.dt, vartheta)
+    block, blocks = probe.block, probe.blocks
+    tv = np.tanh(vartheta * x2h)
+    sums = []
+    for a, b in ((x2h, x2h), (x2h, tv), (tv, tv)):
+        s = np.empty(a.size + 1)
+        s[0] = 0.0
+        np.cumsum(a * b, out=s[1:])
+        sums.append(s)
+    count = np.arange(1, x2h.size + 1)  # updates so far, after each sample
+    start = np.maximum(0, count // block - blocks) * block
+    dt = setup.dt
+    m11, m12, m22 = ((s[1:] - s[start]) * dt for s in sums)
+    d = np.hypot(0.5 * (m11 - m22), m12)
+    level: np.ndarray = np.maximum(0.0, 0.5 * (m11 + m22) - d)
+    return level
+
+
+def _horizon_residuals(
+    run: LoggedRun,
+    x2h: np.ndarray,
+    t1: np.ndarray,
+    t2: np.ndarray,
+    v: np.ndarray,
+    setup: ReplaySetup,
+    horizon: int,
+) -> np.ndarray:
+    """:func:`horizon_residual` of every candidate, every anchor at once."""
+    y = run.position
+    n = y.size
+    anchors = np.arange(int(0.2 * n), n - horizon, ANCHOR_STRIDE)
+    if anchors.size == 0:
+        return np.full(x2h.shape[1], math.nan)
+    since, torque_sum = run.samples_since, run.torque_sum
+    dt, inertia = setup.dt, setup.inertia
+    x, a1, a2 = x2h[anchors], t1[anchors], t2[anchors]
+    p = np.repeat(y[anchors][:, None], x2h.shape[1], axis=1)
+    for j in range(1, horizon + 1):
+        idx = anchors + j
+        samples = since[idx].astype(float)[:, None]
+        h = samples * dt
+        accel = torque_sum[idx][:, None] / (samples * inertia) - a1 * x - a2 * np.tanh(v * x)
+        p = p + h * x
+        x = x + h * accel
+    e = y[anchors + horizon][:, None] - p
+    rms: np.ndarray = np.sqrt(np.mean(e * e, axis=0))
+    return rms / quantum(setup.encoder_bits)
+
+
 def horizon_residual(run: LoggedRun, result: ReplayResult, setup: ReplaySetup, horizon: int) -> float:
     """RMS, in counts, of the position ``horizon`` samples ahead as the observer's model
     predicts it against the measured one, over the last 80 % of the run.
@@ -254,6 +388,8 @@ def stderr_progress(label: str) -> Callable[[float], None] | None:
         return None
 
     def show(fraction: float) -> None:
-        print(f"\r{label}: {100 * fraction:3.0f} %", end="", file=sys.stderr, flush=True)
+        done = round(30 * fraction)
+        bar = "#" * done + "." * (30 - done)
+        print(f"\r{label} [{bar}] {100 * fraction:3.0f} %", end="", file=sys.stderr, flush=True)
 
     return show

@@ -21,6 +21,7 @@ from drive.tuning.replay import (
     ReplaySetup,
     recommend,
     replay,
+    replay_many,
     stderr_progress,
     telemetry_mismatch,
 )
@@ -153,12 +154,20 @@ def tune(
     known = source != NO_SETTINGS  # else the run's own gains are not known: none is "online"
     k1s = sorted(set(k1s or [1.0, 3.0, 7.0, *([c.k1] if known else [])]))
     varthetas = sorted(set(varthetas or [c.vartheta]))
+    grid = list(itertools.product(k1s, varthetas))
+    online_pair = (c.k1, c.vartheta) if known else None
+    # the run's own gains through the controller's own expressions (the exact check); the
+    # rest of the grid in one vectorised pass
+    others = [g for g in grid if g != online_pair]
+    show = stderr_progress(f"replay of {len(grid)} candidates") if progress else None
+    results = dict(zip(others, replay_many(run, setup, others, show), strict=True))
+    if online_pair in grid:
+        results[online_pair] = replay(run, setup, *online_pair)
+    if show is not None:
+        print(file=sys.stderr)
     scores = []
-    for k1, vartheta in itertools.product(k1s, varthetas):
-        show = stderr_progress(f"replay k1 = {k1:g}, vartheta = {vartheta:g}") if progress else None
-        result = replay(run, setup, k1, vartheta, show)
-        if show is not None:
-            print(file=sys.stderr)
+    for k1, vartheta in grid:
+        result = results[(k1, vartheta)]
         s = result.scores(run)
         s["online"] = known and k1 == c.k1 and vartheta == c.vartheta
         s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
