@@ -40,7 +40,9 @@ def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any],
     bus = {"interface": "socketcand", "channel": url}
     overrides: dict[str, Any] = {
         "duration_s": 0.5,
-        **({"feedback_wait_s": 5.0} if mode == "lockstep" else {}),
+        # real time: what is tested is the serving, so a stall of this shared host of up to
+        # 0.5 s is tolerated (CI once starved the emulator 50 ms: a true "no feedback" stop)
+        **({"feedback_wait_s": 5.0} if mode == "lockstep" else {"feedback_timeout_ticks": 500}),
     }
     for _ in range(3):
         summary = run_controller(None, overrides, bus, threading.Event())
