@@ -9,8 +9,11 @@ so ``import drive`` stays light for the command line):
 - the loop on your own python-can bus: :class:`Loop`, with :class:`DriveSettings` and
   :func:`load_settings`;
 - a traffic log as arrays: :func:`read_log`, :class:`LoggedRun`;
-- what it raises: :class:`DriveError` (the root), :class:`ConfigError`,
-  :class:`SafetyFault`, :class:`BusFault`.
+- what it raises: :class:`DriveError`, the root of everything it raises on purpose;
+  :class:`ConfigError` (a file, key or value; also a ``ValueError``), :class:`SafetyFault`
+  (the loop stopped the drives), :class:`BusError` (the bus cannot be opened or failed;
+  also a ``ConnectionError``) and its :class:`BusFault` (during a run), :class:`UsageError`
+  (called against its contract).
 
 The emulated drive, for your own tests, is a python-can interface:
 ``can.Bus(interface="emulator")`` (see :mod:`emulator.canbus`).
@@ -29,7 +32,7 @@ _PUBLIC = {
     "FrictionObserver": "drive.core.observer",
     "ObserverParams": "drive.core.observer",
     "ObserverState": "drive.core.observer",
-    "TrackingGains": "drive.core.control",
+    "TrackingGains": "drive.core.laws",
     "make_reference": "drive.core.reference",
     "Loop": "drive.api",
     "read_log": "drive.api",
@@ -38,12 +41,15 @@ _PUBLIC = {
     "load_settings": "drive.runtime.settings",
     "DriveError": "drive.errors",
     "ConfigError": "drive.errors",
+    "BusError": "drive.errors",
+    "UsageError": "drive.errors",
     "SafetyFault": "drive.errors",
     "BusFault": "drive.runtime.port",
 }
 
 __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "AdaptiveController",
+    "BusError",
     "BusFault",
     "ConfigError",
     "ControllerConfig",
@@ -56,6 +62,7 @@ __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "ObserverState",
     "SafetyFault",
     "TrackingGains",
+    "UsageError",
     "__version__",
     "load_settings",
     "make_reference",
@@ -64,11 +71,11 @@ __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
 
 if TYPE_CHECKING:
     from drive.api import Loop, read_log
-    from drive.core.control import TrackingGains
     from drive.core.controller import AdaptiveController, ControllerConfig
+    from drive.core.laws import TrackingGains
     from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
     from drive.core.reference import make_reference
-    from drive.errors import ConfigError, DriveError, SafetyFault
+    from drive.errors import BusError, ConfigError, DriveError, SafetyFault, UsageError
     from drive.runtime.port import BusFault
     from drive.runtime.settings import DriveSettings, load_settings
     from drive.tuning.traffic import LoggedRun

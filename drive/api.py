@@ -24,7 +24,7 @@ from typing import Any
 import can
 
 from drive.core.observer import ObserverState
-from drive.errors import DriveError
+from drive.errors import DriveError, UsageError
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.app import loop_summary, make_axes, make_loop, start_drives, stop_drives
 from drive.runtime.axis import Axis
@@ -91,7 +91,7 @@ class Loop:
     def run(self, seconds: float | None = None) -> None:
         """Run for ``seconds`` (default: the settings' ``duration_s``, else until ``stop``)."""
         if self._ran:
-            raise RuntimeError("Loop.run: one run per loop (the drive's time goes on between runs)")
+            raise UsageError("Loop.run: one run per loop (the drive's time goes on between runs)")
         self._ran = True
         s = self.settings
         seconds = s.duration_s if seconds is None else seconds

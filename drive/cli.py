@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import threading
-import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from drive import __version__
+from drive.base.cliargs import OneLineParser, bus_arguments, number
 from drive.core.reference import REFERENCES
 from drive.errors import ConfigError, DriveError
 from drive.runtime.stop import Interrupted
@@ -60,28 +59,6 @@ SUMMARY_ORDER = (
 )
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose errors are one line (``PROG: error: ...``) and exit 2."""
-
-    def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
-
-
-def number(low: float, high: float) -> typing.Callable[[str], float]:
-    """An argparse type: a finite number from ``low`` to ``high``."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (math.isfinite(value) and low <= value <= high):
-            raise argparse.ArgumentTypeError(f"expected a number from {low:g} to {high:g}, got {text}")
-        return value
-
-    return parse
-
-
 def print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary))
@@ -103,17 +80,6 @@ def finish(summary: dict[str, Any], as_json: bool) -> int:
         print(f"drive: error: {summary['error']}", file=sys.stderr)
         return 1
     return 0
-
-
-BUS_ARGUMENTS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
-
-
-def bus_arguments(args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword arguments of ``can.Bus`` that python-can's ``add_bus_arguments`` parsed
-    (``-i/-c/-b``, ``--bus-kwargs KEY=VALUE ...``), as ``can.cli`` itself reads them."""
-    found = {k: getattr(args, k) for k in BUS_ARGUMENTS if k in args}
-    found.update(getattr(args, "bus_kwargs", None) or {})
-    return found
 
 
 def stop_on_signals() -> threading.Event:

@@ -21,7 +21,7 @@ from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
-from drive.errors import ConfigError
+from drive.errors import ConfigError, UsageError
 from drive.files import read_capped
 
 T = TypeVar("T")
@@ -187,7 +187,7 @@ def _convert(tp: Any, value: Any, key: str, where: str) -> Any:
 def build(cls: type[T], data: dict[str, Any], where: str, prefix: str = "") -> T:
     """``cls(**data)`` with every key and type checked; ``where`` names the file."""
     if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"{cls!r} is not a dataclass")
+        raise UsageError(f"{cls!r} is not a dataclass")
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if k not in names]

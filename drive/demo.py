@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from drive.errors import BusError, ConfigError
 from drive.runtime.app import run_controller
 from drive.runtime.traffic_log import check_log_path
 
@@ -57,11 +58,11 @@ class Emulator:
             try:
                 line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
-                raise TimeoutError(f"the emulator did not print {prefix!r} within {timeout:g} s") from None
+                raise BusError(f"the emulator did not print {prefix!r} within {timeout:g} s") from None
             if line is None:
                 self._log.flush()
                 said = [ln for ln in Path(self._log.name).read_text().splitlines() if ln.strip()]
-                raise ConnectionError(
+                raise BusError(
                     f"the emulator exited with code {self.proc.wait()} before printing {prefix!r}"
                     + (f": {said[-1].strip()[:200]}" if said else f"; see {self._log.name}")
                 )
@@ -108,7 +109,7 @@ def new_run_dir(parent: Path, name: str) -> Path:
         except FileExistsError:
             continue
         return path
-    raise FileExistsError(f"{parent}: {name} and 998 more run folders exist already")
+    raise ConfigError(f"{parent}: {name} and 998 more run folders exist already")
 
 
 def run_demo(

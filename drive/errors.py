@@ -23,6 +23,15 @@ class FrameError(DriveError, ValueError):
         self.repeated = repeated
 
 
+class BusError(DriveError, ConnectionError):
+    """The CAN bus cannot be opened, or failed (its server gone, its interface down)."""
+
+
+class UsageError(DriveError, RuntimeError):
+    """The package was called against its contract (a loop run twice, a law given the
+    wrong observer, a solver that failed): a bug of the caller's, named."""
+
+
 class SafetyFault(DriveError):
     """The loop detected a condition that requires a safe stop."""
 

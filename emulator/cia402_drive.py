@@ -23,6 +23,7 @@ import can
 from drive.core.units import TWO_PI
 from drive.errors import FrameError
 from drive.protocol import cia402 as p
+from drive.protocol.cia402 import CiA402State as S
 from drive.protocol.profile import DriveState, Frame
 from emulator.protocols import Act, Action, DriveSide
 
@@ -84,7 +85,7 @@ class CiA402Side(DriveSide):
         self.heartbeat_ms = int(data[p.HEARTBEAT_TIME].raw)  # 0x1017, kept as it is written
         self.node.add_read_callback(self._read)
         self.node.add_write_callback(self._write)
-        self.state = "FAULT" if self.quirks.start_in_fault else "SWITCH_ON_DISABLED"
+        self.state = S.FAULT if self.quirks.start_in_fault else S.SWITCH_ON_DISABLED
         self.controlword = 0
         self.mode = 0  # 0x6061, the mode in use
         self.values: dict[int, int] = {}  # the drive's live objects, by index
@@ -99,7 +100,7 @@ class CiA402Side(DriveSide):
 
     def statusword(self) -> int:
         word = p.STATUSWORD[self.state] | 0x0200  # bit 9: remote, the controlword is obeyed
-        if self.state == "OPERATION_ENABLED" and self.mode == p.CST:
+        if self.state == S.OPERATION_ENABLED and self.mode == p.CST:
             word |= p.FOLLOWS_TARGET
         return word
 
@@ -136,22 +137,22 @@ class CiA402Side(DriveSide):
             self.rpdo.read()
             self.tpdo.read()
             self._last_tpdo = b""
-        was_enabled = self.state == "OPERATION_ENABLED"
+        was_enabled = self.state == S.OPERATION_ENABLED
         self.operational = operational
         if not operational and was_enabled:  # PDOs stop: the drive disables itself
-            self.state = "SWITCH_ON_DISABLED"
-            return (Act.DISABLE, 0.0, None)
-        return (Act.OTHER, 0.0, None)
+            self.state = S.SWITCH_ON_DISABLED
+            return Action(Act.DISABLE, 0.0, None)
+        return Action(Act.OTHER, 0.0, None)
 
     def action(self, msg: can.Message, sample: int) -> Action | None:
         arb = msg.arbitration_id
         name = self.db.names.get(arb)
         if arb == self.node.sdo.rx_cobid or name == "NMT":
             self.network.notify(arb, bytes(msg.data), msg.timestamp)
-            return self._nmt_changed() if name == "NMT" else (Act.OTHER, 0.0, None)
+            return self._nmt_changed() if name == "NMT" else Action(Act.OTHER, 0.0, None)
         if name == "SYNC":
             self._heartbeat()
-            return (Act.SYNC, 0.0, None) if self.operational else None
+            return Action(Act.SYNC, 0.0, None) if self.operational else None
         if name != "RPDO1" or not self.operational or not self.rpdo.enabled:
             return None
         needed = (self.rpdo.length + 7) // 8
@@ -166,15 +167,15 @@ class CiA402Side(DriveSide):
         before = self.state
         after = p.TRANSITIONS.get((before, p.command_of(self.controlword, previous)), before)
         self.state = after
-        if after == "OPERATION_ENABLED" and before != after:
-            return (Act.ENABLE, 0.0, None)
-        if before == "OPERATION_ENABLED" and after != before:
-            return (Act.DISABLE, 0.0, None)
-        if before == "FAULT" and after != before:
-            return (Act.CLEAR_FAULT, 0.0, None)
-        if after == "OPERATION_ENABLED" and self.mode == p.CST:
-            return (Act.TORQUE, self.values.get(p.TARGET_TORQUE, 0) * self.step, None)
-        return (Act.OTHER, 0.0, None)
+        if after == S.OPERATION_ENABLED and before != after:
+            return Action(Act.ENABLE, 0.0, None)
+        if before == S.OPERATION_ENABLED and after != before:
+            return Action(Act.DISABLE, 0.0, None)
+        if before == S.FAULT and after != before:
+            return Action(Act.CLEAR_FAULT, 0.0, None)
+        if after == S.OPERATION_ENABLED and self.mode == p.CST:
+            return Action(Act.TORQUE, self.values.get(p.TARGET_TORQUE, 0) * self.step, None)
+        return Action(Act.OTHER, 0.0, None)
 
     def _heartbeat(self) -> None:
         self._syncs += 1
@@ -213,7 +214,7 @@ class CiA402Side(DriveSide):
         # the drive's own faults (watchdog, injected) move the state machine to FAULT;
         # the statusword goes out with the next TPDO1
         if state == DriveState.FAULT:
-            self.state = "FAULT"
-        elif state == DriveState.DISABLED and self.state == "OPERATION_ENABLED":  # disabled itself
-            self.state = "SWITCH_ON_DISABLED"
+            self.state = S.FAULT
+        elif state == DriveState.DISABLED and self.state == S.OPERATION_ENABLED:  # disabled itself
+            self.state = S.SWITCH_ON_DISABLED
         return []

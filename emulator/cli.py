@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drive import __version__
-from drive.cli import OneLineParser, number
-from drive.core.control import TrackingGains
+from drive.base.cliargs import OneLineParser, number
 from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
+from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams
 from drive.core.reference import REFERENCES
 from drive.errors import DriveError
@@ -146,9 +146,9 @@ def _run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from drive.cli import bus_arguments
+    from drive.base.cliargs import bus_arguments
+    from drive.base.realtime import RealtimeSetup
     from drive.protocol.codec import DEFAULT_DBC, Codec
-    from drive.runtime.timing import RealtimeSetup
     from emulator.settings import load_emulator_settings
 
     overrides: dict[str, object] = {}
@@ -227,7 +227,7 @@ def _run_on_bus(
     """The drives on the configured bus (SocketCAN, say), one handle each: each sees every frame."""
     import can
 
-    from drive.runtime.bus import open_bus
+    from drive.base.bus import open_bus
 
     per_axis = settings.per_axis()
     buses: list[can.BusABC] = []

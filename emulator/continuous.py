@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from drive.core.control import HydraulicLaw, MechanicalLaw
 from drive.core.hydraulic_observer import HydraulicObserver
+from drive.core.laws import HydraulicLaw, MechanicalLaw
 from drive.core.observer import observer_derivative, paper_initial_state
 from drive.core.reference import make_reference
+from drive.errors import UsageError
 from emulator.simulate import Scenario, build
 
 
@@ -62,7 +63,7 @@ def solve_continuous(
     t_eval = np.arange(scenario.ticks) * cfg.dt
     sol = solve_ivp(rhs, (0.0, float(t_eval[-1])), x0, method=method, rtol=rtol, atol=atol, t_eval=t_eval)
     if not sol.success:
-        raise RuntimeError(f"continuous-time solve failed: {sol.message}")
+        raise UsageError(f"continuous-time solve failed: {sol.message}")
     y = sol.y
     return {
         "t": sol.t,

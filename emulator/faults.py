@@ -10,6 +10,8 @@ import random
 from dataclasses import dataclass
 from typing import ClassVar
 
+from drive.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class FaultSettings:
@@ -39,9 +41,9 @@ class FaultSettings:
         for name in ("drop_rate", "duplicate_rate", "corrupt_rate", "stale_rate", "reorder_rate"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be between 0 and 1, got {value}")
+                raise ConfigError(f"{name} must be between 0 and 1, got {value}")
         if self.delay_samples < 0 or self.silence_s < 0:
-            raise ValueError("delay_samples and silence_s must be >= 0")
+            raise ConfigError("delay_samples and silence_s must be >= 0")
 
     @property
     def any(self) -> bool:

@@ -17,19 +17,18 @@ faults the drive.  Two modes, which differ only in what makes a sample pass:
 from __future__ import annotations
 
 import threading
-import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 import can
 
+from drive.base.timesource import SYSTEM, TimeSource
 from drive.core.encoder import position_to_counts
 from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.profile import DriveState
-from drive.runtime.timing import sleep_until
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
@@ -72,10 +71,12 @@ class DriveNode:
         plant: Plant | None = None,
         stop: threading.Event | None = None,
         side: DriveSide | None = None,
+        clock: TimeSource = SYSTEM,
     ) -> None:
         """``codec`` is the built-in DBC's (its truth frame); ``side`` the protocol spoken,
         by default the one ``settings.profile`` names."""
         self.settings = settings
+        self.clock = clock  # its sample schedule and its frames' stamps (simulated in tests)
         self.bus = bus
         self.codec = codec
         self.side = side or make_side(settings, codec)
@@ -103,7 +104,7 @@ class DriveNode:
     # --- frames ------------------------------------------------------------------------
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
-        stamp = time.time() if self._stamp is None else self._stamp
+        stamp = self.clock.wall() if self._stamp is None else self._stamp
         self.bus.send(
             can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False)
         )
@@ -168,7 +169,7 @@ class DriveNode:
         self._answer()
         if action is None:
             return False
-        what, value, answered = action
+        what, value, answered = action.what, action.torque, action.answers
         if what is Act.SYNC:
             # one sample: the plant moves only under a command taken since the last SYNC
             if self.state == DriveState.ENABLED and self._commanded:
@@ -320,13 +321,14 @@ class DriveNode:
         bus), not with this process's lateness (a Python program on a shared host, which a
         drive on its own timer does not have)."""
         period = round(1e9 * self.settings.dt)
-        start = time.perf_counter_ns()
-        wall = time.time()
+        clock = self.clock
+        start = clock.ns()
+        wall = clock.wall()
         k = 0
         while not self._done(limit):
             k += 1
             self._stamp = wall + k * period * 1e-9
-            sleep_until(start + k * period)
+            clock.sleep_until(start + k * period)
             while (msg := self.bus.recv(0.0)) is not None:
                 self.handle(msg)
             self.advance()

@@ -1,10 +1,10 @@
 """The emulated drive's side of each protocol: frames in as actions, state out as frames.
 
 The drive node (:mod:`emulator.node`) keeps the state machine, watchdog, plant, encoder
-and fault injection; a protocol only translates.  Actions are ``(Act.TORQUE, N m, sample
-answered or None)``, ``(Act.ENABLE | DISABLE | CLEAR_FAULT | ESTOP, 0, None)``, or
-``(Act.OTHER, 0, None)`` for a valid frame addressed to the drive that asks for nothing.
-A frame that must fault the drive (a second sender, a stream that lost its integrity)
+and fault injection; a protocol only translates.  An :class:`Action` is a torque command
+(``Act.TORQUE``, N m, the sample answered or None), a request (``Act.ENABLE | DISABLE |
+CLEAR_FAULT | ESTOP``), or ``Act.OTHER`` for a valid frame addressed to the drive that
+asks for nothing.  A frame that must fault the drive (a second sender, a stream that lost its integrity)
 raises :class:`FaultRequest`.
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from enum import Enum
+from typing import NamedTuple
 
 import can
 
@@ -37,7 +38,13 @@ class Act(str, Enum):
     ESTOP = "EmergencyStop"
 
 
-Action = tuple[Act, float, int | None]  # what, torque (N m), the sample a command answers
+class Action(NamedTuple):
+    """What a frame asks of the drive: ``what``; a torque command's ``torque`` (N m) and
+    the sample it ``answers`` where the protocol says (else ``None``)."""
+
+    what: Act
+    torque: float = 0.0
+    answers: int | None = None
 
 
 class FaultRequest(FrameError):
@@ -51,8 +58,8 @@ class FaultRequest(FrameError):
 class DriveSide(ABC):
     #: whether any valid frame to the drive feeds its watchdog (ODrive), or only commands
     any_frame_feeds_watchdog = False
-    #: whether the controller's SYNC clocks the drive (CiA 402): then a ``(Act.SYNC, 0, None)``
-    #: action is one sample, and state reaches the controller in the next feedback only
+    #: whether the controller's SYNC clocks the drive (CiA 402): then ``Action(Act.SYNC)``
+    #: is one sample, and state reaches the controller in the next feedback only
     sync_driven = False
 
     #: samples a command applies over after the one it answers (None: until the watchdog)
@@ -141,13 +148,13 @@ class BuiltinSide(DriveSide):
             self.command_window.record(status)
             age = (sample - cmd.sample) & 0xFFFF
             answered = sample - age if age < 0x8000 else sample + (0x10000 - age)
-            return (Act.TORQUE, cmd.torque, answered)
+            return Action(Act.TORQUE, cmd.torque, answered)
         if arb == codec.control_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
             # the counter not judged, since each controller session starts its own
             rec = codec.decode_control(msg.data)
             known = rec.command in Act._value2member_map_
-            return (Act(rec.command) if known else Act.OTHER, 0.0, None)
+            return Action(Act(rec.command) if known else Act.OTHER, 0.0, None)
         return None
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
@@ -206,25 +213,25 @@ class ODriveSide(DriveSide):
                 raise FrameError(f"Set_Input_Torque: {torque} is not finite")
             # an ODrive applies torque setpoints only in torque control
             return (
-                (Act.TORQUE, torque, None)
+                Action(Act.TORQUE, torque, None)
                 if self.control_mode == self.db.torque_control
-                else (Act.OTHER, 0.0, None)
+                else Action(Act.OTHER, 0.0, None)
             )
         if name == "Set_Controller_Mode":
             self.control_mode = int(v["Control_Mode"])
-            return (Act.OTHER, 0.0, None)
+            return Action(Act.OTHER, 0.0, None)
         if name == "Set_Axis_State":
             requested = int(v["Axis_Requested_State"])
             if requested == self.db.closed_loop:
-                return (Act.ENABLE, 0.0, None)
+                return Action(Act.ENABLE, 0.0, None)
             if requested == self.db.idle:
-                return (Act.DISABLE, 0.0, None)
-            return (Act.OTHER, 0.0, None)
+                return Action(Act.DISABLE, 0.0, None)
+            return Action(Act.OTHER, 0.0, None)
         if name == "Clear_Errors":
-            return (Act.CLEAR_FAULT, 0.0, None)
+            return Action(Act.CLEAR_FAULT, 0.0, None)
         if name == "Estop":
-            return (Act.ESTOP, 0.0, None)
-        return (Act.OTHER, 0.0, None)
+            return Action(Act.ESTOP, 0.0, None)
+        return Action(Act.OTHER, 0.0, None)
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         return self.db.encode(

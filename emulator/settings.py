@@ -6,10 +6,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
+from drive.errors import ConfigError
 from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
-from drive.runtime.settings import RealtimeSettings
 from emulator.cia402_drive import CiA402Quirks
 from emulator.faults import FaultSettings
 
@@ -35,16 +36,16 @@ class ServeSettings:
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
-            raise ValueError(f"port must be between 0 and 65535, got {self.port}")
+            raise ConfigError(f"port must be between 0 and 65535, got {self.port}")
         from emulator.server import is_loopback
 
         if not is_loopback(self.host) and not self.allow_remote:
-            raise ValueError(
+            raise ConfigError(
                 f"host {self.host} is not a loopback address (it exposes the torque bus); "
                 "allow_remote: true to serve it"
             )
         if not self.channel or any(c.isspace() or c in "<>" for c in self.channel):
-            raise ValueError(f"channel must be a name without spaces or '<>', got {self.channel!r}")
+            raise ConfigError(f"channel must be a name without spaces or '<>', got {self.channel!r}")
 
 
 @dataclass(frozen=True)
@@ -110,26 +111,26 @@ class EmulatorSettings:
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+            raise ConfigError(f"rate_hz must be > 0, got {self.rate_hz}")
         if not 1 <= self.encoder_bits <= 31:
-            raise ValueError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
+            raise ConfigError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
         if self.transport_delay_samples < 0:
-            raise ValueError(f"transport_delay_samples must be >= 0, got {self.transport_delay_samples}")
+            raise ConfigError(f"transport_delay_samples must be >= 0, got {self.transport_delay_samples}")
         if not self.watchdog_ms > 0:
-            raise ValueError(f"watchdog_ms must be > 0, got {self.watchdog_ms}")
+            raise ConfigError(f"watchdog_ms must be > 0, got {self.watchdog_ms}")
         if not 1 <= self.command_hold_samples <= 14:
-            raise ValueError(
+            raise ConfigError(
                 f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
             )
         if self.status_every < 1:
-            raise ValueError(f"status_every must be >= 1, got {self.status_every}")
+            raise ConfigError(f"status_every must be >= 1, got {self.status_every}")
         if not self.torque_limit > 0:
-            raise ValueError(f"torque_limit must be > 0, got {self.torque_limit}")
+            raise ConfigError(f"torque_limit must be > 0, got {self.torque_limit}")
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
         interface = self.bus.get("interface")
         if self.serve is not None and interface not in (None, "virtual"):
-            raise ValueError(
+            raise ConfigError(
                 f"serve hosts the emulator's own bus, so the drive cannot also be on bus interface "
                 f"{interface}: drop serve, or the bus"
             )

@@ -18,6 +18,7 @@ from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import counts_to_position, position_to_counts
 from drive.core.reference import make_reference
 from drive.core.timeline import NO_COMMAND, AppliedTorques
+from drive.errors import ConfigError
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector, FaultSettings
 from emulator.plants import HydraulicPlant, Plant, make_plant
@@ -81,9 +82,9 @@ def build(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
     plant = make_plant(scenario.plant)
     config = scenario.controller
     if isinstance(plant, HydraulicPlant) and config.hydraulic is None:
-        raise ValueError("the hydraulic plant needs a controller configured with hydraulic coefficients")
+        raise ConfigError("the hydraulic plant needs a controller configured with hydraulic coefficients")
     if not isinstance(plant, HydraulicPlant) and config.hydraulic is not None:
-        raise ValueError(f"the {scenario.plant} plant needs a controller without hydraulic coefficients")
+        raise ConfigError(f"the {scenario.plant} plant needs a controller without hydraulic coefficients")
     plant.reset(scenario.x1_0, scenario.x2_0)
     reference = make_reference(scenario.reference, **scenario.reference_params)
     return plant, AdaptiveController(config, reference)
@@ -152,7 +153,7 @@ def _simulate_lossy(scenario: Scenario) -> SimulationResult:
         + (["drive_disable"] if f.drive_disable else [])
     )
     if unsupported:
-        raise ValueError(
+        raise ConfigError(
             f"faults {', '.join(unsupported)} are not modelled offline; only {', '.join(OFFLINE_FAULTS)}"
         )
     plant, ctrl = build(scenario)

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from drive.calibration import calibration
 from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
-from drive.runtime.timing import calibration
 from emulator.plants import LuGreParams
 from emulator.simulate import Scenario, simulate
 from scripts.baselines import FAMILIES, PDLoop, run_estimator

@@ -40,6 +40,7 @@ from typing import Any
 import can
 import yaml
 
+from drive.calibration import calibration
 from drive.core.controller import AdaptiveController
 from drive.demo import Emulator
 from drive.protocol.codec import Codec
@@ -47,7 +48,6 @@ from drive.protocol.profile import BuiltinProfile
 from drive.runtime.app import make_loop, run_controller, run_loop
 from drive.runtime.axis import Axis
 from drive.runtime.settings import DriveSettings, load_settings
-from drive.runtime.timing import calibration
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 

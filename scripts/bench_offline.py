@@ -20,9 +20,9 @@ import sys
 import time
 from typing import Any
 
+from drive.calibration import calibration
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.reference import Chirp
-from drive.runtime.timing import calibration
 from emulator.plants import LuGrePlant
 from emulator.simulate import Scenario, simulate
 

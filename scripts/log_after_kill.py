@@ -23,8 +23,8 @@ from pathlib import Path
 import can
 import yaml
 
+from drive.base.bus import open_bus
 from drive.demo import Emulator
-from drive.runtime.bus import open_bus
 
 
 def one(suffix: str, seconds: float, work: Path) -> str:

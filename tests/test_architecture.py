@@ -47,3 +47,53 @@ def test_the_protocol_layer_takes_units_from_the_core_not_the_controller() -> No
         if core - allowed:
             offenders[p.name] = sorted(core - allowed)
     assert offenders == {}
+
+
+def test_the_runtime_reads_the_clock_through_its_time_source_alone() -> None:
+    """Port, loop, clocks, sequencer and traffic log take a TimeSource: a test runs them
+    in simulated time (tests/test_simulated_time.py), and none reads the host's clock."""
+    runtime = sorted([*(ROOT / "drive" / "runtime").glob("*.py"), *(ROOT / "drive" / "base").glob("*.py")])
+    offenders = [p.name for p in runtime if "time" in imports(p) and p.name != "timesource.py"]
+    assert offenders == []
+    emulated = ROOT / "emulator" / "node.py"
+    assert "time" not in imports(emulated)  # the emulated drive's schedule too
+
+
+def _drive_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("drive"):
+            found.add(node.module)
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("drive")}
+    return found
+
+
+FLOOR = (
+    "drive.core",
+    "drive.protocol",
+    "drive.base",
+    "drive.errors",
+    "drive.configfile",
+    "drive.files",
+    "drive.plotting",
+)
+
+
+def test_the_emulator_stands_on_the_core_the_protocols_and_the_ground_floor_alone() -> None:
+    """A separate program: it shares the core, the protocol layer and the ground floor
+    (bus, clock, real-time set-up, command-line helpers) with the controller, and nothing of
+    the controller itself (its runtime, its command line, its tuning); of ``drive`` itself
+    it reads the version, which the package's lazy ``__init__`` holds alone."""
+    offenders = {
+        str(p.relative_to(ROOT)): sorted(
+            m for m in _drive_modules(p) if m != "drive" and not m.startswith(FLOOR)
+        )
+        for p in (ROOT / "emulator").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+    below = {str(p.relative_to(ROOT)): _drive_modules(p) for p in (ROOT / "drive" / "base").glob("*.py")}
+    assert {
+        k: sorted(v) for k, v in below.items() if any(m.startswith(("drive.runtime", "drive.cli")) for m in v)
+    } == {}

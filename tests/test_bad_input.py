@@ -315,7 +315,7 @@ def test_a_socketcan_bitrate_other_than_the_interfaces_is_named(
 ) -> None:
     """As ``ip -details -json`` reports a CAN adapter at 500 kbit/s (the interface and ``ip``
     are stand-ins: this machine's kernel has no CAN)."""
-    from drive.runtime import bus
+    from drive.base import bus
 
     net = tmp_path / "net" / "can0"
     net.mkdir(parents=True)

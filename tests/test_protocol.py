@@ -10,7 +10,8 @@ import pytest
 
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import DEFAULT_DBC, Codec, DriveControl, DriveStatus, Telemetry, Truth
-from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow, SampleClock
+from drive.protocol.drivetime import SampleClock
+from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 
 
 def crc8h2f(data: bytes) -> int:
@@ -209,8 +210,8 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
 
 
 def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
+    from drive.base.bus import socketcan_config
     from drive.runtime.app import make_axes, own_ids
-    from drive.runtime.bus import socketcan_config
     from drive.runtime.settings import load_settings
 
     settings = load_settings(None)

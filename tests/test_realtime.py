@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from drive.runtime.timing import RealtimeSetup
+from drive.base.realtime import RealtimeSetup
 
 
 def _policies() -> dict[int, int]:

@@ -23,10 +23,10 @@ import can
 import pytest
 import yaml
 
+from drive.base.bus import open_bus, socketcan_config
 from drive.protocol import buserrors
 from drive.protocol.codec import Codec
 from drive.runtime.app import make_axes, own_ids, run_controller
-from drive.runtime.bus import open_bus, socketcan_config
 from drive.runtime.port import BusFault, ForeignSender, Port
 from drive.runtime.settings import load_settings
 from emulator.node import DriveNode

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drive.core.control import TrackingGains
 from drive.core.controller import AdaptiveController, ControllerConfig
+from drive.core.laws import TrackingGains
 from drive.core.observer import FrictionObserver, ObserverParams, paper_initial_state
 from drive.core.reference import Chirp, Constant
 from drive.errors import SafetyFault

@@ -11,13 +11,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
-from drive.core.control import HydraulicLaw, MechanicalLaw, TrackingGains
 from drive.core.excitation import ExcitationMonitor
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
+from drive.core.laws import HydraulicLaw, MechanicalLaw, TrackingGains
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.core.reference import Reference
 from drive.core.units import round_to_step
-from drive.errors import SafetyFault
+from drive.errors import ConfigError, SafetyFault
 
 InitialConditions = Literal["paper", "estimates"]
 Law = Literal["sampled", "paper"]
@@ -68,17 +68,17 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
-            raise ValueError(f"dt must be a finite number > 0, got {self.dt!r}")
+            raise ConfigError(f"dt must be a finite number > 0, got {self.dt!r}")
         if not (self.inertia > 0.0 and math.isfinite(self.inertia)):
-            raise ValueError(f"inertia must be a finite number > 0, got {self.inertia!r}")
+            raise ConfigError(f"inertia must be a finite number > 0, got {self.inertia!r}")
         if not self.torque_limit > 0.0:
-            raise ValueError(f"torque_limit must be > 0, got {self.torque_limit!r}")
+            raise ConfigError(f"torque_limit must be > 0, got {self.torque_limit!r}")
         if self.torque_resolution is not None and not self.torque_resolution > 0.0:
-            raise ValueError(f"torque_resolution must be > 0 or None, got {self.torque_resolution!r}")
+            raise ConfigError(f"torque_resolution must be > 0 or None, got {self.torque_resolution!r}")
         if self.initial not in ("paper", "estimates"):
-            raise ValueError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
+            raise ConfigError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
         if self.law not in ("sampled", "paper"):
-            raise ValueError(f"law must be 'sampled' or 'paper', got {self.law!r}")
+            raise ConfigError(f"law must be 'sampled' or 'paper', got {self.law!r}")
 
 
 class AdaptiveController:

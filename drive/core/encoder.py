@@ -11,12 +11,13 @@ from __future__ import annotations
 import math
 
 from drive.core.units import TWO_PI
+from drive.errors import ConfigError
 
 
 def quantum(bits: int) -> float:
     """Radians per count."""
     if not 1 <= bits <= 31:
-        raise ValueError(f"encoder bits must be between 1 and 31, got {bits!r}")
+        raise ConfigError(f"encoder bits must be between 1 and 31, got {bits!r}")
     return TWO_PI / (1 << bits)
 
 

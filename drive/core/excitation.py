@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 
+from drive.errors import ConfigError
+
 
 class ExcitationMonitor:
     """Moving-window integral of ``phi phi^T`` over about ``window`` seconds at step ``dt``."""
@@ -36,7 +38,7 @@ class ExcitationMonitor:
 
     def __init__(self, window: float, dt: float, vartheta: float, block: int = 10) -> None:
         if not (window > 0.0 and dt > 0.0 and block >= 1):
-            raise ValueError(f"excitation window and dt must be > 0, got {window!r}, {dt!r}")
+            raise ConfigError(f"excitation window and dt must be > 0, got {window!r}, {dt!r}")
         blocks = max(1, round(window / (dt * block)))
         self.dt = dt
         self.vartheta = vartheta

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
+from drive.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,7 @@ class HydraulicCoefficients:
         for name in ("a1", "a2", "a3"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"hydraulic {name} must be a finite number > 0, got {value!r}")
+                raise ConfigError(f"hydraulic {name} must be a finite number > 0, got {value!r}")
 
 
 def k1_min(coeffs: HydraulicCoefficients, theta2_bound: float, vartheta: float) -> float:
@@ -39,7 +40,7 @@ def k1_min(coeffs: HydraulicCoefficients, theta2_bound: float, vartheta: float) 
     convex in ``th2``, so an end point), gives the bound returned here.
     """
     if not (theta2_bound > 0.0 and math.isfinite(theta2_bound)):
-        raise ValueError(f"theta2 bound must be a finite number > 0, got {theta2_bound!r}")
+        raise ConfigError(f"theta2 bound must be a finite number > 0, got {theta2_bound!r}")
     v = vartheta
     worst = max(0.0, v * v * theta2_bound * (0.5 * theta2_bound - 1.0))
     return (worst + 0.5 * (coeffs.a2 / coeffs.a1) ** 2) / v
@@ -60,7 +61,7 @@ class HydraulicObserver(FrictionObserver):
     ) -> None:
         minimum = k1_min(coeffs, theta2_bound, params.vartheta)
         if params.k1 < minimum:
-            raise ValueError(
+            raise ConfigError(
                 f"observer k1 = {params.k1:g} is below k1_min = {minimum:.6g} "
                 f"required by Proposition 3 for theta2 <= {theta2_bound:g}"
             )

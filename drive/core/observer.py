@@ -27,6 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from drive.errors import ConfigError
+
 
 def log_cosh(x: float) -> float:
     """``log(cosh(x))`` without overflow for large ``|x|``."""
@@ -48,9 +50,9 @@ class ObserverParams:
 
     def __post_init__(self) -> None:
         if not (self.k1 > 0.0 and math.isfinite(self.k1)):
-            raise ValueError(f"observer k1 must be a finite number > 0, got {self.k1!r}")
+            raise ConfigError(f"observer k1 must be a finite number > 0, got {self.k1!r}")
         if not (self.vartheta > 0.0 and math.isfinite(self.vartheta)):
-            raise ValueError(f"observer vartheta must be a finite number > 0, got {self.vartheta!r}")
+            raise ConfigError(f"observer vartheta must be a finite number > 0, got {self.vartheta!r}")
 
 
 @dataclass

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from drive.errors import ConfigError
+
 
 class Reference(Protocol):
     def __call__(self, t: float) -> tuple[float, float, float]: ...
@@ -89,9 +91,9 @@ def make_reference(name: str, **params: Any) -> Reference:
     try:
         cls = REFERENCES[name]
     except KeyError:
-        raise ValueError(f"unknown reference {name!r}; expected one of {', '.join(REFERENCES)}") from None
+        raise ConfigError(f"unknown reference {name!r}; expected one of {', '.join(REFERENCES)}") from None
     try:
         ref: Reference = cls(**params)
     except TypeError as exc:
-        raise ValueError(f"reference {name!r}: {exc}") from None
+        raise ConfigError(f"reference {name!r}: {exc}") from None
     return ref

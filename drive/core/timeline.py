@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from array import array
 
-from drive.errors import DriveError
+from drive.errors import ConfigError, DriveError
 
 NO_COMMAND = 15
 
@@ -31,9 +31,9 @@ class AppliedTorques:
 
     def __init__(self, hold: int | None, size: int = 1 << 15) -> None:
         if hold is not None and not 1 <= hold < NO_COMMAND:
-            raise ValueError(f"a command held over 1 to {NO_COMMAND - 1} samples, got {hold}")
+            raise ConfigError(f"a command held over 1 to {NO_COMMAND - 1} samples, got {hold}")
         if size & (size - 1):
-            raise ValueError(f"size must be a power of two, got {size}")
+            raise ConfigError(f"size must be a power of two, got {size}")
         self.hold = hold
         self._mask = size - 1
         # C arrays: the ring's memory is taken here, whole, not as the run fills it

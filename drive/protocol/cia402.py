@@ -32,7 +32,7 @@ from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.drivetime import SyncGrid
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
-from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
+from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State, TextEnum
 
 CIA402_DBC = builtin_dbc("cia402_cst.dbc")
 CIA402_EDS = builtin_dbc("cia402_cst.eds")  # a generic CST drive; the emulated drive's
@@ -74,16 +74,42 @@ OBJECT_NAMES = {
     TORQUE_ACTUAL: "torque actual value",
 }
 
+
+class CiA402State(TextEnum):
+    """The states of the CiA 402 device-control state machine, by their names in the standard."""
+
+    NOT_READY_TO_SWITCH_ON = "NOT_READY_TO_SWITCH_ON"
+    SWITCH_ON_DISABLED = "SWITCH_ON_DISABLED"
+    READY_TO_SWITCH_ON = "READY_TO_SWITCH_ON"
+    SWITCHED_ON = "SWITCHED_ON"
+    OPERATION_ENABLED = "OPERATION_ENABLED"
+    QUICK_STOP_ACTIVE = "QUICK_STOP_ACTIVE"
+    FAULT_REACTION_ACTIVE = "FAULT_REACTION_ACTIVE"
+    FAULT = "FAULT"
+
+
+class CiA402Command(TextEnum):
+    """The device-control commands a controlword gives."""
+
+    SHUTDOWN = "shutdown"
+    SWITCH_ON = "switch_on"
+    ENABLE_OPERATION = "enable_operation"
+    DISABLE_VOLTAGE = "disable_voltage"
+    QUICK_STOP = "quick_stop"
+    FAULT_RESET = "fault_reset"
+
+
+_S, _C = CiA402State, CiA402Command  # for the tables below
 # statusword: state -> (mask, value), CiA 402 table
-STATES: dict[str, tuple[int, int]] = {
-    "NOT_READY_TO_SWITCH_ON": (0x4F, 0x00),
-    "SWITCH_ON_DISABLED": (0x4F, 0x40),
-    "READY_TO_SWITCH_ON": (0x6F, 0x21),
-    "SWITCHED_ON": (0x6F, 0x23),
-    "OPERATION_ENABLED": (0x6F, 0x27),
-    "QUICK_STOP_ACTIVE": (0x6F, 0x07),
-    "FAULT_REACTION_ACTIVE": (0x4F, 0x0F),
-    "FAULT": (0x4F, 0x08),
+STATES: dict[CiA402State, tuple[int, int]] = {
+    _S.NOT_READY_TO_SWITCH_ON: (0x4F, 0x00),
+    _S.SWITCH_ON_DISABLED: (0x4F, 0x40),
+    _S.READY_TO_SWITCH_ON: (0x6F, 0x21),
+    _S.SWITCHED_ON: (0x6F, 0x23),
+    _S.OPERATION_ENABLED: (0x6F, 0x27),
+    _S.QUICK_STOP_ACTIVE: (0x6F, 0x07),
+    _S.FAULT_REACTION_ACTIVE: (0x4F, 0x0F),
+    _S.FAULT: (0x4F, 0x08),
 }
 # the statusword a drive reports in each state
 STATUSWORD = {name: value for name, (_, value) in STATES.items()}
@@ -100,52 +126,52 @@ FAULT_RESET = 0x80
 
 # the command that moves a drive one step towards OPERATION_ENABLED
 TOWARDS_ENABLED = {
-    "SWITCH_ON_DISABLED": SHUTDOWN,
-    "READY_TO_SWITCH_ON": SWITCH_ON,
-    "SWITCHED_ON": ENABLE_OPERATION,
-    "QUICK_STOP_ACTIVE": DISABLE_VOLTAGE,
+    _S.SWITCH_ON_DISABLED: SHUTDOWN,
+    _S.READY_TO_SWITCH_ON: SWITCH_ON,
+    _S.SWITCHED_ON: ENABLE_OPERATION,
+    _S.QUICK_STOP_ACTIVE: DISABLE_VOLTAGE,
 }
 
 
-def state_of(statusword: int) -> str:
+def state_of(statusword: int) -> CiA402State:
     for name, (mask, value) in STATES.items():
         if statusword & mask == value:
             return name
-    return "NOT_READY_TO_SWITCH_ON"
+    return _S.NOT_READY_TO_SWITCH_ON
 
 
-def command_of(controlword: int, previous: int) -> str:
+def command_of(controlword: int, previous: int) -> CiA402Command:
     """The device-control command a controlword gives (CiA 402 bit patterns)."""
     if controlword & 0x80 and not previous & 0x80:
-        return "fault_reset"
+        return _C.FAULT_RESET
     if not controlword & 0x02:
-        return "disable_voltage"
+        return _C.DISABLE_VOLTAGE
     if not controlword & 0x04:
-        return "quick_stop"
+        return _C.QUICK_STOP
     if not controlword & 0x01:
-        return "shutdown"
+        return _C.SHUTDOWN
     if not controlword & 0x08:
-        return "switch_on"
-    return "enable_operation"
+        return _C.SWITCH_ON
+    return _C.ENABLE_OPERATION
 
 
 # drive side: (state, command) -> next state
-TRANSITIONS: dict[tuple[str, str], str] = {
-    ("SWITCH_ON_DISABLED", "shutdown"): "READY_TO_SWITCH_ON",
-    ("READY_TO_SWITCH_ON", "switch_on"): "SWITCHED_ON",
-    ("READY_TO_SWITCH_ON", "enable_operation"): "OPERATION_ENABLED",
-    ("READY_TO_SWITCH_ON", "disable_voltage"): "SWITCH_ON_DISABLED",
-    ("READY_TO_SWITCH_ON", "quick_stop"): "SWITCH_ON_DISABLED",
-    ("SWITCHED_ON", "enable_operation"): "OPERATION_ENABLED",
-    ("SWITCHED_ON", "shutdown"): "READY_TO_SWITCH_ON",
-    ("SWITCHED_ON", "disable_voltage"): "SWITCH_ON_DISABLED",
-    ("SWITCHED_ON", "quick_stop"): "SWITCH_ON_DISABLED",
-    ("OPERATION_ENABLED", "shutdown"): "READY_TO_SWITCH_ON",
-    ("OPERATION_ENABLED", "switch_on"): "SWITCHED_ON",
-    ("OPERATION_ENABLED", "disable_voltage"): "SWITCH_ON_DISABLED",
-    ("OPERATION_ENABLED", "quick_stop"): "QUICK_STOP_ACTIVE",
-    ("QUICK_STOP_ACTIVE", "disable_voltage"): "SWITCH_ON_DISABLED",
-    ("FAULT", "fault_reset"): "SWITCH_ON_DISABLED",
+TRANSITIONS: dict[tuple[CiA402State, CiA402Command], CiA402State] = {
+    (_S.SWITCH_ON_DISABLED, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
+    (_S.READY_TO_SWITCH_ON, _C.SWITCH_ON): _S.SWITCHED_ON,
+    (_S.READY_TO_SWITCH_ON, _C.ENABLE_OPERATION): _S.OPERATION_ENABLED,
+    (_S.READY_TO_SWITCH_ON, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
+    (_S.READY_TO_SWITCH_ON, _C.QUICK_STOP): _S.SWITCH_ON_DISABLED,
+    (_S.SWITCHED_ON, _C.ENABLE_OPERATION): _S.OPERATION_ENABLED,
+    (_S.SWITCHED_ON, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
+    (_S.SWITCHED_ON, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
+    (_S.SWITCHED_ON, _C.QUICK_STOP): _S.SWITCH_ON_DISABLED,
+    (_S.OPERATION_ENABLED, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
+    (_S.OPERATION_ENABLED, _C.SWITCH_ON): _S.SWITCHED_ON,
+    (_S.OPERATION_ENABLED, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
+    (_S.OPERATION_ENABLED, _C.QUICK_STOP): _S.QUICK_STOP_ACTIVE,
+    (_S.QUICK_STOP_ACTIVE, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
+    (_S.FAULT, _C.FAULT_RESET): _S.SWITCH_ON_DISABLED,
 }
 
 
@@ -367,10 +393,10 @@ class CiA402Profile(DriveProfile):
             )
         state = state_of(statusword)
         said = f"statusword 0x{statusword:04X} ({state})"
-        if state in ("FAULT", "FAULT_REACTION_ACTIVE"):
+        if state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE):
             return self._fault(state, said)
         self._resetting = False
-        if state == "OPERATION_ENABLED":
+        if state == _S.OPERATION_ENABLED:
             if statusword & FOLLOWS_TARGET:
                 self._starting = False
                 return Position(
@@ -389,13 +415,13 @@ class CiA402Profile(DriveProfile):
                 self._out.append(self._rpdo(TOWARDS_ENABLED[state], 0.0))
         return State(DriveState.DISABLED, detail=said)
 
-    def _fault(self, state: str, said: str) -> State | None:
+    def _fault(self, state: CiA402State, said: str) -> State | None:
         """The fault as the loop should see it; ``None`` while a reset is under way (the
         state is neither the fault from before nor a new one yet)."""
         if not self._resetting:
             return State(DriveState.FAULT, said)
         self.waiting_for = f"{said}, fault reset {self._tries} of {self.reset_tries}"
-        if state == "FAULT_REACTION_ACTIVE":  # the standard ignores a reset until the reaction ends
+        if state == _S.FAULT_REACTION_ACTIVE:  # the standard ignores a reset until the reaction ends
             return None
         if not self._edge_high:
             self._out.append(self._rpdo(FAULT_RESET, 0.0))

@@ -312,7 +312,7 @@ class Codec:
         try:
             value = self._commands[command]
         except KeyError:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown drive command {command!r}; expected one of {list(self._commands)}"
             ) from None
         r = self.roles

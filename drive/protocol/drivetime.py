@@ -1,5 +1,8 @@
-"""Drive time for protocols whose frames carry no sample count, from receive timestamps.
+"""Drive time: the drive's sample count, from the frames' own index where they carry one,
+else from receive timestamps.
 
+- :class:`SampleClock`: a frame's index that wraps (the built-in drive's 16 bits),
+  unwrapped into the sample count; the drive's own word on its time.
 - :class:`Cadence`: a drive that sends its position once per sample on its own clock (an
   ODrive's Get_Encoder_Estimates).  A frame is never early, only late (the bus, a
   gateway, the receiving host): the time of each sample's slot is tracked as the lower
@@ -26,6 +29,8 @@ from __future__ import annotations
 import itertools
 import math
 from collections import deque
+
+from drive.errors import ConfigError
 
 PACE_FRAMES = 8  # intervals timed before the cadence is trusted to place frames
 PACE_BAND = (0.8, 1.25)  # the median interval against the period asked, to trust it
@@ -57,7 +62,7 @@ class Cadence:
 
     def __init__(self, period_s: float, wall_time: bool = True) -> None:
         if not period_s > 0:
-            raise ValueError(f"a cadence needs a period > 0 s, got {period_s}")
+            raise ConfigError(f"a cadence needs a period > 0 s, got {period_s}")
         self.period_asked = self.period = period_s
         self.wall_time = wall_time
         self.engaged = False  # placing by arrival time (else counting frames)
@@ -141,3 +146,46 @@ class SyncGrid:
                 break
             k -= 1
         return k
+
+
+class SampleClock:
+    """The drive's sample count from a ``bits``-wide index that wraps.
+
+    :meth:`advance` takes a new frame's index: the samples since the last accepted one
+    (at least 1), or 0 for a frame not newer than it (repeated, old or reordered), which the
+    caller refuses.  Steps of half the range or more are taken as old frames, so the index
+    must be at least twice as wide as the longest gap the receiver tolerates.
+    """
+
+    __slots__ = ("_half", "_mask", "sample")
+
+    def __init__(self, bits: int = 16) -> None:
+        self._mask = (1 << bits) - 1
+        self._half = 1 << (bits - 1)
+        self.sample: int | None = None  # unwrapped index of the last accepted frame
+
+    def reset(self) -> None:
+        self.sample = None
+
+    def advance(self, raw: int) -> int:
+        last = self.sample
+        if last is None:
+            self.sample = raw
+            return 1
+        delta = (raw - last) & self._mask
+        if delta == 0 or delta >= self._half:
+            return 0
+        self.sample = last + delta
+        return delta
+
+    def near(self, raw: int) -> int:
+        """The unwrapped sample nearest the last accepted one for ``raw`` (a status, a
+        command's answer); ``raw`` itself before any frame was accepted."""
+        last = self.sample
+        if last is None:
+            return raw
+        return last + ((raw - last + self._half) & self._mask) - self._half
+
+    @property
+    def max_gap(self) -> int:
+        return self._half - 1

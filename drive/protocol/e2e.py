@@ -1,4 +1,4 @@
-"""AUTOSAR E2E profile 2: the CRC, the counter check, the state machine, sample time.
+"""AUTOSAR E2E profile 2: the CRC, the counter check, the state machine.
 
 - :func:`profile2_crc` is the CRC8H2F of profile 2 (over the frame after its first byte,
   then the message's data id), as ``cantools.autosar.compute_profile2_crc`` computes it,
@@ -15,7 +15,6 @@
 - :class:`E2EWindow` is the state machine over those results: the last ``window`` checks of
   one message; more than ``max_errors`` errors (a CRC failure, a wrong sequence) among them
   and the stream is invalid for good: the receiver goes to its safe state.
-- :class:`SampleClock` unwraps a 16-bit sample index into the drive's sample count.
 """
 
 from __future__ import annotations
@@ -23,6 +22,8 @@ from __future__ import annotations
 from enum import Enum
 
 import crcmod
+
+from drive.errors import ConfigError
 
 # CRC-8/AUTOSAR (CRC8H2F): poly 0x2F, register 0xFF, no reflection, final xor 0xFF; crcmod
 # takes the initial value with the final xor already applied
@@ -64,7 +65,7 @@ class CounterCheck:
 
     def __init__(self, max_delta: int = 3) -> None:
         if not 1 <= max_delta <= 14:
-            raise ValueError(f"max_delta must be between 1 and 14, got {max_delta}")
+            raise ConfigError(f"max_delta must be between 1 and 14, got {max_delta}")
         self.max_delta = max_delta
         self.last: int | None = None
         self.last_data = b""
@@ -110,7 +111,7 @@ class E2EWindow:
 
     def __init__(self, window: int = 16, max_errors: int = 4) -> None:
         if not 1 <= window <= 64 or not 0 <= max_errors < window:
-            raise ValueError(f"E2E window {window} with {max_errors} errors allowed is not a window")
+            raise ConfigError(f"E2E window {window} with {max_errors} errors allowed is not a window")
         self.window = window
         self.max_errors = max_errors
         self._mask = (1 << window) - 1
@@ -134,46 +135,3 @@ class E2EWindow:
     @property
     def in_window(self) -> int:
         return self._bits.bit_count()
-
-
-class SampleClock:
-    """The drive's sample count from a ``bits``-wide index that wraps.
-
-    :meth:`advance` takes a new frame's index: the samples since the last accepted one
-    (at least 1), or 0 for a frame not newer than it (repeated, old or reordered), which the
-    caller refuses.  Steps of half the range or more are taken as old frames, so the index
-    must be at least twice as wide as the longest gap the receiver tolerates.
-    """
-
-    __slots__ = ("_half", "_mask", "sample")
-
-    def __init__(self, bits: int = 16) -> None:
-        self._mask = (1 << bits) - 1
-        self._half = 1 << (bits - 1)
-        self.sample: int | None = None  # unwrapped index of the last accepted frame
-
-    def reset(self) -> None:
-        self.sample = None
-
-    def advance(self, raw: int) -> int:
-        last = self.sample
-        if last is None:
-            self.sample = raw
-            return 1
-        delta = (raw - last) & self._mask
-        if delta == 0 or delta >= self._half:
-            return 0
-        self.sample = last + delta
-        return delta
-
-    def near(self, raw: int) -> int:
-        """The unwrapped sample nearest the last accepted one for ``raw`` (a status, a
-        command's answer); ``raw`` itself before any frame was accepted."""
-        last = self.sample
-        if last is None:
-            return raw
-        return last + ((raw - last + self._half) & self._mask) - self._half
-
-    @property
-    def max_gap(self) -> int:
-        return self._half - 1

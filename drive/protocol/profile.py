@@ -16,28 +16,34 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI, round_to_step
-from drive.errors import AnotherSender, FrameError
+from drive.errors import AnotherSender, ConfigError, FrameError
 from drive.protocol.codec import Codec
-from drive.protocol.e2e import CounterCheck, E2EStatus, SampleClock
+from drive.protocol.drivetime import SampleClock
+from drive.protocol.e2e import CounterCheck, E2EStatus
 
 OK, OK_SOME_LOST = E2EStatus.OK, E2EStatus.OK_SOME_LOST
 
 Frame = tuple[int, bytes]
 
 
-class DriveState(str, Enum):
-    """The drive's state as the loop sees it, whatever the protocol calls it; equal to the
-    names of the built-in DBC's ``DriveState`` table."""
-
-    DISABLED = "Disabled"
-    ENABLED = "Enabled"
-    FAULT = "Fault"
+class TextEnum(str, Enum):
+    """An enum whose members are their text: equal to it, printed as it (``enum.StrEnum``
+    from Python 3.11 on)."""
 
     def __str__(self) -> str:
         return str(self.value)
 
     def __format__(self, spec: str) -> str:
         return format(str(self.value), spec)
+
+
+class DriveState(TextEnum):
+    """The drive's state as the loop sees it, whatever the protocol calls it; equal to the
+    names of the built-in DBC's ``DriveState`` table."""
+
+    DISABLED = "Disabled"
+    ENABLED = "Enabled"
+    FAULT = "Fault"
 
 
 class State(NamedTuple):
@@ -307,8 +313,8 @@ class BuiltinProfile(DriveProfile):
 def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
     """Several axes on one bus need distinct node ids, and a profile that has them."""
     if not node_ids or len(set(node_ids)) != len(node_ids):
-        raise ValueError(f"axes: expected distinct node ids, got {node_ids}")
+        raise ConfigError(f"axes: expected distinct node ids, got {node_ids}")
     if profile == "builtin" and len(node_ids) > 1:
-        raise ValueError(
+        raise ConfigError(
             f"axes: the builtin profile has fixed ids; several {what} need profile odrive or cia402"
         )

@@ -12,14 +12,16 @@ from typing import Any
 
 import can
 
+from drive.base.bus import HARDWARE, open_bus, socketcan_config
+from drive.base.realtime import RealtimeSetup
+from drive.base.timesource import SYSTEM, TimeSource
 from drive.core.controller import AdaptiveController
-from drive.errors import ConfigError, SafetyFault
+from drive.errors import BusError, ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.protocol.registry import make_profile
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
-from drive.runtime.bus import HARDWARE, open_bus, socketcan_config
 from drive.runtime.clocks import make_clock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
@@ -28,7 +30,6 @@ from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
-from drive.runtime.timing import RealtimeSetup
 from drive.runtime.traffic_log import LogFault, TrafficLog
 
 
@@ -61,10 +62,13 @@ def make_loop(
     log: Callable[[can.Message], None] | None = None,
     stop: threading.Event | None = None,
     echo: bool = False,
+    clock: TimeSource = SYSTEM,
 ) -> ControlLoop:
     """The loop of ``axes`` on ``bus``, with its supervisor; ``telemetry``: the built-in
     codec, to send the first axis's telemetry; ``echo``: the bus hands the loop its own
-    frames back, so a frame on its ids cannot be told for another sender's."""
+    frames back, so a frame on its ids cannot be told for another sender's; ``clock``: the
+    time source of the port, the loop, its clock and its sequencer (a simulated one in
+    tests)."""
     if telemetry is not None and settings.telemetry_every:
         _check_telemetry_ids(telemetry, axes)
     supervisor = Supervisor(
@@ -77,7 +81,7 @@ def make_loop(
         drive_time_is_wall_time=settings.feedback_wait_s is None,
     )
     watched = () if echo else own_ids(settings, axes, telemetry)
-    port = Port(bus, log, axes[0].profile.message_name, watched)
+    port = Port(bus, log, axes[0].profile.message_name, watched, clock=clock)
     return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
 
 
@@ -242,7 +246,7 @@ def watch_bus(
         with contextlib.suppress(KeyboardInterrupt):
             run_monitor(bus, view, seconds, every_s)
     except can.CanError as exc:  # the server gone, the interface down: one line, exit 1
-        raise ConnectionError(f"the CAN bus failed while listening: {exc}".splitlines()[0]) from None
+        raise BusError(f"the CAN bus failed while listening: {exc}".splitlines()[0]) from None
     finally:
         bus.shutdown()
 

@@ -12,6 +12,7 @@ from typing import Any
 
 from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
+from drive.errors import ConfigError
 from drive.protocol.profile import DriveProfile, Frame, Position
 from drive.runtime.streaming import TailRms
 
@@ -26,7 +27,7 @@ class Axis:
         profile.check_torque_limit(controller.limit)
         probe = 0.123456789
         if controller.as_sent(probe) != profile.quantize(probe):
-            raise ValueError(
+            raise ConfigError(
                 f"{name}: the controller rounds its command to {controller.as_sent(probe)!r}, the "
                 f"{profile.name} drive decodes {profile.quantize(probe)!r}: the observer must be fed "
                 "what the drive decodes"

@@ -12,12 +12,10 @@
 
 from __future__ import annotations
 
-import time
 from typing import Protocol
 
 from drive.errors import SafetyFault
 from drive.runtime.loop import ControlLoop
-from drive.runtime.timing import sleep_until
 
 
 class Clock(Protocol):
@@ -57,12 +55,13 @@ class DriveClock:
 
     def _wait(self, loop: ControlLoop, timeout: float, since: float) -> None:
         """Until every axis has a fresh position, then whatever else is queued; ``since``:
-        when the last tick ended (monotonic s)."""
+        when the last tick ended (monotonic ns)."""
         before = [a.sample for a in loop.axes]
-        deadline = time.monotonic() + timeout
+        now = loop.clock.ns
+        deadline = now() + round(timeout * 1e9)
         queued_ns = -1  # how long the first frame read had waited for this process
         while not loop.fresh():
-            remaining = deadline - time.monotonic()
+            remaining = (deadline - now()) * 1e-9
             if remaining <= 0:
                 if not _late_look(loop):
                     raise _no_feedback(loop, timeout, self.limit)
@@ -70,7 +69,7 @@ class DriveClock:
             if loop.receive(remaining) and queued_ns < 0:
                 queued_ns = loop.port.t_read - loop.port.t_rx
         loop.drain()
-        if time.monotonic() - since > self.timeout:  # that long since the last tick
+        if (now() - since) * 1e-9 > self.timeout:  # that long since the last tick
             ours = queued_ns * 1e-9 > self.timeout  # the frames waited for us, or came late
             for axis, was in zip(loop.axes, before, strict=True):
                 if was is not None and axis.sample is not None:
@@ -80,7 +79,7 @@ class DriveClock:
         jitter = loop.stats.jitter_ns
         dt_ns = loop.dt_ns
         last_in = None
-        ended = time.monotonic()
+        ended = loop.clock.ns()
         k = 0
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             self._wait(loop, self.first if k == 0 else self.timeout, ended)
@@ -91,7 +90,7 @@ class DriveClock:
                 jitter.add(late)
             last_in = t_in
             loop.tick(t_in, late, loop.port.t_read)
-            ended = time.monotonic()
+            ended = loop.clock.ns()
             k += 1
 
 
@@ -101,20 +100,21 @@ class LocalClock:
         self.first = max(first_timeout_s, feedback_timeout_ticks * dt)
 
     def run(self, loop: ControlLoop, ticks: int | None) -> None:
-        deadline_s = time.monotonic() + self.first
+        clock = loop.clock
+        deadline = clock.ns() + round(self.first * 1e9)
         while not loop.fresh():
-            if time.monotonic() > deadline_s:
+            if clock.ns() > deadline:
                 if not _late_look(loop):
                     raise _no_feedback(loop, self.first, self.limit)
                 break
-            loop.receive(max(0.0, deadline_s - time.monotonic()))
+            loop.receive(max(0.0, (deadline - clock.ns()) * 1e-9))
         silent = {axis.name: 0 for axis in loop.axes}
-        start = time.perf_counter_ns()
+        start = clock.ns()
         dt_ns = loop.dt_ns
         k = 0
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             deadline = start + k * dt_ns
-            woke = sleep_until(deadline)
+            woke = clock.sleep_until(deadline)
             loop.stats.jitter_ns.add(woke - deadline)
             late = woke - deadline
             loop.drain()

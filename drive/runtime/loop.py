@@ -12,13 +12,12 @@ tick happens; the sequencer (:mod:`drive.runtime.sequencer`) enables and stops.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 
 import can
 
 from drive.core.timeline import ForeignCommand
-from drive.errors import FrameError, SafetyFault
+from drive.errors import ConfigError, FrameError, SafetyFault
 from drive.protocol.codec import Codec, Telemetry
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
@@ -47,8 +46,9 @@ class ControlLoop:
         stop: threading.Event | None = None,
     ) -> None:
         if not axes:
-            raise ValueError("no axis to control")
+            raise ConfigError("no axis to control")
         self.port = port
+        self.clock = port.clock  # the one time source of the loop, its clocks and sequencer
         self.axes = axes
         self.supervisor = supervisor
         self.telemetry = telemetry if telemetry_every else None
@@ -61,7 +61,7 @@ class ControlLoop:
         # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
         self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
         self._profiles = [axis.profile for axis in axes]
-        self._next_cycle = 0.0  # when wait() sends them next (monotonic s)
+        self._next_cycle = 0  # when wait() sends them next (monotonic ns)
         self._dt = dt
 
     # --- frames in ---------------------------------------------------------------------
@@ -162,15 +162,15 @@ class ControlLoop:
         """:meth:`receive` between runs of ticks (start-up, stop): the bus's cycle frames go
         out every period meanwhile, so a drive clocked by SYNC keeps answering."""
         if self.cycle:
-            now = time.monotonic()
+            now = self.clock.ns()
             if now >= self._next_cycle:
                 self.send_cycle()
-            timeout = min(timeout, self._next_cycle - now)
+            timeout = min(timeout, (self._next_cycle - now) * 1e-9)
         return self.receive(max(0.0, timeout))
 
     def send_cycle(self) -> None:
         self._send_cycle()
-        self._next_cycle = time.monotonic() + self._dt
+        self._next_cycle = self.clock.ns() + self.dt_ns
 
     def _send_cycle(self) -> None:
         """The cycle frames, each stamp told to the profiles (a SYNC counts the drive's time)."""
@@ -191,19 +191,20 @@ class ControlLoop:
 
     def tick(self, t_in: int, late_ns: int = 0, t_start: int | None = None) -> None:
         """Answer every axis that has a fresh position; ``t_in``: when it arrived (or the
-        wake-up), perf counter ns; ``late_ns``: how late that was; ``t_start``: when the
+        wake-up), monotonic ns; ``late_ns``: how late that was; ``t_start``: when the
         process got to it (the tick's own compute time counts from there; default ``t_in``)."""
         frames = []
         for axis in self.axes:
             if axis.fresh:
                 frames += axis.answer()
-        encoded = time.perf_counter_ns()
+        ns = self.clock.ns
+        encoded = ns()
         port = self.port
         for arb, data in frames:
             port.send(arb, data)
         if self.cycle:
             self._send_cycle()
-        sent = time.perf_counter_ns()
+        sent = ns()
         st = self.stats
         st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
         st.latency_ns.add(sent - t_in)

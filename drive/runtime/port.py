@@ -22,21 +22,21 @@ phase (set-up, start, run, stop) passes through it:
 
 from __future__ import annotations
 
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import can
 
-from drive.errors import AnotherSender, DriveError
+from drive.base.timesource import SYSTEM, TimeSource
+from drive.errors import AnotherSender, BusError
 from drive.protocol import buserrors
 
 TIMESTAMP_WINDOW_S = 1.0  # a receive timestamp older than this, or in the future, is not trusted
 
 
-class BusFault(DriveError):
-    """The bus failed (python-can operation error, server gone, bus-off)."""
+class BusFault(BusError):
+    """The bus failed during a run (python-can operation error, server gone, bus-off)."""
 
 
 class ForeignSender(AnotherSender):
@@ -57,8 +57,8 @@ class Port:
 
     ``log`` gets every frame sent and received, in that order; ``name`` names an id in
     error messages; ``own_ids``: the ids this controller sends, which nobody else may.
-    :attr:`t_rx` is when the last frame arrived (its receive timestamp, on the perf
-    counter, ns), :attr:`t_read` when the process read it.
+    :attr:`t_rx` is when the last frame arrived (its receive timestamp, on ``clock``'s
+    monotonic time, ns), :attr:`t_read` when the process read it.
     """
 
     def __init__(
@@ -70,8 +70,10 @@ class Port:
         send_tries: int = 3,
         max_send_failures: int = 10,
         retry_wait_s: float = 100e-6,
+        clock: TimeSource = SYSTEM,
     ) -> None:
         self.bus = bus
+        self.clock = clock
         self.log = log
         self.name = name
         self.own_ids = frozenset(own_ids)
@@ -86,7 +88,11 @@ class Port:
     def send(self, arbitration_id: int, data: bytes) -> float:
         """Send a frame; its timestamp (as logged), also where it was given up."""
         msg = can.Message(
-            timestamp=time.time(), arbitration_id=arbitration_id, data=data, is_extended_id=False, is_rx=False
+            timestamp=self.clock.wall(),
+            arbitration_id=arbitration_id,
+            data=data,
+            is_extended_id=False,
+            is_rx=False,
         )
         try:
             self.bus.send(msg)
@@ -107,7 +113,7 @@ class Port:
         c = self.counts
         for _ in range(self.send_tries - 1):
             c.send_retries += 1
-            time.sleep(self.retry_wait_s)  # a transmit queue drains at the bus's pace
+            self.clock.sleep(self.retry_wait_s)  # a transmit queue drains at the bus's pace
             try:
                 self.bus.send(msg)
                 return True
@@ -133,8 +139,8 @@ class Port:
             raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
-        self.t_read = now = time.perf_counter_ns()
-        wall = time.time()
+        self.t_read = now = self.clock.ns()
+        wall = self.clock.wall()
         age = wall - msg.timestamp
         stamp = msg.timestamp
         if not -0.001 < age < TIMESTAMP_WINDOW_S:
@@ -143,7 +149,7 @@ class Port:
         if stamp < self.stamp:
             stamp = self.stamp
         msg.timestamp = self.stamp = stamp
-        self.t_rx = now - max(0, int((wall - stamp) * 1e9))
+        self.t_rx = now - max(0, round((wall - stamp) * 1e9))
         if self.log is not None:
             self.log(msg)
         if msg.is_error_frame:

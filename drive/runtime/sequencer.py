@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import time
 
 from drive.errors import SafetyFault
 from drive.protocol.profile import DriveState
@@ -31,11 +30,12 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
         _send(loop, axis.profile.startup())
     cleared: set[str] = set()  # axes asked to clear their fault
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
-    deadline = time.monotonic() + timeout_s
+    now = loop.clock.ns
+    deadline = now() + round(timeout_s * 1e9)
     while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
         if loop.stop.is_set():  # asked to stop before the run began: the safe stop follows
             return
-        remaining = deadline - time.monotonic()
+        remaining = (deadline - now()) * 1e-9
         if remaining <= 0:
             several = len(loop.axes) > 1
             said = [
@@ -79,11 +79,10 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     if not loop.cycle:  # positions on the drive's own clock: as often as the loop ticks?
         for axis in loop.axes:  # timed from Enabled on: not the answers to the start-up's requests
             axis.arrivals.clear()
-        while time.monotonic() < deadline and any(
-            a.pending is not None and a.profile.placed_by_arrival and len(a.arrivals) < CADENCE_SEEN
-            for a in loop.axes
+        while now() < deadline and any(
+            a.profile.placed_by_arrival and len(a.arrivals) < CADENCE_SEEN for a in loop.axes
         ):
-            loop.wait(deadline - time.monotonic())
+            loop.wait((deadline - now()) * 1e-9)
         for axis in loop.axes:
             dt = loop.dt_ns * 1e-9
             advice = axis.profile.position_rate_advice(dt * 1e3)
@@ -101,12 +100,11 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, str]]:
     for axis in loop.axes:
         axis.state = ""
         _send(loop, axis.profile.clear_fault())
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not all(
-        a.state in (DriveState.DISABLED, DriveState.ENABLED) for a in loop.axes
-    ):
+    now = loop.clock.ns
+    deadline = now() + round(timeout_s * 1e9)
+    while now() < deadline and not all(a.state in CLEAR for a in loop.axes):
         with contextlib.suppress(SafetyFault):
-            loop.wait(max(0.0, deadline - time.monotonic()))
+            loop.wait(max(0.0, (deadline - now()) * 1e-9))
     return [(a.name, a.state) for a in loop.axes if a.state not in CLEAR]
 
 
@@ -122,18 +120,19 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
             axis.state = ""
         if loop.cycle:
             loop.send_cycle()  # a SYNC-clocked drive takes the stop at once
-        deadline = time.monotonic() + acknowledge_s
+        now = loop.clock.ns
+        deadline = now() + round(acknowledge_s * 1e9)
         while (
             not all(axis.state in (DriveState.DISABLED, DriveState.FAULT) for axis in loop.axes)
-            and time.monotonic() < deadline
+            and now() < deadline
         ):
             with contextlib.suppress(SafetyFault):
-                loop.wait(max(0.0, deadline - time.monotonic()))
+                loop.wait(max(0.0, (deadline - now()) * 1e-9))
         # what the drive sends after its answer (to the stop's requests, queued behind older
         # states) goes in the log too, until it falls silent or the time is up
-        while time.monotonic() < deadline:
+        while now() < deadline:
             with contextlib.suppress(SafetyFault):
-                if not loop.wait(min(0.02, max(0.0, deadline - time.monotonic()))):
+                if not loop.wait(min(0.02, max(0.0, (deadline - now()) * 1e-9))):
                     break
     except BusFault as exc:
         return f"zero torque not delivered: {exc}"

@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
-from drive.core.control import TrackingGains
 from drive.core.controller import ControllerConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
+from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference
 from drive.errors import ConfigError
@@ -56,7 +57,7 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         if self.poles is not None and len(self.poles) != 2:
-            raise ValueError(f"poles: expected two real poles, got {self.poles}")
+            raise ConfigError(f"poles: expected two real poles, got {self.poles}")
 
 
 @dataclass(frozen=True)
@@ -85,23 +86,6 @@ class LogSettings:
 
 
 @dataclass(frozen=True)
-class RealtimeSettings:
-    """How the loop asks the kernel for real time; each is measured in the benchmark."""
-
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        "fifo_priority": (1, 99),
-        "cpu": (0, 4095),
-        "timer_slack_ns": (1, 10_000_000),
-    }
-
-    gc_freeze: bool = True
-    fifo_priority: int | None = None  # SCHED_FIFO at this priority
-    cpu: int | None = None  # pinned to this CPU
-    timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK): how late a sleep may end
-    lock_memory: bool = False  # mlockall: no page faults in the loop
-
-
-@dataclass(frozen=True)
 class E2ESettings:
     """The E2E state machine of every received protected message."""
 
@@ -110,9 +94,9 @@ class E2ESettings:
 
     def __post_init__(self) -> None:
         if not 1 <= self.window <= 64:
-            raise ValueError(f"window must be between 1 and 64, got {self.window}")
+            raise ConfigError(f"window must be between 1 and 64, got {self.window}")
         if not 0 <= self.max_errors < self.window:
-            raise ValueError(f"max_errors must be between 0 and window - 1, got {self.max_errors}")
+            raise ConfigError(f"max_errors must be between 0 and window - 1, got {self.max_errors}")
 
 
 @dataclass(frozen=True)
@@ -184,24 +168,24 @@ class DriveSettings:
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+            raise ConfigError(f"rate_hz must be > 0, got {self.rate_hz}")
         if not 1 <= self.encoder_bits <= 31:
-            raise ValueError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
+            raise ConfigError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
         if self.duration_s is not None and not self.duration_s > 0:
-            raise ValueError(f"duration_s must be > 0 or null, got {self.duration_s}")
+            raise ConfigError(f"duration_s must be > 0 or null, got {self.duration_s}")
         if self.telemetry_every is None:
             object.__setattr__(self, "telemetry_every", 10 if self.profile == "builtin" else 0)
         if self.telemetry_every < 0:
-            raise ValueError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
+            raise ConfigError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
         if not 1 <= self.feedback_timeout_ticks <= 30000:
             # the feedback's 16-bit sample index tells gaps of up to 32767 samples
-            raise ValueError(
+            raise ConfigError(
                 f"feedback_timeout_ticks must be between 1 and 30000, got {self.feedback_timeout_ticks}"
             )
         if self.feedback_wait_s is not None and not 0 < self.feedback_wait_s <= 60:
-            raise ValueError(f"feedback_wait_s must be > 0 and at most 60 s, got {self.feedback_wait_s}")
+            raise ConfigError(f"feedback_wait_s must be > 0 and at most 60 s, got {self.feedback_wait_s}")
         if not 1 <= self.command_hold_samples <= 14:
-            raise ValueError(
+            raise ConfigError(
                 f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
             )
         if self.axes is not None:

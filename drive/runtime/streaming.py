@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from array import array
 
+from drive.errors import ConfigError
+
 SUB_BITS = 6  # 2**6 buckets to each power of two
 _SUB = 1 << SUB_BITS
 _EXACT = 2 * _SUB  # values below this have a bucket each
@@ -84,7 +86,7 @@ class TailRms:
 
     def __init__(self, room: int = 4096) -> None:
         if room < 4 or room % 2:
-            raise ValueError(f"room must be an even number of blocks, at least 4, got {room}")
+            raise ConfigError(f"room must be an even number of blocks, at least 4, got {room}")
         self.room = room
         self._block = 1  # values to a full block
         self._sq: list[float] = []

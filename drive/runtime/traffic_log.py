@@ -18,7 +18,6 @@ import importlib.util
 import os
 import queue
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ import can
 from can.io.logger import MESSAGE_WRITERS
 from can.io.player import MESSAGE_READERS
 
+from drive.base.timesource import SYSTEM, TimeSource
 from drive.errors import ConfigError, DriveError
 from drive.runtime.port import TIMESTAMP_WINDOW_S
 
@@ -72,8 +72,9 @@ class _Mark:
 
 
 class TrafficLog:
-    def __init__(self, path: str | Path, max_bytes: int = 0) -> None:
+    def __init__(self, path: str | Path, max_bytes: int = 0, clock: TimeSource = SYSTEM) -> None:
         self.path = check_log_path(path)
+        self.clock = clock
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.writer: can.Listener
@@ -85,7 +86,7 @@ class TrafficLog:
                     # BLF keeps times from its first frame on: a frame received before it (a
                     # kernel's receive stamp, read after the first frame sent) would be written
                     # at that frame's time; the window the port trusts goes before it
-                    self.writer.start_timestamp = int((time.time() - TIMESTAMP_WINDOW_S) * 1000) / 1000
+                    self.writer.start_timestamp = int((clock.wall() - TIMESTAMP_WINDOW_S) * 1000) / 1000
         except OSError as exc:
             raise ConfigError(f"{self.path}: cannot open the traffic log: {exc.strerror or exc}") from None
         self.count = 0  # frames handed to the log
@@ -111,15 +112,15 @@ class TrafficLog:
             self.error = f"writing failed: {type(exc).__name__}: {exc}"
 
     def _drain(self) -> None:
-        flushed = time.monotonic()
+        flushed = self.clock.ns()
         while True:
             try:
                 msg = self._queue.get(timeout=FLUSH_S)
                 idle = False
             except queue.Empty:
                 idle = True
-            now = time.monotonic()
-            if idle or now - flushed >= FLUSH_S:
+            now = self.clock.ns()
+            if idle or (now - flushed) * 1e-9 >= FLUSH_S:
                 self._flush()
                 flushed = now
             if idle:

@@ -21,23 +21,8 @@ from drive.configfile import load_yaml
 from drive.errors import ConfigError
 from drive.plotting import pyplot
 from drive.tuning.replay import replay
-from drive.tuning.traffic import LoggedRun
+from drive.tuning.traffic import LoggedRun, find_log
 from drive.tuning.tune import online_settings, replay_setup
-
-LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
-
-
-def find_log(run_dir: Path) -> Path:
-    summary = run_dir / "summary.json"
-    if summary.exists():
-        logged = json.loads(summary.read_text()).get("log_file")
-        if logged and Path(logged).exists():
-            return Path(logged)
-    for suffix in LOG_SUFFIXES:
-        found = sorted(run_dir.glob(f"*{suffix}"))
-        if found:
-            return found[0]
-    raise ConfigError(f"{run_dir}: no traffic log ({', '.join(LOG_SUFFIXES)}) in the run folder")
 
 
 def _context(run_dir: Path, profile: str, k1: float, vartheta: float, axis: str) -> tuple[str, bool, str]:

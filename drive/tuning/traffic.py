@@ -13,6 +13,7 @@ loop's, real time or lockstep, losses and stalls included.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -319,6 +320,22 @@ class _Listener:
             if a.pending is not None:
                 a._observe(*a.pending)
                 a.pending = None
+
+
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
+
+
+def find_log(run_dir: Path) -> Path:
+    summary = run_dir / "summary.json"
+    if summary.exists():
+        logged = json.loads(summary.read_text()).get("log_file")
+        if logged and Path(logged).exists():
+            return Path(logged)
+    for suffix in LOG_SUFFIXES:
+        found = sorted(run_dir.glob(f"*{suffix}"))
+        if found:
+            return found[0]
+    raise ConfigError(f"{run_dir}: no traffic log ({', '.join(LOG_SUFFIXES)}) in the run folder")
 
 
 def _log_reader(p: Path) -> Iterable[can.Message]:

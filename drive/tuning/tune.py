@@ -25,7 +25,7 @@ from drive.tuning.replay import (
     stderr_progress,
     telemetry_mismatch,
 )
-from drive.tuning.traffic import LoggedRun, read_log
+from drive.tuning.traffic import LoggedRun, find_log, read_log
 
 NO_SETTINGS = "defaults (no run record or controller.yaml beside the log)"
 
@@ -142,8 +142,6 @@ def tune(
     axis: str | None = None,
 ) -> dict[str, Any]:
     if log.is_dir():  # a run folder: its traffic log
-        from drive.tuning.report import find_log
-
         log = find_log(log)
     online = online_settings(log, config, dbc)
     settings, source = online.settings, online.source

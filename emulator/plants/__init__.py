@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from drive.errors import ConfigError
 from emulator.plants.base import Plant
 from emulator.plants.coulomb import CoulombParams, CoulombPlant
 from emulator.plants.hydraulic import HydraulicParams, HydraulicPlant
@@ -30,4 +31,4 @@ def make_plant(name: str) -> Plant:
         return LuGrePlant()
     if name == "hydraulic":
         return HydraulicPlant()
-    raise ValueError(f"unknown plant {name!r}; expected one of {', '.join(PLANTS)}")
+    raise ConfigError(f"unknown plant {name!r}; expected one of {', '.join(PLANTS)}")

@@ -1,4 +1,4 @@
-"""Clock and scheduling helpers for the real-time loop, and percentile summaries."""
+"""The real-time set-up of a process: scheduling policy, CPU, memory, collector."""
 
 from __future__ import annotations
 
@@ -6,22 +6,26 @@ import contextlib
 import ctypes
 import ctypes.util
 import gc
-import math
 import os
-import time
+from dataclasses import dataclass
+from typing import ClassVar
 
-SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
 
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """How the loop asks the kernel for real time; each is measured in the benchmark."""
 
-def sleep_until(deadline_ns: int) -> int:
-    """Sleep most of the way to ``deadline_ns`` (monotonic), spin the rest; returns now."""
-    remaining = deadline_ns - time.perf_counter_ns()
-    if remaining > SPIN_NS:
-        time.sleep((remaining - SPIN_NS) * 1e-9)
-    now = time.perf_counter_ns()
-    while now < deadline_ns:
-        now = time.perf_counter_ns()
-    return now
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "fifo_priority": (1, 99),
+        "cpu": (0, 4095),
+        "timer_slack_ns": (1, 10_000_000),
+    }
+
+    gc_freeze: bool = True
+    fifo_priority: int | None = None  # SCHED_FIFO at this priority
+    cpu: int | None = None  # pinned to this CPU
+    timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK): how late a sleep may end
+    lock_memory: bool = False  # mlockall: no page faults in the loop
 
 
 PR_SET_TIMERSLACK = 29  # prctl(2)
@@ -97,16 +101,3 @@ class RealtimeSetup:
             gc.unfreeze()
             if self._gc_was_enabled:
                 gc.enable()
-
-
-def _calibration_tick(x: float) -> float:
-    return math.tanh(100.0 * x) * 0.5 + x * x
-
-
-def calibration(ticks: int) -> float:
-    """Seconds for a fixed pure-Python workload: the yardstick that benchmarks print beside
-    their own timings, since this machine's speed drifts from one minute to the next."""
-    start = time.perf_counter()
-    for k in range(ticks):
-        _calibration_tick(k * 1e-6)
-    return time.perf_counter() - start

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
 from drive.core.observer import FrictionObserver
+from drive.errors import ConfigError, UsageError
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,7 @@ class TrackingGains:
         for name in ("alpha1", "alpha2"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"tracking gain {name} must be a finite number > 0, got {value!r}")
+                raise ConfigError(f"tracking gain {name} must be a finite number > 0, got {value!r}")
 
     @classmethod
     def from_poles(cls, p1: complex, p2: complex) -> TrackingGains:
@@ -41,9 +42,9 @@ class TrackingGains:
         total = p1 + p2
         product = p1 * p2
         if abs(complex(total).imag) > 1e-9 or abs(complex(product).imag) > 1e-9:
-            raise ValueError(f"poles {p1}, {p2} must be real or a conjugate pair")
+            raise ConfigError(f"poles {p1}, {p2} must be real or a conjugate pair")
         if complex(p1).real >= 0 or complex(p2).real >= 0:
-            raise ValueError(f"poles {p1}, {p2} must have negative real parts")
+            raise ConfigError(f"poles {p1}, {p2} must have negative real parts")
         return cls(alpha1=complex(product).real, alpha2=-complex(total).real)
 
     def poles(self) -> tuple[complex, complex]:
@@ -82,14 +83,14 @@ class HydraulicLaw:
         self, gains: TrackingGains, coeffs: HydraulicCoefficients, pressure_gain: float = 300.0
     ) -> None:
         if not (pressure_gain > 0.0 and math.isfinite(pressure_gain)):
-            raise ValueError(f"pressure_gain must be a finite number > 0, got {pressure_gain!r}")
+            raise ConfigError(f"pressure_gain must be a finite number > 0, got {pressure_gain!r}")
         self.mechanical = MechanicalLaw(gains)
         self.coeffs = coeffs
         self.pressure_gain = pressure_gain
 
     def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
         if not isinstance(obs, HydraulicObserver):
-            raise TypeError("HydraulicLaw needs a HydraulicObserver")
+            raise UsageError("HydraulicLaw needs a HydraulicObserver")
         c = self.coeffs
         x3_ref = self.mechanical(obs, y, r, rd, rdd) / c.a1
         return c.a2 * obs.x2hat + c.a3 * obs.x3hat + self.pressure_gain * (x3_ref - obs.x3hat)

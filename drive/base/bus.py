@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 
 import can
 
-from drive.errors import ConfigError
+from drive.errors import BusError, ConfigError
 
 # buses to real drives (python-can interface names), as opposed to the emulator's
 HARDWARE = (
@@ -180,4 +180,4 @@ def open_bus(config: dict[str, Any]) -> can.BusABC:
     except (can.CanError, ValueError, TypeError) as exc:  # what the backend or the server refuses
         raise ConfigError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None
     except Exception as exc:  # python-can raises many types for a bus that cannot open
-        raise ConnectionError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None
+        raise BusError(f"cannot open the CAN bus ({_named(config)}): {exc}") from None

@@ -1,0 +1,42 @@
+"""Command-line helpers both programs use: one-line errors, bounded numbers, the bus's
+arguments as python-can parses them."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import typing
+from typing import Any
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``PROG: error: ...``) and exit 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
+
+
+def number(low: float, high: float) -> typing.Callable[[str], float]:
+    """An argparse type: a finite number from ``low`` to ``high``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"expected a number from {low:g} to {high:g}, got {text}")
+        return value
+
+    return parse
+
+
+BUS_ARGUMENTS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
+
+
+def bus_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``can.Bus`` that python-can's ``add_bus_arguments`` parsed
+    (``-i/-c/-b``, ``--bus-kwargs KEY=VALUE ...``), as ``can.cli`` itself reads them."""
+    found = {k: getattr(args, k) for k in BUS_ARGUMENTS if k in args}
+    found.update(getattr(args, "bus_kwargs", None) or {})
+    return found
