@@ -6,10 +6,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+from drive.base.contract import DriveLink
 from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
 from drive.errors import ConfigError
-from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
 from emulator.cia402_drive import CiA402Quirks
 from emulator.faults import FaultSettings
@@ -65,41 +65,31 @@ class EmulatorAxis:
 
 
 @dataclass(frozen=True)
-class EmulatorSettings:
+class EmulatorSettings(DriveLink):
+    """Everything ``emulator run`` needs; the drive's side shared with the controller's
+    settings is :class:`~drive.base.contract.DriveLink` (profile, DBC, rate, encoder)."""
+
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        "node_id": (0, 127),
-        "rated_torque": (1e-06, 1000000.0),
+        **DriveLink.RANGES,
         "initial_position": (-1000000.0, 1000000.0),
         "initial_velocity": (-10000.0, 10000.0),
-        "encoder_bits": (1, 31),
-        "rate_hz": (1.0, 100000.0),
         "transport_delay_samples": (0, 1000),
         "torque_limit": (1e-06, 10000.0),
         "watchdog_ms": (0.01, 60000.0),
-        "command_hold_samples": (1, 14),
         "status_every": (1, 100000),
-        "duration_s": (0.001, 10000000.0),
     }
 
     bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "friction-drive"})
     serve: ServeSettings | None = None
-    dbc: str | None = None
-    roles: Roles = field(default_factory=Roles)
-    profile: Literal["builtin", "odrive", "cia402"] = "builtin"
-    node_id: int = 0
-    firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5
-    encoder_bits: int = 16
-    rate_hz: float = 1000.0
     mode: Literal["realtime", "lockstep"] = "realtime"
     transport_delay_samples: int = 0
     torque_limit: float = 100.0
     watchdog_ms: float = 100.0  # counted in drive samples: no fresh command for this long faults
-    command_hold_samples: int = 2  # built-in drive: a command applies over at most this many samples
     status_every: int = 10
     truth: bool = False
     duration_s: float | None = None
@@ -110,22 +100,7 @@ class EmulatorSettings:
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
-        if not self.rate_hz > 0:
-            raise ConfigError(f"rate_hz must be > 0, got {self.rate_hz}")
-        if not 1 <= self.encoder_bits <= 31:
-            raise ConfigError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
-        if self.transport_delay_samples < 0:
-            raise ConfigError(f"transport_delay_samples must be >= 0, got {self.transport_delay_samples}")
-        if not self.watchdog_ms > 0:
-            raise ConfigError(f"watchdog_ms must be > 0, got {self.watchdog_ms}")
-        if not 1 <= self.command_hold_samples <= 14:
-            raise ConfigError(
-                f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
-            )
-        if self.status_every < 1:
-            raise ConfigError(f"status_every must be >= 1, got {self.status_every}")
-        if not self.torque_limit > 0:
-            raise ConfigError(f"torque_limit must be > 0, got {self.torque_limit}")
+        super().__post_init__()  # every range, in the one table
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
         interface = self.bus.get("interface")
@@ -134,10 +109,6 @@ class EmulatorSettings:
                 f"serve hosts the emulator's own bus, so the drive cannot also be on bus interface "
                 f"{interface}: drop serve, or the bus"
             )
-
-    @property
-    def dt(self) -> float:
-        return 1.0 / self.rate_hz
 
     @property
     def watchdog_samples(self) -> int:

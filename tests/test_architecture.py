@@ -97,3 +97,49 @@ def test_the_emulator_stands_on_the_core_the_protocols_and_the_ground_floor_alon
     assert {
         k: sorted(v) for k, v in below.items() if any(m.startswith(("drive.runtime", "drive.cli")) for m in v)
     } == {}
+
+
+def test_one_settings_contract_for_what_both_programs_share() -> None:
+    """The drive's side of the settings (profile, DBC, rate, encoder, command freshness) is
+    one dataclass both settings extend, with one range table, checked the same way from a
+    file and from Python."""
+    import dataclasses
+
+    import pytest
+
+    from drive.base.contract import DriveLink
+    from drive.errors import ConfigError
+    from drive.runtime.settings import DriveSettings, load_settings
+    from emulator.settings import EmulatorSettings
+
+    shared = {f.name for f in dataclasses.fields(DriveLink)}
+    for cls in (DriveSettings, EmulatorSettings):
+        assert issubclass(cls, DriveLink)
+        assert {k: cls.RANGES[k] for k in DriveLink.RANGES} == DriveLink.RANGES
+        own = {f.name for f in dataclasses.fields(cls)} - shared
+        assert not own & shared
+    with pytest.raises(
+        ConfigError, match=r"^feedback_timeout_ticks: expected a number from 1 to 5000, got 20000$"
+    ):
+        DriveSettings(feedback_timeout_ticks=20000)  # before, Python took up to 30000
+    with pytest.raises(
+        ConfigError, match=r"defaults: feedback_timeout_ticks: expected a number from 1 to 5000"
+    ):
+        load_settings(None, {"feedback_timeout_ticks": 20000})
+    with pytest.raises(ConfigError, match=r"^rate_hz: expected a number from 1 to 20000, got 0$"):
+        EmulatorSettings(rate_hz=0)
+
+
+def test_every_package_is_in_the_wheel() -> None:
+    """A package left out of pyproject's list is missing from the wheel alone (the
+    editable install finds it): CI's wheel check once failed so on drive.base."""
+    import pytest
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("drive", "emulator")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert found <= listed, sorted(found - listed)

@@ -155,7 +155,7 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
     ),
     ("bus type", ("-m", "drive", "run", "--config", "{f}"), "bus: {interface: nosuch}\n", r"nosuch"),
     ("emu rate inf", EMU, "rate_hz: .inf\n", r"bad.yaml: rate_hz: expected a finite number, got inf"),
-    ("emu rate tiny", EMU, "rate_hz: 1e-300\n", r"bad.yaml: rate_hz: expected a number from 1 to 100000"),
+    ("emu rate tiny", EMU, "rate_hz: 1e-300\n", r"bad.yaml: rate_hz: expected a number from 1 to 20000"),
     ("emu duration inf", EMU, "duration_s: .inf\n", r"bad.yaml: duration_s: expected a finite number"),
     ("emu duration < 0", EMU, "duration_s: -5\n", r"bad.yaml: duration_s: expected a number from 0.001"),
     ("emu watchdog inf", EMU, "watchdog_ms: .inf\n", r"bad.yaml: watchdog_ms: expected a finite number"),

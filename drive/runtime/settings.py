@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+from drive.base.contract import DriveLink
 from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
 from drive.core.controller import ControllerConfig
@@ -15,7 +16,6 @@ from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference
 from drive.errors import ConfigError
 from drive.files import read_capped
-from drive.protocol.codec import Roles
 from drive.protocol.profile import check_node_ids
 from drive.protocol.registry import ProfileOptions
 
@@ -119,35 +119,27 @@ class CiA402Settings:
 
 
 @dataclass(frozen=True)
-class DriveSettings:
-    """Everything ``drive run`` needs; every key has a default."""
+class DriveSettings(DriveLink):
+    """Everything ``drive run`` needs; every key has a default.  The drive's side of it
+    (profile, DBC, rate, encoder) is :class:`~drive.base.contract.DriveLink`, which the
+    emulator's settings share."""
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        "node_id": (0, 127),
-        "rated_torque": (1e-06, 1000000.0),
-        "rate_hz": (1.0, 20000.0),
-        "duration_s": (0.001, 10000000.0),
-        "encoder_bits": (1, 31),
+        **DriveLink.RANGES,
         "telemetry_every": (0, 1000000),
+        # a safety ceiling (5 s at 1 kHz), well within the 32767 samples the built-in
+        # feedback's 16-bit index can tell
         "feedback_timeout_ticks": (1, 5000),
         "feedback_wait_s": (0.001, 60.0),
-        "command_hold_samples": (1, 14),
         "enable_timeout_s": (0.01, 60.0),
         "max_speed": (0.001, 100000.0),
     }
 
     bus: dict[str, Any] = field(default_factory=dict)
-    profile: Literal["builtin", "odrive", "cia402"] = "builtin"
-    node_id: int = 0  # the drive's node id, where the profile has one (ODrive, CiA 402)
-    firmware: Literal["0.5.6", "0.6"] = "0.6"  # the ODrive's firmware line (profile odrive)
     rated_torque: float | None = None  # N m, the CiA 402 drive's 0x6076 (None: read from the drive)
     cia402: CiA402Settings = field(default_factory=CiA402Settings)
-    dbc: str | None = None
-    roles: Roles = field(default_factory=Roles)
-    rate_hz: float = 1000.0
     clock: Literal["drive", "local"] = "drive"
     duration_s: float | None = None
-    encoder_bits: int = 16
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
     axes: list[AxisSettings] | None = None  # several axes (node ids); else the one above
@@ -158,7 +150,6 @@ class DriveSettings:
     # wall-clock wait for a position; default feedback_timeout_ticks / rate_hz. A lockstep
     # peer runs at its own pace, not the drive's rate, and needs longer.
     feedback_wait_s: float | None = None
-    command_hold_samples: int = 2  # the built-in drive applies a command over this many samples at most
     e2e: E2ESettings = field(default_factory=E2ESettings)
     enable_timeout_s: float = 2.0
     clear_faults: bool = False  # clear a fault the drive latched before this run, then enable
@@ -167,34 +158,11 @@ class DriveSettings:
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
-        if not self.rate_hz > 0:
-            raise ConfigError(f"rate_hz must be > 0, got {self.rate_hz}")
-        if not 1 <= self.encoder_bits <= 31:
-            raise ConfigError(f"encoder_bits must be between 1 and 31, got {self.encoder_bits}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ConfigError(f"duration_s must be > 0 or null, got {self.duration_s}")
         if self.telemetry_every is None:
             object.__setattr__(self, "telemetry_every", 10 if self.profile == "builtin" else 0)
-        if self.telemetry_every < 0:
-            raise ConfigError(f"telemetry_every must be >= 0 (0: off), got {self.telemetry_every}")
-        if not 1 <= self.feedback_timeout_ticks <= 30000:
-            # the feedback's 16-bit sample index tells gaps of up to 32767 samples
-            raise ConfigError(
-                f"feedback_timeout_ticks must be between 1 and 30000, got {self.feedback_timeout_ticks}"
-            )
-        if self.feedback_wait_s is not None and not 0 < self.feedback_wait_s <= 60:
-            raise ConfigError(f"feedback_wait_s must be > 0 and at most 60 s, got {self.feedback_wait_s}")
-        if not 1 <= self.command_hold_samples <= 14:
-            raise ConfigError(
-                f"command_hold_samples must be between 1 and 14, got {self.command_hold_samples}"
-            )
+        super().__post_init__()  # every range, in the one table
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes])
-
-    @property
-    def dt(self) -> float:
-        """The sample time, s."""
-        return 1.0 / self.rate_hz
 
     def profile_options(self, node_id: int) -> ProfileOptions:
         """What the profile of the drive at ``node_id`` takes from these settings."""
