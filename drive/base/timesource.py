@@ -9,6 +9,7 @@ themselves, so that a test can run them in simulated time: :class:`SimulatedTime
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
@@ -27,16 +28,14 @@ class TimeSource(Protocol):
 
 
 class SystemTime:
-    """The host's clocks: ``perf_counter_ns`` (monotonic) and ``time.time``."""
+    """The host's clocks: ``perf_counter_ns`` (monotonic) and ``time.time``.  They are the
+    time module's own functions, bound as attributes: the tick reads the clock through
+    this at the cost of reading it directly (no call of ours in between)."""
 
-    def ns(self) -> int:
-        return time.perf_counter_ns()
-
-    def wall(self) -> float:
-        return time.time()
-
-    def sleep(self, seconds: float) -> None:
-        time.sleep(seconds)
+    def __init__(self) -> None:
+        self.ns: Callable[[], int] = time.perf_counter_ns
+        self.wall: Callable[[], float] = time.time
+        self.sleep: Callable[[float], None] = time.sleep
 
     def sleep_until(self, deadline_ns: int) -> int:
         """Sleep most of the way to ``deadline_ns``, spin the rest; returns now."""

@@ -74,6 +74,7 @@ class Port:
     ) -> None:
         self.bus = bus
         self.clock = clock
+        self._ns, self._wall = clock.ns, clock.wall  # read on every frame: looked up once
         self.log = log
         self.name = name
         self.own_ids = frozenset(own_ids)
@@ -88,7 +89,7 @@ class Port:
     def send(self, arbitration_id: int, data: bytes) -> float:
         """Send a frame; its timestamp (as logged), also where it was given up."""
         msg = can.Message(
-            timestamp=self.clock.wall(),
+            timestamp=self._wall(),
             arbitration_id=arbitration_id,
             data=data,
             is_extended_id=False,
@@ -139,8 +140,8 @@ class Port:
             raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
-        self.t_read = now = self.clock.ns()
-        wall = self.clock.wall()
+        self.t_read = now = self._ns()
+        wall = self._wall()
         age = wall - msg.timestamp
         stamp = msg.timestamp
         if not -0.001 < age < TIMESTAMP_WINDOW_S:
@@ -149,7 +150,8 @@ class Port:
         if stamp < self.stamp:
             stamp = self.stamp
         msg.timestamp = self.stamp = stamp
-        self.t_rx = now - max(0, round((wall - stamp) * 1e9))
+        behind = int((wall - stamp) * 1e9 + 0.5)  # the window lets a stamp be 1 ms ahead: then 0
+        self.t_rx = now - behind if behind > 0 else now
         if self.log is not None:
             self.log(msg)
         if msg.is_error_frame:
