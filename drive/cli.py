@@ -14,56 +14,15 @@ from drive import __version__
 from drive.base.cliargs import OneLineParser, bus_arguments, number
 from drive.core.reference import REFERENCES
 from drive.errors import ConfigError, DriveError
+from drive.runtime.stats import SUMMARY_FIELDS
 from drive.runtime.stop import Interrupted
-
-SUMMARY_ORDER = (
-    "ticks",
-    "overruns",
-    "stalls",
-    "overruns_outside_stalls",
-    "watchdog_faults",
-    "invalid_frames",
-    "repeated_frames",
-    "refused_by_message",
-    "feedback_lost",
-    "samples_lost",
-    "torque_inferred_samples",
-    "error_frames",
-    "bus_errors",
-    "send_retries",
-    "send_failures",
-    "untrusted_timestamps",
-    "saturation_reports",
-    "saturation",
-    "jitter_p50_us",
-    "jitter_p99_us",
-    "jitter_max_us",
-    "tick_compute_p50_us",
-    "tick_compute_p99_us",
-    "rx_to_tx_p50_us",
-    "rx_to_tx_p99_us",
-    "theta1_hat",
-    "theta2_hat",
-    "rms_tracking_error",
-    "max_tracking_error",
-    "last_sample",
-    "drive_sample",
-    "bus_load",
-    "stop_reason",
-    "drive_fault",
-    "log_file",
-    "log_frames",
-    "log_unlogged_frames",
-    "run_dir",
-    "error",
-)
 
 
 def print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary))
         return
-    keys = [k for k in SUMMARY_ORDER if k in summary] + [k for k in summary if k not in SUMMARY_ORDER]
+    keys = [k for k in SUMMARY_FIELDS if k in summary] + [k for k in summary if k not in SUMMARY_FIELDS]
     width = max(len(k) for k in keys)
     for key in keys:
         value = summary[key]

@@ -28,7 +28,7 @@ from drive.core.encoder import position_to_counts
 from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
-from drive.protocol.profile import DriveState
+from drive.protocol.profile import DriveState, FaultCode
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
@@ -84,7 +84,7 @@ class DriveNode:
         self.plant.reset(settings.initial_position, settings.initial_velocity)
         self.stop = stop or threading.Event()
         self.state = DriveState.DISABLED
-        self.fault = "None"
+        self.fault: str = FaultCode.NONE
         self.applied = 0.0  # torque applied over the last sample (zero once stopped)
         self.age = NO_COMMAND  # of the command applied over the last sample
         self.gate = CommandGate(self.side.hold)
@@ -114,7 +114,7 @@ class DriveNode:
         for arb, data in self.side.status(self.state, self.fault, self.applied, self.sample):
             self._send(arb, data)
 
-    def _to_fault(self, fault: str) -> None:
+    def _to_fault(self, fault: FaultCode) -> None:
         self.state = DriveState.FAULT
         self.fault = fault
         self.applied = 0.0
@@ -129,7 +129,7 @@ class DriveNode:
             counts += faults.position_offset(self.stats.steps)
         if not INT32[0] <= counts <= INT32[1]:
             if self.state != DriveState.FAULT:
-                self._to_fault("PositionOverflow")
+                self._to_fault(FaultCode.POSITION_OVERFLOW)
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
         out = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied, self.sample, self.age)
@@ -220,11 +220,11 @@ class DriveNode:
             self._disable()
         elif command is Act.CLEAR_FAULT and self.state == DriveState.FAULT:
             self.state = DriveState.DISABLED
-            self.fault = "None"
+            self.fault = FaultCode.NONE
             self.side.new_session()
             self.send_status()
         elif command is Act.ESTOP:
-            self._to_fault("EmergencyStop")
+            self._to_fault(FaultCode.EMERGENCY_STOP)
         else:  # a request the state does not take (Enable in fault, say): answered with the state
             self.send_status()
 
@@ -236,7 +236,7 @@ class DriveNode:
         if self.state == DriveState.ENABLED:
             if s - self.fed_at >= self.settings.watchdog_samples:
                 self.stats.watchdog_faults += 1
-                self._to_fault("Watchdog")
+                self._to_fault(FaultCode.WATCHDOG)
             else:
                 torque, age = self.gate.select(s)
                 if age != NO_COMMAND and age > self.stats.max_applied_age:
@@ -247,7 +247,7 @@ class DriveNode:
         faults = self.faults
         if faults is not None and self.state == DriveState.ENABLED:
             if faults.drive_fault(self.stats.steps):
-                self._to_fault("Injected")
+                self._to_fault(FaultCode.INJECTED)
             elif faults.drive_disables(self.stats.steps):
                 self._disable()
         delivered = self.send_feedback()

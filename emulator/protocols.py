@@ -23,7 +23,7 @@ from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
-from drive.protocol.profile import DriveState, Frame
+from drive.protocol.profile import DriveState, FaultCode, Frame
 
 
 class Act(str, Enum):
@@ -50,7 +50,7 @@ class Action(NamedTuple):
 class FaultRequest(FrameError):
     """A refused frame that must also fault the drive, with the fault code ``fault``."""
 
-    def __init__(self, message: str, fault: str) -> None:
+    def __init__(self, message: str, fault: FaultCode) -> None:
         super().__init__(message)
         self.fault = fault
 
@@ -124,7 +124,7 @@ class BuiltinSide(DriveSide):
 
     def _refuse(self, what: str, status: E2EStatus) -> None:
         if not self.command_window.record(status):
-            raise FaultRequest(f"{what}: the command stream lost its integrity", "CommandIntegrity")
+            raise FaultRequest(f"{what}: the command stream lost its integrity", FaultCode.COMMAND_INTEGRITY)
 
     def action(self, msg: can.Message, sample: int) -> Action | None:
         codec = self.codec
@@ -139,7 +139,7 @@ class BuiltinSide(DriveSide):
             data = bytes(msg.data)
             status = self.commands.check(cmd.counter, data)
             if status is E2EStatus.INTERLEAVED:  # the rule the controller applies to our streams
-                raise FaultRequest(f"{name}: {self.commands.describe(cmd.counter)}", "SecondSender")
+                raise FaultRequest(f"{name}: {self.commands.describe(cmd.counter)}", FaultCode.SECOND_SENDER)
             if status is E2EStatus.WRONG_SEQUENCE:
                 self._refuse(f"{name}: wrong sequence, counter {cmd.counter}", status)
             if not status.accepted:
@@ -172,12 +172,12 @@ class BuiltinSide(DriveSide):
 # The axis error each of the emulator's faults raises, by the names of either firmware
 # line (the first its DBC's Axis_Error table has)
 ODRIVE_ERRORS = {
-    "Watchdog": ("WATCHDOG_TIMER_EXPIRED",),
-    "EmergencyStop": ("ESTOP_REQUESTED",),
-    "PositionOverflow": ("ENCODER_FAILED", "MISSING_ESTIMATE"),  # 0.5.6, 0.6
-    "Injected": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
-    "CommandIntegrity": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
-    "SecondSender": ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    FaultCode.WATCHDOG: ("WATCHDOG_TIMER_EXPIRED",),
+    FaultCode.EMERGENCY_STOP: ("ESTOP_REQUESTED",),
+    FaultCode.POSITION_OVERFLOW: ("ENCODER_FAILED", "MISSING_ESTIMATE"),  # 0.5.6, 0.6
+    FaultCode.INJECTED: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    FaultCode.COMMAND_INTEGRITY: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    FaultCode.SECOND_SENDER: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
 }
 
 
@@ -192,7 +192,9 @@ class ODriveSide(DriveSide):
         self.q = quantum(encoder_bits)
         # factory default of both lines: position control, in which Set_Input_Torque is no torque command
         self.control_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "POSITION_CONTROL")
-        self.errors = {fault: self._error_bit(names) for fault, names in ODRIVE_ERRORS.items()}
+        self.errors: dict[str, int] = {
+            fault: self._error_bit(names) for fault, names in ODRIVE_ERRORS.items()
+        }
 
     def _error_bit(self, names: tuple[str, ...]) -> int:
         for name in names:
@@ -240,7 +242,7 @@ class ODriveSide(DriveSide):
         )
 
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
-        error = 0 if state != DriveState.FAULT else self.errors.get(fault, self.errors["Injected"])
+        error = 0 if state != DriveState.FAULT else self.errors.get(fault, self.errors[FaultCode.INJECTED])
         axis_state = self.db.closed_loop if state == DriveState.ENABLED else self.db.idle
         heartbeat = self.db.messages["Heartbeat"]
         values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear

@@ -226,3 +226,17 @@ def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
     )
     assert socketcan_config({"interface": "virtual"}, axes, watched) == {"interface": "virtual"}
     assert socketcan_config({"interface": "socketcan", "can_filters": []}, axes, watched)["can_filters"] == []
+
+
+def test_the_state_and_fault_enums_are_the_dbcs_tables() -> None:
+    """``DriveState`` and ``FaultCode`` name what the built-in DBC's value tables name, in
+    the same words: the DBC stays the one place they are written, and a test holds the
+    two together."""
+    from drive.protocol.codec import DEFAULT_DBC
+    from drive.protocol.profile import DriveState, FaultCode
+
+    db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
+    status = db.get_message_by_name("DriveStatus")
+    for enum, signal in ((DriveState, "DriveState"), (FaultCode, "FaultCode")):
+        table = {str(v) for v in status.get_signal_by_name(signal).choices.values()}
+        assert {m.value for m in enum} == table, signal

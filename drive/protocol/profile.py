@@ -46,6 +46,20 @@ class DriveState(TextEnum):
     FAULT = "Fault"
 
 
+class FaultCode(TextEnum):
+    """Why the emulated (or built-in) drive faulted: the names of the built-in DBC's
+    ``FaultCode`` table, which a test holds them to."""
+
+    NONE = "None"
+    WATCHDOG = "Watchdog"
+    EMERGENCY_STOP = "EmergencyStop"
+    INVALID_COMMAND = "InvalidCommand"
+    POSITION_OVERFLOW = "PositionOverflow"
+    INJECTED = "Injected"
+    COMMAND_INTEGRITY = "CommandIntegrity"
+    SECOND_SENDER = "SecondSender"
+
+
 class State(NamedTuple):
     """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``, with the fault's text.
 

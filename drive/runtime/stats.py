@@ -27,6 +27,51 @@ class LoopStats:
     latency_ns: Histogram = field(default_factory=Histogram)  # feedback on the bus -> command sent
 
 
+# The summary's fields, in the order ``drive run`` prints them (each run has the ones that
+# apply; the demo and the command line add theirs, listed here too): defined once.
+SUMMARY_FIELDS = (
+    "ticks",
+    "overruns",
+    "stalls",
+    "overruns_outside_stalls",
+    "watchdog_faults",
+    "invalid_frames",
+    "repeated_frames",
+    "refused_by_message",
+    "feedback_lost",
+    "samples_lost",
+    "torque_inferred_samples",
+    "error_frames",
+    "bus_errors",
+    "send_retries",
+    "send_failures",
+    "untrusted_timestamps",
+    "saturation_reports",
+    "saturation",
+    "jitter_p50_us",
+    "jitter_p99_us",
+    "jitter_max_us",
+    "tick_compute_p50_us",
+    "tick_compute_p99_us",
+    "rx_to_tx_p50_us",
+    "rx_to_tx_p99_us",
+    "theta1_hat",
+    "theta2_hat",
+    "rms_tracking_error",
+    "max_tracking_error",
+    "last_sample",
+    "drive_sample",
+    "bus_load",
+    "stop_reason",
+    "drive_fault",
+    "log_file",
+    "log_frames",
+    "log_unlogged_frames",
+    "run_dir",
+    "error",
+)
+
+
 def summary(
     stats: LoopStats,
     counts: SupervisorCounts,
