@@ -21,6 +21,7 @@ from drive.core.encoder import quantum
 from drive.core.units import TWO_PI
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
+from drive.protocol.drivetime import nearest
 from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.profile import DriveState, FaultCode, Frame
@@ -146,8 +147,7 @@ class BuiltinSide(DriveSide):
                 repeated = status is E2EStatus.REPEATED
                 raise FrameError(f"{name}: {status.value} counter {cmd.counter}", repeated)
             self.command_window.record(status)
-            age = (sample - cmd.sample) & 0xFFFF
-            answered = sample - age if age < 0x8000 else sample + (0x10000 - age)
+            answered = nearest(sample, cmd.sample)  # the controller's own unwrapping
             return Action(Act.TORQUE, cmd.torque, answered)
         if arb == codec.control_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,

@@ -148,6 +148,13 @@ class SyncGrid:
         return k
 
 
+def nearest(last: int, raw: int, bits: int = 16) -> int:
+    """The sample nearest ``last`` whose low ``bits`` are ``raw``: a wrapping index
+    unwrapped around a sample known (a command's answer, a status)."""
+    half = 1 << (bits - 1)
+    return last + ((raw - last + half) & ((1 << bits) - 1)) - half
+
+
 class SampleClock:
     """The drive's sample count from a ``bits``-wide index that wraps.
 
@@ -157,9 +164,10 @@ class SampleClock:
     must be at least twice as wide as the longest gap the receiver tolerates.
     """
 
-    __slots__ = ("_half", "_mask", "sample")
+    __slots__ = ("_bits", "_half", "_mask", "sample")
 
     def __init__(self, bits: int = 16) -> None:
+        self._bits = bits
         self._mask = (1 << bits) - 1
         self._half = 1 << (bits - 1)
         self.sample: int | None = None  # unwrapped index of the last accepted frame
@@ -184,7 +192,7 @@ class SampleClock:
         last = self.sample
         if last is None:
             return raw
-        return last + ((raw - last + self._half) & self._mask) - self._half
+        return nearest(last, raw, self._bits)
 
     @property
     def max_gap(self) -> int:

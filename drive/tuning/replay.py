@@ -130,7 +130,7 @@ def replay(
         u = float(torque_sum[i]) / (samples * inertia)
         h = samples * dt
         x = obs.x2hat
-        accel = u - obs.theta1_hat * x - obs.theta2_hat * math.tanh(vartheta * x)
+        accel = obs.acceleration(u)
         dy = float(y[i]) - float(y[i - 1])
         resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
         obs.update(dy, u, h)
