@@ -36,6 +36,19 @@ def excerpt_text(text: str, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def out_of_range(ranges: dict[str, tuple[float, float]], values: typing.Mapping[str, Any]) -> str | None:
+    """The first of ``values`` (a number, or each of a list's) outside its range in
+    ``ranges`` (a dataclass's ``RANGES``), said as ``key: expected ..., got ...``; else None.
+    The loader says it with the file and the key's path, a dataclass built in Python alone."""
+    for name, (low, high) in ranges.items():
+        value = values.get(name)
+        for i, v in enumerate(value if isinstance(value, list) else [value]):
+            if isinstance(v, (int, float)) and not low <= v <= high:
+                at = f"[{i}]" if isinstance(value, list) else ""
+                return f"{name}{at}: expected a number from {low:g} to {high:g}, got {excerpt(v)}"
+    return None
+
+
 def excerpt(value: Any, limit: int = 60) -> str:
     """``repr(value)``, cut to ``limit`` characters."""
     return excerpt_text(repr(value), limit)
@@ -198,14 +211,9 @@ def build(cls: type[T], data: dict[str, Any], where: str, prefix: str = "") -> T
         hint = f"did you mean {' or '.join(close)}?" if close else f"expected one of {known}"
         raise ConfigError(f"{where}: unknown key {prefix}{key[:40]}; {excerpt_text(hint, 70)}")
     kwargs = {k: _convert(hints[k], v, f"{prefix}{k}", where) for k, v in data.items()}
-    ranges: dict[str, tuple[float, float]] = getattr(cls, "RANGES", {})
-    for name, (low, high) in ranges.items():
-        value = kwargs.get(name)
-        for i, v in enumerate(value if isinstance(value, list) else [value]):
-            if isinstance(v, (int, float)) and not low <= v <= high:
-                at = f"[{i}]" if isinstance(value, list) else ""
-                expected = f"expected a number from {low:g} to {high:g}"
-                raise ConfigError(f"{where}: {prefix}{name}{at}: {expected}, got {excerpt(v)}")
+    said = out_of_range(getattr(cls, "RANGES", {}), kwargs)
+    if said is not None:
+        raise ConfigError(f"{where}: {prefix}{said}")
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:

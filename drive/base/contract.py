@@ -9,10 +9,10 @@ A range is checked by the loader with the file and the key in the message, and a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
+from drive.configfile import out_of_range
 from drive.errors import ConfigError
 from drive.protocol.codec import Roles
 
@@ -21,17 +21,11 @@ Firmware = Literal["0.5.6", "0.6"]
 
 
 def check_ranges(settings: Any) -> None:
-    """Every field of ``settings`` named in its ``RANGES`` (a number, or each of a list's),
-    within its range; ``None`` is left to the field's own rule."""
-    for name, (low, high) in getattr(settings, "RANGES", {}).items():
-        value = getattr(settings, name, None)
-        for v in value if isinstance(value, list) else [value]:
-            if (
-                isinstance(v, int | float)
-                and not isinstance(v, bool)
-                and not (math.isfinite(v) and low <= v <= high)
-            ):
-                raise ConfigError(f"{name}: expected a number from {low:g} to {high:g}, got {v!r}")
+    """Every field of ``settings`` named in its ``RANGES`` within its range, as the loader
+    checks a file (the same rule: :func:`drive.configfile.out_of_range`)."""
+    said = out_of_range(getattr(settings, "RANGES", {}), vars(settings))
+    if said is not None:
+        raise ConfigError(said)
 
 
 @dataclass(frozen=True)
