@@ -7,7 +7,8 @@ so ``import drive`` stays light for the command line):
   :class:`ControllerConfig`, :class:`FrictionObserver`, :class:`ObserverParams`,
   :class:`ObserverState`, :class:`TrackingGains`, :func:`make_reference`;
 - the loop on your own python-can bus: :class:`Loop`, with :class:`DriveSettings` and
-  :func:`load_settings`;
+  :func:`load_settings`; how a run went: :class:`RunSummary` (one :class:`AxisSummary`
+  per axis where there are several);
 - a traffic log as arrays: :func:`read_log`, :class:`LoggedRun`;
 - what it raises: :class:`DriveError`, the root of everything it raises on purpose;
   :class:`ConfigError` (a file, key or value; also a ``ValueError``), :class:`SafetyFault`
@@ -37,6 +38,8 @@ _PUBLIC = {
     "Loop": "drive.api",
     "read_log": "drive.api",
     "LoggedRun": "drive.tuning.traffic",
+    "RunSummary": "drive.runtime.stats",
+    "AxisSummary": "drive.runtime.axis",
     "DriveSettings": "drive.runtime.settings",
     "load_settings": "drive.runtime.settings",
     "DriveError": "drive.errors",
@@ -49,6 +52,7 @@ _PUBLIC = {
 
 __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "AdaptiveController",
+    "AxisSummary",
     "BusError",
     "BusFault",
     "ConfigError",
@@ -60,6 +64,7 @@ __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "Loop",
     "ObserverParams",
     "ObserverState",
+    "RunSummary",
     "SafetyFault",
     "TrackingGains",
     "UsageError",
@@ -76,8 +81,10 @@ if TYPE_CHECKING:
     from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
     from drive.core.reference import make_reference
     from drive.errors import BusError, ConfigError, DriveError, SafetyFault, UsageError
+    from drive.runtime.axis import AxisSummary
     from drive.runtime.port import BusFault
     from drive.runtime.settings import DriveSettings, load_settings
+    from drive.runtime.stats import RunSummary
     from drive.tuning.traffic import LoggedRun
 
 

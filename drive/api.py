@@ -4,7 +4,7 @@
 
     with Loop(bus, {"controller": {"k1": 7.0}}) as loop:  # the drives set up and enabled
         loop.run(seconds=5.0)
-    print(loop.summary()["theta2_hat"])  # after the safe stop
+    print(loop.summary().theta2_hat)  # after the safe stop
 
 Leaving the ``with`` block, by its end, an exception or Ctrl-C, sends zero torque and
 Disable to every drive and waits for each to say it is disabled.  A fault the loop detects
@@ -31,6 +31,7 @@ from drive.runtime.axis import Axis
 from drive.runtime.clocks import make_clock
 from drive.runtime.record import Recorder
 from drive.runtime.settings import DriveSettings, load_settings
+from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
 from drive.tuning.traffic import LoggedRun
 from drive.tuning.tune import online_settings
@@ -68,7 +69,7 @@ class Loop:
         self._log = TrafficLog(log) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
         self._recorder = Recorder(self._log.path, s, source) if self._log is not None else None
-        self._loop = make_loop(s, bus, self.axes, codec, self._log, stop or threading.Event())
+        self._loop = make_loop(s, bus, self.axes, codec.telemetry, self._log, stop or threading.Event())
         self._clock = make_clock(
             s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
         )
@@ -107,15 +108,15 @@ class Loop:
         """Each axis's observer estimates now: speed (rad/s), viscous and Coulomb friction."""
         return {axis.name: axis.ctrl.observer.state for axis in self.axes}
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> RunSummary:
         """What ``drive run --json`` prints: timings, what was refused or lost, estimates;
         after the block, the traffic log's count of frames (what the file holds)."""
         out = loop_summary(self._loop, self._reason, self._error)
         if self._log is not None and self._closed:
-            out["log_file"] = str(self._log.path)
-            out["log_frames"] = self._log.logged
+            out.log_file = str(self._log.path)
+            out.log_frames = self._log.logged
             if self._log.error is not None:
-                out["log_unlogged_frames"] = self._log.unlogged
+                out.log_unlogged_frames = self._log.unlogged
         return out
 
     def __exit__(

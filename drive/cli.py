@@ -14,29 +14,29 @@ from drive import __version__
 from drive.base.cliargs import OneLineParser, bus_arguments, number
 from drive.core.reference import REFERENCES
 from drive.errors import ConfigError, DriveError
-from drive.runtime.stats import SUMMARY_FIELDS
+from drive.runtime.stats import RunSummary
 from drive.runtime.stop import Interrupted
 
 
-def print_summary(summary: dict[str, Any], as_json: bool) -> None:
+def print_summary(summary: RunSummary, as_json: bool) -> None:
+    """One line per field that the run has, in the record's order; or one JSON object."""
+    fields = summary.as_dict()
     if as_json:
-        print(json.dumps(summary))
+        print(json.dumps(fields))
         return
-    keys = [k for k in SUMMARY_FIELDS if k in summary] + [k for k in summary if k not in SUMMARY_FIELDS]
-    width = max(len(k) for k in keys)
-    for key in keys:
-        value = summary[key]
+    width = max(len(k) for k in fields)
+    for key, value in fields.items():
         if value is None or value == [] or value == {}:
             continue
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
         print(f"{key:>{width}}: {text}")
 
 
-def finish(summary: dict[str, Any], as_json: bool) -> int:
+def finish(summary: RunSummary, as_json: bool) -> int:
     """Print the summary; exit code 1 if the run was stopped by a fault or a bus error."""
     print_summary(summary, as_json)
-    if summary["error"]:
-        print(f"drive: error: {summary['error']}", file=sys.stderr)
+    if summary.error:
+        print(f"drive: error: {summary.error}", file=sys.stderr)
         return 1
     return 0
 

@@ -23,6 +23,7 @@ import yaml
 
 from drive.errors import BusError, ConfigError
 from drive.runtime.app import run_controller
+from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import check_log_path
 
 
@@ -122,7 +123,7 @@ def run_demo(
     progress: bool = False,
     plant: str = "lugre",
     reference: str = "chirp",
-) -> dict[str, Any]:
+) -> RunSummary:
     if out is None:
         check_log_path(Path("runs") / log_name)  # before anything is created
         run_dir = new_run_dir(Path("runs"), time.strftime("demo-%Y%m%d-%H%M%S"))
@@ -161,14 +162,14 @@ def run_demo(
         summary = run_controller(str(controller_path), {}, {}, stop, progress=progress)
     finally:
         report = emulator.stop()
-    summary["watchdog_faults"] = report.get("watchdog_faults")
-    summary["emulator"] = report
-    summary["run_dir"] = str(run_dir)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary.watchdog_faults = report.get("watchdog_faults")
+    summary.emulator = report
+    summary.run_dir = str(run_dir)
+    (run_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
     try:
         from drive.tuning.report import make_report
 
-        summary["plots"] = [str(p) for p in make_report(run_dir)]
+        summary.plots = [str(p) for p in make_report(run_dir)]
     except ImportError as exc:
-        summary["plots"] = str(exc)
+        summary.plots = str(exc)
     return summary

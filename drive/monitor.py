@@ -58,7 +58,7 @@ class View:
         self.last: float | None = None  # timestamp of the last frame heard
         self._sample: int | None = None
         self._bits: deque[tuple[float, int]] = deque()  # (time, bits) of the last second
-        self._tel: dict[str, float] = {}
+        self._tel = codec.telemetry.assembler()
         self.errors: deque[float] = deque(maxlen=width)
         self.torques: deque[float] = deque(maxlen=width)
         self.positions: deque[float] = deque(maxlen=width)
@@ -77,7 +77,7 @@ class View:
                 self.commanded = commanded
                 self.torques.append(commanded)
                 return
-            if msg.arbitration_id in self.codec.telemetry_ids:
+            if msg.arbitration_id in self.codec.telemetry.ids:
                 self._telemetry(msg)
                 return
             event = self.profile.listen(msg)
@@ -102,7 +102,7 @@ class View:
 
     def _telemetry(self, msg: can.Message) -> None:
         """The built-in telemetry: three frames a tick (state, estimates, level)."""
-        t = self.codec.decode_telemetry(msg.arbitration_id, msg.data, self._tel)
+        t = self._tel.feed(msg.arbitration_id, msg.data)
         if t is not None:
             self.estimates = {
                 "x2hat": t.speed,

@@ -141,7 +141,7 @@ class DriveNode:
             self._send(arb, frame)
         if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
             bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
-            self._send(self.codec.truth_id, self.codec.encode_truth(self.plant.velocity, bristle))
+            self._send(self.codec.truth.frame_id, self.codec.truth.encode((self.plant.velocity, bristle)))
         return any(frame is data for frame in frames)
 
     def _answer(self) -> None:

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import can
 
 from drive.core.encoder import quantum
+from drive.core.timeline import NO_COMMAND
 from drive.core.units import TWO_PI
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
@@ -130,10 +131,10 @@ class BuiltinSide(DriveSide):
     def action(self, msg: can.Message, sample: int) -> Action | None:
         codec = self.codec
         arb = msg.arbitration_id
-        if arb == codec.command_id:
+        if arb == codec.command.frame_id:
             name = codec.roles.command
             try:
-                cmd = codec.decode_command(msg.data)
+                cmd = codec.command.decode(msg.data)
             except FrameError as exc:
                 self._refuse(str(exc), E2EStatus.ERROR)
                 raise
@@ -149,24 +150,24 @@ class BuiltinSide(DriveSide):
             self.command_window.record(status)
             answered = nearest(sample, cmd.sample)  # the controller's own unwrapping
             return Action(Act.TORQUE, cmd.torque, answered)
-        if arb == codec.control_id:
+        if arb == codec.control.frame_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
             # the counter not judged, since each controller session starts its own
-            rec = codec.decode_control(msg.data)
+            rec = codec.control.decode(msg.data)
             known = rec.command in Act._value2member_map_
             return Action(Act(rec.command) if known else Act.OTHER, 0.0, None)
         return None
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
         position = counts if self.scale is None else counts * self.scale
-        data = self.codec.encode_feedback(position, self.counter, sample, age)
+        data = self.codec.feedback.encode((position, self.counter, sample, min(age, NO_COMMAND)))
         self.counter = (self.counter + 1) & 0xF
-        return self.codec.feedback_id, data
+        return self.codec.feedback.frame_id, data
 
     def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
-        data = self.codec.encode_status(state, fault, applied, self.status_counter, sample)
+        data = self.codec.status.encode((state, fault, applied, sample, self.status_counter))
         self.status_counter = (self.status_counter + 1) & 0xF
-        return [(self.codec.status_id, data)]
+        return [(self.codec.status.frame_id, data)]
 
 
 # The axis error each of the emulator's faults raises, by the names of either firmware

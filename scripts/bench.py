@@ -193,7 +193,7 @@ def bus(codec: Codec) -> dict[str, Any]:
                 "cycle_ms": cycle,
             }
         )
-        if m.frame_id == codec.truth_id or not cycle:
+        if m.frame_id == codec.truth.frame_id or not cycle:
             continue  # the emulator's truth frame and event frames are not part of a drive's load
         per_tick_bits += worst * (1.0 / cycle)  # cycle in ms: frames per 1 ms tick
     loads = {}

@@ -34,16 +34,20 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import can
 import yaml
+from cantools.autosar.end_to_end import compute_profile2_crc
 
 from drive.calibration import calibration
 from drive.core.controller import AdaptiveController
 from drive.demo import Emulator
+from drive.errors import FrameError
 from drive.protocol.codec import Codec
+from drive.protocol.message import MessageCodec, R
 from drive.protocol.profile import BuiltinProfile
 from drive.runtime.app import make_loop, run_controller, run_loop
 from drive.runtime.axis import Axis
@@ -66,6 +70,51 @@ KEYS = (
 )
 
 
+# The old path of the codec, timed beside the package's: cantools' own Message for
+# every role's frame (a dict of signal values each way) and cantools.autosar's CRC, as the
+# package did before its layouts were compiled (tests/test_properties.py holds the two
+# to the same bytes and records).
+
+
+class CantoolsMessage(MessageCodec[R]):
+    """A role's frame through cantools alone."""
+
+    def encode(self, values: Sequence[Any]) -> bytes:
+        if self._tables:
+            values = self._to_values(values)
+        full = {s.name: 0 for s in self.message.signals}
+        full.update(zip(self.signals, values, strict=True))
+        for sig in self.message.signals:  # cantools does not wrap a counter to its width
+            if not sig.is_float and sig.scale == 1 and not sig.is_signed:
+                full[sig.name] = int(full[sig.name]) & ((1 << sig.length) - 1)
+        data = bytes(self.message.encode(full, strict=False))
+        if self._id_byte is None:
+            return data
+        crc = compute_profile2_crc(data, self._id_byte[0])
+        assert crc is not None  # None only for a frame shorter than 2 bytes
+        return bytes((crc,)) + data[1:]
+
+    def fields(self, data: bytes | bytearray) -> tuple[Any, ...]:
+        if len(data) != self.length:
+            raise FrameError(
+                f"{self.name} (0x{self.frame_id:03X}): length {len(data)}, expected {self.length}"
+            )
+        if self._id_byte is not None and compute_profile2_crc(bytes(data), self._id_byte[0]) != data[0]:
+            raise FrameError(f"{self.name} (0x{self.frame_id:03X}): CRC mismatch")
+        try:
+            v = self.message.decode(bytes(data), decode_choices=False)
+        except Exception as exc:
+            raise FrameError(f"{self.name} (0x{self.frame_id:03X}): cannot decode: {exc}") from None
+        values = tuple(v[name] for name in self.signals)
+        return self._to_names(values) if self._tables else values
+
+
+class CantoolsCodec(Codec):
+    """The built-in drive's roles on the old path."""
+
+    message_codec = CantoolsMessage
+
+
 class InstantDrive(can.BusABC):
     """A bus that answers each command at once with the next feedback frame."""
 
@@ -80,16 +129,22 @@ class InstantDrive(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         c = self.codec
-        if msg.arbitration_id == c.control_id:
-            command = c.decode_control(msg.data).command
+        if msg.arbitration_id == c.control.frame_id:
+            command = c.control.decode(msg.data).command
             if command == "Enable":
-                self.queue.append(self._frame(c.status_id, c.encode_status("Enabled", "None", 0.0)))
-                self.queue.append(self._frame(c.feedback_id, c.encode_feedback(0, 0, 0, 15)))
+                self.queue.append(
+                    self._frame(c.status.frame_id, c.status.encode(("Enabled", "None", 0.0, 0, 0)))
+                )
+                self.queue.append(self._frame(c.feedback.frame_id, c.feedback.encode((0, 0, 0, 15))))
             elif command == "Disable":  # acknowledged, so the safe stop does not wait
-                self.queue.append(self._frame(c.status_id, c.encode_status("Disabled", "None", 0.0, 1)))
-        elif msg.arbitration_id == c.command_id:
+                self.queue.append(
+                    self._frame(c.status.frame_id, c.status.encode(("Disabled", "None", 0.0, 0, 1)))
+                )
+        elif msg.arbitration_id == c.command.frame_id:
             self.k += 1
-            self.queue.append(self._frame(c.feedback_id, c.encode_feedback(self.k, self.k, self.k, 0)))
+            self.queue.append(
+                self._frame(c.feedback.frame_id, c.feedback.encode((self.k, self.k, self.k, 0)))
+            )
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return (self.queue.pop(0), False) if self.queue else (None, False)
@@ -97,21 +152,21 @@ class InstantDrive(can.BusABC):
 
 def timed(fn: Any) -> tuple[dict[str, Any], float]:
     start = time.perf_counter()
-    summary = fn()
+    summary = fn().as_dict()  # the benchmark adds its own figures
     return summary, time.perf_counter() - start
 
 
 def instant(seconds: float, fast: bool = True) -> dict[str, Any]:
     """The tick alone, against a bus that answers each command at once; ``fast=False``: the
     old path (cantools encode and decode, ``cantools.autosar``'s CRC)."""
-    codec = Codec(fast=fast)
+    codec = Codec() if fast else CantoolsCodec()
     settings = load_settings(None, {"duration_s": seconds})
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     bus = InstantDrive(codec)
     try:
         summary, wall = timed(
             lambda: run_loop(
-                settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec)
+                settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry)
             )
         )
     finally:
@@ -140,7 +195,8 @@ def virtual_lockstep(seconds: float) -> dict[str, Any]:
     try:
         summary, wall = timed(
             lambda: run_loop(
-                settings, make_loop(settings, ctrl_bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec)
+                settings,
+                make_loop(settings, ctrl_bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry),
             )
         )
     finally:

@@ -53,10 +53,10 @@ class Intruder:
             if msg is None:
                 continue
             try:
-                if msg.arbitration_id == CODEC.feedback_id:
-                    self.sample = CODEC.decode_feedback(msg.data).sample
-                elif msg.arbitration_id == CODEC.command_id:
-                    self.counter = CODEC.decode_command(msg.data).counter
+                if msg.arbitration_id == CODEC.feedback.frame_id:
+                    self.sample = CODEC.feedback.decode(msg.data).sample
+                elif msg.arbitration_id == CODEC.command.frame_id:
+                    self.counter = CODEC.command.decode(msg.data).counter
             except ValueError:
                 continue  # someone else's garbage
             for frame in self.act(msg, self):
@@ -74,29 +74,29 @@ def frame(arb: int, data: bytes) -> can.Message:
 
 def second_sender(msg: can.Message, me: Intruder) -> list[can.Message]:
     """From 1 s on, 80 N m with a valid CRC, a counter three ahead and the current sample."""
-    if msg.arbitration_id != CODEC.command_id or me.sample < 1000 or me.counter is None:
+    if msg.arbitration_id != CODEC.command.frame_id or me.sample < 1000 or me.counter is None:
         return []
-    return [frame(CODEC.command_id, CODEC.encode_command(80.0, me.counter + 3, me.sample))]
+    return [frame(CODEC.command.frame_id, CODEC.command.encode((80.0, me.counter + 3, me.sample)))]
 
 
 _RNG = random.Random(7)
-PROTECTED = (CODEC.command_id, CODEC.feedback_id, CODEC.status_id, CODEC.control_id)
+PROTECTED = (CODEC.command.frame_id, CODEC.feedback.frame_id, CODEC.status.frame_id, CODEC.control.frame_id)
 
 
 def random_flood(msg: can.Message, me: Intruder) -> list[can.Message]:
     """From 1 s on, a random frame on every protected id for each frame seen."""
-    if me.sample < 1000 or msg.arbitration_id != CODEC.feedback_id:
+    if me.sample < 1000 or msg.arbitration_id != CODEC.feedback.frame_id:
         return []
     return [
-        frame(arb, bytes(_RNG.getrandbits(8) for _ in range(3 if arb == CODEC.control_id else 8)))
+        frame(arb, bytes(_RNG.getrandbits(8) for _ in range(3 if arb == CODEC.control.frame_id else 8)))
         for arb in PROTECTED
     ]
 
 
 def third_disable(msg: can.Message, me: Intruder) -> list[can.Message]:
     """At sample 1000, a valid Disable request."""
-    if msg.arbitration_id == CODEC.feedback_id and me.sample >= 1000 and not me.sent:
-        return [frame(CODEC.control_id, CODEC.encode_control("Disable", 9))]
+    if msg.arbitration_id == CODEC.feedback.frame_id and me.sample >= 1000 and not me.sent:
+        return [frame(CODEC.control.frame_id, CODEC.control.encode(("Disable", 9)))]
     return []
 
 
@@ -156,14 +156,11 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
     first = None if node.faults is None else node.faults.first_step
     if intruder is not None:
         first = intruder.sent[0][0] if intruder.sent else None
-    stopped = summary["error"] is not None
+    stopped = summary.error is not None
     counted = (
-        summary["invalid_frames"]
-        + summary["repeated_frames"]
-        + summary["samples_lost"]
-        + summary["saturation_reports"]
+        summary.invalid_frames + summary.repeated_frames + summary.samples_lost + summary.saturation_reports
     )
-    heard = summary["drive_sample"]
+    heard = summary.drive_sample
     to_safe = heard - first if stopped and first is not None and heard is not None else None
     return {
         "fault": name,
@@ -171,14 +168,14 @@ def run_scenario(name: str, duration: float, workdir: Path, channel: str) -> dic
         "outcome": "safe stop" if stopped else "ran to the end",
         "samples_to_safe_state": to_safe,
         "frames_refused_or_missed": counted,
-        "frames_lost_from_log": on_bus - summary["log_frames"],
+        "frames_lost_from_log": on_bus - (summary.log_frames or 0),
         "final_drive_state": node.state,
         "last_applied_torque": node.applied,
-        "reason": summary["error"] or summary["saturation"] or "",
+        "reason": summary.error or summary.saturation or "",
         "injected": (0 if node.faults is None else node.faults.injected)
         + (0 if intruder is None else len(intruder.sent)),
-        "theta1_hat": summary["theta1_hat"],
-        "theta2_hat": summary["theta2_hat"],
+        "theta1_hat": summary.theta1_hat,
+        "theta2_hat": summary.theta2_hat,
     }
 
 

@@ -83,7 +83,7 @@ def one_run(
         emu.stop()
     report = tune(folder / f"{name}.blf", None, None, None, None, progress=False)
     online = next(c for c in report["candidates"] if c["online"])
-    return {"summary": summary, "online": online}
+    return {"summary": summary.as_dict(), "online": online}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -50,13 +50,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     first = minutes.get(1, float("nan"))
     result = {
-        "ticks": summary["ticks"],
-        "error": summary["error"],
+        "ticks": summary.ticks,
+        "error": summary.error,
         "rss_mib_by_minute": minutes,
         "growth_after_first_minute_mib": round(max(minutes.values()) - first, 2) if minutes else None,
     }
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
-    return 0 if summary["error"] is None else 1
+    return 0 if summary.error is None else 1
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import yaml
 from drive.demo import Emulator
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
+from drive.runtime.stats import RunSummary
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 
@@ -66,7 +67,7 @@ def run_against_nodes(
     nodes_settings: list[EmulatorSettings],
     overrides: dict[str, Any],
     prepare: Callable[[list[DriveNode]], None] | None = None,
-) -> tuple[dict[str, Any], list[DriveNode]]:
+) -> tuple[RunSummary, list[DriveNode]]:
     """Emulated drive nodes in threads on an in-process virtual bus, the controller against
     them in lockstep; ``overrides`` are the controller's settings."""
     nodes = [DriveNode(settings, make_bus(channel), Codec()) for settings in nodes_settings]

@@ -27,12 +27,12 @@ def test_leaving_the_block_on_an_exception_stops_the_drive_safely(tmp_path: Path
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary["ticks"] == 500
-    assert summary["error"] == "Boom: the user's own code failed"
+    assert summary.ticks == 500
+    assert summary.error == "Boom: the user's own code failed"
     codec = Codec()
     ours = [m for m in can.LogReader(str(log)) if not m.is_rx]
-    assert codec.decode_command(ours[-2].data).torque == 0.0
-    assert codec.decode_control(ours[-1].data).command == "Disable"
+    assert codec.command.decode(ours[-2].data).torque == 0.0
+    assert codec.control.decode(ours[-1].data).command == "Disable"
 
 
 def test_a_fault_is_raised_from_run_and_the_drive_is_stopped() -> None:
@@ -44,8 +44,8 @@ def test_a_fault_is_raised_from_run_and_the_drive_is_stopped() -> None:
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary["error"] == "the drive reports a fault: Injected"
-    assert 200 <= summary["ticks"] < 1000
+    assert summary.error == "the drive reports a fault: Injected"
+    assert 200 <= summary.ticks < 1000
 
 
 def test_a_run_to_its_end_reads_back_as_arrays(tmp_path: Path) -> None:
@@ -60,10 +60,10 @@ def test_a_run_to_its_end_reads_back_as_arrays(tmp_path: Path) -> None:
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary["stop_reason"] == "duration reached" and summary["error"] is None
-    assert estimates["axis0"].theta1_hat == pytest.approx(summary["theta1_hat"])
+    assert summary.stop_reason == "duration reached" and summary.error is None
+    assert estimates["axis0"].theta1_hat == pytest.approx(summary.theta1_hat)
     run = drive.read_log(log)
-    assert run.samples == summary["ticks"] == 1000
+    assert run.samples == summary.ticks == 1000
     assert run.position.shape == run.torque.shape == (1000,)
 
 
@@ -92,7 +92,7 @@ def test_the_loop_runs_any_profile_on_the_bus_given(profile: dict[str, object]) 
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary["stop_reason"] == "duration reached" and summary["ticks"] == 500
+    assert summary.stop_reason == "duration reached" and summary.ticks == 500
 
 
 def test_telemetry_on_a_drives_own_ids_is_refused() -> None:

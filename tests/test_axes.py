@@ -11,6 +11,7 @@ import can
 import yaml
 
 from drive.runtime.app import run_controller
+from drive.runtime.stats import RunSummary
 from emulator.settings import EmulatorSettings
 from tests.conftest import run_against_nodes, run_cli
 
@@ -25,7 +26,7 @@ AXES = [
 PLANTS = {1: "lugre", 2: "coulomb"}
 
 
-def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str, Any]]) -> dict[str, Any]:
+def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str, Any]]) -> RunSummary:
     nodes = [
         EmulatorSettings(
             mode="lockstep",
@@ -43,15 +44,15 @@ def run(make_bus: Callable[[str], can.BusABC], channel: str, axes: list[dict[str
 
 def test_two_axes_run_and_each_equals_its_run_alone(virtual_buses: Callable[[str], can.BusABC]) -> None:
     both = run(virtual_buses, "axes-both", AXES)
-    assert both["error"] is None
-    assert both["ticks"] == 1500
-    assert set(both["axes"]) == {"node1", "node2"}
-    assert both["axes"]["node1"]["theta1_hat"] != both["axes"]["node2"]["theta1_hat"]
+    assert both.error is None
+    assert both.ticks == 1500
+    assert set(both.axes) == {"node1", "node2"}
+    assert both.axes["node1"].theta1_hat != both.axes["node2"].theta1_hat
     for spec in AXES:
         alone = run(virtual_buses, f"axes-alone-{spec['node_id']}", [spec])
         name = f"node{spec['node_id']}"
         for key in ("theta1_hat", "theta2_hat", "rms_tracking_error"):
-            assert both["axes"][name][key] == alone[key], (name, key)
+            assert getattr(both.axes[name], key) == getattr(alone, key), (name, key)
 
 
 def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., Any]) -> None:
@@ -73,8 +74,8 @@ def test_two_axes_through_the_emulator_process(emulator_process: Callable[..., A
         threading.Event(),
     )
     report = emu.stop()
-    assert summary["error"] is None, summary
-    assert summary["ticks"] == 1000
+    assert summary.error is None, summary
+    assert summary.ticks == 1000
     assert set(report["axes"]) == {"node1", "node2"}
     assert report["watchdog_faults"] == 0
     assert all(r["state"] == "Disabled" for r in report["axes"].values())

@@ -223,9 +223,9 @@ def pdo_words(frames: list[can.Message]) -> list[int]:
 
 def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, node, frames = run(virtual_buses, "cia-factory")
-    assert summary["error"] is None, summary["error"]
-    assert summary["ticks"] == 1000
-    assert summary["saturation_reports"] == 0
+    assert summary.error is None, summary.error
+    assert summary.ticks == 1000
+    assert summary.saturation_reports == 0
     side = node.side
     od = side.node.sdo  # type: ignore[attr-defined]
     # the drive's dictionary now holds the loop's mapping, synchronous, and the timing
@@ -262,19 +262,19 @@ def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[
 
 def test_check_only_refuses_the_factory_mapping(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, _, frames = run(virtual_buses, "cia-check", cia402={"pdo_mapping": "check"})
-    assert summary["error"] == (
+    assert summary.error == (
         "CiA 402 node 5: RPDO1 is 0x6040:0 (controlword, 16 bits), transmission type 255, COB-ID 0x205 "
         "enabled; the loop needs 0x6040:0 (controlword, 16 bits), 0x6071:0 (target torque, 16 bits), "
         "0x6060:0 (modes of operation, 8 bits), synchronous (transmission type 1), COB-ID 0x205: set "
         "cia402.pdo_mapping: write, or map it with the vendor's tool"
     )
-    assert summary["ticks"] == 0
+    assert summary.ticks == 0
     assert p.ENABLE_OPERATION not in pdo_words(frames)
 
 
 def test_rated_torque_comes_from_the_drive(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, _, _ = run(virtual_buses, "cia-rated", rated_torque=20.0)
-    assert summary["error"] == (
+    assert summary.error == (
         "CiA 402 node 5: 0x6076 (motor rated torque) reads 10 N m, the settings say rated_torque: 20; "
         "remove rated_torque to use the drive's"
     )
@@ -282,7 +282,7 @@ def test_rated_torque_comes_from_the_drive(virtual_buses: Callable[[str], can.Bu
 
 def test_position_scaling_is_checked(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, _, _ = run(virtual_buses, "cia-scale", encoder_bits=17)
-    assert summary["error"] == (
+    assert summary.error == (
         "CiA 402 node 5: 0x608F (position encoder resolution) reads 65536 increments per 1 revolution(s), "
         "but encoder_bits: 17 means 131072: set encoder_bits: 16"
     )
@@ -291,13 +291,13 @@ def test_position_scaling_is_checked(virtual_buses: Callable[[str], can.BusABC])
 def test_quirk_starts_in_fault(virtual_buses: Callable[[str], can.BusABC]) -> None:
     quirks = CiA402Quirks(start_in_fault=True)
     summary, _, frames = run(virtual_buses, "cia-fault", quirks)
-    assert summary["error"] == (
+    assert summary.error == (
         "the drive is in fault from before this run (statusword 0x0208 (FAULT)): clear it with "
         "'drive clear-fault --config FILE', or set clear_faults: true"
     )
     assert p.ENABLE_OPERATION not in pdo_words(frames)
     summary, _, frames = run(virtual_buses, "cia-fault-cleared", quirks, clear_faults=True)
-    assert summary["error"] is None, summary["error"]
+    assert summary.error is None, summary.error
     words = pdo_words(frames)
     reset = words.index(0x80)
     assert words[reset - 1] == 0x06 and words[reset + 1 :][:3] == [0x06, 0x07, 0x0F]
@@ -307,14 +307,14 @@ def test_quirk_statusword_lags_two_syncs(virtual_buses: Callable[[str], can.BusA
     """A lagging statusword is no fault: the reset waits for it, the walk repeats a step."""
     quirks = CiA402Quirks(start_in_fault=True, statusword_lag=2)
     summary, _, frames = run(virtual_buses, "cia-lag", quirks, clear_faults=True)
-    assert summary["error"] is None, summary["error"]
-    assert summary["ticks"] == 1000
+    assert summary.error is None, summary.error
+    assert summary.ticks == 1000
     assert pdo_words(frames).count(0x80) == 1  # one reset was enough, though the statusword lagged
 
 
 def test_quirk_refuses_mode_10(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, _, frames = run(virtual_buses, "cia-mode", CiA402Quirks(refuse_cst=True))
-    assert summary["error"] == (
+    assert summary.error == (
         "CiA 402 node 5: it does not take cyclic synchronous torque: 0x6061 (modes of operation display) "
         "reads 0 after 0x6060 = 10; 0x6502 (supported drive modes) reads 0x00000180, bit 9 (CST) clear"
     )
@@ -323,7 +323,7 @@ def test_quirk_refuses_mode_10(virtual_buses: Callable[[str], can.BusABC]) -> No
 
 def test_a_silent_bus_names_the_node(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, _, _ = run(virtual_buses, "cia-absent", node_id=6, cia402={"sdo_timeout_s": 0.05})
-    assert summary["error"] == (
+    assert summary.error == (
         "CiA 402 node 6: reading 0x1000: no SDO answer (No SDO response received); is the drive on the bus, "
         "at this node id and bit rate?"
     )
@@ -349,13 +349,13 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
         node.advance = advance  # type: ignore[method-assign]
 
     summary, _, _ = run(virtual_buses, "cia-nmt", prepare=prepare, clock="local", feedback_timeout_ticks=1000)
-    assert summary["error"] == (
+    assert summary.error == (
         "the drive reports a fault: the drive left OPERATIONAL: its heartbeat says PRE-OPERATIONAL"
     )
     # within one heartbeat period (100 SYNCs: one a tick) of the SYNC the NMT came after,
     # counted in SYNCs, since under load a tick may pass without the drive stepping (and
     # the drive steps at most once a tick: sample 300 is at tick 300 or later)
-    assert 300 <= summary["ticks"] <= syncs["at_nmt"] + 100 + 5
+    assert 300 <= summary.ticks <= syncs["at_nmt"] + 100 + 5
 
 
 def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -379,12 +379,12 @@ def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str]
     summary, _, _ = run(
         virtual_buses, "cia-nmt-foreign", prepare=prepare, clock="local", feedback_timeout_ticks=1000
     )
-    assert summary["error"].startswith("NMT (0x000) came from the bus, and this controller sends that id")
-    assert "another sender" in summary["error"]
+    assert summary.error.startswith("NMT (0x000) came from the bus, and this controller sends that id")
+    assert "another sender" in summary.error
     # at the frame, not a heartbeat period (100) later; counted in SYNCs (one a tick), since
     # under load a tick may pass without the drive stepping
     # (the drive steps at most once a tick: sample 300 is at tick 300 or later)
-    assert 300 <= summary["ticks"] < syncs["at_nmt"] + 50
+    assert 300 <= summary.ticks < syncs["at_nmt"] + 50
 
 
 def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -396,20 +396,20 @@ def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.Bus
     summary, nodes = run_against_nodes(
         virtual_buses, "cia-two", drives, {"profile": "cia402", "duration_s": 0.5, "axes": axes}
     )
-    assert summary["error"] is None, summary["error"]
-    assert summary["ticks"] == 500
+    assert summary.error is None, summary.error
+    assert summary.ticks == 500
     frames = []
     while (m := sniffer.recv(0.0)) is not None:
         frames.append(m)
     start = max(i for i, m in enumerate(frames) if m.arbitration_id == 0 and m.data[0] == 1)
     syncs = sum(m.arbitration_id == 0x80 for m in frames[start:])
-    assert summary["ticks"] <= syncs < 1.2 * summary["ticks"]  # one per tick (and a few to start, stop)
+    assert summary.ticks <= syncs < 1.2 * summary.ticks  # one per tick (and a few to start, stop)
     for node in (1, 2):
         # one TPDO1 per SYNC, up to the drive's last (a SYNC the stop sends as the drives stop
         # may go unanswered)
         tpdos = [i for i, m in enumerate(frames) if i >= start and m.arbitration_id == 0x180 + node]
         answered = sum(m.arbitration_id == 0x80 for m in frames[start : tpdos[-1]])
-        assert len(tpdos) == answered >= summary["ticks"]
+        assert len(tpdos) == answered >= summary.ticks
     # both drives ran on the same SYNCs: as many samples each as the bus had SYNCs with both enabled
     assert nodes[0].sample == nodes[1].sample >= 500
 
@@ -439,7 +439,7 @@ def test_an_eds_that_lacks_what_the_loop_needs(
 ) -> None:
     eds = eds_without(tmp_path / "drive.eds", *objects)
     summary, _, frames = run(virtual_buses, f"cia-eds-{'-'.join(objects)}", cia402={"eds": str(eds)})
-    assert summary["error"] == f"CiA 402 node 5: {said}"
+    assert summary.error == f"CiA 402 node 5: {said}"
     assert p.ENABLE_OPERATION not in pdo_words(frames)
 
 
@@ -474,15 +474,15 @@ def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_ru
             "feedback_timeout_ticks": 200,  # the drive steps once a SYNC: under load, late
         },
     )
-    assert summary["error"] is None, summary["error"]
+    assert summary.error is None, summary.error
     assert node.faults is not None
     dropped = node.faults.injected  # over the drive's whole run, its stop included
     # a TPDO1 the drive's thread sent after the next SYNC went out is that SYNC's, and the
     # one answering it is dropped (one a SYNC): an extra sample lost, counted as repeated
-    late = summary["repeated_frames"]
-    assert summary["invalid_frames"] == 0
-    assert dropped > 20 and dropped - 2 <= summary["samples_lost"] - late <= dropped
+    late = summary.repeated_frames
+    assert summary.invalid_frames == 0
+    assert dropped > 20 and dropped - 2 <= summary.samples_lost - late <= dropped
     report = tune(log, None, None, None, None, progress=False)
-    assert report["feedback_gaps"] == summary["samples_lost"]
+    assert report["feedback_gaps"] == summary.samples_lost
     online = next(c for c in report["candidates"] if c["online"])
     assert online["final_max_rel_error"] == 0.0

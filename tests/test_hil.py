@@ -54,7 +54,7 @@ def run_in_process(
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
         axes = [Axis(BuiltinProfile(codec, settings.encoder_bits), ctrl)]
-        summary = run_loop(settings, make_loop(settings, make_bus(channel), axes, codec, log))
+        summary = run_loop(settings, make_loop(settings, make_bus(channel), axes, codec.telemetry, log))
     finally:
         node.stop.set()
         thread.join(timeout=5)
@@ -63,8 +63,8 @@ def run_in_process(
 
 def test_lockstep_on_virtual_bus_reproduces_offline_loop(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, ctrl, node, settings, codec = run_in_process("hil-a", virtual_buses)
-    assert summary["error"] is None
-    assert summary["ticks"] == round(DURATION * 1000)
+    assert summary.error is None
+    assert summary.ticks == round(DURATION * 1000)
     th1, th2 = offline(settings, codec)
     assert ctrl.observer.theta1_hat == pytest.approx(th1, abs=1e-9)
     assert ctrl.observer.theta2_hat == pytest.approx(th2, abs=1e-9)
@@ -79,12 +79,14 @@ def test_enable_first_then_zero_torque_and_disable_last(virtual_buses: Callable[
     while (msg := sniffer.recv(0.0)) is not None:
         frames.append(msg)
     sent = [
-        m for m in frames if m.arbitration_id in (codec.command_id, codec.control_id, *codec.telemetry_ids)
+        m
+        for m in frames
+        if m.arbitration_id in (codec.command.frame_id, codec.control.frame_id, *codec.telemetry.ids)
     ]
     assert codec.decode(sent[0].arbitration_id, sent[0].data).command == "Enable"  # type: ignore[union-attr]
     last_command, last_control = sent[-2], sent[-1]
-    assert last_command.arbitration_id == codec.command_id
-    assert codec.decode_command(last_command.data).torque == 0.0
+    assert last_command.arbitration_id == codec.command.frame_id
+    assert codec.command.decode(last_command.data).torque == 0.0
     assert codec.decode(last_control.arbitration_id, last_control.data).command == "Disable"  # type: ignore[union-attr]
     assert codec.decode(frames[-1].arbitration_id, frames[-1].data).state == "Disabled"  # type: ignore[union-attr]
 
@@ -123,12 +125,12 @@ def test_lockstep_with_emulator_process_reproduces_offline_loop(
         "feedback_wait_s": 5.0,
     }
     summary = run_controller(None, overrides, {"interface": "socketcand", "channel": url}, threading.Event())
-    assert summary["error"] is None, summary
+    assert summary.error is None, summary
     settings = load_settings(None, overrides)
     th1, th2 = offline(settings, Codec())
-    assert summary["theta1_hat"] == pytest.approx(th1, abs=1e-9)
-    assert summary["theta2_hat"] == pytest.approx(th2, abs=1e-9)
-    assert summary["log_frames"] == len(list(can.LogReader(str(log))))
+    assert summary.theta1_hat == pytest.approx(th1, abs=1e-9)
+    assert summary.theta2_hat == pytest.approx(th2, abs=1e-9)
+    assert summary.log_frames == len(list(can.LogReader(str(log))))
 
 
 def test_realtime_run_ends_without_watchdog_fault(emulator_process: Callable[..., Any]) -> None:
@@ -140,8 +142,8 @@ def test_realtime_run_ends_without_watchdog_fault(emulator_process: Callable[...
         threading.Event(),
     )
     report = emu.stop()
-    assert summary["error"] is None, summary
-    assert summary["ticks"] == 2000
+    assert summary.error is None, summary
+    assert summary.ticks == 2000
     assert report["watchdog_faults"] == 0
     assert report["state"] == "Disabled"
 
@@ -201,10 +203,10 @@ def test_in_process_emulator_bus_reproduces_the_offline_loop_bit_for_bit() -> No
     summary = run_controller(
         None, overrides, {"interface": "emulator", "channel": "default"}, threading.Event()
     )
-    assert summary["error"] is None
-    assert summary["ticks"] == round(DURATION * 1000)
+    assert summary.error is None
+    assert summary.ticks == round(DURATION * 1000)
     th1, th2 = offline(load_settings(None, overrides), codec)
-    assert (summary["theta1_hat"], summary["theta2_hat"]) == (th1, th2)
+    assert (summary.theta1_hat, summary.theta2_hat) == (th1, th2)
 
 
 def test_in_process_emulator_bus_takes_an_emulator_file_and_its_faults(tmp_path: Path) -> None:
@@ -213,8 +215,8 @@ def test_in_process_emulator_bus_takes_an_emulator_file_and_its_faults(tmp_path:
     summary = run_controller(
         None, {"duration_s": 2.0}, {"interface": "emulator", "channel": str(path)}, threading.Event()
     )
-    assert summary["error"] is None
-    assert summary["samples_lost"] > 10
+    assert summary.error is None
+    assert summary.samples_lost > 10
 
 
 def test_the_emulated_drive_speaks_the_position_unit_the_dbc_declares(tmp_path: Path) -> None:
@@ -237,6 +239,6 @@ def test_the_emulated_drive_speaks_the_position_unit_the_dbc_declares(tmp_path: 
     counts = run_controller(
         None, {"duration_s": DURATION, "telemetry_every": 0}, {"interface": "emulator"}, threading.Event()
     )
-    assert revolutions["error"] is None and revolutions["ticks"] == round(DURATION * 1000)
+    assert revolutions.error is None and revolutions.ticks == round(DURATION * 1000)
     for key in ("theta1_hat", "theta2_hat"):  # float32 revolutions against 16-bit counts: close
-        assert revolutions[key] == pytest.approx(counts[key], rel=0.02), key
+        assert getattr(revolutions, key) == pytest.approx(getattr(counts, key), rel=0.02), key

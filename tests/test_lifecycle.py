@@ -46,9 +46,9 @@ def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any],
     }
     for _ in range(3):
         summary = run_controller(None, overrides, bus, threading.Event())
-        assert summary["error"] is None, summary["error"]
-        assert summary["ticks"] == 500
-        assert summary["rms_tracking_error"] == summary["rms_tracking_error"]  # a number, not NaN
+        assert summary.error is None, summary.error
+        assert summary.ticks == 500
+        assert summary.rms_tracking_error == summary.rms_tracking_error  # a number, not NaN
 
 
 def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
@@ -243,10 +243,10 @@ def test_a_signal_to_the_demos_process_group_lets_its_safe_stop_reach_the_drive(
     codec = Codec()
     frames = list(can.LogReader(str(out / "t.log")))
     ours = [m for m in frames if not m.is_rx]
-    assert codec.decode_command(ours[-2].data).torque == 0.0
-    assert codec.decode_control(ours[-1].data).command == "Disable"
-    after = [m for m in frames[frames.index(ours[-1]) :] if m.arbitration_id == codec.status_id]
-    assert after and codec.decode_status(after[-1].data).state == "Disabled"
+    assert codec.command.decode(ours[-2].data).torque == 0.0
+    assert codec.control.decode(ours[-1].data).command == "Disable"
+    after = [m for m in frames[frames.index(ours[-1]) :] if m.arbitration_id == codec.status.frame_id]
+    assert after and codec.status.decode(after[-1].data).state == "Disabled"
 
 
 def test_two_demos_in_the_same_second_get_their_own_run_folders(tmp_path: Path) -> None:

@@ -44,10 +44,10 @@ def test_the_view_of_a_logged_run_says_what_its_summary_says(tmp_path: Path) -> 
         view.feed(msg)
         if view.state == "Enabled":
             shown.append(view.estimates.get("theta1_hat"))
-    assert view.frames == summary["log_frames"] and view.refused == 0 and view.lost == 0
+    assert view.frames == summary.log_frames and view.refused == 0 and view.lost == 0
     assert view.state == "Disabled" and view.commanded == 0.0  # the safe stop, as the bus saw it
     last = [x for x in shown if x is not None][-1]
-    assert last == pytest.approx(summary["theta1_hat"], rel=1e-5)  # telemetry is float32
+    assert last == pytest.approx(summary.theta1_hat, rel=1e-5)  # telemetry is float32
     assert any(line.startswith("estimates   x2hat") for line in view.lines())
 
 
@@ -68,7 +68,9 @@ class _ListenOnly(can.BusABC):
 def test_the_monitor_sends_nothing() -> None:
     codec = Codec()
     frames = [
-        can.Message(arbitration_id=codec.command_id, data=codec.encode_command(0.5, k & 0xF, k), timestamp=k)
+        can.Message(
+            arbitration_id=codec.command.frame_id, data=codec.command.encode((0.5, k & 0xF, k)), timestamp=k
+        )
         for k in range(50)
     ]
     bus = _ListenOnly(frames)
@@ -135,7 +137,9 @@ def test_a_silent_bus_is_said_so_and_what_is_shown_is_that_old() -> None:
     view = View(BuiltinProfile(codec, 16), codec, 1e6)
     assert view.quiet(0.0) == "no frame heard yet"
     view.feed(
-        can.Message(arbitration_id=codec.command_id, data=codec.encode_command(0.5, 0, 0), timestamp=100.0)
+        can.Message(
+            arbitration_id=codec.command.frame_id, data=codec.command.encode((0.5, 0, 0)), timestamp=100.0
+        )
     )
     assert view.quiet(100.5) == ""
     assert "no frame for 3.0 s: what is shown is that old" in view.lines(103.0)[-1]
@@ -167,7 +171,7 @@ def test_the_view_decodes_each_profile_with_its_own_code(tmp_path: Path, profile
         view.feed(msg)
         states.add(view.state)
     assert {"Enabled", "Disabled"} <= states
-    assert view.frames == loop.summary()["log_frames"] and view.refused == 0
+    assert view.frames == loop.summary().log_frames and view.refused == 0
     assert view.commanded == 0.0 and view.position is not None  # the safe stop's zero, seen on the bus
     assert view.applied is not None
     assert view.estimates == {}  # no built-in telemetry on a drive's bus

@@ -17,6 +17,7 @@ from drive.protocol import busload
 from drive.protocol.codec import Codec
 from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
+from drive.runtime.stats import RunSummary
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
 from tests.conftest import run_against_nodes, run_cli
@@ -80,23 +81,22 @@ def test_events() -> None:
     assert p.quantize(0.1) == struct.unpack("<f", struct.pack("<f", 0.1))[0]
 
 
-def run_odrive(make_bus: Callable[[str], can.BusABC], channel: str) -> dict[str, Any]:
+def run_odrive(make_bus: Callable[[str], can.BusABC], channel: str) -> tuple[RunSummary, str]:
     summary, (node,) = run_against_nodes(
         make_bus,
         channel,
         [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE)],
         {"profile": "odrive", "node_id": NODE, "duration_s": 2.0, "controller": {"k1": 3.0}},
     )
-    summary["node_state"] = node.state
-    return summary
+    return summary, node.state
 
 
 def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> None:
     sniffer = virtual_buses("odrive-e2e")
-    summary = run_odrive(virtual_buses, "odrive-e2e")
-    assert summary["error"] is None
-    assert summary["ticks"] == 2000
-    assert summary["node_state"] == "Disabled"
+    summary, node_state = run_odrive(virtual_buses, "odrive-e2e")
+    assert summary.error is None
+    assert summary.ticks == 2000
+    assert node_state == "Disabled"
     frames = []
     while (m := sniffer.recv(0.0)) is not None:
         frames.append(m)
@@ -110,7 +110,7 @@ def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> N
 
 def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], can.BusABC]) -> None:
     # same plant and scenario; only the protocol's quantisation differs (float32 rev and N m)
-    odrive = run_odrive(virtual_buses, "odrive-cmp")
+    odrive, _ = run_odrive(virtual_buses, "odrive-cmp")
     builtin, _ = run_against_nodes(
         virtual_buses,
         "builtin-cmp",
@@ -118,7 +118,7 @@ def test_odrive_and_builtin_lockstep_runs_agree(virtual_buses: Callable[[str], c
         {"duration_s": 2.0, "controller": {"k1": 3.0}},
     )
     for key in ("theta1_hat", "theta2_hat"):
-        assert odrive[key] == pytest.approx(builtin[key], rel=0.02), key
+        assert getattr(odrive, key) == pytest.approx(getattr(builtin, key), rel=0.02), key
 
 
 def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
@@ -354,8 +354,8 @@ def test_odrive_from_idle_to_closed_loop_and_back(
         [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware=firmware)],  # type: ignore[arg-type]
         {"profile": "odrive", "firmware": firmware, "node_id": NODE, "duration_s": 1.0},
     )
-    assert summary["error"] is None and summary["ticks"] == 1000
-    assert summary["saturation_reports"] == 0
+    assert summary.error is None and summary.ticks == 1000
+    assert summary.saturation_reports == 0
     assert node.state == "Disabled"
     sent, torques = [], 0
     while (m := sniffer.recv(0.0)) is not None:
@@ -375,9 +375,9 @@ def test_get_torques_shows_a_clamped_torque(virtual_buses: Callable[[str], can.B
         [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, torque_limit=0.01)],
         {"profile": "odrive", "node_id": NODE, "duration_s": 1.0},
     )
-    assert summary["error"] is None
-    assert summary["saturation_reports"] > 0
-    assert summary["saturation"].startswith("the drive applied 0.01 N m for a command of")
+    assert summary.error is None
+    assert summary.saturation_reports > 0
+    assert summary.saturation.startswith("the drive applied 0.01 N m for a command of")
 
 
 @pytest.mark.parametrize("firmware", ["0.5.6", "0.6"])
@@ -410,9 +410,9 @@ def test_another_senders_drop_to_idle_stops_the_loop_at_once(
         intruder.close()
     assert intruder.sent
     # Set_Axis_State is the controller's id: another sender's is seen in the frame it comes in
-    assert summary["error"].startswith(f"Set_Axis_State (0x{NODE << 5 | 0x07:03X}) came from the bus")
-    assert "another sender" in summary["error"]
-    assert summary["ticks"] <= 501
+    assert summary.error.startswith(f"Set_Axis_State (0x{NODE << 5 | 0x07:03X}) came from the bus")
+    assert "another sender" in summary.error
+    assert summary.ticks <= 501
 
 
 @pytest.mark.parametrize(
@@ -456,9 +456,9 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
         r"the drive sends a position every \d+\.\d ms and rate_hz = 1000 wants one every 1 ms, "
         r"so each would count as one sample where \d+ passed: "
         rf"set config\.can\.{setting} = 1 on the ODrive axis of node_id {NODE}, or set rate_hz = \d+",
-        summary["error"],
-    ), summary["error"]
-    assert summary["ticks"] == 0
+        summary.error,
+    ), summary.error
+    assert summary.ticks == 0
 
 
 def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the_run(
@@ -500,7 +500,7 @@ def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the
         {"interface": "socketcand", "channel": url},
         threading.Event(),
     )
-    assert summary["error"] is None, summary["error"]
+    assert summary.error is None, summary.error
     run = online_settings(log, None).read()
     estimates = [m for m in can.LogReader(str(log)) if m.arbitration_id == (NODE << 5 | 0x09)]
     t0 = estimates[0].timestamp
@@ -508,6 +508,6 @@ def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the
     truth = [true_sample[round(t, 6)] for t in run.feedback_time]
     assert [int(i) - int(run.index[0]) for i in run.index] == [s - truth[0] for s in truth]
     missing = (truth[-1] - truth[0] + 1) - len(truth)
-    assert missing > 20 and summary["samples_lost"] == missing == run.feedback_gaps
+    assert missing > 20 and summary.samples_lost == missing == run.feedback_gaps
     online = next(c for c in tune(log, None, None, None, None, progress=False)["candidates"] if c["online"])
     assert online["final_max_rel_error"] == 0.0

@@ -10,17 +10,26 @@ from hypothesis import strategies as st
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
 from drive.errors import DriveError
 from drive.protocol.codec import Codec, Telemetry
+from scripts.bench_loop import CantoolsCodec
 
 CODEC = Codec()
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
 
 samples = st.integers(0, 2**40)
+TELEMETRY_SIGNALS = (
+    "SpeedEstimate",
+    "TrackingError",
+    "Theta1Hat",
+    "Theta2Hat",
+    "ExcitationLevel",
+    "TelemetryTick",
+)
 
 
 @given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15), sample=samples)
 def test_command_round_trip(torque: float, counter: int, sample: int) -> None:
-    cmd = CODEC.decode_command(CODEC.encode_command(torque, counter, sample))
+    cmd = CODEC.command.decode(CODEC.command.encode((torque, counter, sample)))
     assert (cmd.counter, cmd.sample) == (counter, sample & 0xFFFF)
     assert abs(cmd.torque - torque) <= CODEC.torque_resolution / 2 + 1e-9
 
@@ -32,8 +41,8 @@ def test_command_round_trip(torque: float, counter: int, sample: int) -> None:
     age=st.integers(0, 15),
 )
 def test_feedback_round_trip(counts: int, counter: int, sample: int, age: int) -> None:
-    fb = CODEC.decode_feedback(CODEC.encode_feedback(counts, counter, sample, age))
-    assert (fb.counts, fb.counter, fb.sample, fb.applied_age) == (counts, counter, sample & 0xFFFF, age)
+    fb = CODEC.feedback.decode(CODEC.feedback.encode((counts, counter, sample, age)))
+    assert (fb.position, fb.counter, fb.sample, fb.applied_age) == (counts, counter, sample & 0xFFFF, age)
 
 
 @given(
@@ -43,7 +52,9 @@ def test_feedback_round_trip(counts: int, counter: int, sample: int, age: int) -
     sample=samples,
 )
 def test_status_round_trip(state: str, fault: str, applied: float, sample: int) -> None:
-    status = CODEC.decode(CODEC.status_id, CODEC.encode_status(state, fault, applied, sample % 16, sample))
+    status = CODEC.decode(
+        CODEC.status.frame_id, CODEC.status.encode((state, fault, applied, sample, sample % 16))
+    )
     assert status is not None and status.sample == sample & 0xFFFF  # type: ignore[union-attr]
     assert status is not None and status.state == state and status.fault == fault  # type: ignore[union-attr]
     assert abs(status.applied_torque - applied) <= 0.00005 + 1e-9  # type: ignore[union-attr]
@@ -51,14 +62,16 @@ def test_status_round_trip(state: str, fault: str, applied: float, sample: int) 
 
 @given(values=st.tuples(finite, finite, finite, finite, finite), tick=st.integers(0, 2**32 - 1))
 def test_telemetry_round_trip(values: tuple[float, ...], tick: int) -> None:
-    frames = CODEC.encode_telemetry(Telemetry(*values, tick))
+    sent = Telemetry(*values, tick)
+    frames = CODEC.telemetry.encode(sent)
     decoded: dict[str, float] = {}
+    assembler = CODEC.telemetry.assembler()
+    got = [assembler.feed(arb, data) for arb, data in frames]
     for arb, data in frames:
-        decoded.update(CODEC.decode_values(arb, data) or {})
+        decoded.update(CODEC.db.decode_message(arb, data))  # type: ignore[arg-type]
+    assert got[:2] == [None, None] and got[2] == Telemetry(*(decoded[n] for n in TELEMETRY_SIGNALS))
     assert decoded["TelemetryTick"] == tick
-    for name, value in zip(
-        ("SpeedEstimate", "TrackingError", "Theta1Hat", "Theta2Hat", "ExcitationLevel"), values, strict=True
-    ):
+    for name, value in zip(TELEMETRY_SIGNALS, values, strict=False):
         assert math.isclose(decoded[name], value, rel_tol=1e-6, abs_tol=1e-30)
 
 
@@ -70,7 +83,8 @@ def test_telemetry_round_trip(values: tuple[float, ...], tick: int) -> None:
 def test_decoder_raises_only_project_errors(arb: int, data: bytes) -> None:
     try:
         CODEC.decode(arb, data)
-        CODEC.decode_values(arb, data)
+        if arb in CODEC.telemetry.ids:
+            CODEC.telemetry.assembler().feed(arb, data)
     except DriveError:
         pass
 
@@ -96,14 +110,14 @@ def test_observer_stays_bounded_for_bounded_inputs(k1: float, steps: list[tuple[
     assert abs(obs.theta1_hat) < 1e4 and abs(obs.theta2_hat) < 1e4
 
 
-FAST, OLD = CODEC, Codec(fast=False)  # compiled layouts and crcmod; cantools for everything
+FAST, OLD = CODEC, CantoolsCodec()  # compiled layouts and crcmod; cantools for everything (the old path)
 
 
 @given(torque=st.floats(min_value=-838.0, max_value=838.0), counter=st.integers(0, 15), sample=samples)
 def test_compiled_command_layout_is_cantools(torque: float, counter: int, sample: int) -> None:
-    data = FAST.encode_command(torque, counter, sample)
-    assert data == OLD.encode_command(torque, counter, sample)
-    assert FAST.decode_command(data) == OLD.decode_command(data)
+    data = FAST.command.encode((torque, counter, sample))
+    assert data == OLD.command.encode((torque, counter, sample))
+    assert FAST.command.decode(data) == OLD.command.decode(data)
 
 
 @given(
@@ -113,10 +127,30 @@ def test_compiled_command_layout_is_cantools(torque: float, counter: int, sample
     age=st.integers(0, 15),
 )
 def test_compiled_feedback_layout_is_cantools(counts: int, counter: int, sample: int, age: int) -> None:
-    data = FAST.encode_feedback(counts, counter, sample, age)
-    assert data == OLD.encode_feedback(counts, counter, sample, age)
-    fast, old = FAST.decode_feedback(data), OLD.decode_feedback(data)
+    data = FAST.feedback.encode((counts, counter, sample, age))
+    assert data == OLD.feedback.encode((counts, counter, sample, age))
+    fast, old = FAST.feedback.decode(data), OLD.feedback.decode(data)
     assert fast == old and type(fast.position) is type(old.position)
+
+
+@given(
+    state=st.sampled_from(["Disabled", "Enabled", "Fault"]),
+    fault=st.sampled_from(["None", "Watchdog", "EmergencyStop", "InvalidCommand", "Injected"]),
+    applied=st.floats(min_value=-838.0, max_value=838.0),
+    counter=st.integers(0, 15),
+    sample=samples,
+    command=st.sampled_from(["Enable", "Disable", "ClearFault", "EmergencyStop"]),
+)
+def test_compiled_status_and_control_are_cantools(
+    state: str, fault: str, applied: float, counter: int, sample: int, command: str
+) -> None:
+    status = (state, fault, applied, sample, counter)
+    data = FAST.status.encode(status)
+    assert data == OLD.status.encode(status)
+    assert FAST.status.decode(data) == OLD.status.decode(data)
+    control = FAST.control.encode((command, counter))
+    assert control == OLD.control.encode((command, counter))
+    assert FAST.control.decode(control) == OLD.control.decode(control) == (command, counter)
 
 
 @given(frame=st.binary(min_size=2, max_size=8), data_id=st.integers(0, 255))
@@ -138,6 +172,6 @@ def test_crc_check_value() -> None:
 def test_compiled_decoders_refuse_what_cantools_refuses(data: bytes) -> None:
     for codec in (FAST, OLD):
         try:
-            codec.decode_feedback(data)
+            codec.feedback.decode(data)
         except DriveError as exc:
             assert "CRC mismatch" in str(exc)

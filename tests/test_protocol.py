@@ -55,66 +55,66 @@ def test_every_message_round_trips(codec: Codec) -> None:
 
 
 def test_torque_command_golden_bytes(codec: Codec) -> None:
-    data = codec.encode_command(12.3456, counter=3, sample=0x1234)
+    data = codec.command.encode((12.3456, 3, 0x1234))
     # counter 3; torque raw 123456 = 0x01E240 in bytes 2-4; answered sample in bytes 5-6
     body = bytes.fromhex("0340e201341200")
     assert data == bytes([crc8h2f(body + bytes([49]))]) + body
-    cmd = codec.decode_command(data)
+    cmd = codec.command.decode(data)
     assert (cmd.torque, cmd.counter, cmd.sample) == (pytest.approx(12.3456), 3, 0x1234)
 
 
 def test_feedback_golden_bytes(codec: Codec) -> None:
-    data = codec.encode_feedback(-12345, counter=15, sample=0xBEEF, applied_age=1)
+    data = codec.feedback.encode((-12345, 15, 0xBEEF, 1))
     body = bytes([0x1F]) + struct.pack("<i", -12345) + bytes.fromhex("efbe")  # age 1 in the high nibble
     assert data == bytes([crc8h2f(body + bytes([50]))]) + body
-    fb = codec.decode_feedback(data)
-    assert (fb.counts, fb.counter, fb.sample, fb.applied_age) == (-12345, 15, 0xBEEF, 1)
-    assert codec.decode_feedback(codec.encode_feedback(0, 0, 0, 99)).applied_age == 15  # no command
+    fb = codec.feedback.decode(data)
+    assert fb == (-12345, 15, 0xBEEF, 1) and type(fb.position) is int  # counts: an integer
+    assert codec.feedback.decode(codec.feedback.encode((0, 17, 0x1BEEF, 1))) == (0, 1, 0xBEEF, 1)  # wrapped
 
 
 def test_status_control_telemetry_truth_golden_bytes(codec: Codec) -> None:
-    status = codec.encode_status("Enabled", "None", 1.5, counter=2, sample=0x0102)
+    status = codec.status.encode(("Enabled", "None", 1.5, 0x0102, 2))
     body = bytes.fromhex("1200983a000201")  # counter 2, state 1; fault 0; 15000 = 0x3A98; sample
     assert status == bytes([crc8h2f(body + bytes([51]))]) + body
-    control = codec.encode_control("Enable", counter=5)
+    control = codec.control.encode(("Enable", 5))
     assert control == bytes([crc8h2f(bytes.fromhex("0501") + bytes([52]))]) + bytes.fromhex("0501")
-    assert codec.encode_control("Disable")[2] == 2
-    assert codec.encode_control("EmergencyStop")[2] == 4
-    frames = codec.encode_telemetry(Telemetry(1.5, -0.25, 0.4, 1.0, 2.0, 7))
+    assert codec.control.encode(("Disable", 0))[2] == 2
+    assert codec.control.encode(("EmergencyStop", 0))[2] == 4
+    frames = codec.telemetry.encode(Telemetry(1.5, -0.25, 0.4, 1.0, 2.0, 7))
     assert frames == [
         (0x200, struct.pack("<ff", 1.5, -0.25)),
         (0x201, struct.pack("<ff", 0.4, 1.0)),
         (0x202, struct.pack("<fI", 2.0, 7)),
     ]
-    assert codec.encode_truth(0.5, 1e-5) == struct.pack("<ff", 0.5, 1e-5)
+    assert codec.truth.encode((0.5, 1e-5)) == struct.pack("<ff", 0.5, 1e-5)
 
 
 def test_decode_records(codec: Codec) -> None:
-    status = codec.encode_status("Fault", "Watchdog", -2.0, counter=4, sample=9)
-    assert codec.decode(codec.status_id, status) == DriveStatus("Fault", "Watchdog", -2.0, 9, 4)
-    assert codec.decode(codec.control_id, codec.encode_control("ClearFault", 7)) == DriveControl(
+    status = codec.status.encode(("Fault", "Watchdog", -2.0, 9, 4))
+    assert codec.decode(codec.status.frame_id, status) == DriveStatus("Fault", "Watchdog", -2.0, 9, 4)
+    assert codec.decode(codec.control.frame_id, codec.control.encode(("ClearFault", 7))) == DriveControl(
         "ClearFault", 7
     )
-    truth = codec.decode(codec.truth_id, codec.encode_truth(0.5, 0.25))
+    truth = codec.decode(codec.truth.frame_id, codec.truth.encode((0.5, 0.25)))
     assert truth == Truth(0.5, 0.25)
     assert codec.decode(0x7FF, b"") is None
 
 
 def test_corrupt_frames_are_refused(codec: Codec) -> None:
-    good = codec.encode_feedback(100, 1, 1, 0)
+    good = codec.feedback.encode((100, 1, 1, 0))
     bad_crc = bytes([good[0] ^ 0x01]) + good[1:]
     with pytest.raises(FrameError, match=r"EncoderFeedback \(0x102\): CRC mismatch"):
-        codec.decode_feedback(bad_crc)
+        codec.feedback.decode(bad_crc)
     flipped = good[:3] + bytes([good[3] ^ 0x10]) + good[4:]
     with pytest.raises(FrameError, match="CRC"):
-        codec.decode_feedback(flipped)
+        codec.feedback.decode(flipped)
     with pytest.raises(FrameError, match="length 7, expected 8"):
-        codec.decode_feedback(good[:7])
+        codec.feedback.decode(good[:7])
     with pytest.raises(FrameError, match="CRC"):
-        codec.decode(codec.control_id, b"\x00\x00\x01")  # an unprotected request is refused
+        codec.decode(codec.control.frame_id, b"\x00\x00\x01")  # an unprotected request is refused
     body = bytes.fromhex("0009")  # a protected request whose command is not in the table
     with pytest.raises(FrameError, match="not in its value table"):
-        codec.decode(codec.control_id, bytes([crc8h2f(body + bytes([52]))]) + body)
+        codec.decode(codec.control.frame_id, bytes([crc8h2f(body + bytes([52]))]) + body)
 
 
 def test_counter_check() -> None:
@@ -202,7 +202,9 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
     codec = Codec(path, Roles(position_unit=unit))  # type: ignore[arg-type]
     profile = BuiltinProfile(codec, encoder_bits=16)
     msg = can.Message(
-        arbitration_id=codec.feedback_id, data=codec.encode_feedback(value, 1, 1, 15), is_extended_id=False
+        arbitration_id=codec.feedback.frame_id,
+        data=codec.feedback.encode((value, 1, 1, 15)),
+        is_extended_id=False,
     )  # type: ignore[arg-type]
     event = profile.handle(msg)
     assert isinstance(event, Position)
@@ -216,13 +218,13 @@ def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
 
     settings = load_settings(None)
     axes = make_axes(settings, codec)
-    watched = own_ids(settings, axes, codec)
-    assert watched == {codec.command_id, codec.control_id, *codec.telemetry_ids}
+    watched = own_ids(settings, axes, codec.telemetry)
+    assert watched == {codec.command.frame_id, codec.control.frame_id, *codec.telemetry.ids}
     config = socketcan_config({"interface": "socketcan", "channel": "can0"}, axes, watched)
     assert config["receive_own_messages"] is False
     # what the loop reads, and its own ids, which it watches for another sender
     assert [f["can_id"] for f in config["can_filters"]] == sorted(
-        {codec.feedback_id, codec.status_id} | watched
+        {codec.feedback.frame_id, codec.status.frame_id} | watched
     )
     assert socketcan_config({"interface": "virtual"}, axes, watched) == {"interface": "virtual"}
     assert socketcan_config({"interface": "socketcan", "can_filters": []}, axes, watched)["can_filters"] == []
@@ -240,3 +242,46 @@ def test_the_state_and_fault_enums_are_the_dbcs_tables() -> None:
     for enum, signal in ((DriveState, "DriveState"), (FaultCode, "FaultCode")):
         table = {str(v) for v in status.get_signal_by_name(signal).choices.values()}
         assert {m.value for m in enum} == table, signal
+
+
+def test_a_message_that_does_not_compile_goes_through_cantools(tmp_path: Path) -> None:
+    """A user's DBC with a big-endian torque: the command role keeps cantools for it, with
+    the same record, the same wrapping of its integers and the same E2E protection."""
+    from drive.protocol.message import CantoolsLayout
+
+    text = DEFAULT_DBC.read_text().replace(
+        "SG_ Torque : 16|24@1- (0.0001,0)", "SG_ Torque : 23|24@0- (0.0001,0)"
+    )
+    path = tmp_path / "big_endian.dbc"
+    path.write_text(text)
+    codec = Codec(path)
+    assert isinstance(codec.command._pack.__self__, CantoolsLayout)  # type: ignore[attr-defined]
+    data = codec.command.encode((-12.3456, 19, 0x1_0005))
+    msg = codec.db.get_message_by_name("TorqueCommand")
+    values = msg.decode(data, decode_choices=False)
+    assert values["Torque"] == pytest.approx(-12.3456) and values["TorqueCommand_Counter"] == 3
+    assert values["AnsweredSample"] == 5
+    assert data[0] == crc8h2f(data[1:] + bytes([49]))
+    cmd = codec.command.decode(data)
+    assert cmd == (pytest.approx(-12.3456), 3, 5)
+    with pytest.raises(FrameError, match=r"TorqueCommand \(0x101\): CRC mismatch"):
+        codec.command.decode(bytes([data[0] ^ 1]) + data[1:])
+    with pytest.raises(FrameError, match="length 7, expected 8"):
+        codec.command.decode(data[:7])
+
+
+def test_a_protected_message_needs_its_crc_in_byte_0(tmp_path: Path) -> None:
+    text = (
+        DEFAULT_DBC.read_text()
+        .replace("SG_ DriveStatus_CRC : 0|8@1+", "SG_ DriveStatus_CRC : 56|8@1+")
+        .replace("SG_ StatusSample : 48|16@1+", "SG_ StatusSample : 48|8@1+")
+    )
+    path = tmp_path / "crc_last.dbc"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"crc_last.dbc: DriveStatus.DriveStatus_CRC: E2E profile 2 puts"):
+        Codec(path)
+
+
+def test_a_name_not_in_the_table_is_refused(codec: Codec) -> None:
+    with pytest.raises(ConfigError, match=r"DriveControl.ControlCommand: no value 'Reboot' in its table"):
+        codec.control.encode(("Reboot", 0))

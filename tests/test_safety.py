@@ -146,7 +146,7 @@ def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Pa
     codec = Codec()
     frames = list(can.LogReader(str(log)))
     ours = [m for m in frames if not m.is_rx]
-    assert codec.decode_command(ours[-2].data).torque == 0.0
+    assert codec.command.decode(ours[-2].data).torque == 0.0
     assert codec.decode(ours[-1].arbitration_id, ours[-1].data).command == "Disable"  # type: ignore[union-attr]
     assert '"stop_reason": "stopped"' in out
     import json
@@ -218,7 +218,7 @@ def test_feedback_timeout_message(tmp_path: Path) -> None:
         {"interface": "virtual", "channel": "nobody-home"},
         threading.Event(),
     )
-    assert summary["error"] == "the drive did not report Enabled within 0.2 s"
+    assert summary.error == "the drive did not report Enabled within 0.2 s"
 
 
 def test_rotating_log_keeps_every_frame(tmp_path: Path) -> None:
@@ -272,9 +272,11 @@ def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     bus = StoppedOnce(codec)
     try:
-        summary = run_loop(settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec))
+        summary = run_loop(
+            settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry)
+        )
     finally:
         bus.shutdown()
     assert bus.stopped
-    assert summary["error"] is None, summary["error"]
-    assert summary["ticks"] == 200
+    assert summary.error is None, summary.error
+    assert summary.ticks == 200

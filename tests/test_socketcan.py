@@ -59,7 +59,7 @@ def controller_port() -> tuple[Port, can.BusABC]:
     """The controller's port on vcan0, configured as ``drive run`` configures it."""
     settings = load_settings(None)
     axes = make_axes(settings, CODEC)
-    watched = own_ids(settings, axes, CODEC)
+    watched = own_ids(settings, axes, CODEC.telemetry)
     bus = open_bus(socketcan_config({"interface": "socketcan", "channel": CHANNEL}, axes, watched))
     return Port(bus, None, CODEC.message_name, watched), bus
 
@@ -73,21 +73,23 @@ def test_kernel_filters_keep_other_ids_out_and_own_frames_are_not_echoed(other_n
     try:
         for k in range(500):  # a busy bus of other nodes
             other_node.send(can.Message(arbitration_id=0x300 + k % 200, data=b"\0" * 8, is_extended_id=False))
-        other_node.send(can.Message(arbitration_id=CODEC.feedback_id, data=b"\1" * 8, is_extended_id=False))
-        port.send(CODEC.command_id, bytes(8))  # ours: the kernel does not hand it back
+        other_node.send(
+            can.Message(arbitration_id=CODEC.feedback.frame_id, data=b"\1" * 8, is_extended_id=False)
+        )
+        port.send(CODEC.command.frame_id, bytes(8))  # ours: the kernel does not hand it back
         got = []
         while (msg := bus.recv(1.0)) is not None:
             got.append(msg)
-        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(CODEC.feedback_id, b"\1" * 8)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(CODEC.feedback.frame_id, b"\1" * 8)]
         seen = other_node.recv(1.0)
-        while seen is not None and seen.arbitration_id != CODEC.command_id:
+        while seen is not None and seen.arbitration_id != CODEC.command.frame_id:
             seen = other_node.recv(1.0)
         assert seen is not None  # the other node saw the command on the bus
     finally:
         bus.shutdown()
 
 
-@pytest.mark.parametrize("arb", [CODEC.command_id, CODEC.control_id])
+@pytest.mark.parametrize("arb", [CODEC.command.frame_id, CODEC.control.frame_id])
 def test_a_frame_on_an_id_the_controller_sends_is_another_sender(other_node: can.BusABC, arb: int) -> None:
     port, bus = controller_port()
     try:
@@ -102,7 +104,9 @@ def test_a_frame_on_an_id_the_controller_sends_is_another_sender(other_node: can
 def test_arrival_is_the_kernels_receive_timestamp(other_node: can.BusABC) -> None:
     port, bus = controller_port()
     try:
-        other_node.send(can.Message(arbitration_id=CODEC.feedback_id, data=bytes(8), is_extended_id=False))
+        other_node.send(
+            can.Message(arbitration_id=CODEC.feedback.frame_id, data=bytes(8), is_extended_id=False)
+        )
         after_send = time.perf_counter_ns()
         time.sleep(0.05)  # the process is busy elsewhere: the frame waits in the socket
         before_read = time.perf_counter_ns()
@@ -145,9 +149,9 @@ def test_sends_refused_by_the_kernel_are_retried_then_stop_naming_the_error() ->
     ip("link", "set", CHANNEL, "down")
     try:
         for _ in range(port.max_send_failures - 1):
-            port.send(CODEC.command_id, bytes(8))  # refused, retried, given up, counted
+            port.send(CODEC.command.frame_id, bytes(8))  # refused, retried, given up, counted
         with pytest.raises(BusFault, match=r"sending failed for 10 frames in a row.*Network is down"):
-            port.send(CODEC.command_id, bytes(8))
+            port.send(CODEC.command.frame_id, bytes(8))
         assert port.counts.send_failures == port.max_send_failures
         assert port.counts.send_retries == port.max_send_failures * (port.send_tries - 1)
     finally:
@@ -169,10 +173,10 @@ def test_lockstep_on_vcan0_equals_the_offline_loop() -> None:
         node.stop.set()
         thread.join(timeout=30)
         node_bus.shutdown()
-    assert summary["error"] is None, summary["error"]
-    assert summary["ticks"] == 500
+    assert summary.error is None, summary.error
+    assert summary.ticks == 500
     th1, th2 = offline(load_settings(None, overrides), CODEC)
-    assert (summary["theta1_hat"], summary["theta2_hat"]) == (th1, th2)  # to the last bit
+    assert (summary.theta1_hat, summary.theta2_hat) == (th1, th2)  # to the last bit
 
 
 def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:

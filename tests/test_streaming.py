@@ -97,7 +97,7 @@ def test_a_long_run_allocates_nothing_per_tick() -> None:
     finally:
         tracemalloc.stop()
         app.show_progress = shown
-    assert summary["error"] is None and summary["ticks"] == 60_000
+    assert summary.error is None and summary.ticks == 60_000
     assert marks[60_000] - marks[10_000] < 256 * 1024, marks
 
 

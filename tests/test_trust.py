@@ -73,10 +73,10 @@ def test_lossy_lockstep_equals_the_offline_loop_with_the_same_losses(
 ) -> None:
     duration = 10.0
     summary, node = lockstep(virtual_buses, "trust-drops", DROPS, duration)
-    assert summary["error"] is None
-    lost = summary["samples_lost"]
+    assert summary.error is None
+    lost = summary.samples_lost
     assert lost == node.faults.injected > 100  # type: ignore[union-attr]
-    assert summary["last_sample"] == round(duration * 1000) - 1 + lost
+    assert summary.last_sample == round(duration * 1000) - 1 + lost
     settings = load_settings(None, {"controller": {"k1": 3.0}})
     emu = EmulatorSettings()
     offline = simulate(
@@ -90,13 +90,13 @@ def test_lossy_lockstep_equals_the_offline_loop_with_the_same_losses(
             faults=DROPS,
         )
     ).series
-    at = summary["last_sample"]
+    at = summary.last_sample
     assert offline["delivered"][: at + 1].sum() == round(duration * 1000)  # the same samples lost
-    assert summary["theta1_hat"] == pytest.approx(offline["theta1_hat"][at], abs=1e-9)
-    assert summary["theta2_hat"] == pytest.approx(offline["theta2_hat"][at], abs=1e-9)
+    assert summary.theta1_hat == pytest.approx(offline["theta1_hat"][at], abs=1e-9)
+    assert summary.theta2_hat == pytest.approx(offline["theta2_hat"][at], abs=1e-9)
     clean, _ = lockstep(virtual_buses, "trust-clean", FaultSettings(), duration)
     for key in ("theta1_hat", "theta2_hat"):
-        assert summary[key] == pytest.approx(clean[key], rel=0.02), key
+        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.02), key
 
 
 def test_realtime_run_with_losses_and_a_stall_replays_exactly(
@@ -131,14 +131,14 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
     summary = run_controller(str(config), {}, {"interface": "socketcand", "channel": url}, threading.Event())
     staller.join()
     report = emu.stop()
-    assert summary["error"] is None, summary["error"]
-    assert summary["samples_lost"] > 50  # the drops
+    assert summary.error is None, summary.error
+    assert summary.samples_lost > 50  # the drops
     assert report["stale_commands"] >= 0 and report["max_applied_age"] < 2  # never an answer older than N
     replayed = tune(log, None, str(config), [3.0], None, progress=False)
     assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
     clean, _ = lockstep(virtual_buses, "trust-rt-clean", FaultSettings(), duration)
     for key in ("theta1_hat", "theta2_hat"):
-        assert summary[key] == pytest.approx(clean[key], rel=0.05), key
+        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.05), key
 
 
 def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
@@ -153,21 +153,21 @@ def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
         intruder.close()
     assert intruder.sent, "the intruder never sent"
     first = intruder.sent[0][0]
-    assert summary["error"] is not None  # the run was stopped
-    stopped_at = summary["drive_sample"]
-    assert stopped_at - first <= 20, (summary["error"], node.fault)
+    assert summary.error is not None  # the run was stopped
+    stopped_at = summary.drive_sample
+    assert stopped_at - first <= 20, (summary.error, node.fault)
     foreign_samples = sum(abs(t) > 50.0 for t in plant.torques)  # ours stay below 10 N m here
     assert foreign_samples <= 20
-    assert node.fault == "SecondSender" or "another sender" in summary["error"]
+    assert node.fault == "SecondSender" or "another sender" in summary.error
     # the intruder goes on during the safe stop: its frames are logged, the stop still waits
-    assert "not delivered" not in summary["stop_reason"]
+    assert "not delivered" not in summary.stop_reason
 
 
 def test_a_random_flood_on_every_protected_id_applies_nothing(
     virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
 ) -> None:
     rng = random.Random(7)
-    ids = (CODEC.command_id, CODEC.feedback_id, CODEC.status_id, CODEC.control_id)
+    ids = (CODEC.command.frame_id, CODEC.feedback.frame_id, CODEC.status.frame_id, CODEC.control.frame_id)
     flood_bus = virtual_buses("trust-flood")
     done = threading.Event()
     sent = [0]
@@ -177,7 +177,7 @@ def test_a_random_flood_on_every_protected_id_applies_nothing(
         k = 0
         while time.monotonic() - start < 2.0 and not done.is_set():
             for arb in ids:
-                length = 3 if arb == CODEC.control_id else 8
+                length = 3 if arb == CODEC.control.frame_id else 8
                 flood_bus.send(frame(arb, bytes(rng.getrandbits(8) for _ in range(length))))
                 sent[0] += 1
             k += 1
@@ -197,19 +197,19 @@ def test_a_random_flood_on_every_protected_id_applies_nothing(
         done.set()
         flooder.join(timeout=5)
     assert sent[0] > 100
-    assert summary["error"] is not None  # the feedback's or the drive's E2E window went invalid
+    assert summary.error is not None  # the feedback's or the drive's E2E window went invalid
     ours = {
-        CODEC.decode_command(m.data).torque
+        CODEC.command.decode(m.data).torque
         for m in can.LogReader(str(log))
-        if not m.is_rx and m.arbitration_id == CODEC.command_id
+        if not m.is_rx and m.arbitration_id == CODEC.command.frame_id
     }
     assert all(t == 0.0 or t in ours for t in plant.torques)  # nothing but our commands applied
 
 
 def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
     def disable(msg: can.Message, me: Intruder) -> list[can.Message]:
-        if msg.arbitration_id == CODEC.feedback_id and me.sample == 500 and not me.sent:
-            return [frame(CODEC.control_id, CODEC.encode_control("Disable", 9))]
+        if msg.arbitration_id == CODEC.feedback.frame_id and me.sample == 500 and not me.sent:
+            return [frame(CODEC.control.frame_id, CODEC.control.encode(("Disable", 9)))]
         return []
 
     intruder = Intruder(virtual_buses("trust-disable"), disable)
@@ -219,9 +219,9 @@ def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str]
         intruder.close()
     assert intruder.sent
     # DriveControl is the controller's id: the Disable is another sender's, seen in its frame
-    assert summary["error"].startswith("DriveControl (0x120) came from the bus, and this controller sends")
-    assert summary["drive_sample"] - 500 <= 1
-    assert "not delivered" not in summary["stop_reason"]  # the stop went out, its answers logged
+    assert summary.error.startswith("DriveControl (0x120) came from the bus, and this controller sends")
+    assert summary.drive_sample - 500 <= 1
+    assert "not delivered" not in summary.stop_reason  # the stop went out, its answers logged
     assert node.state == "Disabled" and node.applied == 0.0
 
 
@@ -296,8 +296,8 @@ def test_a_drive_that_disables_itself_stops_the_run(
         [EmulatorSettings(mode="lockstep", faults=faults, **emulated)],
         {**profile, "duration_s": 2.0, "controller": {"torque_limit": 10.0}},
     )
-    assert summary["error"] == f"the drive left Enabled during the run: {said}"
-    assert 500 <= summary["ticks"] <= 500 + within + 1
+    assert summary.error == f"the drive left Enabled during the run: {said}"
+    assert 500 <= summary.ticks <= 500 + within + 1
     assert node.state == "Disabled"
 
 
@@ -315,14 +315,16 @@ def test_forged_feedback_interleaved_with_the_drives_stops_at_the_next_genuine_f
     seen = {"genuine": 0}
 
     def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
-        if msg.arbitration_id != CODEC.feedback_id or me.sample < 300:
+        if msg.arbitration_id != CODEC.feedback.frame_id or me.sample < 300:
             return []
-        fb = CODEC.decode_feedback(msg.data)
+        fb = CODEC.feedback.decode(msg.data)
         seen["genuine"] += 1
         if seen["genuine"] % 8 or (fb.sample + 2) % 10 == 0:
             return []
         counter, sample = (fb.counter + 2) & 0xF, (fb.sample + 2) & 0xFFFF
-        return [frame(CODEC.feedback_id, CODEC.encode_feedback(fb.position + 546, counter, sample, 15))]
+        return [
+            frame(CODEC.feedback.frame_id, CODEC.feedback.encode((fb.position + 546, counter, sample, 15)))
+        ]
 
     intruder = Intruder(virtual_buses("trust-forged"), forge)
     try:
@@ -335,13 +337,13 @@ def test_forged_feedback_interleaved_with_the_drives_stops_at_the_next_genuine_f
     finally:
         intruder.close()
     first = intruder.sent[0][0] + 2  # the sample the first forged frame claimed
-    assert summary["last_sample"] <= first  # nothing observed after it: the next genuine frame stopped it
+    assert summary.last_sample <= first  # nothing observed after it: the next genuine frame stopped it
     assert re.fullmatch(
         r"EncoderFeedback \(0x102\): counter \d+ after \d+, which jumped 2: a skipped one came back: "
         r"two senders on the drive's stream \(a forged or replayed frame\)",
-        summary["error"],
-    ), summary["error"]
-    assert summary["ticks"] < 1000  # long before the end of the run
+        summary.error,
+    ), summary.error
+    assert summary.ticks < 1000  # long before the end of the run
     assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
 
 
@@ -354,11 +356,11 @@ def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sa
     from scripts.fault_campaign import Intruder, frame
 
     def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
-        if msg.arbitration_id != CODEC.feedback_id or me.sample < 300 or me.sent:
+        if msg.arbitration_id != CODEC.feedback.frame_id or me.sample < 300 or me.sent:
             return []
-        fb = CODEC.decode_feedback(msg.data)
+        fb = CODEC.feedback.decode(msg.data)
         counter, sample = (fb.counter + 1) & 0xF, (fb.sample + 1000) & 0xFFFF
-        return [frame(CODEC.feedback_id, CODEC.encode_feedback(fb.position, counter, sample, 15))]
+        return [frame(CODEC.feedback.frame_id, CODEC.feedback.encode((fb.position, counter, sample, 15)))]
 
     intruder = Intruder(virtual_buses("trust-jump"), forge)
     try:
@@ -375,9 +377,9 @@ def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sa
         r"a position 1000 drive samples \(1000 ms\) after the last position came \d+\.\d ms after it: "
         r"a sample count that jumped, not the drive's clock; another sender's or a corrupt frame; "
         r"torque set to zero",
-        summary["error"],
-    ), summary["error"]
-    assert genuine <= summary["drive_sample"] <= genuine + 2
+        summary.error,
+    ), summary.error
+    assert genuine <= summary.drive_sample <= genuine + 2
     assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
 
 
@@ -440,5 +442,5 @@ def test_a_late_report_of_the_applied_torque_is_not_another_senders(
         },
         _reports_late(prepare) if prepare else None,
     )
-    assert summary["error"] is None, summary["error"]
-    assert summary["stop_reason"] == "duration reached"
+    assert summary.error is None, summary.error
+    assert summary.stop_reason == "duration reached"

@@ -49,7 +49,7 @@ def logged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         node.stop.set()
         thread.join(timeout=5)
         node_bus.shutdown()
-    assert summary["error"] is None
+    assert summary.error is None
     return log
 
 
@@ -114,10 +114,10 @@ def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_
     seen = {"fb": -1, "cmd": -1}
 
     def keep(_: int, msg: can.Message) -> bool:
-        if msg.arbitration_id == codec.feedback_id:
+        if msg.arbitration_id == codec.feedback.frame_id:
             seen["fb"] += 1
             return seen["fb"] not in dropped_fb
-        if msg.arbitration_id == codec.command_id:
+        if msg.arbitration_id == codec.command.frame_id:
             seen["cmd"] += 1
             return seen["cmd"] not in dropped_cmd
         return True
@@ -263,7 +263,7 @@ def test_the_horizon_residual_ranks_gains_as_their_true_speed_error(tmp_path: Pa
         {"interface": "emulator", "channel": str(emulator)},
         threading.Event(),
     )
-    assert summary["error"] is None
+    assert summary.error is None
     report = tune(tmp_path / "traffic.blf", None, None, [1.0, 3.0, 7.0], None, progress=False)
     by_horizon = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["horizon_residual_counts"])]
     by_truth = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["true_speed_rms_error"])]
@@ -321,17 +321,17 @@ def test_tune_reads_each_drives_log_and_its_online_candidate_is_the_run(tmp_path
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary["error"] is None
-    per_axis = summary.get("axes") or {"axis0": summary}
+    assert summary.error is None
+    per_axis: dict[str, Any] = summary.axes or {"axis0": summary}
     for name, axis in per_axis.items():
         report = tune(log, None, None, None, None, progress=False, axis=name)
         assert report["axis"] == name and report["settings"].endswith("run.blf.run.json")
         online = next(c for c in report["candidates"] if c["online"])
         assert online["final_max_rel_error"] == 0.0
-        assert (online["theta1_hat"], online["theta2_hat"]) == (axis["theta1_hat"], axis["theta2_hat"])
-        assert report["samples"] == axis["last_sample"] - api.read_log(log, axis=name).index[0] + 1
+        assert (online["theta1_hat"], online["theta2_hat"]) == (axis.theta1_hat, axis.theta2_hat)
+        assert report["samples"] == axis.last_sample - api.read_log(log, axis=name).index[0] + 1
     if len(per_axis) > 1:  # the axes are told apart: each its own estimates
-        assert len({a["theta1_hat"] for a in per_axis.values()}) == len(per_axis)
+        assert len({a.theta1_hat for a in per_axis.values()}) == len(per_axis)
 
 
 def test_report_plots_an_odrive_run_from_its_replay(tmp_path: Path) -> None:

@@ -1,33 +1,23 @@
-"""Typed records to and from CAN frames, through the DBC file only.
+"""The built-in drive's frames as typed records, through the DBC file only.
 
 The DBC holds every layout; this module only knows which message and signal plays which
-role (:class:`Roles`) and checks, at load time, that the DBC has them.  The per-tick
-frames (command, feedback) go through layouts compiled from the DBC at load time and
-checked against cantools (:mod:`drive.protocol.layout`); every other frame through
-cantools.  The E2E CRC of every protected frame is :func:`drive.protocol.e2e.profile2_crc`.
-``Codec(fast=False)`` is the old path, cantools for everything (``cantools.autosar``'s
-CRC included), kept to measure against.
+role (:class:`Roles`, the defaults are ``dbc/drive.dbc``'s) and the record of each role.
+:class:`Codec` compiles one :class:`~drive.protocol.message.MessageCodec` per role from
+the DBC at load time (checking that the DBC has its message and signals): its layout,
+its value tables and its E2E protection; every role then encodes and decodes alike.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
-from cantools.autosar.end_to_end import compute_profile2_crc
-
-from drive.core.timeline import NO_COMMAND
-from drive.errors import ConfigError, FrameError
+from drive.errors import ConfigError
 from drive.protocol.dbcfile import builtin_dbc, load_can_database
-from drive.protocol.e2e import profile2_crc
-from drive.protocol.layout import Layout, NotCompilable
+from drive.protocol.message import MessageCodec, R
 
 DEFAULT_DBC = builtin_dbc("drive.dbc")
-
-
-def _fast_crc(payload: bytes, data_id: int) -> int:
-    return profile2_crc(payload, bytes((data_id,)))
 
 
 @dataclass(frozen=True)
@@ -71,39 +61,50 @@ class Roles:
     truth_bristle: str = "BristleState"
 
 
-@dataclass(frozen=True, slots=True)
-class TorqueCommand:
+class TorqueCommand(NamedTuple):
     torque: float
     counter: int
     sample: int  # the feedback's SampleIndex it answers
 
 
-@dataclass(frozen=True, slots=True)
-class EncoderFeedback:
-    counts: int  # the position signal as an integer (its value when the unit is counts)
+class EncoderFeedback(NamedTuple):
+    position: Any  # the position signal's value in its unit: an int for counts
     counter: int
     sample: int  # SampleIndex, modulo 2**16
     applied_age: int  # of the command applied over the sample that ended now; NO_COMMAND
-    position: float = 0.0  # the position signal's value, in its unit
 
 
-@dataclass(frozen=True, slots=True)
-class DriveStatus:
+class DriveStatus(NamedTuple):
     state: str
     fault: str
     applied_torque: float
-    sample: int = 0  # StatusSample, modulo 2**16
-    counter: int = 0
+    sample: int  # StatusSample, modulo 2**16
+    counter: int
 
 
-@dataclass(frozen=True, slots=True)
-class DriveControl:
+class DriveControl(NamedTuple):
     command: str
-    counter: int = 0
+    counter: int
 
 
-@dataclass(frozen=True, slots=True)
-class Telemetry:
+class TelemetryState(NamedTuple):
+    speed: float
+    tracking_error: float
+
+
+class TelemetryEstimates(NamedTuple):
+    theta1: float
+    theta2: float
+
+
+class TelemetryExcitation(NamedTuple):
+    excitation: float
+    tick: int
+
+
+class Telemetry(NamedTuple):
+    """One tick's telemetry, sent in three frames (state, estimates, excitation)."""
+
     speed: float
     tracking_error: float
     theta1: float
@@ -112,131 +113,156 @@ class Telemetry:
     tick: int
 
 
-@dataclass(frozen=True, slots=True)
-class Truth:
+class Truth(NamedTuple):
     speed: float
     bristle: float
 
 
-Record = TorqueCommand | EncoderFeedback | DriveStatus | DriveControl | Telemetry | Truth
+Record = (
+    TorqueCommand
+    | EncoderFeedback
+    | DriveStatus
+    | DriveControl
+    | TelemetryState
+    | TelemetryEstimates
+    | TelemetryExcitation
+    | Truth
+)
+
+
+class TelemetryCodec:
+    """The telemetry role: one record in three frames, in that order."""
+
+    def __init__(
+        self,
+        state: MessageCodec[TelemetryState],
+        estimates: MessageCodec[TelemetryEstimates],
+        excitation: MessageCodec[TelemetryExcitation],
+    ) -> None:
+        self.parts = (state, estimates, excitation)
+        self.ids = tuple(p.frame_id for p in self.parts)
+
+    def encode(self, t: Telemetry) -> list[tuple[int, bytes]]:
+        state, estimates, excitation = self.parts
+        return [
+            (state.frame_id, state.encode((t.speed, t.tracking_error))),
+            (estimates.frame_id, estimates.encode((t.theta1, t.theta2))),
+            (excitation.frame_id, excitation.encode((t.excitation, t.tick))),
+        ]
+
+    def assembler(self) -> TelemetryAssembler:
+        return TelemetryAssembler(self)
+
+
+class TelemetryAssembler:
+    """Telemetry frames in, whole records out: a record comes with its third frame, and a
+    frame out of the order state, estimates, excitation drops what was pending."""
+
+    def __init__(self, codec: TelemetryCodec) -> None:
+        self.codec = codec
+        self.pending: list[Any] = []
+
+    def feed(self, arbitration_id: int, data: bytes | bytearray) -> Telemetry | None:
+        """Raises FrameError on a frame of the wrong length."""
+        index = self.codec.ids.index(arbitration_id)
+        values = self.codec.parts[index].fields(data)
+        if index != len(self.pending):
+            self.pending = [values] if index == 0 else []
+            return None
+        self.pending.append(values)
+        if index < 2:
+            return None
+        (speed, error), (theta1, theta2), (level, tick) = self.pending
+        self.pending = []
+        return Telemetry(speed, error, theta1, theta2, level, tick)
 
 
 class Codec:
-    """Frames of one DBC, by role."""
+    """The roles of one DBC, each a :class:`MessageCodec` (``command``, ``feedback``,
+    ``status``, ``control``, ``truth``) or three (``telemetry``)."""
 
-    def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None, fast: bool = True) -> None:
+    message_codec = MessageCodec  # what each role compiles to (a benchmark swaps it)
+
+    def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None) -> None:
         self.path = Path(dbc)
-        self.roles = roles or Roles()
+        self.roles = r = roles or Roles()
         self.db = load_can_database(self.path)
-        r = self.roles
-        self._cmd = self._message(
-            "command", r.command, [r.command_torque, r.command_counter, r.command_crc, r.command_sample]
+        self.command = self._role(
+            "command",
+            r.command,
+            TorqueCommand,
+            (r.command_torque, r.command_counter, r.command_sample),
+            crc=r.command_crc,
         )
-        self._fb = self._message(
+        self.feedback = self._role(
             "feedback",
             r.feedback,
-            [
-                r.feedback_position,
-                r.feedback_counter,
-                r.feedback_crc,
-                r.feedback_sample,
-                r.feedback_applied_age,
-            ],
+            EncoderFeedback,
+            (r.feedback_position, r.feedback_counter, r.feedback_sample, r.feedback_applied_age),
+            crc=r.feedback_crc,
         )
-        self._status = self._message(
+        self.status = self._role(
             "status",
             r.status,
-            [
-                r.status_state,
-                r.status_fault,
-                r.status_applied_torque,
-                r.status_sample,
-                r.status_counter,
-                r.status_crc,
-            ],
+            DriveStatus,
+            (r.status_state, r.status_fault, r.status_applied_torque, r.status_sample, r.status_counter),
+            crc=r.status_crc,
+            named=("state", "fault"),
         )
-        self._control = self._message(
-            "control", r.control, [r.control_command, r.control_counter, r.control_crc]
+        self.control = self._role(
+            "control",
+            r.control,
+            DriveControl,
+            (r.control_command, r.control_counter),
+            crc=r.control_crc,
+            named=("command",),
         )
-        self._tel = [
-            self._message("telemetry_state", r.telemetry_state, [r.telemetry_speed, r.telemetry_error]),
-            self._message(
-                "telemetry_estimates", r.telemetry_estimates, [r.telemetry_theta1, r.telemetry_theta2]
+        self.telemetry = TelemetryCodec(
+            self._role(
+                "telemetry_state", r.telemetry_state, TelemetryState, (r.telemetry_speed, r.telemetry_error)
             ),
-            self._message(
-                "telemetry_excitation", r.telemetry_excitation, [r.telemetry_level, r.telemetry_tick]
+            self._role(
+                "telemetry_estimates",
+                r.telemetry_estimates,
+                TelemetryEstimates,
+                (r.telemetry_theta1, r.telemetry_theta2),
             ),
-        ]
-        self._truth = self._message("truth", r.truth, [r.truth_speed, r.truth_bristle])
-        torque = self._cmd.get_signal_by_name(r.command_torque)
+            self._role(
+                "telemetry_excitation",
+                r.telemetry_excitation,
+                TelemetryExcitation,
+                (r.telemetry_level, r.telemetry_tick),
+            ),
+        )
+        self.truth = self._role("truth", r.truth, Truth, (r.truth_speed, r.truth_bristle))
+        roles_by_id = (
+            self.command,
+            self.feedback,
+            self.status,
+            self.control,
+            *self.telemetry.parts,
+            self.truth,
+        )
+        self._by_id: dict[int, MessageCodec[Any]] = {m.frame_id: m for m in roles_by_id}
+        self._names = {m.frame_id: str(m.name) for m in self.db.messages}
+        torque = self.command.message.get_signal_by_name(r.command_torque)
         self.torque_resolution = float(torque.scale)
         self.torque_range = (float(torque.minimum), float(torque.maximum))
-        self.command_id = self._cmd.frame_id
-        self.feedback_id = self._fb.frame_id
-        self.status_id = self._status.frame_id
-        self.control_id = self._control.frame_id
-        self.telemetry_ids = tuple(m.frame_id for m in self._tel)
-        self.truth_id = self._truth.frame_id
-        self._cmd_data_id = self._data_id(self._cmd)
-        self._fb_data_id = self._data_id(self._fb)
-        self._status_data_id = self._data_id(self._status)
-        self._control_data_id = self._data_id(self._control)
-        self._by_id = {m.frame_id: m for m in self.db.messages}
-        # one CRC for every protected frame: crcmod-plus's, or cantools' on the old path
-        self._crc = _fast_crc if fast else compute_profile2_crc
-        self._cmd_id_byte = bytes((self._cmd_data_id,))
-        self._fb_id_byte = bytes((self._fb_data_id,))
-        self._cmd_layout = self._compile(
-            fast, self._cmd, r.command_crc, (r.command_torque, r.command_counter, r.command_sample)
-        )
-        self._fb_layout = self._compile(
-            fast,
-            self._fb,
-            r.feedback_crc,
-            (r.feedback_position, r.feedback_counter, r.feedback_sample, r.feedback_applied_age),
-        )
-        self._states = self._choices(self._status, r.status_state)
-        self._faults = self._choices(self._status, r.status_fault)
-        self._commands = self._choices(self._control, r.control_command)
 
-    # --- loading -----------------------------------------------------------------------
-
-    def _message(self, role: str, name: str, signals: list[str]) -> Any:
+    def _role(
+        self,
+        role: str,
+        name: str,
+        record: type[R],
+        signals: tuple[str, ...],
+        crc: str | None = None,
+        named: tuple[str, ...] = (),
+    ) -> MessageCodec[R]:
         try:
             msg = self.db.get_message_by_name(name)
         except KeyError:
             raise ConfigError(f"{self.path}: no message {name!r} (role {role})") from None
-        have = {s.name for s in msg.signals}
-        for sig in signals:
-            if sig not in have:
-                raise ConfigError(
-                    f"{self.path}: message {name!r} has no signal {sig!r} (role {role}); "
-                    f"it has {', '.join(sorted(have))}"
-                )
-        return msg
-
-    def _compile(self, fast: bool, msg: Any, crc: str, signals: tuple[str, ...]) -> Layout | None:
-        """A compiled layout of ``msg``'s ``signals``, where its CRC is byte 0 as profile 2
-        puts it; ``None`` keeps cantools for the message."""
-        sig = msg.get_signal_by_name(crc)
-        if not fast or sig.start != 0 or sig.length != 8 or msg.length < 2:
-            return None
-        try:
-            return Layout(msg, signals)
-        except NotCompilable:
-            return None
-
-    def _data_id(self, msg: Any) -> int:
-        attr = msg.dbc.attributes.get("E2EDataID") if msg.dbc is not None else None
-        if attr is None:
-            raise ConfigError(f"{self.path}: message {msg.name!r} has no E2EDataID attribute")
-        return int(attr.value)
-
-    def _choices(self, msg: Any, signal: str) -> dict[str, int]:
-        choices = msg.get_signal_by_name(signal).choices
-        if not choices:
-            raise ConfigError(f"{self.path}: signal {signal!r} of {msg.name!r} has no value table (VAL_)")
-        return {str(name): int(value) for value, name in choices.items()}
+        return self.message_codec(msg, record, signals, crc=crc, named=named, where=self.path, role=role)
 
     def check_torque_limit(self, limit: float) -> None:
         """Refuse a torque limit that the command signal cannot carry."""
@@ -247,226 +273,15 @@ class Codec:
                 f"which cannot hold the torque limit {limit:g} N m"
             )
 
-    # --- encoding ----------------------------------------------------------------------
-
-    def _protect(self, payload: bytes, data_id: int) -> bytes:
-        crc = self._crc(payload, data_id)
-        assert crc is not None  # None only for payloads shorter than 2 bytes
-        return bytes((crc,)) + payload[1:]
-
-    def encode_command(self, torque: float, counter: int, sample: int) -> bytes:
-        layout = self._cmd_layout
-        if layout is not None:
-            raw = layout.pack((torque, counter & 0xF, sample & 0xFFFF))
-            crc = profile2_crc(raw.to_bytes(layout.length, "little"), self._cmd_id_byte)
-            return (raw | crc).to_bytes(layout.length, "little")
-        r = self.roles
-        raw = self._cmd.encode(
-            {
-                r.command_torque: torque,
-                r.command_counter: counter & 0xF,
-                r.command_crc: 0,
-                r.command_sample: sample & 0xFFFF,
-            },
-            strict=False,
-        )
-        return self._protect(raw, self._cmd_data_id)
-
-    def encode_feedback(self, counts: float, counter: int, sample: int, applied_age: int) -> bytes:
-        """``counts``: the position signal's value in its unit (an integer for counts)."""
-        layout = self._fb_layout
-        if layout is not None:
-            raw = layout.pack((counts, counter & 0xF, sample & 0xFFFF, min(applied_age, NO_COMMAND)))
-            crc = profile2_crc(raw.to_bytes(layout.length, "little"), self._fb_id_byte)
-            return (raw | crc).to_bytes(layout.length, "little")
-        r = self.roles
-        raw = self._fb.encode(
-            {
-                r.feedback_position: counts,
-                r.feedback_counter: counter & 0xF,
-                r.feedback_crc: 0,
-                r.feedback_sample: sample & 0xFFFF,
-                r.feedback_applied_age: min(applied_age, NO_COMMAND),
-            },
-            strict=False,
-        )
-        return self._protect(raw, self._fb_data_id)
-
-    def encode_status(
-        self, state: str, fault: str, applied_torque: float, counter: int = 0, sample: int = 0
-    ) -> bytes:
-        r = self.roles
-        raw = self._status.encode(
-            {
-                r.status_state: self._states[state],
-                r.status_fault: self._faults[fault],
-                r.status_applied_torque: applied_torque,
-                r.status_sample: sample & 0xFFFF,
-                r.status_counter: counter & 0xF,
-                r.status_crc: 0,
-            }
-        )
-        return self._protect(raw, self._status_data_id)
-
-    def encode_control(self, command: str, counter: int = 0) -> bytes:
-        try:
-            value = self._commands[command]
-        except KeyError:
-            raise ConfigError(
-                f"unknown drive command {command!r}; expected one of {list(self._commands)}"
-            ) from None
-        r = self.roles
-        raw = self._control.encode(
-            {r.control_command: value, r.control_counter: counter & 0xF, r.control_crc: 0}
-        )
-        return self._protect(raw, self._control_data_id)
-
-    def encode_telemetry(self, t: Telemetry) -> list[tuple[int, bytes]]:
-        r = self.roles
-        values = (
-            {r.telemetry_speed: t.speed, r.telemetry_error: t.tracking_error},
-            {r.telemetry_theta1: t.theta1, r.telemetry_theta2: t.theta2},
-            {r.telemetry_level: t.excitation, r.telemetry_tick: t.tick & 0xFFFFFFFF},
-        )
-        return [
-            (m.frame_id, bytes(m.encode(v, strict=False))) for m, v in zip(self._tel, values, strict=True)
-        ]
-
-    def encode_truth(self, speed: float, bristle: float) -> bytes:
-        r = self.roles
-        return bytes(self._truth.encode({r.truth_speed: speed, r.truth_bristle: bristle}, strict=False))
-
-    # --- decoding ----------------------------------------------------------------------
-
-    def _checked(self, msg: Any, data: bytes | bytearray, data_id: int | None) -> dict[str, Any]:
-        if len(data) != msg.length:
-            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): length {len(data)}, expected {msg.length}")
-        if data_id is not None and self._crc(bytes(data), data_id) != data[0]:
-            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): CRC mismatch")
-        try:
-            values: dict[str, Any] = msg.decode(bytes(data), decode_choices=False)
-        except Exception as exc:
-            raise FrameError(f"{msg.name} (0x{msg.frame_id:03X}): cannot decode: {exc}") from None
-        return values
-
-    def feedback_fields(self, data: bytes) -> tuple[float, int, int, int]:
-        """The tick's own decode: (position in its unit, counter, sample, applied age),
-        checked (length, CRC), with no record built."""
-        layout = self._fb_layout
-        if layout is None:
-            fb = self.decode_feedback(data)
-            return fb.position, fb.counter, fb.sample, fb.applied_age
-        position, counter, sample, age = layout.decode(data)  # checks the length
-        if profile2_crc(data, self._fb_id_byte) != data[0]:
-            raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
-        return float(position), counter, sample, age
-
-    def decode_feedback(self, data: bytes | bytearray) -> EncoderFeedback:
-        if self._fb_layout is not None:
-            position, counter, sample, age = self.feedback_fields(bytes(data))
-            return EncoderFeedback(int(position), counter, sample, age, position)
-        r = self.roles
-        v = self._checked(self._fb, data, self._fb_data_id)
-        value = v[r.feedback_position]
-        return EncoderFeedback(
-            int(value),
-            int(v[r.feedback_counter]),
-            int(v[r.feedback_sample]),
-            int(v[r.feedback_applied_age]),
-            float(value),
-        )
-
-    def decode_command(self, data: bytes | bytearray) -> TorqueCommand:
-        layout = self._cmd_layout
-        if layout is not None:
-            torque, counter, sample = layout.decode(data)
-            if profile2_crc(data, self._cmd_id_byte) != data[0]:
-                raise FrameError(f"{layout.name} (0x{layout.frame_id:03X}): CRC mismatch")
-            return TorqueCommand(torque, counter, sample)
-        r = self.roles
-        v = self._checked(self._cmd, data, self._cmd_data_id)
-        return TorqueCommand(float(v[r.command_torque]), int(v[r.command_counter]), int(v[r.command_sample]))
-
-    def decode_status(self, data: bytes | bytearray) -> DriveStatus:
-        r = self.roles
-        v = self._checked(self._status, data, self._status_data_id)
-        return DriveStatus(
-            self._name(self._states, v[r.status_state], r.status_state),
-            self._name(self._faults, v[r.status_fault], r.status_fault),
-            float(v[r.status_applied_torque]),
-            int(v[r.status_sample]),
-            int(v[r.status_counter]),
-        )
-
-    def decode_control(self, data: bytes | bytearray) -> DriveControl:
-        r = self.roles
-        v = self._checked(self._control, data, self._control_data_id)
-        return DriveControl(
-            self._name(self._commands, v[r.control_command], r.control_command), int(v[r.control_counter])
-        )
-
     def decode(self, arbitration_id: int, data: bytes | bytearray) -> Record | None:
-        """Decode any frame of the protocol; ``None`` for an id the DBC does not define.
+        """The record of any role's frame; ``None`` for an id no role has.
 
         Raises:
             FrameError: wrong length, bad CRC, or a value outside the signal's table.
         """
-        if arbitration_id == self.feedback_id:
-            return self.decode_feedback(data)
-        if arbitration_id == self.command_id:
-            return self.decode_command(data)
-        if arbitration_id == self.status_id:
-            return self.decode_status(data)
-        if arbitration_id == self.control_id:
-            return self.decode_control(data)
-        if arbitration_id == self.truth_id:
-            r = self.roles
-            v = self._checked(self._truth, data, None)
-            return Truth(float(v[r.truth_speed]), float(v[r.truth_bristle]))
-        return None  # telemetry comes in three frames (see decode_values), or not ours
-
-    def decode_telemetry(
-        self, arbitration_id: int, data: bytes | bytearray, pending: dict[str, float]
-    ) -> Telemetry | None:
-        """One of the telemetry's three frames (the inverse of :meth:`encode_telemetry`):
-        ``pending``, the caller's, holds the tick's first two; the whole record comes with
-        the third, and a third without the two before it is dropped."""
-        r = self.roles
-        first, second, _ = self.telemetry_ids
-        v = self._checked(self._by_id[arbitration_id], data, None)
-        if arbitration_id == first:
-            pending.clear()
-            pending.update(speed=v[r.telemetry_speed], error=v[r.telemetry_error])
-        elif arbitration_id == second:
-            pending.update(theta1=v[r.telemetry_theta1], theta2=v[r.telemetry_theta2])
-        elif len(pending) == 4:
-            p = {k: float(x) for k, x in pending.items()}
-            pending.clear()
-            return Telemetry(
-                p["speed"],
-                p["error"],
-                p["theta1"],
-                p["theta2"],
-                float(v[r.telemetry_level]),
-                int(v[r.telemetry_tick]),
-            )
-        else:
-            pending.clear()
-        return None
-
-    def decode_values(self, arbitration_id: int, data: bytes | bytearray) -> dict[str, Any] | None:
-        """Signal values of any DBC message by name (for logs and tools)."""
-        msg = self._by_id.get(arbitration_id)
-        if msg is None:
-            return None
-        return self._checked(msg, data, None)
-
-    def _name(self, table: dict[str, int], value: int, signal: str) -> str:
-        for name, v in table.items():
-            if v == value:
-                return name
-        raise FrameError(f"signal {signal!r}: value {value} is not in its value table")
+        role = self._by_id.get(arbitration_id)
+        return None if role is None else role.decode(data)
 
     def message_name(self, arbitration_id: int) -> str | None:
-        msg = self._by_id.get(arbitration_id)
-        return None if msg is None else str(msg.name)
+        """The DBC's name of any of its messages."""
+        return self._names.get(arbitration_id)

@@ -230,27 +230,27 @@ class BuiltinProfile(DriveProfile):
         return self.feedback_check.lost
 
     def _control(self, command: str) -> Frame:
-        data = self.codec.encode_control(command, self.control_counter)
+        data = self.codec.control.encode((command, self.control_counter))
         self.control_counter = (self.control_counter + 1) & 0xF
-        return self.codec.control_id, data
+        return self.codec.control.frame_id, data
 
     def startup(self) -> list[Frame]:
         return [self._control("Enable")]
 
     def commanded(self, msg: can.Message) -> float | None:
-        if msg.arbitration_id != self.codec.command_id:
+        if msg.arbitration_id != self.codec.command.frame_id:
             return None
-        return self.codec.decode_command(msg.data).torque  # FrameError on a bad CRC or length
+        return self.codec.command.decode(msg.data).torque  # FrameError on a bad CRC or length
 
     def stops(self, msg: can.Message) -> bool:
-        if msg.arbitration_id != self.codec.control_id:
+        if msg.arbitration_id != self.codec.control.frame_id:
             return False
-        return self.codec.decode_control(bytes(msg.data)).command == "Disable"
+        return self.codec.control.decode(bytes(msg.data)).command == "Disable"
 
     def command(self, torque: float, sample: int) -> list[Frame]:
-        data = self.codec.encode_command(torque, self.counter, sample)
+        data = self.codec.command.encode((torque, self.counter, sample))
         self.counter = (self.counter + 1) & 0xF
-        return [(self.codec.command_id, data)]
+        return [(self.codec.command.frame_id, data)]
 
     def shutdown(self) -> list[Frame]:
         last = self.clock.sample
@@ -260,42 +260,42 @@ class BuiltinProfile(DriveProfile):
         return [self._control("ClearFault")]
 
     def receive_ids(self) -> list[int]:
-        return [self.codec.feedback_id, self.codec.status_id]
+        return [self.codec.feedback.frame_id, self.codec.status.frame_id]
 
     def send_ids(self) -> list[int]:
-        return [self.codec.command_id, self.codec.control_id]
+        return [self.codec.command.frame_id, self.codec.control.frame_id]
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         c = self.codec
-        status = c.db.get_message_by_frame_id(c.status_id)
+        status = c.db.get_message_by_frame_id(c.status.frame_id)
         status_rate = 1.0 / status.cycle_time if status.cycle_time else 0.0
         frames = [(8, 1.0), (8, 1.0), (status.length, status_rate)]
         if telemetry_every:
-            frames += [(8, 1.0 / telemetry_every)] * len(c.telemetry_ids)
+            frames += [(8, 1.0 / telemetry_every)] * len(c.telemetry.ids)
         return frames
 
     def handle(self, msg: can.Message) -> Event | None:
         codec = self.codec
         arb = msg.arbitration_id
-        if arb == codec.feedback_id:
+        if arb == codec.feedback.frame_id:
             data = bytes(msg.data)
-            fb = codec.decode_feedback(data)
-            status = self.feedback_check.check(fb.counter, data)
+            position, counter, sample, age = codec.feedback.fields(data)  # the tick's: no record
+            status = self.feedback_check.check(counter, data)
             if status is E2EStatus.INTERLEAVED:
-                raise self._interleaved(codec.roles.feedback, arb, self.feedback_check, fb.counter)
+                raise self._interleaved(codec.roles.feedback, arb, self.feedback_check, counter)
             if status is not OK and status is not OK_SOME_LOST:
                 raise FrameError(
-                    f"{codec.roles.feedback}: {status.value} counter {fb.counter}",
+                    f"{codec.roles.feedback}: {status.value} counter {counter}",
                     status is E2EStatus.REPEATED,
                 )
-            if self.clock.advance(fb.sample) == 0:
+            if self.clock.advance(sample) == 0:
                 raise FrameError(
-                    f"{codec.roles.feedback}: sample {fb.sample} is not after sample {self.clock.sample}"
+                    f"{codec.roles.feedback}: sample {sample} is not after sample {self.clock.sample}"
                 )
-            return Position(fb.position * self.q, None, self.clock.sample, fb.applied_age)
-        if arb == codec.status_id:
+            return Position(position * self.q, None, self.clock.sample, age)
+        if arb == codec.status.frame_id:
             data = bytes(msg.data)
-            st = codec.decode_status(data)
+            st = codec.status.decode(data)
             status = self.status_check.check(st.counter, data)
             if status is E2EStatus.INTERLEAVED:
                 raise self._interleaved(codec.roles.status, arb, self.status_check, st.counter)

@@ -18,7 +18,7 @@ from drive.base.timesource import SYSTEM, TimeSource
 from drive.core.controller import AdaptiveController
 from drive.errors import BusError, ConfigError, SafetyFault
 from drive.protocol import busload
-from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.protocol.codec import DEFAULT_DBC, Codec, TelemetryCodec
 from drive.protocol.registry import make_profile
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
@@ -27,7 +27,7 @@ from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
 from drive.runtime.record import Recorder
 from drive.runtime.settings import DriveSettings, load_settings
-from drive.runtime.stats import summary
+from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.traffic_log import LogFault, TrafficLog
@@ -35,22 +35,18 @@ from drive.runtime.traffic_log import LogFault, TrafficLog
 
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     axes = []
-    for spec in settings.axis_list():
-        profile = make_profile(settings.profile, codec, settings.profile_options(spec.node_id))
-        ctrl = AdaptiveController(
-            settings.controller_config(controller=spec.controller),
-            settings.make_reference(spec.reference),
-            quantize=profile.quantize,
-        )
-        axes.append(Axis(profile, ctrl, settings.axis_name(spec.node_id), settings.feedback_timeout_ticks))
+    for plan in settings.axis_plans:
+        profile = make_profile(settings.profile, codec, settings.profile_options(plan.node_id))
+        ctrl = AdaptiveController(plan.config, plan.reference, quantize=profile.quantize)
+        axes.append(Axis(profile, ctrl, plan.name, settings.feedback_timeout_ticks))
     return axes
 
 
-def own_ids(settings: DriveSettings, axes: list[Axis], telemetry: Codec | None) -> set[int]:
+def own_ids(settings: DriveSettings, axes: list[Axis], telemetry: TelemetryCodec | None) -> set[int]:
     """The ids this controller sends: the profiles' and the telemetry's."""
     ids = {i for axis in axes for i in axis.profile.send_ids()}
     if telemetry is not None and settings.telemetry_every:
-        ids |= set(telemetry.telemetry_ids)
+        ids |= set(telemetry.ids)
     return ids
 
 
@@ -58,7 +54,7 @@ def make_loop(
     settings: DriveSettings,
     bus: can.BusABC,
     axes: list[Axis],
-    telemetry: Codec | None = None,
+    telemetry: TelemetryCodec | None = None,
     log: Callable[[can.Message], None] | None = None,
     stop: threading.Event | None = None,
     echo: bool = False,
@@ -85,12 +81,12 @@ def make_loop(
     return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
 
 
-def _check_telemetry_ids(telemetry: Codec, axes: list[Axis]) -> None:
+def _check_telemetry_ids(telemetry: TelemetryCodec, axes: list[Axis]) -> None:
     """The built-in telemetry on a drive's own ids would be frames that drive takes for its
     own (CiA 402 node 1's RPDO1 is 0x201, the telemetry's second frame): refused."""
     for axis in axes:
         p = axis.profile
-        clash = sorted(set(telemetry.telemetry_ids) & {*p.send_ids(), *p.receive_ids()})
+        clash = sorted(set(telemetry.ids) & {*p.send_ids(), *p.receive_ids()})
         if clash:
             said = ", ".join(f"0x{i:03X} ({p.message_name(i)})" for i in clash)
             raise ConfigError(
@@ -120,15 +116,15 @@ def stop_drives(loop: ControlLoop) -> str:
     return sequencer.safe_stop(loop)
 
 
-def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> dict[str, Any]:
+def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummary:
     return summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
 
 
-def run_loop(settings: DriveSettings, loop: ControlLoop, recorder: Recorder | None = None) -> dict[str, Any]:
+def run_loop(settings: DriveSettings, loop: ControlLoop, recorder: Recorder | None = None) -> RunSummary:
     """Enable, run until the duration, a stop or a fault, then stop safely; ``recorder``
     keeps the run record beside the traffic log.
 
-    ``summary["error"]`` holds what stopped the loop early (a safety fault or a bus
+    The summary's ``error`` holds what stopped the loop early (a safety fault or a bus
     failure), else ``None``.
     """
     s = settings
@@ -153,7 +149,7 @@ def run_loop(settings: DriveSettings, loop: ControlLoop, recorder: Recorder | No
         if recorder is not None:
             recorder.ended(loop.axes, reason + (f"; {note}" if note else ""))
     out = loop_summary(loop, reason + (f"; {note}" if note else ""), error)
-    out["notes"] = rt.notes
+    out.notes = rt.notes
     return out
 
 
@@ -163,7 +159,7 @@ def run_controller(
     bus_overrides: dict[str, Any],
     stop: threading.Event,
     progress: bool = False,
-) -> dict[str, Any]:
+) -> RunSummary:
     """Load the settings, open the bus and the log, run, close; ``progress``: one line on
     stdout, updated in place."""
     settings = load_settings(settings_path, overrides)
@@ -184,7 +180,7 @@ def run_controller(
         )
     log = TrafficLog(settings.log.file, settings.log.max_bytes) if settings.log.file else None
     recorder = Recorder(log.path, settings, settings_path or "defaults") if log is not None else None
-    bus_config = socketcan_config(bus_config, axes, own_ids(settings, axes, codec))
+    bus_config = socketcan_config(bus_config, axes, own_ids(settings, axes, codec.telemetry))
     echo = bool(bus_config.get("receive_own_messages"))
     if echo:
         print(
@@ -199,7 +195,7 @@ def run_controller(
             log.close()
         raise
     try:
-        loop = make_loop(settings, bus, axes, codec, log, stop, echo)
+        loop = make_loop(settings, bus, axes, codec.telemetry, log, stop, echo)
         if progress:
             loop.progress = show_progress
             loop.progress_every = max(1, round(settings.rate_hz / 4))
@@ -215,17 +211,17 @@ def run_controller(
             if log is not None:
                 log.close()
     if log is not None:
-        result["log_file"] = str(log.path)
-        result["log_frames"] = log.logged
+        result.log_file = str(log.path)
+        result.log_frames = log.logged
         if recorder is not None and recorder.error is not None:
-            result["notes"] = [*result.get("notes", []), recorder.error]
+            result.notes = [*result.notes, recorder.error]
         if log.error is not None:
-            result["log_unlogged_frames"] = log.unlogged
+            result.log_unlogged_frames = log.unlogged
             note = f"traffic log {log.path}: {log.error}; {log.unlogged} frames not logged"
-            result["error"] = result["error"] or note
-            if note not in result["stop_reason"]:
-                result["stop_reason"] += f"; {note}"
-    result["bus_load"] = share
+            result.error = result.error or note
+            if note not in result.stop_reason:
+                result.stop_reason += f"; {note}"
+    result.bus_load = share
     return result
 
 

@@ -7,14 +7,30 @@ number of samples since the previous one and the torque the drive held over them
 
 from __future__ import annotations
 
+import math
 from collections import deque
-from typing import Any
+from dataclasses import dataclass
 
 from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError
 from drive.protocol.profile import DriveProfile, Frame, Position
 from drive.runtime.streaming import TailRms
+
+
+@dataclass
+class AxisSummary:
+    """One axis at the end of a run: its estimates, tracking (over the last 20 % of the
+    answered samples) and drive time."""
+
+    theta1_hat: float = math.nan
+    theta2_hat: float = math.nan
+    rms_tracking_error: float = math.nan
+    max_tracking_error: float = math.nan
+    last_sample: int | None = None
+    drive_sample: int | None = None  # where the drive's clock stopped, when it did
+    samples_lost: int = 0
+    torque_inferred_samples: int = 0
 
 
 class Axis:
@@ -97,16 +113,16 @@ class Axis:
                 best = torque
         return best
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> AxisSummary:
         obs = self.ctrl.observer
         rms, largest = self.tracking.tail(0.2)
-        return {
-            "theta1_hat": obs.theta1_hat,
-            "theta2_hat": obs.theta2_hat,
-            "rms_tracking_error": rms,
-            "max_tracking_error": largest,
-            "last_sample": self.sample,
-            "drive_sample": self.stopped_at if self.stopped_at >= 0 else None,
-            "samples_lost": self.samples_lost,
-            "torque_inferred_samples": self.timeline.inferred,
-        }
+        return AxisSummary(
+            theta1_hat=obs.theta1_hat,
+            theta2_hat=obs.theta2_hat,
+            rms_tracking_error=rms,
+            max_tracking_error=largest,
+            last_sample=self.sample,
+            drive_sample=self.stopped_at if self.stopped_at >= 0 else None,
+            samples_lost=self.samples_lost,
+            torque_inferred_samples=self.timeline.inferred,
+        )

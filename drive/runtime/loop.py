@@ -18,7 +18,7 @@ import can
 
 from drive.core.timeline import ForeignCommand
 from drive.errors import ConfigError, FrameError, SafetyFault
-from drive.protocol.codec import Codec, Telemetry
+from drive.protocol.codec import Telemetry, TelemetryCodec
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
 from drive.runtime.port import Port
@@ -41,7 +41,7 @@ class ControlLoop:
         axes: list[Axis],
         supervisor: Supervisor,
         dt: float,
-        telemetry: Codec | None = None,
+        telemetry: TelemetryCodec | None = None,
         telemetry_every: int = 0,
         stop: threading.Event | None = None,
     ) -> None:
@@ -228,5 +228,5 @@ class ControlLoop:
                 ctrl.excitation.level,
                 axis.sample or 0,
             )
-            for arb, data in self.telemetry.encode_telemetry(tel):
+            for arb, data in self.telemetry.encode(tel):
                 port.send(arb, data)

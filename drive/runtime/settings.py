@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, NamedTuple
 
 from drive.base.contract import DriveLink
 from drive.base.realtime import RealtimeSettings
@@ -118,6 +119,15 @@ class CiA402Settings:
     sdo_timeout_s: float = 0.5  # per SDO answer
 
 
+class AxisPlan(NamedTuple):
+    """One axis as the settings describe it, its objects built."""
+
+    node_id: int
+    name: str
+    config: ControllerConfig
+    reference: Reference
+
+
 @dataclass(frozen=True)
 class DriveSettings(DriveLink):
     """Everything ``drive run`` needs; every key has a default.  The drive's side of it
@@ -186,6 +196,20 @@ class DriveSettings(DriveLink):
         """The axes to run: ``axes``, or the single one of the top-level keys."""
         return self.axes or [AxisSettings(self.node_id, self.controller, self.reference)]
 
+    @cached_property
+    def axis_plans(self) -> tuple[AxisPlan, ...]:
+        """Each axis's controller configuration and reference, built (and so checked) once:
+        by :func:`load_settings`, else at first use; the loop's axes take these."""
+        return tuple(
+            AxisPlan(
+                axis.node_id,
+                self.axis_name(axis.node_id),
+                self.controller_config(controller=axis.controller),
+                self.make_reference(axis.reference),
+            )
+            for axis in self.axis_list()
+        )
+
     def controller_config(
         self, torque_resolution: float | None = None, controller: ControllerSettings | None = None
     ) -> ControllerConfig:
@@ -232,9 +256,7 @@ def load_settings(
         except ConfigError as exc:
             raise ConfigError(f"{where}: cia402.eds: {exc}") from None
     try:
-        for axis in settings.axis_list():
-            settings.controller_config(controller=axis.controller)
-            settings.make_reference(axis.reference)
+        settings.axis_plans  # noqa: B018  # built now, so that a bad value names the file
     except ValueError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     return settings

@@ -121,7 +121,7 @@ class _Reader(_Series):
         self.tel: dict[str, list[float]] = {
             k: [] for k in ("tick", "speed", "error", "theta1", "theta2", "level")
         }
-        self.pending_tel: dict[str, float] = {}
+        self.pending_tel = codec.telemetry.assembler()
         self.truth_i: list[int] = []
         self.truth_v: list[float] = []
         self.running = False
@@ -142,31 +142,31 @@ class _Reader(_Series):
         arb = msg.arbitration_id
         data = bytes(msg.data)
         t = float(msg.timestamp)
-        stopping = arb == codec.control_id and self.held_command is not None and self.running
-        if stopping and codec.decode_control(data).command == "Disable":  # the safe stop: the run ends
+        stopping = arb == codec.control.frame_id and self.held_command is not None and self.running
+        if stopping and codec.control.decode(data).command == "Disable":  # the safe stop: the run ends
             self.ended = True
             return
         self._flush_command()
-        if arb == codec.command_id:
-            cmd = codec.decode_command(data)
+        if arb == codec.command.frame_id:
+            cmd = codec.command.decode(data)
             if self.last_counter is not None:
                 self.run.command_gaps += max(0, ((cmd.counter - self.last_counter) & 0xF) - 1)
             self.last_counter = cmd.counter
             if self.running:
                 self.held_command = (self.profile.clock.near(cmd.sample), cmd.torque, t)
             return
-        if arb in codec.telemetry_ids or arb == codec.truth_id:
+        if arb in codec.telemetry.ids or arb == codec.truth.frame_id:
             try:
                 self._unprotected(arb, data)
             except FrameError:  # another protocol's frame on the same id (CiA 402 RPDO1 of node 1)
                 self.run.foreign_frames += 1
             return
-        if arb not in (codec.feedback_id, codec.status_id):
+        if arb not in (codec.feedback.frame_id, codec.status.frame_id):
             return
         try:
             event = self.profile.handle(msg)
         except FrameError as exc:
-            if arb == codec.feedback_id:
+            if arb == codec.feedback.frame_id:
                 if exc.repeated:
                     self.run.repeated_frames += 1
                 else:
@@ -179,7 +179,7 @@ class _Reader(_Series):
                     self._observe(*self.first)
             return
         if isinstance(event, Position):
-            counts = codec.decode_feedback(data).counts
+            counts = int(codec.feedback.decode(data).position)
             if self.running:
                 self._observe(event, counts, t)
             else:
@@ -187,15 +187,15 @@ class _Reader(_Series):
 
     def _unprotected(self, arb: int, data: bytes) -> None:
         codec = self.codec
-        if arb == codec.truth_id:
-            v = codec.decode_values(arb, data) or {}
+        if arb == codec.truth.frame_id:
+            speed = codec.truth.decode(data).speed
             self.truth_i.append(self.profile.clock.sample or 0)
-            self.truth_v.append(float(v[codec.roles.truth_speed]))
+            self.truth_v.append(float(speed))
         else:
             self._telemetry(arb, data)
 
     def _telemetry(self, arb: int, data: bytes) -> None:
-        t = self.codec.decode_telemetry(arb, data, self.pending_tel)
+        t = self.pending_tel.feed(arb, data)
         if t is not None:
             for key, value in zip(
                 ("speed", "error", "theta1", "theta2", "level", "tick"),

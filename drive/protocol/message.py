@@ -1,0 +1,210 @@
+"""One DBC message in one role, compiled once: the codec of the role's record.
+
+A role (the torque command, the feedback, the status...) is a record type whose fields
+are signals of one DBC message, in the record's order.  :class:`MessageCodec` is built
+from the cantools ``Message`` once, as cantools builds its own codec once: the signals'
+layout (compiled shifts and masks, :class:`~drive.protocol.layout.Layout`, or cantools
+itself for a message that does not compile), the value tables of the fields that carry
+names, and AUTOSAR E2E profile 2 where the message is protected (its CRC signal in byte 0,
+its data id from the DBC's ``E2EDataID`` attribute).  Then one ``encode`` and one
+``decode`` serve every role alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+from drive.errors import ConfigError, FrameError
+from drive.protocol.e2e import profile2_crc
+from drive.protocol.layout import Layout, NotCompilable
+
+R = TypeVar("R", bound=tuple)  # type: ignore[type-arg]  # a NamedTuple
+
+
+class CantoolsLayout:
+    """A message :class:`Layout` cannot compile (big-endian or multiplexed signals),
+    encoded and decoded by cantools behind the same interface; integer signals wrap to
+    their width as the compiled layout's do."""
+
+    __slots__ = ("_message", "_wraps", "frame_id", "length", "name", "names")
+
+    def __init__(self, message: Any, signals: Sequence[str]) -> None:
+        self._message = message
+        self.name = str(message.name)
+        self.frame_id = int(message.frame_id)
+        self.length = int(message.length)
+        self.names = tuple(signals)
+        wraps: list[tuple[int, int] | None] = []
+        for name in signals:
+            sig = message.get_signal_by_name(name)
+            plain = not sig.is_float and sig.scale == 1 and sig.offset == 0
+            sign = 1 << (sig.length - 1) if sig.is_signed else 0
+            wraps.append(((1 << sig.length) - 1, sign) if plain else None)
+        self._wraps = tuple(wraps)
+
+    def pack(self, values: Sequence[Any]) -> int:
+        full = {s.name: 0 for s in self._message.signals}
+        for name, value, wrap in zip(self.names, values, self._wraps, strict=True):
+            if wrap is not None:
+                mask, sign = wrap
+                value = ((int(value) & mask) ^ sign) - sign
+            full[name] = value
+        data = self._message.encode(full, strict=False, scaling=True)
+        return int.from_bytes(data, "little")
+
+    def decode(self, data: bytes | bytearray) -> tuple[Any, ...]:
+        if len(data) != self.length:
+            raise FrameError(
+                f"{self.name} (0x{self.frame_id:03X}): length {len(data)}, expected {self.length}"
+            )
+        try:
+            values = self._message.decode(bytes(data), decode_choices=False)
+        except Exception as exc:  # cantools raises several types; each one is a bad frame
+            raise FrameError(f"{self.name} (0x{self.frame_id:03X}): cannot decode: {exc}") from None
+        return tuple(values[n] for n in self.names)
+
+
+def compile_layout(message: Any, signals: Sequence[str]) -> Layout | CantoolsLayout:
+    """The compiled layout of ``signals``, or cantools where the message does not compile."""
+    try:
+        return Layout(message, signals)
+    except NotCompilable:
+        return CantoolsLayout(message, signals)
+
+
+class MessageCodec(Generic[R]):
+    """``record``'s fields as ``signals`` of ``message`` (same order).
+
+    Args:
+        crc: the CRC signal of a profile 2 protected message, else ``None``.
+        named: fields whose signal's value table turns them into names.
+        where: the DBC file and the role, for errors.
+    """
+
+    __slots__ = (
+        "_decode",
+        "_id_byte",
+        "_make",
+        "_pack",
+        "_tables",
+        "frame_id",
+        "length",
+        "message",
+        "name",
+        "record",
+        "signals",
+    )
+
+    def __init__(
+        self,
+        message: Any,
+        record: type[R],
+        signals: Sequence[str],
+        *,
+        crc: str | None = None,
+        named: Sequence[str] = (),
+        where: str | Path = "DBC",
+        role: str = "",
+    ) -> None:
+        self.message = message
+        self.name = str(message.name)
+        self.frame_id = int(message.frame_id)
+        self.length = int(message.length)
+        self.record = record
+        self.signals = tuple(signals)
+        self._make = record._make  # type: ignore[attr-defined]
+        have = {s.name for s in message.signals}
+        of_role = f" (role {role})" if role else ""
+        for sig in (*self.signals, *([crc] if crc else [])):
+            if sig not in have:
+                raise ConfigError(
+                    f"{where}: message {self.name!r} has no signal {sig!r}{of_role}; "
+                    f"it has {', '.join(sorted(have))}"
+                )
+        self._id_byte = None if crc is None else bytes((self._data_id(message, crc, where),))
+        layout = compile_layout(message, self.signals)
+        self._pack = layout.pack
+        self._decode = layout.decode
+        # by field index: the value table (name -> value) of each field that carries names
+        tables: dict[int, dict[str, int]] = {}
+        for name in named:
+            index = record._fields.index(name)  # type: ignore[attr-defined]
+            sig = message.get_signal_by_name(self.signals[index])
+            if not sig.choices:
+                raise ConfigError(f"{where}: signal {sig.name!r} of {self.name!r} has no value table (VAL_)")
+            tables[index] = {str(text): int(value) for value, text in sig.choices.items()}
+        self._tables = tables
+
+    @staticmethod
+    def _data_id(message: Any, crc: str, where: str | Path) -> int:
+        sig = message.get_signal_by_name(crc)
+        if sig.start != 0 or sig.length != 8 or sig.byte_order != "little_endian" or message.length < 2:
+            raise ConfigError(
+                f"{where}: {message.name}.{crc}: E2E profile 2 puts the CRC in byte 0 (start bit 0, "
+                f"8 bits) of a frame of at least 2 bytes; it is at bit {sig.start}, {sig.length} bits"
+            )
+        attr = message.dbc.attributes.get("E2EDataID") if message.dbc is not None else None
+        if attr is None:
+            raise ConfigError(f"{where}: message {message.name!r} has no E2EDataID attribute")
+        return int(attr.value)
+
+    def encode(self, values: Sequence[Any]) -> bytes:
+        """The frame of a record (or a tuple in its order); integer fields wrap to their
+        signal's width (a 4-bit counter is taken modulo 16)."""
+        if self._tables:
+            values = self._to_values(values)
+        raw: int = self._pack(values)
+        n = self.length
+        id_byte = self._id_byte
+        if id_byte is None:
+            return raw.to_bytes(n, "little")
+        return (raw | profile2_crc(raw.to_bytes(n, "little"), id_byte)).to_bytes(n, "little")
+
+    def fields(self, data: bytes | bytearray) -> tuple[Any, ...]:
+        """The record's fields as a plain tuple, checked (length, CRC, value tables)."""
+        values = self._decode(data)  # checks the length
+        id_byte = self._id_byte
+        if id_byte is not None and profile2_crc(data, id_byte) != data[0]:
+            raise FrameError(f"{self.name} (0x{self.frame_id:03X}): CRC mismatch")
+        if self._tables:
+            values = self._to_names(values)
+        return values
+
+    def decode(self, data: bytes | bytearray) -> R:
+        """The record of a frame.
+
+        Raises:
+            FrameError: wrong length, bad CRC, or a value outside its signal's table.
+        """
+        record: R = self._make(self.fields(data))
+        return record
+
+    def _to_values(self, values: Sequence[Any]) -> list[Any]:
+        out = list(values)
+        for index, table in self._tables.items():
+            try:
+                out[index] = table[out[index]]
+            except KeyError:
+                signal = self.signals[index]
+                raise ConfigError(
+                    f"{self.name}.{signal}: no value {out[index]!r} in its table; "
+                    f"expected one of {list(table)}"
+                ) from None
+        return out
+
+    def _to_names(self, values: Sequence[Any]) -> tuple[Any, ...]:
+        out = list(values)
+        for index, table in self._tables.items():
+            for text, value in table.items():
+                if value == out[index]:
+                    out[index] = text
+                    break
+            else:
+                signal = self.signals[index]
+                raise FrameError(
+                    f"{self.name} (0x{self.frame_id:03X}): signal {signal!r}: value {out[index]} "
+                    "is not in its value table"
+                )
+        return tuple(out)
