@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from drive.core.controller import AdaptiveController, ControllerConfig
-from drive.core.encoder import counts_to_position, position_to_counts
+from drive.core.encoder import quantum, reading
 from drive.core.reference import make_reference
 from drive.core.timeline import NO_COMMAND, AppliedTorques
 from drive.errors import ConfigError
@@ -106,9 +106,10 @@ def simulate(scenario: Scenario) -> SimulationResult:
     plant, ctrl = build(scenario)
     dt = scenario.controller.dt
     bits = scenario.encoder_bits
+    q = None if bits is None else quantum(bits)
     n = scenario.ticks
-    rec: dict[str, list[float]] = {name: [] for name in SIGNALS}
-    t_, r_, x1_, y_, x2_ = rec["t"], rec["r"], rec["x1"], rec["y"], rec["x2"]
+    rec: dict[str, list[float]] = {name: [] for name in SIGNALS if name != "t"}
+    r_, x1_, y_, x2_ = rec["r"], rec["x1"], rec["y"], rec["x2"]
     xh_, th1_, th2_, u_, ex_ = (
         rec["x2hat"],
         rec["theta1_hat"],
@@ -120,11 +121,10 @@ def simulate(scenario: Scenario) -> SimulationResult:
     exc = ctrl.excitation
     step = ctrl.step
     start = time.perf_counter()
-    for k in range(n):
+    for _ in range(n):
         x1 = plant.position
-        y = x1 if bits is None else counts_to_position(position_to_counts(x1, bits), bits)
+        y = x1 if q is None else reading(x1, q)
         torque = step(y)
-        t_.append(k * dt)
         r_.append(ctrl.r)
         x1_.append(x1)
         y_.append(y)
@@ -136,7 +136,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
         ex_.append(exc.level)
         plant.step(torque, dt)
     wall = time.perf_counter() - start
-    series = {name: np.asarray(values) for name, values in rec.items()}
+    series = {"t": np.arange(n) * dt, **{name: np.asarray(values) for name, values in rec.items()}}
     return SimulationResult(scenario, series, wall)
 
 
@@ -159,6 +159,7 @@ def _simulate_lossy(scenario: Scenario) -> SimulationResult:
     plant, ctrl = build(scenario)
     dt = scenario.controller.dt
     bits = scenario.encoder_bits
+    q = None if bits is None else quantum(bits)
     hold = scenario.command_hold_samples
     injector = FaultInjector(f, dt)
     gate = CommandGate(hold)
@@ -171,7 +172,7 @@ def _simulate_lossy(scenario: Scenario) -> SimulationResult:
     start = time.perf_counter()
     for k in range(scenario.ticks):
         x1 = plant.position
-        y = x1 if bits is None else counts_to_position(position_to_counts(x1, bits), bits)
+        y = x1 if q is None else reading(x1, q)
         delivered = any(frame is placeholder for frame in injector.feedback(placeholder, k))
         if delivered:
             if last is None:

@@ -28,3 +28,10 @@ def position_to_counts(position: float, bits: int) -> int:
 
 def counts_to_position(counts: int, bits: int) -> float:
     return counts * quantum(bits)
+
+
+def reading(position: float, q: float) -> float:
+    """What an encoder of quantum ``q`` rad reports at ``position``: the position of the
+    nearest count, to the bit as ``counts_to_position(position_to_counts(...))``, with the
+    quantum computed once by the caller (a simulation's per-sample path)."""
+    return math.floor(position / q + 0.5) * q

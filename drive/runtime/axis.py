@@ -59,6 +59,7 @@ class Axis:
         self.stopped_at = -1  # what heard was when the run stopped
         self.answered: int | None = None  # sample the last command answered
         self.fresh = False  # a position observed and not answered yet
+        self.unkept = False  # a command sent and not kept yet (see keep)
         self.pending: Position | None = None  # the newest position received before the run
         self.arrivals: deque[int] = deque(maxlen=16)  # of positions placed by arrival, before the run
         self.state = ""
@@ -91,15 +92,22 @@ class Axis:
         return n
 
     def answer(self) -> list[Frame]:
-        """The command answering the last observed sample."""
+        """The command answering the last observed sample; :meth:`keep` it once sent."""
         assert self.sample is not None
-        torque = self.ctrl.command()
-        self.timeline.command(self.sample, torque)
         self.answered = self.sample
         self.fresh = False
+        self.unkept = True
+        return self.profile.command(self.ctrl.command(), self.sample)
+
+    def keep(self) -> None:
+        """What the axis keeps of the command it answered with, once it went out (the
+        command waits for none of it)."""
+        assert self.answered is not None
+        self.unkept = False
+        torque = self.ctrl.torque
+        self.timeline.command(self.answered, torque)
         self.tracking.add(self.ctrl.tracking_error)
         self.recent.append(torque)
-        return self.profile.command(torque, self.sample)
 
     def nearest_command(self, applied: float, tol: float) -> float | None:
         """Of the last commands, one within ``tol`` of ``applied`` (the newest first: mostly

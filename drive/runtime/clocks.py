@@ -84,12 +84,11 @@ class DriveClock:
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             self._wait(loop, self.first if k == 0 else self.timeout, ended)
             t_in = loop.port.t_rx
-            late = 0
-            if last_in is not None:
-                late = abs(t_in - last_in - dt_ns)
+            late = 0 if last_in is None else abs(t_in - last_in - dt_ns)
+            loop.tick(t_in, late, loop.port.t_read)
+            if last_in is not None:  # counted once the command is out
                 jitter.add(late)
             last_in = t_in
-            loop.tick(t_in, late, loop.port.t_read)
             ended = loop.clock.ns()
             k += 1
 

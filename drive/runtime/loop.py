@@ -185,7 +185,10 @@ class ControlLoop:
             pass
 
     def fresh(self) -> bool:
-        return all(axis.fresh for axis in self.axes)
+        for axis in self.axes:  # noqa: SIM110  # not all() of a generator: a few times a tick
+            if not axis.fresh:
+                return False
+        return True
 
     # --- the tick ----------------------------------------------------------------------
 
@@ -205,6 +208,9 @@ class ControlLoop:
         if self.cycle:
             self._send_cycle()
         sent = ns()
+        for axis in self.axes:
+            if axis.unkept:
+                axis.keep()
         st = self.stats
         st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
         st.latency_ns.add(sent - t_in)

@@ -89,9 +89,10 @@ class TailRms:
             raise ConfigError(f"room must be an even number of blocks, at least 4, got {room}")
         self.room = room
         self._block = 1  # values to a full block
-        self._sq: list[float] = []
-        self._max: list[float] = []
-        self._n: list[int] = []
+        # C arrays: a full block keeps no Python object
+        self._sq = array("d")
+        self._max = array("d")
+        self._n = array("q")
         self._x_sq = 0.0  # the block being filled
         self._x_max = 0.0
         self._x_n = 0
@@ -110,9 +111,9 @@ class TailRms:
 
     def _merge(self) -> None:
         sq, mx, n = self._sq, self._max, self._n
-        self._sq = [sq[i] + sq[i + 1] for i in range(0, len(sq), 2)]
-        self._max = [_larger(mx[i], mx[i + 1]) for i in range(0, len(mx), 2)]
-        self._n = [n[i] + n[i + 1] for i in range(0, len(n), 2)]
+        self._sq = array("d", [sq[i] + sq[i + 1] for i in range(0, len(sq), 2)])
+        self._max = array("d", [_larger(mx[i], mx[i + 1]) for i in range(0, len(mx), 2)])
+        self._n = array("q", [n[i] + n[i + 1] for i in range(0, len(n), 2)])
         self._block *= 2
 
     @property
