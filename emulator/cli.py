@@ -16,6 +16,7 @@ import numpy as np
 from drive import __version__
 from drive.base.cliargs import OneLineParser, number
 from drive.core.controller import ControllerConfig
+from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams
@@ -92,6 +93,13 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
         default="sampled",
         help="sampled: eq. (22) at the middle of the held sample (default); paper: at the sample",
     )
+    p.add_argument(
+        "--count-cell",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="with --encoder-bits: hold the observer's position within the inner half of each "
+        "count's cell (default; docs/sampled-law.md); --no-count-cell: count centres as exact",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -106,6 +114,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         hydraulic=HydraulicCoefficients() if args.plant == "hydraulic" else None,
         theta2_bound=args.theta2_bound,
         law=args.law,
+        position_quantum=quantum(args.encoder_bits) if args.encoder_bits and args.count_cell else None,
     )
     return Scenario(
         plant=args.plant,

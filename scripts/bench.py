@@ -24,6 +24,7 @@ import numpy as np
 
 from drive.calibration import calibration
 from drive.core.controller import ControllerConfig
+from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.protocol.busload import frame_bits
@@ -45,6 +46,14 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x)))
 
 
+def adaptive_config(bits: int) -> ControllerConfig:
+    """The adaptive loop as it runs on a bus: the built-in DBC's torque step, and the
+    observer held in each count's cell (drive.core.encoder.CountCell)."""
+    return ControllerConfig(
+        observer=ObserverParams(k1=K1), torque_resolution=1e-4, position_quantum=quantum(bits)
+    )
+
+
 def estimation(duration: float) -> dict[str, Any]:
     """Speed error of the observer and of each baseline on the same quantised stream."""
     out: dict[str, Any] = {}
@@ -53,7 +62,7 @@ def estimation(duration: float) -> dict[str, Any]:
             plant="lugre",
             duration=duration,
             encoder_bits=bits,
-            controller=ControllerConfig(observer=ObserverParams(k1=K1), torque_resolution=1e-4),
+            controller=adaptive_config(bits),
         )
         res = simulate(sc)
         s = res.series
@@ -102,7 +111,7 @@ def adaptive_variants(duration: float, bits: int) -> dict[str, Any]:
         plant="lugre",
         duration=duration,
         encoder_bits=bits,
-        controller=ControllerConfig(observer=ObserverParams(k1=K1), torque_resolution=1e-4),
+        controller=adaptive_config(bits),
     )
     out: dict[str, Any] = {}
     variants = {

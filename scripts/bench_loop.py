@@ -175,6 +175,54 @@ def instant(seconds: float, fast: bool = True) -> dict[str, Any]:
     return summary
 
 
+def tick_bytes(seconds: float = 2.0) -> dict[str, float]:
+    """What a tick allocates on the instant bus, by tracemalloc (its own run, untimed):
+    each tick's peak above the memory in use when its wait for the position began, which
+    counts every object alive at once in it (the frames and the rest), and what stays."""
+    import statistics
+    import tracemalloc
+
+    codec = Codec()
+    settings = load_settings(None, {"duration_s": seconds, "telemetry_every": 0})
+    ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
+    bus = InstantDrive(codec)
+    loop = make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)])
+    peaks: list[int] = []
+    kept: list[int] = []
+    tick = loop.tick
+    start = [0]
+
+    def measured(*args: Any) -> None:
+        tick(*args)
+        current, peak = tracemalloc.get_traced_memory()
+        if loop.stats.ticks > 100:  # after the first blocks of the run's fixed memory
+            peaks.append(peak - start[0])
+            kept.append(current - start[0])
+        tracemalloc.reset_peak()
+        start[0] = tracemalloc.get_traced_memory()[0]
+
+    loop.tick = measured  # type: ignore[method-assign, assignment]
+    tracemalloc.start()
+    try:
+        run_loop(settings, loop)
+    finally:
+        tracemalloc.stop()
+        bus.shutdown()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    frame = can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=False)
+    message = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    del frame
+    peaks.sort()
+    return {
+        "peak_median_bytes": statistics.median(peaks),
+        "peak_p99_bytes": peaks[int(0.99 * len(peaks))],
+        "kept_mean_bytes": statistics.mean(kept),
+        "message_bytes": message,
+    }
+
+
 def emulator_bus(seconds: float) -> dict[str, Any]:
     """Lockstep through the in-process emulator bus (``interface: emulator``)."""
     bus = {"interface": "emulator", "channel": "default"}
@@ -350,6 +398,14 @@ def main(argv: list[str] | None = None) -> int:
         ]
         print(f"tick compute {q}, old / new, pair by pair: " + ", ".join(f"{r:.2f}" for r in ratios))
     ratio(runs, "socketcand server", "python-can-remote server (old)", "cross-process lockstep, one CPU")
+    b = tick_bytes()
+    runs["bytes a tick allocates (tracemalloc)"] = b
+    print(
+        f"a tick's peak allocation above its start, instant bus: median {b['peak_median_bytes']:.0f} B, "
+        f"p99 {b['peak_p99_bytes']:.0f} B; in use after a tick minus before it, "
+        f"mean {b['kept_mean_bytes']:.1f} B; "
+        f"one can.Message of 8 bytes: {b['message_bytes']} B (two a tick: the feedback, the command)"
+    )
     notes = {n: s["notes"] for n, s in runs.items() if s.get("notes")}
     for name, said in notes.items():
         print(f"{name}: {'; '.join(said)}")

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from drive.core.controller import AdaptiveController, ControllerConfig
-from drive.core.encoder import counts_to_position, position_to_counts
+from drive.core.encoder import counts_to_position, position_to_counts, quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.core.reference import make_reference
@@ -71,6 +71,8 @@ def scenario(case: dict[str, Any], duration: float, law: str = "sampled") -> Sce
         observer=ObserverParams(k1=case["k1"]),
         hydraulic=HydraulicCoefficients() if plant == "hydraulic" else None,
         law=law,  # type: ignore[arg-type]
+        # as the controller runs on a bus: the observer held in each count's cell
+        position_quantum=quantum(case["bits"]) if case.get("bits") else None,
     )
     return Scenario(
         plant=plant,

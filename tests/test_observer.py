@@ -112,3 +112,46 @@ def test_invalid_gains_are_refused() -> None:
         ObserverParams(k1=0.0)
     with pytest.raises(ValueError, match="vartheta"):
         ObserverParams(vartheta=-1.0)
+
+
+def test_the_count_cell_feeds_the_prediction_within_its_inner_half_and_the_edge_beyond() -> None:
+    from drive.core.encoder import CountCell
+
+    cell = CountCell(1.0)  # a count of 1 rad: its inner half is within 0.25 of the centre
+    cell.start(0.0)
+    assert cell.increment(0.0, 0.2) == pytest.approx(0.2)  # the prediction, inside
+    assert cell.increment(0.0, 0.2) == pytest.approx(0.05)  # 0.4 predicted: held at the edge 0.25
+    assert cell.increment(1.0, 0.0) == pytest.approx(0.5)  # the next count: its lower edge 0.75
+    assert cell.increment(1.0, -2.0) == 0.0  # far below the cell: held at its lower edge again
+    assert cell.increment(3.0, 0.0) == pytest.approx(2.0)  # counts skipped: to the new cell's edge
+    assert cell.position == pytest.approx(2.75)
+
+
+def test_faster_rates_track_no_worse_on_a_coarse_encoder() -> None:
+    """The speed issue's case on the plant the observer models exactly (Coulomb, k1 = 7,
+    14 bits, 150 s): fed count centres, 4 kHz tracks 2.7x worse than 1 kHz (the steps of
+    the quantisation error, in step with the speed estimate, bias the friction estimates);
+    held in the count's cell, 4 kHz is no worse (docs/sampled-law.md)."""
+    from drive.core.encoder import quantum
+
+    def rms(rate: float, cell: bool) -> float:
+        config = ControllerConfig(
+            dt=1.0 / rate, observer=ObserverParams(k1=7.0), position_quantum=quantum(14) if cell else None
+        )
+        sc = Scenario(plant="coulomb", duration=150.0, controller=config, encoder_bits=14)
+        return float(simulate(sc).summary()["rms_tracking_error"])
+
+    centres = rms(1000.0, False), rms(4000.0, False)
+    cell = rms(1000.0, True), rms(4000.0, True)
+    assert centres[1] > 2.0 * centres[0]  # the problem
+    assert cell[1] <= 1.05 * cell[0]  # fixed
+    assert cell[0] < centres[0]  # and no worse at 1 kHz
+
+
+def test_the_settings_hold_the_observer_in_the_count_cell_of_their_encoder() -> None:
+    from drive.core.encoder import quantum
+    from drive.runtime.settings import load_settings
+
+    assert load_settings(None, {"encoder_bits": 14}).controller_config().position_quantum == quantum(14)
+    off = load_settings(None, {"controller": {"count_cell": False}})
+    assert off.controller_config().position_quantum is None

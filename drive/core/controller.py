@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
+from drive.core.encoder import CountCell
 from drive.core.excitation import ExcitationMonitor
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
 from drive.core.laws import HydraulicLaw, MechanicalLaw, TrackingGains
@@ -48,6 +49,9 @@ class ControllerConfig:
         law: ``"sampled"``: eq. (22) evaluated at the middle of the sample the command
             will be held over (``docs/sampled-law.md``); ``"paper"``: at the sample, as
             the paper's continuous-time law reads.
+        position_quantum: The encoder's count, rad: the observer's position is then held
+            within the inner half of each count's cell (:class:`~drive.core.encoder.CountCell`,
+            ``docs/sampled-law.md``); ``None``: positions taken as exact.
     """
 
     dt: float = 1e-3
@@ -65,6 +69,7 @@ class ControllerConfig:
     speed_bound: float = 1e3
     theta_bound: float = 1e4
     law: Law = "sampled"
+    position_quantum: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -73,6 +78,8 @@ class ControllerConfig:
             raise ConfigError(f"inertia must be a finite number > 0, got {self.inertia!r}")
         if not self.torque_limit > 0.0:
             raise ConfigError(f"torque_limit must be > 0, got {self.torque_limit!r}")
+        if self.position_quantum is not None and not self.position_quantum > 0.0:
+            raise ConfigError(f"position_quantum must be > 0 or None, got {self.position_quantum!r}")
         if self.torque_resolution is not None and not self.torque_resolution > 0.0:
             raise ConfigError(f"torque_resolution must be > 0 or None, got {self.torque_resolution!r}")
         if self.initial not in ("paper", "estimates"):
@@ -113,6 +120,8 @@ class AdaptiveController:
             self.observer = HydraulicObserver(config.observer, config.hydraulic, config.theta2_bound)
             self.law = HydraulicLaw(config.gains, config.hydraulic, config.pressure_gain)
         self.excitation = ExcitationMonitor(config.excitation_window, config.dt, config.observer.vartheta)
+        q = config.position_quantum
+        self.cell = None if q is None else CountCell(q)
         self.tick = 0  # positions observed
         self.sample = 0  # drive samples since the first position: the reference's time is sample * dt
         self.position = 0.0
@@ -146,16 +155,21 @@ class AdaptiveController:
             SafetyFault: the observer state is no longer finite, or beyond its bounds.
         """
         obs = self.observer
+        cell = self.cell
         if self.tick == 0:
             if self.config.initial == "paper":
                 obs.reset(paper_initial_state(self.config.observer, position))
             else:
                 obs.reset(self.config.initial_estimates)
+            if cell is not None:
+                cell.start(position)
         else:
             if torque_sum is None:
                 torque_sum = self.torque * samples
+            h = samples * self.dt
+            dy = position - self.position if cell is None else cell.increment(position, h * obs.x2hat)
             # exact over any number of samples with x2hat held: u is the mean input
-            obs.update(position - self.position, torque_sum / (samples * self.inertia), samples * self.dt)
+            obs.update(dy, torque_sum / (samples * self.inertia), h)
             self.sample += samples
             cfg = self.config
             # one chain of comparisons, false for NaN and inf too, so the tick pays for no

@@ -30,6 +30,42 @@ def counts_to_position(counts: int, bits: int) -> float:
     return counts * quantum(bits)
 
 
+class CountCell:
+    """The observer's position, held within the inner half of the measured count's cell.
+
+    A count of quantum ``q`` says only that the shaft is within ``q / 2`` of the count's
+    centre.  Fed the centres as exact positions, the observer takes the steps of the
+    quantisation error for motion, and at a fast rate on a coarse encoder those steps come
+    in step with its own speed estimate and bias the friction estimates.  Held within the
+    whole cell instead, its position rides the cell's edges and lags.  Between the two,
+    each increment the observer is fed takes its own predicted position (the last one plus
+    the step its speed predicts) to the nearest point within ``q / 4`` of the count's
+    centre; measured in ``docs/sampled-law.md``.
+    """
+
+    __slots__ = ("half", "position")
+
+    def __init__(self, q: float) -> None:
+        if not q > 0.0:
+            raise ConfigError(f"a count's quantum must be > 0 rad, got {q!r}")
+        self.half = 0.25 * q  # half the width of the cell's inner half
+        self.position = 0.0
+
+    def start(self, measured: float) -> None:
+        self.position = measured
+
+    def increment(self, measured: float, predicted_step: float) -> float:
+        """The increment to feed the observer for a new count at ``measured`` rad, its speed
+        predicting ``predicted_step`` rad since the last one."""
+        last = self.position
+        predicted = last + predicted_step
+        low = measured - self.half
+        high = measured + self.half
+        held = low if predicted < low else high if predicted > high else predicted
+        self.position = held
+        return held - last
+
+
 def reading(position: float, q: float) -> float:
     """What an encoder of quantum ``q`` rad reports at ``position``: the position of the
     nearest count, to the bit as ``counts_to_position(position_to_counts(...))``, with the

@@ -11,6 +11,7 @@ from drive.base.contract import DriveLink
 from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
 from drive.core.controller import ControllerConfig
+from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams, ObserverState
@@ -55,6 +56,9 @@ class ControllerSettings:
     hydraulic: HydraulicCoefficients | None = None
     theta2_bound: float = 1.5
     law: Literal["sampled", "paper"] = "sampled"  # eq. (22) at mid-sample, or as the paper reads
+    # the observer's position held within the inner half of each count's cell, of
+    # encoder_bits (docs/sampled-law.md); false: each count's centre taken as exact
+    count_cell: bool = True
 
     def __post_init__(self) -> None:
         if self.poles is not None and len(self.poles) != 2:
@@ -229,6 +233,7 @@ class DriveSettings(DriveLink):
             theta2_bound=c.theta2_bound,
             torque_resolution=torque_resolution,
             law=c.law,
+            position_quantum=quantum(self.encoder_bits) if c.count_cell else None,
         )
 
     def make_reference(self, reference: ReferenceSettings | None = None) -> Reference:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from drive.core.encoder import quantum
+from drive.core.encoder import CountCell, quantum
 from drive.core.excitation import ExcitationMonitor
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.errors import ConfigError
@@ -39,6 +39,7 @@ class ReplaySetup:
     initial: str = "estimates"
     initial_estimates: ObserverState = field(default_factory=ObserverState)
     excitation_window: float = 2.0
+    count_cell: bool = True  # the controller's position_quantum: see drive.core.encoder.CountCell
 
 
 @dataclass
@@ -110,6 +111,9 @@ def replay(
     obs.reset(
         paper_initial_state(params, float(y[0])) if setup.initial == "paper" else setup.initial_estimates
     )
+    cell = CountCell(q) if setup.count_cell else None
+    if cell is not None:
+        cell.start(float(y[0]))
     monitor = ExcitationMonitor(setup.excitation_window, setup.dt, vartheta)
     x2h = np.empty(n)
     th1 = np.empty(n)
@@ -133,7 +137,7 @@ def replay(
         accel = obs.acceleration(u)
         dy = float(y[i]) - float(y[i - 1])
         resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
-        obs.update(dy, u, h)
+        obs.update(dy if cell is None else cell.increment(float(y[i]), h * x), u, h)
         monitor.update(obs.x2hat)
         x2h[i], th1[i], th2[i], exc[i] = obs.x2hat, obs.theta1_hat, obs.theta2_hat, monitor.level
         if progress is not None and i % step == 0:
@@ -177,12 +181,16 @@ def replay_many(
     u_all = run.torque_sum / (np.maximum(since, 1.0) * setup.inertia)
     dy_all = np.diff(y, prepend=y[0])
     tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    # each candidate's own position in its count's cell (CountCell), where the run had one
+    cell = setup.count_cell
+    half = 0.25 * q
+    held, last, fed = np.full(m, float(y[0])), np.empty(m), np.empty(m)
     mul, sub, add = np.multiply, np.subtract, np.add
     step = max(1, n // 20)
-    inputs = zip(u_all.tolist(), h_all.tolist(), dy_all.tolist(), strict=True)
+    inputs = zip(u_all.tolist(), h_all.tolist(), dy_all.tolist(), y.tolist(), strict=True)
     next(inputs)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate goes to inf, alone
-        for i, (u, h, dy) in enumerate(inputs, start=1):
+        for i, (u, h, dy, yi) in enumerate(inputs, start=1):
             # FrictionObserver.update for every candidate, its expressions in its order; a
             # few ufuncs into buffers, since at a hundred candidates each call's overhead
             # is the cost
@@ -194,7 +202,14 @@ def replay_many(
             mul(a2, tv, out=tmp)
             acc -= tmp  # u - th1 x - th2 tanh(v x)
             mul(h, xp, out=w)
-            w -= dy  # h x - dy
+            if cell:  # CountCell.increment: the prediction held within the cell's inner half
+                held, last = last, held
+                add(last, w, out=held)
+                np.clip(held, yi - half, yi + half, out=held)
+                sub(held, last, out=fed)
+                w -= fed
+            else:
+                w -= dy  # h x - dy
             mul(h, acc, out=row)
             row += xp
             mul(k1, w, out=tmp)

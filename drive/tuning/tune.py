@@ -74,6 +74,7 @@ def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
         initial=c.initial,
         initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
         excitation_window=c.excitation_window,
+        count_cell=c.count_cell,
     )
 
 
