@@ -158,12 +158,35 @@ def test_sample_clock_unwraps_and_refuses_old_frames() -> None:
     assert clock.advance(1 + 32767) == 32767 == clock.max_gap
 
 
-def test_dbc_missing_signal_is_named(tmp_path: Path) -> None:
-    text = DEFAULT_DBC.read_text().replace("SG_ Torque :", "SG_ TorqueX :")
-    path = tmp_path / "broken.dbc"
+def edited_dbc(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:
+    """The built-in DBC with each ``(old, new)`` text replaced, written to ``name``."""
+    text = DEFAULT_DBC.read_text()
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / name
     path.write_text(text)
-    with pytest.raises(ConfigError, match=r"broken.dbc: message 'TorqueCommand' has no signal 'Torque'"):
-        Codec(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("edits", "said"),
+    [
+        ([("SG_ Torque :", "SG_ TorqueX :")], r"broken.dbc: message 'TorqueCommand' has no signal 'Torque'"),
+        (  # a protected message whose CRC is not where profile 2 puts it
+            [
+                ("SG_ DriveStatus_CRC : 0|8@1+", "SG_ DriveStatus_CRC : 56|8@1+"),
+                ("SG_ StatusSample : 48|16@1+", "SG_ StatusSample : 48|8@1+"),
+            ],
+            r"broken.dbc: DriveStatus.DriveStatus_CRC: E2E profile 2 puts the CRC in byte 0",
+        ),
+    ],
+)
+def test_a_dbc_without_what_a_role_needs_is_refused_by_name(
+    tmp_path: Path, edits: list[tuple[str, str]], said: str
+) -> None:
+    with pytest.raises(ConfigError, match=said):
+        Codec(edited_dbc(tmp_path, "broken.dbc", *edits))
 
 
 def test_missing_and_malformed_dbc(tmp_path: Path) -> None:
@@ -249,11 +272,9 @@ def test_a_message_that_does_not_compile_goes_through_cantools(tmp_path: Path) -
     the same record, the same wrapping of its integers and the same E2E protection."""
     from drive.protocol.message import CantoolsLayout
 
-    text = DEFAULT_DBC.read_text().replace(
-        "SG_ Torque : 16|24@1- (0.0001,0)", "SG_ Torque : 23|24@0- (0.0001,0)"
+    path = edited_dbc(
+        tmp_path, "big_endian.dbc", ("SG_ Torque : 16|24@1- (0.0001,0)", "SG_ Torque : 23|24@0- (0.0001,0)")
     )
-    path = tmp_path / "big_endian.dbc"
-    path.write_text(text)
     codec = Codec(path)
     assert isinstance(codec.command._pack.__self__, CantoolsLayout)  # type: ignore[attr-defined]
     data = codec.command.encode((-12.3456, 19, 0x1_0005))
@@ -268,18 +289,6 @@ def test_a_message_that_does_not_compile_goes_through_cantools(tmp_path: Path) -
         codec.command.decode(bytes([data[0] ^ 1]) + data[1:])
     with pytest.raises(FrameError, match="length 7, expected 8"):
         codec.command.decode(data[:7])
-
-
-def test_a_protected_message_needs_its_crc_in_byte_0(tmp_path: Path) -> None:
-    text = (
-        DEFAULT_DBC.read_text()
-        .replace("SG_ DriveStatus_CRC : 0|8@1+", "SG_ DriveStatus_CRC : 56|8@1+")
-        .replace("SG_ StatusSample : 48|16@1+", "SG_ StatusSample : 48|8@1+")
-    )
-    path = tmp_path / "crc_last.dbc"
-    path.write_text(text)
-    with pytest.raises(ConfigError, match=r"crc_last.dbc: DriveStatus.DriveStatus_CRC: E2E profile 2 puts"):
-        Codec(path)
 
 
 def test_a_name_not_in_the_table_is_refused(codec: Codec) -> None:
