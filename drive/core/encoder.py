@@ -23,7 +23,12 @@ def quantum(bits: int) -> float:
 
 def position_to_counts(position: float, bits: int) -> int:
     """Nearest count (ties up) to ``position`` rad."""
-    return math.floor(position / quantum(bits) + 0.5)
+    return nearest_count(position, quantum(bits))
+
+
+def nearest_count(position: float, q: float) -> int:
+    """Nearest count (ties up) to ``position`` rad, for a count of ``q`` rad."""
+    return math.floor(position / q + 0.5)
 
 
 def counts_to_position(counts: int, bits: int) -> float:
@@ -70,4 +75,4 @@ def reading(position: float, q: float) -> float:
     """What an encoder of quantum ``q`` rad reports at ``position``: the position of the
     nearest count, to the bit as ``counts_to_position(position_to_counts(...))``, with the
     quantum computed once by the caller (a simulation's per-sample path)."""
-    return math.floor(position / q + 0.5) * q
+    return nearest_count(position, q) * q

@@ -87,6 +87,7 @@ class MessageCodec(Generic[R]):
         "_decode",
         "_id_byte",
         "_make",
+        "_names",
         "_pack",
         "_tables",
         "frame_id",
@@ -136,6 +137,7 @@ class MessageCodec(Generic[R]):
                 raise ConfigError(f"{where}: signal {sig.name!r} of {self.name!r} has no value table (VAL_)")
             tables[index] = {str(text): int(value) for value, text in sig.choices.items()}
         self._tables = tables
+        self._names = {index: {v: k for k, v in table.items()} for index, table in tables.items()}
 
     @staticmethod
     def _data_id(message: Any, crc: str, where: str | Path) -> int:
@@ -196,15 +198,12 @@ class MessageCodec(Generic[R]):
 
     def _to_names(self, values: Sequence[Any]) -> tuple[Any, ...]:
         out = list(values)
-        for index, table in self._tables.items():
-            for text, value in table.items():
-                if value == out[index]:
-                    out[index] = text
-                    break
-            else:
-                signal = self.signals[index]
+        for index, names in self._names.items():
+            try:
+                out[index] = names[out[index]]
+            except KeyError:
                 raise FrameError(
-                    f"{self.name} (0x{self.frame_id:03X}): signal {signal!r}: value {out[index]} "
-                    "is not in its value table"
-                )
+                    f"{self.name} (0x{self.frame_id:03X}): signal {self.signals[index]!r}: value "
+                    f"{out[index]} is not in its value table"
+                ) from None
         return tuple(out)

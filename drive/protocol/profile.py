@@ -267,7 +267,7 @@ class BuiltinProfile(DriveProfile):
 
     def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
         c = self.codec
-        status = c.db.get_message_by_frame_id(c.status.frame_id)
+        status = c.status.message
         status_rate = 1.0 / status.cycle_time if status.cycle_time else 0.0
         frames = [(8, 1.0), (8, 1.0), (status.length, status_rate)]
         if telemetry_every:

@@ -94,10 +94,11 @@ class Axis:
     def answer(self) -> list[Frame]:
         """The command answering the last observed sample; :meth:`keep` it once sent."""
         assert self.sample is not None
+        frames = self.profile.command(self.ctrl.command(), self.sample)
         self.answered = self.sample
         self.fresh = False
         self.unkept = True
-        return self.profile.command(self.ctrl.command(), self.sample)
+        return frames
 
     def keep(self) -> None:
         """What the axis keeps of the command it answered with, once it went out (the

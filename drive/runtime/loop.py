@@ -203,14 +203,16 @@ class ControlLoop:
         ns = self.clock.ns
         encoded = ns()
         port = self.port
-        for arb, data in frames:
-            port.send(arb, data)
-        if self.cycle:
-            self._send_cycle()
+        try:
+            for arb, data in frames:
+                port.send(arb, data)
+            if self.cycle:
+                self._send_cycle()
+        finally:  # a command may have gone out before a send failed: its record is kept
+            for axis in self.axes:
+                if axis.unkept:
+                    axis.keep()
         sent = ns()
-        for axis in self.axes:
-            if axis.unkept:
-                axis.keep()
         st = self.stats
         st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
         st.latency_ns.add(sent - t_in)

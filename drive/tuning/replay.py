@@ -183,7 +183,7 @@ def replay_many(
     tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     # each candidate's own position in its count's cell (CountCell), where the run had one
     cell = setup.count_cell
-    half = 0.25 * q
+    half = CountCell(q).half
     held, last, fed = np.full(m, float(y[0])), np.empty(m), np.empty(m)
     mul, sub, add = np.multiply, np.subtract, np.add
     step = max(1, n // 20)

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from drive.core.observer import ObserverState
 from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.record import RunRecord, read_record, record_path
@@ -66,15 +65,15 @@ class OnlineRun:
 
 def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
     """What the online controller of the axis ``spec`` was, besides its gains."""
-    c = spec.controller
+    c = settings.controller_config(controller=spec.controller)  # as the controller took it
     return ReplaySetup(
-        dt=settings.dt,
+        dt=c.dt,
         encoder_bits=settings.encoder_bits,
         inertia=c.inertia,
         initial=c.initial,
-        initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
+        initial_estimates=c.initial_estimates,
         excitation_window=c.excitation_window,
-        count_cell=c.count_cell,
+        count_cell=c.position_quantum is not None,
     )
 
 
