@@ -56,6 +56,17 @@ class EmulatorBus(can.BusABC):
         for node in self.nodes:
             node.take(msg)
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The drives' next answer; what is already queued is taken without python-can's
+        generic wait loop (two clock reads and a log call a frame), filters still applied."""
+        queue = self._queue
+        while queue:
+            msg = queue.popleft()
+            msg.timestamp = time.time()
+            if self._matches_filters(msg):
+                return msg
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._queue:
             msg = self._queue.popleft()

@@ -40,7 +40,8 @@ def solve_continuous(
 
     def command(t: float, x: np.ndarray) -> float:
         xh, th1, th2 = x[n_plant : n_plant + 3]
-        obs.x2hat, obs.theta1_hat, obs.theta2_hat = float(xh), float(th1), float(th2)
+        obs.set_speed(float(xh))
+        obs.theta1_hat, obs.theta2_hat = float(th1), float(th2)
         if isinstance(obs, HydraulicObserver):
             obs.x3hat = float(x[-1])
         r, rd, rdd = ref(t)

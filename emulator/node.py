@@ -24,7 +24,7 @@ from typing import Any
 import can
 
 from drive.base.timesource import SYSTEM, TimeSource
-from drive.core.encoder import position_to_counts
+from drive.core.encoder import nearest_count, quantum
 from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
@@ -36,6 +36,10 @@ from emulator.protocols import Act, BuiltinSide, DriveSide, FaultRequest, ODrive
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
+# enum members read on every frame, as module names: a member read from its class is a
+# lookup through the enum's type (about 0.1 us on CPython 3.11)
+ENABLED = DriveState.ENABLED
+TORQUE, SYNC, OTHER = Act.TORQUE, Act.SYNC, Act.OTHER
 
 
 @dataclass
@@ -94,6 +98,7 @@ class DriveNode:
         self._commanded = False  # a valid command since the last SYNC (SYNC-driven profiles)
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self.faults = FaultInjector(settings.faults, settings.dt) if settings.faults.any else None
+        self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None
 
@@ -123,26 +128,32 @@ class DriveNode:
 
     def send_feedback(self) -> bool:
         """The feedback of the current sample; whether it went on the bus (faults may drop it)."""
-        counts = position_to_counts(self.plant.position, self.settings.encoder_bits)
+        steps = self.stats.steps
+        counts = nearest_count(self.plant.position, self._q)
         faults = self.faults
         if faults is not None:
-            counts += faults.position_offset(self.stats.steps)
+            counts += faults.position_offset(steps)
         if not INT32[0] <= counts <= INT32[1]:
             if self.state != DriveState.FAULT:
                 self._to_fault(FaultCode.POSITION_OVERFLOW)
             counts = max(INT32[0], min(INT32[1], counts))
         self._delayed.append(counts)
-        out = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied, self.sample, self.age)
+        out = self.side.feedback(self._delayed[0], self.plant.velocity, self.applied, steps, self.age)
         if out is None:
             return False
         arb, data = out
-        frames = [data] if faults is None else faults.feedback(data, self.stats.steps)
-        for frame in frames:
-            self._send(arb, frame)
-        if self.settings.truth and self.stats.steps % self.settings.status_every == 0:
+        if faults is None:
+            self._send(arb, data)
+            delivered = True
+        else:
+            frames = faults.feedback(data, steps)
+            for frame in frames:
+                self._send(arb, frame)
+            delivered = any(frame is data for frame in frames)
+        if self.settings.truth and steps % self.settings.status_every == 0:
             bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
             self._send(self.codec.truth.frame_id, self.codec.truth.encode((self.plant.velocity, bristle)))
-        return any(frame is data for frame in frames)
+        return delivered
 
     def _answer(self) -> None:
         for arb, data in self.side.outbox():
@@ -153,7 +164,7 @@ class DriveNode:
         if msg.is_error_frame or msg.is_remote_frame:
             return False
         try:
-            action = self.side.action(msg, self.sample)
+            action = self.side.action(msg, self.stats.steps)
         except FaultRequest as exc:
             self._answer()
             self.stats.invalid_commands += 1
@@ -170,35 +181,37 @@ class DriveNode:
         if action is None:
             return False
         what, value, answered = action.what, action.torque, action.answers
-        if what is Act.SYNC:
+        if what is SYNC:
             # one sample: the plant moves only under a command taken since the last SYNC
-            if self.state == DriveState.ENABLED and self._commanded:
+            if self.state == ENABLED and self._commanded:
                 self._commanded = False
                 self.advance()
             else:
                 self.send_feedback()
             return False
-        if what is Act.TORQUE:
+        if what is TORQUE:
             self._commanded = self._command(value, self.sample if answered is None else answered)
             return self._commanded and not self.side.sync_driven
-        if what is not Act.OTHER:
+        if what is not OTHER:
             self._control(what)
         elif self.side.any_frame_feeds_watchdog:
             self.fed_at = self.sample
         return False
 
     def _command(self, torque: float, answered: int) -> bool:
-        self.stats.commands += 1
-        if self.state != DriveState.ENABLED:
+        stats = self.stats
+        stats.commands += 1
+        if self.state != ENABLED:
             return False
         limit = self.settings.torque_limit
-        why = self.gate.offer(answered, min(limit, max(-limit, torque)), self.sample)
+        now = stats.steps
+        why = self.gate.offer(answered, min(limit, max(-limit, torque)), now)
         if why is not None:
-            self.stats.stale_commands += 1
+            stats.stale_commands += 1
             self.last_refusal = why
             return False
-        self.fed_at = self.sample
-        return answered == self.sample
+        self.fed_at = now
+        return answered == now
 
     def _disable(self) -> None:
         self.state = DriveState.DISABLED
@@ -231,9 +244,9 @@ class DriveNode:
     def advance(self) -> bool:
         """One sample of the plant with what the gate selects, then its feedback; whether
         that feedback reached the bus."""
-        s = self.sample
+        s = self.stats.steps
         torque, age = 0.0, NO_COMMAND
-        if self.state == DriveState.ENABLED:
+        if self.state == ENABLED:
             if s - self.fed_at >= self.settings.watchdog_samples:
                 self.stats.watchdog_faults += 1
                 self._to_fault(FaultCode.WATCHDOG)
@@ -245,7 +258,7 @@ class DriveNode:
         self.applied, self.age = torque, age
         self.stats.steps += 1
         faults = self.faults
-        if faults is not None and self.state == DriveState.ENABLED:
+        if faults is not None and self.state == ENABLED:
             if faults.drive_fault(self.stats.steps):
                 self._to_fault(FaultCode.INJECTED)
             elif faults.drive_disables(self.stats.steps):
@@ -307,10 +320,10 @@ class DriveNode:
         if not self.handle(msg):
             return
         delivered = self.advance()
-        while not delivered and self.state == DriveState.ENABLED and not self._done(limit):
+        while not delivered and self.state == ENABLED and not self._done(limit):
             while (pending := self.bus.recv(0.0)) is not None:
                 self.handle(pending)
-            if self.state != DriveState.ENABLED:
+            if self.state != ENABLED:
                 break
             delivered = self.advance()
 

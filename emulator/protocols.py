@@ -23,7 +23,16 @@ from drive.core.units import TWO_PI
 from drive.errors import ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.drivetime import nearest
-from drive.protocol.e2e import CounterCheck, E2EStatus, E2EWindow
+from drive.protocol.e2e import (
+    INTERLEAVED,
+    OK,
+    OK_SOME_LOST,
+    REPEATED,
+    WRONG_SEQUENCE,
+    CounterCheck,
+    E2EStatus,
+    E2EWindow,
+)
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.profile import DriveState, FaultCode, Frame
 
@@ -47,6 +56,13 @@ class Action(NamedTuple):
     what: Act
     torque: float = 0.0
     answers: int | None = None
+
+
+# read on every command frame: the member as a module name (a read through the enum's type
+# costs about 0.1 us on CPython 3.11), and the record made from a tuple in its field order
+# without Action's Python-level __new__
+TORQUE = Act.TORQUE
+_new_record = tuple.__new__
 
 
 class FaultRequest(FrameError):
@@ -133,23 +149,23 @@ class BuiltinSide(DriveSide):
         arb = msg.arbitration_id
         if arb == codec.command.frame_id:
             name = codec.roles.command
+            data = bytes(msg.data)
             try:
-                cmd = codec.command.decode(msg.data)
+                torque, counter, raw_sample = codec.command.fields(data)  # every sample's: no record
             except FrameError as exc:
                 self._refuse(str(exc), E2EStatus.ERROR)
                 raise
-            data = bytes(msg.data)
-            status = self.commands.check(cmd.counter, data)
-            if status is E2EStatus.INTERLEAVED:  # the rule the controller applies to our streams
-                raise FaultRequest(f"{name}: {self.commands.describe(cmd.counter)}", FaultCode.SECOND_SENDER)
-            if status is E2EStatus.WRONG_SEQUENCE:
-                self._refuse(f"{name}: wrong sequence, counter {cmd.counter}", status)
-            if not status.accepted:
-                repeated = status is E2EStatus.REPEATED
-                raise FrameError(f"{name}: {status.value} counter {cmd.counter}", repeated)
+            status = self.commands.check(counter, data)
+            if status is INTERLEAVED:  # the rule the controller applies to our streams
+                raise FaultRequest(f"{name}: {self.commands.describe(counter)}", FaultCode.SECOND_SENDER)
+            if status is WRONG_SEQUENCE:
+                self._refuse(f"{name}: wrong sequence, counter {counter}", status)
+            if status is not OK and status is not OK_SOME_LOST:  # not accepted
+                repeated = status is REPEATED
+                raise FrameError(f"{name}: {status.value} counter {counter}", repeated)
             self.command_window.record(status)
-            answered = nearest(sample, cmd.sample)  # the controller's own unwrapping
-            return Action(Act.TORQUE, cmd.torque, answered)
+            answered = nearest(sample, raw_sample)  # the controller's own unwrapping
+            return _new_record(Action, (TORQUE, torque, answered))
         if arb == codec.control.frame_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
             # the counter not judged, since each controller session starts its own

@@ -88,9 +88,9 @@ class CantoolsMessage(MessageCodec[R]):
             if not sig.is_float and sig.scale == 1 and not sig.is_signed:
                 full[sig.name] = int(full[sig.name]) & ((1 << sig.length) - 1)
         data = bytes(self.message.encode(full, strict=False))
-        if self._id_byte is None:
+        if self.data_id is None:
             return data
-        crc = compute_profile2_crc(data, self._id_byte[0])
+        crc = compute_profile2_crc(data, self.data_id)
         assert crc is not None  # None only for a frame shorter than 2 bytes
         return bytes((crc,)) + data[1:]
 
@@ -99,7 +99,7 @@ class CantoolsMessage(MessageCodec[R]):
             raise FrameError(
                 f"{self.name} (0x{self.frame_id:03X}): length {len(data)}, expected {self.length}"
             )
-        if self._id_byte is not None and compute_profile2_crc(bytes(data), self._id_byte[0]) != data[0]:
+        if self.data_id is not None and compute_profile2_crc(bytes(data), self.data_id) != data[0]:
             raise FrameError(f"{self.name} (0x{self.frame_id:03X}): CRC mismatch")
         try:
             v = self.message.decode(bytes(data), decode_choices=False)

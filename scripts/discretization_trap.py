@@ -45,7 +45,8 @@ class ForwardEulerIntegralObserver(FrictionObserver):
         self.th2i += dt * v / k1 * th * (dx2i + k1 * xh)
         self.x2i += dt * dx2i
         self.y += dy
-        xh = self.x2hat = self.x2i + k1 * self.y
+        self.set_speed(self.x2i + k1 * self.y)
+        xh = self.x2hat
         self.theta1_hat = self.th1i - v / (2.0 * k1) * xh * xh
         self.theta2_hat = self.th2i - log_cosh(v * xh) / k1
 

@@ -55,11 +55,11 @@ class InstantLaw(AdaptiveController):
         r, rd, rdd = self.reference(self.sample * self.dt)
         self.r = r
         held = obs.x2hat
-        obs.x2hat = held - 0.5 * self.dt * obs.acceleration(self.torque / self.inertia)
+        obs.set_speed(held - 0.5 * self.dt * obs.acceleration(self.torque / self.inertia))
         try:
             torque = self.inertia * self.law(obs, self.position, r, rd, rdd)
         finally:
-            obs.x2hat = held
+            obs.set_speed(held)
         self.torque = self.as_sent(max(-self.limit, min(self.limit, torque)))
         return self.torque
 
@@ -101,9 +101,10 @@ def run(sc: Scenario, instant: bool = False, delay: float = 0.0, oracle: bool = 
         y = x1 if bits is None else counts_to_position(position_to_counts(x1, bits), bits)
         ctrl.observe(y, 1, None if k == 0 else applied)
         if oracle:
-            held, ctrl.observer.x2hat = ctrl.observer.x2hat, plant.velocity
+            held = ctrl.observer.x2hat
+            ctrl.observer.set_speed(plant.velocity)
             sent.append(ctrl.command())
-            ctrl.observer.x2hat = held
+            ctrl.observer.set_speed(held)
         else:
             sent.append(ctrl.command())
         t_.append(k * dt)

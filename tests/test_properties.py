@@ -157,9 +157,11 @@ def test_compiled_status_and_control_are_cantools(
 def test_fast_crc_is_cantools_autosar(frame: bytes, data_id: int) -> None:
     from cantools.autosar.end_to_end import compute_profile2_crc
 
-    from drive.protocol.e2e import profile2_crc
+    from drive.protocol.e2e import Profile2Crc, profile2_crc
 
-    assert profile2_crc(frame, bytes((data_id,))) == compute_profile2_crc(frame, data_id)
+    expected = compute_profile2_crc(frame, data_id)
+    assert profile2_crc(frame, bytes((data_id,))) == expected
+    assert Profile2Crc(data_id).of_payload(frame[1:]) == expected  # the tick's: a table for the id
 
 
 def test_crc_check_value() -> None:

@@ -122,6 +122,9 @@ class AdaptiveController:
         self.excitation = ExcitationMonitor(config.excitation_window, config.dt, config.observer.vartheta)
         q = config.position_quantum
         self.cell = None if q is None else CountCell(q)
+        # read on every sample: looked up once
+        self._midpoint = config.law == "sampled"
+        self._bounds = (config.speed_bound, config.theta_bound)
         self.tick = 0  # positions observed
         self.sample = 0  # drive samples since the first position: the reference's time is sample * dt
         self.position = 0.0
@@ -171,22 +174,22 @@ class AdaptiveController:
             # exact over any number of samples with x2hat held: u is the mean input
             obs.update(dy, torque_sum / (samples * self.inertia), h)
             self.sample += samples
-            cfg = self.config
+            speed_bound, theta_bound = self._bounds
             # one chain of comparisons, false for NaN and inf too, so the tick pays for no
             # finiteness check (a non-finite hydraulic x3hat reaches x2hat the next sample)
             if not (
-                abs(obs.x2hat) <= cfg.speed_bound
-                and abs(obs.theta1_hat) <= cfg.theta_bound
-                and abs(obs.theta2_hat) <= cfg.theta_bound
+                -speed_bound <= obs.x2hat <= speed_bound
+                and -theta_bound <= obs.theta1_hat <= theta_bound
+                and -theta_bound <= obs.theta2_hat <= theta_bound
             ):
                 if not obs.is_finite():
                     raise SafetyFault(f"observer state is not finite at sample {self.sample}")
                 raise SafetyFault(
                     f"observer diverging at sample {self.sample}: x2hat = {obs.x2hat:.3g}, "
                     f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
-                    f"(bounds {cfg.speed_bound:g}, {cfg.theta_bound:g})"
+                    f"(bounds {speed_bound:g}, {theta_bound:g})"
                 )
-        self.excitation.update(obs.x2hat)
+        self.excitation.update(obs.x2hat, obs.tanh_x2hat)
         self.position = position
         self.tick += 1
 
@@ -207,7 +210,7 @@ class AdaptiveController:
         r, rd, rdd = self.reference(t)
         self.r = r
         y = self.position
-        if self.config.law == "sampled":
+        if self._midpoint:
             h = self.dt
             acc = obs.acceleration(self.torque / self.inertia)
             y = y + 0.5 * h * obs.x2hat - 0.125 * h * h * acc  # x1(t + h/2), x2hat(t) being x2(t + h/2)

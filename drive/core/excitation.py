@@ -51,8 +51,10 @@ class ExcitationMonitor:
         self._count = 0
         self.c11 = self.c12 = self.c22 = 0.0  # the block being filled
 
-    def update(self, x2hat: float) -> None:
-        t = math.tanh(self.vartheta * x2hat)
+    def update(self, x2hat: float, tanh_x2hat: float | None = None) -> None:
+        """Add the sample at speed ``x2hat``; ``tanh_x2hat``, ``tanh(vartheta x2hat)`` if the
+        caller has it (the observer keeps it)."""
+        t = math.tanh(self.vartheta * x2hat) if tanh_x2hat is None else tanh_x2hat
         self.c11 += x2hat * x2hat
         self.c12 += x2hat * t
         self.c22 += t * t

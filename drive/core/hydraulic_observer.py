@@ -86,11 +86,11 @@ class HydraulicObserver(FrictionObserver):
         x3 = self.x3hat
         drive = u - c.a2 * x2  # input of the x3hat equation, held over the sample
         x3_integral = x3 * self._i0 + drive * self._i1
-        tv = math.tanh(self.vartheta * x2)
+        tv = self.tanh_x2hat
         w = dt * x2 - dy
-        self.x2hat = (
-            x2 + c.a1 * x3_integral - dt * (self.theta1_hat * x2 + self.theta2_hat * tv) - self.k1 * w
-        )
+        new = x2 + c.a1 * x3_integral - dt * (self.theta1_hat * x2 + self.theta2_hat * tv) - self.k1 * w
+        self.x2hat = new
+        self.tanh_x2hat = math.tanh(self.vartheta * new)
         self.x3hat = x3 * self._e + drive * self._i0
         vw = self.vartheta * w
         self.theta1_hat += vw * x2
@@ -101,4 +101,4 @@ class HydraulicObserver(FrictionObserver):
 
     def acceleration(self, u: float) -> float:
         """The model's acceleration: the load pressure drives the speed, not ``u``."""
-        return super().acceleration(self.coeffs.a1 * self.x3hat)
+        return self.coeffs.a1 * self.x3hat - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat

@@ -65,7 +65,7 @@ class MechanicalLaw:
 
     def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
         x2 = obs.x2hat
-        friction = obs.theta1_hat * x2 + obs.theta2_hat * math.tanh(obs.vartheta * x2)
+        friction = obs.theta1_hat * x2 + obs.theta2_hat * obs.tanh_x2hat
         return friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
 
 

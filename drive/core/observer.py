@@ -100,24 +100,31 @@ class FrictionObserver:
 
     ``update`` is called once per sample with the measured position increment over the
     sample and the input ``u = torque / J`` that was actually applied during it.
+
+    ``tanh_x2hat`` is ``tanh(vartheta x2hat)``, the regressor's second component, kept with
+    the speed: the update, the model's acceleration, the law and the excitation monitor
+    all need it at the same estimate, and it is computed once a sample.  Set the speed
+    through :meth:`reset` or :meth:`set_speed`, which keep the two together.
     """
 
-    __slots__ = ("k1", "params", "theta1_hat", "theta2_hat", "vartheta", "x2hat")
+    __slots__ = ("k1", "params", "tanh_x2hat", "theta1_hat", "theta2_hat", "vartheta", "x2hat")
 
     def __init__(self, params: ObserverParams, state: ObserverState | None = None) -> None:
         self.params = params
         self.k1 = params.k1
         self.vartheta = params.vartheta
-        s = state or ObserverState()
-        self.x2hat = s.x2hat
-        self.theta1_hat = s.theta1_hat
-        self.theta2_hat = s.theta2_hat
+        self.reset(state or ObserverState())
 
     def reset(self, state: ObserverState) -> None:
         """Start again from ``state`` (the integral states follow from it)."""
-        self.x2hat = state.x2hat
+        self.set_speed(state.x2hat)
         self.theta1_hat = state.theta1_hat
         self.theta2_hat = state.theta2_hat
+
+    def set_speed(self, x2hat: float) -> None:
+        """Put the speed estimate at ``x2hat`` (the friction estimates stay)."""
+        self.x2hat = x2hat
+        self.tanh_x2hat = math.tanh(self.vartheta * x2hat)
 
     @property
     def state(self) -> ObserverState:
@@ -133,9 +140,11 @@ class FrictionObserver:
             dt: Sample time in seconds.
         """
         x2 = self.x2hat
-        tv = math.tanh(self.vartheta * x2)
+        tv = self.tanh_x2hat
         w = dt * x2 - dy  # integral of (x2hat - x2) over the sample, x2hat held
-        self.x2hat = x2 + dt * (u - self.theta1_hat * x2 - self.theta2_hat * tv) - self.k1 * w
+        new = x2 + dt * (u - self.theta1_hat * x2 - self.theta2_hat * tv) - self.k1 * w
+        self.x2hat = new
+        self.tanh_x2hat = math.tanh(self.vartheta * new)
         vw = self.vartheta * w
         self.theta1_hat += vw * x2
         self.theta2_hat += vw * tv
@@ -146,8 +155,7 @@ class FrictionObserver:
 
     def acceleration(self, u: float) -> float:
         """The model's acceleration at the estimates with input ``u`` (torque / J) held."""
-        x2 = self.x2hat
-        return u - self.theta1_hat * x2 - self.theta2_hat * math.tanh(self.vartheta * x2)
+        return u - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat
 
 
 def observer_derivative(

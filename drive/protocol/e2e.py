@@ -36,6 +36,25 @@ def profile2_crc(frame: bytes | bytearray, data_id: bytes) -> int:
     return int(_crc8h2f(frame[1:] + data_id))
 
 
+class Profile2Crc:
+    """:func:`profile2_crc` of one message's data id, for its per-tick frames.
+
+    A CRC continues from a previous result (``crc(a + b) == crc(b, crc(a))``), so the
+    data id's last step is a table of the 256 CRCs before it, built once: a frame then
+    costs one pass of the C core over its payload and one lookup, no concatenation.
+    """
+
+    __slots__ = ("_after_id",)
+
+    def __init__(self, data_id: int) -> None:
+        id_byte = bytes((data_id,))
+        self._after_id = tuple(int(_crc8h2f(id_byte, crc)) for crc in range(256))
+
+    def of_payload(self, payload: bytes | bytearray) -> int:
+        """The CRC of a frame whose bytes after byte 0 are ``payload``."""
+        return self._after_id[_crc8h2f(payload)]
+
+
 class E2EStatus(Enum):
     OK = "ok"
     OK_SOME_LOST = "ok, some lost"
@@ -52,6 +71,12 @@ class E2EStatus(Enum):
     def is_error(self) -> bool:
         """Counted against the window (a repetition is discarded, not counted)."""
         return self in (E2EStatus.WRONG_SEQUENCE, E2EStatus.INTERLEAVED, E2EStatus.ERROR)
+
+
+# the members as module names: an Enum member read from its class costs a lookup through
+# the enum's type (about 0.1 us on CPython 3.11), and these are read on every frame
+OK, OK_SOME_LOST, REPEATED = E2EStatus.OK, E2EStatus.OK_SOME_LOST, E2EStatus.REPEATED
+WRONG_SEQUENCE, INTERLEAVED = E2EStatus.WRONG_SEQUENCE, E2EStatus.INTERLEAVED
 
 
 class CounterCheck:
@@ -82,16 +107,16 @@ class CounterCheck:
         last = self.last
         if last is None:
             self.last, self.last_data = counter, data
-            return E2EStatus.OK
+            return OK
         delta = (counter - last) & 0xF
         if delta == 0:
-            return E2EStatus.REPEATED if data == self.last_data else E2EStatus.INTERLEAVED
+            return REPEATED if data == self.last_data else INTERLEAVED
         if delta > self.max_delta:
             back = 16 - delta
-            return E2EStatus.INTERLEAVED if back < self.jump else E2EStatus.WRONG_SEQUENCE
+            return INTERLEAVED if back < self.jump else WRONG_SEQUENCE
         self.lost += delta - 1
         self.last, self.last_data, self.jump = counter, data, delta
-        return E2EStatus.OK if delta == 1 else E2EStatus.OK_SOME_LOST
+        return OK if delta == 1 else OK_SOME_LOST
 
     def describe(self, counter: int) -> str:
         """Why ``counter`` was judged INTERLEAVED, in words."""
@@ -124,9 +149,9 @@ class E2EWindow:
 
     def record(self, status: E2EStatus) -> bool:
         """Take one check's result; False once the stream is invalid."""
-        if status is E2EStatus.REPEATED:
+        if status is REPEATED:
             return self.valid
-        error = status.is_error
+        error = status is not OK and status is not OK_SOME_LOST  # status.is_error
         self._bits = ((self._bits << 1) | error) & self._mask
         if error and self._bits.bit_count() > self.max_errors:
             self.valid = False

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from drive.errors import ConfigError, FrameError
-from drive.protocol.e2e import profile2_crc
+from drive.protocol.e2e import Profile2Crc
 from drive.protocol.layout import Layout, NotCompilable
 
 R = TypeVar("R", bound=tuple)  # type: ignore[type-arg]  # a NamedTuple
@@ -84,12 +84,13 @@ class MessageCodec(Generic[R]):
     """
 
     __slots__ = (
+        "_crc",
         "_decode",
-        "_id_byte",
         "_make",
         "_names",
         "_pack",
         "_tables",
+        "data_id",
         "frame_id",
         "length",
         "message",
@@ -124,7 +125,8 @@ class MessageCodec(Generic[R]):
                     f"{where}: message {self.name!r} has no signal {sig!r}{of_role}; "
                     f"it has {', '.join(sorted(have))}"
                 )
-        self._id_byte = None if crc is None else bytes((self._data_id(message, crc, where),))
+        self.data_id = None if crc is None else self._data_id(message, crc, where)  # E2E profile 2
+        self._crc = None if self.data_id is None else Profile2Crc(self.data_id)
         layout = compile_layout(message, self.signals)
         self._pack = layout.pack
         self._decode = layout.decode
@@ -159,16 +161,17 @@ class MessageCodec(Generic[R]):
             values = self._to_values(values)
         raw: int = self._pack(values)
         n = self.length
-        id_byte = self._id_byte
-        if id_byte is None:
+        crc = self._crc
+        if crc is None:
             return raw.to_bytes(n, "little")
-        return (raw | profile2_crc(raw.to_bytes(n, "little"), id_byte)).to_bytes(n, "little")
+        # the CRC is byte 0: the payload after it is the packed integer shifted down a byte
+        return (raw | crc.of_payload((raw >> 8).to_bytes(n - 1, "little"))).to_bytes(n, "little")
 
     def fields(self, data: bytes | bytearray) -> tuple[Any, ...]:
         """The record's fields as a plain tuple, checked (length, CRC, value tables)."""
         values = self._decode(data)  # checks the length
-        id_byte = self._id_byte
-        if id_byte is not None and profile2_crc(data, id_byte) != data[0]:
+        crc = self._crc
+        if crc is not None and crc.of_payload(data[1:]) != data[0]:
             raise FrameError(f"{self.name} (0x{self.frame_id:03X}): CRC mismatch")
         if self._tables:
             values = self._to_names(values)

@@ -19,9 +19,10 @@ from drive.core.units import TWO_PI, round_to_step
 from drive.errors import AnotherSender, ConfigError, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.drivetime import SampleClock
-from drive.protocol.e2e import CounterCheck, E2EStatus
+from drive.protocol.e2e import INTERLEAVED, OK, OK_SOME_LOST, CounterCheck, E2EStatus
 
-OK, OK_SOME_LOST = E2EStatus.OK, E2EStatus.OK_SOME_LOST
+_new_record = tuple.__new__  # a NamedTuple from a tuple in its field order, checked by no one
+
 
 Frame = tuple[int, bytes]
 
@@ -281,7 +282,7 @@ class BuiltinProfile(DriveProfile):
             data = bytes(msg.data)
             position, counter, sample, age = codec.feedback.fields(data)  # the tick's: no record
             status = self.feedback_check.check(counter, data)
-            if status is E2EStatus.INTERLEAVED:
+            if status is INTERLEAVED:
                 raise self._interleaved(codec.roles.feedback, arb, self.feedback_check, counter)
             if status is not OK and status is not OK_SOME_LOST:
                 raise FrameError(
@@ -292,7 +293,8 @@ class BuiltinProfile(DriveProfile):
                 raise FrameError(
                     f"{codec.roles.feedback}: sample {sample} is not after sample {self.clock.sample}"
                 )
-            return Position(position * self.q, None, self.clock.sample, age)
+            # the record without its Python-level __new__ (a third of a microsecond, every sample)
+            return _new_record(Position, (position * self.q, None, self.clock.sample, age))
         if arb == codec.status.frame_id:
             data = bytes(msg.data)
             st = codec.status.decode(data)

@@ -56,7 +56,6 @@ class DriveClock:
     def _wait(self, loop: ControlLoop, timeout: float, since: float) -> None:
         """Until every axis has a fresh position, then whatever else is queued; ``since``:
         when the last tick ended (monotonic ns)."""
-        before = [a.sample for a in loop.axes]
         now = loop.clock.ns
         deadline = now() + round(timeout * 1e9)
         queued_ns = -1  # how long the first frame read had waited for this process
@@ -71,7 +70,9 @@ class DriveClock:
         loop.drain()
         if (now() - since) * 1e-9 > self.timeout:  # that long since the last tick
             ours = queued_ns * 1e-9 > self.timeout  # the frames waited for us, or came late
-            for axis, was in zip(loop.axes, before, strict=True):
+            for axis in loop.axes:
+                # the sample before this wait: every axis was fresh at the tick, and answered
+                was = axis.answered
                 if was is not None and axis.sample is not None:
                     loop.supervisor.behind(axis.name, axis.sample - was, ours)
 

@@ -48,7 +48,12 @@ class Histogram:
         self.max = 0
 
     def add(self, value: int) -> None:
-        self.counts[_bucket(value)] += 1
+        if value >= _EXACT:  # _bucket(), written out: three of these a tick
+            shift = value.bit_length() - SUB_BITS - 1
+            index = (shift << SUB_BITS) + (value >> shift)
+            self.counts[index if index < BUCKETS else BUCKETS - 1] += 1
+        else:
+            self.counts[value if value > 0 else 0] += 1
         self.count += 1
         if value > self.max:
             self.max = value
@@ -99,7 +104,9 @@ class TailRms:
 
     def add(self, x: float) -> None:
         self._x_sq += x * x
-        self._x_max = _larger(self._x_max, abs(x))
+        a = abs(x)
+        if a > self._x_max or a != a:  # _larger(), written out: once a tick
+            self._x_max = a
         self._x_n += 1
         if self._x_n == self._block:
             self._sq.append(self._x_sq)

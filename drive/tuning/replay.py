@@ -121,7 +121,7 @@ def replay(
     exc = np.empty(n)
     resid = np.zeros(n)
     x2h[0], th1[0], th2[0] = obs.x2hat, obs.theta1_hat, obs.theta2_hat
-    monitor.update(obs.x2hat)
+    monitor.update(obs.x2hat, obs.tanh_x2hat)
     exc[0] = monitor.level
     since = run.samples_since
     torque_sum = run.torque_sum
@@ -138,7 +138,7 @@ def replay(
         dy = float(y[i]) - float(y[i - 1])
         resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
         obs.update(dy if cell is None else cell.increment(float(y[i]), h * x), u, h)
-        monitor.update(obs.x2hat)
+        monitor.update(obs.x2hat, obs.tanh_x2hat)
         x2h[i], th1[i], th2[i], exc[i] = obs.x2hat, obs.theta1_hat, obs.theta2_hat, monitor.level
         if progress is not None and i % step == 0:
             progress(i / n)
@@ -205,7 +205,8 @@ def replay_many(
             if cell:  # CountCell.increment: the prediction held within the cell's inner half
                 held, last = last, held
                 add(last, w, out=held)
-                np.clip(held, yi - half, yi + half, out=held)
+                # np.clip's Python wrappers cost more than the two ufuncs at this size
+                np.minimum(np.maximum(held, yi - half, out=held), yi + half, out=held)
                 sub(held, last, out=fed)
                 w -= fed
             else:

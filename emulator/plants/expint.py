@@ -39,16 +39,15 @@ def phi12(z: float) -> tuple[float, float]:
     return em1 / z, (em1 - z) / (z * z)
 
 
-def _phi1c(z: complex) -> complex:
+def _phi12c(z: complex) -> tuple[complex, complex]:
+    """``(phi1(z), phi2(z))`` of a complex ``z`` from one ``exp``."""
     if abs(z) < _SMALL:
-        return 1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))
-    return (cmath.exp(z) - 1.0) / z
-
-
-def _phi2c(z: complex) -> complex:
-    if abs(z) < _SMALL:
-        return 0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0))
-    return (cmath.exp(z) - 1.0 - z) / (z * z)
+        return (
+            1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0)),
+            0.5 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z / 120.0)),
+        )
+    e = cmath.exp(z)
+    return (e - 1.0) / z, (e - 1.0 - z) / (z * z)
 
 
 def _dphi1(z: float) -> float:
@@ -84,17 +83,25 @@ def pair_step(
     b2 = a21 * f1 - p * f2
     z = h * m
     dz2 = (p * p + a12 * a21) * h * h
-    if dz2 > 1e-12:
+    if dz2 > 1e-12:  # real eigenvalues (LuGre's stiff bristle, most samples): phi12 inlined
         dh = math.sqrt(dz2)
         za, zb = z + dh, z - dh
-        p1a, p2a = phi12(za)
-        p1b, p2b = phi12(zb)
+        if -_SMALL < za < _SMALL:
+            p1a, p2a = phi12(za)
+        else:
+            em1 = math.expm1(za)
+            p1a, p2a = em1 / za, (em1 - za) / (za * za)
+        if -_SMALL < zb < _SMALL:
+            p1b, p2b = phi12(zb)
+        else:
+            em1 = math.expm1(zb)
+            p1b, p2b = em1 / zb, (em1 - zb) / (zb * zb)
         al1, be1 = 0.5 * (p1a + p1b), (p1a - p1b) / (2.0 * dh)
         al2, be2 = 0.5 * (p2a + p2b), (p2a - p2b) / (2.0 * dh)
     elif dz2 < -1e-12:
         w = math.sqrt(-dz2)
         zc = complex(z, w)
-        c1, c2 = _phi1c(zc), _phi2c(zc)
+        c1, c2 = _phi12c(zc)  # complex eigenvalues (the hydraulic plant's, most samples)
         al1, be1 = c1.real, c1.imag / w
         al2, be2 = c2.real, c2.imag / w
     else:  # double eigenvalue: the divided differences become derivatives

@@ -35,7 +35,18 @@ class LuGrePlant(PlantState):
 
     def __init__(self, params: LuGreParams | None = None) -> None:
         super().__init__()
-        self.params = params or LuGreParams()
+        self.params = p = params or LuGreParams()
+        # what step() reads of the (frozen) parameters, in one tuple: it runs every sample
+        self._step_constants = (
+            p.sigma0,
+            p.sigma1,
+            p.sigma2,
+            p.fc,
+            p.fs - p.fc,
+            p.vs,
+            p.vs * p.vs,
+            1.0 / p.inertia,
+        )
 
     @property
     def bristle(self) -> float:
@@ -64,20 +75,20 @@ class LuGrePlant(PlantState):
         return [v, (torque - p.sigma2 * v - p.sigma1 * zd - p.sigma0 * z) / p.inertia, zd]
 
     def step(self, torque: float, dt: float) -> None:
-        p = self.params
+        s0, s1, s2, fc, rise, vs, vs2, inv_j = self._step_constants
         v, z = self._x2, self._x3
-        s0, s1, inv_j = p.sigma0, p.sigma1, 1.0 / p.inertia
-        stribeck = (p.fs - p.fc) * math.exp(-((v / p.vs) ** 2))
-        g = p.fc + stribeck
+        ratio = v / vs
+        stribeck = rise * math.exp(-(ratio * ratio))
+        g = fc + stribeck
         av = abs(v)
         sgn = (v > 0.0) - (v < 0.0)
         a = s0 * av / g
         zd = v - a * z
         # Jacobian of z' = v - s0 |v| z / g(v): d/dz = -a, d/dv below
-        dg = -2.0 * v / (p.vs * p.vs) * stribeck
+        dg = -2.0 * v / vs2 * stribeck
         fv = 1.0 - s0 * z * (sgn - av * dg / g) / g
-        f1 = (torque - p.sigma2 * v - s1 * zd - s0 * z) * inv_j
-        dv, dz, iv = pair_step(-(p.sigma2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt)
+        f1 = (torque - s2 * v - s1 * zd - s0 * z) * inv_j
+        dv, dz, iv = pair_step(-(s2 + s1 * fv) * inv_j, (s1 * a - s0) * inv_j, fv, -a, f1, zd, dt)
         self._x1 += v * dt + iv
         self._x2 = v + dv
         self._x3 = z + dz
