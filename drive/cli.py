@@ -96,6 +96,8 @@ def _tune(args: argparse.Namespace) -> int:
         progress=not args.json,
         bandwidth=args.bandwidth,
         axis=args.axis,
+        alpha1s=args.alpha1,
+        alpha2s=args.alpha2,
     )
     if report["warning"]:
         print(f"drive: warning: {report['warning']}", file=sys.stderr)
@@ -204,6 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=number(1e-3, 1e6),
         help="rad/s: also recommend tracking gains for it, within the delay the log shows",
     )
+    tune.add_argument(
+        "--alpha1",
+        type=number(1e-6, 1e8),
+        nargs="+",
+        help="tracking gains to predict in closed loop on the identified plant, with --alpha2 "
+        "(a grid of both; the one not given is the run's)",
+    )
+    tune.add_argument("--alpha2", type=number(1e-6, 1e8), nargs="+", help="see --alpha1")
     tune.add_argument("--out", help="folder for tune.json")
     tune.add_argument("--json", action="store_true", help="print the report as one JSON object")
     tune.set_defaults(func=_tune)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 import yaml
 
@@ -253,17 +255,7 @@ def test_tune_takes_the_run_folder_and_report_the_log(logged_run: Path) -> None:
 
 def test_the_horizon_residual_ranks_gains_as_their_true_speed_error(tmp_path: Path) -> None:
     # the 20 s demo run, through the in-process emulator bus, with the emulator's truth frames
-    emulator = tmp_path / "emulator.yaml"
-    emulator.write_text("truth: true\n")
-    settings = {"duration_s": 20.0, "controller": {"k1": 7.0}, "log": {"file": str(tmp_path / "traffic.blf")}}
-    (tmp_path / "controller.yaml").write_text(yaml.safe_dump(settings))
-    summary = run_controller(
-        str(tmp_path / "controller.yaml"),
-        {},
-        {"interface": "emulator", "channel": str(emulator)},
-        threading.Event(),
-    )
-    assert summary.error is None
+    emulated_run(tmp_path, "lugre", 20.0, truth=True)
     report = tune(tmp_path / "traffic.blf", None, None, [1.0, 3.0, 7.0], None, progress=False)
     by_horizon = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["horizon_residual_counts"])]
     by_truth = [c["k1"] for c in sorted(report["candidates"], key=lambda c: c["true_speed_rms_error"])]
@@ -373,3 +365,101 @@ def test_the_grid_in_one_pass_equals_each_candidate_replayed_alone(logged_run: P
             assert np.allclose(a, b, rtol=1e-9, atol=1e-12), (together.k1, together.vartheta, key)
         assert together.horizon_rms_counts == pytest.approx(alone.horizon_rms_counts, rel=1e-9)
         assert together.scores(run)["settle_s"] == alone.scores(run)["settle_s"]
+
+
+def emulated_run(
+    folder: Path,
+    plant: str,
+    seconds: float,
+    alpha1: float = 100.0,
+    alpha2: float = 100.0,
+    truth: bool = False,
+) -> tuple[Path, float]:
+    """A lockstep run (k1 = 7) on the in-process emulator bus, logged with its settings
+    beside; its log and its RMS tracking error."""
+    folder.mkdir(parents=True, exist_ok=True)
+    emulator = folder / "emulator.yaml"
+    emulator.write_text(yaml.safe_dump({"plant": plant, "truth": truth}))
+    log = folder / "traffic.blf"
+    controller = {"k1": 7.0, "alpha1": alpha1, "alpha2": alpha2}
+    settings = {"duration_s": seconds, "controller": controller, "log": {"file": str(log)}}
+    (folder / "controller.yaml").write_text(yaml.safe_dump(settings))
+    summary = run_controller(
+        str(folder / "controller.yaml"),
+        {},
+        {"interface": "emulator", "channel": str(emulator)},
+        threading.Event(),
+    )
+    assert summary.error is None
+    return log, summary.rms_tracking_error
+
+
+def test_tracking_gains_predicted_on_the_identified_plant_track_as_running_them(tmp_path: Path) -> None:
+    # the Coulomb plant is eq. (1): once the replay has identified it, the closed loop on the
+    # model must track as the emulated drive does, for the run's own gains and for others
+    log, measured = emulated_run(tmp_path / "online", "coulomb", 100.0, 100.0, 100.0)
+    report = tune(log, None, None, [7.0], None, progress=False, alpha1s=[400.0], alpha2s=[20.0, 100.0])
+    tracking = report["tracking"]
+    by_gains = {(c["alpha1"], c["alpha2"]): c for c in tracking["candidates"]}
+    own = by_gains[(100.0, 100.0)]
+    assert own["online"] and tracking["measured_rms_tracking_error"] == pytest.approx(measured, rel=1e-6)
+    assert own["rms_tracking_error"] == pytest.approx(measured, rel=0.05)
+    for a1, a2 in [(400.0, 20.0), (400.0, 100.0)]:
+        _, ran = emulated_run(tmp_path / f"{a1:g}-{a2:g}", "coulomb", 100.0, a1, a2)
+        assert by_gains[(a1, a2)]["rms_tracking_error"] == pytest.approx(ran, rel=0.05), (a1, a2)
+    best = tracking["recommended"]
+    assert best is not None
+    assert best["rms_tracking_error"] == min(c["rms_tracking_error"] for c in tracking["candidates"])
+    assert best["phase_margin_deg"] >= 45.0
+
+
+def test_a_model_that_misses_the_run_s_own_tracking_recommends_no_gains(tmp_path: Path) -> None:
+    # 20 s of LuGre: the bristles and an estimate still settling are not in eq. (1) and
+    # the model predicts the run's own tracking far from what the log measured
+    log, _ = emulated_run(tmp_path, "lugre", 20.0, 100.0, 100.0)
+    tracking = tune(log, None, None, [7.0], None, progress=False, alpha1s=[400.0])["tracking"]
+    assert not 1 / 1.5 <= tracking["predicted_over_measured"] <= 1.5
+    assert tracking["recommended"] is None
+    assert "not to be trusted" in tracking["why"]
+
+
+def test_the_identified_plant_steps_eq1_and_the_margin_is_the_bandwidth_rule_s() -> None:
+    pytest.importorskip("scipy")
+    from scipy.integrate import solve_ivp
+
+    from drive.tuning.predict import IdentifiedPlant, phase_margin_deg
+    from drive.tuning.tune import recommend_gains
+
+    plant = IdentifiedPlant(0.4, 1.0, 100.0, 2.0)
+    x1, x2 = 0.1, 0.02
+    for k in range(200):  # through zero speed, where tanh(100 x2) bends most
+        torque = -1.5 + 0.02 * k
+        exact = solve_ivp(
+            lambda t, s, u=torque: [s[1], u / 2.0 - 0.4 * s[1] - 1.0 * np.tanh(100.0 * s[1])],
+            (0.0, 1e-3),
+            [x1, x2],
+            rtol=1e-12,
+            atol=1e-14,
+        ).y[:, -1]
+        x1, x2 = plant.step(x1, x2, torque, 1e-3)
+        assert x1 == pytest.approx(exact[0], abs=1e-10) and x2 == pytest.approx(exact[1], abs=1e-7)
+        x1, x2 = float(exact[0]), float(exact[1])
+    for delay in (0.0, 500e-6):
+        rule = recommend_gains(100.0, delay)
+        assert phase_margin_deg(rule["alpha1"], rule["alpha2"], delay) == pytest.approx(
+            rule["phase_margin_deg"]
+        )
+
+
+def test_tune_predicts_a_grid_of_tracking_gains_from_the_command_line(logged_run: Path) -> None:
+    grid = ("--alpha1", "100", "400", "--alpha2", "50")
+    proc = run_cli("-m", "drive", "tune", str(logged_run), *grid, "--json")
+    assert proc.returncode == 0, proc.stderr
+    tracking = json.loads(proc.stdout)["tracking"]
+    pairs = [(c["alpha1"], c["alpha2"], c["online"]) for c in tracking["candidates"]]
+    assert pairs == [(100.0, 100.0, True), (100.0, 50.0, False), (400.0, 50.0, False)]  # the run's first
+    table = run_cli("-m", "drive", "tune", str(logged_run), *grid)
+    assert "tracking gains in closed loop on the identified plant" in table.stdout
+    assert "recommended tracking gains: " in table.stdout
+    bad = run_cli("-m", "drive", "tune", str(logged_run), "--alpha2", "-3")
+    assert bad.returncode == 2 and "--alpha2" in bad.stderr

@@ -46,6 +46,7 @@ class LoggedRun:
     torque: np.ndarray  # command answering each position (NaN where none was sent)
     feedback_time: np.ndarray  # log timestamps of the feedback frames
     command_time: np.ndarray  # log timestamp of the command answering each position
+    applied_age: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # reported, or -1
     telemetry: dict[str, np.ndarray] = field(default_factory=dict)  # by field, with "tick"
     truth_index: np.ndarray = field(default_factory=lambda: np.zeros(0))
     truth_speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -75,6 +76,7 @@ class _Series:
         self.since: list[int] = []
         self.torque_sum: list[float] = []
         self.fb_time: list[float] = []
+        self.ages: list[int] = []  # the applied age each position reported (-1: none)
         self.commands: dict[int, tuple[float, float]] = {}  # answered sample -> (torque, time)
         empty = np.zeros(0)
         self.run = LoggedRun(empty, empty, empty, empty, empty, empty, empty, empty)
@@ -96,6 +98,7 @@ class _Series:
         self.counts.append(counts)
         self.position.append(event.value)
         self.fb_time.append(t)
+        self.ages.append(-1 if event.applied_age is None else event.applied_age)
 
     def result(self) -> LoggedRun:
         run = self.run
@@ -109,6 +112,7 @@ class _Series:
         run.command_time = np.asarray([a[1] for a in answered])
         run.unanswered = int(np.isnan(run.torque).sum())
         run.feedback_time = np.asarray(self.fb_time)
+        run.applied_age = np.asarray(self.ages, dtype=int)
         run.inferred = self.timeline.inferred
         return run
 

@@ -5,16 +5,19 @@ from __future__ import annotations
 import itertools
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from drive.core.observer import ObserverParams
+from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.record import RunRecord, read_record, record_path
 from drive.runtime.settings import AxisSettings, DriveSettings, load_settings
+from drive.tuning.predict import TAIL, IdentifiedPlant, ModelRun, initial_speed
 from drive.tuning.replay import (
     ReplayResult,
     ReplaySetup,
@@ -94,6 +97,7 @@ def online_settings(log: Path, config: str | DriveSettings | None, dbc: str | No
     return OnlineRun(log, load_settings(None), NO_SETTINGS, None, dbc)
 
 
+TRUST_RATIO = 1.5  # the model's prediction of the run's own tracking against the log's, at most
 CROSSOVER = math.sqrt(2.0 + math.sqrt(5.0))  # crossover / pole of (2w s + w^2) / s^2
 MARGIN_DEG = 45.0  # phase margin kept against the measured delay
 
@@ -140,6 +144,8 @@ def tune(
     progress: bool = True,
     bandwidth: float | None = None,
     axis: str | None = None,
+    alpha1s: list[float] | None = None,
+    alpha2s: list[float] | None = None,
 ) -> dict[str, Any]:
     if log.is_dir():  # a run folder: its traffic log
         log = find_log(log)
@@ -176,7 +182,17 @@ def tune(
     latency = run.command_time - run.feedback_time
     latency = latency[np.isfinite(latency) & (latency >= 0)]
     delay = (float(np.percentile(latency, 99)) if latency.size else 0.0) + 0.5 * settings.dt
+    ages = run.applied_age[(run.applied_age >= 0) & (run.applied_age < NO_COMMAND)]
+    late = int(np.median(ages)) if ages.size else None  # samples after the one it answers
+    if late is not None:  # a command taken at a sample boundary is held from there on
+        delay = max(delay, (late + 0.5) * settings.dt)
     gains = None if bandwidth is None else recommend_gains(bandwidth, delay)
+    tracking = None
+    if alpha1s or alpha2s:
+        pairs = list(itertools.product(alpha1s or [c.alpha1], alpha2s or [c.alpha2]))
+        if gains is not None:
+            pairs.append((gains["alpha1"], gains["alpha2"]))
+        tracking = predict_tracking(run, settings, spec, best, pairs, late, delay, progress, known)
     warning = None
     if not known:
         warning = (
@@ -204,6 +220,86 @@ def tune(
         "candidates": scores,
         "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},
         "gains": gains,
+        "tracking": tracking,
+    }
+
+
+def predict_tracking(
+    run: LoggedRun,
+    settings: DriveSettings,
+    spec: AxisSettings,
+    best: dict[str, Any],
+    pairs: list[tuple[float, float]],
+    late: int | None,
+    delay_s: float,
+    progress: bool,
+    known: bool,
+) -> dict[str, Any]:
+    """Each pair of tracking gains in closed loop on the plant the recommended candidate
+    identified (:mod:`drive.tuning.predict`), the run's own gains first, beside the
+    tracking the log measured; the best pair whose phase margin holds."""
+    config = settings.controller_config(controller=spec.controller)
+    config = replace(config, observer=ObserverParams(k1=best["k1"], vartheta=best["vartheta"]))
+    plant = IdentifiedPlant(best["theta1_hat"], best["theta2_hat"], best["vartheta"], config.inertia)
+    reference = settings.make_reference(spec.reference)
+    samples = int(run.index[-1] - run.index[0]) + 1
+    online = (config.gains.alpha1, config.gains.alpha2) if known else None  # from poles, if given so
+    ordered = list(dict.fromkeys([*([online] if online else []), *pairs]))
+    show = stderr_progress(f"closed loop of {len(ordered)} gain pairs") if progress else None
+    # where the run started: its first position, and the speed the next ones say it had
+    steady = int(np.argmax(run.samples_since[1:] != 1)) + 1 if (run.samples_since[1:] != 1).any() else None
+    head = slice(0, steady)
+    held = run.torque_sum / np.maximum(run.samples_since, 1)
+    speed = initial_speed(plant, run.position[head].tolist(), held[head].tolist(), settings.dt)
+    start = (float(run.position[0]), speed)
+    model = ModelRun(plant, reference, samples, start, late or 0, settings.encoder_bits)
+    predicted = model.predict(config, ordered, online, delay_s, show)
+    if show is not None:
+        print(file=sys.stderr)
+    # what the run's own gains did: r - y at each observed sample, over the same tail
+    t = (run.index - run.index[0]) * settings.dt
+    error = np.array([reference(float(x))[0] for x in t]) - run.position
+    tail = error[t >= (1.0 - TAIL) * t[-1]]
+    measured = float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan
+    own = next((p for p in predicted if p.online), None)
+    ratio = own.rms_tracking_error / measured if own is not None and measured > 0 else None
+    trusted = ratio is not None and 1.0 / TRUST_RATIO <= ratio <= TRUST_RATIO
+    safe = [p for p in predicted if p.phase_margin_deg >= MARGIN_DEG]
+    chosen = min(safe, key=lambda p: p.rms_tracking_error) if safe and trusted else None
+    margin = f"{MARGIN_DEG:g} degrees of phase margin against the delay ({delay_s * 1e6:.0f} us)"
+    if not trusted:
+        why = (
+            "none: the run's own gains are not among the pairs (their settings are not known), so "
+            "the model is untested"
+            if ratio is None
+            else f"none: the model predicts the run's own tracking {ratio:.2g} times what the log "
+            f"measured (more than {TRUST_RATIO:g} either way): it leaves out what limits this plant's "
+            "tracking (friction dynamics eq. 1 does not have, say), and its ranking is not to be trusted"
+        )
+    elif chosen is None:
+        why = f"none: no pair keeps {margin}: lower the gains"
+    else:
+        why = (
+            f"the smallest predicted RMS tracking error among the pairs that keep {margin}; the "
+            f"model predicts the run's own tracking {ratio:.2f} times what the log measured"
+        )
+    return {
+        "model": {
+            "theta1": plant.theta1,
+            "theta2": plant.theta2,
+            "vartheta": plant.vartheta,
+            "inertia": plant.inertia,
+            "observer_k1": best["k1"],
+            "samples": samples,
+            "start_speed": speed,
+            "applied_late_samples": late or 0,
+            "delay_s": delay_s,
+        },
+        "measured_rms_tracking_error": measured,
+        "predicted_over_measured": ratio,
+        "candidates": [p.as_dict() for p in predicted],
+        "recommended": None if chosen is None else chosen.as_dict(),
+        "why": why,
     }
 
 
@@ -217,6 +313,10 @@ def final_mismatch(final: dict[str, Any], result: ReplayResult) -> float:
         last = float(series[-1])
         worst = max(worst, abs(logged - last) / max(abs(last), 1e-3))
     return worst
+
+
+def _row(cells: tuple[str, ...]) -> None:
+    print(" | ".join(f"{c:>12}" for c in cells))
 
 
 def print_table(report: dict[str, Any]) -> None:
@@ -241,7 +341,7 @@ def print_table(report: dict[str, Any]) -> None:
         "excitation",
         "true v err",
     )
-    print(" | ".join(f"{h:>12}" for h in head))
+    _row(head)
     for s in report["candidates"]:
         tv = s["true_speed_rms_error"]
         cells = (
@@ -255,7 +355,7 @@ def print_table(report: dict[str, Any]) -> None:
             f"{s['excitation_median']:.3g}",
             "n/a" if tv is None else f"{tv:.2e}",
         )
-        print(" | ".join(f"{c:>12}" for c in cells))
+        _row(cells)
     online = [s for s in report["candidates"] if s["online"]]
     if online and online[0]["telemetry_max_rel_error"] is not None:
         print(
@@ -274,3 +374,32 @@ def print_table(report: dict[str, Any]) -> None:
             f"tracking gains: alpha1 = {gains['alpha1']:.4g}, alpha2 = {gains['alpha2']:.4g} "
             f"(w = {gains['bandwidth']:.4g} rad/s): {gains['why']}"
         )
+    tracking = report.get("tracking")
+    if tracking:
+        print_tracking(tracking)
+
+
+def print_tracking(tracking: dict[str, Any]) -> None:
+    m = tracking["model"]
+    print(
+        f"tracking gains in closed loop on the identified plant (eq. 1 with th1 = {m['theta1']:.4g}, "
+        f"th2 = {m['theta2']:.4g}, vartheta = {m['vartheta']:g}; observer k1 = {m['observer_k1']:g}; "
+        f"{m['samples']} samples of the run's reference; commands applied {m['applied_late_samples']} "
+        f"samples late, as the drive reported), |r - y| over the last {TAIL:.0%}:"
+    )
+    _row(("alpha1", "alpha2", "rms", "max", "margin deg"))
+    for p in tracking["candidates"]:
+        _row(
+            (
+                f"{p['alpha1']:.4g}" + (" *" if p["online"] else ""),
+                f"{p['alpha2']:.4g}",
+                f"{p['rms_tracking_error']:.3e}",
+                f"{p['max_tracking_error']:.3e}",
+                f"{p['phase_margin_deg']:.1f}",
+            )
+        )
+    if any(p["online"] for p in tracking["candidates"]):
+        print(f"* the run's own gains; the log measured rms {tracking['measured_rms_tracking_error']:.3e}")
+    best = tracking["recommended"]
+    pick = "" if best is None else f"alpha1 = {best['alpha1']:.4g}, alpha2 = {best['alpha2']:.4g}: "
+    print(f"recommended tracking gains: {pick}{tracking['why']}.")
