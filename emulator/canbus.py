@@ -65,6 +65,8 @@ class EmulatorBus(can.BusABC):
             msg.timestamp = time.time()
             if self._matches_filters(msg):
                 return msg
+        if timeout is not None and timeout <= 0.0:  # a poll (the loop's drain, every tick)
+            return None
         return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:

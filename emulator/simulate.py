@@ -16,6 +16,7 @@ import numpy as np
 
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import quantum, reading
+from drive.core.excitation import level_series
 from drive.core.reference import make_reference
 from drive.core.timeline import NO_COMMAND, AppliedTorques
 from drive.errors import ConfigError
@@ -110,15 +111,9 @@ def simulate(scenario: Scenario) -> SimulationResult:
     n = scenario.ticks
     rec: dict[str, list[float]] = {name: [] for name in SIGNALS if name != "t"}
     r_, x1_, y_, x2_ = rec["r"], rec["x1"], rec["y"], rec["x2"]
-    xh_, th1_, th2_, u_, ex_ = (
-        rec["x2hat"],
-        rec["theta1_hat"],
-        rec["theta2_hat"],
-        rec["torque"],
-        rec["excitation"],
-    )
+    del rec["excitation"]  # from the speed estimates after the run, at once
+    xh_, th1_, th2_, u_ = rec["x2hat"], rec["theta1_hat"], rec["theta2_hat"], rec["torque"]
     obs = ctrl.observer
-    exc = ctrl.excitation
     step = ctrl.step
     start = time.perf_counter()
     for _ in range(n):
@@ -133,10 +128,12 @@ def simulate(scenario: Scenario) -> SimulationResult:
         th1_.append(obs.theta1_hat)
         th2_.append(obs.theta2_hat)
         u_.append(torque)
-        ex_.append(exc.level)
         plant.step(torque, dt)
-    wall = time.perf_counter() - start
     series = {"t": np.arange(n) * dt, **{name: np.asarray(values) for name, values in rec.items()}}
+    # the monitor's level after each sample, as the controller's own monitor had it (to rounding)
+    cfg = scenario.controller
+    series["excitation"] = level_series(series["x2hat"], cfg.excitation_window, dt, cfg.observer.vartheta)
+    wall = time.perf_counter() - start  # the record's arrays are part of the run's cost
     return SimulationResult(scenario, series, wall)
 
 

@@ -125,6 +125,7 @@ class AdaptiveController:
         # read on every sample: looked up once
         self._midpoint = config.law == "sampled"
         self._bounds = (config.speed_bound, config.theta_bound)
+        self._rounds = quantize is not None or self.resolution is not None  # else as_sent is the identity
         self.tick = 0  # positions observed
         self.sample = 0  # drive samples since the first position: the reference's time is sample * dt
         self.position = 0.0
@@ -222,7 +223,8 @@ class AdaptiveController:
         self.saturated = not -limit <= torque <= limit
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
-        torque = self.as_sent(torque)
+        if self._rounds:
+            torque = self.as_sent(torque)
         self.torque = torque
         return torque
 

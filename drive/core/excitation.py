@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from drive.errors import ConfigError
 
 
@@ -95,3 +97,24 @@ class ExcitationMonitor:
         m22 = (self._s22 + self.c22) * dt
         d = math.hypot(0.5 * (m11 - m22), m12)
         return max(0.0, 0.5 * (m11 + m22) - d)
+
+
+def level_series(x2hat: np.ndarray, window: float, dt: float, vartheta: float, block: int = 10) -> np.ndarray:
+    """:attr:`ExcitationMonitor.level` after each sample of a whole ``x2hat`` series, at
+    once: the monitor's window of blocks, its sums from cumulative sums (equal to the
+    monitor's running sums to rounding), for a record made after the run."""
+    probe = ExcitationMonitor(window, dt, vartheta, block)
+    blocks = probe.blocks
+    tv = np.tanh(vartheta * x2hat)
+    sums = []
+    for a, b in ((x2hat, x2hat), (x2hat, tv), (tv, tv)):
+        s = np.empty(a.size + 1)
+        s[0] = 0.0
+        np.cumsum(a * b, out=s[1:])
+        sums.append(s)
+    count = np.arange(1, x2hat.size + 1)  # updates so far, after each sample
+    start = np.maximum(0, count // block - blocks) * block
+    m11, m12, m22 = ((s[1:] - s[start]) * dt for s in sums)
+    d = np.hypot(0.5 * (m11 - m22), m12)
+    level: np.ndarray = np.maximum(0.0, 0.5 * (m11 + m22) - d)
+    return level

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from drive.core.encoder import CountCell, quantum
-from drive.core.excitation import ExcitationMonitor
+from drive.core.excitation import ExcitationMonitor, level_series
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.errors import ConfigError
 from drive.tuning.traffic import LoggedRun
@@ -231,7 +231,8 @@ def replay_many(
         horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
         series = [np.ascontiguousarray(a.T) for a in (x2h, t1, t2, resid)]  # a row a candidate
         # one candidate at a time: its rows stay in the cache, and no array of them all is made
-        levels = [_excitation_level(x, float(b), setup) for x, b in zip(series[0], v, strict=True)]
+        window, dt = setup.excitation_window, setup.dt
+        levels = [level_series(x, window, dt, float(b)) for x, b in zip(series[0], v, strict=True)]
         series.insert(3, np.array(levels))
     results = []
     t = run.index * setup.dt
@@ -240,27 +241,6 @@ def replay_many(
         r.horizon, r.horizon_rms_counts = horizon, float(horizons[j])
         results.append(r)
     return results
-
-
-def _excitation_level(x2h: np.ndarray, vartheta: float, setup: ReplaySetup) -> np.ndarray:
-    """:class:`ExcitationMonitor`'s level after each sample of one candidate's ``x2hat``
-    series: the same window of blocks, its sums from cumulative sums."""
-    probe = ExcitationMonitor(setup.excitation_window, setup.dt, vartheta)
-    block, blocks = probe.block, probe.blocks
-    tv = np.tanh(vartheta * x2h)
-    sums = []
-    for a, b in ((x2h, x2h), (x2h, tv), (tv, tv)):
-        s = np.empty(a.size + 1)
-        s[0] = 0.0
-        np.cumsum(a * b, out=s[1:])
-        sums.append(s)
-    count = np.arange(1, x2h.size + 1)  # updates so far, after each sample
-    start = np.maximum(0, count // block - blocks) * block
-    dt = setup.dt
-    m11, m12, m22 = ((s[1:] - s[start]) * dt for s in sums)
-    d = np.hypot(0.5 * (m11 - m22), m12)
-    level: np.ndarray = np.maximum(0.0, 0.5 * (m11 + m22) - d)
-    return level
 
 
 def _horizon_residuals(
