@@ -225,21 +225,33 @@ def replay_many(
         # the one-sample residual of each sample, from the estimates before it
         xp, a1, a2 = x2h[:-1], t1[:-1], t2[:-1]
         hs, us = h_all[1:, None], u_all[1:, None]
-        accel = us - a1 * xp - a2 * np.tanh(v * xp)
+        # (dy - (h x + h^2 / 2 (u - th1 x - th2 tanh(v x)))) / q, in place: at a hundred
+        # candidates each temporary is an array of the whole run's, to be allocated and touched
         resid = np.zeros((n, m))
-        resid[1:] = (dy_all[1:, None] - (hs * xp + 0.5 * hs * hs * accel)) / q
+        r, tmp = resid[1:], np.empty((n - 1, m))
+        mul(v, xp, out=r)
+        np.tanh(r, out=r)
+        r *= a2
+        mul(a1, xp, out=tmp)
+        sub(us, tmp, out=tmp)
+        sub(tmp, r, out=r)  # the acceleration
+        r *= 0.5 * hs * hs
+        mul(hs, xp, out=tmp)
+        add(tmp, r, out=r)
+        sub(dy_all[1:, None], r, out=r)
+        r /= q
+        del tmp
         horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
-        series = [np.ascontiguousarray(a.T) for a in (x2h, t1, t2, resid)]  # a row a candidate
-        # one candidate at a time: its rows stay in the cache, and no array of them all is made
+        # one candidate at a time, its speeds copied out (a column fits the cache, and the
+        # copy reuses the last one's memory): no transposed array of them all is made
         window, dt = setup.excitation_window, setup.dt
-        levels = [level_series(x, window, dt, float(b)) for x, b in zip(series[0], v, strict=True)]
-        series.insert(3, np.array(levels))
+        levels = [level_series(np.ascontiguousarray(x2h[:, j]), window, dt, float(v[j])) for j in range(m)]
     results = []
     t = run.index * setup.dt
-    for j, (a, b) in enumerate(candidates):
-        r = ReplayResult(a, b, t, *(s[j] for s in series))
-        r.horizon, r.horizon_rms_counts = horizon, float(horizons[j])
-        results.append(r)
+    for j, (a, b) in enumerate(candidates):  # each candidate's series: its column, a view
+        result = ReplayResult(a, b, t, x2h[:, j], t1[:, j], t2[:, j], levels[j], resid[:, j])
+        result.horizon, result.horizon_rms_counts = horizon, float(horizons[j])
+        results.append(result)
     return results
 
 
