@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -207,6 +208,22 @@ def test_in_process_emulator_bus_reproduces_the_offline_loop_bit_for_bit() -> No
     assert summary.ticks == round(DURATION * 1000)
     th1, th2 = offline(load_settings(None, overrides), codec)
     assert (summary.theta1_hat, summary.theta2_hat) == (th1, th2)
+
+
+def test_the_in_process_emulator_bus_applies_its_filters_to_what_is_queued() -> None:
+    # its recv takes queued answers without python-can's loop: the filters must still hold
+    codec = Codec()
+    enable = codec.control.encode(("Enable", 0))
+    heard = {}
+    for filters in (None, [{"can_id": codec.status.frame_id, "can_mask": 0x7FF}]):
+        bus = can.Bus(interface="emulator", can_filters=filters)
+        try:
+            bus.send(can.Message(arbitration_id=codec.control.frame_id, data=enable, is_extended_id=False))
+            heard[filters is None] = [m.arbitration_id for m in iter(partial(bus.recv, 0.0), None)]
+        finally:
+            bus.shutdown()
+    assert set(heard[True]) == {codec.status.frame_id, codec.feedback.frame_id}  # the drive answers both
+    assert heard[False] == [codec.status.frame_id]
 
 
 def test_in_process_emulator_bus_takes_an_emulator_file_and_its_faults(tmp_path: Path) -> None:
