@@ -463,3 +463,16 @@ def test_tune_predicts_a_grid_of_tracking_gains_from_the_command_line(logged_run
     assert "recommended tracking gains: " in table.stdout
     bad = run_cli("-m", "drive", "tune", str(logged_run), "--alpha2", "-3")
     assert bad.returncode == 2 and "--alpha2" in bad.stderr
+
+
+def test_a_predicted_run_the_controller_stops_is_reported_not_raised() -> None:
+    # an unstable identified plant (negative viscous friction) and a torque limit too small
+    # to hold it: the controller's divergence guard stops each predicted run
+    from drive.core.controller import ControllerConfig
+    from drive.core.reference import Chirp
+    from drive.tuning.predict import IdentifiedPlant, ModelRun
+
+    model = ModelRun(IdentifiedPlant(-50.0, 0.0, 100.0, 1.0), Chirp(), 3000, (0.0, 0.1), 0, 16)
+    (stopped,) = model.predict(ControllerConfig(torque_limit=1.0), [(100.0, 100.0)], (100.0, 100.0), 0.0)
+    assert stopped.rms_tracking_error is None and stopped.online
+    assert stopped.stopped is not None and "observer diverging" in stopped.stopped

@@ -23,7 +23,7 @@ from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import quantum, reading
 from drive.core.laws import TrackingGains
 from drive.core.reference import Reference
-from drive.errors import ConfigError
+from drive.errors import ConfigError, SafetyFault
 
 TAIL = 0.2  # the last fifth of the run, as the run's summary measures tracking
 
@@ -98,12 +98,13 @@ class GainPrediction:
 
     alpha1: float
     alpha2: float
-    rms_tracking_error: float  # rad, |r - y| over the last TAIL of the run
-    max_tracking_error: float
+    rms_tracking_error: float | None  # rad, |r - y| over the last TAIL of the run; None: stopped
+    max_tracking_error: float | None
     phase_margin_deg: float
     online: bool = False  # the run's own gains
+    stopped: str | None = None  # why the controller stopped the predicted run (a divergence)
 
-    def as_dict(self) -> dict[str, float | bool]:
+    def as_dict(self) -> dict[str, float | bool | str | None]:
         return {
             "alpha1": self.alpha1,
             "alpha2": self.alpha2,
@@ -111,6 +112,7 @@ class GainPrediction:
             "max_tracking_error": self.max_tracking_error,
             "phase_margin_deg": self.phase_margin_deg,
             "online": self.online,
+            "stopped": self.stopped,
         }
 
 
@@ -168,9 +170,13 @@ class ModelRun:
         (``online``: the pair the run used, marked); phase margins against ``margin_delay_s``."""
         out = []
         for i, (a1, a2) in enumerate(gains):
-            rms, largest = self.closed_loop(replace(config, gains=TrackingGains(a1, a2)))
             margin = phase_margin_deg(a1, a2, margin_delay_s)
-            out.append(GainPrediction(a1, a2, rms, largest, margin, (a1, a2) == online))
+            try:
+                rms, largest = self.closed_loop(replace(config, gains=TrackingGains(a1, a2)))
+            except SafetyFault as exc:  # the controller's own guard stopped it: diverged
+                out.append(GainPrediction(a1, a2, None, None, margin, (a1, a2) == online, str(exc)))
+            else:
+                out.append(GainPrediction(a1, a2, rms, largest, margin, (a1, a2) == online))
             if progress is not None:
                 progress((i + 1) / len(gains))
         return out

@@ -262,15 +262,16 @@ def predict_tracking(
     tail = error[t >= (1.0 - TAIL) * t[-1]]
     measured = float(np.sqrt(np.mean(tail * tail))) if tail.size else math.nan
     own = next((p for p in predicted if p.online), None)
-    ratio = own.rms_tracking_error / measured if own is not None and measured > 0 else None
+    own_rms = None if own is None else own.rms_tracking_error
+    ratio = own_rms / measured if own_rms is not None and measured > 0 else None
     trusted = ratio is not None and 1.0 / TRUST_RATIO <= ratio <= TRUST_RATIO
-    safe = [p for p in predicted if p.phase_margin_deg >= MARGIN_DEG]
-    chosen = min(safe, key=lambda p: p.rms_tracking_error) if safe and trusted else None
+    safe = [p for p in predicted if p.phase_margin_deg >= MARGIN_DEG and p.rms_tracking_error is not None]
+    chosen = min(safe, key=lambda p: p.rms_tracking_error or 0.0) if safe and trusted else None
     margin = f"{MARGIN_DEG:g} degrees of phase margin against the delay ({delay_s * 1e6:.0f} us)"
     if not trusted:
         why = (
-            "none: the run's own gains are not among the pairs (their settings are not known), so "
-            "the model is untested"
+            "none: the run's own gains are not among the pairs (their settings are not known), or "
+            "their predicted run stopped, so the model is untested"
             if ratio is None
             else f"none: the model predicts the run's own tracking {ratio:.2g} times what the log "
             f"measured (more than {TRUST_RATIO:g} either way): it leaves out what limits this plant's "
@@ -389,15 +390,19 @@ def print_tracking(tracking: dict[str, Any]) -> None:
     )
     _row(("alpha1", "alpha2", "rms", "max", "margin deg"))
     for p in tracking["candidates"]:
+        stopped = p["rms_tracking_error"] is None
         _row(
             (
                 f"{p['alpha1']:.4g}" + (" *" if p["online"] else ""),
                 f"{p['alpha2']:.4g}",
-                f"{p['rms_tracking_error']:.3e}",
-                f"{p['max_tracking_error']:.3e}",
+                "stopped" if stopped else f"{p['rms_tracking_error']:.3e}",
+                "stopped" if stopped else f"{p['max_tracking_error']:.3e}",
                 f"{p['phase_margin_deg']:.1f}",
             )
         )
+    for p in tracking["candidates"]:
+        if p["stopped"]:
+            print(f"alpha1 = {p['alpha1']:.4g}, alpha2 = {p['alpha2']:.4g}: stopped: {p['stopped']}")
     if any(p["online"] for p in tracking["candidates"]):
         print(f"* the run's own gains; the log measured rms {tracking['measured_rms_tracking_error']:.3e}")
     best = tracking["recommended"]
