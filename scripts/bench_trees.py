@@ -53,6 +53,18 @@ def measure(tree: Path) -> dict[str, float]:
     return figures
 
 
+def commit(tree: Path) -> str:
+    """The checkout's commit, and whether its files differ from it."""
+    git = ["git", "-C", str(tree)]
+    head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=False)
+    dirty = subprocess.run(
+        [*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    )
+    if head.returncode != 0:
+        return f"{tree} (not a git checkout)"
+    return head.stdout.strip() + (" with local changes" if dirty.stdout.strip() else "")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("other", type=Path, help="the other checkout (the baseline)")
@@ -67,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         ratios = [new[key] / old[key] for old, new in pairs]
         print(f"{key + ', median ratio':38} {'':9} {'':9} {statistics.median(ratios):13.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"other": str(args.other), "pairs": pairs}, indent=2) + "\n")
+        record = {"other": commit(args.other), "this": commit(HERE), "pairs": pairs}
+        Path(args.json).write_text(json.dumps(record, indent=2) + "\n")
     return 0
 
 
