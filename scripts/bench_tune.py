@@ -70,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:14} min {min(ts):6.2f} s  median {statistics.median(ts):6.2f} s")
     ratio = statistics.median(times["one at a time"]) / statistics.median(times["one pass"])
     print(f"  one pass is {ratio:.1f}x faster (medians)")
+    # drive tune makes one pass in a fresh process: its arrays' memory touched the first time
+    print(f"  the first pass of this process (as drive tune runs it): {times['one pass'][0]:.2f} s")
     worst = 0.0
     for a, b in zip(together, alone, strict=True):
         for x, y in ((a.theta1[-1], b.theta1[-1]), (a.theta2[-1], b.theta2[-1])):
