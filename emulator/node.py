@@ -32,14 +32,11 @@ from drive.protocol.profile import DriveState, FaultCode
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
-from emulator.protocols import Act, BuiltinSide, DriveSide, FaultRequest, ODriveSide
+from emulator.protocols import OTHER, SYNC, TORQUE, Act, BuiltinSide, DriveSide, FaultRequest, ODriveSide
 from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
-# enum members read on every frame, as module names: a member read from its class is a
-# lookup through the enum's type (about 0.1 us on CPython 3.11)
-ENABLED = DriveState.ENABLED
-TORQUE, SYNC, OTHER = Act.TORQUE, Act.SYNC, Act.OTHER
+ENABLED = DriveState.ENABLED  # read on every sample: as emulator.protocols's TORQUE, SYNC, OTHER
 
 
 @dataclass

@@ -58,10 +58,10 @@ class Action(NamedTuple):
     answers: int | None = None
 
 
-# read on every command frame: the member as a module name (a read through the enum's type
-# costs about 0.1 us on CPython 3.11), and the record made from a tuple in its field order
+# read on every frame: the members as module names (a read through the enum's type costs
+# about 0.1 us on CPython 3.11), and the record made from a tuple in its field order
 # without Action's Python-level __new__
-TORQUE = Act.TORQUE
+TORQUE, SYNC, OTHER = Act.TORQUE, Act.SYNC, Act.OTHER
 _new_record = tuple.__new__
 
 

@@ -109,9 +109,9 @@ def simulate(scenario: Scenario) -> SimulationResult:
     bits = scenario.encoder_bits
     q = None if bits is None else quantum(bits)
     n = scenario.ticks
-    rec: dict[str, list[float]] = {name: [] for name in SIGNALS if name != "t"}
+    # the excitation comes from the speed estimates after the run, at once
+    rec: dict[str, list[float]] = {name: [] for name in SIGNALS if name not in ("t", "excitation")}
     r_, x1_, y_, x2_ = rec["r"], rec["x1"], rec["y"], rec["x2"]
-    del rec["excitation"]  # from the speed estimates after the run, at once
     xh_, th1_, th2_, u_ = rec["x2hat"], rec["theta1_hat"], rec["theta2_hat"], rec["torque"]
     obs = ctrl.observer
     step = ctrl.step

@@ -29,10 +29,19 @@ ALPHA1 = [100.0, 400.0]
 ALPHA2 = [20.0, 100.0]
 
 
-def run(folder: Path, plant: str, seconds: float, alpha1: float, alpha2: float) -> tuple[Path, float]:
-    """A logged lockstep run; its log and its RMS tracking error."""
-    folder.mkdir(parents=True)
-    (folder / "emulator.yaml").write_text(yaml.safe_dump({"plant": plant}))
+def run(
+    folder: Path,
+    plant: str,
+    seconds: float,
+    alpha1: float = 100.0,
+    alpha2: float = 100.0,
+    truth: bool = False,
+) -> tuple[Path, float]:
+    """A logged lockstep run (k1 = 7) through the in-process emulator bus, its settings
+    beside the log (``truth``: with the emulator's truth frames); its log and its RMS
+    tracking error."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "emulator.yaml").write_text(yaml.safe_dump({"plant": plant, "truth": truth}))
     log = folder / "traffic.blf"
     settings = {
         "duration_s": seconds,

@@ -19,6 +19,7 @@ from drive.tuning.traffic import read_log
 from drive.tuning.tune import tune
 from emulator.node import DriveNode
 from emulator.settings import EmulatorSettings
+from scripts.predict_gains import run as emulated_run
 from tests.conftest import run_cli
 
 DURATION = 2.0
@@ -365,33 +366,6 @@ def test_the_grid_in_one_pass_equals_each_candidate_replayed_alone(logged_run: P
             assert np.allclose(a, b, rtol=1e-9, atol=1e-12), (together.k1, together.vartheta, key)
         assert together.horizon_rms_counts == pytest.approx(alone.horizon_rms_counts, rel=1e-9)
         assert together.scores(run)["settle_s"] == alone.scores(run)["settle_s"]
-
-
-def emulated_run(
-    folder: Path,
-    plant: str,
-    seconds: float,
-    alpha1: float = 100.0,
-    alpha2: float = 100.0,
-    truth: bool = False,
-) -> tuple[Path, float]:
-    """A lockstep run (k1 = 7) on the in-process emulator bus, logged with its settings
-    beside; its log and its RMS tracking error."""
-    folder.mkdir(parents=True, exist_ok=True)
-    emulator = folder / "emulator.yaml"
-    emulator.write_text(yaml.safe_dump({"plant": plant, "truth": truth}))
-    log = folder / "traffic.blf"
-    controller = {"k1": 7.0, "alpha1": alpha1, "alpha2": alpha2}
-    settings = {"duration_s": seconds, "controller": controller, "log": {"file": str(log)}}
-    (folder / "controller.yaml").write_text(yaml.safe_dump(settings))
-    summary = run_controller(
-        str(folder / "controller.yaml"),
-        {},
-        {"interface": "emulator", "channel": str(emulator)},
-        threading.Event(),
-    )
-    assert summary.error is None
-    return log, summary.rms_tracking_error
 
 
 def test_tracking_gains_predicted_on_the_identified_plant_track_as_running_them(tmp_path: Path) -> None:

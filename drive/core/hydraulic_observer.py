@@ -101,4 +101,4 @@ class HydraulicObserver(FrictionObserver):
 
     def acceleration(self, u: float) -> float:
         """The model's acceleration: the load pressure drives the speed, not ``u``."""
-        return self.coeffs.a1 * self.x3hat - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat
+        return FrictionObserver.acceleration(self, self.coeffs.a1 * self.x3hat)

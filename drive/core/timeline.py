@@ -64,16 +64,14 @@ class AppliedTorques:
             ForeignCommand: no command of ours answers ``interval - age`` (with ``strict``;
                 else the report is dropped and the torque inferred, as for a lost one).
         """
-        mask = self._mask
-        answered = interval - age
-        if age != NO_COMMAND and self._cmd_at[answered & mask] != answered:  # not sent()
+        if age != NO_COMMAND and self.sent(interval - age) is None:
             if not strict:
                 return
             raise ForeignCommand(
                 f"the drive applied a command answering sample {interval - age}, which this "
                 "controller did not send"
             )
-        i = interval & mask
+        i = interval & self._mask
         self._rep_at[i] = interval
         self._rep_age[i] = age
 
@@ -90,18 +88,13 @@ class AppliedTorques:
 
     def held(self, interval: int) -> float:
         """The torque over ``[interval, interval + 1]``: reported, else inferred."""
-        mask = self._mask
-        i = interval & mask
-        if self._rep_at[i] == interval:  # reported (every sample but a lost frame's): reported()
-            age = self._rep_age[i]
-            if age == NO_COMMAND:
-                return 0.0
-            answered = interval - age
-            j = answered & mask
-            return self._cmd_torque[j] if self._cmd_at[j] == answered else 0.0
+        torque = self.reported(interval)
+        if torque is not None:
+            return torque
         self.inferred += 1
         newest = min(self.newest, interval)
         oldest = -1 if self.hold is None else interval - self.hold
+        mask = self._mask
         for a in range(newest, max(oldest, newest - mask), -1):
             if self._cmd_at[a & mask] == a:
                 return self._cmd_torque[a & mask]

@@ -22,13 +22,6 @@ _EXACT = 2 * _SUB  # values below this have a bucket each
 BUCKETS = _SUB * 48  # up to 2**47 ns (a day and a half)
 
 
-def _bucket(value: int) -> int:
-    if value < _EXACT:
-        return max(value, 0)
-    shift = value.bit_length() - SUB_BITS - 1
-    return min((shift << SUB_BITS) + (value >> shift), BUCKETS - 1)
-
-
 def _lower(index: int) -> int:
     """The smallest value of bucket ``index``."""
     if index < _EXACT:
@@ -48,7 +41,7 @@ class Histogram:
         self.max = 0
 
     def add(self, value: int) -> None:
-        if value >= _EXACT:  # _bucket(), written out: three of these a tick
+        if value >= _EXACT:  # 64 buckets to each power of two; below, one a nanosecond
             shift = value.bit_length() - SUB_BITS - 1
             index = (shift << SUB_BITS) + (value >> shift)
             self.counts[index if index < BUCKETS else BUCKETS - 1] += 1
@@ -104,9 +97,7 @@ class TailRms:
 
     def add(self, x: float) -> None:
         self._x_sq += x * x
-        a = abs(x)
-        if a > self._x_max or a != a:  # _larger(), written out: once a tick
-            self._x_max = a
+        self._x_max = _larger(self._x_max, abs(x))
         self._x_n += 1
         if self._x_n == self._block:
             self._sq.append(self._x_sq)

@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import quantum, reading
@@ -59,15 +60,19 @@ class IdentifiedPlant:
 
 
 def initial_speed(
-    plant: IdentifiedPlant, position: list[float], torque: list[float], dt: float, fit: int = 50
+    plant: IdentifiedPlant, position: Any, torque_sum: Any, samples_since: Any, dt: float, fit: int = 50
 ) -> float:
-    """The speed at ``position[0]`` that best explains the next positions (up to ``fit``)
-    under the torques held before each (``torque[i]``: over the sample before
-    ``position[i]``), by least squares on the model: an encoder's steps average out of a
-    fit over tens of samples where one difference would be off by a count a sample."""
-    n = min(fit, len(position) - 1)
+    """The speed at ``position[0]`` that best explains the next positions (up to ``fit``,
+    and not past the first gap: ``samples_since[i]`` must be 1) under the torques the log
+    says were held before each, by least squares on the model: an encoder's steps average
+    out of a fit over tens of samples where one difference would be off by a count."""
+    n = 0
+    while n < min(fit, len(position) - 1) and samples_since[n + 1] == 1:
+        n += 1
     if n < 2:
         return 0.0
+    position = [float(y) for y in position[: n + 1]]
+    torque = [float(u) for u in torque_sum[: n + 1]]  # one sample each: the torque held
 
     def positions(x2: float) -> list[float]:
         x1, out = position[0], []
@@ -104,16 +109,8 @@ class GainPrediction:
     online: bool = False  # the run's own gains
     stopped: str | None = None  # why the controller stopped the predicted run (a divergence)
 
-    def as_dict(self) -> dict[str, float | bool | str | None]:
-        return {
-            "alpha1": self.alpha1,
-            "alpha2": self.alpha2,
-            "rms_tracking_error": self.rms_tracking_error,
-            "max_tracking_error": self.max_tracking_error,
-            "phase_margin_deg": self.phase_margin_deg,
-            "online": self.online,
-            "stopped": self.stopped,
-        }
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -247,10 +247,7 @@ def predict_tracking(
     ordered = list(dict.fromkeys([*([online] if online else []), *pairs]))
     show = stderr_progress(f"closed loop of {len(ordered)} gain pairs") if progress else None
     # where the run started: its first position, and the speed the next ones say it had
-    steady = int(np.argmax(run.samples_since[1:] != 1)) + 1 if (run.samples_since[1:] != 1).any() else None
-    head = slice(0, steady)
-    held = run.torque_sum / np.maximum(run.samples_since, 1)
-    speed = initial_speed(plant, run.position[head].tolist(), held[head].tolist(), settings.dt)
+    speed = initial_speed(plant, run.position, run.torque_sum, run.samples_since, settings.dt)
     start = (float(run.position[0]), speed)
     model = ModelRun(plant, reference, samples, start, late or 0, settings.encoder_bits)
     predicted = model.predict(config, ordered, online, delay_s, show)
@@ -265,8 +262,13 @@ def predict_tracking(
     own_rms = None if own is None else own.rms_tracking_error
     ratio = own_rms / measured if own_rms is not None and measured > 0 else None
     trusted = ratio is not None and 1.0 / TRUST_RATIO <= ratio <= TRUST_RATIO
-    safe = [p for p in predicted if p.phase_margin_deg >= MARGIN_DEG and p.rms_tracking_error is not None]
-    chosen = min(safe, key=lambda p: p.rms_tracking_error or 0.0) if safe and trusted else None
+    # the pairs that keep their margin and whose predicted run was not stopped, best first
+    ranked = sorted(
+        (p.rms_tracking_error, i)
+        for i, p in enumerate(predicted)
+        if p.rms_tracking_error is not None and p.phase_margin_deg >= MARGIN_DEG
+    )
+    chosen = predicted[ranked[0][1]] if ranked and trusted else None
     margin = f"{MARGIN_DEG:g} degrees of phase margin against the delay ({delay_s * 1e6:.0f} us)"
     if not trusted:
         why = (
