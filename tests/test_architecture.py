@@ -143,3 +143,18 @@ def test_every_package_is_in_the_wheel() -> None:
         for p in (ROOT / top).rglob("__init__.py")
     }
     assert found <= listed, sorted(found - listed)
+
+
+def test_the_control_loop_runs_without_numpy() -> None:
+    # the controller's process (its loop, the emulator bus in lockstep) keeps its memory
+    # small: numpy (12 MiB resident) is for simulations, tuning and plots, imported there
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, can, drive.runtime.app, emulator.canbus\n"
+        "print(drive.runtime.app.run_controller(None, {'duration_s': 0.05}, {'interface': 'emulator'},"
+        " __import__('threading').Event()).ticks, 'numpy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.split() == ["50", "False"], out.stdout + out.stderr

@@ -12,10 +12,12 @@ is the last ``blocks`` complete blocks plus the samples of the current one.
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from drive.errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class ExcitationMonitor:
@@ -103,6 +105,8 @@ def level_series(x2hat: np.ndarray, window: float, dt: float, vartheta: float, b
     """:attr:`ExcitationMonitor.level` after each sample of a whole ``x2hat`` series, at
     once: the monitor's window of blocks, its sums from cumulative sums (equal to the
     monitor's running sums to rounding), for a record made after the run."""
+    import numpy as np  # here: the controller's own process never needs it (12 MiB resident)
+
     probe = ExcitationMonitor(window, dt, vartheta, block)
     blocks = probe.blocks
     tv = np.tanh(vartheta * x2hat)
