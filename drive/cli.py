@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from drive import __version__
+from drive.base.build import build_name
 from drive.base.cliargs import OneLineParser, bus_arguments, number
 from drive.core.reference import REFERENCES
 from drive.errors import ConfigError, DriveError
@@ -158,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
         "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
         epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__} ({build_name()})")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="the controller node on a CAN bus")

@@ -14,9 +14,8 @@ state by some SYNCs, a drive that takes 0x6060 = 10 but stays in its old mode.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, cast
+from typing import Any, cast
 
 import can
 
@@ -26,18 +25,7 @@ from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CiA402State as S
 from drive.protocol.profile import DriveState, Frame
 from emulator.protocols import Act, Action, DriveSide
-
-
-@dataclass(frozen=True)
-class CiA402Quirks:
-    """How the emulated drive departs from the ideal one (``cia402:`` in its settings)."""
-
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"statusword_lag": (0, 16)}
-
-    eds: str | None = None  # the drive's EDS; default the shipped generic CST drive
-    start_in_fault: bool = False  # as after a power cycle with an error latched
-    statusword_lag: int = 0  # SYNCs by which the statusword in TPDO1 lags the state
-    refuse_cst: bool = False  # takes 0x6060 = 10, but 0x6061 stays at its old mode
+from emulator.settings import CiA402Quirks
 
 
 class _Outbox:

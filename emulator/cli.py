@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drive import __version__
+from drive.base.build import build_name
 from drive.base.cliargs import OneLineParser, number
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
@@ -312,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
         "processes (run), or in a closed loop offline (simulate).",
         epilog="Each command's options: emulator COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__} ({build_name()})")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="offline closed loop in simulated time")
     add_scenario_arguments(sim)

@@ -162,17 +162,12 @@ class DriveNode:
             return False
         try:
             action = self.side.action(msg, self.stats.steps)
-        except FaultRequest as exc:
+        except FrameError as exc:  # a FaultRequest faults an enabled drive too
             self._answer()
             self.stats.invalid_commands += 1
             self.last_refusal = str(exc)
-            if self.state == DriveState.ENABLED:
+            if isinstance(exc, FaultRequest) and self.state == DriveState.ENABLED:
                 self._to_fault(exc.fault)
-            return False
-        except FrameError as exc:
-            self._answer()
-            self.stats.invalid_commands += 1
-            self.last_refusal = str(exc)
             return False
         self._answer()
         if action is None:

@@ -11,7 +11,6 @@ from drive.base.realtime import RealtimeSettings
 from drive.configfile import build, load_yaml
 from drive.errors import ConfigError
 from drive.protocol.profile import check_node_ids
-from emulator.cia402_drive import CiA402Quirks
 from emulator.faults import FaultSettings
 
 
@@ -62,6 +61,18 @@ class EmulatorAxis:
     plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5
+
+
+@dataclass(frozen=True)
+class CiA402Quirks:
+    """How the emulated drive departs from the ideal one (``cia402:`` in its settings)."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"statusword_lag": (0, 16)}
+
+    eds: str | None = None  # the drive's EDS; default the shipped generic CST drive
+    start_in_fault: bool = False  # as after a power cycle with an error latched
+    statusword_lag: int = 0  # SYNCs by which the statusword in TPDO1 lags the state
+    refuse_cst: bool = False  # takes 0x6060 = 10, but 0x6061 stays at its old mode
 
 
 @dataclass(frozen=True)

@@ -175,46 +175,56 @@ def instant(seconds: float, fast: bool = True) -> dict[str, Any]:
     return summary
 
 
+class AllocationsPerTick(InstantDrive):
+    """The instant bus, taking tracemalloc's figures as each command arrives: from one
+    command to the next is one whole tick (the wait, the feedback taken in, the command
+    made and sent), whatever the build (a compiled loop's methods cannot be wrapped)."""
+
+    def __init__(self, codec: Codec, skip: int = 100) -> None:
+        super().__init__(codec)
+        self.skip = skip  # ticks of the run's fixed memory, first
+        self.peaks: list[int] = []
+        self.kept: list[int] = []
+        self.start = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        import tracemalloc
+
+        if msg.arbitration_id == self.codec.command.frame_id and tracemalloc.is_tracing():
+            current, peak = tracemalloc.get_traced_memory()
+            if self.k > self.skip:
+                self.peaks.append(peak - self.start)
+                self.kept.append(current - self.start)
+            tracemalloc.reset_peak()
+            self.start = current
+        super().send(msg, timeout)
+
+
 def tick_bytes(seconds: float = 2.0) -> dict[str, float]:
     """What a tick allocates on the instant bus, by tracemalloc (its own run, untimed):
-    each tick's peak above the memory in use when its wait for the position began, which
-    counts every object alive at once in it (the frames and the rest), and what stays."""
+    each tick's peak above the memory in use when the previous command went out, which
+    counts every object alive at once in it (both frames and the rest), and what stays."""
     import statistics
     import tracemalloc
 
     codec = Codec()
     settings = load_settings(None, {"duration_s": seconds, "telemetry_every": 0})
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
-    bus = InstantDrive(codec)
+    bus = AllocationsPerTick(codec)
     loop = make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)])
-    peaks: list[int] = []
-    kept: list[int] = []
-    tick = loop.tick
-    start = [0]
-
-    def measured(*args: Any) -> None:
-        tick(*args)
-        current, peak = tracemalloc.get_traced_memory()
-        if loop.stats.ticks > 100:  # after the first blocks of the run's fixed memory
-            peaks.append(peak - start[0])
-            kept.append(current - start[0])
-        tracemalloc.reset_peak()
-        start[0] = tracemalloc.get_traced_memory()[0]
-
-    loop.tick = measured  # type: ignore[method-assign, assignment]
     tracemalloc.start()
     try:
         run_loop(settings, loop)
     finally:
         tracemalloc.stop()
         bus.shutdown()
+    peaks, kept = sorted(bus.peaks), bus.kept
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
     frame = can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=False)
     message = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
     del frame
-    peaks.sort()
     return {
         "peak_median_bytes": statistics.median(peaks),
         "peak_p99_bytes": peaks[int(0.99 * len(peaks))],

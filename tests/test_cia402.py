@@ -18,9 +18,8 @@ from drive.errors import ConfigError
 from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.profile import DriveState, Position, State
-from emulator.cia402_drive import CiA402Quirks
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
+from emulator.settings import CiA402Quirks, EmulatorSettings
 from tests.conftest import run_against_nodes
 
 NODE = 5
@@ -329,6 +328,27 @@ def test_a_silent_bus_names_the_node(virtual_buses: Callable[[str], can.BusABC])
     )
 
 
+NMT_PRE_OPERATIONAL = can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False)
+
+
+def at_sample(node: DriveNode, sample: int, syncs: dict[str, int], action: Callable[[], Any]) -> None:
+    """``action`` once, as the emulated drive makes its feedback of ``sample``; the SYNCs
+    it had counted then go in ``syncs["at_nmt"]``.  Through the drive's protocol side,
+    which stays interpreted in the compiled build (the node's own methods are C there,
+    and a method set on their instance would never be called)."""
+    side = node.side
+    original = side.feedback
+
+    def feedback(*args: Any) -> Any:
+        frame = original(*args)
+        if node.sample == sample and not syncs:
+            syncs["at_nmt"] = side._syncs  # type: ignore[attr-defined]
+            action()
+        return frame
+
+    side.feedback = feedback  # type: ignore[method-assign]
+
+
 def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
     """A master the controller cannot hear (behind a gateway, say) sends the drive to
     pre-operational mid-run: its heartbeat says so."""
@@ -337,16 +357,7 @@ def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], 
 
     def prepare(nodes: list[DriveNode]) -> None:
         node = nodes[0]
-        original = node.advance
-
-        def advance() -> bool:
-            delivered = original()
-            if node.sample == 300:
-                syncs["at_nmt"] = node.side._syncs  # type: ignore[attr-defined]
-                node.handle(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
-            return delivered
-
-        node.advance = advance  # type: ignore[method-assign]
+        at_sample(node, 300, syncs, lambda: node.handle(NMT_PRE_OPERATIONAL))
 
     summary, _, _ = run(virtual_buses, "cia-nmt", prepare=prepare, clock="local", feedback_timeout_ticks=1000)
     assert summary.error == (
@@ -364,17 +375,7 @@ def test_another_masters_nmt_stops_the_run_at_once(virtual_buses: Callable[[str]
     syncs = {}
 
     def prepare(nodes: list[DriveNode]) -> None:
-        side = nodes[0].side
-        original = side.feedback
-
-        def feedback(*args: Any) -> Any:
-            frame = original(*args)
-            if nodes[0].sample == 300 and not syncs:
-                syncs["at_nmt"] = side._syncs  # type: ignore[attr-defined]
-                intruder.send(can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is_extended_id=False))
-            return frame
-
-        side.feedback = feedback  # type: ignore[method-assign]
+        at_sample(nodes[0], 300, syncs, lambda: intruder.send(NMT_PRE_OPERATIONAL))
 
     summary, _, _ = run(
         virtual_buses, "cia-nmt-foreign", prepare=prepare, clock="local", feedback_timeout_ticks=1000

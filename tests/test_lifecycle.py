@@ -186,13 +186,15 @@ def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path
     assert re.search(r"ticks +1000 ", text)
 
 
-def test_both_commands_say_their_version() -> None:
+def test_both_commands_say_their_version_and_build() -> None:
     from drive import __version__
+    from drive.base.build import compiled
 
+    build = "compiled" if compiled() else "pure Python"
     for prog in ("drive", "emulator"):
         proc = run_cli("-m", prog, "--version")
         assert proc.returncode == 0
-        assert proc.stdout.strip() == f"{prog} {__version__}"
+        assert proc.stdout.strip() == f"{prog} {__version__} ({build})"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from drive.base.build import compiled
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
 
@@ -26,6 +28,7 @@ def test_a_readme_python_block_runs(block: str, tmp_path: Path) -> None:
     assert proc.stdout.strip()  # each example prints what it shows
 
 
+@pytest.mark.skipif(compiled(), reason="made from the Python source: compiled functions carry no signature")
 def test_the_api_reference_is_made_from_the_docstrings_as_they_are() -> None:
     script = Path(__file__).resolve().parents[1] / "scripts" / "api_reference.py"
     proc = subprocess.run(

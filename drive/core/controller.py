@@ -11,6 +11,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
+from mypy_extensions import mypyc_attr
+
 from drive.core.encoder import CountCell
 from drive.core.excitation import ExcitationMonitor
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
@@ -88,6 +90,7 @@ class ControllerConfig:
             raise ConfigError(f"law must be 'sampled' or 'paper', got {self.law!r}")
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # subclassed by scripts and tests
 class AdaptiveController:
     """Adaptive friction compensation from position alone, stepped on the drive's samples.
 

@@ -27,6 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mypy_extensions import mypyc_attr
+
 from drive.errors import ConfigError
 
 
@@ -95,6 +97,7 @@ def integral_states(
     )
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # subclassed by scripts and tests
 class FrictionObserver:
     """Sampled-data I&I observer of speed, viscous and Coulomb friction.
 

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from mypy_extensions import mypyc_attr
+
 from drive.errors import ConfigError, FrameError
 from drive.protocol.e2e import Profile2Crc
 from drive.protocol.layout import Layout, NotCompilable
@@ -74,6 +76,7 @@ def compile_layout(message: Any, signals: Sequence[str]) -> Layout | CantoolsLay
         return CantoolsLayout(message, signals)
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # subclassed by scripts and tests
 class MessageCodec(Generic[R]):
     """``record``'s fields as ``signals`` of ``message`` (same order).
 
@@ -134,10 +137,12 @@ class MessageCodec(Generic[R]):
         tables: dict[int, dict[str, int]] = {}
         for name in named:
             index = record._fields.index(name)  # type: ignore[attr-defined]
-            sig = message.get_signal_by_name(self.signals[index])
-            if not sig.choices:
-                raise ConfigError(f"{where}: signal {sig.name!r} of {self.name!r} has no value table (VAL_)")
-            tables[index] = {str(text): int(value) for value, text in sig.choices.items()}
+            signal = message.get_signal_by_name(self.signals[index])
+            if not signal.choices:
+                raise ConfigError(
+                    f"{where}: signal {signal.name!r} of {self.name!r} has no value table (VAL_)"
+                )
+            tables[index] = {str(text): int(value) for value, text in signal.choices.items()}
         self._tables = tables
         self._names = {index: {v: k for k, v in table.items()} for index, table in tables.items()}
 

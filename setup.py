@@ -1,0 +1,83 @@
+"""The wheel's per-sample modules, compiled by mypyc from the same typed source.
+
+Everything else about the package is in pyproject.toml.  The modules below are the ones
+every tick, every emulated sample and every offline step runs through; mypyc turns each
+into a C extension that Python imports ahead of the ``.py`` beside it, with the same
+behaviour (the test suite runs on both builds).  What is not listed stays interpreted.
+
+- ``FRICTION_DRIVE_PURE=1`` builds a pure-Python wheel (any platform, no compiler).
+- An editable install (``pip install -e .``) is always pure, so that an edited ``.py``
+  is what runs; ``python scripts/compiled_tree.py DIR`` makes a compiled copy of the tree.
+- Where the C compiler fails, the build says so in one line and goes on pure.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+from setuptools import setup
+from setuptools.command.build_ext import build_ext
+
+COMPILED = [
+    "drive/core/controller.py",
+    "drive/core/encoder.py",
+    "drive/core/excitation.py",
+    "drive/core/hydraulic_observer.py",
+    "drive/core/laws.py",
+    "drive/core/observer.py",
+    "drive/core/reference.py",
+    "drive/core/timeline.py",
+    "drive/core/units.py",
+    "drive/protocol/cia402.py",
+    "drive/protocol/drivetime.py",
+    "drive/protocol/e2e.py",
+    "drive/protocol/message.py",
+    "drive/protocol/odrive.py",
+    "drive/protocol/profile.py",
+    "drive/runtime/axis.py",
+    "drive/runtime/clocks.py",
+    "drive/runtime/loop.py",
+    "drive/runtime/stats.py",
+    "drive/runtime/streaming.py",
+    "drive/runtime/supervisor.py",
+    "emulator/command_gate.py",
+    "emulator/node.py",
+    "emulator/plants/base.py",
+    "emulator/plants/coulomb.py",
+    "emulator/plants/expint.py",
+    "emulator/plants/hydraulic.py",
+    "emulator/plants/lugre.py",
+    "emulator/simulate.py",
+]
+
+
+class OptionalBuildExt(build_ext):
+    """build_ext that leaves the package pure where the C compiler fails."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as exc:  # the compiler missing or failing: the .py files still work
+            # none of what was built stays: a module whose shared library is missing would
+            # not import at all
+            for path in self.get_outputs():
+                if os.path.exists(path):
+                    os.remove(path)
+            self.extensions = []
+            print(f"friction-drive: not compiled ({type(exc).__name__}: {exc}); the wheel is pure Python")
+
+
+def ext_modules() -> list[Any]:
+    if os.environ.get("FRICTION_DRIVE_PURE") == "1" or "editable_wheel" in sys.argv:
+        return []
+    try:
+        from mypyc.build import mypycify
+    except ImportError:  # a build without its build requirements (--no-build-isolation)
+        print("friction-drive: mypyc is not installed; the wheel is pure Python")
+        return []
+    return list(mypycify(COMPILED, opt_level="3"))
+
+
+setup(ext_modules=ext_modules(), cmdclass={"build_ext": OptionalBuildExt})

@@ -1,0 +1,101 @@
+"""The two builds: the wheel's, with setup.py's modules compiled by mypyc, and the pure one.
+
+The suite runs on both (``bash .ci/run``: here, then in ``scripts/compiled_tree.py``'s
+copy).  In the compiled copy these tests also run the same closed loops once more with
+every ``drive`` and ``emulator`` module imported from its ``.py``, and hold the two to the
+bit: a semantic difference of the compiler would show there.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from drive.base.build import compiled
+
+ROOT = Path(__file__).resolve().parents[1]
+LISTED = re.findall(r'"([\w/]+)\.py"', (ROOT / "setup.py").read_text())
+
+# run in a fresh process: with FROM_SOURCE first, every drive and emulator module comes
+# from its .py file, whatever lies beside it
+FROM_SOURCE = """
+import importlib.abc, importlib.util, sys
+from pathlib import Path
+class FromSource(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name.split(".")[0] not in ("drive", "emulator"):
+            return None
+        base = Path.cwd().joinpath(*name.split("."))
+        if (base / "__init__.py").exists():
+            return importlib.util.spec_from_file_location(
+                name, base / "__init__.py", submodule_search_locations=[str(base)])
+        if base.with_suffix(".py").exists():
+            return importlib.util.spec_from_file_location(name, base.with_suffix(".py"))
+        return None
+sys.meta_path.insert(0, FromSource())
+"""
+
+RUNS = """
+import hashlib, json, threading
+from emulator.cli import add_scenario_arguments, scenario_from_args
+from emulator.simulate import simulate
+from drive.base.build import compiled
+from drive.runtime.app import run_controller
+import argparse
+p = argparse.ArgumentParser()
+add_scenario_arguments(p)
+out = {"compiled": compiled()}
+for plant in ("coulomb", "lugre", "hydraulic"):
+    series = simulate(scenario_from_args(p.parse_args(["--plant", plant, "--duration", "5"]))).series
+    digest = hashlib.sha1()
+    for name in sorted(series):
+        digest.update(name.encode() + series[name].tobytes())
+    out[plant] = digest.hexdigest()
+bus = {"interface": "emulator", "channel": "default"}
+summary = run_controller(None, {"duration_s": 2.0}, bus, threading.Event()).as_dict()
+out["lockstep"] = [summary["ticks"], summary["error"], summary["theta1_hat"], summary["theta2_hat"],
+                   summary["rms_tracking_error"]]
+print(json.dumps(out))
+"""
+
+
+def run(prelude: str) -> dict[str, object]:
+    proc = subprocess.run(
+        [sys.executable, "-c", prelude + RUNS], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    result: dict[str, object] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result
+
+
+def test_setup_compiles_the_per_sample_modules_and_they_exist() -> None:
+    assert len(LISTED) > 20
+    missing = [m for m in LISTED if not (ROOT / f"{m}.py").exists()]
+    assert missing == []
+    for core in ("drive/core/observer", "drive/core/controller", "drive/runtime/loop", "emulator/node"):
+        assert core in LISTED
+
+
+def test_the_build_is_all_or_nothing() -> None:
+    """Every listed module is an extension, or none is: a copy half compiled (an older
+    build's extensions left beside new ones) would call into C compiled apart."""
+    kinds = {
+        m: not (importlib.import_module(m.replace("/", ".")).__file__ or "").endswith(".py") for m in LISTED
+    }
+    assert len(set(kinds.values())) == 1, kinds
+    assert compiled() == next(iter(kinds.values()))
+
+
+@pytest.mark.skipif(not compiled(), reason="the pure build: nothing compiled to hold to its source")
+def test_the_compiled_build_computes_what_its_source_does_to_the_bit() -> None:
+    native = run("")
+    source = run(FROM_SOURCE)
+    assert native["compiled"] is True and source["compiled"] is False
+    assert native == {**source, "compiled": True}
+    assert native["lockstep"][0] == 2000 and native["lockstep"][1] is None  # type: ignore[index]
