@@ -69,15 +69,22 @@ class OptionalBuildExt(build_ext):
             print(f"friction-drive: not compiled ({type(exc).__name__}: {exc}); the wheel is pure Python")
 
 
+# the commands that build the package's files; the metadata steps and an editable
+# install (editable_wheel) need no extension
+BUILDS = {"bdist_wheel", "build_ext", "build", "install"}
+
+
 def ext_modules() -> list[Any]:
-    if os.environ.get("FRICTION_DRIVE_PURE") == "1" or "editable_wheel" in sys.argv:
+    if os.environ.get("FRICTION_DRIVE_PURE") == "1" or not BUILDS & set(sys.argv[1:]):
         return []
     try:
         from mypyc.build import mypycify
     except ImportError:  # a build without its build requirements (--no-build-isolation)
         print("friction-drive: mypyc is not installed; the wheel is pure Python")
         return []
-    return list(mypycify(COMPILED, opt_level="3"))
+    # the build's own environment holds mypy alone: the dependencies' types are unknown
+    # there, so it reads no config (the project's strict check is CI's, on the source)
+    return list(mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3"))
 
 
 setup(ext_modules=ext_modules(), cmdclass={"build_ext": OptionalBuildExt})
