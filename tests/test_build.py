@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -18,9 +17,10 @@ from pathlib import Path
 import pytest
 
 from drive.base.build import compiled
+from scripts.compiled_tree import expected
 
 ROOT = Path(__file__).resolve().parents[1]
-LISTED = re.findall(r'"([\w/]+)\.py"', (ROOT / "setup.py").read_text())
+LISTED = sorted(expected(ROOT))
 
 # run in a fresh process: with FROM_SOURCE first, every drive and emulator module comes
 # from its .py file, whatever lies beside it

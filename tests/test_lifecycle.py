@@ -188,9 +188,9 @@ def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path
 
 def test_both_commands_say_their_version_and_build() -> None:
     from drive import __version__
-    from drive.base.build import compiled
+    from drive.base.build import build_name
 
-    build = "compiled" if compiled() else "pure Python"
+    build = build_name()
     for prog in ("drive", "emulator"):
         proc = run_cli("-m", prog, "--version")
         assert proc.returncode == 0
