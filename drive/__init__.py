@@ -25,7 +25,9 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from drive.base.build import VERSION
+
+__version__ = VERSION
 
 _PUBLIC = {
     "AdaptiveController": "drive.core.controller",
@@ -40,8 +42,8 @@ _PUBLIC = {
     "LoggedRun": "drive.tuning.traffic",
     "RunSummary": "drive.runtime.stats",
     "AxisSummary": "drive.runtime.axis",
-    "DriveSettings": "drive.runtime.settings",
-    "load_settings": "drive.runtime.settings",
+    "DriveSettings": "drive.settings.controller",
+    "load_settings": "drive.settings.controller",
     "DriveError": "drive.errors",
     "ConfigError": "drive.errors",
     "BusError": "drive.errors",
@@ -83,8 +85,8 @@ if TYPE_CHECKING:
     from drive.errors import BusError, ConfigError, DriveError, SafetyFault, UsageError
     from drive.runtime.axis import AxisSummary
     from drive.runtime.port import BusFault
-    from drive.runtime.settings import DriveSettings, load_settings
     from drive.runtime.stats import RunSummary
+    from drive.settings.controller import DriveSettings, load_settings
     from drive.tuning.traffic import LoggedRun
 
 

@@ -25,14 +25,13 @@ import can
 
 from drive.core.observer import ObserverState
 from drive.errors import DriveError, UsageError
-from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.app import loop_summary, make_axes, make_loop, start_drives, stop_drives
 from drive.runtime.axis import Axis
 from drive.runtime.clocks import make_clock
 from drive.runtime.record import Recorder
-from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
+from drive.settings.controller import DriveSettings, load_settings
 from drive.tuning.traffic import LoggedRun
 from drive.tuning.tune import online_settings
 
@@ -46,7 +45,7 @@ def settings_of(settings: Settings) -> DriveSettings:
         return settings
     if settings is None or isinstance(settings, str | Path):
         return load_settings(settings)
-    return load_settings(None, dict(settings), where="settings")
+    return load_settings(None, dict(settings), overrides_where="settings")
 
 
 class Loop:
@@ -64,7 +63,7 @@ class Loop:
         stop: threading.Event | None = None,
     ) -> None:
         self.settings = s = settings_of(settings)
-        codec = Codec(s.dbc or DEFAULT_DBC, s.roles)
+        codec = s.codec
         self.axes: list[Axis] = make_axes(s, codec)
         self._log = TrafficLog(log) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"

@@ -10,13 +10,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from drive import __version__
-from drive.base.build import build_name
+from drive.base.build import VERSION, build_name
 from drive.base.cliargs import OneLineParser, bus_arguments, number
-from drive.core.reference import REFERENCES
 from drive.errors import ConfigError, DriveError
 from drive.runtime.stats import RunSummary
 from drive.runtime.stop import Interrupted
+from drive.settings.loader import merged
+from drive.settings.options import add_set_argument, assignments, bounded, choices_of
 
 
 def print_summary(summary: RunSummary, as_json: bool) -> None:
@@ -55,7 +55,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration is not None:
         overrides["duration_s"] = args.duration
     if args.log is not None:
-        overrides["log"] = {"file": args.log, "max_bytes": int(args.max_bytes)}
+        overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
+    overrides = merged(overrides, assignments(args.assignments))
     bus_overrides = bus_arguments(args)
     from drive.runtime.app import run_controller
 
@@ -63,9 +64,6 @@ def _run(args: argparse.Namespace) -> int:
     return finish(
         run_controller(args.config, overrides, bus_overrides, stop_on_signals(), progress), args.json
     )
-
-
-DEMO_PLANTS = ("coulomb", "lugre", "hydraulic")  # the emulator's (drive never imports it)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -117,7 +115,7 @@ def _clear_fault(args: argparse.Namespace) -> int:
     from drive.runtime.app import clear_drive_faults
 
     bus_overrides = bus_arguments(args)
-    still = clear_drive_faults(args.config, {}, bus_overrides)
+    still = clear_drive_faults(args.config, assignments(args.assignments), bus_overrides)
     if still and not any(state for _, state in still):
         names = ", ".join(name for name, _ in still)
         print(f"drive: error: no drive answered the fault reset: {names}", file=sys.stderr)
@@ -133,7 +131,7 @@ def _clear_fault(args: argparse.Namespace) -> int:
 def _monitor(args: argparse.Namespace) -> int:
     from drive.runtime.app import watch_bus
 
-    watch_bus(args.config, bus_arguments(args), args.seconds, args.every)
+    watch_bus(args.config, assignments(args.assignments), bus_arguments(args), args.seconds, args.every)
     return 0
 
 
@@ -153,35 +151,52 @@ def _report(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
+    from drive.settings.controller import ControllerSettings as C
+    from drive.settings.controller import DriveSettings as S
+    from drive.settings.controller import LogSettings, ReferenceSettings
+    from drive.settings.emulator import EmulatorSettings  # the demo's plants (no import of the emulator)
+
     parser = OneLineParser(
         prog="drive",
         description="Adaptive friction compensation with no speed sensor, for a motor drive on "
         "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
         epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__} ({build_name()})")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="the controller node on a CAN bus")
-    run.add_argument("--config", help="YAML settings (see drive/runtime/settings.py); defaults if absent")
+    run.add_argument("--config", help="YAML settings (see drive/settings/controller.py); defaults if absent")
     run.add_argument(
-        "--duration", type=number(1e-3, 1e7), help="seconds; default: the file's, else until a signal"
+        "--duration", type=bounded(S, "duration_s"), help="seconds; default: the file's, else until a signal"
     )
     run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .asc, .log, ...)")
     run.add_argument(
-        "--max-bytes", type=number(0, 2**40), default=0, help="rotate the log at this size (0: never)"
+        "--max-bytes",
+        type=bounded(LogSettings, "max_bytes"),
+        default=0,
+        help="rotate the log at this size (0: never)",
     )
+    add_set_argument(run, "the settings")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     can.cli.add_bus_arguments(run)
     run.set_defaults(func=_run)
 
     demo = sub.add_parser("demo", help="the controller against the emulator in its own process")
-    demo.add_argument("--duration", type=number(1e-3, 1e7), default=20.0, help="seconds (default 20)")
+    demo.add_argument("--duration", type=bounded(S, "duration_s"), default=20.0, help="seconds (default 20)")
     demo.add_argument("--lockstep", action="store_true", help="advance the plant per command")
-    demo.add_argument("--k1", type=number(1e-6, 1e6), default=7.0, help="observer gain (default 7)")
-    demo.add_argument("--plant", choices=DEMO_PLANTS, default="lugre", help="emulated plant (default lugre)")
+    demo.add_argument("--k1", type=bounded(C, "k1"), default=7.0, help="observer gain (default 7)")
     demo.add_argument(
-        "--reference", choices=sorted(REFERENCES), default="chirp", help="what to track (default chirp)"
+        "--plant",
+        choices=choices_of(EmulatorSettings, "plant"),
+        default="lugre",
+        help="emulated plant (default lugre)",
+    )
+    demo.add_argument(
+        "--reference",
+        choices=choices_of(ReferenceSettings, "type"),
+        default="chirp",
+        help="what to track (default chirp)",
     )
     demo.add_argument("--log", default="traffic.blf", help="log file name in the run folder")
     demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
@@ -197,10 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument("--axis", help="the axis to tune, as the summary names it (default: the first)")
     tune.add_argument(
-        "--k1", type=number(1e-6, 1e6), nargs="+", help="candidate gains (default 1 3 7 and the online one)"
+        "--k1", type=bounded(C, "k1"), nargs="+", help="candidate gains (default 1 3 7 and the online one)"
     )
     tune.add_argument(
-        "--vartheta", type=number(1e-3, 1e6), nargs="+", help="candidate vartheta (default the online one)"
+        "--vartheta",
+        type=bounded(C, "vartheta"),
+        nargs="+",
+        help="candidate vartheta (default the online one)",
     )
     tune.add_argument(
         "--bandwidth",
@@ -209,23 +227,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument(
         "--alpha1",
-        type=number(1e-6, 1e8),
+        type=bounded(C, "alpha1"),
         nargs="+",
         help="tracking gains to predict in closed loop on the identified plant, with --alpha2 "
         "(a grid of both; the one not given is the run's)",
     )
-    tune.add_argument("--alpha2", type=number(1e-6, 1e8), nargs="+", help="see --alpha1")
+    tune.add_argument("--alpha2", type=bounded(C, "alpha2"), nargs="+", help="see --alpha1")
     tune.add_argument("--out", help="folder for tune.json")
     tune.add_argument("--json", action="store_true", help="print the report as one JSON object")
     tune.set_defaults(func=_tune)
 
     clear = sub.add_parser("clear-fault", help="ask the drive to clear a fault it latched")
     clear.add_argument("--config", help="the YAML settings of drive run")
+    add_set_argument(clear, "the settings")
     can.cli.add_bus_arguments(clear)
     clear.set_defaults(func=_clear_fault)
 
     monitor = sub.add_parser("monitor", help="a live view of a running loop; it only listens")
     monitor.add_argument("--config", help="the YAML settings of the run (profile, node, DBC, bus)")
+    add_set_argument(monitor, "the settings")
     monitor.add_argument("--seconds", type=number(1e-3, 1e7), help="stop after this long (default: Ctrl-C)")
     monitor.add_argument(
         "--every", type=number(0.02, 60.0), default=0.25, help="refresh period, s (default 0.25)"

@@ -17,9 +17,8 @@ from typing import Any
 
 import can
 
-from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.settings.emulator import load_emulator_settings
 from emulator.node import DriveNode
-from emulator.settings import load_emulator_settings
 
 
 class _Wire(can.BusABC):
@@ -45,7 +44,7 @@ class EmulatorBus(can.BusABC):
             overrides["firmware"] = f"{overrides['firmware']:g}"
         overrides.pop("bitrate", None)
         settings = load_emulator_settings(path, overrides)
-        codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+        codec = settings.codec
         self._queue: deque[can.Message] = deque()
         self._wire = _Wire(self._queue)
         self.nodes = [DriveNode(s, self._wire, codec) for s in settings.per_axis()]

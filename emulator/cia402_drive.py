@@ -24,8 +24,8 @@ from drive.errors import FrameError
 from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CiA402State as S
 from drive.protocol.profile import DriveState, Frame
+from drive.settings.emulator import CiA402Quirks
 from emulator.protocols import Act, Action, DriveSide
-from emulator.settings import CiA402Quirks
 
 
 class _Outbox:

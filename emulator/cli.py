@@ -13,19 +13,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drive import __version__
-from drive.base.build import build_name
-from drive.base.cliargs import OneLineParser, number
+from drive.base.build import VERSION, build_name
+from drive.base.cliargs import OneLineParser
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams
-from drive.core.reference import REFERENCES
 from drive.errors import DriveError
+from drive.settings.emulator import EmulatorSettings
+from drive.settings.loader import merged
+from drive.settings.options import add_set_argument, assignments, bounded, choices_of
 from emulator.node import DriveNode
-from emulator.plants import PLANTS
-from emulator.settings import EmulatorSettings
 from emulator.simulate import Scenario, simulate
 
 if TYPE_CHECKING:
@@ -48,9 +47,14 @@ def _ref_param(text: str) -> tuple[str, float]:
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments that define a closed-loop scenario (shared by ``simulate`` and scripts)."""
-    p.add_argument("--plant", choices=PLANTS, default="lugre")
-    p.add_argument("--reference", choices=list(REFERENCES), default="chirp")
+    """Arguments that define a closed-loop scenario (shared by ``simulate`` and scripts),
+    each bounded as the settings key it stands for."""
+    from drive.settings.controller import ControllerSettings as C
+    from drive.settings.controller import ReferenceSettings
+    from drive.settings.emulator import EmulatorSettings as E
+
+    p.add_argument("--plant", choices=choices_of(E, "plant"), default="lugre")
+    p.add_argument("--reference", choices=choices_of(ReferenceSettings, "type"), default="chirp")
     p.add_argument(
         "--ref",
         action="append",
@@ -59,38 +63,47 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="reference parameter, e.g. --ref slope=0.1 (see drive.core.reference)",
     )
-    p.add_argument("--duration", type=number(1e-3, 1e7), default=150.0, help="seconds (default 150)")
-    p.add_argument("--rate", type=number(1.0, 1e6), default=1000.0, help="loop rate in Hz (default 1000)")
-    p.add_argument("--k1", type=number(1e-6, 1e6), default=1.0, help="observer gain (default 1)")
-    p.add_argument("--vartheta", type=number(1e-3, 1e6), default=100.0, help="tanh slope (default 100)")
-    p.add_argument("--alpha1", type=number(0.0, 1e8), default=100.0)
-    p.add_argument("--alpha2", type=number(0.0, 1e8), default=100.0)
+    p.add_argument("--duration", type=bounded(E, "duration_s"), default=150.0, help="seconds (default 150)")
+    p.add_argument(
+        "--rate", type=bounded(E, "rate_hz"), default=1000.0, help="loop rate in Hz (default 1000)"
+    )
+    p.add_argument("--k1", type=bounded(C, "k1"), default=1.0, help="observer gain (default 1)")
+    p.add_argument("--vartheta", type=bounded(C, "vartheta"), default=100.0, help="tanh slope (default 100)")
+    p.add_argument("--alpha1", type=bounded(C, "alpha1"), default=100.0)
+    p.add_argument("--alpha2", type=bounded(C, "alpha2"), default=100.0)
     p.add_argument(
         "--poles",
-        type=number(-1e6, -1e-6),
+        type=bounded(C, "poles"),
         nargs=2,
         metavar=("P1", "P2"),
         help="real closed-loop poles instead of --alpha1/--alpha2, e.g. --poles -10 -98",
     )
-    p.add_argument("--inertia", type=number(1e-9, 1e6), default=1.0, help="J in kg m^2 (default 1)")
-    p.add_argument("--torque-limit", type=number(1e-6, 1e6), default=100.0, help="N m (default 100)")
+    p.add_argument("--inertia", type=bounded(C, "inertia"), default=1.0, help="J in kg m^2 (default 1)")
+    p.add_argument("--torque-limit", type=bounded(C, "torque_limit"), default=100.0, help="N m (default 100)")
     p.add_argument(
-        "--encoder-bits", type=int, choices=range(1, 32), metavar="1..31", help="counts per rev = 2**N"
+        "--encoder-bits", type=bounded(E, "encoder_bits"), metavar="1..31", help="counts per rev = 2**N"
     )
     p.add_argument(
         "--initial",
-        choices=("paper", "estimates"),
+        choices=choices_of(C, "initial"),
         default="paper",
         help="paper: integral states zero; estimates: start from zero estimates",
     )
-    p.add_argument("--x1-0", type=number(-1e6, 1e6), default=0.1, help="initial position (default 0.1)")
-    p.add_argument("--x2-0", type=number(-1e4, 1e4), default=0.5, help="initial speed (default 0.5)")
     p.add_argument(
-        "--theta2-bound", type=number(0.0, 1e6), default=1.5, help="hydraulic: upper bound of theta2"
+        "--x1-0", type=bounded(E, "initial_position"), default=0.1, help="initial position (default 0.1)"
+    )
+    p.add_argument(
+        "--x2-0", type=bounded(E, "initial_velocity"), default=0.5, help="initial speed (default 0.5)"
+    )
+    p.add_argument(
+        "--theta2-bound",
+        type=bounded(C, "theta2_bound"),
+        default=1.5,
+        help="hydraulic: upper bound of theta2",
     )
     p.add_argument(
         "--law",
-        choices=("sampled", "paper"),
+        choices=choices_of(C, "law"),
         default="sampled",
         help="sampled: eq. (22) at the middle of the held sample (default); paper: at the sample",
     )
@@ -158,16 +171,16 @@ def _run(args: argparse.Namespace) -> int:
 
     from drive.base.cliargs import bus_arguments
     from drive.base.realtime import RealtimeSetup
-    from drive.protocol.codec import DEFAULT_DBC, Codec
-    from emulator.settings import load_emulator_settings
+    from drive.settings.emulator import load_emulator_settings
 
     overrides: dict[str, object] = {}
     if args.mode:
         overrides["mode"] = args.mode
     if args.duration is not None:
         overrides["duration_s"] = args.duration
+    overrides = merged(overrides, assignments(args.assignments))
     settings = load_emulator_settings(args.config, overrides, bus_arguments(args))
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    codec = settings.codec
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
@@ -313,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
         "processes (run), or in a closed loop offline (simulate).",
         epilog="Each command's options: emulator COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__} ({build_name()})")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="offline closed loop in simulated time")
     add_scenario_arguments(sim)
@@ -321,9 +334,14 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", help="folder for series.npz, summary.json and plots")
     sim.set_defaults(func=_simulate)
     run = sub.add_parser("run", help="the drive node on a CAN bus")
-    run.add_argument("--config", help="emulator YAML file (see emulator/settings.py)")
-    run.add_argument("--mode", choices=("realtime", "lockstep"), help="override the file's mode")
-    run.add_argument("--duration", type=number(1e-3, 1e7), help="stop after this many seconds of plant time")
+    run.add_argument("--config", help="emulator YAML file (see drive/settings/emulator.py)")
+    run.add_argument("--mode", choices=choices_of(EmulatorSettings, "mode"), help="override the file's mode")
+    run.add_argument(
+        "--duration",
+        type=bounded(EmulatorSettings, "duration_s"),
+        help="stop after this many seconds of plant time",
+    )
+    add_set_argument(run, "the emulator's settings")
     run.add_argument(
         "--exit-with-parent", action="store_true", help="exit when standard input closes (the parent died)"
     )

@@ -7,60 +7,8 @@ probabilities per feedback frame, drawn from one seeded generator, so a campaign
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
-from typing import ClassVar
 
-from drive.errors import ConfigError
-
-
-@dataclass(frozen=True)
-class FaultSettings:
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        "start_s": (0.0, 10000000.0),
-        "delay_samples": (0, 1000),
-        "silence_s": (0.0, 10000000.0),
-        "glitch_counts": (-2147483648, 2147483647),
-    }
-
-    seed: int = 0
-    start_s: float = 1.0
-    drop_rate: float = 0.0  # feedback frame not sent
-    duplicate_rate: float = 0.0  # feedback frame sent twice
-    corrupt_rate: float = 0.0  # a copy with one bit flipped after the CRC, before the frame
-    stale_rate: float = 0.0  # the previous frame (old counter) sent again before the frame
-    reorder_rate: float = 0.0  # frame held back and sent after the next one
-    delay_samples: int = 0  # from start_s, every frame sent this many samples late
-    silence_s: float = 0.0  # from start_s, no feedback at all for this long
-    glitch_counts: int = 0  # at start_s, the encoder jumps by this many counts
-    drive_fault: bool = False  # at start_s, the drive faults by itself ("Injected")
-    # at start_s, the drive disables itself with no error (an ODrive drops to IDLE, a CiA 402
-    # drive to switch on disabled), as after a brown-out of its power stage
-    drive_disable: bool = False
-
-    def __post_init__(self) -> None:
-        for name in ("drop_rate", "duplicate_rate", "corrupt_rate", "stale_rate", "reorder_rate"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ConfigError(f"{name} must be between 0 and 1, got {value}")
-        if self.delay_samples < 0 or self.silence_s < 0:
-            raise ConfigError("delay_samples and silence_s must be >= 0")
-
-    @property
-    def any(self) -> bool:
-        return any(
-            (
-                self.drop_rate,
-                self.duplicate_rate,
-                self.corrupt_rate,
-                self.stale_rate,
-                self.reorder_rate,
-                self.delay_samples,
-                self.silence_s,
-                self.glitch_counts,
-                self.drive_fault,
-                self.drive_disable,
-            )
-        )
+from drive.settings.faults import FaultSettings
 
 
 class FaultInjector:

@@ -29,11 +29,11 @@ from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.profile import DriveState, FaultCode
+from drive.settings.emulator import EmulatorSettings
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
 from emulator.plants import LuGrePlant, Plant, make_plant
 from emulator.protocols import OTHER, SYNC, TORQUE, Act, BuiltinSide, DriveSide, FaultRequest, ODriveSide
-from emulator.settings import EmulatorSettings
 
 INT32 = (-(2**31), 2**31 - 1)
 ENABLED = DriveState.ENABLED  # read on every sample: as emulator.protocols's TORQUE, SYNC, OTHER

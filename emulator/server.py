@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import ipaddress
 import itertools
 import selectors
 import socket
@@ -52,15 +51,6 @@ FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applie
 READ_SIZE = 65536
 _HEX = itertools.repeat(16)
 KEEPALIVE = {"TCP_KEEPIDLE": 5, "TCP_KEEPINTVL": 1, "TCP_KEEPCNT": 3}
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 class Violation(Exception):

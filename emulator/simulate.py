@@ -20,8 +20,9 @@ from drive.core.excitation import level_series
 from drive.core.reference import make_reference
 from drive.core.timeline import NO_COMMAND, AppliedTorques
 from drive.errors import ConfigError
+from drive.settings.faults import FaultSettings
 from emulator.command_gate import CommandGate
-from emulator.faults import FaultInjector, FaultSettings
+from emulator.faults import FaultInjector
 from emulator.plants import HydraulicPlant, Plant, make_plant
 
 SIGNALS = ("t", "r", "x1", "y", "x2", "x2hat", "theta1_hat", "theta2_hat", "torque", "excitation")

@@ -51,9 +51,9 @@ from drive.protocol.message import MessageCodec, R
 from drive.protocol.profile import BuiltinProfile
 from drive.runtime.app import make_loop, run_controller, run_loop
 from drive.runtime.axis import Axis
-from drive.runtime.settings import DriveSettings, load_settings
+from drive.settings.controller import DriveSettings, load_settings
+from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 
 KEYS = (
     "ticks",

@@ -26,9 +26,9 @@ import can
 
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
-from emulator.faults import FaultSettings
+from drive.settings.emulator import EmulatorSettings
+from drive.settings.faults import FaultSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 
 START_S = 0.5
 CODEC = Codec()

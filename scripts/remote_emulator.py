@@ -21,9 +21,8 @@ from typing import Any
 import can
 from can_remote.server import ClientRequestHandler, RemoteServer
 
-from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.settings.emulator import load_emulator_settings
 from emulator.node import DriveNode
-from emulator.settings import load_emulator_settings
 
 
 class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
@@ -37,7 +36,7 @@ class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
 def main(argv: list[str]) -> int:
     settings = load_emulator_settings(argv[0])
     settings_bus = {"interface": "virtual", "channel": "remote-baseline"}
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    codec = settings.codec
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

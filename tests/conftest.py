@@ -17,8 +17,8 @@ from drive.demo import Emulator
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
+from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 
 
 @pytest.fixture

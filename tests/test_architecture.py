@@ -75,7 +75,7 @@ FLOOR = (
     "drive.protocol",
     "drive.base",
     "drive.errors",
-    "drive.configfile",
+    "drive.settings",
     "drive.files",
     "drive.plotting",
 )
@@ -93,10 +93,31 @@ def test_the_emulator_stands_on_the_core_the_protocols_and_the_ground_floor_alon
         for p in (ROOT / "emulator").rglob("*.py")
     }
     assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_the_ground_floor_imports_the_errors_alone() -> None:
+    """drive/base (bus, clock, real-time set-up, command-line helpers, the version) stands
+    under everything, settings included: of the project it imports drive.errors alone."""
     below = {str(p.relative_to(ROOT)): _drive_modules(p) for p in (ROOT / "drive" / "base").glob("*.py")}
-    assert {
-        k: sorted(v) for k, v in below.items() if any(m.startswith(("drive.runtime", "drive.cli")) for m in v)
-    } == {}
+    assert {k: sorted(v - {"drive.errors"}) for k, v in below.items() if v - {"drive.errors"}} == {}
+
+
+def test_the_settings_stand_just_above_the_protocol_layer() -> None:
+    """Settings build the core's configuration and the protocol's profiles, and nothing
+    above them: the runtime, tuning, the command lines and the emulator import them."""
+    allowed = ("drive.core", "drive.protocol", "drive.errors", "drive.files", "drive.settings")
+    offenders = {
+        p.name: sorted(m for m in _drive_modules(p) if not m.startswith(allowed))
+        for p in (ROOT / "drive" / "settings").glob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+    dataclass_modules = [
+        str(p.relative_to(ROOT))
+        for top in ("drive", "emulator")
+        for p in (ROOT / top).rglob("*.py")
+        if "RANGES" in p.read_text() and "settings" not in p.parts
+    ]
+    assert dataclass_modules == []  # every range table is on this floor
 
 
 def test_one_settings_contract_for_what_both_programs_share() -> None:
@@ -107,15 +128,15 @@ def test_one_settings_contract_for_what_both_programs_share() -> None:
 
     import pytest
 
-    from drive.base.contract import DriveLink
     from drive.errors import ConfigError
-    from drive.runtime.settings import DriveSettings, load_settings
-    from emulator.settings import EmulatorSettings
+    from drive.settings.controller import DriveSettings, load_settings
+    from drive.settings.emulator import EmulatorSettings
+    from drive.settings.shared import SharedDriveSettings
 
-    shared = {f.name for f in dataclasses.fields(DriveLink)}
+    shared = {f.name for f in dataclasses.fields(SharedDriveSettings)}
     for cls in (DriveSettings, EmulatorSettings):
-        assert issubclass(cls, DriveLink)
-        assert {k: cls.RANGES[k] for k in DriveLink.RANGES} == DriveLink.RANGES
+        assert issubclass(cls, SharedDriveSettings)
+        assert {k: cls.RANGES[k] for k in SharedDriveSettings.RANGES} == SharedDriveSettings.RANGES
         own = {f.name for f in dataclasses.fields(cls)} - shared
         assert not own & shared
     with pytest.raises(
@@ -123,7 +144,7 @@ def test_one_settings_contract_for_what_both_programs_share() -> None:
     ):
         DriveSettings(feedback_timeout_ticks=20000)  # before, Python took up to 30000
     with pytest.raises(
-        ConfigError, match=r"defaults: feedback_timeout_ticks: expected a number from 1 to 5000"
+        ConfigError, match=r"^the command line: feedback_timeout_ticks: expected a number from 1 to 5000"
     ):
         load_settings(None, {"feedback_timeout_ticks": 20000})
     with pytest.raises(ConfigError, match=r"^rate_hz: expected a number from 1 to 20000, got 0$"):

@@ -12,7 +12,7 @@ import yaml
 
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
-from emulator.settings import EmulatorSettings
+from drive.settings.emulator import EmulatorSettings
 from tests.conftest import run_against_nodes, run_cli
 
 AXES = [

@@ -18,8 +18,8 @@ from drive.errors import ConfigError
 from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.profile import DriveState, Position, State
+from drive.settings.emulator import CiA402Quirks, EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import CiA402Quirks, EmulatorSettings
 from tests.conftest import run_against_nodes
 
 NODE = 5
@@ -450,8 +450,8 @@ def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_ru
     """CiA 402 drive time is counted in SYNCs: with 2 % of the TPDO1s dropped, the loop
     counts each lost one (not one sample per TPDO1, nor the tick it happened to read it
     in), and the log, read with the same profile, replays the run to its final estimates."""
+    from drive.settings.faults import FaultSettings
     from drive.tuning.tune import tune
-    from emulator.faults import FaultSettings
 
     log = tmp_path / "drops.blf"
     emulated = EmulatorSettings(

@@ -62,10 +62,6 @@ def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: 
 
 @pytest.mark.parametrize(("plant", "reference"), [("coulomb", "sine"), ("hydraulic", "step-ramp")])
 def test_the_demo_plays_the_plant_and_reference_asked_for(tmp_path: Path, plant: str, reference: str) -> None:
-    from drive.cli import DEMO_PLANTS
-    from emulator.plants import PLANTS
-
-    assert set(DEMO_PLANTS) == set(PLANTS)  # drive cannot import the emulator's list
     out = tmp_path / "run"
     args = ["--lockstep", "--duration", "1", "--plant", plant, "--reference", reference, "--out", str(out)]
     proc = subprocess.run(

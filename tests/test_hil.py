@@ -18,10 +18,10 @@ from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
 from drive.runtime.app import make_loop, run_controller, run_loop
 from drive.runtime.axis import Axis
-from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.traffic_log import TrafficLog
+from drive.settings.controller import DriveSettings, load_settings
+from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 from emulator.simulate import Scenario, simulate
 from tests.conftest import run_cli
 

@@ -19,7 +19,7 @@ import can
 import pytest
 
 from drive.runtime.app import run_controller
-from emulator.settings import ServeSettings
+from drive.settings.emulator import ServeSettings
 from tests.conftest import read_terminal, run_cli, wait_for_log
 
 

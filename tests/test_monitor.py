@@ -152,8 +152,6 @@ def test_a_silent_bus_is_said_so_and_what_is_shown_is_that_old() -> None:
     ids=["odrive-0.6", "cia402"],
 )
 def test_the_view_decodes_each_profile_with_its_own_code(tmp_path: Path, profile: dict[str, Any]) -> None:
-    from drive.protocol.registry import ProfileOptions, make_profile
-
     log = tmp_path / "t.blf"
     cia = profile["profile"] == "cia402"
     bus = can.Bus(interface="emulator", torque_limit=1.0, rated_torque=1.0, **profile)
@@ -163,9 +161,8 @@ def test_the_view_decodes_each_profile_with_its_own_code(tmp_path: Path, profile
             loop.run(seconds=0.5)
     finally:
         bus.shutdown()
-    codec = Codec()
-    options = ProfileOptions(int(profile["node_id"]), 16, 2, str(profile.get("firmware", "0.6")), 1.0, 1000.0)
-    view = View(make_profile(str(profile["profile"]), codec, options), codec, 1e6)
+    watched = drive.DriveSettings(**profile, rated_torque=1.0)
+    view = View(watched.make_profile(watched.node_id), watched.codec, 1e6)
     states = set()
     for msg in can.LogReader(str(log)):
         view.feed(msg)

@@ -150,7 +150,7 @@ def test_faster_rates_track_no_worse_on_a_coarse_encoder() -> None:
 
 def test_the_settings_hold_the_observer_in_the_count_cell_of_their_encoder() -> None:
     from drive.core.encoder import quantum
-    from drive.runtime.settings import load_settings
+    from drive.settings.controller import load_settings
 
     assert load_settings(None, {"encoder_bits": 14}).controller_config().position_quantum == quantum(14)
     off = load_settings(None, {"controller": {"count_cell": False}})

@@ -18,8 +18,8 @@ from drive.protocol.codec import Codec
 from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
 from drive.runtime.stats import RunSummary
+from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 from tests.conftest import run_against_nodes, run_cli
 
 NODE = 3

@@ -237,7 +237,7 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
 def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
     from drive.base.bus import socketcan_config
     from drive.runtime.app import make_axes, own_ids
-    from drive.runtime.settings import load_settings
+    from drive.settings.controller import load_settings
 
     settings = load_settings(None)
     axes = make_axes(settings, codec)

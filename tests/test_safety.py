@@ -254,7 +254,7 @@ def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence
     from drive.protocol.profile import BuiltinProfile
     from drive.runtime.app import make_loop, run_loop
     from drive.runtime.axis import Axis
-    from drive.runtime.settings import load_settings
+    from drive.settings.controller import load_settings
     from scripts.bench_loop import InstantDrive
 
     class StoppedOnce(InstantDrive):

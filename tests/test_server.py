@@ -240,7 +240,7 @@ def test_a_lockstep_run_through_the_server_under_attack_equals_the_offline_loop(
     the last bit, and the emulator's memory stays put (``scripts/server_attack.py`` runs the
     same against the real-time demo)."""
     from drive.protocol.codec import Codec
-    from drive.runtime.settings import load_settings
+    from drive.settings.controller import load_settings
     from scripts.server_attack import run
     from tests.test_hil import offline
 

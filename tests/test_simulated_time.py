@@ -14,7 +14,7 @@ from drive.runtime.app import make_axes, make_loop
 from drive.runtime.clocks import DriveClock, LocalClock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
-from drive.runtime.settings import load_settings
+from drive.settings.controller import load_settings
 from tests.simbus import ODriveOnTime, SimulatedBus
 
 MS = 1_000_000
@@ -134,8 +134,8 @@ def test_the_safe_stop_waits_for_the_drives_answer_in_drive_time() -> None:
 
 
 def test_the_emulated_drive_samples_on_its_clock_and_stamps_each_frame_with_its_sample() -> None:
+    from drive.settings.emulator import EmulatorSettings
     from emulator.node import DriveNode
-    from emulator.settings import EmulatorSettings
 
     clock = SimulatedTime()
     bus = SimulatedBus(clock)

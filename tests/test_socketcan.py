@@ -28,9 +28,9 @@ from drive.protocol import buserrors
 from drive.protocol.codec import Codec
 from drive.runtime.app import make_axes, own_ids, run_controller
 from drive.runtime.port import BusFault, ForeignSender, Port
-from drive.runtime.settings import load_settings
+from drive.settings.controller import load_settings
+from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 from tests.test_hil import offline
 
 pytestmark = pytest.mark.vcan

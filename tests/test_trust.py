@@ -19,12 +19,12 @@ import pytest
 
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
-from drive.runtime.settings import load_settings
+from drive.settings.controller import load_settings
+from drive.settings.emulator import EmulatorSettings
+from drive.settings.faults import FaultSettings
 from drive.tuning.tune import tune
-from emulator.faults import FaultSettings
 from emulator.node import DriveNode
 from emulator.plants import LuGrePlant
-from emulator.settings import EmulatorSettings
 from emulator.simulate import Scenario, simulate
 from scripts.fault_campaign import Intruder, frame, second_sender
 from tests.conftest import run_against_nodes, wait_for_log

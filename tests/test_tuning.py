@@ -15,10 +15,10 @@ import yaml
 
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
+from drive.settings.emulator import EmulatorSettings
 from drive.tuning.traffic import read_log
 from drive.tuning.tune import tune
 from emulator.node import DriveNode
-from emulator.settings import EmulatorSettings
 from scripts.predict_gains import run as emulated_run
 from tests.conftest import run_cli
 
@@ -127,7 +127,7 @@ def test_log_with_frames_removed_reports_gaps_and_replays(logged_run: Path, tmp_
 
     holed = tmp_path / "holed.blf"
     convert(logged_run, holed, keep)
-    run = read_log(holed, codec=codec)
+    run = read_log(holed)
     assert run.feedback_gaps == len(dropped_fb)
     assert run.command_gaps == len(dropped_cmd)
     assert run.samples == round(DURATION * 1000) - len(dropped_fb)

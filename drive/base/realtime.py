@@ -7,26 +7,6 @@ import ctypes
 import ctypes.util
 import gc
 import os
-from dataclasses import dataclass
-from typing import ClassVar
-
-
-@dataclass(frozen=True)
-class RealtimeSettings:
-    """How the loop asks the kernel for real time; each is measured in the benchmark."""
-
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        "fifo_priority": (1, 99),
-        "cpu": (0, 4095),
-        "timer_slack_ns": (1, 10_000_000),
-    }
-
-    gc_freeze: bool = True
-    fifo_priority: int | None = None  # SCHED_FIFO at this priority
-    cpu: int | None = None  # pinned to this CPU
-    timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK): how late a sleep may end
-    lock_memory: bool = False  # mlockall: no page faults in the loop
-
 
 PR_SET_TIMERSLACK = 29  # prctl(2)
 MCL_CURRENT, MCL_FUTURE = 1, 2  # mlockall(2)

@@ -16,7 +16,7 @@ import can
 
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI, round_to_step
-from drive.errors import AnotherSender, ConfigError, FrameError
+from drive.errors import AnotherSender, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.drivetime import SampleClock
 from drive.protocol.e2e import INTERLEAVED, OK, OK_SOME_LOST, CounterCheck, E2EStatus
@@ -324,13 +324,3 @@ class BuiltinProfile(DriveProfile):
 
     def message_name(self, arbitration_id: int) -> str:
         return self.codec.message_name(arbitration_id) or super().message_name(arbitration_id)
-
-
-def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
-    """Several axes on one bus need distinct node ids, and a profile that has them."""
-    if not node_ids or len(set(node_ids)) != len(node_ids):
-        raise ConfigError(f"axes: expected distinct node ids, got {node_ids}")
-    if profile == "builtin" and len(node_ids) > 1:
-        raise ConfigError(
-            f"axes: the builtin profile has fixed ids; several {what} need profile odrive or cia402"
-        )

@@ -18,25 +18,24 @@ from drive.base.timesource import SYSTEM, TimeSource
 from drive.core.controller import AdaptiveController
 from drive.errors import BusError, ConfigError, SafetyFault
 from drive.protocol import busload
-from drive.protocol.codec import DEFAULT_DBC, Codec, TelemetryCodec
-from drive.protocol.registry import make_profile
+from drive.protocol.codec import Codec, TelemetryCodec
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
 from drive.runtime.clocks import make_clock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
 from drive.runtime.record import Recorder
-from drive.runtime.settings import DriveSettings, load_settings
 from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.traffic_log import LogFault, TrafficLog
+from drive.settings.controller import DriveSettings, load_settings
 
 
 def make_axes(settings: DriveSettings, codec: Codec) -> list[Axis]:
     axes = []
     for plan in settings.axis_plans:
-        profile = make_profile(settings.profile, codec, settings.profile_options(plan.node_id))
+        profile = settings.make_profile(plan.node_id)
         ctrl = AdaptiveController(plan.config, plan.reference, quantize=profile.quantize)
         axes.append(Axis(profile, ctrl, plan.name, settings.feedback_timeout_ticks))
     return axes
@@ -163,7 +162,7 @@ def run_controller(
     """Load the settings, open the bus and the log, run, close; ``progress``: one line on
     stdout, updated in place."""
     settings = load_settings(settings_path, overrides)
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    codec = settings.codec
     axes = make_axes(settings, codec)
     bus_config = {**settings.bus, **bus_overrides}
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
@@ -226,14 +225,18 @@ def run_controller(
 
 
 def watch_bus(
-    settings_path: str | None, bus_overrides: dict[str, Any], seconds: float | None, every_s: float
+    settings_path: str | None,
+    overrides: dict[str, Any],
+    bus_overrides: dict[str, Any],
+    seconds: float | None,
+    every_s: float,
 ) -> None:
     """``drive monitor``: the bus of the settings (command-line keys over them), listened
     to for ``seconds`` (until Ctrl-C if ``None``), the view on stdout."""
     from drive.monitor import View, run_monitor
 
-    settings = load_settings(settings_path)
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    settings = load_settings(settings_path, overrides)
+    codec = settings.codec
     axes = make_axes(settings, codec)
     config = {**settings.bus, **bus_overrides}
     bus = open_bus(config)
@@ -253,7 +256,7 @@ def clear_drive_faults(
     """Ask every configured drive to clear its latched fault; the axes not clear, with the
     state each reports ("" if it did not answer)."""
     settings = load_settings(settings_path, overrides)
-    codec = Codec(settings.dbc or DEFAULT_DBC, settings.roles)
+    codec = settings.codec
     axes = make_axes(settings, codec)
     config = socketcan_config({**settings.bus, **bus_overrides}, axes, own_ids(settings, axes, None))
     bus = open_bus(config)

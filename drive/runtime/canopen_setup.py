@@ -31,7 +31,7 @@ from drive.runtime.port import BusFault, Port
 
 if TYPE_CHECKING:
     from drive.runtime.loop import ControlLoop
-    from drive.runtime.settings import DriveSettings
+    from drive.settings.controller import DriveSettings
 
 T = TypeVar("T")
 

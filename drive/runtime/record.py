@@ -23,7 +23,7 @@ from drive.files import read_capped
 
 if TYPE_CHECKING:
     from drive.runtime.axis import Axis
-    from drive.runtime.settings import DriveSettings
+    from drive.settings.controller import DriveSettings
 
 SUFFIX = ".run.json"
 FORMAT = 1

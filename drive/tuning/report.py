@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from drive.configfile import load_yaml
 from drive.errors import ConfigError
 from drive.plotting import pyplot
+from drive.settings.yamlfile import load_yaml
 from drive.tuning.replay import replay
 from drive.tuning.traffic import LoggedRun, find_log
 from drive.tuning.tune import online_settings, replay_setup

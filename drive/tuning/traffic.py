@@ -27,11 +27,10 @@ from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError, FrameError
 from drive.files import check_regular
 from drive.protocol.cia402 import CiA402Profile
-from drive.protocol.codec import DEFAULT_DBC, Codec
+from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile, DriveProfile, DriveState, Event, Position, State
-from drive.protocol.registry import make_profile
 from drive.runtime.sequencer import CADENCE_SEEN
-from drive.runtime.settings import DriveSettings, load_settings
+from drive.settings.controller import DriveSettings, load_settings
 
 
 @dataclass
@@ -250,7 +249,7 @@ class _Listener:
         self.axes: list[_AxisSeries] = []
         for spec in settings.axis_list():
             name = settings.axis_name(spec.node_id)
-            profile = make_profile(settings.profile, codec, settings.profile_options(spec.node_id))
+            profile = settings.make_profile(spec.node_id)
             if isinstance(profile, CiA402Profile):
                 torque = rated.get(name, settings.rated_torque)
                 if torque is None:
@@ -357,15 +356,14 @@ def read_log(
     path: str | Path,
     settings: DriveSettings | None = None,
     axis: str | None = None,
-    codec: Codec | None = None,
     rated_torque: dict[str, float] | None = None,
 ) -> LoggedRun:
     """Decode ``path`` into a :class:`LoggedRun` of ``axis`` (default: the first), read with
-    the profile, encoder, rate and axes of ``settings`` (default: the defaults) as the run
-    had them; ``codec``: the built-in DBC's (default: the settings'); ``rated_torque``: a
+    the profile, encoder, rate, axes and DBC of ``settings`` (default: the defaults) as the
+    run had them; ``rated_torque``: a
     CiA 402 drive's 0x6076 by axis, as read at the run's set-up (else the settings')."""
     s = settings if settings is not None else load_settings(None)
-    codec = codec or Codec(s.dbc or DEFAULT_DBC, s.roles)
+    codec = s.codec
     p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
     reader = _log_reader(p)
     names = [s.axis_name(spec.node_id) for spec in s.axis_list()]

@@ -14,9 +14,8 @@ import numpy as np
 from drive.core.observer import ObserverParams
 from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError
-from drive.protocol.codec import DEFAULT_DBC, Codec
 from drive.runtime.record import RunRecord, read_record, record_path
-from drive.runtime.settings import AxisSettings, DriveSettings, load_settings
+from drive.settings.controller import AxisSettings, DriveSettings, load_settings
 from drive.tuning.predict import TAIL, IdentifiedPlant, ModelRun, initial_speed
 from drive.tuning.replay import (
     ReplayResult,
@@ -44,10 +43,9 @@ class OnlineRun:
     dbc: str | None = None  # the built-in DBC asked for on the command line
 
     def read(self, axis: str | None = None) -> LoggedRun:
-        s = self.settings
-        codec = Codec(self.dbc or s.dbc or DEFAULT_DBC, s.roles)
+        s = replace(self.settings, dbc=self.dbc) if self.dbc else self.settings
         rated = self.record.rated_torque if self.record is not None else {}
-        return read_log(self.log, s, axis, codec, rated)
+        return read_log(self.log, s, axis, rated)
 
     def axis(self, name: str | None) -> tuple[str, AxisSettings]:
         """The axis ``name`` (default: the first) and its settings."""
@@ -90,7 +88,7 @@ def online_settings(log: Path, config: str | DriveSettings | None, dbc: str | No
         return OnlineRun(log, load_settings(config), config, record, dbc)
     if record is not None:
         where = str(record_path(log))
-        return OnlineRun(log, load_settings(None, record.settings, where=where), where, record, dbc)
+        return OnlineRun(log, load_settings(None, record.settings, overrides_where=where), where, record, dbc)
     beside = log.parent / "controller.yaml"
     if beside.exists():
         return OnlineRun(log, load_settings(beside), str(beside), None, dbc)

@@ -1,4 +1,5 @@
-"""The ``drive run`` configuration file, and how it maps onto the core's configuration."""
+"""The ``drive run`` settings (file, Python, command line), and how they map onto the core's
+configuration and the drive's profile."""
 
 from __future__ import annotations
 
@@ -7,9 +8,6 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, ClassVar, Literal, NamedTuple
 
-from drive.base.contract import DriveLink
-from drive.base.realtime import RealtimeSettings
-from drive.configfile import build, load_yaml
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
@@ -18,15 +16,20 @@ from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference
 from drive.errors import ConfigError
 from drive.files import read_capped
-from drive.protocol.profile import check_node_ids
-from drive.protocol.registry import ProfileOptions
+from drive.protocol.cia402 import CiA402Profile
+from drive.protocol.odrive import ODriveProfile, odrive_dbc
+from drive.protocol.profile import BuiltinProfile, DriveProfile
+from drive.settings.loader import COMMAND_LINE, load
+from drive.settings.realtime import RealtimeSettings
+from drive.settings.schema import Checked, FieldError, Ranges
+from drive.settings.shared import SharedDriveSettings, check_node_ids
 
 
 @dataclass(frozen=True)
-class ControllerSettings:
+class ControllerSettings(Checked):
     """Observer and tracking law (see :class:`drive.core.controller.ControllerConfig`)."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+    RANGES: ClassVar[Ranges] = {
         "k1": (1e-06, 1000000.0),
         "vartheta": (0.001, 1000000.0),
         "alpha1": (0.0, 100000000.0),
@@ -60,20 +63,25 @@ class ControllerSettings:
     # encoder_bits (docs/sampled-law.md); false: each count's centre taken as exact
     count_cell: bool = True
 
-    def __post_init__(self) -> None:
+    def rules(self) -> None:
+        """Poles come in a pair."""
         if self.poles is not None and len(self.poles) != 2:
-            raise ConfigError(f"poles: expected two real poles, got {self.poles}")
+            raise FieldError("poles", f"expected two real poles, got {self.poles}")
 
 
 @dataclass(frozen=True)
-class ReferenceSettings:
+class ReferenceSettings(Checked):
+    """What the axis tracks: a reference of :mod:`drive.core.reference` and its parameters."""
+
     type: Literal["chirp", "step-ramp", "constant", "sine"] = "chirp"
     params: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
-class AxisSettings:
+class AxisSettings(Checked):
     """One axis of several on the bus: its node id, controller and reference."""
+
+    RANGES: ClassVar[Ranges] = {"node_id": SharedDriveSettings.RANGES["node_id"]}
 
     node_id: int
     controller: ControllerSettings = field(default_factory=ControllerSettings)
@@ -81,8 +89,10 @@ class AxisSettings:
 
 
 @dataclass(frozen=True)
-class LogSettings:
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+class LogSettings(Checked):
+    """The traffic log: its file (the suffix picks the format), rotated at ``max_bytes`` (0: never)."""
+
+    RANGES: ClassVar[Ranges] = {
         "max_bytes": (0, 1099511627776),
     }
 
@@ -91,24 +101,27 @@ class LogSettings:
 
 
 @dataclass(frozen=True)
-class E2ESettings:
+class E2ESettings(Checked):
     """The E2E state machine of every received protected message."""
+
+    RANGES: ClassVar[Ranges] = {"window": (1, 64), "max_errors": (0, 63)}
 
     window: int = 16  # last checks remembered
     max_errors: int = 4  # more errors than this in the window: the stream is invalid, safe stop
 
-    def __post_init__(self) -> None:
-        if not 1 <= self.window <= 64:
-            raise ConfigError(f"window must be between 1 and 64, got {self.window}")
-        if not 0 <= self.max_errors < self.window:
-            raise ConfigError(f"max_errors must be between 0 and window - 1, got {self.max_errors}")
+    def rules(self) -> None:
+        """Fewer errors allowed than the window remembers."""
+        if self.max_errors >= self.window:
+            raise FieldError(
+                "max_errors", f"expected fewer than window ({self.window}), got {self.max_errors}"
+            )
 
 
 @dataclass(frozen=True)
-class CiA402Settings:
+class CiA402Settings(Checked):
     """How a CiA 402 drive is configured by SDO before the run (profile cia402)."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+    RANGES: ClassVar[Ranges] = {
         "heartbeat_ms": (1, 65535),
         "fault_reset_s": (0.001, 60.0),
         "fault_reset_tries": (1, 100),
@@ -133,13 +146,13 @@ class AxisPlan(NamedTuple):
 
 
 @dataclass(frozen=True)
-class DriveSettings(DriveLink):
+class DriveSettings(SharedDriveSettings):
     """Everything ``drive run`` needs; every key has a default.  The drive's side of it
-    (profile, DBC, rate, encoder) is :class:`~drive.base.contract.DriveLink`, which the
-    emulator's settings share."""
+    (profile, DBC, rate, encoder) is :class:`~drive.settings.shared.SharedDriveSettings`,
+    which the emulator's settings share."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        **DriveLink.RANGES,
+    RANGES: ClassVar[Ranges] = {
+        **SharedDriveSettings.RANGES,
         "telemetry_every": (0, 1000000),
         # a safety ceiling (5 s at 1 kHz), well within the 32767 samples the built-in
         # feedback's 16-bit index can tell
@@ -174,23 +187,28 @@ class DriveSettings(DriveLink):
     def __post_init__(self) -> None:
         if self.telemetry_every is None:
             object.__setattr__(self, "telemetry_every", 10 if self.profile == "builtin" else 0)
-        super().__post_init__()  # every range, in the one table
+        super().__post_init__()
+
+    def rules(self) -> None:
+        """Several axes have distinct node ids, on a profile that has them."""
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes])
 
-    def profile_options(self, node_id: int) -> ProfileOptions:
-        """What the profile of the drive at ``node_id`` takes from these settings."""
-        return ProfileOptions(
-            node_id,
-            self.encoder_bits,
-            self.command_hold_samples,
-            self.firmware,
-            self.rated_torque,
-            self.rate_hz,
-            self.cia402.fault_reset_s,
-            self.cia402.fault_reset_tries,
-            wall_time=self.feedback_wait_s is None,  # a lockstep peer's samples pass at its pace
-        )
+    def make_profile(self, node_id: int) -> DriveProfile:
+        """The profile of the drive at ``node_id``, as these settings describe it."""
+        if self.profile == "odrive":  # a lockstep peer's samples pass at its pace, not the wall's
+            return ODriveProfile(node_id, odrive_dbc(self.firmware), self.dt, self.feedback_wait_s is None)
+        if self.profile == "cia402":
+            c = self.cia402
+            return CiA402Profile(
+                node_id,
+                self.rated_torque,
+                self.encoder_bits,
+                self.rate_hz,
+                c.fault_reset_s,
+                c.fault_reset_tries,
+            )
+        return BuiltinProfile(self.codec, self.encoder_bits, self.command_hold_samples)
 
     def axis_name(self, node_id: int) -> str:
         """How the summary, the log's reader and the messages name the axis at ``node_id``."""
@@ -246,14 +264,16 @@ MAX_EDS_BYTES = 4 << 20  # an EDS lists a drive's objects: a few hundred kB at m
 
 
 def load_settings(
-    path: str | Path | None, overrides: dict[str, Any] | None = None, where: str | None = None
+    path: str | Path | None,
+    overrides: dict[str, Any] | None = None,
+    where: str | None = None,
+    overrides_where: str = COMMAND_LINE,
 ) -> DriveSettings:
-    """Settings from a YAML file (or defaults), with top-level ``overrides`` applied;
-    ``where``: how errors name them (default: the file, else "defaults")."""
-    data: dict[str, Any] = load_yaml(path) if path is not None else {}
-    where = where or (str(path) if path is not None else "defaults")
-    data.update(overrides or {})
-    settings = build(DriveSettings, data, where)
+    """Settings from a YAML file (or defaults), with ``overrides`` laid over them
+    (:func:`drive.settings.loader.load`); ``where``, ``overrides_where``: how errors name
+    the file's values (default: the file, else "defaults") and the overrides'."""
+    settings = load(DriveSettings, path, overrides, where, overrides_where)
+    where = (overrides_where if overrides else where) or (str(path) if path is not None else "defaults")
     eds = settings.cia402.eds
     if settings.profile == "cia402" and eds is not None:
         try:

@@ -1,24 +1,37 @@
-"""The ``emulator run`` configuration file."""
+"""The ``emulator run`` settings: the drive it plays, its plant, its faults and how it serves its bus."""
 
 from __future__ import annotations
 
+import ipaddress
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from drive.base.contract import DriveLink
-from drive.base.realtime import RealtimeSettings
-from drive.configfile import build, load_yaml
-from drive.errors import ConfigError
-from drive.protocol.profile import check_node_ids
-from emulator.faults import FaultSettings
+from drive.settings.faults import FaultSettings
+from drive.settings.loader import load
+from drive.settings.realtime import RealtimeSettings
+from drive.settings.schema import Checked, FieldError, Ranges
+from drive.settings.shared import SharedDriveSettings, check_node_ids
+from drive.settings.yamlfile import load_yaml
+
+Plant = Literal["coulomb", "lugre", "hydraulic"]
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names this machine alone (``localhost`` or a loopback address)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 @dataclass(frozen=True)
-class ServeSettings:
+class ServeSettings(Checked):
     """The socketcand server through which other processes join the emulated drive's bus."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+    RANGES: ClassVar[Ranges] = {
         "port": (0, 65535),
         "max_clients": (1, 1024),
         "queue_bytes": (1024, 16 * 2**20),
@@ -33,41 +46,39 @@ class ServeSettings:
     queue_bytes: int = 65536  # bytes queued for a client that does not read, then it is dropped
     handshake_s: float = 2.0  # to open the bus and enter raw mode, from connecting
 
-    def __post_init__(self) -> None:
-        if not 0 <= self.port <= 65535:
-            raise ConfigError(f"port must be between 0 and 65535, got {self.port}")
-        from emulator.server import is_loopback
-
+    def rules(self) -> None:
+        """Loopback unless remote serving is asked for; a channel name the protocol can carry."""
         if not is_loopback(self.host) and not self.allow_remote:
-            raise ConfigError(
-                f"host {self.host} is not a loopback address (it exposes the torque bus); "
-                "allow_remote: true to serve it"
+            raise FieldError(
+                "host",
+                f"{self.host} is not a loopback address (it exposes the torque bus); "
+                "allow_remote: true to serve it",
             )
         if not self.channel or any(c.isspace() or c in "<>" for c in self.channel):
-            raise ConfigError(f"channel must be a name without spaces or '<>', got {self.channel!r}")
+            raise FieldError("channel", f"expected a name without spaces or '<>', got {self.channel!r}")
 
 
 @dataclass(frozen=True)
-class EmulatorAxis:
+class EmulatorAxis(Checked):
     """One drive of several on the bus, with its own node id and plant."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+    RANGES: ClassVar[Ranges] = {
         "node_id": (0, 127),
         "initial_position": (-1000000.0, 1000000.0),
         "initial_velocity": (-10000.0, 10000.0),
     }
 
     node_id: int
-    plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
+    plant: Plant = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5
 
 
 @dataclass(frozen=True)
-class CiA402Quirks:
+class CiA402Quirks(Checked):
     """How the emulated drive departs from the ideal one (``cia402:`` in its settings)."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"statusword_lag": (0, 16)}
+    RANGES: ClassVar[Ranges] = {"statusword_lag": (0, 16)}
 
     eds: str | None = None  # the drive's EDS; default the shipped generic CST drive
     start_in_fault: bool = False  # as after a power cycle with an error latched
@@ -76,12 +87,12 @@ class CiA402Quirks:
 
 
 @dataclass(frozen=True)
-class EmulatorSettings(DriveLink):
+class EmulatorSettings(SharedDriveSettings):
     """Everything ``emulator run`` needs; the drive's side shared with the controller's
-    settings is :class:`~drive.base.contract.DriveLink` (profile, DBC, rate, encoder)."""
+    settings is :class:`~drive.settings.shared.SharedDriveSettings` (profile, DBC, rate, encoder)."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
-        **DriveLink.RANGES,
+    RANGES: ClassVar[Ranges] = {
+        **SharedDriveSettings.RANGES,
         "initial_position": (-1000000.0, 1000000.0),
         "initial_velocity": (-10000.0, 10000.0),
         "transport_delay_samples": (0, 1000),
@@ -94,7 +105,7 @@ class EmulatorSettings(DriveLink):
     serve: ServeSettings | None = None
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
-    plant: Literal["coulomb", "lugre", "hydraulic"] = "lugre"
+    plant: Plant = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5
     mode: Literal["realtime", "lockstep"] = "realtime"
@@ -110,15 +121,16 @@ class EmulatorSettings(DriveLink):
     # the other programs of the machine; the emulator playing it should not be either)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
-    def __post_init__(self) -> None:
-        super().__post_init__()  # every range, in the one table
+    def rules(self) -> None:
+        """Distinct drives, and one bus: served, or the one configured."""
         if self.axes is not None:
             check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
         interface = self.bus.get("interface")
         if self.serve is not None and interface not in (None, "virtual"):
-            raise ConfigError(
-                f"serve hosts the emulator's own bus, so the drive cannot also be on bus interface "
-                f"{interface}: drop serve, or the bus"
+            raise FieldError(
+                "serve",
+                f"it hosts the emulator's own bus, so the drive cannot also be on bus interface "
+                f"{interface}: drop serve, or the bus",
             )
 
     @property
@@ -145,11 +157,11 @@ class EmulatorSettings(DriveLink):
 def load_emulator_settings(
     path: str | Path | None, overrides: dict[str, Any] | None = None, bus: dict[str, Any] | None = None
 ) -> EmulatorSettings:
-    """The file's settings (defaults where absent), ``overrides`` on top; ``bus``: keys of
-    the bus from the command line, over the file's."""
-    data: dict[str, Any] = load_yaml(path) if path is not None else {}
-    data.update(overrides or {})
+    """The file's settings (defaults where absent), ``overrides`` laid over them; ``bus``:
+    keys of the bus from the command line, over the file's."""
+    overrides = dict(overrides or {})
     if bus:
-        base = data.get("bus")
-        data["bus"] = {**(base if isinstance(base, dict) else {"interface": "virtual"}), **bus}
-    return build(EmulatorSettings, data, str(path) if path is not None else "defaults")
+        base = load_yaml(path).get("bus") if path is not None else None
+        # a bus given on the command line alone is a virtual one, not the default's channel
+        overrides["bus"] = {**(base if isinstance(base, dict) else {"interface": "virtual"}), **bus}
+    return load(EmulatorSettings, path, overrides)

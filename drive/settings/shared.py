@@ -1,38 +1,29 @@
 """What the controller and the emulated drive must agree on, defined once: the drive's
 profile and its options, its DBC, its rate, encoder and command freshness.
 
-:class:`DriveLink` holds those fields with one range table; ``DriveSettings`` (``drive
-run``) and ``EmulatorSettings`` (``emulator run``) are both one, each adding its own side.
-A range is checked by the loader with the file and the key in the message, and again by
-:func:`check_ranges` when settings are built in Python: the same table either way.
+:class:`SharedDriveSettings` holds those fields with one range table; ``DriveSettings``
+(``drive run``) and ``EmulatorSettings`` (``emulator run``) both extend it, each with
+its own side.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from functools import cached_property
+from typing import ClassVar, Literal
 
-from drive.configfile import out_of_range
-from drive.errors import ConfigError
-from drive.protocol.codec import Roles
+from drive.protocol.codec import DEFAULT_DBC, Codec, Roles
+from drive.settings.schema import Checked, FieldError, Ranges
 
 Profile = Literal["builtin", "odrive", "cia402"]
 Firmware = Literal["0.5.6", "0.6"]
 
 
-def check_ranges(settings: Any) -> None:
-    """Every field of ``settings`` named in its ``RANGES`` within its range, as the loader
-    checks a file (the same rule: :func:`drive.configfile.out_of_range`)."""
-    said = out_of_range(getattr(settings, "RANGES", {}), vars(settings))
-    if said is not None:
-        raise ConfigError(said)
-
-
 @dataclass(frozen=True)
-class DriveLink:
+class SharedDriveSettings(Checked):
     """The drive both programs speak to, or play."""
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+    RANGES: ClassVar[Ranges] = {
         "node_id": (0, 127),
         "rated_torque": (1e-06, 1000000.0),
         "rate_hz": (1.0, 20000.0),
@@ -50,10 +41,22 @@ class DriveLink:
     encoder_bits: int = 16  # counts per revolution, 2**bits
     command_hold_samples: int = 2  # the built-in drive applies a command over this many samples at most
 
-    def __post_init__(self) -> None:
-        check_ranges(self)
-
     @property
     def dt(self) -> float:
         """The sample time, s."""
         return 1.0 / self.rate_hz
+
+    @cached_property
+    def codec(self) -> Codec:
+        """The built-in DBC's codec (``dbc``, else the shipped one) with these roles, built once."""
+        return Codec(self.dbc or DEFAULT_DBC, self.roles)
+
+
+def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
+    """Several axes on one bus need distinct node ids, and a profile that has them."""
+    if not node_ids or len(set(node_ids)) != len(node_ids):
+        raise FieldError("axes", f"expected distinct node ids, got {node_ids}")
+    if profile == "builtin" and len(node_ids) > 1:
+        raise FieldError(
+            "axes", f"the builtin profile has fixed ids; several {what} need profile odrive or cia402"
+        )
