@@ -24,11 +24,9 @@ from typing import Any
 import can
 
 from drive.core.observer import ObserverState
-from drive.errors import DriveError, UsageError
-from drive.runtime.app import loop_summary, make_axes, make_loop, start_drives, stop_drives
+from drive.errors import UsageError
 from drive.runtime.axis import Axis
-from drive.runtime.clocks import make_clock
-from drive.runtime.record import Recorder
+from drive.runtime.run import Run, make_axes, make_loop
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
 from drive.settings.controller import DriveSettings, load_settings
@@ -63,29 +61,15 @@ class Loop:
         stop: threading.Event | None = None,
     ) -> None:
         self.settings = s = settings_of(settings)
-        codec = s.codec
-        self.axes: list[Axis] = make_axes(s, codec)
-        self._log = TrafficLog(log) if log is not None else None
+        self.axes: list[Axis] = make_axes(s)
+        traffic = TrafficLog(log) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
-        self._recorder = Recorder(self._log.path, s, source) if self._log is not None else None
-        self._loop = make_loop(s, bus, self.axes, codec.telemetry, self._log, stop or threading.Event())
-        self._clock = make_clock(
-            s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
-        )
+        loop = make_loop(s, bus, self.axes, s.codec.telemetry, traffic, stop or threading.Event())
+        self._run = Run(s, loop, log=traffic, source=source)
         self._ran = False
-        self._closed = False
-        self._reason = "not started"
-        self._error: str | None = None
 
     def __enter__(self) -> Loop:
-        try:
-            start_drives(self._loop, self.settings)
-            if self._recorder is not None:
-                self._recorder.started(self.axes)
-        except BaseException as exc:  # no __exit__ follows a failed __enter__: stop here
-            self.__exit__(type(exc), exc, exc.__traceback__)
-            raise
-        self._reason = "enabled"
+        self._run.__enter__()
         return self
 
     def run(self, seconds: float | None = None) -> None:
@@ -95,13 +79,7 @@ class Loop:
         self._ran = True
         s = self.settings
         seconds = s.duration_s if seconds is None else seconds
-        ticks = None if seconds is None else round(seconds * s.rate_hz)
-        try:
-            self._clock.run(self._loop, ticks)
-        except DriveError as exc:
-            self._reason = self._error = str(exc)
-            raise
-        self._reason = "stopped" if self._loop.stop.is_set() else "duration reached"
+        self._run.run(None if seconds is None else round(seconds * s.rate_hz))
 
     def estimates(self) -> dict[str, ObserverState]:
         """Each axis's observer estimates now: speed (rad/s), viscous and Coulomb friction."""
@@ -110,29 +88,12 @@ class Loop:
     def summary(self) -> RunSummary:
         """What ``drive run --json`` prints: timings, what was refused or lost, estimates;
         after the block, the traffic log's count of frames (what the file holds)."""
-        out = loop_summary(self._loop, self._reason, self._error)
-        if self._log is not None and self._closed:
-            out.log_file = str(self._log.path)
-            out.log_frames = self._log.logged
-            if self._log.error is not None:
-                out.log_unlogged_frames = self._log.unlogged
-        return out
+        return self._run.summary()
 
     def __exit__(
         self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if kind is not None and self._error is None:
-            self._reason = self._error = f"{kind.__name__}: {exc}"
-        try:
-            note = stop_drives(self._loop)
-            if note:
-                self._reason += f"; {note}"
-            if self._recorder is not None:
-                self._recorder.ended(self.axes, self._reason)
-        finally:
-            if self._log is not None:
-                self._log.close()
-                self._closed = True
+        self._run.__exit__(kind, exc, tb)
 
 
 def read_log(path: str | Path, settings: Settings = None, axis: str | None = None) -> LoggedRun:

@@ -49,8 +49,9 @@ from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.message import MessageCodec, R
 from drive.protocol.profile import BuiltinProfile
-from drive.runtime.app import make_loop, run_controller, run_loop
+from drive.runtime.app import run_controller, run_loop
 from drive.runtime.axis import Axis
+from drive.runtime.run import Run, make_loop
 from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
@@ -166,7 +167,10 @@ def instant(seconds: float, fast: bool = True) -> dict[str, Any]:
     try:
         summary, wall = timed(
             lambda: run_loop(
-                settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry)
+                Run(
+                    settings,
+                    make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry),
+                )
             )
         )
     finally:
@@ -214,7 +218,7 @@ def tick_bytes(seconds: float = 2.0) -> dict[str, float]:
     loop = make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)])
     tracemalloc.start()
     try:
-        run_loop(settings, loop)
+        run_loop(Run(settings, loop))
     finally:
         tracemalloc.stop()
         bus.shutdown()
@@ -253,8 +257,10 @@ def virtual_lockstep(seconds: float) -> dict[str, Any]:
     try:
         summary, wall = timed(
             lambda: run_loop(
-                settings,
-                make_loop(settings, ctrl_bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry),
+                Run(
+                    settings,
+                    make_loop(settings, ctrl_bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry),
+                )
             )
         )
     finally:

@@ -179,3 +179,17 @@ def test_the_control_loop_runs_without_numpy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.split() == ["50", "False"], out.stdout + out.stderr
+
+
+def test_a_run_is_assembled_in_one_place() -> None:
+    """``drive run`` (and the demo through it) and the Python API's Loop go through one
+    :class:`~drive.runtime.run.Run`: the drives are enabled, ticked and stopped there alone."""
+    makers = ("start_drives(", "stop_drives(", "make_clock(", "Recorder(", "ControlLoop(")
+    found = {
+        str(p.relative_to(ROOT)): [m for m in makers if m in p.read_text()]
+        for p in (ROOT / "drive").rglob("*.py")
+        if p.name not in ("run.py", "clocks.py", "record.py")
+    }
+    assert {k: v for k, v in found.items() if v} == {}
+    for path in ("drive/runtime/app.py", "drive/api.py"):
+        assert "Run(" in (ROOT / path).read_text(), path

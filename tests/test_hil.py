@@ -16,8 +16,9 @@ import yaml
 from drive.core.controller import AdaptiveController
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
-from drive.runtime.app import make_loop, run_controller, run_loop
+from drive.runtime.app import run_controller, run_loop
 from drive.runtime.axis import Axis
+from drive.runtime.run import Run, make_loop
 from drive.runtime.traffic_log import TrafficLog
 from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
@@ -55,7 +56,7 @@ def run_in_process(
     ctrl = AdaptiveController(settings.controller_config(codec.torque_resolution), settings.make_reference())
     try:
         axes = [Axis(BuiltinProfile(codec, settings.encoder_bits), ctrl)]
-        summary = run_loop(settings, make_loop(settings, make_bus(channel), axes, codec.telemetry, log))
+        summary = run_loop(Run(settings, make_loop(settings, make_bus(channel), axes, codec.telemetry, log)))
     finally:
         node.stop.set()
         thread.join(timeout=5)

@@ -236,11 +236,11 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
 
 def test_socketcan_gets_kernel_filters_from_the_profiles(codec: Codec) -> None:
     from drive.base.bus import socketcan_config
-    from drive.runtime.app import make_axes, own_ids
+    from drive.runtime.run import make_axes, own_ids
     from drive.settings.controller import load_settings
 
     settings = load_settings(None)
-    axes = make_axes(settings, codec)
+    axes = make_axes(settings)
     watched = own_ids(settings, axes, codec.telemetry)
     assert watched == {codec.command.frame_id, codec.control.frame_id, *codec.telemetry.ids}
     config = socketcan_config({"interface": "socketcan", "channel": "can0"}, axes, watched)

@@ -252,8 +252,9 @@ def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence
     from drive.core.controller import AdaptiveController
     from drive.protocol.codec import Codec
     from drive.protocol.profile import BuiltinProfile
-    from drive.runtime.app import make_loop, run_loop
+    from drive.runtime.app import run_loop
     from drive.runtime.axis import Axis
+    from drive.runtime.run import Run, make_loop
     from drive.settings.controller import load_settings
     from scripts.bench_loop import InstantDrive
 
@@ -273,7 +274,7 @@ def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence
     bus = StoppedOnce(codec)
     try:
         summary = run_loop(
-            settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry)
+            Run(settings, make_loop(settings, bus, [Axis(BuiltinProfile(codec, 16), ctrl)], codec.telemetry))
         )
     finally:
         bus.shutdown()

@@ -10,10 +10,10 @@ from drive.base.timesource import SimulatedTime
 from drive.errors import SafetyFault
 from drive.protocol.codec import Codec
 from drive.runtime import sequencer
-from drive.runtime.app import make_axes, make_loop
 from drive.runtime.clocks import DriveClock, LocalClock
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, Port
+from drive.runtime.run import make_axes, make_loop
 from drive.settings.controller import load_settings
 from tests.simbus import ODriveOnTime, SimulatedBus
 
@@ -25,7 +25,7 @@ def odrive_loop(**overrides: object) -> tuple[ControlLoop, SimulatedBus, ODriveO
     bus = SimulatedBus(clock)
     drive = ODriveOnTime(bus)
     settings = load_settings(None, {"profile": "odrive", "telemetry_every": 0, **overrides})
-    axes = make_axes(settings, Codec())
+    axes = make_axes(settings)
     return make_loop(settings, bus, axes, clock=clock), bus, drive, clock
 
 

@@ -26,8 +26,9 @@ import yaml
 from drive.base.bus import open_bus, socketcan_config
 from drive.protocol import buserrors
 from drive.protocol.codec import Codec
-from drive.runtime.app import make_axes, own_ids, run_controller
+from drive.runtime.app import run_controller
 from drive.runtime.port import BusFault, ForeignSender, Port
+from drive.runtime.run import make_axes, own_ids
 from drive.settings.controller import load_settings
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
@@ -58,7 +59,7 @@ def other_node() -> Iterator[can.BusABC]:
 def controller_port() -> tuple[Port, can.BusABC]:
     """The controller's port on vcan0, configured as ``drive run`` configures it."""
     settings = load_settings(None)
-    axes = make_axes(settings, CODEC)
+    axes = make_axes(settings)
     watched = own_ids(settings, axes, CODEC.telemetry)
     bus = open_bus(socketcan_config({"interface": "socketcan", "channel": CHANNEL}, axes, watched))
     return Port(bus, None, CODEC.message_name, watched), bus

@@ -1,0 +1,203 @@
+"""One run of every configured axis on an open bus, assembled in one place: what ``drive
+run``, ``drive demo`` and the Python API's :class:`~drive.api.Loop` all go through.
+
+:func:`make_axes` and :func:`make_loop` build the axes and the loop (with its supervisor
+and port) from the settings; a :class:`Run` of that loop sets the drives up and enables
+them when entered, ticks in :meth:`Run.run`, and when left, by the end, an exception or a
+signal, stops every drive safely, ends the traffic log's run record and closes the log.
+:meth:`Run.summary` says how it went.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from types import TracebackType
+
+import can
+
+from drive.base.timesource import SYSTEM, TimeSource
+from drive.core.controller import AdaptiveController
+from drive.errors import ConfigError, DriveError
+from drive.protocol.codec import TelemetryCodec
+from drive.runtime import sequencer
+from drive.runtime.axis import Axis
+from drive.runtime.clocks import make_clock
+from drive.runtime.loop import ControlLoop
+from drive.runtime.port import Port
+from drive.runtime.record import Recorder
+from drive.runtime.stats import RunSummary, summary
+from drive.runtime.stop import arm
+from drive.runtime.supervisor import Supervisor
+from drive.runtime.traffic_log import TrafficLog
+from drive.settings.controller import DriveSettings
+
+
+def make_axes(settings: DriveSettings) -> list[Axis]:
+    """One axis per configured node: its profile and controller, built from the settings."""
+    axes = []
+    for plan in settings.axis_plans:
+        profile = settings.make_profile(plan.node_id)
+        ctrl = AdaptiveController(plan.config, plan.reference, quantize=profile.quantize)
+        axes.append(Axis(profile, ctrl, plan.name, settings.feedback_timeout_ticks))
+    return axes
+
+
+def own_ids(settings: DriveSettings, axes: list[Axis], telemetry: TelemetryCodec | None) -> set[int]:
+    """The ids this controller sends: the profiles' and the telemetry's."""
+    ids = {i for axis in axes for i in axis.profile.send_ids()}
+    if telemetry is not None and settings.telemetry_every:
+        ids |= set(telemetry.ids)
+    return ids
+
+
+def make_loop(
+    settings: DriveSettings,
+    bus: can.BusABC,
+    axes: list[Axis],
+    telemetry: TelemetryCodec | None = None,
+    log: Callable[[can.Message], None] | None = None,
+    stop: threading.Event | None = None,
+    echo: bool = False,
+    clock: TimeSource = SYSTEM,
+) -> ControlLoop:
+    """The loop of ``axes`` on ``bus``, with its supervisor; ``telemetry``: the built-in
+    codec, to send the first axis's telemetry; ``echo``: the bus hands the loop its own
+    frames back, so a frame on its ids cannot be told for another sender's; ``clock``: the
+    time source of the port, the loop, its clock and its sequencer (a simulated one in
+    tests)."""
+    if telemetry is not None and settings.telemetry_every:
+        _check_telemetry_ids(telemetry, axes)
+    supervisor = Supervisor(
+        settings.max_speed,
+        settings.dt,
+        settings.feedback_timeout_ticks,
+        settings.e2e.window,
+        settings.e2e.max_errors,
+        several_axes=len(axes) > 1,
+        drive_time_is_wall_time=settings.feedback_wait_s is None,
+    )
+    watched = () if echo else own_ids(settings, axes, telemetry)
+    port = Port(bus, log, axes[0].profile.message_name, watched, clock=clock)
+    return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
+
+
+def _check_telemetry_ids(telemetry: TelemetryCodec, axes: list[Axis]) -> None:
+    """The built-in telemetry on a drive's own ids would be frames that drive takes for its
+    own (CiA 402 node 1's RPDO1 is 0x201, the telemetry's second frame): refused."""
+    for axis in axes:
+        p = axis.profile
+        clash = sorted(set(telemetry.ids) & {*p.send_ids(), *p.receive_ids()})
+        if clash:
+            said = ", ".join(f"0x{i:03X} ({p.message_name(i)})" for i in clash)
+            raise ConfigError(
+                f"telemetry_every: the telemetry's frames would go out on {said}, an id of the "
+                f"{p.name} drive {axis.name}: set telemetry_every: 0"
+            )
+
+
+def configure_drives(loop: ControlLoop, settings: DriveSettings) -> None:
+    """What a drive needs before its start-up sequence: CiA 402 drives are set up by SDO."""
+    if settings.profile == "cia402":
+        from drive.runtime import canopen_setup
+
+        canopen_setup.configure(loop, settings)
+
+
+def start_drives(loop: ControlLoop, settings: DriveSettings) -> None:
+    """Set the drives up (CiA 402 by SDO) and enable them; the run starts when each says so."""
+    configure_drives(loop, settings)
+    sequencer.enable(loop, settings.enable_timeout_s, settings.clear_faults)
+
+
+def stop_drives(loop: ControlLoop) -> str:
+    """The safe stop, whatever ended the run; a note if it could not be delivered."""
+    for axis in loop.axes:
+        axis.stopped_at = axis.heard
+    return sequencer.safe_stop(loop)
+
+
+def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummary:
+    """The summary of ``loop`` as it stands, ended by ``reason`` (``error``: a fault's)."""
+    return summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
+
+
+class Run:
+    """The run of ``loop`` (:func:`make_loop` of ``settings``); ``log``: its traffic log, if
+    it has one, which the run closes; ``source``: how the run record names the settings."""
+
+    def __init__(
+        self,
+        settings: DriveSettings,
+        loop: ControlLoop,
+        *,
+        log: TrafficLog | None = None,
+        source: str = "settings",
+    ) -> None:
+        s = self.settings = settings
+        self.loop = loop
+        self.axes = loop.axes
+        self.log = log
+        self.recorder = Recorder(log.path, s, source) if log is not None else None
+        self.clock = make_clock(
+            s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
+        )
+        self.reason = "not started"
+        self.error: str | None = None
+        self.log_closed = False
+
+    def __enter__(self) -> Run:
+        arm(self.loop.stop)  # from here a signal asks for the safe stop
+        try:
+            start_drives(self.loop, self.settings)
+            if self.recorder is not None:
+                self.recorder.started(self.axes)
+        except BaseException as exc:  # no __exit__ follows a failed __enter__: stop here
+            self.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        self.reason = "enabled"
+        return self
+
+    def run(self, ticks: int | None) -> None:
+        """Tick ``ticks`` times (``None``: until ``stop``); a fault is raised after it is noted."""
+        try:
+            self.clock.run(self.loop, ticks)
+        except DriveError as exc:
+            self.reason = self.error = str(exc)
+            raise
+        self.reason = "stopped" if self.loop.stop.is_set() else "duration reached"
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if kind is not None and self.error is None:
+            self.reason = self.error = str(exc) if isinstance(exc, DriveError) else f"{kind.__name__}: {exc}"
+        try:
+            note = stop_drives(self.loop)
+            if note:
+                self.reason += f"; {note}"
+            if self.recorder is not None:
+                self.recorder.ended(self.axes, self.reason)
+        finally:
+            if self.log is not None:
+                self.log.close()
+                self.log_closed = True
+
+    def summary(self) -> RunSummary:
+        """Timings, what was refused or lost, estimates; once the run is left, what the
+        traffic log holds (and why not all, where it failed)."""
+        out = loop_summary(self.loop, self.reason, self.error)
+        log = self.log
+        if log is None or not self.log_closed:
+            return out
+        out.log_file = str(log.path)
+        out.log_frames = log.logged
+        if self.recorder is not None and self.recorder.error is not None:
+            out.notes = [*out.notes, self.recorder.error]
+        if log.error is not None:
+            out.log_unlogged_frames = log.unlogged
+            note = f"traffic log {log.path}: {log.error}; {log.unlogged} frames not logged"
+            out.error = out.error or note
+            if note not in out.stop_reason:
+                out.stop_reason += f"; {note}"
+        return out
