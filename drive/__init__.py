@@ -25,7 +25,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from drive.base.build import VERSION
+from drive.base.version import VERSION
 
 __version__ = VERSION
 

@@ -23,6 +23,7 @@ from drive.errors import FrameError
 from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
 from drive.protocol.profile import DriveProfile, Position, State
+from drive.protocol.states import DriveState
 
 BARS = "▁▂▃▄▅▆▇█"
 CLEAR = "\x1b[H\x1b[2J"  # cursor home, clear the screen
@@ -48,7 +49,7 @@ class View:
         self.width = width
         self.frames = 0
         self.refused = 0  # frames of the protocol that failed their checks
-        self.state = "unknown"
+        self.state: DriveState | None = None  # none heard yet
         self.fault = ""
         self.position: float | None = None
         self.commanded: float | None = None
@@ -131,7 +132,9 @@ class View:
             return "n/a" if x is None else f"{x:.4g}{unit}"
 
         e = self.estimates
-        state = self.state + (f" ({self.fault})" if self.state == "Fault" else "")
+        state = "unknown" if self.state is None else str(self.state)
+        if self.state is DriveState.FAULT:
+            state += f" ({self.fault})"
         out = [
             f"drive monitor: {self.profile.name} drive, listening (sends nothing)",
             f"state       {state}",
@@ -161,7 +164,7 @@ class View:
         e = self.estimates
         est = f" theta1_hat={e['theta1_hat']:.4g} theta2_hat={e['theta2_hat']:.4g}" if e else ""
         return (
-            f"state={self.state} position={self.position} commanded={self.commanded} "
+            f"state={self.state or 'unknown'} position={self.position} commanded={self.commanded} "
             f"applied={self.applied}{est} frames={self.frames} refused={self.refused} "
             f"lost={self.lost} load={100 * self.bus_load:.1f}%" + (f" ({quiet})" if quiet else "")
         )

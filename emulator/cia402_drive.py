@@ -23,7 +23,8 @@ from drive.core.units import TWO_PI
 from drive.errors import FrameError
 from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CiA402State as S
-from drive.protocol.profile import DriveState, Frame
+from drive.protocol.profile import Frame
+from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import CiA402Quirks
 from emulator.protocols import Act, Action, DriveSide
 
@@ -198,7 +199,7 @@ class CiA402Side(DriveSide):
         self._last_tpdo = data
         return self.tpdo.cob_id, data
 
-    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+    def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
         # the drive's own faults (watchdog, injected) move the state machine to FAULT;
         # the statusword goes out with the next TPDO1
         if state == DriveState.FAULT:

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drive.base.build import VERSION, build_name
 from drive.base.cliargs import OneLineParser
+from drive.base.version import VERSION, build_name
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients

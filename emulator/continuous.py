@@ -13,7 +13,7 @@ from drive.core.laws import HydraulicLaw, MechanicalLaw
 from drive.core.observer import observer_derivative, paper_initial_state
 from drive.core.reference import make_reference
 from drive.errors import UsageError
-from emulator.simulate import Scenario, build
+from emulator.simulate import Scenario, plant_and_controller
 
 
 def solve_continuous(
@@ -22,7 +22,7 @@ def solve_continuous(
     """Solve the continuous loop of ``scenario``; series sampled at the tick times."""
     from scipy.integrate import solve_ivp
 
-    plant, ctrl = build(scenario)
+    plant, ctrl = plant_and_controller(scenario)
     cfg = scenario.controller
     obs = ctrl.observer
     law = ctrl.law

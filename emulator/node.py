@@ -28,7 +28,7 @@ from drive.core.encoder import nearest_count, quantum
 from drive.core.timeline import NO_COMMAND
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
-from drive.protocol.profile import DriveState, FaultCode
+from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import EmulatorSettings
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
@@ -85,7 +85,7 @@ class DriveNode:
         self.plant.reset(settings.initial_position, settings.initial_velocity)
         self.stop = stop or threading.Event()
         self.state = DriveState.DISABLED
-        self.fault: str = FaultCode.NONE
+        self.fault = FaultCode.NONE
         self.applied = 0.0  # torque applied over the last sample (zero once stopped)
         self.age = NO_COMMAND  # of the command applied over the last sample
         self.gate = CommandGate(self.side.hold)

@@ -34,7 +34,8 @@ from drive.protocol.e2e import (
     E2EWindow,
 )
 from drive.protocol.odrive import ODriveDatabase, odrive_dbc
-from drive.protocol.profile import DriveState, FaultCode, Frame
+from drive.protocol.profile import Frame
+from drive.protocol.states import ControlCommand, DriveState, FaultCode
 
 
 class Act(str, Enum):
@@ -62,6 +63,14 @@ class Action(NamedTuple):
 # about 0.1 us on CPython 3.11), and the record made from a tuple in its field order
 # without Action's Python-level __new__
 TORQUE, SYNC, OTHER = Act.TORQUE, Act.SYNC, Act.OTHER
+# the built-in drive's requests, by the controller's own names of them
+REQUESTS = {
+    ControlCommand.NONE: Act.OTHER,
+    ControlCommand.ENABLE: Act.ENABLE,
+    ControlCommand.DISABLE: Act.DISABLE,
+    ControlCommand.CLEAR_FAULT: Act.CLEAR_FAULT,
+    ControlCommand.EMERGENCY_STOP: Act.ESTOP,
+}
 _new_record = tuple.__new__
 
 
@@ -97,7 +106,7 @@ class DriveSide(ABC):
         that ended, the command ``age`` samples old); ``None`` if the drive sends none now."""
 
     @abstractmethod
-    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+    def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
         """The state frames (none where the feedback frame carries the state)."""
 
     def outbox(self) -> list[Frame]:
@@ -169,9 +178,7 @@ class BuiltinSide(DriveSide):
         if arb == codec.control.frame_id:
             # requests are events and idempotent (Enable twice is Enable): the CRC is checked,
             # the counter not judged, since each controller session starts its own
-            rec = codec.control.decode(msg.data)
-            known = rec.command in Act._value2member_map_
-            return Action(Act(rec.command) if known else Act.OTHER, 0.0, None)
+            return Action(REQUESTS[codec.control.decode(msg.data).command], 0.0, None)
         return None
 
     def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
@@ -180,7 +187,7 @@ class BuiltinSide(DriveSide):
         self.counter = (self.counter + 1) & 0xF
         return self.codec.feedback.frame_id, data
 
-    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+    def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
         data = self.codec.status.encode((state, fault, applied, sample, self.status_counter))
         self.status_counter = (self.status_counter + 1) & 0xF
         return [(self.codec.status.frame_id, data)]
@@ -258,7 +265,7 @@ class ODriveSide(DriveSide):
             {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},
         )
 
-    def status(self, state: str, fault: str, applied: float, sample: int) -> list[Frame]:
+    def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
         error = 0 if state != DriveState.FAULT else self.errors.get(fault, self.errors[FaultCode.INJECTED])
         axis_state = self.db.closed_loop if state == DriveState.ENABLED else self.db.idle
         heartbeat = self.db.messages["Heartbeat"]

@@ -38,6 +38,7 @@ import socket
 import threading
 import time
 from collections import Counter
+from enum import Enum
 from typing import Any
 
 import can
@@ -51,6 +52,14 @@ FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applie
 READ_SIZE = 65536
 _HEX = itertools.repeat(16)
 KEEPALIVE = {"TCP_KEEPIDLE": 5, "TCP_KEEPINTVL": 1, "TCP_KEEPCNT": 3}
+
+
+class Handshake(Enum):
+    """Where a client is in socketcand's handshake: greeted, its bus opened, in raw mode."""
+
+    HELLO = "hello"
+    OPEN = "open"
+    RAW = "raw"
 
 
 class Violation(Exception):
@@ -91,7 +100,7 @@ class Client:
         self.server = server
         self.sock = sock
         self.fileno = sock.fileno()
-        self.state = "hello"  # hello -> open -> raw
+        self.state = Handshake.HELLO
         self.opened_at = self.raw_at = time.monotonic()
         self.inbuf = b""
         self.outbuf = bytearray()
@@ -175,19 +184,19 @@ class Client:
             raise Violation("an empty message")
         verb, args = words[0], words[1:]
         server = self.server
-        if self.state == "hello":
+        if self.state is Handshake.HELLO:
             if verb != "open" or len(args) != 1:
                 raise Violation("expected 'open CHANNEL' first")
             if args[0] != server.channel:
                 raise Violation(f"could not open bus '{args[0]}': this server serves '{server.channel}'")
-            self.state = "open"
+            self.state = Handshake.OPEN
             self.write(b"< ok >")
             return
         if verb == "echo" and not args:
             self.write(b"< echo >")
             return
-        if self.state == "open" and verb == "rawmode" and not args:
-            self.state = "raw"
+        if self.state is Handshake.OPEN and verb == "rawmode" and not args:
+            self.state = Handshake.RAW
             self.raw_at = time.monotonic()
             # python-can's client reads this answer alone (one recv, compared whole): frames
             # are held back until it speaks, or briefly for one that only listens
@@ -340,7 +349,7 @@ class SocketcandServer:
             if client.drop_reason:
                 self.counts["dropped_slow"] += client.drop_reason.startswith("does not read")
                 self._close(client, client.drop_reason)
-            elif client.state != "raw" and now - client.opened_at > self.handshake_s:
+            elif client.state is not Handshake.RAW and now - client.opened_at > self.handshake_s:
                 self.counts["violations"] += 1
                 self._close(client, f"no handshake within {self.handshake_s:g} s", tell=True)
             elif client.held and now - client.raw_at > self.hold_s:

@@ -79,7 +79,7 @@ class SimulationResult:
         }
 
 
-def build(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
+def plant_and_controller(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
     """The plant at its initial state and a fresh controller for ``scenario``."""
     plant = make_plant(scenario.plant)
     config = scenario.controller
@@ -105,7 +105,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
     """
     if scenario.faults.any:
         return _simulate_lossy(scenario)
-    plant, ctrl = build(scenario)
+    plant, ctrl = plant_and_controller(scenario)
     dt = scenario.controller.dt
     bits = scenario.encoder_bits
     q = None if bits is None else quantum(bits)
@@ -154,7 +154,7 @@ def _simulate_lossy(scenario: Scenario) -> SimulationResult:
         raise ConfigError(
             f"faults {', '.join(unsupported)} are not modelled offline; only {', '.join(OFFLINE_FAULTS)}"
         )
-    plant, ctrl = build(scenario)
+    plant, ctrl = plant_and_controller(scenario)
     dt = scenario.controller.dt
     bits = scenario.encoder_bits
     q = None if bits is None else quantum(bits)

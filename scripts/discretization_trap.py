@@ -23,7 +23,7 @@ from drive.core.observer import (
     integral_states,
     log_cosh,
 )
-from emulator.simulate import Scenario, build
+from emulator.simulate import Scenario, plant_and_controller
 
 
 class ForwardEulerIntegralObserver(FrictionObserver):
@@ -52,7 +52,7 @@ class ForwardEulerIntegralObserver(FrictionObserver):
 
 
 def run_sampled(scenario: Scenario, forward_euler: bool) -> tuple[float, float]:
-    plant, ctrl = build(scenario)
+    plant, ctrl = plant_and_controller(scenario)
     if forward_euler:
         ctrl.observer = ForwardEulerIntegralObserver(scenario.controller.observer)
     dt = scenario.controller.dt

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from drive.base.build import compiled
+from drive.base.version import compiled
 from scripts.compiled_tree import expected
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +45,7 @@ RUNS = """
 import hashlib, json, threading
 from emulator.cli import add_scenario_arguments, scenario_from_args
 from emulator.simulate import simulate
-from drive.base.build import compiled
+from drive.base.version import compiled
 from drive.runtime.app import run_controller
 import argparse
 p = argparse.ArgumentParser()

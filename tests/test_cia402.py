@@ -17,7 +17,8 @@ import pytest
 from drive.errors import ConfigError
 from drive.protocol import cia402 as p
 from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
-from drive.protocol.profile import DriveState, Position, State
+from drive.protocol.profile import Position, State
+from drive.protocol.states import DriveState
 from drive.settings.emulator import CiA402Quirks, EmulatorSettings
 from emulator.node import DriveNode
 from tests.conftest import run_against_nodes
@@ -60,7 +61,7 @@ def test_pdo_bytes_equal_python_canopen_pdomap() -> None:
         pdo.clear()
         for index, subindex, bits in mapping:
             pdo.add_variable(index, subindex, bits)
-    rpdo[p.CONTROLWORD].raw = p.ENABLE_OPERATION
+    rpdo[p.CONTROLWORD].raw = p.CiA402Command.ENABLE_OPERATION
     rpdo[p.TARGET_TORQUE].raw = -123
     rpdo[p.MODES_OF_OPERATION].raw = p.CST
     profile = CiA402Profile(NODE, RATED, 16)
@@ -92,13 +93,16 @@ def test_statusword_table(statusword: int, state: str) -> None:
 
 
 def test_controlword_commands() -> None:
-    assert command_of(0x06, 0) == "shutdown"
-    assert command_of(0x07, 0x06) == "switch_on"
-    assert command_of(0x0F, 0x07) == "enable_operation"
-    assert command_of(0x00, 0x0F) == "disable_voltage"
-    assert command_of(0x02, 0x0F) == "quick_stop"
-    assert command_of(0x80, 0x00) == "fault_reset"
-    assert command_of(0x80, 0x80) == "disable_voltage"  # no rising edge, no reset
+    c = p.CiA402Command
+    assert command_of(0x06, 0) is c.SHUTDOWN
+    assert command_of(0x07, 0x06) is c.SWITCH_ON
+    assert command_of(0x0F, 0x07) is c.ENABLE_OPERATION
+    assert command_of(0x00, 0x0F) is c.DISABLE_VOLTAGE
+    assert command_of(0x02, 0x0F) is c.QUICK_STOP
+    assert command_of(0x80, 0x00) is c.FAULT_RESET
+    assert command_of(0x80, 0x80) is c.DISABLE_VOLTAGE  # no rising edge, no reset
+    # each command is the controlword that gives it, from any state's last word
+    assert all(command_of(int(cmd), 0) is cmd for cmd in c)
 
 
 @pytest.mark.parametrize(
@@ -268,7 +272,7 @@ def test_check_only_refuses_the_factory_mapping(virtual_buses: Callable[[str], c
         "cia402.pdo_mapping: write, or map it with the vendor's tool"
     )
     assert summary.ticks == 0
-    assert p.ENABLE_OPERATION not in pdo_words(frames)
+    assert p.CiA402Command.ENABLE_OPERATION not in pdo_words(frames)
 
 
 def test_rated_torque_comes_from_the_drive(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -294,7 +298,7 @@ def test_quirk_starts_in_fault(virtual_buses: Callable[[str], can.BusABC]) -> No
         "the drive is in fault from before this run (statusword 0x0208 (FAULT)): clear it with "
         "'drive clear-fault --config FILE', or set clear_faults: true"
     )
-    assert p.ENABLE_OPERATION not in pdo_words(frames)
+    assert p.CiA402Command.ENABLE_OPERATION not in pdo_words(frames)
     summary, _, frames = run(virtual_buses, "cia-fault-cleared", quirks, clear_faults=True)
     assert summary.error is None, summary.error
     words = pdo_words(frames)
@@ -317,7 +321,7 @@ def test_quirk_refuses_mode_10(virtual_buses: Callable[[str], can.BusABC]) -> No
         "CiA 402 node 5: it does not take cyclic synchronous torque: 0x6061 (modes of operation display) "
         "reads 0 after 0x6060 = 10; 0x6502 (supported drive modes) reads 0x00000180, bit 9 (CST) clear"
     )
-    assert p.ENABLE_OPERATION not in pdo_words(frames)
+    assert p.CiA402Command.ENABLE_OPERATION not in pdo_words(frames)
 
 
 def test_a_silent_bus_names_the_node(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -441,7 +445,7 @@ def test_an_eds_that_lacks_what_the_loop_needs(
     eds = eds_without(tmp_path / "drive.eds", *objects)
     summary, _, frames = run(virtual_buses, f"cia-eds-{'-'.join(objects)}", cia402={"eds": str(eds)})
     assert summary.error == f"CiA 402 node 5: {said}"
-    assert p.ENABLE_OPERATION not in pdo_words(frames)
+    assert p.CiA402Command.ENABLE_OPERATION not in pdo_words(frames)
 
 
 def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_run(

@@ -188,7 +188,7 @@ def test_progress_is_one_line_on_a_terminal_and_nothing_in_a_pipe(tmp_path: Path
 
 def test_both_commands_say_their_version_and_build() -> None:
     from drive import __version__
-    from drive.base.build import build_name
+    from drive.base.version import build_name
 
     build = build_name()
     for prog in ("drive", "emulator"):

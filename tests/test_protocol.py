@@ -180,6 +180,11 @@ def edited_dbc(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:
             ],
             r"broken.dbc: DriveStatus.DriveStatus_CRC: E2E profile 2 puts the CRC in byte 0",
         ),
+        (  # a state the loop has no name for
+            [('1 "Enabled" 2 "Fault" ;', '1 "Enabled" 2 "Fault" 3 "Calibrating" ;')],
+            r"broken.dbc: the value table of DriveStatus.DriveState names Calibrating, Disabled, Enabled, "
+            r"Fault; expected Disabled, Enabled, Fault \(DriveState\)",
+        ),
     ],
 )
 def test_a_dbc_without_what_a_role_needs_is_refused_by_name(
@@ -258,13 +263,30 @@ def test_the_state_and_fault_enums_are_the_dbcs_tables() -> None:
     the same words: the DBC stays the one place they are written, and a test holds the
     two together."""
     from drive.protocol.codec import DEFAULT_DBC
-    from drive.protocol.profile import DriveState, FaultCode
+    from drive.protocol.states import DriveState, FaultCode
 
     db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
     status = db.get_message_by_name("DriveStatus")
     for enum, signal in ((DriveState, "DriveState"), (FaultCode, "FaultCode")):
         table = {str(v) for v in status.get_signal_by_name(signal).choices.values()}
         assert {m.value for m in enum} == table, signal
+
+
+def test_a_status_decodes_to_the_enums_and_a_summary_says_their_names() -> None:
+    import json
+
+    from drive.protocol.states import ControlCommand, DriveState, FaultCode
+
+    codec = Codec()
+    data = codec.status.encode((DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 7, 3))
+    status = codec.status.decode(data)
+    assert status.state is DriveState.FAULT and status.fault is FaultCode.WATCHDOG
+    assert (
+        json.dumps({"state": status.state, "fault": status.fault})
+        == '{"state": "Fault", "fault": "Watchdog"}'
+    )
+    control = codec.control.decode(codec.control.encode((ControlCommand.DISABLE, 1)))
+    assert control.command is ControlCommand.DISABLE
 
 
 def test_a_message_that_does_not_compile_goes_through_cantools(tmp_path: Path) -> None:

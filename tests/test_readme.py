@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from drive.base.build import compiled
+from drive.base.version import compiled
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)

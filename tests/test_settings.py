@@ -55,7 +55,7 @@ def reachable(top: type) -> list[tuple[type, str, Build]]:
                 seen.add(inner)
                 req = _required(inner)
 
-                def build(
+                def make_mapping(
                     k: str,
                     v: Any,
                     name: str = f.name,
@@ -65,7 +65,7 @@ def reachable(top: type) -> list[tuple[type, str, Build]]:
                 ) -> Any:
                     return make(name, [{**req, k: v}]) if many else make(name, {**req, k: v})
 
-                found.append((inner, f"{path}{f.name}{'[0]' if is_list else ''}.", build))
+                found.append((inner, f"{path}{f.name}{'[0]' if is_list else ''}.", make_mapping))
     return found
 
 
@@ -167,9 +167,9 @@ def test_relations_between_fields_are_refused_in_the_same_words() -> None:
     with pytest.raises(ConfigError, match=r"^max_errors: expected fewer than window \(8\), got 8$"):
         DriveSettings(e2e=__import__("drive.settings.controller").settings.controller.E2ESettings(8, 8))
     with pytest.raises(ConfigError, match=r"^x\.yaml: e2e\.max_errors: expected fewer than window"):
-        from drive.settings.schema import build
+        from drive.settings.schema import from_mapping
 
-        build(DriveSettings, {"e2e": {"window": 4, "max_errors": 4}}, "x.yaml")
+        from_mapping(DriveSettings, {"e2e": {"window": 4, "max_errors": 4}}, "x.yaml")
     with pytest.raises(ConfigError, match=r"^the command line: serve\.host: 0\.0\.0\.0 is not a loopback"):
         load_emulator_settings(None, {"serve": {"host": "0.0.0.0"}})
 

@@ -20,6 +20,7 @@ loop's rate, resets a fault with retries when asked to, and consumes the heartbe
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,8 @@ from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.drivetime import SyncGrid
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
-from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State, TextEnum
+from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
+from drive.protocol.states import DriveState, TextEnum
 
 CIA402_DBC = builtin_dbc("cia402_cst.dbc")
 CIA402_EDS = builtin_dbc("cia402_cst.eds")  # a generic CST drive; the emulated drive's
@@ -88,48 +90,41 @@ class CiA402State(TextEnum):
     FAULT = "FAULT"
 
 
-class CiA402Command(TextEnum):
-    """The device-control commands a controlword gives."""
+class CiA402Command(IntEnum):
+    """The device-control commands, each the controlword that gives it (CiA 402's bit patterns)."""
 
-    SHUTDOWN = "shutdown"
-    SWITCH_ON = "switch_on"
-    ENABLE_OPERATION = "enable_operation"
-    DISABLE_VOLTAGE = "disable_voltage"
-    QUICK_STOP = "quick_stop"
-    FAULT_RESET = "fault_reset"
+    SHUTDOWN = 0x06
+    SWITCH_ON = 0x07
+    ENABLE_OPERATION = 0x0F
+    DISABLE_VOLTAGE = 0x00
+    QUICK_STOP = 0x02
+    FAULT_RESET = 0x80
 
 
-_S, _C = CiA402State, CiA402Command  # for the tables below
 # statusword: state -> (mask, value), CiA 402 table
 STATES: dict[CiA402State, tuple[int, int]] = {
-    _S.NOT_READY_TO_SWITCH_ON: (0x4F, 0x00),
-    _S.SWITCH_ON_DISABLED: (0x4F, 0x40),
-    _S.READY_TO_SWITCH_ON: (0x6F, 0x21),
-    _S.SWITCHED_ON: (0x6F, 0x23),
-    _S.OPERATION_ENABLED: (0x6F, 0x27),
-    _S.QUICK_STOP_ACTIVE: (0x6F, 0x07),
-    _S.FAULT_REACTION_ACTIVE: (0x4F, 0x0F),
-    _S.FAULT: (0x4F, 0x08),
+    CiA402State.NOT_READY_TO_SWITCH_ON: (0x4F, 0x00),
+    CiA402State.SWITCH_ON_DISABLED: (0x4F, 0x40),
+    CiA402State.READY_TO_SWITCH_ON: (0x6F, 0x21),
+    CiA402State.SWITCHED_ON: (0x6F, 0x23),
+    CiA402State.OPERATION_ENABLED: (0x6F, 0x27),
+    CiA402State.QUICK_STOP_ACTIVE: (0x6F, 0x07),
+    CiA402State.FAULT_REACTION_ACTIVE: (0x4F, 0x0F),
+    CiA402State.FAULT: (0x4F, 0x08),
 }
 # the statusword a drive reports in each state
 STATUSWORD = {name: value for name, (_, value) in STATES.items()}
 # statusword bit 12 in the cyclic synchronous modes: the drive follows the target value
 FOLLOWS_TARGET = 0x1000
 
-# controlword commands
-SHUTDOWN = 0x06
-SWITCH_ON = 0x07
-ENABLE_OPERATION = 0x0F
-DISABLE_VOLTAGE = 0x00
-QUICK_STOP = 0x02
-FAULT_RESET = 0x80
-
+# read on every tick: a module name costs less than the enum's attribute
+_ENABLE_OPERATION = CiA402Command.ENABLE_OPERATION
 # the command that moves a drive one step towards OPERATION_ENABLED
 TOWARDS_ENABLED = {
-    _S.SWITCH_ON_DISABLED: SHUTDOWN,
-    _S.READY_TO_SWITCH_ON: SWITCH_ON,
-    _S.SWITCHED_ON: ENABLE_OPERATION,
-    _S.QUICK_STOP_ACTIVE: DISABLE_VOLTAGE,
+    CiA402State.SWITCH_ON_DISABLED: CiA402Command.SHUTDOWN,
+    CiA402State.READY_TO_SWITCH_ON: CiA402Command.SWITCH_ON,
+    CiA402State.SWITCHED_ON: CiA402Command.ENABLE_OPERATION,
+    CiA402State.QUICK_STOP_ACTIVE: CiA402Command.DISABLE_VOLTAGE,
 }
 
 
@@ -137,41 +132,41 @@ def state_of(statusword: int) -> CiA402State:
     for name, (mask, value) in STATES.items():
         if statusword & mask == value:
             return name
-    return _S.NOT_READY_TO_SWITCH_ON
+    return CiA402State.NOT_READY_TO_SWITCH_ON
 
 
 def command_of(controlword: int, previous: int) -> CiA402Command:
     """The device-control command a controlword gives (CiA 402 bit patterns)."""
     if controlword & 0x80 and not previous & 0x80:
-        return _C.FAULT_RESET
+        return CiA402Command.FAULT_RESET
     if not controlword & 0x02:
-        return _C.DISABLE_VOLTAGE
+        return CiA402Command.DISABLE_VOLTAGE
     if not controlword & 0x04:
-        return _C.QUICK_STOP
+        return CiA402Command.QUICK_STOP
     if not controlword & 0x01:
-        return _C.SHUTDOWN
+        return CiA402Command.SHUTDOWN
     if not controlword & 0x08:
-        return _C.SWITCH_ON
-    return _C.ENABLE_OPERATION
+        return CiA402Command.SWITCH_ON
+    return CiA402Command.ENABLE_OPERATION
 
 
 # drive side: (state, command) -> next state
 TRANSITIONS: dict[tuple[CiA402State, CiA402Command], CiA402State] = {
-    (_S.SWITCH_ON_DISABLED, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
-    (_S.READY_TO_SWITCH_ON, _C.SWITCH_ON): _S.SWITCHED_ON,
-    (_S.READY_TO_SWITCH_ON, _C.ENABLE_OPERATION): _S.OPERATION_ENABLED,
-    (_S.READY_TO_SWITCH_ON, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
-    (_S.READY_TO_SWITCH_ON, _C.QUICK_STOP): _S.SWITCH_ON_DISABLED,
-    (_S.SWITCHED_ON, _C.ENABLE_OPERATION): _S.OPERATION_ENABLED,
-    (_S.SWITCHED_ON, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
-    (_S.SWITCHED_ON, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
-    (_S.SWITCHED_ON, _C.QUICK_STOP): _S.SWITCH_ON_DISABLED,
-    (_S.OPERATION_ENABLED, _C.SHUTDOWN): _S.READY_TO_SWITCH_ON,
-    (_S.OPERATION_ENABLED, _C.SWITCH_ON): _S.SWITCHED_ON,
-    (_S.OPERATION_ENABLED, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
-    (_S.OPERATION_ENABLED, _C.QUICK_STOP): _S.QUICK_STOP_ACTIVE,
-    (_S.QUICK_STOP_ACTIVE, _C.DISABLE_VOLTAGE): _S.SWITCH_ON_DISABLED,
-    (_S.FAULT, _C.FAULT_RESET): _S.SWITCH_ON_DISABLED,
+    (CiA402State.SWITCH_ON_DISABLED, CiA402Command.SHUTDOWN): CiA402State.READY_TO_SWITCH_ON,
+    (CiA402State.READY_TO_SWITCH_ON, CiA402Command.SWITCH_ON): CiA402State.SWITCHED_ON,
+    (CiA402State.READY_TO_SWITCH_ON, CiA402Command.ENABLE_OPERATION): CiA402State.OPERATION_ENABLED,
+    (CiA402State.READY_TO_SWITCH_ON, CiA402Command.DISABLE_VOLTAGE): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.READY_TO_SWITCH_ON, CiA402Command.QUICK_STOP): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.SWITCHED_ON, CiA402Command.ENABLE_OPERATION): CiA402State.OPERATION_ENABLED,
+    (CiA402State.SWITCHED_ON, CiA402Command.SHUTDOWN): CiA402State.READY_TO_SWITCH_ON,
+    (CiA402State.SWITCHED_ON, CiA402Command.DISABLE_VOLTAGE): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.SWITCHED_ON, CiA402Command.QUICK_STOP): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.OPERATION_ENABLED, CiA402Command.SHUTDOWN): CiA402State.READY_TO_SWITCH_ON,
+    (CiA402State.OPERATION_ENABLED, CiA402Command.SWITCH_ON): CiA402State.SWITCHED_ON,
+    (CiA402State.OPERATION_ENABLED, CiA402Command.DISABLE_VOLTAGE): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.OPERATION_ENABLED, CiA402Command.QUICK_STOP): CiA402State.QUICK_STOP_ACTIVE,
+    (CiA402State.QUICK_STOP_ACTIVE, CiA402Command.DISABLE_VOLTAGE): CiA402State.SWITCH_ON_DISABLED,
+    (CiA402State.FAULT, CiA402Command.FAULT_RESET): CiA402State.SWITCH_ON_DISABLED,
 }
 
 
@@ -319,7 +314,7 @@ class CiA402Profile(DriveProfile):
         if msg.arbitration_id != self._rpdo_id:
             return False
         controlword = int(self._rpdo_layout.decode(msg.data)[0])
-        return controlword & ENABLE_OPERATION != ENABLE_OPERATION  # out of operation enabled
+        return controlword & _ENABLE_OPERATION != _ENABLE_OPERATION  # out of operation enabled
 
     def _rpdo(self, controlword: int, torque: float) -> Frame:
         permille = round(torque / self.step)
@@ -328,7 +323,7 @@ class CiA402Profile(DriveProfile):
     def startup(self) -> list[Frame]:
         self._starting = True
         self.waiting_for = "no TPDO1 yet"
-        return [self._rpdo(SHUTDOWN, 0.0)]
+        return [self._rpdo(CiA402Command.SHUTDOWN, 0.0)]
 
     def cycle_frames(self) -> list[Frame]:
         return [self._sync]
@@ -338,18 +333,18 @@ class CiA402Profile(DriveProfile):
             self.syncs.synced(t)
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
-        return [self._rpdo(ENABLE_OPERATION, torque)]
+        return [self._rpdo(_ENABLE_OPERATION, torque)]
 
     def shutdown(self) -> list[Frame]:
         # one PDO, taken at the next SYNC: target torque zero, and out of operation enabled
         self._starting = self._resetting = False
-        return [self._rpdo(SHUTDOWN, 0.0)]
+        return [self._rpdo(CiA402Command.SHUTDOWN, 0.0)]
 
     def clear_fault(self) -> list[Frame]:
         self._resetting = True
         self._tries = self._waited = 0
         self._edge_high = False
-        return [self._rpdo(SHUTDOWN, 0.0)]  # bit 7 low: the reset is its rising edge
+        return [self._rpdo(CiA402Command.SHUTDOWN, 0.0)]  # bit 7 low: the reset is its rising edge
 
     def outbox(self) -> list[Frame]:
         out, self._out = self._out, []
@@ -393,10 +388,10 @@ class CiA402Profile(DriveProfile):
             )
         state = state_of(statusword)
         said = f"statusword 0x{statusword:04X} ({state})"
-        if state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE):
+        if state in (CiA402State.FAULT, CiA402State.FAULT_REACTION_ACTIVE):
             return self._fault(state, said)
         self._resetting = False
-        if state == _S.OPERATION_ENABLED:
+        if state == CiA402State.OPERATION_ENABLED:
             if statusword & FOLLOWS_TARGET:
                 self._starting = False
                 return Position(
@@ -421,10 +416,10 @@ class CiA402Profile(DriveProfile):
         if not self._resetting:
             return State(DriveState.FAULT, said)
         self.waiting_for = f"{said}, fault reset {self._tries} of {self.reset_tries}"
-        if state == _S.FAULT_REACTION_ACTIVE:  # the standard ignores a reset until the reaction ends
+        if state == CiA402State.FAULT_REACTION_ACTIVE:  # the standard ignores a reset until the reaction ends
             return None
         if not self._edge_high:
-            self._out.append(self._rpdo(FAULT_RESET, 0.0))
+            self._out.append(self._rpdo(CiA402Command.FAULT_RESET, 0.0))
             self._edge_high = True
             self._tries += 1
             self._waited = 0
@@ -438,7 +433,7 @@ class CiA402Profile(DriveProfile):
             return State(
                 DriveState.FAULT, f"{said}: still in fault after {self._tries} fault resets, {ms:g} ms each"
             )
-        self._out.append(self._rpdo(SHUTDOWN, 0.0))  # bit 7 low again, for the next edge
+        self._out.append(self._rpdo(CiA402Command.SHUTDOWN, 0.0))  # bit 7 low again, for the next edge
         self._edge_high = False
         return None
 

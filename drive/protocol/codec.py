@@ -2,20 +2,23 @@
 
 The DBC holds every layout; this module only knows which message and signal plays which
 role (:class:`Roles`, the defaults are ``dbc/drive.dbc``'s) and the record of each role.
-:class:`Codec` compiles one :class:`~drive.protocol.message.MessageCodec` per role from
+:class:`Codec` makes one :class:`~drive.protocol.message.MessageCodec` per role from
 the DBC at load time (checking that the DBC has its message and signals): its layout,
 its value tables and its E2E protection; every role then encodes and decodes alike.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 from drive.errors import ConfigError
 from drive.protocol.dbcfile import builtin_dbc, load_can_database
 from drive.protocol.message import MessageCodec, R
+from drive.protocol.states import ControlCommand, DriveState, FaultCode
 
 DEFAULT_DBC = builtin_dbc("drive.dbc")
 
@@ -75,15 +78,15 @@ class EncoderFeedback(NamedTuple):
 
 
 class DriveStatus(NamedTuple):
-    state: str
-    fault: str
+    state: DriveState
+    fault: FaultCode
     applied_torque: float
     sample: int  # StatusSample, modulo 2**16
     counter: int
 
 
 class DriveControl(NamedTuple):
-    command: str
+    command: ControlCommand
     counter: int
 
 
@@ -181,7 +184,7 @@ class Codec:
     """The roles of one DBC, each a :class:`MessageCodec` (``command``, ``feedback``,
     ``status``, ``control``, ``truth``) or three (``telemetry``)."""
 
-    message_codec = MessageCodec  # what each role compiles to (a benchmark swaps it)
+    message_codec = MessageCodec  # what each role is made as (a benchmark swaps it)
 
     def __init__(self, dbc: str | Path = DEFAULT_DBC, roles: Roles | None = None) -> None:
         self.path = Path(dbc)
@@ -207,7 +210,7 @@ class Codec:
             DriveStatus,
             (r.status_state, r.status_fault, r.status_applied_torque, r.status_sample, r.status_counter),
             crc=r.status_crc,
-            named=("state", "fault"),
+            named={"state": DriveState, "fault": FaultCode},
         )
         self.control = self._role(
             "control",
@@ -215,7 +218,7 @@ class Codec:
             DriveControl,
             (r.control_command, r.control_counter),
             crc=r.control_crc,
-            named=("command",),
+            named={"command": ControlCommand},
         )
         self.telemetry = TelemetryCodec(
             self._role(
@@ -256,7 +259,7 @@ class Codec:
         record: type[R],
         signals: tuple[str, ...],
         crc: str | None = None,
-        named: tuple[str, ...] = (),
+        named: Mapping[str, type[Enum]] | None = None,
     ) -> MessageCodec[R]:
         try:
             msg = self.db.get_message_by_name(name)

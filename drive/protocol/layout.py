@@ -1,14 +1,14 @@
-"""The per-tick frames without cantools on the tick path: a layout compiled from the DBC.
+"""The per-tick frames without cantools on the tick path: a layout generated from the DBC.
 
 cantools stays the one reader of the DBC and the codec of every other frame.  For the few
 frames that go out or come in every tick, :class:`Layout` takes the cantools ``Message``
 at load time and turns its little-endian (Intel) signals into shifts and masks of one
 integer: encoding is a few integer operations and one ``int.to_bytes``, decoding one
 ``int.from_bytes`` and the shifts back, written out for the message's signals and
-compiled once (as ``collections.namedtuple`` does).  Nothing about a frame is written here by hand;
+generated once (as ``collections.namedtuple`` does).  Nothing about a frame is written here by hand;
 every layout is checked against cantools' own encode and decode when it is built (and in
-a property test), and a message it cannot compile (big-endian or multiplexed signals)
-raises :class:`NotCompilable` so the caller keeps cantools for it.
+a property test), and a message it cannot generate one for (big-endian or multiplexed signals)
+raises :class:`LayoutUnsupported` so the caller keeps cantools for it.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ _U64 = struct.Struct("<Q")
 PLAIN, SCALED, FLOAT32, FLOAT64 = "plain", "scaled", "float32", "float64"  # how a signal's bits map
 
 
-class NotCompilable(DriveError, ValueError):
+class LayoutUnsupported(DriveError, ValueError):
     """The message has a signal this layout cannot express."""
 
 
@@ -50,9 +50,11 @@ class Layout:
         for name in signals:
             sig = message.get_signal_by_name(name)
             if sig.byte_order != "little_endian" or sig.multiplexer_ids or sig.is_multiplexer:
-                raise NotCompilable(f"{self.name}.{name}: only little-endian, plain signals compile")
+                raise LayoutUnsupported(
+                    f"{self.name}.{name}: a generated layout takes only little-endian, plain signals"
+                )
             if sig.is_float and sig.length not in (32, 64):
-                raise NotCompilable(f"{self.name}.{name}: a float signal of {sig.length} bits")
+                raise LayoutUnsupported(f"{self.name}.{name}: a float signal of {sig.length} bits")
             if sig.is_float:
                 kind = FLOAT32 if sig.length == 32 else FLOAT64
             else:
@@ -130,13 +132,13 @@ class Layout:
             theirs = bytes(message.encode(full, strict=False, scaling=True))
             ours = self.encode(values)
             if ours != theirs:
-                raise NotCompilable(
-                    f"{self.name}: compiled layout encodes {ours.hex()}, cantools {theirs.hex()}"
+                raise LayoutUnsupported(
+                    f"{self.name}: generated layout encodes {ours.hex()}, cantools {theirs.hex()}"
                 )
             decoded = message.decode(theirs, decode_choices=False)
             mine = self.decode(theirs)
             for name, value in zip(self.names, mine, strict=True):
                 if value != decoded[name] or type(value) is not type(decoded[name]):
-                    raise NotCompilable(
-                        f"{self.name}.{name}: compiled layout decodes {value!r}, cantools {decoded[name]!r}"
+                    raise LayoutUnsupported(
+                        f"{self.name}.{name}: generated layout decodes {value!r}, cantools {decoded[name]!r}"
                     )

@@ -1,10 +1,10 @@
-"""One DBC message in one role, compiled once: the codec of the role's record.
+"""One DBC message in one role, made once: the codec of the role's record.
 
 A role (the torque command, the feedback, the status...) is a record type whose fields
 are signals of one DBC message, in the record's order.  :class:`MessageCodec` is built
 from the cantools ``Message`` once, as cantools builds its own codec once: the signals'
-layout (compiled shifts and masks, :class:`~drive.protocol.layout.Layout`, or cantools
-itself for a message that does not compile), the value tables of the fields that carry
+layout (generated shifts and masks, :class:`~drive.protocol.layout.Layout`, or cantools
+itself for a message it cannot generate one for), the value tables of the fields that carry
 names, and AUTOSAR E2E profile 2 where the message is protected (its CRC signal in byte 0,
 its data id from the DBC's ``E2EDataID`` attribute).  Then one ``encode`` and one
 ``decode`` serve every role alike.
@@ -12,7 +12,8 @@ its data id from the DBC's ``E2EDataID`` attribute).  Then one ``encode`` and on
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from enum import Enum
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -20,15 +21,15 @@ from mypy_extensions import mypyc_attr
 
 from drive.errors import ConfigError, FrameError
 from drive.protocol.e2e import Profile2Crc
-from drive.protocol.layout import Layout, NotCompilable
+from drive.protocol.layout import Layout, LayoutUnsupported
 
 R = TypeVar("R", bound=tuple)  # type: ignore[type-arg]  # a NamedTuple
 
 
 class CantoolsLayout:
-    """A message :class:`Layout` cannot compile (big-endian or multiplexed signals),
+    """A message :class:`Layout` cannot be generated for (big-endian or multiplexed signals),
     encoded and decoded by cantools behind the same interface; integer signals wrap to
-    their width as the compiled layout's do."""
+    their width as the generated layout's do."""
 
     __slots__ = ("_message", "_wraps", "frame_id", "length", "name", "names")
 
@@ -68,11 +69,11 @@ class CantoolsLayout:
         return tuple(values[n] for n in self.names)
 
 
-def compile_layout(message: Any, signals: Sequence[str]) -> Layout | CantoolsLayout:
-    """The compiled layout of ``signals``, or cantools where the message does not compile."""
+def make_layout(message: Any, signals: Sequence[str]) -> Layout | CantoolsLayout:
+    """The generated layout of ``signals``, or cantools where none can be generated for the message."""
     try:
         return Layout(message, signals)
-    except NotCompilable:
+    except LayoutUnsupported:
         return CantoolsLayout(message, signals)
 
 
@@ -82,7 +83,8 @@ class MessageCodec(Generic[R]):
 
     Args:
         crc: the CRC signal of a profile 2 protected message, else ``None``.
-        named: fields whose signal's value table turns them into names.
+        named: fields whose signal's value table turns them into the members of an enum
+            (each field's enum; the table must name its members and nothing else).
         where: the DBC file and the role, for errors.
     """
 
@@ -109,7 +111,7 @@ class MessageCodec(Generic[R]):
         signals: Sequence[str],
         *,
         crc: str | None = None,
-        named: Sequence[str] = (),
+        named: Mapping[str, type[Enum]] | None = None,
         where: str | Path = "DBC",
         role: str = "",
     ) -> None:
@@ -130,12 +132,13 @@ class MessageCodec(Generic[R]):
                 )
         self.data_id = None if crc is None else self._data_id(message, crc, where)  # E2E profile 2
         self._crc = None if self.data_id is None else Profile2Crc(self.data_id)
-        layout = compile_layout(message, self.signals)
+        layout = make_layout(message, self.signals)
         self._pack = layout.pack
         self._decode = layout.decode
         # by field index: the value table (name -> value) of each field that carries names
         tables: dict[int, dict[str, int]] = {}
-        for name in named:
+        members: dict[int, dict[int, Enum]] = {}
+        for name, kind in (named or {}).items():
             index = record._fields.index(name)  # type: ignore[attr-defined]
             signal = message.get_signal_by_name(self.signals[index])
             if not signal.choices:
@@ -143,8 +146,16 @@ class MessageCodec(Generic[R]):
                     f"{where}: signal {signal.name!r} of {self.name!r} has no value table (VAL_)"
                 )
             tables[index] = {str(text): int(value) for value, text in signal.choices.items()}
+            expected = {str(m.value) for m in kind}
+            if set(tables[index]) != expected:
+                names = ", ".join(sorted(tables[index]))
+                raise ConfigError(
+                    f"{where}: the value table of {self.name}.{signal.name} names {names}; "
+                    f"expected {', '.join(sorted(expected))} ({kind.__name__})"
+                )
+            members[index] = {value: kind(text) for text, value in tables[index].items()}
         self._tables = tables
-        self._names = {index: {v: k for k, v in table.items()} for index, table in tables.items()}
+        self._names = members
 
     @staticmethod
     def _data_id(message: Any, crc: str, where: str | Path) -> int:

@@ -30,7 +30,8 @@ from drive.protocol.dbcfile import builtin_dbc
 from drive.protocol.drivetime import Cadence
 from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
-from drive.protocol.profile import DriveProfile, DriveState, Event, Frame, Position, State
+from drive.protocol.profile import DriveProfile, Event, Frame, Position, State
+from drive.protocol.states import DriveState
 
 ODRIVE_DBC = builtin_dbc("odrive_cansimple.dbc")
 # the DBC of each firmware line; 0.6 is the default

@@ -9,7 +9,6 @@ profile and its DBC.  :class:`BuiltinProfile` is ``dbc/drive.dbc``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from enum import Enum
 from typing import NamedTuple
 
 import can
@@ -20,45 +19,12 @@ from drive.errors import AnotherSender, FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.drivetime import SampleClock
 from drive.protocol.e2e import INTERLEAVED, OK, OK_SOME_LOST, CounterCheck, E2EStatus
+from drive.protocol.states import ControlCommand, DriveState, FaultCode
 
 _new_record = tuple.__new__  # a NamedTuple from a tuple in its field order, checked by no one
 
 
 Frame = tuple[int, bytes]
-
-
-class TextEnum(str, Enum):
-    """An enum whose members are their text: equal to it, printed as it (``enum.StrEnum``
-    from Python 3.11 on)."""
-
-    def __str__(self) -> str:
-        return str(self.value)
-
-    def __format__(self, spec: str) -> str:
-        return format(str(self.value), spec)
-
-
-class DriveState(TextEnum):
-    """The drive's state as the loop sees it, whatever the protocol calls it; equal to the
-    names of the built-in DBC's ``DriveState`` table."""
-
-    DISABLED = "Disabled"
-    ENABLED = "Enabled"
-    FAULT = "Fault"
-
-
-class FaultCode(TextEnum):
-    """Why the emulated (or built-in) drive faulted: the names of the built-in DBC's
-    ``FaultCode`` table, which a test holds them to."""
-
-    NONE = "None"
-    WATCHDOG = "Watchdog"
-    EMERGENCY_STOP = "EmergencyStop"
-    INVALID_COMMAND = "InvalidCommand"
-    POSITION_OVERFLOW = "PositionOverflow"
-    INJECTED = "Injected"
-    COMMAND_INTEGRITY = "CommandIntegrity"
-    SECOND_SENDER = "SecondSender"
 
 
 class State(NamedTuple):
@@ -68,8 +34,8 @@ class State(NamedTuple):
     that ended at drive sample ``sample`` (``None``: the protocol does not say which).
     """
 
-    state: str
-    fault: str = "None"
+    state: DriveState
+    fault: str = FaultCode.NONE  # a FaultCode where the drive has one, else the protocol's words
     applied_torque: float | None = None
     sample: int | None = None
     detail: str = ""  # what the protocol calls the state, where it says more (ODrive: the axis state)
@@ -230,13 +196,13 @@ class BuiltinProfile(DriveProfile):
     def lost(self) -> int:
         return self.feedback_check.lost
 
-    def _control(self, command: str) -> Frame:
+    def _control(self, command: ControlCommand) -> Frame:
         data = self.codec.control.encode((command, self.control_counter))
         self.control_counter = (self.control_counter + 1) & 0xF
         return self.codec.control.frame_id, data
 
     def startup(self) -> list[Frame]:
-        return [self._control("Enable")]
+        return [self._control(ControlCommand.ENABLE)]
 
     def commanded(self, msg: can.Message) -> float | None:
         if msg.arbitration_id != self.codec.command.frame_id:
@@ -246,7 +212,7 @@ class BuiltinProfile(DriveProfile):
     def stops(self, msg: can.Message) -> bool:
         if msg.arbitration_id != self.codec.control.frame_id:
             return False
-        return self.codec.control.decode(bytes(msg.data)).command == "Disable"
+        return self.codec.control.decode(bytes(msg.data)).command is ControlCommand.DISABLE
 
     def command(self, torque: float, sample: int) -> list[Frame]:
         data = self.codec.command.encode((torque, self.counter, sample))
@@ -255,10 +221,10 @@ class BuiltinProfile(DriveProfile):
 
     def shutdown(self) -> list[Frame]:
         last = self.clock.sample
-        return [*self.command(0.0, 0 if last is None else last), self._control("Disable")]
+        return [*self.command(0.0, 0 if last is None else last), self._control(ControlCommand.DISABLE)]
 
     def clear_fault(self) -> list[Frame]:
-        return [self._control("ClearFault")]
+        return [self._control(ControlCommand.CLEAR_FAULT)]
 
     def receive_ids(self) -> list[int]:
         return [self.codec.feedback.frame_id, self.codec.status.frame_id]

@@ -16,6 +16,7 @@ from drive.base.bus import HARDWARE, open_bus, socketcan_config
 from drive.base.realtime import RealtimeSetup
 from drive.errors import BusError, SafetyFault
 from drive.protocol import busload
+from drive.protocol.states import DriveState
 from drive.runtime import sequencer
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
@@ -138,9 +139,9 @@ def watch_bus(
 
 def clear_drive_faults(
     settings_path: str | None, overrides: dict[str, Any], bus_overrides: dict[str, Any]
-) -> list[tuple[str, str]]:
+) -> list[tuple[str, DriveState | None]]:
     """Ask every configured drive to clear its latched fault; the axes not clear, with the
-    state each reports ("" if it did not answer)."""
+    state each reports (None if it did not answer)."""
     settings = load_settings(settings_path, overrides)
     axes = make_axes(settings)
     config = socketcan_config({**settings.bus, **bus_overrides}, axes, own_ids(settings, axes, None))

@@ -15,6 +15,7 @@ from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
 from drive.errors import ConfigError
 from drive.protocol.profile import DriveProfile, Frame, Position
+from drive.protocol.states import DriveState
 from drive.runtime.streaming import TailRms
 
 
@@ -55,14 +56,14 @@ class Axis:
         self.sample: int | None = None  # drive sample of the last position observed
         self.t_rx = 0  # when the last position observed arrived (perf counter, ns)
         self.first: tuple[int, int] | None = None  # (sample, t_rx) of the first position observed
-        self.heard = -1  # newest drive sample the drive told of (a position or status trusted)
-        self.stopped_at = -1  # what heard was when the run stopped
+        self.newest_trusted_sample = -1  # of the drive samples it told of (a position or status trusted)
+        self.stopped_at = -1  # newest_trusted_sample when the run stopped
         self.answered: int | None = None  # sample the last command answered
-        self.fresh = False  # a position observed and not answered yet
-        self.unkept = False  # a command sent and not kept yet (see keep)
+        self.awaiting_answer = False  # a position observed and not answered yet
+        self.command_unrecorded = False  # a command sent and not recorded by keep() yet
         self.pending: Position | None = None  # the newest position received before the run
         self.arrivals: deque[int] = deque(maxlen=16)  # of positions placed by arrival, before the run
-        self.state = ""
+        self.state: DriveState | None = None  # as the drive last said it; None: not yet
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last
@@ -88,7 +89,7 @@ class Axis:
             self.ctrl.observe(event.value, n, self.timeline.torque_sum(last, sample))
             self.samples_lost += n - 1
         self.sample = sample
-        self.fresh = True
+        self.awaiting_answer = True
         return n
 
     def answer(self) -> list[Frame]:
@@ -96,15 +97,15 @@ class Axis:
         assert self.sample is not None
         frames = self.profile.command(self.ctrl.command(), self.sample)
         self.answered = self.sample
-        self.fresh = False
-        self.unkept = True
+        self.awaiting_answer = False
+        self.command_unrecorded = True
         return frames
 
     def keep(self) -> None:
         """What the axis keeps of the command it answered with, once it went out (the
         command waits for none of it)."""
         assert self.answered is not None
-        self.unkept = False
+        self.command_unrecorded = False
         torque = self.ctrl.torque
         self.timeline.command(self.answered, torque)
         self.tracking.add(self.ctrl.tracking_error)

@@ -23,7 +23,7 @@ class Clock(Protocol):
 
 
 def _no_feedback(loop: ControlLoop, waited_s: float, limit: int) -> SafetyFault:
-    missing = [a.name for a in loop.axes if not a.fresh]
+    missing = [a.name for a in loop.axes if not a.awaiting_answer]
     return SafetyFault(
         f"no valid encoder feedback for {waited_s * 1e3:.0f} ms ({limit} ticks)"
         + (f" from {', '.join(missing)}" if len(loop.axes) > 1 else "")
@@ -40,9 +40,9 @@ def _late_look(loop: ControlLoop) -> bool:
     silence); bounded, so that a stream of frames that are not fresh cannot hold the
     timeout off.  Whether every axis is fresh then."""
     for _ in range(LATE_LOOK):
-        if loop.fresh() or not loop.receive(0.0):
+        if loop.every_axis_awaits_answer() or not loop.receive(0.0):
             break
-    return loop.fresh()
+    return loop.every_axis_awaits_answer()
 
 
 class DriveClock:
@@ -59,7 +59,7 @@ class DriveClock:
         now = loop.clock.ns
         deadline = now() + round(timeout * 1e9)
         queued_ns = -1  # how long the first frame read had waited for this process
-        while not loop.fresh():
+        while not loop.every_axis_awaits_answer():
             remaining = (deadline - now()) * 1e-9
             if remaining <= 0:
                 if not _late_look(loop):
@@ -102,7 +102,7 @@ class LocalClock:
     def run(self, loop: ControlLoop, ticks: int | None) -> None:
         clock = loop.clock
         deadline = clock.ns() + round(self.first * 1e9)
-        while not loop.fresh():
+        while not loop.every_axis_awaits_answer():
             if clock.ns() > deadline:
                 if not _late_look(loop):
                     raise _no_feedback(loop, self.first, self.limit)
@@ -119,7 +119,7 @@ class LocalClock:
             late = woke - deadline
             loop.drain()
             for axis in loop.axes:
-                silent[axis.name] = 0 if axis.fresh else silent[axis.name] + 1
+                silent[axis.name] = 0 if axis.awaiting_answer else silent[axis.name] + 1
                 if silent[axis.name] > self.limit:
                     raise SafetyFault(
                         f"no valid encoder feedback for {silent[axis.name]} ticks; torque set to zero"

@@ -112,7 +112,9 @@ class ControlLoop:
         axis.t_rx = self.port.t_rx
         if axis.first is None:
             axis.first = (sample, axis.t_rx)
-        axis.heard = max(axis.heard, sample)  # only a position that passed every check
+        axis.newest_trusted_sample = max(
+            axis.newest_trusted_sample, sample
+        )  # only a position that passed every check
 
     def _state(self, axis: Axis, state: State) -> None:
         axis.state = state.state
@@ -130,7 +132,9 @@ class ControlLoop:
             if expected is not None:
                 sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)
         if state.sample is not None:
-            axis.heard = max(axis.heard, state.sample)  # only a status that passed every check
+            axis.newest_trusted_sample = max(
+                axis.newest_trusted_sample, state.sample
+            )  # only a status that passed every check
 
     def _since(self, axis: Axis) -> float | None:
         """Seconds of bus time since the axis's last position arrived, where the drive's
@@ -184,9 +188,10 @@ class ControlLoop:
         while self.receive(0.0):
             pass
 
-    def fresh(self) -> bool:
+    def every_axis_awaits_answer(self) -> bool:
+        """Whether each axis has a position observed and not answered yet: the tick is due."""
         for axis in self.axes:  # noqa: SIM110  # not all() of a generator: a few times a tick
-            if not axis.fresh:
+            if not axis.awaiting_answer:
                 return False
         return True
 
@@ -198,7 +203,7 @@ class ControlLoop:
         process got to it (the tick's own compute time counts from there; default ``t_in``)."""
         frames = []
         for axis in self.axes:
-            if axis.fresh:
+            if axis.awaiting_answer:
                 frames += axis.answer()
         ns = self.clock.ns
         encoded = ns()
@@ -210,7 +215,7 @@ class ControlLoop:
                 self._send_cycle()
         finally:  # a command may have gone out before a send failed: its record is kept
             for axis in self.axes:
-                if axis.unkept:
+                if axis.command_unrecorded:
                     axis.keep()
         sent = ns()
         st = self.stats

@@ -113,7 +113,7 @@ def start_drives(loop: ControlLoop, settings: DriveSettings) -> None:
 def stop_drives(loop: ControlLoop) -> str:
     """The safe stop, whatever ended the run; a note if it could not be delivered."""
     for axis in loop.axes:
-        axis.stopped_at = axis.heard
+        axis.stopped_at = axis.newest_trusted_sample
     return sequencer.safe_stop(loop)
 
 

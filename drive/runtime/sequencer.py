@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 
 from drive.errors import SafetyFault
-from drive.protocol.profile import DriveState
+from drive.protocol.states import DriveState
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 
@@ -26,7 +26,7 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     not start, and the message says how to clear it.
     """
     for axis in loop.axes:
-        axis.state = ""
+        axis.state = None
         _send(loop, axis.profile.startup())
     cleared: set[str] = set()  # axes asked to clear their fault
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
@@ -68,7 +68,7 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
                 ) from None
             for axis, frames in zip(faulted, requests, strict=True):
                 cleared.add(axis.name)
-                axis.state = ""
+                axis.state = None
                 _send(loop, frames + axis.profile.startup())
             loop.supervisor.counts.drive_fault = None
         recovered |= {
@@ -94,11 +94,11 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
             axis.pending = None
 
 
-def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, str]]:
+def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, DriveState | None]]:
     """Ask every drive to clear its fault; the axes not clear after ``timeout_s``, each with
-    the state it reports ("" if it did not answer)."""
+    the state it reports (None if it did not answer)."""
     for axis in loop.axes:
-        axis.state = ""
+        axis.state = None
         _send(loop, axis.profile.clear_fault())
     now = loop.clock.ns
     deadline = now() + round(timeout_s * 1e9)
@@ -117,7 +117,7 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
         for axis in loop.axes:
             for arb, data in axis.profile.shutdown():
                 loop.port.send(arb, data)
-            axis.state = ""
+            axis.state = None
         if loop.cycle:
             loop.send_cycle()  # a SYNC-clocked drive takes the stop at once
         now = loop.clock.ns

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 
 from drive.errors import FrameError, SafetyFault
 from drive.protocol.e2e import E2EStatus, E2EWindow
-from drive.protocol.profile import DriveState, State
+from drive.protocol.profile import State
+from drive.protocol.states import DriveState
 
 
 def torque_tolerance(resolution: float, torque: float) -> float:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from drive.errors import ConfigError
-from drive.settings.schema import build
+from drive.settings.schema import from_mapping
 from drive.settings.yamlfile import load_yaml
 
 T = TypeVar("T")
@@ -51,7 +51,7 @@ def load(
     name the file's values (default: the file, else "defaults") and the overrides'."""
     data: dict[str, Any] = load_yaml(path) if path is not None else {}
     where = where or (str(path) if path is not None else "defaults")
-    settings = build(cls, data, where)
+    settings = from_mapping(cls, data, where)
     if not overrides:
         return settings
-    return build(cls, merged(data, overrides), overrides_where)
+    return from_mapping(cls, merged(data, overrides), overrides_where)

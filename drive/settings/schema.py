@@ -137,7 +137,7 @@ def _convert_any(tp: Any, value: Any, key: str, where: str) -> Any:
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if not isinstance(value, dict):
             raise fail
-        return build(tp, value, where, prefix=f"{key}.")
+        return from_mapping(tp, value, where, prefix=f"{key}.")
     if origin is dict:
         if not isinstance(value, dict):
             raise fail
@@ -175,7 +175,7 @@ def _convert_any(tp: Any, value: Any, key: str, where: str) -> Any:
     raise ConfigError(f"{where}: {key}: unsupported type {tp!r}")  # a bug in a schema
 
 
-def build(cls: type[T], data: dict[str, Any], where: str, prefix: str = "") -> T:
+def from_mapping(cls: type[T], data: dict[str, Any], where: str, prefix: str = "") -> T:
     """``cls(**data)`` with every key and type checked; ``where`` names the file, ``prefix``
     the path of keys to ``cls``."""
     if not dataclasses.is_dataclass(cls):

@@ -28,7 +28,8 @@ from drive.errors import ConfigError, FrameError
 from drive.files import check_regular
 from drive.protocol.cia402 import CiA402Profile
 from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile, DriveProfile, DriveState, Event, Position, State
+from drive.protocol.profile import BuiltinProfile, DriveProfile, Event, Position, State
+from drive.protocol.states import ControlCommand, DriveState
 from drive.runtime.sequencer import CADENCE_SEEN
 from drive.settings.controller import DriveSettings, load_settings
 
@@ -146,7 +147,9 @@ class _Reader(_Series):
         data = bytes(msg.data)
         t = float(msg.timestamp)
         stopping = arb == codec.control.frame_id and self.held_command is not None and self.running
-        if stopping and codec.control.decode(data).command == "Disable":  # the safe stop: the run ends
+        if (
+            stopping and codec.control.decode(data).command is ControlCommand.DISABLE
+        ):  # the safe stop: the run ends
             self.ended = True
             return
         self._flush_command()
@@ -223,7 +226,7 @@ class _AxisSeries(_Series):
         self.name = name
         self.profile = profile
         self.q = q  # rad per count, for the counts series
-        self.state = ""
+        self.state: DriveState | None = None
         self.pending: tuple[Position, int, float] | None = None  # the newest position before the run
         self.arrivals = 0  # positions since every axis said Enabled
         self.sends = set(profile.send_ids()) - {arb for arb, _ in profile.cycle_frames()}
@@ -283,7 +286,7 @@ class _Listener:
                 return
             if arb in axis.sends:  # the loop's own request: the state it waits for is to come
                 if not self.running:
-                    axis.state = ""
+                    axis.state = None
                 return
             try:
                 event = profile.listen(msg)
