@@ -8,10 +8,10 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from drive.base.build import VERSION, build_name
 from drive.base.cliargs import OneLineParser, bus_arguments, number
+from drive.base.version import VERSION, build_name
 from drive.errors import ConfigError, DriveError
 from drive.runtime.stats import RunSummary
 from drive.runtime.stop import Interrupted
@@ -148,27 +148,22 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+if TYPE_CHECKING:  # what add_subparsers returns: one parser per command
+    Sub = argparse._SubParsersAction[OneLineParser]
+
+
+def _add_run(sub: Sub) -> None:
+    """``drive run``: the controller on a bus."""
     import can.cli
 
-    from drive.settings.controller import ControllerSettings as C
-    from drive.settings.controller import DriveSettings as S
-    from drive.settings.controller import LogSettings, ReferenceSettings
-    from drive.settings.emulator import EmulatorSettings  # the demo's plants (no import of the emulator)
-
-    parser = OneLineParser(
-        prog="drive",
-        description="Adaptive friction compensation with no speed sensor, for a motor drive on "
-        "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
-        epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
-    )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
-    sub = parser.add_subparsers(dest="command", required=True)
+    from drive.settings.controller import DriveSettings, LogSettings
 
     run = sub.add_parser("run", help="the controller node on a CAN bus")
     run.add_argument("--config", help="YAML settings (see drive/settings/controller.py); defaults if absent")
     run.add_argument(
-        "--duration", type=bounded(S, "duration_s"), help="seconds; default: the file's, else until a signal"
+        "--duration",
+        type=bounded(DriveSettings, "duration_s"),
+        help="seconds; default: the file's, else until a signal",
     )
     run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .asc, .log, ...)")
     run.add_argument(
@@ -182,10 +177,20 @@ def build_parser() -> argparse.ArgumentParser:
     can.cli.add_bus_arguments(run)
     run.set_defaults(func=_run)
 
+
+def _add_demo(sub: Sub) -> None:
+    """``drive demo``: the controller against the emulator in its own process."""
+    from drive.settings.controller import ControllerSettings, DriveSettings, ReferenceSettings
+    from drive.settings.emulator import EmulatorSettings  # its plants, without importing the emulator
+
     demo = sub.add_parser("demo", help="the controller against the emulator in its own process")
-    demo.add_argument("--duration", type=bounded(S, "duration_s"), default=20.0, help="seconds (default 20)")
+    demo.add_argument(
+        "--duration", type=bounded(DriveSettings, "duration_s"), default=20.0, help="seconds (default 20)"
+    )
     demo.add_argument("--lockstep", action="store_true", help="advance the plant per command")
-    demo.add_argument("--k1", type=bounded(C, "k1"), default=7.0, help="observer gain (default 7)")
+    demo.add_argument(
+        "--k1", type=bounded(ControllerSettings, "k1"), default=7.0, help="observer gain (default 7)"
+    )
     demo.add_argument(
         "--plant",
         choices=choices_of(EmulatorSettings, "plant"),
@@ -203,6 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     demo.set_defaults(func=_demo)
 
+
+def _add_tune(sub: Sub) -> None:
+    """``drive tune``: a logged run replayed with candidate gains."""
+    from drive.settings.controller import ControllerSettings
+
     tune = sub.add_parser("tune", help="replay a logged run with candidate observer gains")
     tune.add_argument("log", help="any log python-can reads: .blf .asc .log .csv .trc .mf4")
     tune.add_argument("--dbc", help="DBC file (default: the settings', else dbc/drive.dbc)")
@@ -212,11 +222,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument("--axis", help="the axis to tune, as the summary names it (default: the first)")
     tune.add_argument(
-        "--k1", type=bounded(C, "k1"), nargs="+", help="candidate gains (default 1 3 7 and the online one)"
+        "--k1",
+        type=bounded(ControllerSettings, "k1"),
+        nargs="+",
+        help="candidate gains (default 1 3 7 and the online one)",
     )
     tune.add_argument(
         "--vartheta",
-        type=bounded(C, "vartheta"),
+        type=bounded(ControllerSettings, "vartheta"),
         nargs="+",
         help="candidate vartheta (default the online one)",
     )
@@ -227,21 +240,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument(
         "--alpha1",
-        type=bounded(C, "alpha1"),
+        type=bounded(ControllerSettings, "alpha1"),
         nargs="+",
         help="tracking gains to predict in closed loop on the identified plant, with --alpha2 "
         "(a grid of both; the one not given is the run's)",
     )
-    tune.add_argument("--alpha2", type=bounded(C, "alpha2"), nargs="+", help="see --alpha1")
+    tune.add_argument("--alpha2", type=bounded(ControllerSettings, "alpha2"), nargs="+", help="see --alpha1")
     tune.add_argument("--out", help="folder for tune.json")
     tune.add_argument("--json", action="store_true", help="print the report as one JSON object")
     tune.set_defaults(func=_tune)
+
+
+def _add_clear_fault(sub: Sub) -> None:
+    """``drive clear-fault``."""
+    import can.cli
 
     clear = sub.add_parser("clear-fault", help="ask the drive to clear a fault it latched")
     clear.add_argument("--config", help="the YAML settings of drive run")
     add_set_argument(clear, "the settings")
     can.cli.add_bus_arguments(clear)
     clear.set_defaults(func=_clear_fault)
+
+
+def _add_monitor(sub: Sub) -> None:
+    """``drive monitor``: a live view that only listens."""
+    import can.cli
 
     monitor = sub.add_parser("monitor", help="a live view of a running loop; it only listens")
     monitor.add_argument("--config", help="the YAML settings of the run (profile, node, DBC, bus)")
@@ -253,11 +276,27 @@ def build_parser() -> argparse.ArgumentParser:
     can.cli.add_bus_arguments(monitor)
     monitor.set_defaults(func=_monitor)
 
+
+def _add_report(sub: Sub) -> None:
+    """``drive report``: the plots of a run."""
     report = sub.add_parser("report", help="PNG plots of a run folder, from its traffic log")
     report.add_argument("run_dir")
     report.add_argument("--dbc", help="DBC file (default dbc/drive.dbc)")
     report.add_argument("--axis", help="the axis to plot, as the summary names it (default: the first)")
     report.set_defaults(func=_report)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="drive",
+        description="Adaptive friction compensation with no speed sensor, for a motor drive on "
+        "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
+        epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_run, _add_demo, _add_tune, _add_clear_fault, _add_monitor, _add_report):
+        add(sub)
     return parser
 
 

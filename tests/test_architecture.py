@@ -193,3 +193,16 @@ def test_a_run_is_assembled_in_one_place() -> None:
     assert {k: v for k, v in found.items() if v} == {}
     for path in ("drive/runtime/app.py", "drive/api.py"):
         assert "Run(" in (ROOT / path).read_text(), path
+
+
+def test_no_function_is_longer_than_a_screen() -> None:
+    """80 lines at most in drive/ and emulator/: a longer one holds several steps that want
+    names of their own."""
+    long = {}
+    for p in [*(ROOT / "drive").rglob("*.py"), *(ROOT / "emulator").rglob("*.py")]:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.end_lineno is not None:
+                lines = node.end_lineno - node.lineno + 1
+                if lines > 80:
+                    long[f"{p.relative_to(ROOT)}:{node.lineno} {node.name}"] = lines
+    assert long == {}

@@ -165,17 +165,8 @@ def replay_many(
     q = quantum(setup.encoder_bits)
     y = run.position
     n, m = y.size, k1.size
-    starts = [
-        paper_initial_state(ObserverParams(k1=a, vartheta=b), float(y[0]))
-        if setup.initial == "paper"
-        else setup.initial_estimates
-        for a, b in candidates
-    ]
-    x = np.array([s.x2hat for s in starts])
-    th1 = np.array([s.theta1_hat for s in starts])
-    th2 = np.array([s.theta2_hat for s in starts])
     x2h, t1, t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-    x2h[0], t1[0], t2[0] = x, th1, th2
+    x2h[0], t1[0], t2[0] = _starts(setup, candidates, float(y[0]))
     since = run.samples_since.astype(float)
     h_all = since * setup.dt
     u_all = run.torque_sum / (np.maximum(since, 1.0) * setup.inertia)
@@ -222,25 +213,7 @@ def replay_many(
             add(a2, tmp, out=t2[i])
             if progress is not None and i % step == 0:
                 progress(i / n)
-        # the one-sample residual of each sample, from the estimates before it
-        xp, a1, a2 = x2h[:-1], t1[:-1], t2[:-1]
-        hs, us = h_all[1:, None], u_all[1:, None]
-        # (dy - (h x + h^2 / 2 (u - th1 x - th2 tanh(v x)))) / q, in place: at a hundred
-        # candidates each temporary is an array of the whole run's, to be allocated and touched
-        resid = np.zeros((n, m))
-        r, tmp = resid[1:], np.empty((n - 1, m))
-        mul(v, xp, out=r)
-        np.tanh(r, out=r)
-        r *= a2
-        mul(a1, xp, out=tmp)
-        sub(us, tmp, out=tmp)
-        sub(tmp, r, out=r)  # the acceleration
-        r *= 0.5 * hs * hs
-        mul(hs, xp, out=tmp)
-        add(tmp, r, out=r)
-        sub(dy_all[1:, None], r, out=r)
-        r /= q
-        del tmp
+        resid = _one_sample_residuals(x2h, t1, t2, v, h_all, u_all, dy_all, q)
         horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
         # one candidate at a time, its speeds copied out (a column fits the cache, and the
         # copy reuses the last one's memory): no transposed array of them all is made
@@ -253,6 +226,57 @@ def replay_many(
         result.horizon, result.horizon_rms_counts = horizon, float(horizons[j])
         results.append(result)
     return results
+
+
+def _starts(
+    setup: ReplaySetup, candidates: list[tuple[float, float]], y0: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each candidate's initial speed and friction estimates, as its own controller's."""
+    starts = [
+        paper_initial_state(ObserverParams(k1=a, vartheta=b), y0)
+        if setup.initial == "paper"
+        else setup.initial_estimates
+        for a, b in candidates
+    ]
+    return (
+        np.array([s.x2hat for s in starts]),
+        np.array([s.theta1_hat for s in starts]),
+        np.array([s.theta2_hat for s in starts]),
+    )
+
+
+def _one_sample_residuals(
+    x2h: np.ndarray,
+    t1: np.ndarray,
+    t2: np.ndarray,
+    v: np.ndarray,
+    h_all: np.ndarray,
+    u_all: np.ndarray,
+    dy_all: np.ndarray,
+    q: float,
+) -> np.ndarray:
+    """The one-sample residual of each sample and candidate, in counts, from the estimates
+    before it: (dy - (h x + h^2 / 2 (u - th1 x - th2 tanh(v x)))) / q, in place, since at a
+    hundred candidates each temporary is an array of the whole run's, to be allocated and
+    touched."""
+    n, m = x2h.shape
+    mul, sub, add = np.multiply, np.subtract, np.add
+    xp, a1, a2 = x2h[:-1], t1[:-1], t2[:-1]
+    hs, us = h_all[1:, None], u_all[1:, None]
+    resid = np.zeros((n, m))
+    r, tmp = resid[1:], np.empty((n - 1, m))
+    mul(v, xp, out=r)
+    np.tanh(r, out=r)
+    r *= a2
+    mul(a1, xp, out=tmp)
+    sub(us, tmp, out=tmp)
+    sub(tmp, r, out=r)  # the acceleration
+    r *= 0.5 * hs * hs
+    mul(hs, xp, out=tmp)
+    add(tmp, r, out=r)
+    sub(dy_all[1:, None], r, out=r)
+    r /= q
+    return resid
 
 
 def _horizon_residuals(

@@ -12,6 +12,7 @@ the log's timestamps (feedback received to command sent, as the controller logge
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from drive.errors import ConfigError
 from drive.plotting import pyplot
+from drive.settings.controller import AxisSettings, DriveSettings
 from drive.settings.yamlfile import load_yaml
 from drive.tuning.replay import replay
 from drive.tuning.traffic import LoggedRun, find_log
@@ -42,6 +44,61 @@ def _context(run_dir: Path, profile: str, k1: float, vartheta: float, axis: str)
     return title, lockstep, ended
 
 
+@dataclass
+class _Sheets:
+    """Where the figures of one report go, and what each carries: the title, and the end
+    of the run with what ended it, marked on every panel over time."""
+
+    plt: Any
+    run_dir: Path
+    title: str
+    ended: str
+    t_end: float
+    paths: list[Path] = field(default_factory=list)
+
+    def save(self, fig: Any, name: str, what: str) -> None:
+        fig.suptitle(f"{what}\n{self.title}", fontsize=10)
+        fig.tight_layout()
+        path = self.run_dir / name
+        fig.savefig(path, dpi=100)
+        self.plt.close(fig)
+        self.paths.append(path)
+
+    def mark_stop(self, ax: Any) -> None:
+        if self.ended:
+            short = self.ended if len(self.ended) <= 70 else self.ended[:67] + "..."
+            ax.axvline(self.t_end, color="r", ls=":", lw=1, label=f"end: {short}")
+
+    def over_time(self, ax: Any, ylabel: str, legend: str = "upper right") -> None:
+        """The labels, the end of the run and the legend of a panel over time."""
+        ax.set_ylabel(ylabel)
+        ax.set_xlabel("t [s]")
+        self.mark_stop(ax)
+        ax.legend(loc=legend, fontsize=8)
+
+
+def _estimates(run: LoggedRun, settings: DriveSettings, spec: AxisSettings) -> tuple[dict[str, Any], str]:
+    """The controller's estimates and tracking error at its samples, from its telemetry
+    where the log holds it, else replayed with the run's own gains; and which it is."""
+    tel = run.telemetry
+    if tel and tel["tick"].size:
+        return tel, "telemetry"
+    c = spec.controller
+    dt = settings.dt
+    result = replay(run, replay_setup(settings, spec), c.k1, c.vartheta)
+    reference = settings.make_reference(spec.reference)
+    r = np.asarray([reference((i - run.index[0]) * dt)[0] for i in run.index])
+    series = {
+        "tick": run.index,
+        "speed": result.x2hat,
+        "theta1": result.theta1,
+        "theta2": result.theta2,
+        "level": result.excitation,
+        "error": r - run.position,
+    }
+    return series, "replayed with the run's gains"
+
+
 def make_report(run_dir: Path, dbc: str | Path | None = None, axis: str | None = None) -> list[Path]:
     """Write the plots of ``axis`` (default: the first) into ``run_dir`` (or the folder of
     the log given) and return their paths."""
@@ -58,113 +115,83 @@ def make_report(run_dir: Path, dbc: str | Path | None = None, axis: str | None =
     name, spec = online.axis(axis)
     run = online.read(name)
     dt = settings.dt
-    y = run.position
     t = run.index * dt
     c = spec.controller
-    several = len(settings.axis_list()) > 1
-    which = f" {name}" if several else ""
+    which = f" {name}" if len(settings.axis_list()) > 1 else ""
     title, lockstep, ended = _context(run_dir, settings.profile, c.k1, c.vartheta, which)
-    t_end = float(t[-1]) if t.size else 0.0
-    paths: list[Path] = []
+    sheets = _Sheets(plt, run_dir, title, ended, float(t[-1]) if t.size else 0.0)
+    tel, source = _estimates(run, settings, spec)
+    _tracking(sheets, run, tel, dt)
+    _speed(sheets, run, tel, dt, source)
+    _friction(sheets, tel, dt, source)
+    _torque(sheets, run, dt)
+    _excitation(sheets, tel, dt, c.k1, c.vartheta)
+    sheets.save(
+        _timing_figure(plt, run, dt * 1e6, lockstep), "timing.png", "loop timing, from the log's timestamps"
+    )
+    return sheets.paths
 
-    def save(fig: Any, name: str, what: str) -> None:
-        fig.suptitle(f"{what}\n{title}", fontsize=10)
-        fig.tight_layout()
-        path = run_dir / name
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        paths.append(path)
 
-    def mark_stop(ax: Any) -> None:
-        """The end of the run, and what ended it, on each panel over time."""
-        if ended:
-            short = ended if len(ended) <= 70 else ended[:67] + "..."
-            ax.axvline(t_end, color="r", ls=":", lw=1, label=f"end: {short}")
-
-    tel = run.telemetry
-    source = "telemetry"
-    if not tel or not tel["tick"].size:  # no telemetry on this drive's bus: the replay with the run's gains
-        source = "replayed with the run's gains"
-        result = replay(run, replay_setup(settings, spec), c.k1, c.vartheta)
-        reference = settings.make_reference(spec.reference)
-        r = np.asarray([reference((i - run.index[0]) * dt)[0] for i in run.index])
-        tel = {
-            "tick": run.index,
-            "speed": result.x2hat,
-            "theta1": result.theta1,
-            "theta2": result.theta2,
-            "level": result.excitation,
-            "error": r - y,
-        }
-    tt = tel["tick"] * dt
+def _tracking(sheets: _Sheets, run: LoggedRun, tel: dict[str, Any], dt: float) -> None:
+    y, t, tt = run.position, run.index * dt, tel["tick"] * dt
     pos = np.clip(np.searchsorted(run.index, tel["tick"]), 0, max(run.samples - 1, 0))
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, ax = sheets.plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax[0].plot(tt, y[pos] + tel["error"], "k-", lw=0.8, label="reference r")
     ax[0].plot(t, y, "--", lw=0.8, label="position y")
     ax[0].set_ylabel("rad")
-    mark_stop(ax[0])
+    sheets.mark_stop(ax[0])
     ax[0].legend(loc="upper right", fontsize=8)
     error = np.abs(tel["error"])
     ax[1].semilogy(tt, np.maximum(error, 1e-12), lw=0.6)  # the steady state is orders below the start
     ax[1].set_ylabel("|r - y| [rad], log scale")
     ax[1].set_xlabel("t [s]")
-    save(fig, "tracking.png", "tracking: reference, position and the error")
+    sheets.save(fig, "tracking.png", "tracking: reference, position and the error")
 
-    fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tt, tel["speed"], lw=0.8, label=f"x2hat, estimated ({source})")
-    if run.truth_index.size:
+
+def _speed(sheets: _Sheets, run: LoggedRun, tel: dict[str, Any], dt: float, source: str) -> None:
+    fig, ax = sheets.plt.subplots(figsize=(9, 4))
+    ax.plot(tel["tick"] * dt, tel["speed"], lw=0.8, label=f"x2hat, estimated ({source})")
+    truth = run.truth_index.size > 0
+    if truth:
         ax.plot(
             run.truth_index * dt, run.truth_speed, "--", lw=0.8, label="true speed (emulator's truth frames)"
         )
-    ax.set_ylabel("rad/s")
-    ax.set_xlabel("t [s]")
-    mark_stop(ax)
-    ax.legend(loc="upper right", fontsize=8)
-    save(
-        fig,
-        "speed.png",
-        "speed: the observer's estimate" + (" against the truth" if run.truth_index.size else ""),
-    )
+    sheets.over_time(ax, "rad/s")
+    sheets.save(fig, "speed.png", "speed: the observer's estimate" + (" against the truth" if truth else ""))
 
-    fig, ax = plt.subplots(figsize=(9, 4))
+
+def _friction(sheets: _Sheets, tel: dict[str, Any], dt: float, source: str) -> None:
+    fig, ax = sheets.plt.subplots(figsize=(9, 4))
+    tt = tel["tick"] * dt
     ax.plot(tt, tel["theta1"], label="theta1_hat (viscous) [1/s]")
     ax.plot(tt, tel["theta2"], label="theta2_hat (Coulomb) [rad/s^2]")
-    ax.set_ylabel("estimate, per unit inertia")
-    ax.set_xlabel("t [s]")
-    mark_stop(ax)
-    ax.legend(loc="upper right", fontsize=8)
-    save(fig, "estimates.png", f"friction estimates ({source})")
+    sheets.over_time(ax, "estimate, per unit inertia")
+    sheets.save(fig, "estimates.png", f"friction estimates ({source})")
 
-    fig, ax = plt.subplots(figsize=(9, 4))
+
+def _torque(sheets: _Sheets, run: LoggedRun, dt: float) -> None:
+    fig, ax = sheets.plt.subplots(figsize=(9, 4))
+    t = run.index * dt
     ax.plot(t, run.torque, color="0.6", lw=2.0, label="commanded")
     held = np.where(run.samples_since > 0, run.torque_sum / np.maximum(run.samples_since, 1), np.nan)
     ax.plot(t, held, "k--", lw=0.6, label="applied, as the drive reported (mean over the samples)")
     clip_to_bulk(ax, run.torque, "N m")
-    ax.set_ylabel("torque [N m]")
-    ax.set_xlabel("t [s]")
-    mark_stop(ax)
-    ax.legend(loc="upper right", fontsize=8)
-    save(fig, "torque.png", "torque: the command answering each sample, and what the drive applied")
+    sheets.over_time(ax, "torque [N m]")
+    sheets.save(fig, "torque.png", "torque: the command answering each sample, and what the drive applied")
 
-    vartheta, k1 = c.vartheta, c.k1
-    fig, ax = plt.subplots(figsize=(9, 4.6))
-    ax.semilogy(tt, np.maximum(tel["level"], 1e-12), lw=0.8, label="lambda_min(M)")
+
+def _excitation(sheets: _Sheets, tel: dict[str, Any], dt: float, k1: float, vartheta: float) -> None:
+    fig, ax = sheets.plt.subplots(figsize=(9, 4.6))
+    ax.semilogy(tel["tick"] * dt, np.maximum(tel["level"], 1e-12), lw=0.8, label="lambda_min(M)")
     ax.axhline(k1 / vartheta, color="r", ls="--", lw=1, label=f"k1 / vartheta = {k1 / vartheta:.3g}")
-    ax.set_ylabel("lambda_min(M), log scale")
-    ax.set_xlabel("t [s]")
-    mark_stop(ax)
-    ax.legend(loc="lower right", fontsize=8)
-    save(
+    sheets.over_time(ax, "lambda_min(M), log scale", legend="lower right")
+    sheets.save(
         fig,
         "excitation.png",
         "excitation: M = integral of phi phi^T over the last 2 s, phi = (x2hat, tanh(vartheta x2hat))\n"
         "above k1 / vartheta the friction errors shrink about e-fold a window\n"
         "(theta~' ~ -(vartheta / k1) phi phi^T theta~ once the speed error has settled)",
     )
-
-    fig = _timing_figure(plt, run, dt * 1e6, lockstep)
-    save(fig, "timing.png", "loop timing, from the log's timestamps")
-    return paths
 
 
 def clip_to_bulk(ax: Any, values: np.ndarray, unit: str = "") -> None:

@@ -133,6 +133,39 @@ def recommend_gains(bandwidth: float, delay_s: float) -> dict[str, Any]:
     }
 
 
+def replay_grid(
+    run: LoggedRun,
+    setup: ReplaySetup,
+    grid: list[tuple[float, float]],
+    online_pair: tuple[float, float] | None,
+    progress: bool,
+) -> dict[tuple[float, float], ReplayResult]:
+    """Each (k1, vartheta) of ``grid`` replayed on ``run``: the run's own gains through the
+    controller's own expressions (the exact check), the rest in one vectorised pass."""
+    others = [g for g in grid if g != online_pair]
+    show = stderr_progress(f"replay of {len(grid)} candidates") if progress else None
+    results = dict(zip(others, replay_many(run, setup, others, show), strict=True))
+    if online_pair in grid:
+        results[online_pair] = replay(run, setup, *online_pair)
+    if show is not None:
+        print(file=sys.stderr)
+    return results
+
+
+def loop_delay(run: LoggedRun, dt: float) -> tuple[float, int | None]:
+    """The loop's delay as the log shows it, s (feedback to command, p99, and half a sample
+    of hold; at least the drive's own lateness), and that lateness in samples where the
+    drive reports it (the median age of the commands it applied)."""
+    latency = run.command_time - run.feedback_time
+    latency = latency[np.isfinite(latency) & (latency >= 0)]
+    delay = (float(np.percentile(latency, 99)) if latency.size else 0.0) + 0.5 * dt
+    ages = run.applied_age[(run.applied_age >= 0) & (run.applied_age < NO_COMMAND)]
+    late = int(np.median(ages)) if ages.size else None  # samples after the one it answers
+    if late is not None:  # a command taken at a sample boundary is held from there on
+        delay = max(delay, (late + 0.5) * dt)
+    return delay, late
+
+
 def tune(
     log: Path,
     dbc: str | None,
@@ -145,6 +178,10 @@ def tune(
     alpha1s: list[float] | None = None,
     alpha2s: list[float] | None = None,
 ) -> dict[str, Any]:
+    """``drive tune``'s report on ``log`` (a traffic log, or a run folder holding one):
+    every (k1, vartheta) candidate replayed and scored, the one recommended and why, and,
+    where asked, tracking gains for a ``bandwidth`` and predicted tracking for ``alpha1s`` x
+    ``alpha2s``."""
     if log.is_dir():  # a run folder: its traffic log
         log = find_log(log)
     online = online_settings(log, config, dbc)
@@ -158,32 +195,18 @@ def tune(
     varthetas = sorted(set(varthetas or [c.vartheta]))
     grid = list(itertools.product(k1s, varthetas))
     online_pair = (c.k1, c.vartheta) if known else None
-    # the run's own gains through the controller's own expressions (the exact check); the
-    # rest of the grid in one vectorised pass
-    others = [g for g in grid if g != online_pair]
-    show = stderr_progress(f"replay of {len(grid)} candidates") if progress else None
-    results = dict(zip(others, replay_many(run, setup, others, show), strict=True))
-    if online_pair in grid:
-        results[online_pair] = replay(run, setup, *online_pair)
-    if show is not None:
-        print(file=sys.stderr)
+    results = replay_grid(run, setup, grid, online_pair, progress)
     scores = []
     for k1, vartheta in grid:
         result = results[(k1, vartheta)]
         s = result.scores(run)
-        s["online"] = known and k1 == c.k1 and vartheta == c.vartheta
+        s["online"] = (k1, vartheta) == online_pair
         s["telemetry_max_rel_error"] = telemetry_mismatch(run, result) if s["online"] else None
         final = online.final(name) if s["online"] else None
         s["final_max_rel_error"] = final_mismatch(final, result) if final else None
         scores.append(s)
     best, why = recommend(scores)
-    latency = run.command_time - run.feedback_time
-    latency = latency[np.isfinite(latency) & (latency >= 0)]
-    delay = (float(np.percentile(latency, 99)) if latency.size else 0.0) + 0.5 * settings.dt
-    ages = run.applied_age[(run.applied_age >= 0) & (run.applied_age < NO_COMMAND)]
-    late = int(np.median(ages)) if ages.size else None  # samples after the one it answers
-    if late is not None:  # a command taken at a sample boundary is held from there on
-        delay = max(delay, (late + 0.5) * settings.dt)
+    delay, late = loop_delay(run, settings.dt)
     gains = None if bandwidth is None else recommend_gains(bandwidth, delay)
     tracking = None
     if alpha1s or alpha2s:
