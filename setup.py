@@ -20,7 +20,9 @@ from typing import Any
 from setuptools import setup
 from setuptools.command.build_ext import build_ext
 
+# each with why it runs every sample (docs/compiled-build.md says the rules this imposes)
 COMPILED = [
+    # the numerical core: the observer, the law, the reference, the timeline of applied torques
     "drive/core/controller.py",
     "drive/core/encoder.py",
     "drive/core/excitation.py",
@@ -30,25 +32,31 @@ COMPILED = [
     "drive/core/reference.py",
     "drive/core/timeline.py",
     "drive/core/units.py",
+    # every frame in and out: the profiles, drive time, E2E checks, the message codecs
     "drive/protocol/cia402.py",
     "drive/protocol/drivetime.py",
     "drive/protocol/e2e.py",
     "drive/protocol/message.py",
     "drive/protocol/odrive.py",
     "drive/protocol/profile.py",
+    # the tick: the loop, its clocks, each axis, the supervisor, the per-tick statistics
     "drive/runtime/axis.py",
     "drive/runtime/clocks.py",
     "drive/runtime/loop.py",
     "drive/runtime/stats.py",
     "drive/runtime/streaming.py",
     "drive/runtime/supervisor.py",
+    # the emulated drive's sample: its node, command gate, protocol sides and plants
+    "emulator/cia402_drive.py",
     "emulator/command_gate.py",
     "emulator/node.py",
+    "emulator/protocols.py",
     "emulator/plants/base.py",
     "emulator/plants/coulomb.py",
     "emulator/plants/expint.py",
     "emulator/plants/hydraulic.py",
     "emulator/plants/lugre.py",
+    # the offline closed loop, a step a sample
     "emulator/simulate.py",
 ]
 

@@ -7,6 +7,7 @@ probabilities per feedback frame, drawn from one seeded generator, so a campaign
 from __future__ import annotations
 
 import random
+from collections import deque
 
 from drive.settings.faults import FaultSettings
 
@@ -24,6 +25,7 @@ class FaultInjector:
         self.injected = 0  # frames altered, dropped or added
         self.first_step: int | None = None  # sample of the first fault injected
         self.glitch_applied = False
+        self._applied: deque[float] = deque(maxlen=settings.applied_lag_statuses + 1)
 
     def active(self, step: int) -> bool:
         return step * self.dt >= self.s.start_s
@@ -41,6 +43,14 @@ class FaultInjector:
             self.glitch_applied = True
             return self.s.glitch_counts
         return 0
+
+    def reported_applied(self, applied: float, step: int) -> float:
+        """The applied torque a status report says at ``step``: ``applied``, or from
+        ``start_s`` on the one of ``applied_lag_statuses`` reports before."""
+        if not self.s.applied_lag_statuses or not self.active(step):
+            return applied
+        self._applied.append(applied)
+        return self._applied[0]
 
     def drive_fault(self, step: int) -> bool:
         if self.s.drive_fault and self.active(step):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,7 +53,9 @@ class NodeStats:
 
 def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "odrive":
-        return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware)
+        rate_ms = settings.odrive.encoder_msg_rate_ms
+        every = 1 if rate_ms is None else max(1, round(rate_ms * 1e-3 * settings.rate_hz))
+        return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware, every)
     if settings.profile == "cia402":
         from emulator.cia402_drive import CiA402Side
 
@@ -98,6 +101,9 @@ class DriveNode:
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None
+        # a seam for tests and tools: called with the node after each sample's plant step,
+        # before its feedback (the compiled build calls no method set on an instance)
+        self.on_sample: Callable[[DriveNode], None] | None = None
 
     @property
     def sample(self) -> int:
@@ -113,7 +119,9 @@ class DriveNode:
         self.stats.frames_sent += 1
 
     def send_status(self) -> None:
-        for arb, data in self.side.status(self.state, self.fault, self.applied, self.sample):
+        faults = self.faults
+        applied = self.applied if faults is None else faults.reported_applied(self.applied, self.sample)
+        for arb, data in self.side.status(self.state, self.fault, applied, self.sample):
             self._send(arb, data)
 
     def _to_fault(self, fault: FaultCode) -> None:
@@ -249,6 +257,8 @@ class DriveNode:
         self.plant.step(torque, self.settings.dt)
         self.applied, self.age = torque, age
         self.stats.steps += 1
+        if self.on_sample is not None:
+            self.on_sample(self)
         faults = self.faults
         if faults is not None and self.state == ENABLED:
             if faults.drive_fault(self.stats.steps):

@@ -211,8 +211,13 @@ class ODriveSide(DriveSide):
 
     any_frame_feeds_watchdog = True
 
-    def __init__(self, node_id: int, encoder_bits: int, firmware: str = "0.6") -> None:
+    def __init__(
+        self, node_id: int, encoder_bits: int, firmware: str = "0.6", encoder_every: int = 1
+    ) -> None:
+        """``encoder_every``: samples between two Get_Encoder_Estimates (its encoder_msg_rate_ms)."""
         self.db = ODriveDatabase(node_id, odrive_dbc(firmware))
+        self.encoder_every = encoder_every
+        self._encoder_sent = -1  # the sample of the last Get_Encoder_Estimates
         self.q = quantum(encoder_bits)
         # factory default of both lines: position control, in which Set_Input_Torque is no torque command
         self.control_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "POSITION_CONTROL")
@@ -259,7 +264,11 @@ class ODriveSide(DriveSide):
             return Action(Act.ESTOP, 0.0, None)
         return Action(Act.OTHER, 0.0, None)
 
-    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame:
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame | None:
+        if self.encoder_every > 1:  # the firmware's timer: once a period, once a sample at most
+            if sample % self.encoder_every or sample == self._encoder_sent:
+                return None
+            self._encoder_sent = sample
         return self.db.encode(
             "Get_Encoder_Estimates",
             {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},

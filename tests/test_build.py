@@ -99,3 +99,51 @@ def test_the_compiled_build_computes_what_its_source_does_to_the_bit() -> None:
     assert native["compiled"] is True and source["compiled"] is False
     assert native == {**source, "compiled": True}
     assert native["lockstep"][0] == 2000 and native["lockstep"][1] is None  # type: ignore[index]
+
+
+def _compiled_classes() -> dict[str, set[str]]:
+    """Each class of setup.py's modules, with the methods it defines."""
+    import ast
+
+    found: dict[str, set[str]] = {}
+    for module in LISTED:
+        for node in ast.walk(ast.parse((ROOT / f"{module}.py").read_text())):
+            if isinstance(node, ast.ClassDef):
+                found[node.name] = {f.name for f in node.body if isinstance(f, ast.FunctionDef)}
+    return found
+
+
+def test_tests_and_scripts_replace_no_method_and_subclass_only_what_allows_it() -> None:
+    """In the compiled build a method set on an instance is never called, and a Python
+    subclass of a compiled class is refused unless it allows one (docs/compiled-build.md):
+    tests use seams instead, and only the classes that allow it are subclassed, by scripts."""
+    import ast
+
+    classes = _compiled_classes()
+    methods = {m for ms in classes.values() for m in ms if not m.startswith("__")}
+    allowing = {"FrictionObserver", "AdaptiveController", "MessageCodec"}
+    marked = {
+        node.name
+        for module in LISTED
+        for node in ast.walk(ast.parse((ROOT / f"{module}.py").read_text()))
+        if isinstance(node, ast.ClassDef) and any("mypyc_attr" in ast.unparse(d) for d in node.decorator_list)
+    }
+    assert marked == allowing
+    replaced, subclassed = [], []
+    for p in [*(ROOT / "tests").glob("*.py"), *(ROOT / "scripts").glob("*.py")]:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Assign):
+                replaced += [
+                    f"{p.name}:{node.lineno} {t.attr}"
+                    for t in node.targets
+                    if isinstance(t, ast.Attribute)
+                    and t.attr in methods
+                    and not (isinstance(t.value, ast.Name) and t.value.id == "self")  # its own class's
+                ]
+            if isinstance(node, ast.ClassDef):
+                bases = {ast.unparse(b).split("[")[0].split(".")[-1] for b in node.bases}
+                subclassed += [f"{p.name}:{node.lineno} {b}" for b in bases & set(classes) - allowing]
+                if bases & allowing:
+                    assert p.parent.name == "scripts", f"{p.name}: a test subclasses {bases & allowing}"
+    assert replaced == []
+    assert subclassed == []

@@ -336,21 +336,15 @@ NMT_PRE_OPERATIONAL = can.Message(arbitration_id=0, data=bytes([0x80, NODE]), is
 
 
 def at_sample(node: DriveNode, sample: int, syncs: dict[str, int], action: Callable[[], Any]) -> None:
-    """``action`` once, as the emulated drive makes its feedback of ``sample``; the SYNCs
-    it had counted then go in ``syncs["at_nmt"]``.  Through the drive's protocol side,
-    which stays interpreted in the compiled build (the node's own methods are C there,
-    and a method set on their instance would never be called)."""
-    side = node.side
-    original = side.feedback
+    """``action`` once, after the emulated drive's plant step of ``sample`` (its
+    ``on_sample`` seam); the SYNCs it had counted then go in ``syncs["at_nmt"]``."""
 
-    def feedback(*args: Any) -> Any:
-        frame = original(*args)
-        if node.sample == sample and not syncs:
-            syncs["at_nmt"] = side._syncs  # type: ignore[attr-defined]
+    def once(n: DriveNode) -> None:
+        if n.sample == sample and not syncs:
+            syncs["at_nmt"] = n.side._syncs  # type: ignore[attr-defined]
             action()
-        return frame
 
-    side.feedback = feedback  # type: ignore[method-assign]
+    node.on_sample = once
 
 
 def test_drive_leaving_operational_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:

@@ -18,7 +18,7 @@ from drive.protocol.codec import Codec
 from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
 from drive.runtime.stats import RunSummary
-from drive.settings.emulator import EmulatorSettings
+from drive.settings.emulator import EmulatorSettings, ODriveQuirks
 from emulator.node import DriveNode
 from tests.conftest import run_against_nodes, run_cli
 
@@ -424,23 +424,18 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
     """ODrive 0.5.6's default encoder rate is 10 ms: against rate_hz 1000 each position
     would count as one sample where ten passed.  The start-up says so, and which setting."""
 
-    def every_tenth(nodes: list[DriveNode]) -> None:
-        side = nodes[0].side
-        feedback = side.feedback
-        sent = [-1]
-
-        def sparse(counts: int, velocity: float, applied: float, sample: int, age: int) -> Any:
-            if sample % 10 or sample == sent[0]:  # once per 10 samples, as the firmware's timer
-                return None
-            sent[0] = sample
-            return feedback(counts, velocity, applied, sample, age)
-
-        side.feedback = sparse  # type: ignore[method-assign]
-
     summary, _ = run_against_nodes(
         virtual_buses,
         f"odrive-sparse-{firmware}",
-        [EmulatorSettings(mode="realtime", profile="odrive", firmware=firmware, node_id=NODE)],
+        [
+            EmulatorSettings(
+                mode="realtime",
+                profile="odrive",
+                firmware=firmware,
+                node_id=NODE,
+                odrive=ODriveQuirks(encoder_msg_rate_ms=10.0),  # the firmware's default
+            )
+        ],
         {
             "profile": "odrive",
             "firmware": firmware,
@@ -448,7 +443,6 @@ def test_a_drive_sending_positions_every_10_ms_is_named_before_the_run(
             "duration_s": 1.0,
             "feedback_wait_s": None,
         },
-        every_tenth,
     )
     assert re.fullmatch(
         # how much slower depends on how the emulated drive's thread was scheduled: the

@@ -9,7 +9,6 @@ import re
 import signal
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,6 @@ from drive.settings.emulator import EmulatorSettings
 from drive.settings.faults import FaultSettings
 from drive.tuning.tune import tune
 from emulator.node import DriveNode
-from emulator.plants import LuGrePlant
 from emulator.simulate import Scenario, simulate
 from scripts.fault_campaign import Intruder, frame, second_sender
 from tests.conftest import run_against_nodes, wait_for_log
@@ -33,30 +31,19 @@ CODEC = Codec()
 DROPS = FaultSettings(seed=3, start_s=0.5, drop_rate=0.02)
 
 
-class RecordingPlant(LuGrePlant):
-    """The LuGre plant, keeping the torque of every step (what the drive applied)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.torques: list[float] = []
-
-    def step(self, torque: float, dt: float) -> None:
-        self.torques.append(torque)
-        super().step(torque, dt)
-
-
 def lockstep(
     make_bus: Callable[[str], can.BusABC],
     channel: str,
     faults: FaultSettings,
     duration: float,
-    plant: RecordingPlant | None = None,
+    applied: list[float] | None = None,
     **overrides: Any,
 ) -> tuple[dict[str, Any], DriveNode]:
+    """``applied``: filled with the torque the drive applied over each sample."""
+
     def use_plant(nodes: list[DriveNode]) -> None:
-        if plant is not None:
-            plant.reset(nodes[0].settings.initial_position, nodes[0].settings.initial_velocity)
-            nodes[0].plant = plant
+        if applied is not None:
+            nodes[0].on_sample = lambda node: applied.append(node.applied)
 
     summary, nodes = run_against_nodes(
         make_bus,
@@ -146,9 +133,9 @@ def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
 ) -> None:
     # valid CRC, a counter three ahead of the genuine one, answering the current sample
     intruder = Intruder(virtual_buses("trust-foreign"), second_sender)
-    plant = RecordingPlant()
+    applied: list[float] = []
     try:
-        summary, node = lockstep(virtual_buses, "trust-foreign", FaultSettings(), 3.0, plant)
+        summary, node = lockstep(virtual_buses, "trust-foreign", FaultSettings(), 3.0, applied)
     finally:
         intruder.close()
     assert intruder.sent, "the intruder never sent"
@@ -156,7 +143,7 @@ def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
     assert summary.error is not None  # the run was stopped
     stopped_at = summary.drive_sample
     assert stopped_at - first <= 20, (summary.error, node.fault)
-    foreign_samples = sum(abs(t) > 50.0 for t in plant.torques)  # ours stay below 10 N m here
+    foreign_samples = sum(abs(t) > 50.0 for t in applied)  # ours stay below 10 N m here
     assert foreign_samples <= 20
     assert node.fault == "SecondSender" or "another sender" in summary.error
     # the intruder goes on during the safe stop: its frames are logged, the stop still waits
@@ -185,13 +172,13 @@ def test_a_random_flood_on_every_protected_id_applies_nothing(
             while time.monotonic() - start < k / 2500 and not done.is_set():
                 time.sleep(0.0002)
 
-    plant = RecordingPlant()
+    applied: list[float] = []
     flooder = threading.Thread(target=flood, daemon=True)
     log = tmp_path / "flood.blf"
     flooder.start()
     try:
         summary, _ = lockstep(
-            virtual_buses, "trust-flood", FaultSettings(), 3.0, plant, log={"file": str(log)}
+            virtual_buses, "trust-flood", FaultSettings(), 3.0, applied, log={"file": str(log)}
         )
     finally:
         done.set()
@@ -203,7 +190,7 @@ def test_a_random_flood_on_every_protected_id_applies_nothing(
         for m in can.LogReader(str(log))
         if not m.is_rx and m.arbitration_id == CODEC.command.frame_id
     }
-    assert all(t == 0.0 or t in ours for t in plant.torques)  # nothing but our commands applied
+    assert applied and all(t == 0.0 or t in ours for t in applied)  # nothing but our commands applied
 
 
 def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str], can.BusABC]) -> None:
@@ -383,33 +370,18 @@ def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sa
     assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
 
 
-def _reports_late(statuses: int) -> Callable[[list[DriveNode]], None]:
-    """The drive's reports of the applied torque say what it applied ``statuses`` status
-    periods before (its positions stay on time)."""
-
-    def prepare(nodes: list[DriveNode]) -> None:
-        side = nodes[0].side
-        status = side.status
-        past: deque[float] = deque(maxlen=statuses + 1)
-
-        def late(state: str, fault: str, applied: float, sample: int) -> list[Any]:
-            past.append(applied)
-            return status(state, fault, past[0], sample)
-
-        side.status = late  # type: ignore[method-assign]
-
-    return prepare
-
-
 @pytest.mark.parametrize(
-    ("drive", "clock", "faults", "prepare"),
+    ("drive", "clock", "faults"),
     [
-        ({"mode": "realtime", "profile": "odrive", "firmware": "0.6", "node_id": 3}, "drive", {}, 3),
+        (
+            {"mode": "realtime", "profile": "odrive", "firmware": "0.6", "node_id": 3},
+            "drive",
+            {"start_s": 0.0, "applied_lag_statuses": 3},
+        ),
         (
             {"mode": "lockstep", "profile": "cia402", "node_id": 1, "rated_torque": 1.0},
             "local",
             {"start_s": 0.3, "delay_samples": 30},
-            0,
         ),
     ],
     ids=["odrive-0.6", "cia402"],
@@ -419,7 +391,6 @@ def test_a_late_report_of_the_applied_torque_is_not_another_senders(
     drive: dict[str, Any],
     clock: str,
     faults: dict[str, Any],
-    prepare: int,
 ) -> None:
     """Reports of the applied torque that do not say which command they are about
     (ODrive's Get_Torques, CiA 402's 0x6077), about one sent up to 30 ticks before the
@@ -440,7 +411,6 @@ def test_a_late_report_of_the_applied_torque_is_not_another_senders(
             "feedback_wait_s": None,
             "controller": {"k1": 3.0, "torque_limit": 20.0},  # never saturated: each command differs
         },
-        _reports_late(prepare) if prepare else None,
     )
     assert summary.error is None, summary.error
     assert summary.stop_reason == "duration reached"

@@ -87,6 +87,17 @@ class CiA402Quirks(Checked):
 
 
 @dataclass(frozen=True)
+class ODriveQuirks(Checked):
+    """How the emulated ODrive departs from one set up for this loop (``odrive:`` in its settings)."""
+
+    RANGES: ClassVar[Ranges] = {"encoder_msg_rate_ms": (0.001, 10000.0)}
+
+    # ms between two Get_Encoder_Estimates: the drive's config.can.encoder_msg_rate_ms (0.6)
+    # or encoder_rate_ms (0.5.6, 10 by default); null: one a sample, as the loop wants
+    encoder_msg_rate_ms: float | None = None
+
+
+@dataclass(frozen=True)
 class EmulatorSettings(SharedDriveSettings):
     """Everything ``emulator run`` needs; the drive's side shared with the controller's
     settings is :class:`~drive.settings.shared.SharedDriveSettings` (profile, DBC, rate, encoder)."""
@@ -105,6 +116,7 @@ class EmulatorSettings(SharedDriveSettings):
     serve: ServeSettings | None = None
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
+    odrive: ODriveQuirks = field(default_factory=ODriveQuirks)
     plant: Plant = "lugre"
     initial_position: float = 0.1
     initial_velocity: float = 0.5

@@ -18,6 +18,7 @@ class FaultSettings(Checked):
         "delay_samples": (0, 1000),
         "silence_s": (0.0, 10000000.0),
         "glitch_counts": (-2147483648, 2147483647),
+        "applied_lag_statuses": (0, 1000),
         "drop_rate": (0.0, 1.0),
         "duplicate_rate": (0.0, 1.0),
         "corrupt_rate": (0.0, 1.0),
@@ -39,6 +40,9 @@ class FaultSettings(Checked):
     # at start_s, the drive disables itself with no error (an ODrive drops to IDLE, a CiA 402
     # drive to switch on disabled), as after a brown-out of its power stage
     drive_disable: bool = False
+    # from the start, the drive's reports of the applied torque say what it applied this
+    # many status periods before (its positions stay on time)
+    applied_lag_statuses: int = 0
 
     @property
     def any(self) -> bool:
@@ -54,5 +58,6 @@ class FaultSettings(Checked):
                 self.glitch_counts,
                 self.drive_fault,
                 self.drive_disable,
+                self.applied_lag_statuses,
             )
         )

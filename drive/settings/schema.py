@@ -3,7 +3,7 @@
 Every settings class derives from :class:`Checked`.  Building one checks each field named
 in its ``RANGES`` against its bounds and each ``Literal`` field against its choices, then
 the class's own :meth:`Checked.rules` (relations between fields); each refusal is a
-:class:`FieldError` that starts with the key.  :func:`build` is the loader's half: a
+:class:`FieldError` that starts with the key.  :func:`from_mapping` is the loader's half: a
 mapping read from a file onto the class, unknown keys, wrong types and numbers that are not
 finite refused with the file and the dotted key in front of the same words.
 """

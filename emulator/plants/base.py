@@ -5,8 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol
 
-from mypy_extensions import mypyc_attr
-
 
 class Plant(Protocol):
     """A friction plant stepped with a torque held over each step (zero-order hold)."""
@@ -36,7 +34,6 @@ class Plant(Protocol):
         ...
 
 
-@mypyc_attr(allow_interpreted_subclasses=True)  # LuGrePlant is subclassed by a test
 class PlantState:
     """State storage shared by the plants: ``_x1``, ``_x2`` and, per plant, ``_x3``.
 

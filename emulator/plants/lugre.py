@@ -6,8 +6,6 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
-
 from emulator.plants.base import PlantState
 from emulator.plants.expint import pair_step
 
@@ -25,7 +23,6 @@ class LuGreParams:
     inertia: float = 1.0
 
 
-@mypyc_attr(allow_interpreted_subclasses=True)  # subclassed by scripts and tests
 class LuGrePlant(PlantState):
     """``J x2' = torque - sigma0 z - sigma1 z' - sigma2 x2``, ``z' = x2 - sigma0 |x2| z / g(x2)``.
 
