@@ -16,7 +16,7 @@ import yaml
 from drive import cli as drive_cli
 from drive.core.reference import REFERENCES
 from drive.errors import ConfigError
-from drive.settings.controller import DriveSettings, ReferenceSettings, load_settings
+from drive.settings.controller import AxisSettings, DriveSettings, ReferenceSettings, load_settings
 from drive.settings.emulator import EmulatorSettings, load_emulator_settings
 from drive.settings.options import choices_of
 from drive.settings.schema import Checked, choices
@@ -200,3 +200,19 @@ def test_the_settings_give_their_codec_once() -> None:
     s = DriveSettings()
     assert s.codec is s.codec
     assert s.make_profile(0).codec is s.codec  # type: ignore[attr-defined]
+
+
+def test_a_node_id_the_profile_cannot_address_is_refused_by_the_settings() -> None:
+    with pytest.raises(
+        ConfigError, match=r"^node_id: expected a number from 0 to 63 for profile odrive, got 64$"
+    ):
+        DriveSettings(profile="odrive", node_id=64)
+    with pytest.raises(
+        ConfigError, match=r"^the command line: axes\[1\]\.node_id: expected a number from 1 to 127"
+    ):
+        load_settings(None, {"profile": "cia402", "axes": [{"node_id": 1}, {"node_id": 0}]})
+    with pytest.raises(
+        ConfigError, match=r"^node_id: expected a number from 1 to 127 for profile cia402, got 0$"
+    ):
+        EmulatorSettings(profile="cia402", node_id=0)
+    assert DriveSettings(profile="cia402", axes=[AxisSettings(1), AxisSettings(2)]).node_id == 0  # unused

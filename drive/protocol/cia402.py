@@ -77,6 +77,9 @@ OBJECT_NAMES = {
 }
 
 
+NODE_IDS = (1, 127)  # CANopen: 0 addresses every node
+
+
 class CiA402State(TextEnum):
     """The states of the CiA 402 device-control state machine, by their names in the standard."""
 
@@ -219,8 +222,9 @@ class CiA402Database(NodeMessages):
     MESSAGES = ("NMT", "SYNC", "TPDO1", "RPDO1", "Heartbeat")
 
     def __init__(self, node_id: int, dbc: str | Path = CIA402_DBC) -> None:
-        if not 1 <= node_id <= 127:
-            raise ConfigError(f"CANopen node_id must be between 1 and 127, got {node_id}")
+        low, high = NODE_IDS
+        if not low <= node_id <= high:
+            raise ConfigError(f"CANopen node_id: expected a number from {low} to {high}, got {node_id}")
         super().__init__(dbc, self.MESSAGES, "CiA 402 profile")
         self.node_id = node_id
         # the DBC is written for node 1: node-addressed ids move with the node id, NMT and SYNC do not

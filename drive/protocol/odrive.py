@@ -47,6 +47,9 @@ def odrive_dbc(firmware: str) -> Path:
         ) from None
 
 
+NODE_IDS = (0, 0x3F)  # the 6 bits of node id in each CAN Simple id
+
+
 class ODriveDatabase(NodeMessages):
     """The CAN Simple messages of one node, with the node's ids."""
 
@@ -61,8 +64,9 @@ class ODriveDatabase(NodeMessages):
     )
 
     def __init__(self, node_id: int, dbc: str | Path = ODRIVE_DBC) -> None:
-        if not 0 <= node_id <= 0x3F:
-            raise ConfigError(f"ODrive node_id must be between 0 and 63, got {node_id}")
+        low, high = NODE_IDS
+        if not low <= node_id <= high:
+            raise ConfigError(f"ODrive node_id: expected a number from {low} to {high}, got {node_id}")
         super().__init__(dbc, self.REQUIRED, "ODrive CAN Simple", optional=("Get_Torques",))
         self.node_id = node_id
         self.lenient = True  # the firmware reads the bytes it needs and ignores the length

@@ -22,7 +22,7 @@ from drive.protocol.profile import BuiltinProfile, DriveProfile
 from drive.settings.loader import COMMAND_LINE, load
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
-from drive.settings.shared import SharedDriveSettings, check_node_ids
+from drive.settings.shared import SharedDriveSettings, check_node_id, check_node_ids
 
 
 @dataclass(frozen=True)
@@ -190,8 +190,10 @@ class DriveSettings(SharedDriveSettings):
         super().__post_init__()
 
     def rules(self) -> None:
-        """Several axes have distinct node ids, on a profile that has them."""
-        if self.axes is not None:
+        """The node id, or each axis's (distinct), within what the profile can address."""
+        if self.axes is None:
+            check_node_id(self.profile, self.node_id)
+        else:
             check_node_ids(self.profile, [a.node_id for a in self.axes])
 
     def make_profile(self, node_id: int) -> DriveProfile:

@@ -11,7 +11,7 @@ from drive.settings.faults import FaultSettings
 from drive.settings.loader import load
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
-from drive.settings.shared import SharedDriveSettings, check_node_ids
+from drive.settings.shared import SharedDriveSettings, check_node_id, check_node_ids
 from drive.settings.yamlfile import load_yaml
 
 Plant = Literal["coulomb", "lugre", "hydraulic"]
@@ -134,8 +134,10 @@ class EmulatorSettings(SharedDriveSettings):
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def rules(self) -> None:
-        """Distinct drives, and one bus: served, or the one configured."""
-        if self.axes is not None:
+        """Node ids the profile can address (distinct drives), and one bus: served, or configured."""
+        if self.axes is None:
+            check_node_id(self.profile, self.node_id)
+        else:
             check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
         interface = self.bus.get("interface")
         if self.serve is not None and interface not in (None, "virtual"):

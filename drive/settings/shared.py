@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import ClassVar, Literal
 
+from drive.protocol import cia402, odrive
 from drive.protocol.codec import DEFAULT_DBC, Codec, Roles
 from drive.settings.schema import Checked, FieldError, Ranges
 
@@ -52,8 +53,23 @@ class SharedDriveSettings(Checked):
         return Codec(self.dbc or DEFAULT_DBC, self.roles)
 
 
+# the node ids each profile can address (the built-in drive has fixed ids: any is taken)
+NODE_IDS = {"odrive": odrive.NODE_IDS, "cia402": cia402.NODE_IDS}
+
+
+def check_node_id(profile: str, node_id: int, key: str = "node_id") -> None:
+    if profile in NODE_IDS:
+        low, high = NODE_IDS[profile]
+        if not low <= node_id <= high:
+            raise FieldError(
+                key, f"expected a number from {low} to {high} for profile {profile}, got {node_id}"
+            )
+
+
 def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
     """Several axes on one bus need distinct node ids, and a profile that has them."""
+    for i, node_id in enumerate(node_ids):
+        check_node_id(profile, node_id, f"axes[{i}].node_id")
     if not node_ids or len(set(node_ids)) != len(node_ids):
         raise FieldError("axes", f"expected distinct node ids, got {node_ids}")
     if profile == "builtin" and len(node_ids) > 1:
