@@ -77,7 +77,7 @@ OBJECT_NAMES = {
 }
 
 
-NODE_IDS = (1, 127)  # CANopen: 0 addresses every node
+NODE_IDS: tuple[int, int] = (1, 127)  # CANopen: 0 addresses every node
 
 
 class CiA402State(TextEnum):

@@ -47,7 +47,7 @@ def odrive_dbc(firmware: str) -> Path:
         ) from None
 
 
-NODE_IDS = (0, 0x3F)  # the 6 bits of node id in each CAN Simple id
+NODE_IDS: tuple[int, int] = (0, 0x3F)  # the 6 bits of node id in each CAN Simple id
 
 
 class ODriveDatabase(NodeMessages):
