@@ -10,8 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from drive.base.cliargs import OneLineParser, bus_arguments, number
-from drive.base.version import VERSION, build_name
+from drive.base.cliargs import OneLineParser, bus_arguments, number, program
 from drive.errors import ConfigError, DriveError
 from drive.runtime.stats import RunSummary
 from drive.runtime.stop import Interrupted
@@ -287,14 +286,12 @@ def _add_report(sub: Sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(
-        prog="drive",
-        description="Adaptive friction compensation with no speed sensor, for a motor drive on "
-        "CAN: the controller, a demo against the emulator, tuning from a traffic log.",
-        epilog="A first run: drive demo. Each command's options: drive COMMAND --help.",
+    parser, sub = program(
+        "drive",
+        "Adaptive friction compensation with no speed sensor, for a motor drive on CAN: the "
+        "controller, a demo against the emulator, tuning from a traffic log.",
+        "A first run: drive demo. Each command's options: drive COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
-    sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_run, _add_demo, _add_tune, _add_clear_fault, _add_monitor, _add_report):
         add(sub)
     return parser

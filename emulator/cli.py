@@ -13,8 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drive.base.cliargs import OneLineParser
-from drive.base.version import VERSION, build_name
+from drive.base.cliargs import program
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
@@ -320,14 +319,12 @@ def _run_served(
 def build_parser() -> argparse.ArgumentParser:
     import can.cli
 
-    parser = OneLineParser(
-        prog="emulator",
-        description="The drive and its friction plant: on a CAN bus or served to other "
-        "processes (run), or in a closed loop offline (simulate).",
-        epilog="Each command's options: emulator COMMAND --help.",
+    parser, sub = program(
+        "emulator",
+        "The drive and its friction plant: on a CAN bus or served to other processes (run), "
+        "or in a closed loop offline (simulate).",
+        "Each command's options: emulator COMMAND --help.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
-    sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="offline closed loop in simulated time")
     add_scenario_arguments(sim)
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")

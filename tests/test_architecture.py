@@ -97,9 +97,15 @@ def test_the_emulator_stands_on_the_core_the_protocols_and_the_ground_floor_alon
 
 def test_the_ground_floor_imports_the_errors_alone() -> None:
     """drive/base (bus, clock, real-time set-up, command-line helpers, the version) stands
-    under everything, settings included: of the project it imports drive.errors alone."""
-    below = {str(p.relative_to(ROOT)): _drive_modules(p) for p in (ROOT / "drive" / "base").glob("*.py")}
-    assert {k: sorted(v - {"drive.errors"}) for k, v in below.items() if v - {"drive.errors"}} == {}
+    under everything, settings included: of the project it imports drive.errors alone
+    (and its own modules)."""
+    below = {
+        str(p.relative_to(ROOT)): {
+            m for m in _drive_modules(p) if m != "drive.errors" and not m.startswith("drive.base.")
+        }
+        for p in (ROOT / "drive" / "base").glob("*.py")
+    }
+    assert {k: sorted(v) for k, v in below.items() if v} == {}
 
 
 def test_the_settings_stand_just_above_the_protocol_layer() -> None:

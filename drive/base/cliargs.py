@@ -8,12 +8,22 @@ import math
 import typing
 from typing import Any
 
+from drive.base.version import VERSION, build_name
+
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse whose errors are one line (``PROG: error: ...``) and exit 2."""
 
     def error(self, message: str) -> typing.NoReturn:
         self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
+
+
+def program(prog: str, description: str, epilog: str) -> tuple[OneLineParser, Any]:
+    """A program's parser, with ``--version`` (the version and the build that runs), and
+    the holder of its commands' parsers."""
+    parser = OneLineParser(prog=prog, description=description, epilog=epilog)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION} ({build_name()})")
+    return parser, parser.add_subparsers(dest="command", required=True)
 
 
 def number(low: float, high: float) -> typing.Callable[[str], float]:
