@@ -51,6 +51,7 @@ COMPILED = [
     "emulator/command_gate.py",
     "emulator/node.py",
     "emulator/protocols.py",
+    "emulator/plants/axis.py",
     "emulator/plants/base.py",
     "emulator/plants/coulomb.py",
     "emulator/plants/expint.py",

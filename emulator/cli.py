@@ -16,7 +16,6 @@ import numpy as np
 from drive.base.cliargs import program
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
-from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams
 from drive.errors import DriveError
@@ -52,7 +51,13 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     from drive.settings.controller import ReferenceSettings
     from drive.settings.emulator import EmulatorSettings as E
 
-    p.add_argument("--plant", choices=choices_of(E, "plant"), default="lugre")
+    p.add_argument(
+        "--config", help="emulator settings whose motor to play (plant, inertia, friction, mechanics)"
+    )
+    add_set_argument(
+        p, "the emulator's settings (the motor: --set inertia=0.001, --set mechanics.direction=-1)"
+    )
+    p.add_argument("--plant", choices=choices_of(E, "plant"), help="default: the settings', else lugre")
     p.add_argument("--reference", choices=choices_of(ReferenceSettings, "type"), default="chirp")
     p.add_argument(
         "--ref",
@@ -77,7 +82,12 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
         metavar=("P1", "P2"),
         help="real closed-loop poles instead of --alpha1/--alpha2, e.g. --poles -10 -98",
     )
-    p.add_argument("--inertia", type=bounded(C, "inertia"), default=1.0, help="J in kg m^2 (default 1)")
+    p.add_argument(
+        "--inertia",
+        type=bounded(C, "inertia"),
+        default=1.0,
+        help="the controller's J in kg m^2 (default 1; the plant's: --set inertia=J)",
+    )
     p.add_argument("--torque-limit", type=bounded(C, "torque_limit"), default=100.0, help="N m (default 100)")
     p.add_argument(
         "--encoder-bits", type=bounded(E, "encoder_bits"), metavar="1..31", help="counts per rev = 2**N"
@@ -89,10 +99,10 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
         help="paper: integral states zero; estimates: start from zero estimates",
     )
     p.add_argument(
-        "--x1-0", type=bounded(E, "initial_position"), default=0.1, help="initial position (default 0.1)"
+        "--x1-0", type=bounded(E, "initial_position"), help="initial position (default: the settings', 0.1)"
     )
     p.add_argument(
-        "--x2-0", type=bounded(E, "initial_velocity"), default=0.5, help="initial speed (default 0.5)"
+        "--x2-0", type=bounded(E, "initial_velocity"), help="initial speed (default: the settings', 0.5)"
     )
     p.add_argument(
         "--theta2-bound",
@@ -116,6 +126,11 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario the arguments describe; the motor from ``--config`` and ``--set``."""
+    from drive.settings.emulator import load_emulator_settings
+
+    model = load_emulator_settings(args.config, assignments(args.assignments))
+    plant = args.plant or model.plant
     gains = TrackingGains.from_poles(*args.poles) if args.poles else TrackingGains(args.alpha1, args.alpha2)
     controller = ControllerConfig(
         dt=1.0 / args.rate,
@@ -124,20 +139,21 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         inertia=args.inertia,
         torque_limit=args.torque_limit,
         initial=args.initial,
-        hydraulic=HydraulicCoefficients() if args.plant == "hydraulic" else None,
+        hydraulic=model.hydraulic.coefficients if plant == "hydraulic" else None,
         theta2_bound=args.theta2_bound,
         law=args.law,
         position_quantum=quantum(args.encoder_bits) if args.encoder_bits and args.count_cell else None,
     )
     return Scenario(
-        plant=args.plant,
+        plant=plant,
         reference=args.reference,
         reference_params=dict(args.ref),
         duration=args.duration,
         controller=controller,
         encoder_bits=args.encoder_bits,
-        x1_0=args.x1_0,
-        x2_0=args.x2_0,
+        x1_0=model.initial_position if args.x1_0 is None else args.x1_0,
+        x2_0=model.initial_velocity if args.x2_0 is None else args.x2_0,
+        model=model,
     )
 
 

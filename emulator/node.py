@@ -33,7 +33,7 @@ from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import EmulatorSettings
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
-from emulator.plants import LuGrePlant, Plant, make_plant
+from emulator.plants import LuGrePlant, MechanicalAxis, Plant, plant_of
 from emulator.protocols import OTHER, SYNC, TORQUE, Act, BuiltinSide, DriveSide, FaultRequest, ODriveSide
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -84,7 +84,7 @@ class DriveNode:
         self.bus = bus
         self.codec = codec
         self.side = side or make_side(settings, codec)
-        self.plant = plant or make_plant(settings.plant)
+        self.plant = plant or plant_of(settings)
         self.plant.reset(settings.initial_position, settings.initial_velocity)
         self.stop = stop or threading.Event()
         self.state = DriveState.DISABLED
@@ -156,7 +156,7 @@ class DriveNode:
                 self._send(arb, frame)
             delivered = any(frame is data for frame in frames)
         if self.settings.truth and steps % self.settings.status_every == 0:
-            bristle = self.plant.bristle if isinstance(self.plant, LuGrePlant) else 0.0
+            bristle = self.plant.bristle if isinstance(self.plant, (LuGrePlant, MechanicalAxis)) else 0.0
             self._send(self.codec.truth.frame_id, self.codec.truth.encode((self.plant.velocity, bristle)))
         return delivered
 

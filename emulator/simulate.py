@@ -21,9 +21,10 @@ from drive.core.reference import make_reference
 from drive.core.timeline import NO_COMMAND, AppliedTorques
 from drive.errors import ConfigError
 from drive.settings.faults import FaultSettings
+from drive.settings.plant import PlantFields
 from emulator.command_gate import CommandGate
 from emulator.faults import FaultInjector
-from emulator.plants import HydraulicPlant, Plant, make_plant
+from emulator.plants import Plant, plant_of
 
 SIGNALS = ("t", "r", "x1", "y", "x2", "x2hat", "theta1_hat", "theta2_hat", "torque", "excitation")
 
@@ -42,6 +43,8 @@ class Scenario:
     x2_0: float = 0.5
     faults: FaultSettings = field(default_factory=FaultSettings)  # feedback lost on its way
     command_hold_samples: int = 2  # the drive's command freshness, as the emulated drive's
+    # the motor: parameters, inertia, what the axis adds (its plant name and start: the above)
+    model: PlantFields = field(default_factory=PlantFields)
 
     @property
     def ticks(self) -> int:
@@ -81,11 +84,11 @@ class SimulationResult:
 
 def plant_and_controller(scenario: Scenario) -> tuple[Plant, AdaptiveController]:
     """The plant at its initial state and a fresh controller for ``scenario``."""
-    plant = make_plant(scenario.plant)
+    plant = plant_of(scenario.model, scenario.plant)
     config = scenario.controller
-    if isinstance(plant, HydraulicPlant) and config.hydraulic is None:
+    if scenario.plant == "hydraulic" and config.hydraulic is None:
         raise ConfigError("the hydraulic plant needs a controller configured with hydraulic coefficients")
-    if not isinstance(plant, HydraulicPlant) and config.hydraulic is not None:
+    if scenario.plant != "hydraulic" and config.hydraulic is not None:
         raise ConfigError(f"the {scenario.plant} plant needs a controller without hydraulic coefficients")
     plant.reset(scenario.x1_0, scenario.x2_0)
     reference = make_reference(scenario.reference, **scenario.reference_params)
@@ -205,7 +208,7 @@ def ideal_torque(result: SimulationResult) -> np.ndarray:
     """The paper's ``u*`` (eq. 21): eq. (22) with the true speed and nominal friction."""
     scenario = result.scenario
     s = result.series
-    theta1, theta2 = make_plant(scenario.plant).nominal_friction()
+    theta1, theta2 = plant_of(scenario.model, scenario.plant).nominal_friction()
     cfg = scenario.controller
     ref = make_reference(scenario.reference, **scenario.reference_params)
     derivs = np.array([ref(t)[1:] for t in s["t"]])

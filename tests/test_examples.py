@@ -20,6 +20,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
         ("controller-odrive.yaml", "emulator-odrive.yaml", 1),
         ("controller-odrive-0.6.yaml", "emulator-odrive-0.6.yaml", 1),
         ("controller-cia402-two-axes.yaml", "emulator-cia402-two-axes.yaml", 2),
+        ("controller-bldc.yaml", "emulator-bldc.yaml", 1),
     ],
 )
 def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: Path) -> None:

@@ -151,15 +151,26 @@ def test_the_walk_reaches_every_settings_class() -> None:
     the package is under one of the two programs' settings."""
     import drive.settings.controller
     import drive.settings.emulator
+    import drive.settings.faults
+    import drive.settings.plant
+    import drive.settings.realtime
 
+    modules = (
+        drive.settings.controller,
+        drive.settings.emulator,
+        drive.settings.faults,
+        drive.settings.plant,
+        drive.settings.realtime,
+    )
     defined = {
         obj
-        for module in (drive.settings.controller, drive.settings.emulator)
+        for module in modules
         for obj in vars(module).values()
         if isinstance(obj, type) and issubclass(obj, Checked) and obj.__module__ == module.__name__
     }
     walked = {cls for top in (DriveSettings, EmulatorSettings) for cls, _, _ in reachable(top)}
-    assert defined <= walked, defined - walked
+    missing = {c for c in defined - walked if not any(issubclass(w, c) for w in walked)}  # bases: via theirs
+    assert missing == set()
     assert len(cases()) > 60
 
 

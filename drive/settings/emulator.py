@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import ipaddress
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 from drive.settings.faults import FaultSettings
 from drive.settings.loader import load
+from drive.settings.plant import PlantFields
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
 from drive.settings.shared import SharedDriveSettings, check_node_id, check_node_ids
 from drive.settings.yamlfile import load_yaml
-
-Plant = Literal["coulomb", "lugre", "hydraulic"]
 
 
 def is_loopback(host: str) -> bool:
@@ -59,19 +58,13 @@ class ServeSettings(Checked):
 
 
 @dataclass(frozen=True)
-class EmulatorAxis(Checked):
-    """One drive of several on the bus, with its own node id and plant."""
+class EmulatorAxis(PlantFields):
+    """One drive of several on the bus, with its own node id and motor (the defaults', not
+    the top level's, where a key is not given)."""
 
-    RANGES: ClassVar[Ranges] = {
-        "node_id": (0, 127),
-        "initial_position": (-1000000.0, 1000000.0),
-        "initial_velocity": (-10000.0, 10000.0),
-    }
+    RANGES: ClassVar[Ranges] = {**PlantFields.RANGES, "node_id": (0, 127)}
 
-    node_id: int
-    plant: Plant = "lugre"
-    initial_position: float = 0.1
-    initial_velocity: float = 0.5
+    node_id: int = field(kw_only=True)
 
 
 @dataclass(frozen=True)
@@ -98,14 +91,13 @@ class ODriveQuirks(Checked):
 
 
 @dataclass(frozen=True)
-class EmulatorSettings(SharedDriveSettings):
+class EmulatorSettings(SharedDriveSettings, PlantFields):
     """Everything ``emulator run`` needs; the drive's side shared with the controller's
     settings is :class:`~drive.settings.shared.SharedDriveSettings` (profile, DBC, rate, encoder)."""
 
     RANGES: ClassVar[Ranges] = {
         **SharedDriveSettings.RANGES,
-        "initial_position": (-1000000.0, 1000000.0),
-        "initial_velocity": (-10000.0, 10000.0),
+        **PlantFields.RANGES,
         "transport_delay_samples": (0, 1000),
         "torque_limit": (1e-06, 10000.0),
         "watchdog_ms": (0.01, 60000.0),
@@ -117,9 +109,6 @@ class EmulatorSettings(SharedDriveSettings):
     rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
     cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
     odrive: ODriveQuirks = field(default_factory=ODriveQuirks)
-    plant: Plant = "lugre"
-    initial_position: float = 0.1
-    initial_velocity: float = 0.5
     mode: Literal["realtime", "lockstep"] = "realtime"
     transport_delay_samples: int = 0
     torque_limit: float = 100.0
@@ -160,9 +149,7 @@ class EmulatorSettings(SharedDriveSettings):
                 self,
                 axes=None,
                 node_id=a.node_id,
-                plant=a.plant,
-                initial_position=a.initial_position,
-                initial_velocity=a.initial_velocity,
+                **{f.name: getattr(a, f.name) for f in fields(PlantFields)},
             )
             for a in self.axes
         ]

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from drive.errors import ConfigError
+from drive.settings.plant import PlantFields
+from emulator.plants.axis import MechanicalAxis
 from emulator.plants.base import Plant
 from emulator.plants.coulomb import CoulombParams, CoulombPlant
 from emulator.plants.hydraulic import HydraulicParams, HydraulicPlant
@@ -18,9 +20,45 @@ __all__ = [
     "HydraulicPlant",
     "LuGreParams",
     "LuGrePlant",
+    "MechanicalAxis",
     "Plant",
     "make_plant",
+    "plant_of",
 ]
+
+
+def plant_of(model: PlantFields, name: str | None = None) -> Plant:
+    """The plant ``model`` describes (``name``: another of its plants): its parameters and
+    inertia, and, where the axis adds anything, wrapped in a :class:`MechanicalAxis` (the
+    paper's plant stays bare)."""
+    kind = model.plant if name is None else name
+    j = model.inertia
+    plant: Plant
+    if kind == "coulomb":
+        c = model.coulomb
+        plant = CoulombPlant(CoulombParams(c.viscous, c.coulomb, c.vartheta, j))
+    elif kind == "lugre":
+        f = model.lugre
+        plant = LuGrePlant(LuGreParams(f.sigma0, f.sigma1, f.sigma2, f.fc, f.fs, f.vs, j))
+    elif kind == "hydraulic":
+        h = model.hydraulic
+        plant = HydraulicPlant(HydraulicParams(h.coefficients, h.viscous, h.coulomb, h.vartheta, j))
+    else:
+        raise ConfigError(f"unknown plant {kind!r}; expected one of {', '.join(PLANTS)}")
+    m = model.mechanics
+    if m.ideal:
+        return plant
+    return MechanicalAxis(
+        plant,
+        j,
+        m.direction,
+        None if m.travel is None else (m.travel[0], m.travel[1]),
+        (m.wall_stiffness, m.wall_damping),
+        m.load_torque,
+        m.gravity_torque,
+        (m.cogging_torque, m.cogging_periods),
+        m.torque_gain,
+    )
 
 
 def make_plant(name: str) -> Plant:

@@ -13,7 +13,7 @@ from emulator.plants.expint import pair_step
 
 @dataclass(frozen=True)
 class HydraulicParams:
-    """``x2' = a1 x3 - viscous x2 - coulomb tanh(vartheta x2)``, ``x3' = -a2 x2 - a3 x3 + u``.
+    """``J x2' = a1 x3 - viscous x2 - coulomb tanh(vartheta x2)``, ``x3' = -a2 x2 - a3 x3 + u``.
 
     The paper takes ``a1, a2, a3`` from Estrada et al. without numbers; the defaults of
     :class:`HydraulicCoefficients` are ours.
@@ -23,6 +23,7 @@ class HydraulicParams:
     viscous: float = 0.4
     coulomb: float = 1.0
     vartheta: float = 100.0
+    inertia: float = 1.0
 
 
 class HydraulicPlant(PlantState):
@@ -37,14 +38,15 @@ class HydraulicPlant(PlantState):
         return self._x3
 
     def nominal_friction(self) -> tuple[float, float]:
-        return self.params.viscous, self.params.coulomb
+        p = self.params
+        return p.viscous / p.inertia, p.coulomb / p.inertia
 
     def derivative(self, state: Sequence[float], torque: float) -> list[float]:
         p, c = self.params, self.params.coeffs
         x2, x3 = state[1], state[2]
         return [
             x2,
-            c.a1 * x3 - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2),
+            (c.a1 * x3 - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2)) / p.inertia,
             -c.a2 * x2 - c.a3 * x3 + torque,
         ]
 
@@ -52,10 +54,11 @@ class HydraulicPlant(PlantState):
         p, c = self.params, self.params.coeffs
         x2, x3 = self._x2, self._x3
         t = math.tanh(p.vartheta * x2)
-        f2 = c.a1 * x3 - p.viscous * x2 - p.coulomb * t
+        inv_j = 1.0 / p.inertia
+        f2 = (c.a1 * x3 - p.viscous * x2 - p.coulomb * t) * inv_j
         f3 = -c.a2 * x2 - c.a3 * x3 + torque
-        jac22 = -(p.viscous + p.coulomb * p.vartheta * (1.0 - t * t))
-        d2, d3, i2 = pair_step(jac22, c.a1, -c.a2, -c.a3, f2, f3, dt)
+        jac22 = -(p.viscous + p.coulomb * p.vartheta * (1.0 - t * t)) * inv_j
+        d2, d3, i2 = pair_step(jac22, c.a1 * inv_j, -c.a2, -c.a3, f2, f3, dt)
         self._x1 += x2 * dt + i2
         self._x2 = x2 + d2
         self._x3 = x3 + d3
