@@ -41,7 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
     args = parser.parse_args(argv)
-    print("| the axis adds | RMS tracking error, rad | max, rad | theta1_hat, 1/s | theta2_hat, rad/s^2 | ended |")
+    columns = (
+        "the axis adds",
+        "RMS tracking error, rad",
+        "max, rad",
+        "theta1_hat, 1/s",
+        "theta2_hat, rad/s^2",
+    )
+    print("| " + " | ".join(columns) + " | ended |")
     print("|---|---|---|---|---|---|")
     for name, mechanics in CASES.items():
         s = run(mechanics, args.duration)
