@@ -239,3 +239,21 @@ def test_emulator_simulate_plays_the_motor_of_its_settings() -> None:
         bad.stderr.strip()
         == "emulator: error: the command line: mechanics.direction: expected 1 or -1, got 2"
     )
+
+
+def test_the_emulated_drive_calls_its_sample_seam_once_a_sample() -> None:
+    """``DriveNode.on_sample``, the seam tests record the drive through (the compiled build
+    calls no method set on an instance): once after each plant step, in order."""
+    import drive
+
+    bus = can.Bus(interface="emulator")
+    seen: list[tuple[int, float]] = []
+    bus.nodes[0].on_sample = lambda node: seen.append((node.sample, node.applied))  # type: ignore[attr-defined]
+    try:
+        with drive.Loop(bus, {"duration_s": 0.05, "controller": {"k1": 3.0}}) as loop:
+            loop.run()
+    finally:
+        bus.shutdown()
+    samples = [s for s, _ in seen]
+    assert samples == list(range(1, len(samples) + 1)) and len(samples) >= 50
+    assert any(t != 0.0 for _, t in seen)  # what the drive applied, the controller's commands
