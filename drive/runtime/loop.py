@@ -112,9 +112,8 @@ class ControlLoop:
         axis.t_rx = self.port.t_rx
         if axis.first is None:
             axis.first = (sample, axis.t_rx)
-        axis.newest_trusted_sample = max(
-            axis.newest_trusted_sample, sample
-        )  # only a position that passed every check
+        # only a position that passed every check
+        axis.newest_trusted_sample = max(axis.newest_trusted_sample, sample)
 
     def _state(self, axis: Axis, state: State) -> None:
         axis.state = state.state
@@ -132,9 +131,8 @@ class ControlLoop:
             if expected is not None:
                 sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)
         if state.sample is not None:
-            axis.newest_trusted_sample = max(
-                axis.newest_trusted_sample, state.sample
-            )  # only a status that passed every check
+            # only a status that passed every check
+            axis.newest_trusted_sample = max(axis.newest_trusted_sample, state.sample)
 
     def _since(self, axis: Axis) -> float | None:
         """Seconds of bus time since the axis's last position arrived, where the drive's
