@@ -14,6 +14,7 @@ from typing import Literal
 from mypy_extensions import mypyc_attr
 
 from drive.core.encoder import CountCell
+from drive.core.envelope import Envelope, EnvelopeConfig
 from drive.core.excitation import ExcitationMonitor
 from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserver
 from drive.core.laws import HydraulicLaw, MechanicalLaw, TrackingGains
@@ -54,6 +55,8 @@ class ControllerConfig:
         position_quantum: The encoder's count, rad: the observer's position is then held
             within the inner half of each count's cell (:class:`~drive.core.encoder.CountCell`,
             ``docs/sampled-law.md``); ``None``: positions taken as exact.
+        envelope: The window, speed and slew limits and the runaway check the command
+            is kept within (:mod:`drive.core.envelope`); ``None``: none.
     """
 
     dt: float = 1e-3
@@ -72,6 +75,7 @@ class ControllerConfig:
     theta_bound: float = 1e4
     law: Law = "sampled"
     position_quantum: float | None = None
+    envelope: EnvelopeConfig | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -125,6 +129,8 @@ class AdaptiveController:
         self.excitation = ExcitationMonitor(config.excitation_window, config.dt, config.observer.vartheta)
         q = config.position_quantum
         self.cell = None if q is None else CountCell(q)
+        e = config.envelope
+        self.envelope = None if e is None else Envelope(e, config.dt, config.inertia, config.torque_limit)
         # read on every sample: looked up once
         self._midpoint = config.law == "sampled"
         self._bounds = (config.speed_bound, config.theta_bound)
@@ -159,7 +165,8 @@ class AdaptiveController:
                 ``None``: the last command, held over all of them.
 
         Raises:
-            SafetyFault: the observer state is no longer finite, or beyond its bounds.
+            SafetyFault: the observer state is no longer finite, or beyond its bounds; the
+                position or the estimated speed outside the envelope (:class:`EnvelopeStop`).
         """
         obs = self.observer
         cell = self.cell
@@ -193,6 +200,8 @@ class AdaptiveController:
                     f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
                     f"(bounds {speed_bound:g}, {theta_bound:g})"
                 )
+        if self.envelope is not None:
+            self.envelope.check(position, obs.x2hat, self.sample, samples if self.tick else 0)
         self.excitation.update(obs.x2hat, obs.tanh_x2hat)
         self.position = position
         self.tick += 1
@@ -207,7 +216,7 @@ class AdaptiveController:
         torque held until now.
 
         Raises:
-            SafetyFault: the law's output is not a number.
+            SafetyFault: the law's output is not a number; a runaway (:class:`EnvelopeStop`).
         """
         obs = self.observer
         t = self.sample * self.dt
@@ -226,6 +235,10 @@ class AdaptiveController:
         self.saturated = not -limit <= torque <= limit
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
+        env = self.envelope
+        if env is not None:
+            env.runaway(torque, self.saturated, self.r - self.position, self.position, self.sample)
+            torque = env.shape(torque, self.torque, self.position, obs.x2hat)
         if self._rounds:
             torque = self.as_sent(torque)
         self.torque = torque

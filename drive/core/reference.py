@@ -78,6 +78,49 @@ class Sine:
         return self.offset + a * s, a * w * c, -a * w * w * s
 
 
+def span(reference: Reference, duration: float | None) -> tuple[float, float]:
+    """The lowest and highest position ``reference`` takes over ``[0, duration]`` s
+    (``None``: for ever), exactly for the references above; another callable is sampled
+    every millisecond over ``duration`` (for ever: refused)."""
+    end = math.inf if duration is None else duration
+    if isinstance(reference, Constant):
+        return reference.value, reference.value
+    if isinstance(reference, Chirp):  # cos over phases [0, rate T^2]
+        lo, hi = _cos_range(abs(reference.rate) * end * end)
+        return _scaled(reference.amplitude, lo, hi, 0.0)
+    if isinstance(reference, Sine):  # sin over phases [0, 2 pi f T]
+        phase, a = 2.0 * math.pi * reference.frequency * end, reference.amplitude
+        if phase < 0.0:  # sin(-p) = -sin(p)
+            phase, a = -phase, -a
+        lo, hi = _sin_range(phase)
+        return _scaled(a, lo, hi, reference.offset)
+    if isinstance(reference, StepRamp):
+        ramp = reference.slope * max(0.0, end - reference.ramp_start) if reference.slope else 0.0
+        ends = (reference.step, reference.step + ramp)
+        return min(ends), max(ends)
+    if duration is None:
+        raise ConfigError("the span of a reference of unknown form over a run without end")
+    values = [reference(i * 1e-3)[0] for i in range(int(duration * 1e3) + 1)]
+    return min(values), max(values)
+
+
+def _cos_range(phase: float) -> tuple[float, float]:
+    """cos over ``[0, phase]``."""
+    return (-1.0 if phase >= math.pi else math.cos(phase)), 1.0
+
+
+def _sin_range(phase: float) -> tuple[float, float]:
+    """sin over ``[0, phase]``."""
+    hi = 1.0 if phase >= 0.5 * math.pi else math.sin(phase)
+    lo = -1.0 if phase >= 1.5 * math.pi else min(0.0, math.sin(phase))
+    return lo, hi
+
+
+def _scaled(amplitude: float, lo: float, hi: float, offset: float) -> tuple[float, float]:
+    a, b = amplitude * lo, amplitude * hi
+    return offset + min(a, b), offset + max(a, b)
+
+
 REFERENCES: dict[str, type[Chirp] | type[StepRamp] | type[Constant] | type[Sine]] = {
     "chirp": Chirp,
     "step-ramp": StepRamp,

@@ -32,6 +32,7 @@ class AxisSummary:
     drive_sample: int | None = None  # where the drive's clock stopped, when it did
     samples_lost: int = 0
     torque_inferred_samples: int = 0
+    envelope_braking: int = 0
 
 
 class Axis:
@@ -135,4 +136,5 @@ class Axis:
             drive_sample=self.stopped_at if self.stopped_at >= 0 else None,
             samples_lost=self.samples_lost,
             torque_inferred_samples=self.timeline.inferred,
+            envelope_braking=0 if self.ctrl.envelope is None else self.ctrl.envelope.braking,
         )

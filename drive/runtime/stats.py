@@ -44,6 +44,7 @@ class RunSummary:
     feedback_lost: int = 0
     samples_lost: int = 0
     torque_inferred_samples: int = 0
+    envelope_braking: int = 0  # samples the envelope braked the axis for its window
     error_frames: int = 0
     bus_errors: dict[str, int] = field(default_factory=dict)
     send_retries: int = 0

@@ -3,6 +3,7 @@ configuration and the drive's profile."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -10,10 +11,11 @@ from typing import Any, ClassVar, Literal, NamedTuple
 
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
+from drive.core.envelope import EnvelopeConfig
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams, ObserverState
-from drive.core.reference import Reference, make_reference
+from drive.core.reference import Reference, make_reference, span
 from drive.errors import ConfigError
 from drive.files import read_capped
 from drive.protocol.cia402 import CiA402Profile
@@ -23,6 +25,43 @@ from drive.settings.loader import COMMAND_LINE, load
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
 from drive.settings.shared import SharedDriveSettings, check_node_id, check_node_ids
+
+
+@dataclass(frozen=True)
+class EnvelopeSettings(Checked):
+    """What the axis is kept within (:mod:`drive.core.envelope`); each limit off by default."""
+
+    RANGES: ClassVar[Ranges] = {
+        "window": (-1e9, 1e9),
+        "speed_limit": (1e-06, 1e6),
+        "speed_tolerance": (1.0, 100.0),
+        "torque_slew": (1e-06, 1e9),
+        "runaway_samples": (0, 32),
+    }
+
+    window: list[float] | None = None  # [low, high], rad: outside it the run stops; braked before
+    speed_limit: float | None = None  # rad/s of estimated speed, beyond which no torque speeds it up
+    speed_tolerance: float = 1.2  # beyond this many speed limits: a stop (ODrive's vel_limit_tolerance)
+    torque_slew: float | None = None  # N m/s, the command's largest change
+    runaway_samples: int = 6  # saturated samples before a runaway may be judged; 0: no check
+
+    def rules(self) -> None:
+        """A window is two positions, the lower first."""
+        w = self.window
+        if w is not None and (len(w) != 2 or not w[0] < w[1]):
+            raise FieldError("window", f"expected [low, high] with low < high, got {w}")
+
+    def config(self, count: float) -> EnvelopeConfig:
+        """The core's :class:`~drive.core.envelope.EnvelopeConfig` of these settings, on an
+        encoder of ``count`` rad."""
+        return EnvelopeConfig(
+            window=None if self.window is None else (self.window[0], self.window[1]),
+            speed_limit=math.inf if self.speed_limit is None else self.speed_limit,
+            speed_tolerance=self.speed_tolerance,
+            torque_slew=math.inf if self.torque_slew is None else self.torque_slew,
+            runaway_samples=self.runaway_samples,
+            count=count,
+        )
 
 
 @dataclass(frozen=True)
@@ -62,6 +101,7 @@ class ControllerSettings(Checked):
     # the observer's position held within the inner half of each count's cell, of
     # encoder_bits (docs/sampled-law.md); false: each count's centre taken as exact
     count_cell: bool = True
+    envelope: EnvelopeSettings = field(default_factory=EnvelopeSettings)
 
     def rules(self) -> None:
         """Poles come in a pair."""
@@ -224,15 +264,34 @@ class DriveSettings(SharedDriveSettings):
     def axis_plans(self) -> tuple[AxisPlan, ...]:
         """Each axis's controller configuration and reference, built (and so checked) once:
         by :func:`load_settings`, else at first use; the loop's axes take these."""
-        return tuple(
-            AxisPlan(
-                axis.node_id,
-                self.axis_name(axis.node_id),
-                self.controller_config(controller=axis.controller),
-                self.make_reference(axis.reference),
+        plans = []
+        for i, axis in enumerate(self.axis_list()):
+            reference = self.make_reference(axis.reference)
+            where = "controller" if self.axes is None else f"axes[{i}].controller"
+            self.check_window(axis.controller.envelope, reference, f"{where}.envelope.window")
+            plans.append(
+                AxisPlan(
+                    axis.node_id,
+                    self.axis_name(axis.node_id),
+                    self.controller_config(controller=axis.controller),
+                    reference,
+                )
             )
-            for axis in self.axis_list()
-        )
+        return tuple(plans)
+
+    def check_window(self, envelope: EnvelopeSettings, reference: Reference, key: str) -> None:
+        """A reference that leaves the window over the run is refused before any drive is
+        enabled, named by ``key``."""
+        if envelope.window is None:
+            return
+        low, high = envelope.window
+        lo, hi = span(reference, self.duration_s)
+        if lo < low or hi > high:
+            over = "for ever" if self.duration_s is None else f"in {self.duration_s:g} s"
+            raise ConfigError(
+                f"{key}: the reference reaches [{lo:.6g}, {hi:.6g}] rad {over}, outside the window "
+                f"[{low:g}, {high:g}]: scale the reference into it, or widen the window"
+            )
 
     def controller_config(
         self, torque_resolution: float | None = None, controller: ControllerSettings | None = None
@@ -254,6 +313,7 @@ class DriveSettings(SharedDriveSettings):
             torque_resolution=torque_resolution,
             law=c.law,
             position_quantum=quantum(self.encoder_bits) if c.count_cell else None,
+            envelope=c.envelope.config(quantum(self.encoder_bits)),
         )
 
     def make_reference(self, reference: ReferenceSettings | None = None) -> Reference:
