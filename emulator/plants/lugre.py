@@ -47,6 +47,8 @@ class LuGrePlant(PlantState):
             p.vs * p.vs,
             1.0 / p.inertia,
         )
+        self._dt = 0.0  # the step last asked for, and the substeps it takes
+        self._substeps = 1
 
     @property
     def bristle(self) -> float:
@@ -75,6 +77,21 @@ class LuGrePlant(PlantState):
         return [v, (torque - p.sigma2 * v - p.sigma1 * zd - p.sigma0 * z) / p.inertia, zd]
 
     def step(self, torque: float, dt: float) -> None:
+        """Advance ``dt``, in as many equal steps as the bristles' damping needs: ``sigma1 /
+        J`` is the fast pole of the stick phase, and a light axis (``J`` = 1e-3 with Table 1's
+        ``sigma1``: 3e5 1/s) is stepped within four of its time constants a step."""
+        if dt != self._dt:
+            self._dt = dt
+            self._substeps = max(1, math.ceil(self.params.sigma1 * dt / (4.0 * self.params.inertia)))
+        n = self._substeps
+        if n == 1:
+            self._step(torque, dt)
+            return
+        h = dt / n
+        for _ in range(n):
+            self._step(torque, h)
+
+    def _step(self, torque: float, dt: float) -> None:
         s0, s1, s2, fc, rise, vs, vs2, inv_j = self._step_constants
         v, z = self._x2, self._x3
         ratio = v / vs
