@@ -9,6 +9,8 @@ so ``import drive`` stays light for the command line):
 - the loop on your own python-can bus: :class:`Loop`, with :class:`DriveSettings` and
   :func:`load_settings`; how a run went: :class:`RunSummary` (one :class:`AxisSummary`
   per axis where there are several);
+- an unknown axis measured on your bus, and the settings to run it written:
+  :func:`commission`, what it found :class:`Commissioned`;
 - a traffic log as arrays: :func:`read_log`, :class:`LoggedRun`;
 - what it raises: :class:`DriveError`, the root of everything it raises on purpose;
   :class:`ConfigError` (a file, key or value; also a ``ValueError``), :class:`SafetyFault`
@@ -39,6 +41,8 @@ _PUBLIC = {
     "make_reference": "drive.core.reference",
     "Loop": "drive.api",
     "read_log": "drive.api",
+    "commission": "drive.api",
+    "Commissioned": "drive.runtime.commission",
     "LoggedRun": "drive.tuning.traffic",
     "RunSummary": "drive.runtime.stats",
     "AxisSummary": "drive.runtime.axis",
@@ -57,6 +61,7 @@ __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "AxisSummary",
     "BusError",
     "BusFault",
+    "Commissioned",
     "ConfigError",
     "ControllerConfig",
     "DriveError",
@@ -71,19 +76,21 @@ __all__ = [  # as _PUBLIC: a literal, so that linters and type checkers read it
     "TrackingGains",
     "UsageError",
     "__version__",
+    "commission",
     "load_settings",
     "make_reference",
     "read_log",
 ]
 
 if TYPE_CHECKING:
-    from drive.api import Loop, read_log
+    from drive.api import Loop, commission, read_log
     from drive.core.controller import AdaptiveController, ControllerConfig
     from drive.core.laws import TrackingGains
     from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
     from drive.core.reference import make_reference
     from drive.errors import BusError, ConfigError, DriveError, SafetyFault, UsageError
     from drive.runtime.axis import AxisSummary
+    from drive.runtime.commission import Commissioned
     from drive.runtime.port import BusFault
     from drive.runtime.stats import RunSummary
     from drive.settings.controller import DriveSettings, load_settings

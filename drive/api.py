@@ -19,10 +19,11 @@ import threading
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
+from drive.base.bus import is_emulated
 from drive.core.observer import ObserverState
 from drive.errors import UsageError
 from drive.runtime.axis import Axis
@@ -32,6 +33,9 @@ from drive.runtime.traffic_log import TrafficLog
 from drive.settings.controller import DriveSettings, load_settings
 from drive.tuning.traffic import LoggedRun
 from drive.tuning.tune import online_settings
+
+if TYPE_CHECKING:
+    from drive.runtime.commission import Commissioned
 
 Settings = DriveSettings | Mapping[str, Any] | str | Path | None
 
@@ -61,6 +65,7 @@ class Loop:
         stop: threading.Event | None = None,
     ) -> None:
         self.settings = s = settings_of(settings)
+        s.require_stated(is_emulated(bus))
         self.axes: list[Axis] = make_axes(s)
         traffic = TrafficLog(log) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
@@ -104,3 +109,36 @@ def read_log(path: str | Path, settings: Settings = None, axis: str | None = Non
     p = Path(path)
     run = online_settings(p, None if settings is None else settings_of(settings))
     return run.read(axis)
+
+
+def commission(
+    bus: can.BusABC,
+    settings: Mapping[str, Any] | str | Path | None = None,
+    *,
+    torque_limit: float,
+    window: tuple[float, float],
+    out: str | Path = "commissioned.yaml",
+    log: str | Path = "commission.blf",
+    stop: threading.Event | None = None,
+) -> Commissioned:
+    """``drive commission`` on ``bus`` (a ``can.BusABC`` you opened and will shut down):
+    the axis of ``settings`` (a mapping of the YAML file's keys, or its path) measured
+    within ``window`` (rad) at up to ``torque_limit`` (N m); the settings to run it written
+    to ``out``, the traffic it was measured from to ``log``.  What it found, or why it
+    stopped (``error``; nothing written then), is the returned
+    :class:`~drive.runtime.commission.Commissioned`."""
+    from drive.runtime.commission import commission as run_commission
+
+    path = str(settings) if isinstance(settings, str | Path) else None
+    overrides = dict(settings) if isinstance(settings, Mapping) else {}
+    return run_commission(
+        path,
+        overrides,
+        {},
+        torque_limit,
+        window,
+        Path(out),
+        Path(log),
+        stop or threading.Event(),
+        bus=bus,
+    )

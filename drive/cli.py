@@ -65,6 +65,36 @@ def _run(args: argparse.Namespace) -> int:
     )
 
 
+def _commission(args: argparse.Namespace) -> int:
+    from drive.runtime.commission import commission
+
+    found = commission(
+        args.config,
+        assignments(args.assignments),
+        bus_arguments(args),
+        args.torque_limit,
+        (args.window[0], args.window[1]),
+        Path(args.out),
+        Path(args.log),
+        stop_on_signals(),
+        progress=not args.json and sys.stderr.isatty(),
+    )
+    fields = found.as_dict()
+    if args.json:
+        print(json.dumps(fields))
+    else:
+        width = max(len(k) for k in fields)
+        for key, value in fields.items():
+            if value is None or value == [] or (isinstance(value, float) and value != value):
+                continue
+            text = f"{value:.6g}" if isinstance(value, float) else str(value)
+            print(f"{key:>{width}}: {text}")
+    if found.error:
+        print(f"drive: error: {found.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from drive.demo import run_demo
 
@@ -175,6 +205,43 @@ def _add_run(sub: Sub) -> None:
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     can.cli.add_bus_arguments(run)
     run.set_defaults(func=_run)
+
+
+def _add_commission(sub: Sub) -> None:
+    """``drive commission``: an unknown axis measured, and settings written to run it."""
+    import can.cli
+
+    from drive.settings.controller import ControllerSettings
+
+    com = sub.add_parser(
+        "commission",
+        help="measure an unknown axis (direction, inertia, friction) and write the settings to run it",
+    )
+    com.add_argument("--config", help="YAML settings: the drive's profile, node, bus, rate, encoder")
+    com.add_argument(
+        "--torque-limit",
+        type=bounded(ControllerSettings, "torque_limit"),
+        required=True,
+        help="N m: no push asks more (required: the axis is unknown)",
+    )
+    com.add_argument(
+        "--window",
+        type=number(-1e9, 1e9),
+        nargs=2,
+        metavar=("LOW", "HIGH"),
+        required=True,
+        help="rad: the positions the axis may take (required; the axis starts inside)",
+    )
+    com.add_argument(
+        "--out", default="commissioned.yaml", help="the settings written (default commissioned.yaml)"
+    )
+    com.add_argument(
+        "--log", default="commission.blf", help="the traffic log it measured from (default commission.blf)"
+    )
+    add_set_argument(com, "the settings")
+    com.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    can.cli.add_bus_arguments(com)
+    com.set_defaults(func=_commission)
 
 
 def _add_demo(sub: Sub) -> None:
@@ -292,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
         "controller, a demo against the emulator, tuning from a traffic log.",
         "A first run: drive demo. Each command's options: drive COMMAND --help.",
     )
-    for add in (_add_run, _add_demo, _add_tune, _add_clear_fault, _add_monitor, _add_report):
+    for add in (_add_run, _add_commission, _add_demo, _add_tune, _add_clear_fault, _add_monitor, _add_report):
         add(sub)
     return parser
 

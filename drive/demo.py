@@ -25,6 +25,7 @@ from drive.errors import BusError, ConfigError
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import check_log_path
+from drive.settings.controller import EMULATED_AXIS
 
 
 class Emulator:
@@ -137,12 +138,20 @@ def run_demo(
         "plant": plant,
         "mode": "lockstep" if lockstep else "realtime",
         "truth": True,
+        "inertia": EMULATED_AXIS[0],
+        "torque_limit": EMULATED_AXIS[1],
     }
     emulator_path = run_dir / "emulator.yaml"
     emulator_path.write_text(yaml.safe_dump(emulator_config, sort_keys=False))
     controller_config: dict[str, Any] = {
         "duration_s": duration,
-        "controller": {"k1": k1, **({"hydraulic": {}} if plant == "hydraulic" else {})},
+        "controller": {
+            "k1": k1,
+            # the emulated motor's, as its settings above say
+            "inertia": EMULATED_AXIS[0],
+            "torque_limit": EMULATED_AXIS[1],
+            **({"hydraulic": {}} if plant == "hydraulic" else {}),
+        },
         "reference": {"type": reference},
         # lockstep runs at the pace of two processes, not of the drive's clock
         **({"feedback_wait_s": 5.0} if lockstep else {}),

@@ -36,6 +36,8 @@ class _Wire(can.BusABC):
 
 
 class EmulatorBus(can.BusABC):
+    emulated = True  # only the emulator's drives are on it (drive.base.bus.is_emulated)
+
     def __init__(self, channel: Any = None, **kwargs: Any) -> None:
         path = None if channel in (None, "", "default") else str(channel)
         overrides = {k: v for k, v in kwargs.items() if k not in ("can_filters", "receive_own_messages")}

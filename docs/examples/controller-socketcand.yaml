@@ -7,6 +7,8 @@ bus:
 duration_s: 20
 controller:
   k1: 7.0
+  inertia: 1.0           # kg m^2: the emulated motor's (docs/examples/emulator.yaml plays the paper's)
+  torque_limit: 100.0    # N m: as the emulated drive's own limit
 log:
   file: runs/socketcand.blf
 realtime:

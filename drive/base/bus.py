@@ -44,6 +44,20 @@ HARDWARE = (
     "seeedstudio",
 )
 SOCKETCAND_PORT = 29536
+# buses nothing but the emulator can be on: python-can's in-process ones
+EMULATED = ("emulator", "virtual")
+
+
+def is_emulated(bus: str | can.BusABC | None) -> bool:
+    """Whether ``bus`` (an interface name, or an open bus) can only carry the emulator's
+    drives: the in-process emulator bus (it says so) or python-can's ``virtual``."""
+    if isinstance(bus, can.BusABC):
+        from can.interfaces.virtual import VirtualBus
+
+        return bool(getattr(bus, "emulated", False)) or isinstance(bus, VirtualBus)
+    return bus in EMULATED
+
+
 IFF_UP = 0x1
 SYS_NET = Path("/sys/class/net")  # where Linux lists network interfaces, CAN ones too
 

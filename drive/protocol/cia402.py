@@ -253,6 +253,10 @@ class CiA402Profile(DriveProfile):
     ``BaseNode402.reset_from_fault`` does; the statusword may lag meanwhile.
     """
 
+    # 0x607E flips positions and speeds in the position and velocity modes only (csp/csv),
+    # not in the cyclic torque mode run here: the fix is the vendor's encoder or motor polarity
+    direction_fix = "the drive's encoder or motor polarity (its vendor's object; 0x607E covers csp/csv only)"
+
     name = "cia402"
     answers = True
     resets_itself = True  # retries and times out its own fault reset

@@ -102,6 +102,8 @@ class ODriveProfile(DriveProfile):
 
     name = "odrive"
     placed_by_arrival = True
+    # its encoder offset calibration finds the direction, swapped motor phases change it
+    direction_fix = "rerun the ODrive's encoder offset calibration, or swap two motor phases"
 
     def __init__(
         self, node_id: int = 0, dbc: str | Path = ODRIVE_DBC, period_s: float = 1e-3, wall_time: bool = True

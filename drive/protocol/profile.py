@@ -62,6 +62,8 @@ class DriveProfile(ABC):
     """One drive on the bus, seen from the controller."""
 
     name: str = ""
+    # where a drive whose encoder counts against its torque is put right (drive commission)
+    direction_fix: str = "the drive's encoder or motor direction"
     #: samples over which the drive applies a command after the one it answers; ``None``:
     #: it holds the last command until its watchdog (the inference of lost reports uses it)
     hold: int | None = None
@@ -178,6 +180,7 @@ class BuiltinProfile(DriveProfile):
     """
 
     name = "builtin"
+    direction_fix = "the drive's encoder direction; on the emulator, its mechanics.direction"
 
     def __init__(self, codec: Codec, encoder_bits: int, hold: int = 2) -> None:
         self.codec = codec

@@ -12,7 +12,7 @@ from typing import Any
 
 import can
 
-from drive.base.bus import HARDWARE, open_bus, socketcan_config
+from drive.base.bus import HARDWARE, is_emulated, open_bus, socketcan_config
 from drive.base.realtime import RealtimeSetup
 from drive.errors import BusError, SafetyFault
 from drive.protocol import busload
@@ -64,6 +64,7 @@ def run_controller(
     settings = load_settings(settings_path, overrides)
     axes = make_axes(settings)
     bus_config = {**settings.bus, **bus_overrides}
+    settings.require_stated(is_emulated(bus_config.get("interface")))
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
     frames = axes[0].profile.frames_per_tick(settings.telemetry_every)
     share = busload.load(frames, settings.rate_hz, len(axes), bitrate)

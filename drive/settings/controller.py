@@ -88,8 +88,9 @@ class ControllerSettings(Checked):
     alpha1: float = 100.0
     alpha2: float = 100.0
     poles: list[float] | None = None
-    inertia: float = 1.0
-    torque_limit: float = 100.0
+    # None: not stated; only the emulator runs without them (EMULATED_AXIS below)
+    inertia: float | None = None
+    torque_limit: float | None = None
     initial: Literal["paper", "estimates"] = "estimates"
     initial_speed: float = 0.0
     initial_theta1: float = 0.0
@@ -107,6 +108,9 @@ class ControllerSettings(Checked):
         """Poles come in a pair."""
         if self.poles is not None and len(self.poles) != 2:
             raise FieldError("poles", f"expected two real poles, got {self.poles}")
+
+
+EMULATED_AXIS = (1.0, 100.0)  # the paper's J, kg m^2, and a torque limit, N m: the emulator's motor
 
 
 @dataclass(frozen=True)
@@ -279,6 +283,26 @@ class DriveSettings(SharedDriveSettings):
             )
         return tuple(plans)
 
+    def unstated(self) -> list[str]:
+        """The keys of the inertia and the torque limit that no axis's settings state."""
+        keys = []
+        for i, axis in enumerate(self.axis_list()):
+            where = "controller" if self.axes is None else f"axes[{i}].controller"
+            c = axis.controller
+            keys += [f"{where}.{key}" for key in ("inertia", "torque_limit") if getattr(c, key) is None]
+        return keys
+
+    def require_stated(self, emulated: bool) -> None:
+        """A drive that is not the emulator's is not run on the paper's inertia and torque
+        limit: each must be stated (``drive commission`` measures and writes them)."""
+        keys = self.unstated()
+        if keys and not emulated:
+            j, limit = EMULATED_AXIS
+            raise ConfigError(
+                f"{' and '.join(keys)} not set: a real axis is not the emulator's (J = {j:g} kg m^2, "
+                f"{limit:g} N m); measure it with 'drive commission', or state both"
+            )
+
     def check_window(self, envelope: EnvelopeSettings, reference: Reference, key: str) -> None:
         """A reference that leaves the window over the run is refused before any drive is
         enabled, named by ``key``."""
@@ -303,8 +327,8 @@ class DriveSettings(SharedDriveSettings):
             dt=self.dt,
             observer=ObserverParams(k1=c.k1, vartheta=c.vartheta),
             gains=gains,
-            inertia=c.inertia,
-            torque_limit=c.torque_limit,
+            inertia=EMULATED_AXIS[0] if c.inertia is None else c.inertia,
+            torque_limit=EMULATED_AXIS[1] if c.torque_limit is None else c.torque_limit,
             initial=c.initial,
             initial_estimates=ObserverState(c.initial_speed, c.initial_theta1, c.initial_theta2),
             excitation_window=c.excitation_window,

@@ -1,0 +1,209 @@
+"""What ``drive commission`` does to an unknown axis, sample by sample: pure, so that it runs
+the same against a drive, the emulator, or a plant in a test.
+
+Nothing of the axis is assumed but the torque limit and the window the user gives.  Every
+push is ended by the distance it moved, not by a time computed from an inertia nobody
+knows yet, and every push is followed by as long a push back (a doublet), so the axis
+comes to rest near where it started whatever its inertia:
+
+1. **Direction.**  Pulses of 5, 10, 20, 40 and 80 % of the torque limit, each way, until
+   one moves the axis both ways; the encoder must then move with the torque's sign.
+2. **Excitation.**  Doublets at 30, 60 and 90 % of the limit, pushing over 15 and 30 %
+   of the room the window leaves around the start, alternately each way and always back
+   towards the start: speeds that vary, for :func:`drive.core.identify.identify`.
+
+The room is the distance from the start to the nearer edge of the window; a position
+beyond four fifths of it is a stop (:class:`CommissionStop`), not a guess.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+from dataclasses import dataclass
+
+import numpy as np
+
+from drive.core.identify import Array
+from drive.errors import SafetyFault
+
+PROBE_LEVELS = (0.05, 0.1, 0.2, 0.4, 0.8)  # of the torque limit
+DOUBLET_LEVELS = (0.3, 0.6, 0.9)
+DOUBLET_REACH = (0.15, 0.3)  # of the room: a doublet's push and brake travel twice it
+PROBE_REACH = 0.05  # of the room
+MIN_COUNTS = 40  # the room, at least, in encoder counts
+MOVED_COUNTS = 10  # a probe that moved fewer counts did not move the axis
+
+
+class CommissionStop(SafetyFault):
+    """The axis cannot be commissioned as asked; the message says why."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Attributes:
+    torque_limit: N m, the most any push asks.
+    window: ``(low, high)``, rad: the positions the axis may take.
+    dt: The drive's sample time, s.
+    count: The encoder's count, rad.
+    longest_push_s: A push that has not moved the axis far enough by then ends anyway.
+    settle_s: Longest wait for the axis to come to rest after a doublet.
+    """
+
+    torque_limit: float
+    window: tuple[float, float]
+    dt: float
+    count: float
+    longest_push_s: float = 1.0
+    settle_s: float = 0.5
+
+
+Script = Generator[float, None, None]
+
+
+class Commissioning:
+    """Feed it every position (:meth:`step`), hold the torque it answers; :attr:`done` when
+    it has finished, :attr:`direction` what the probes found."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        self.x = 0.0  # the latest position
+        self.start: float | None = None
+        self.room = 0.0
+        self.direction: int | None = None  # +1: the encoder counts with the torque; -1: against
+        self.phase = "direction"
+        self.done = False
+        self.samples: list[int] = []
+        self.positions: list[float] = []
+        self.torques: list[float] = []  # held from each recorded sample to the next
+        self._script: Script | None = None
+
+    def step(self, sample: int, position: float, held: float | None = None) -> float:
+        """The position at drive sample ``sample``; the torque to hold from it on.
+        ``held``: the mean torque the drive held since the last position (the record's,
+        where it differs from what was asked: a lost command, a rounding)."""
+        if held is not None and self.torques:
+            self.torques[-1] = held
+        self.x = position
+        if self._script is None:
+            self._begin(position)
+        elif abs(position - self.x0) > 0.8 * self.room:
+            raise CommissionStop(
+                f"position {position:.6g} rad left the room the window gives ({self.x0 - self.room:.6g} to "
+                f"{self.x0 + self.room:.6g} rad, four fifths used) during the {self.phase} phase"
+            )
+        assert self._script is not None
+        try:
+            torque = next(self._script)
+        except StopIteration:
+            self.done = True
+            torque = 0.0
+        self.samples.append(sample)
+        self.positions.append(position)
+        self.torques.append(torque)
+        return torque
+
+    @property
+    def x0(self) -> float:
+        assert self.start is not None
+        return self.start
+
+    def _begin(self, position: float) -> None:
+        low, high = self.plan.window
+        if not low < position < high:
+            raise CommissionStop(f"position {position:.6g} rad is outside the window [{low:g}, {high:g}]")
+        self.start = position
+        self.room = min(position - low, high - position)
+        if self.room < MIN_COUNTS * self.plan.count:
+            raise CommissionStop(
+                f"the window leaves {self.room:.3g} rad around the start position {position:.6g} rad, "
+                f"fewer than {MIN_COUNTS} counts: too little to commission in"
+            )
+        self._script = self._run()
+
+    def record(self) -> tuple[Array, Array]:
+        """Positions and held torques on the drive's sample grid from the first sample
+        (NaN: no position at that sample; the torque held over a gap is the last one)."""
+        first = self.samples[0]
+        n = self.samples[-1] - first + 1
+        x = np.full(n, np.nan)
+        u = np.zeros(n)
+        for i, (k, pos, torque) in enumerate(zip(self.samples, self.positions, self.torques, strict=True)):
+            x[k - first] = pos
+            end = self.samples[i + 1] - first if i + 1 < len(self.samples) else n
+            u[k - first : end] = torque
+        return x, u
+
+    # --- the script ----------------------------------------------------------------------
+
+    def _run(self) -> Script:
+        limit = self.plan.torque_limit
+        yield from self._settle()
+        moved = False
+        for level in PROBE_LEVELS:
+            plus = yield from self._doublet(level * limit, PROBE_REACH * self.room)
+            minus = yield from self._doublet(-level * limit, PROBE_REACH * self.room)
+            least = MOVED_COUNTS * self.plan.count
+            if abs(plus) >= least and abs(minus) >= least:
+                moved = True
+                break
+        if not moved:
+            raise CommissionStop(
+                f"pulses up to {PROBE_LEVELS[-1]:.0%} of the torque limit ({limit:g} N m) did not move "
+                "the axis both ways: friction or a load holds it; give a larger torque limit"
+            )
+        if plus > 0 and minus < 0:
+            self.direction = 1
+        elif plus < 0 and minus > 0:
+            self.direction = -1
+            return  # reported; nothing is identified against a wrong sign
+        else:
+            raise CommissionStop(
+                f"the axis moved {plus:+.4g} rad under +{level * limit:.4g} N m and {minus:+.4g} rad "
+                "under the same torque negative: a load or gravity larger than the pulse drives it"
+            )
+        self.phase = "excitation"
+        way = 1.0
+        for level in DOUBLET_LEVELS:
+            for reach in DOUBLET_REACH:
+                for _ in range(2):
+                    if abs(self.x - self.x0) > 0.05 * self.room:  # back towards the start
+                        way = 1.0 if self.x < self.x0 else -1.0
+                    yield from self._doublet(way * level * limit, reach * self.room)
+                    way = -way
+
+    def _doublet(self, torque: float, reach: float) -> Generator[float, None, float]:
+        """Push ``torque`` until the axis moved ``reach`` (or the longest push), push back as
+        long (less if it comes back first), then rest; how far the push moved it."""
+        dt = self.plan.dt
+        start = self.x
+        n = 0
+        longest = round(self.plan.longest_push_s / dt)
+        while abs(self.x - start) < reach and n < longest:
+            yield torque
+            n += 1
+        moved = self.x - start
+        if abs(moved) >= MOVED_COUNTS * self.plan.count:  # it moves: brake it
+            far = self.x
+            idle = 0
+            for _ in range(4 * n):  # as long as the push, longer where a load pushes with it
+                gone = (self.x - far) * moved
+                if gone < -2.0 * self.plan.count:  # it turned back: braked enough
+                    break
+                idle = 0 if gone > 0 else idle + 1
+                if idle > max(10, n // 4):  # no further for a while: it stopped
+                    break
+                far = self.x if gone > 0 else far
+                yield -torque
+        yield from self._settle()
+        return moved
+
+    def _settle(self) -> Generator[float, None, None]:
+        """Zero torque until the position held within a count for 30 samples, or the time is up."""
+        still = 0
+        last = self.x
+        for _ in range(round(self.plan.settle_s / self.plan.dt)):
+            if still >= 30:
+                return
+            yield 0.0
+            still = still + 1 if abs(self.x - last) <= self.plan.count else 0
+            last = self.x

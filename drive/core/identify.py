@@ -1,0 +1,189 @@
+"""The inertia and the friction of an axis, from the positions it reported and the torque
+the drive held between them: no speed measured, no acceleration differentiated twice.
+
+The model is ``J x'' = u - b x' - Fc sign(x') - L`` (inertia, viscous, Coulomb, a constant
+load).  Integrated over a window ``[k1, k2]`` it is linear in the unknowns::
+
+    int u = J (v(k2) - v(k1)) + b (x(k2) - x(k1)) + Fc int sign(v) + L (t2 - t1)
+
+and every term is averaged over the box of times ``[k - s, k + s]`` around each end, so
+the speed at an end is the positions' exact central difference over the box (``v =
+(x(k+s) - x(k-s)) / (2 s h)``) and no term lags another.  Windows where the axis is (nearly) at rest are left
+out: there the sign of the speed, and the static friction, are unknown.  A least-squares
+fit gives the figures, their standard errors and the conditioning of the regressors; what
+the data cannot tell apart is refused (:class:`NotIdentifiable`), never guessed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from drive.errors import DriveError
+
+Array = npt.NDArray[np.float64]
+
+MAX_CONDITION = 1e4  # of the scaled regressors; beyond it two of them are one
+MAX_INERTIA_ERROR = 0.02  # the inertia's relative standard error, at most
+MAX_FRICTION_CORRELATION = 0.995  # viscous against Coulomb, beyond it they are one
+
+
+class NotIdentifiable(DriveError):
+    """The data cannot tell the figures apart; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class Identified:
+    """The figures and how far to trust them.
+
+    Attributes:
+        inertia: ``J``, kg m^2 (the plant's unit of inertia).
+        viscous: ``b``, N m s/rad.
+        coulomb: ``Fc``, N m.
+        load: ``L``, N m, against positive torque.
+        inertia_error: The inertia's relative standard error.
+        residual: RMS of the fit's residual over RMS of the torque integrals (0: exact).
+        condition: Condition number of the scaled regressors.
+        windows: How many windows the fit used.
+        peak_speed: The largest speed the excitation reached, rad/s.
+    """
+
+    inertia: float
+    viscous: float
+    coulomb: float
+    load: float
+    inertia_error: float
+    residual: float
+    condition: float
+    windows: int
+    peak_speed: float
+
+
+BOXES = (2, 3, 5, 8, 12, 20, 30)  # half-widths tried; the window spans four of them
+
+
+@dataclass(frozen=True)
+class _Fit:
+    estimate: Array  # J, b, Fc, L
+    error: Array  # their standard errors
+    condition: float
+    residual: float
+    correlation: float  # of viscous and Coulomb
+    windows: int
+
+
+def identify(positions: Array, torques: Array, dt: float, count: float) -> Identified:
+    """Fit the model to ``positions[k]`` (NaN: no position at sample ``k``) and
+    ``torques[k]``, the torque held from sample ``k`` to ``k + 1``; ``count``: the
+    encoder's count, rad.
+
+    The box is chosen from the data: each of :data:`BOXES` is fitted, and the one whose
+    inertia comes with the smallest relative standard error is kept.  The speed's error
+    from the encoder's counts is known (a count's rounding, uniform) and is taken out of
+    the fit, so a slow axis's inertia is not biased low.
+    """
+    x = np.asarray(positions, dtype=float)
+    u = np.asarray(torques, dtype=float)
+    n = len(x)
+    if n != len(u) or n < 200:
+        raise NotIdentifiable(f"{n} samples: too few to identify from (at least 200)")
+    fits = [f for f in (_fit(x, u, dt, count, box) for box in BOXES) if f is not None]
+    if not fits:
+        raise NotIdentifiable(
+            "the axis never moved one way long enough (30 windows of at least 8 samples): "
+            "give the excitation more room or torque"
+        )
+    best = min(fits, key=lambda f: f.error[0] / abs(f.estimate[0]) if f.estimate[0] != 0 else math.inf)
+    j, b, fc, load = (float(e) for e in best.estimate)
+    if best.condition > MAX_CONDITION:
+        raise NotIdentifiable(
+            f"the regressors are conditioned {best.condition:.3g} (at most {MAX_CONDITION:g}): inertia, "
+            "friction and load cannot be told apart from this excitation"
+        )
+    if not j > 0.0 or best.error[0] / j > MAX_INERTIA_ERROR:
+        raise NotIdentifiable(
+            f"the inertia is {j:.4g} +- {best.error[0]:.2g} kg m^2 (a relative error above "
+            f"{MAX_INERTIA_ERROR:.0%}): the excitation says too little of it"
+        )
+    if abs(best.correlation) > MAX_FRICTION_CORRELATION:
+        raise NotIdentifiable(
+            f"viscous and Coulomb friction correlate {best.correlation:+.3f} in the fit: the "
+            "excitation's speeds do not tell them apart"
+        )
+    speeds = np.abs(np.diff(x)) / dt
+    return Identified(
+        inertia=j,
+        viscous=b,
+        coulomb=fc,
+        load=load,
+        inertia_error=float(best.error[0] / j),
+        residual=best.residual,
+        condition=best.condition,
+        windows=best.windows,
+        peak_speed=float(np.nanmax(speeds)),
+    )
+
+
+def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
+    """The least-squares fit with a box of ``2 s`` samples, windows of ``4 s``; None where
+    fewer than 30 windows saw the axis move one way throughout."""
+    n = len(x)
+    width = 4 * s
+    v = np.full(n, np.nan)  # the box's speed at every sample (NaN near gaps and the ends)
+    v[s:-s] = (x[2 * s :] - x[: -2 * s]) / (2 * s * h)
+    # the sign of the speed is trusted where the box's speed clears a few counts, 2 % of
+    # the fastest (where friction turns smoothly) and how much it changes across the box
+    # (so the speed itself keeps its sign throughout)
+    change = np.full(n, np.inf)
+    change[s:-s] = np.abs(v[2 * s :] - v[: -2 * s])
+    rest = 3.0 * count / (2 * s * h) + 0.02 * np.nanmax(np.abs(v)) + change
+    way = np.where(np.abs(v) > rest, np.sign(np.nan_to_num(v)), 0.0)
+    cu = np.concatenate(([0.0], np.cumsum(u * h)))  # cu[k]: the integral of u up to sample k
+    t = np.arange(n + 1) * h
+    # each integral averaged over the box [k - s, k + s] of times: the integrals are
+    # piecewise linear between samples, so the trapezoid's weights make it exact
+    kernel = np.ones(2 * s + 1)
+    kernel[0] = kernel[-1] = 0.5
+    kernel /= 2 * s
+    avg_u = np.convolve(cu, kernel, mode="valid")  # avg_u[k - s]: the box around sample k
+    avg_t = np.convolve(t, kernel, mode="valid")
+    avg_x = np.convolve(x, kernel, mode="valid")  # the position's integral's box, to O(h^2)
+    k1 = np.arange(2 * s, n - width - 2 * s, s)
+    k2 = k1 + width
+    # a window counts where the axis moved one way from its first box to its last
+    runs = np.convolve(way, np.ones(width + 2 * s + 1), mode="valid")  # runs[k1 - s]: sum over the box
+    keep = np.abs(runs[k1 - s]) == width + 2 * s + 1
+    k1, k2 = k1[keep], k2[keep]
+    if len(k1) < 30:
+        return None
+    i1, i2 = k1 - s, k2 - s
+    direction = way[k1]
+    a = np.column_stack(
+        (v[k2] - v[k1], avg_x[i2] - avg_x[i1], direction * (t[k2] - t[k1]), avg_t[i2] - avg_t[i1])
+    )
+    y = avg_u[i2] - avg_u[i1]
+    scale = np.sqrt(np.mean(a * a, axis=0))
+    if np.any(scale == 0.0):  # one way only: Coulomb and load are one
+        return None
+    an = a / scale
+    gram = an.T @ an
+    # the speeds' error from the counts' rounding (uniform, q^2/12 a position), out of the fit
+    noise = 4.0 * (count * count / 12.0) / (2 * s * h) ** 2 / scale[0] ** 2
+    gram[0, 0] -= len(y) * noise
+    if np.linalg.eigvalsh(gram)[0] <= 0.0:  # the counts' noise is all there is of the speeds
+        return None
+    coef = np.linalg.solve(gram, an.T @ y)
+    residual = y - an @ coef
+    sigma2 = float(residual @ residual) / max(1, len(y) - 4)
+    cov = sigma2 * np.linalg.inv(gram)
+    return _Fit(
+        estimate=coef / scale,
+        error=np.sqrt(np.abs(np.diag(cov))) / scale,
+        condition=float(np.linalg.cond(an)),
+        residual=float(math.sqrt(float(residual @ residual) / float(y @ y))),
+        correlation=float(cov[1, 2] / math.sqrt(cov[1, 1] * cov[2, 2])),
+        windows=len(y),
+    )

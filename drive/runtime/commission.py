@@ -1,0 +1,296 @@
+"""``drive commission``: an unknown axis measured on its drive, and the settings to run it.
+
+The loop, its supervisor, the drive's profile and the safe stop are the ones ``drive run``
+uses; only the controller's place is taken by :class:`Commissioner`, which holds the
+torques of :class:`~drive.core.commissioning.Commissioning`.  The traffic log is kept,
+the positions and torques are identified (:func:`drive.core.identify.identify`), and the
+settings written say the inertia, the friction as initial estimates, the torque limit,
+the envelope and a reference scaled to the window.  Whatever stops it (Ctrl-C, a fault,
+the axis leaving its room) leaves the drive at zero torque, as any run does.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import yaml
+
+from drive.base.bus import open_bus, socketcan_config
+from drive.core.commissioning import Commissioning, Plan
+from drive.core.controller import AdaptiveController
+from drive.core.encoder import quantum
+from drive.core.identify import Identified, NotIdentifiable, identify
+from drive.core.reference import Constant
+from drive.errors import ConfigError
+from drive.runtime.app import run_loop
+from drive.runtime.axis import Axis
+from drive.runtime.loop import ControlLoop
+from drive.runtime.run import Run, make_loop, own_ids
+from drive.runtime.traffic_log import TrafficLog
+from drive.settings.controller import DriveSettings, load_settings
+
+LONGEST_S = 120.0  # a commissioning that has not finished by then is stopped
+SPEED_MARGIN = 2.0  # the envelope's speed limit over the written reference's peak speed
+TORQUE_SHARE = 0.5  # of the torque limit, what the written reference may ask at its peak
+MAX_FREQUENCY_HZ = 0.5  # of the written reference
+
+
+class Commissioner(AdaptiveController):
+    """The controller's place in the loop, taken by the commissioning's script: the torque
+    it holds is the script's; the positions and what the drive held go into its record."""
+
+    def __init__(self, settings: DriveSettings, script: Commissioning, stop: threading.Event, quantize: Any):
+        config = settings.controller_config()
+        super().__init__(config, Constant(0.0), quantize)
+        self.script = script
+        self.stop = stop
+        self._next = 0.0
+
+    def observe(self, position: float, samples: int = 1, torque_sum: float | None = None) -> None:
+        if self.tick:
+            self.sample += samples
+        held = None if torque_sum is None or not self.tick else torque_sum / samples
+        self.position = position
+        self.tick += 1
+        self._next = self.script.step(self.sample, position, held)
+        if self.script.done:
+            self.stop.set()
+
+    def command(self) -> float:
+        torque = self.as_sent(self._next)
+        self.torque = torque
+        return torque
+
+
+@dataclass
+class Commissioned:
+    """What ``drive commission`` found; ``settings``: the file written (None: none was)."""
+
+    direction: str = "not measured"
+    inertia: float = math.nan
+    viscous: float = math.nan
+    coulomb: float = math.nan
+    load: float = math.nan
+    inertia_error: float = math.nan
+    residual: float = math.nan
+    condition: float = math.nan
+    windows: int = 0
+    peak_speed: float = math.nan
+    seconds: float = 0.0
+    settings: str | None = None
+    log_file: str | None = None
+    error: str | None = None
+    fix: str | None = None  # the setting that fixes a reversed direction
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as JSON takes them, in order."""
+        return asdict(self)
+
+
+def commission(
+    settings_path: str | None,
+    overrides: dict[str, Any],
+    bus_overrides: dict[str, Any],
+    torque_limit: float,
+    window: tuple[float, float],
+    out: Path,
+    log_path: Path,
+    stop: threading.Event,
+    progress: bool = False,
+    bus: can.BusABC | None = None,
+) -> Commissioned:
+    """Measure the axis of the settings (its ``node_id``) within ``window`` at up to
+    ``torque_limit``; write the settings to run it to ``out``, the traffic to ``log_path``.
+    ``bus``: one already open (the caller shuts it down); else the settings' is opened."""
+    settings = _settings(settings_path, overrides, torque_limit, window)
+    result = Commissioned(log_file=str(log_path))
+    profile = settings.make_profile(settings.node_id)
+    script = Commissioning(Plan(torque_limit, window, settings.dt, quantum(settings.encoder_bits)))
+    ctrl = Commissioner(settings, script, stop, profile.quantize)
+    axis = Axis(profile, ctrl, settings.axis_name(settings.node_id), settings.feedback_timeout_ticks)
+    bus_config = socketcan_config({**settings.bus, **bus_overrides}, [axis], own_ids(settings, [axis], None))
+    log = TrafficLog(log_path)
+    opened = None
+    try:
+        opened = bus if bus is not None else open_bus(bus_config)
+        loop = make_loop(
+            settings, opened, [axis], None, log, stop, bool(bus_config.get("receive_own_messages"))
+        )
+    except BaseException:
+        log.close()
+        if opened is not None and bus is None:
+            opened.shutdown()
+        raise
+    try:
+        if progress:
+            loop.progress = _progress
+            loop.progress_every = max(1, round(settings.rate_hz / 4))
+        summary = run_loop(Run(settings, loop, log=log, source=settings_path or "defaults"))
+        if progress:
+            print(file=sys.stderr, flush=True)
+    finally:
+        if bus is None:
+            try:
+                opened.shutdown()
+            except Exception:  # a bus that already died cannot close cleanly
+                opened._is_shutdown = True
+    result.seconds = len(script.samples) * settings.dt
+    result.notes = list(summary.notes)
+    if summary.error is not None:
+        result.error = summary.error
+    elif not script.done:
+        result.error = f"stopped before the commissioning finished ({summary.stop_reason})"
+    elif script.direction == -1:
+        result.direction = "reversed"
+        result.fix = profile.direction_fix
+        result.error = (
+            "the encoder counts against the torque: positive torque moved the axis to lower "
+            f"positions; fix it on the drive ({profile.direction_fix}) and commission again"
+        )
+    else:
+        result.direction = "right"
+        _identified(
+            result, script, settings, settings_path, overrides, bus_overrides, torque_limit, window, out
+        )
+    return result
+
+
+def _settings(
+    settings_path: str | None, overrides: dict[str, Any], torque_limit: float, window: tuple[float, float]
+) -> DriveSettings:
+    """The run's settings: the file's and the overrides, the torque limit given, for at most
+    :data:`LONGEST_S`; refused where commissioning cannot measure."""
+    controller = {**overrides.get("controller", {}), "torque_limit": torque_limit}
+    settings = load_settings(settings_path, {**overrides, "controller": controller, "duration_s": LONGEST_S})
+    if settings.controller.hydraulic is not None:
+        raise ConfigError(
+            "controller.hydraulic: the hydraulic law's input is a valve, not a torque: commissioning "
+            "measures torque-driven axes only"
+        )
+    if settings.axes is not None:
+        raise ConfigError("axes: commission one axis at a time: set node_id (--set node_id=N) and no axes")
+    low, high = window
+    if not low < high:
+        raise ConfigError(f"--window: expected LOW < HIGH, got {low:g} {high:g}")
+    return settings
+
+
+def _identified(
+    result: Commissioned,
+    script: Commissioning,
+    settings: DriveSettings,
+    settings_path: str | None,
+    overrides: dict[str, Any],
+    bus_overrides: dict[str, Any],
+    torque_limit: float,
+    window: tuple[float, float],
+    out: Path,
+) -> None:
+    """What the record says of the axis, into ``result``; the settings to run it to ``out``."""
+    positions, torques = script.record()
+    try:
+        found = identify(positions, torques, settings.dt, quantum(settings.encoder_bits))
+    except NotIdentifiable as exc:
+        result.error = f"not identified: {exc}"
+        return
+    for name in ("inertia", "viscous", "coulomb", "load", "inertia_error", "residual", "condition"):
+        setattr(result, name, getattr(found, name))
+    result.windows = found.windows
+    result.peak_speed = found.peak_speed
+    written = commissioned_settings(
+        settings_path, overrides, bus_overrides, settings, found, torque_limit, window
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(_header(found, Path(result.log_file or "")) + yaml.safe_dump(written, sort_keys=False))
+    result.settings = str(out)
+
+
+def commissioned_settings(
+    settings_path: str | None,
+    overrides: dict[str, Any],
+    bus_overrides: dict[str, Any],
+    settings: DriveSettings,
+    found: Identified,
+    torque_limit: float,
+    window: tuple[float, float],
+) -> dict[str, Any]:
+    """The settings file to run the axis: the commissioning's own (bus, profile, node, rate,
+    encoder), with the controller and the reference from what was found."""
+    base: dict[str, Any] = {}
+    if settings_path is not None:
+        base = yaml.safe_load(Path(settings_path).read_text()) or {}
+    base = {**base, **{k: v for k, v in overrides.items() if k != "controller"}}
+    if bus_overrides:
+        base["bus"] = {**base.get("bus", {}), **bus_overrides}
+    j = found.inertia
+    low, high = window
+    centre = 0.5 * (low + high)
+    amplitude = 0.25 * (high - low)  # half of the window's half
+    friction = max(found.coulomb, 0.0) + abs(found.load)
+    headroom = TORQUE_SHARE * torque_limit - friction
+    if headroom <= 0.0:
+        raise ConfigError(
+            f"torque limit {torque_limit:g} N m: the friction and load found ({friction:.4g} N m) take "
+            f"more than {TORQUE_SHARE:.0%} of it; give a larger one"
+        )
+    # at most 0.5 Hz: the paper's gains put the law's slow pole near 1 rad/s
+    omega = min(math.sqrt(headroom / (j * amplitude)), 2.0 * math.pi * MAX_FREQUENCY_HZ)
+    controller = dict(base.get("controller") or {})
+    controller.update(
+        {
+            "inertia": _round(j),
+            "torque_limit": torque_limit,
+            "initial": "estimates",
+            "initial_theta1": _round(max(found.viscous, 0.0) / j),
+            "initial_theta2": _round(max(found.coulomb, 0.0) / j),
+            "envelope": {
+                "window": [low, high],
+                "speed_limit": _round(SPEED_MARGIN * amplitude * omega),
+            },
+        }
+    )
+    base["controller"] = controller
+    base["reference"] = {
+        "type": "sine",
+        "params": {
+            "amplitude": _round(amplitude),
+            "frequency": _round(omega / (2 * math.pi)),
+            "offset": centre,
+        },
+    }
+    base.pop("axes", None)
+    base.setdefault("duration_s", 20.0)
+    return base
+
+
+def _round(value: float) -> float:
+    return float(f"{value:.6g}")
+
+
+def _header(found: Identified, log_path: Path) -> str:
+    return (
+        "# written by drive commission from the traffic in "
+        f"{log_path}\n# inertia {found.inertia:.6g} kg m^2 (+- {found.inertia_error:.2%}), viscous "
+        f"{found.viscous:.4g} N m s/rad, Coulomb {found.coulomb:.4g} N m, load {found.load:.4g} N m; "
+        f"fit residual {found.residual:.3g}, conditioning {found.condition:.3g}, {found.windows} windows\n"
+    )
+
+
+def _progress(loop: ControlLoop) -> None:
+    ctrl = loop.axes[0].ctrl
+    assert isinstance(ctrl, Commissioner)
+    s = ctrl.script
+    print(
+        f"\rcommission: {s.phase:<10} {ctrl.sample * ctrl.dt:7.2f} s  position {ctrl.position:+10.5f} rad  "
+        f"torque {ctrl.torque:+9.4g} N m",
+        end="",
+        file=sys.stderr,
+        flush=True,
+    )

@@ -1,0 +1,240 @@
+"""``drive commission``: the direction, the inertia and the friction of an unknown axis from
+its positions alone, offline on every plant and through the loop on every profile; the
+settings it writes run the axis as well as the true inertia does."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+import yaml
+
+import drive
+import drive.protocol.states
+from drive.core.commissioning import Commissioning, CommissionStop, Plan
+from drive.core.encoder import position_to_counts, quantum
+from drive.core.identify import NotIdentifiable, identify
+from drive.settings.plant import Mechanics, PlantFields
+from emulator.plants import plant_of
+from tests.conftest import run_cli
+
+BITS = 16
+Q = quantum(BITS)
+
+
+def offline(
+    plant: str, inertia: float, limit: float, window: tuple[float, float] = (-1.0, 1.0), **mechanics: Any
+):
+    """The commissioning against the plant at 1 kHz (the paper's friction), no bus."""
+    axis = plant_of(
+        PlantFields(
+            plant=plant,
+            inertia=inertia,
+            initial_position=0.0,
+            initial_velocity=0.0,  # type: ignore[arg-type]
+            mechanics=Mechanics(**mechanics),
+        )
+    )
+    axis.reset(0.0, 0.0)
+    script = Commissioning(Plan(limit, window, 1e-3, Q))
+    k = 0
+    while not script.done:
+        u = script.step(k, position_to_counts(axis.position, BITS) * Q)
+        axis.step(u, 1e-3)
+        k += 1
+    return script
+
+
+# (inertia, torque limit): the paper's friction (1 N m Coulomb, 0.4 N m s/rad viscous) on each
+AXES = [(0.001, 5.0), (1.0, 10.0), (50.0, 100.0)]
+ADDED = [
+    ("as is", {}),
+    ("a load", {"load_torque": 0.3}),
+    ("gravity", {"gravity_torque": 0.5}),
+    ("cogging", {"cogging_torque": 0.3, "cogging_periods": 6}),
+]
+
+
+@pytest.mark.parametrize("plant", ["coulomb", "lugre"])
+@pytest.mark.parametrize(("inertia", "limit"), AXES)
+@pytest.mark.parametrize(("name", "mechanics"), ADDED)
+def test_the_inertia_within_5_percent_and_coulomb_within_20_on_every_plant(
+    plant: str, inertia: float, limit: float, name: str, mechanics: dict[str, Any]
+) -> None:
+    script = offline(plant, inertia, limit, **mechanics)
+    assert script.direction == 1
+    x, u = script.record()
+    assert np.nanmax(np.abs(x)) < 0.8  # within the room it was given
+    if name in ("cogging", "gravity") and inertia == 0.001:
+        # on a light axis, which friction's viscous part rules within 2.5 samples, a torque
+        # that changes with the position hides the inertia: the fit says so, not a guess
+        with pytest.raises(NotIdentifiable, match=r"the inertia is .*a relative error above 2%"):
+            identify(x, u, 1e-3, Q)
+        return
+    found = identify(x, u, 1e-3, Q)
+    assert found.inertia == pytest.approx(inertia, rel=0.05), found
+    if plant == "coulomb" and name in ("as is", "a load"):
+        assert found.coulomb == pytest.approx(1.0, rel=0.2), found
+    if name == "a load":
+        assert found.load == pytest.approx(0.3, rel=0.2), found
+
+
+@pytest.mark.parametrize(("inertia", "limit"), AXES)
+def test_a_reversed_encoder_is_found_and_nothing_is_identified(inertia: float, limit: float) -> None:
+    script = offline("coulomb", inertia, limit, direction=-1)
+    assert script.direction == -1 and script.phase == "direction"
+
+
+def test_a_window_it_cannot_stay_in_is_a_stop() -> None:
+    with pytest.raises(CommissionStop, match=r"the window leaves .* too little to commission in"):
+        offline("coulomb", 1.0, 10.0, window=(-0.001, 1.0))
+    with pytest.raises(CommissionStop, match=r"position 0 rad is outside the window \[0.5, 1\]"):
+        offline("coulomb", 1.0, 10.0, window=(0.5, 1.0))
+
+
+def test_a_load_heavier_than_every_pulse_is_refused() -> None:
+    with pytest.raises(CommissionStop, match=r"a load or gravity larger|left the room .* direction phase"):
+        offline("coulomb", 1.0, 10.0, load_torque=9.0)
+
+
+def test_friction_that_holds_the_axis_is_a_stop() -> None:
+    # LuGre's stiction (1.5 N m) holds against 80 % of 1 N m; the paper's smooth Coulomb
+    # model has none, and creeps under any torque
+    with pytest.raises(CommissionStop, match=r"pulses up to 80% of the torque limit \(1 N m\) did not move"):
+        offline("lugre", 1.0, 1.0)
+
+
+# --- through the loop, on the emulated drive ---------------------------------------------
+
+BLDC = {"plant": "coulomb", "inertia": 1e-4, "coulomb": {"viscous": 1e-5, "coulomb": 0.02}}
+
+
+def _on_emulator(
+    tmp_path: Path, motor: dict[str, Any], settings: dict[str, Any], limit: float, window: tuple[float, float]
+) -> tuple[drive.Commissioned, list[float]]:
+    bus = can.Bus(interface="emulator", initial_position=0.0, initial_velocity=0.0, **motor)
+    applied: list[float] = []
+    bus.nodes[0].on_sample = lambda node: applied.append(node.applied)  # type: ignore[attr-defined]
+    try:
+        found = drive.commission(
+            bus,
+            {"log": {"file": None}, **settings},
+            torque_limit=limit,
+            window=window,
+            out=tmp_path / "commissioned.yaml",
+            log=tmp_path / "commission.blf",
+        )
+    finally:
+        bus.shutdown()
+    return found, applied
+
+
+PROFILES = [("builtin", 0), ("odrive", 3), ("cia402", 5)]
+
+
+@pytest.mark.parametrize(("profile", "node"), PROFILES)
+def test_commissioned_on_every_profile_then_run_as_well_as_the_true_inertia(
+    tmp_path: Path, profile: str, node: int
+) -> None:
+    where = {"profile": profile, "node_id": node}
+    found, applied = _on_emulator(tmp_path, {**BLDC, **where}, where, 0.2, (-3.0, 3.0))
+    assert found.error is None, found.error
+    assert found.direction == "right"
+    assert found.inertia == pytest.approx(1e-4, rel=0.05)
+    assert found.coulomb == pytest.approx(0.02, rel=0.2)
+    assert applied[-1] == 0.0  # the script ends at rest, at zero torque
+    written = tmp_path / "commissioned.yaml"
+    assert found.settings == str(written)
+    assert (tmp_path / "commission.blf").stat().st_size > 0
+    logged = drive.read_log(tmp_path / "commission.blf", {"profile": profile, "node_id": node})
+    assert len(logged.position) > 1000  # the log holds what it measured from
+
+    def run(inertia: float | None) -> float:
+        """10 s of the written settings on the same motor; ``inertia``: the true one instead."""
+        settings = yaml.safe_load(written.read_text())
+        settings.pop("bus", None)  # the emulator's bus is opened here
+        settings["duration_s"] = 10.0
+        if inertia is not None:
+            settings["controller"]["inertia"] = inertia
+        bus = can.Bus(interface="emulator", initial_position=0.0, initial_velocity=0.0, **BLDC, **where)
+        try:
+            with drive.Loop(bus, settings) as loop:
+                loop.run()
+            out = loop.summary()
+        finally:
+            bus.shutdown()
+        assert out.error is None, out.error
+        return out.rms_tracking_error
+
+    commissioned, true = run(None), run(1e-4)
+    assert commissioned <= 2.0 * true, (commissioned, true)
+
+
+@pytest.mark.parametrize(("profile", "node"), PROFILES)
+def test_a_reversed_encoder_is_reported_with_the_setting_that_fixes_it(
+    tmp_path: Path, profile: str, node: int
+) -> None:
+    where = {"profile": profile, "node_id": node}
+    motor = {**BLDC, **where, "mechanics": {"direction": -1}}
+    found, applied = _on_emulator(tmp_path, motor, where, 0.2, (-3.0, 3.0))
+    assert found.direction == "reversed" and found.settings is None
+    assert found.error is not None and found.error.startswith("the encoder counts against the torque")
+    assert found.fix is not None and found.fix in found.error
+    assert not (tmp_path / "commissioned.yaml").exists()
+    assert applied[-1] == 0.0
+
+
+def test_a_stop_asked_midway_leaves_zero_torque_and_no_settings(tmp_path: Path) -> None:
+    bus = can.Bus(interface="emulator", initial_position=0.0, initial_velocity=0.0, **BLDC)
+    stop = threading.Event()
+    applied: list[float] = []
+
+    def record(node: Any) -> None:
+        applied.append(node.applied)
+        if len(applied) == 2000:
+            stop.set()  # as Ctrl-C sets it
+
+    bus.nodes[0].on_sample = record  # type: ignore[attr-defined]
+    try:
+        found = drive.commission(
+            bus, {"log": {"file": None}}, torque_limit=0.2, window=(-3.0, 3.0), out=tmp_path / "c.yaml",
+            log=tmp_path / "c.blf", stop=stop,
+        )  # fmt: skip
+    finally:
+        bus.shutdown()
+    assert found.error is not None and found.error.startswith("stopped before the commissioning finished")
+    node = bus.nodes[0]  # type: ignore[attr-defined]
+    assert any(t != 0.0 for t in applied[:2000])
+    assert node.applied == 0.0 and node.state == drive.protocol.states.DriveState.DISABLED
+    assert not (tmp_path / "c.yaml").exists() and (tmp_path / "c.blf").stat().st_size > 0
+
+
+def test_the_command_line_commissions_and_refuses_by_one_line(tmp_path: Path) -> None:
+    config = tmp_path / "drive.yaml"
+    motor = {
+        "interface": "emulator",
+        "channel": "default",
+        **BLDC,
+        "initial_position": 0.0,
+        "initial_velocity": 0.0,
+    }
+    config.write_text(json.dumps({"bus": motor}))
+    out, log = tmp_path / "c.yaml", tmp_path / "c.blf"
+    args = ["-m", "drive", "commission", "--config", str(config), "--out", str(out), "--log", str(log)]
+    ok = run_cli(*args, "--torque-limit", "0.2", "--window", "-3", "3", "--json")
+    assert ok.returncode == 0, ok.stderr
+    said = json.loads(ok.stdout)
+    assert said["direction"] == "right" and said["inertia"] == pytest.approx(1e-4, rel=0.05)
+    assert "inertia: 0.0001" in out.read_text() or "inertia: 9." in out.read_text()
+    run = run_cli("-m", "drive", "run", "--config", str(out), "--duration", "2", "--json")
+    assert run.returncode == 0, run.stderr
+    missing = run_cli(*args, "--window", "-3", "3")
+    assert missing.returncode == 2 and "--torque-limit" in missing.stderr
+    small = run_cli(*args, "--torque-limit", "0.2", "--window", "-0.001", "3")
+    assert small.returncode == 1
+    assert small.stderr.strip().splitlines()[-1].startswith("drive: error: the window leaves 0.001 rad")
