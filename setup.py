@@ -25,6 +25,7 @@ COMPILED = [
     # the numerical core: the observer, the law, the reference, the timeline of applied torques
     "drive/core/controller.py",
     "drive/core/encoder.py",
+    "drive/core/envelope.py",
     "drive/core/excitation.py",
     "drive/core/hydraulic_observer.py",
     "drive/core/laws.py",

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from drive.core.commissioning import Commissioning, Plan
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import quantum, reading
 from drive.core.excitation import level_series
@@ -221,3 +222,21 @@ def ideal_torque(result: SimulationResult) -> np.ndarray:
         - cfg.gains.alpha2 * (s["x2"] - derivs[:, 0])
     )
     return np.asarray(cfg.inertia * u)
+
+
+def commission_offline(
+    model: PlantFields, plan: Plan, encoder_bits: int, longest_s: float = 120.0
+) -> Commissioning:
+    """``drive commission``'s script against the plant ``model`` describes, from rest at
+    its initial position, with no bus: each torque held one sample, the encoder read at
+    ``encoder_bits``.  The script, done (or stopped by :class:`CommissionStop`), holds
+    the record to identify from."""
+    plant = plant_of(model)
+    plant.reset(model.initial_position, 0.0)
+    script = Commissioning(plan)
+    q = quantum(encoder_bits)
+    for k in range(round(longest_s / plan.dt)):
+        if script.done:
+            break
+        plant.step(script.step(k, reading(plant.position, q)), plan.dt)
+    return script

@@ -26,6 +26,9 @@ import yaml
 from drive.base.bus import open_bus
 from drive.demo import Emulator
 
+# the emulated motor's inertia and torque limit (the paper's), as any bus but the emulator's wants
+STATED = ("--set", "controller.inertia=1.0", "--set", "controller.torque_limit=100.0")
+
 
 def one(suffix: str, seconds: float, work: Path) -> str:
     (work / "emulator.yaml").write_text(
@@ -48,7 +51,7 @@ def one(suffix: str, seconds: float, work: Path) -> str:
     thread.start()
     log = work / f"traffic{suffix}"
     controller = subprocess.Popen(
-        [sys.executable, "-m", "drive", "run", "-i", "socketcand", "-c", url, "--log", str(log)],
+        [sys.executable, "-m", "drive", "run", "-i", "socketcand", "-c", url, "--log", str(log), *STATED],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

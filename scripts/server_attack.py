@@ -187,7 +187,13 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
     port = int(url.rsplit(":", 1)[1].split("/")[0])
     channel = url.rsplit("/", 1)[1]
     (work / "controller.yaml").write_text(
-        yaml.safe_dump({"feedback_wait_s": 30.0} if mode == "lockstep" else {})
+        # the emulated motor's inertia and torque limit, stated as any bus but the emulator's wants
+        yaml.safe_dump(
+            {
+                "controller": {"inertia": 1.0, "torque_limit": 100.0},
+                **({"feedback_wait_s": 30.0} if mode == "lockstep" else {}),
+            }
+        )
     )
     controller = subprocess.Popen(
         [

@@ -20,6 +20,11 @@ from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
 
+# the motor the emulator plays unless told otherwise (the paper's inertia, its drive's torque
+# limit): what a controller on any bus but the emulator's in-process ones must be told
+EMULATED_MOTOR = {"inertia": 1.0, "torque_limit": 100.0}
+STATED = ("--set", "controller.inertia=1.0", "--set", "controller.torque_limit=100.0")  # on a command line
+
 
 @pytest.fixture
 def emulator_process(tmp_path: Path) -> Iterator[Callable[..., tuple[Emulator, str]]]:

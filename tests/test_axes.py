@@ -13,13 +13,13 @@ import yaml
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings
-from tests.conftest import run_against_nodes, run_cli
+from tests.conftest import EMULATED_MOTOR, run_against_nodes, run_cli
 
 AXES = [
-    {"node_id": 1, "controller": {"k1": 3.0}, "reference": {"type": "chirp"}},
+    {"node_id": 1, "controller": {"k1": 3.0, **EMULATED_MOTOR}, "reference": {"type": "chirp"}},
     {
         "node_id": 2,
-        "controller": {"k1": 7.0, "alpha1": 400.0, "alpha2": 40.0},
+        "controller": {"k1": 7.0, "alpha1": 400.0, "alpha2": 40.0, **EMULATED_MOTOR},
         "reference": {"type": "sine", "params": {"amplitude": 0.5, "frequency": 1.0}},
     },
 ]

@@ -22,7 +22,7 @@ import pytest
 
 from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC
-from tests.conftest import run_cli
+from tests.conftest import STATED, run_cli
 
 # nested anchors: about 360 bytes that expand to 9**9 items
 BOMB = "a: &a [x,x,x,x,x,x,x,x,x]\n" + "".join(
@@ -339,7 +339,9 @@ def test_a_socketcan_bitrate_other_than_the_interfaces_is_named(
 
 def _run_on_server(port: int, channel: str) -> subprocess.CompletedProcess[str]:
     """``drive run`` joined to a socketcand server on 127.0.0.1."""
-    return run_cli("-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/{channel}")
+    return run_cli(
+        "-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/{channel}", *STATED
+    )
 
 
 def test_a_socketcand_channel_the_server_does_not_serve_is_named(tmp_path: Path) -> None:
@@ -446,7 +448,16 @@ def test_a_signal_while_loading_ends_the_command_at_once(sig: signal.Signals) ->
     rather than being noted for a loop that never starts."""
     server, taken = _silent_server(greeted=1)
     port = server.getsockname()[1]
-    args = ["-m", "drive", "run", "-i", "socketcand", "-c", f"socketcand://127.0.0.1:{port}/emulator"]
+    args = [
+        "-m",
+        "drive",
+        "run",
+        "-i",
+        "socketcand",
+        "-c",
+        f"socketcand://127.0.0.1:{port}/emulator",
+        *STATED,
+    ]
     proc = subprocess.Popen([sys.executable, *args], stderr=subprocess.PIPE, text=True)
     try:
         assert taken.wait(60), "the controller never connected"

@@ -16,11 +16,11 @@ import yaml
 
 import drive
 import drive.protocol.states
-from drive.core.commissioning import Commissioning, CommissionStop, Plan
-from drive.core.encoder import position_to_counts, quantum
+from drive.core.commissioning import CommissionStop, Plan
+from drive.core.encoder import quantum
 from drive.core.identify import NotIdentifiable, identify
 from drive.settings.plant import Mechanics, PlantFields
-from emulator.plants import plant_of
+from emulator.simulate import commission_offline
 from tests.conftest import run_cli
 
 BITS = 16
@@ -31,23 +31,8 @@ def offline(
     plant: str, inertia: float, limit: float, window: tuple[float, float] = (-1.0, 1.0), **mechanics: Any
 ):
     """The commissioning against the plant at 1 kHz (the paper's friction), no bus."""
-    axis = plant_of(
-        PlantFields(
-            plant=plant,
-            inertia=inertia,
-            initial_position=0.0,
-            initial_velocity=0.0,  # type: ignore[arg-type]
-            mechanics=Mechanics(**mechanics),
-        )
-    )
-    axis.reset(0.0, 0.0)
-    script = Commissioning(Plan(limit, window, 1e-3, Q))
-    k = 0
-    while not script.done:
-        u = script.step(k, position_to_counts(axis.position, BITS) * Q)
-        axis.step(u, 1e-3)
-        k += 1
-    return script
+    model = PlantFields(plant=plant, inertia=inertia, initial_position=0.0, mechanics=Mechanics(**mechanics))  # type: ignore[arg-type]
+    return commission_offline(model, Plan(limit, window, 1e-3, Q), BITS)
 
 
 # (inertia, torque limit): the paper's friction (1 N m Coulomb, 0.4 N m s/rad viscous) on each

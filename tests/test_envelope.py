@@ -303,3 +303,28 @@ def test_a_drive_already_outside_its_window_is_given_no_torque(profile: str) -> 
     said = f"position {read} rad outside the window [-1, 1] at sample 0 (estimated speed 0 rad/s)"
     assert out["error"] == said
     assert all(t == 0.0 for _, t in seen)  # (a CiA 402 drive, stepped by SYNC, took no step)
+
+
+def test_the_emulator_s_offline_loop_keeps_the_same_envelope() -> None:
+    """``emulator.simulate``'s Python API: the controller's configuration carries the envelope."""
+    from emulator.simulate import Scenario, simulate
+
+    cfg = ControllerConfig(
+        inertia=1.0, torque_limit=10.0, initial="estimates", envelope=EnvelopeConfig(count=Q)
+    )
+    reversed_axis = PlantFields(plant="coulomb", inertia=1.0, mechanics=Mechanics(direction=-1))
+    scenario = Scenario(
+        plant="coulomb", duration=20.0, controller=cfg, encoder_bits=BITS, model=reversed_axis
+    )
+    with pytest.raises(
+        EnvelopeStop, match=r"^runaway at sample \d+: for \d+ samples the torque was saturated"
+    ):
+        simulate(scenario)
+    windowed = ControllerConfig(
+        inertia=1.0, torque_limit=10.0, envelope=EnvelopeConfig(window=(-0.5, 0.5), count=Q)
+    )
+    # the paper's chirp of +-1 rad in a window of +-0.5 (the settings refuse that reference; the
+    # core is asked anyway): braked at each edge, never past it, and no runaway
+    kept = simulate(Scenario(plant="coulomb", duration=20.0, controller=windowed, encoder_bits=BITS))
+    assert np.max(np.abs(kept.series["x1"])) < 0.5
+    assert np.max(np.abs(kept.series["r"])) > 0.9

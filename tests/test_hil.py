@@ -24,7 +24,7 @@ from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
 from emulator.simulate import Scenario, simulate
-from tests.conftest import run_cli
+from tests.conftest import EMULATED_MOTOR, run_cli
 
 DURATION = 3.0
 
@@ -122,7 +122,7 @@ def test_lockstep_with_emulator_process_reproduces_offline_loop(
     log = tmp_path / "run.blf"
     overrides = {
         "duration_s": DURATION,
-        "controller": {"k1": 3.0},
+        "controller": {"k1": 3.0, **EMULATED_MOTOR},
         "log": {"file": str(log)},
         "feedback_wait_s": 5.0,
     }
@@ -139,7 +139,7 @@ def test_realtime_run_ends_without_watchdog_fault(emulator_process: Callable[...
     emu, url = emulator_process(mode="realtime", watchdog_ms=250.0)
     summary = run_controller(
         None,
-        {"duration_s": 2.0, "feedback_timeout_ticks": 100},
+        {"duration_s": 2.0, "feedback_timeout_ticks": 100, "controller": EMULATED_MOTOR},
         {"interface": "socketcand", "channel": url},
         threading.Event(),
     )

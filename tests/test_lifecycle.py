@@ -20,7 +20,7 @@ import pytest
 
 from drive.runtime.app import run_controller
 from drive.settings.emulator import ServeSettings
-from tests.conftest import read_terminal, run_cli, wait_for_log
+from tests.conftest import EMULATED_MOTOR, STATED, read_terminal, run_cli, wait_for_log
 
 
 def drive(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
@@ -40,6 +40,7 @@ def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any],
     bus = {"interface": "socketcand", "channel": url}
     overrides: dict[str, Any] = {
         "duration_s": 0.5,
+        "controller": EMULATED_MOTOR,
         # real time: what is tested is the serving, so a stall of this shared host of up to
         # 0.5 s is tolerated (CI once starved the emulator 50 ms: a true "no feedback" stop)
         **({"feedback_wait_s": 5.0} if mode == "lockstep" else {"feedback_timeout_ticks": 500}),
@@ -58,7 +59,7 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     # runs that must go on tolerate a stall of this host of up to 0.5 s
     _, url = emulator_process(mode="realtime", watchdog_ms=200.0)
     tolerant = tmp_path / "tolerant.yaml"
-    tolerant.write_text("feedback_timeout_ticks: 500\n")
+    tolerant.write_text("feedback_timeout_ticks: 500\ncontroller: {inertia: 1.0, torque_limit: 100.0}\n")
     bus = ["--config", str(tolerant), "-i", "socketcand", "-c", url]
     first = subprocess.Popen(
         [sys.executable, "-m", "drive", "run", *bus, "--duration", "30"],
@@ -85,7 +86,7 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     killed.wait(timeout=10)
     time.sleep(0.6)
     config = tmp_path / "c.yaml"
-    config.write_text("clear_faults: true\nduration_s: 0.5\nfeedback_timeout_ticks: 500\n")
+    config.write_text(tolerant.read_text() + "clear_faults: true\nduration_s: 0.5\n")
     assert drive("run", "--config", str(config), *bus[2:]).returncode == 0
 
 
@@ -146,6 +147,7 @@ def test_a_full_disk_stops_the_run_names_the_file_and_counts_what_it_holds(
         "--log",
         str(log),
         "--json",
+        *STATED,
     ]
     proc = subprocess.run(
         [sys.executable, *command],

@@ -18,7 +18,7 @@ import drive
 from drive.monitor import BARS, CLEAR, View, run_monitor, sparkline
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
-from tests.conftest import read_terminal, wait_for_log
+from tests.conftest import STATED, read_terminal, wait_for_log
 
 
 def test_a_sparkline_scales_to_its_own_range() -> None:
@@ -99,7 +99,7 @@ def test_in_a_terminal_the_screen_is_redrawn_with_the_runs_state(
 ) -> None:
     _, url = emulator_process(mode="realtime")
     log = tmp_path / "run.blf"
-    bus = ["-i", "socketcand", "-c", url]
+    bus = ["-i", "socketcand", "-c", url, *STATED]
     controller = subprocess.Popen(
         [sys.executable, "-m", "drive", "run", *bus, "--duration", "30", "--log", str(log)],
         stdout=subprocess.DEVNULL,

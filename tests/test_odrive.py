@@ -485,7 +485,7 @@ def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the
             "node_id": NODE,
             "telemetry_every": 0,
             "duration_s": 3.0,
-            "controller": {"torque_limit": 1.0, "k1": 7.0},
+            "controller": {"torque_limit": 1.0, "k1": 7.0, "inertia": 1.0},
             "log": {"file": str(log)},
             # a stall of this shared host of up to 0.5 s is not what is tested (CI had one
             # of 50 ms); the emulated drive's frames carry its clock through one anyway

@@ -20,7 +20,7 @@ from drive.errors import SafetyFault
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from scripts.fault_campaign import run_scenario
-from tests.conftest import wait_for_log
+from tests.conftest import STATED, wait_for_log
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +131,7 @@ def test_signal_leaves_zero_torque_and_disable_on_the_bus(sig: int, tmp_path: Pa
                 "--log",
                 str(log),
                 "--json",
+                *STATED,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -158,7 +159,20 @@ def test_emulator_killed_mid_run_stops_safely_and_loses_no_frame(tmp_path: Path)
     emu, url = _start_emulator(tmp_path)
     log = tmp_path / "traffic.blf"
     ctrl = subprocess.Popen(
-        [sys.executable, "-m", "drive", "run", "-i", "socketcand", "-c", url, "--log", str(log), "--json"],
+        [
+            sys.executable,
+            "-m",
+            "drive",
+            "run",
+            "-i",
+            "socketcand",
+            "-c",
+            url,
+            "--log",
+            str(log),
+            "--json",
+            *STATED,
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -192,6 +206,7 @@ def test_bus_that_cannot_open_is_a_clear_error(tmp_path: Path) -> None:
             "socketcand://127.0.0.1:9/emulator",
             "--duration",
             "1",
+            *STATED,
         ],
         capture_output=True,
         text=True,

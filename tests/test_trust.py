@@ -25,7 +25,7 @@ from drive.tuning.tune import tune
 from emulator.node import DriveNode
 from emulator.simulate import Scenario, simulate
 from scripts.fault_campaign import Intruder, frame, second_sender
-from tests.conftest import run_against_nodes, wait_for_log
+from tests.conftest import EMULATED_MOTOR, run_against_nodes, wait_for_log
 
 CODEC = Codec()
 DROPS = FaultSettings(seed=3, start_s=0.5, drop_rate=0.02)
@@ -99,7 +99,7 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
     config = tmp_path / "controller.yaml"
     settings = {
         "duration_s": duration,
-        "controller": {"k1": 3.0},
+        "controller": {"k1": 3.0, **EMULATED_MOTOR},
         "feedback_timeout_ticks": 400,  # 0.4 s: longer than the stall
         "log": {"file": str(log)},
     }
@@ -228,7 +228,7 @@ def test_a_stalled_controller_answers_only_fresh_samples_and_replays_exactly(
         yaml.safe_dump(
             {
                 "duration_s": 4.0,
-                "controller": {"k1": 3.0},
+                "controller": {"k1": 3.0, **EMULATED_MOTOR},
                 "feedback_timeout_ticks": 400,
                 "bus": {"interface": "socketcand", "channel": url},
                 "log": {"file": str(log)},

@@ -237,8 +237,16 @@ class AdaptiveController:
             torque = limit if torque > 0.0 else -limit
         env = self.envelope
         if env is not None:
-            env.runaway(torque, self.saturated, self.r - self.position, self.position, self.sample)
-            torque = env.shape(torque, self.torque, self.position, obs.x2hat)
+            shaped = env.shape(torque, self.torque, self.position, obs.x2hat)
+            # judged on the law's own torque, sent as it asked: the envelope's braking is no runaway
+            env.runaway(
+                torque,
+                self.saturated and shaped == torque,
+                self.r - self.position,
+                self.position,
+                self.sample,
+            )
+            torque = shaped
         if self._rounds:
             torque = self.as_sent(torque)
         self.torque = torque

@@ -9,7 +9,9 @@ named: :class:`EnvelopeStop`.
 Braking (``docs/safety.md``, "The envelope"): from the estimated speed ``v``, the torque
 limit ``T`` and the inertia ``J``, the axis needs ``J v^2 / (2 T)`` to stop at full
 torque, plus the sample its command is held over (``|v| h``), plus, with a slew limit,
-the travel while the command ramps to full braking; once the edge ahead is no farther,
+the travel while the command ramps to full braking, all of it a quarter longer (the
+observer's speed lags the axis's in a hard brake), plus a count of the encoder; once the
+edge ahead is no farther,
 the command is full braking, whatever the law asked.
 
 The runaway check looks for what a wrong sign (the encoder counting against the torque,
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 
 from drive.errors import ConfigError, SafetyFault
 
+BRAKING_MARGIN = 1.25  # on the stopping distance: the observer's speed lags in a hard brake
 RING = 64  # positions the runaway check remembers: it compares halves of up to 32 samples
 
 
@@ -76,6 +79,7 @@ class Envelope:
         self.speed_limit = config.speed_limit
         self.speed_stop = config.speed_limit * config.speed_tolerance
         self.slew = config.torque_slew * dt  # per sample
+        self.count = config.count
         self.margin = 2.0 * config.count
         self.runaway_samples = config.runaway_samples
         self.ring = [0.0] * RING  # positions of the saturated stretch, by its sample index
@@ -140,7 +144,9 @@ class Envelope:
         if self.slew != math.inf:
             ramp = (forward + limit) / self.slew * h  # seconds to full braking
             v += forward**2 / (2.0 * self.inertia * self.slew / h)  # highest where the ramp crosses zero
-        return v * (h + ramp) + self.inertia * v * v / (2.0 * limit)
+        # with a quarter more, for an estimated speed that lags the axis's in a hard brake, and
+        # the encoder's count: the position is known to within it
+        return BRAKING_MARGIN * (v * (h + ramp) + self.inertia * v * v / (2.0 * limit)) + self.count
 
     def runaway(self, torque: float, saturated: bool, error: float, position: float, sample: int) -> None:
         """Judge the law's command ``torque`` (saturated or not) against the tracking error

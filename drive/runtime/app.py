@@ -11,6 +11,7 @@ import threading
 from typing import Any
 
 import can
+from can.interfaces import VALID_INTERFACES
 
 from drive.base.bus import HARDWARE, is_emulated, open_bus, socketcan_config
 from drive.base.realtime import RealtimeSetup
@@ -64,7 +65,9 @@ def run_controller(
     settings = load_settings(settings_path, overrides)
     axes = make_axes(settings)
     bus_config = {**settings.bus, **bus_overrides}
-    settings.require_stated(is_emulated(bus_config.get("interface")))
+    interface = bus_config.get("interface")
+    if interface in VALID_INTERFACES:  # else opening the bus says what is wrong with it, first
+        settings.require_stated(is_emulated(interface))
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
     frames = axes[0].profile.frames_per_tick(settings.telemetry_every)
     share = busload.load(frames, settings.rate_hz, len(axes), bitrate)

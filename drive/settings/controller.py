@@ -299,7 +299,7 @@ class DriveSettings(SharedDriveSettings):
         if keys and not emulated:
             j, limit = EMULATED_AXIS
             raise ConfigError(
-                f"{' and '.join(keys)} not set: a real axis is not the emulator's (J = {j:g} kg m^2, "
+                f"{', '.join(keys)} not set: a real axis is not the emulator's (J = {j:g} kg m^2, "
                 f"{limit:g} N m); measure it with 'drive commission', or state both"
             )
 
