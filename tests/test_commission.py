@@ -218,6 +218,9 @@ def test_the_command_line_commissions_and_refuses_by_one_line(tmp_path: Path) ->
     assert "inertia: 0.0001" in out.read_text() or "inertia: 9." in out.read_text()
     run = run_cli("-m", "drive", "run", "--config", str(out), "--duration", "2", "--json")
     assert run.returncode == 0, run.stderr
+    tuned = run_cli("-m", "drive", "tune", str(log), "--json")  # the log it measured from is read
+    assert tuned.returncode == 0, tuned.stderr
+    assert json.loads(tuned.stdout)["candidates"]
     missing = run_cli(*args, "--window", "-3", "3")
     assert missing.returncode == 2 and "--torque-limit" in missing.stderr
     small = run_cli(*args, "--torque-limit", "0.2", "--window", "-0.001", "3")
