@@ -200,8 +200,9 @@ class AdaptiveController:
                     f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
                     f"(bounds {speed_bound:g}, {theta_bound:g})"
                 )
-        if self.envelope is not None:
-            self.envelope.check(position, obs.x2hat, self.sample, samples if self.tick else 0)
+        env = self.envelope
+        if env is not None and env.checks:
+            env.check(position, obs.x2hat, self.sample, samples if self.tick else 0)
         self.excitation.update(obs.x2hat, obs.tanh_x2hat)
         self.position = position
         self.tick += 1
@@ -236,17 +237,17 @@ class AdaptiveController:
         if self.saturated:
             torque = limit if torque > 0.0 else -limit
         env = self.envelope
-        if env is not None:
-            shaped = env.shape(torque, self.torque, self.position, obs.x2hat)
-            # judged on the law's own torque, sent as it asked: the envelope's braking is no runaway
-            env.runaway(
-                torque,
-                self.saturated and shaped == torque,
-                self.r - self.position,
-                self.position,
-                self.sample,
-            )
-            torque = shaped
+        if env is not None:  # the default envelope's runaway check alone costs a comparison a sample
+            if env.shapes:
+                shaped = env.shape(torque, self.torque, self.position, obs.x2hat)
+                # judged on the law's own torque, sent as it asked: the envelope's braking is no runaway
+                sent = self.saturated and shaped == torque
+                env.runaway(torque, sent, self.r - self.position, self.position, self.sample)
+                torque = shaped
+            elif self.saturated:
+                env.runaway(torque, True, self.r - self.position, self.position, self.sample)
+            else:
+                env.stretch = 0
         if self._rounds:
             torque = self.as_sent(torque)
         self.torque = torque

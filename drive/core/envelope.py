@@ -82,6 +82,12 @@ class Envelope:
         self.count = config.count
         self.margin = 2.0 * config.count
         self.runaway_samples = config.runaway_samples
+        # what each sample must look at: the default envelope is the runaway check alone
+        self.windowed = config.window is not None
+        self.limited = config.speed_limit != math.inf
+        self.slewed = config.torque_slew != math.inf
+        self.checks = self.windowed or self.limited  # check() has something to do
+        self.shapes = self.checks or self.slewed  # shape() has something to do
         self.ring = [0.0] * RING  # positions of the saturated stretch, by its sample index
         self.stretch = 0  # samples in the current saturated stretch
         self.push = 0.0  # its torque's sign
@@ -94,14 +100,15 @@ class Envelope:
     def check(self, position: float, speed: float, sample: int, samples: int = 0) -> None:
         """A measured position, ``samples`` after the last (0: the first), and the observer's
         speed: within the window and the speed stop?"""
-        self.measured = (position - self.last) / (samples * self.dt) if samples else 0.0
-        self.last = position
-        if not self.low <= position <= self.high:
-            raise EnvelopeStop(
-                f"position {position:.6g} rad outside the window [{self.low:g}, {self.high:g}] at "
-                f"sample {sample} (estimated speed {speed:.3g} rad/s)"
-            )
-        if not -self.speed_stop <= speed <= self.speed_stop:
+        if self.windowed:
+            self.measured = (position - self.last) / (samples * self.dt) if samples else 0.0
+            self.last = position
+            if not self.low <= position <= self.high:
+                raise EnvelopeStop(
+                    f"position {position:.6g} rad outside the window [{self.low:g}, {self.high:g}] at "
+                    f"sample {sample} (estimated speed {speed:.3g} rad/s)"
+                )
+        if self.limited and not -self.speed_stop <= speed <= self.speed_stop:
             raise EnvelopeStop(
                 f"estimated speed {speed:.4g} rad/s beyond {self.config.speed_tolerance:g} x the speed "
                 f"limit {self.speed_limit:g} rad/s at sample {sample}"
@@ -110,8 +117,22 @@ class Envelope:
     def shape(self, torque: float, previous: float, position: float, speed: float) -> float:
         """The command ``torque`` as the envelope lets it out, ``previous`` the last one,
         ``speed`` the observer's."""
-        if (speed > self.speed_limit and torque > 0.0) or (speed < -self.speed_limit and torque < 0.0):
+        if self.limited and (
+            (speed > self.speed_limit and torque > 0.0) or (speed < -self.speed_limit and torque < 0.0)
+        ):
             torque = 0.0  # no push beyond the speed limit; friction and the law slow it
+        if self.windowed:
+            torque = self._brake(torque, previous, position, speed)
+        if self.slewed:
+            slew = self.slew
+            if torque > previous + slew:
+                torque = previous + slew
+            elif torque < previous - slew:
+                torque = previous - slew
+        return torque
+
+    def _brake(self, torque: float, previous: float, position: float, speed: float) -> float:
+        """Full braking where the edge ahead is no farther than the stopping distance."""
         # the observer lags in a transient: the last increment's speed is judged too
         for v in (speed, self.measured):
             way = v if v != 0.0 else torque  # the way it moves, or is about to
@@ -121,14 +142,8 @@ class Envelope:
             if ahead <= self.stopping_distance(
                 v, max(previous, torque) if way > 0.0 else min(previous, torque)
             ):
-                torque = -self.limit if way > 0.0 else self.limit
                 self.braking += 1
-                break
-        slew = self.slew
-        if torque > previous + slew:
-            torque = previous + slew
-        elif torque < previous - slew:
-            torque = previous - slew
+                return -self.limit if way > 0.0 else self.limit
         return torque
 
     def stopping_distance(self, speed: float, push: float) -> float:
@@ -154,8 +169,11 @@ class Envelope:
         n = self.runaway_samples
         if n == 0:
             return
+        if not saturated:
+            self.stretch = 0
+            return
         push = 1.0 if torque > 0.0 else -1.0
-        if not saturated or push * error <= 0.0:
+        if push * error <= 0.0:
             self.stretch = 0
             return
         if self.stretch == 0 or push != self.push:
