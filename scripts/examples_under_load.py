@@ -31,6 +31,7 @@ PAIRS = [
     ("controller-odrive.yaml", "emulator-odrive.yaml"),
     ("controller-odrive-0.6.yaml", "emulator-odrive-0.6.yaml"),
     ("controller-cia402-two-axes.yaml", "emulator-cia402-two-axes.yaml"),
+    ("controller-bldc.yaml", "emulator-bldc.yaml"),
 ]
 
 
