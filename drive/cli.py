@@ -36,7 +36,9 @@ def finish(summary: RunSummary, as_json: bool) -> int:
     """Print the summary; exit code 1 if the run was stopped by a fault or a bus error."""
     print_summary(summary, as_json)
     if summary.error:
-        print(f"drive: error: {summary.error}", file=sys.stderr)
+        # every stop says what became of its zero torque: delivered, or not and why
+        fate = f"; {summary.zero_torque}" if summary.zero_torque else ""
+        print(f"drive: error: {summary.error}{fate}", file=sys.stderr)
         return 1
     return 0
 

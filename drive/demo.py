@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from drive.base.bus import socketcand_config
 from drive.errors import BusError, ConfigError
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
@@ -165,7 +166,8 @@ def run_demo(
     emulator = Emulator(emulator_path, run_dir / "emulator.log")
     try:
         url = emulator.wait_for("emulator: serving", timeout=20.0)
-        controller_config["bus"] = {"interface": "socketcand", "channel": url}
+        # host, port and channel, as python-can takes them: can.Bus(**bus) and can.logger open it
+        controller_config["bus"] = socketcand_config({"interface": "socketcand", "channel": url})
         controller_path = run_dir / "controller.yaml"
         controller_path.write_text(yaml.safe_dump(controller_config, sort_keys=False))
         summary = run_controller(str(controller_path), {}, {}, stop, progress=progress)

@@ -10,10 +10,11 @@ SECONDS DATA >`` to it, ``< echo >``.  No UDP beacon is sent.
 The server lives next to a torque bus, so no client can break it or the drive:
 
 - it binds loopback unless ``allow_remote`` says otherwise (see :mod:`emulator.settings`);
-- at most ``max_clients`` clients; one more gets ``< error >`` and is closed (counted);
+- at most ``max_clients`` clients; one more is told ``< error server full (N of N clients) >`` and closed
+  (counted; ``drive`` names it);
 - a client must finish its handshake within ``handshake_s``;
 - a message is at most :data:`MAX_MESSAGE` bytes; anything that is not the protocol
-  (bytes outside ``< >``, a malformed frame, an id, DLC or data byte out of range, a
+  (bytes outside a message, a frame not in socketcand's exact syntax, an id out of range, a
   command a raw client does not send) closes the client with ``< error WHY >``: its frame
   is never passed on;
 - a client may not send more frames than a CAN bus could carry (:data:`MAX_FRAME_RATE`);
@@ -32,7 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import itertools
+import re
 import selectors
 import socket
 import threading
@@ -50,8 +51,13 @@ MAX_MESSAGE = 128  # bytes from '<' to '>': the longest valid one is about 50
 MAX_FRAME_RATE = 20_000.0  # frames/s a client may send: above a 1 Mbit/s bus's ~17,000
 FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applies
 READ_SIZE = 65536
-_HEX = itertools.repeat(16)
 KEEPALIVE = {"TCP_KEEPIDLE": 5, "TCP_KEEPINTVL": 1, "TCP_KEEPCNT": 3}
+
+
+def error_text(reason: str) -> str:
+    """``reason`` fit for ``< error TEXT >``: no '<' or '>', so that a client may split the
+    stream on them (socketcand's own messages never hold one)."""
+    return reason.replace("<", "(").replace(">", ")")
 
 
 class Handshake(Enum):
@@ -72,24 +78,32 @@ def format_frame(msg: can.Message) -> bytes:
     return f"< frame {arb} {msg.timestamp:.6f} {bytes(msg.data).hex().upper()} >".encode("ascii")
 
 
+_ID = re.compile(r"[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}")  # socketcand: 3 digits standard, 8 extended
+_BYTE = re.compile(r"[0-9A-Fa-f]{1,2}")
+
+
 def parse_send(words: list[str]) -> can.Message:
-    """The frame of ``send ID DLC B0 B1 ..`` (``words`` after ``send``), checked."""
+    """The frame of ``send ID DLC B0 B1 ..`` (``words`` after ``send``), checked against
+    socketcand's own grammar: hex digits only (no sign, no ``0x``, no ``_``, which Python's
+    ``int`` would take), an id of 3 digits (standard) or 8 (extended), a DLC of one digit
+    0 to 8 and that many bytes of one or two digits."""
     if len(words) < 2:
         raise Violation("send: expected ID DLC and the data bytes")
     arb_text, dlc_text, *data_text = words
-    try:
-        arb = int(arb_text, 16)
-        dlc = int(dlc_text, 16)
-        data = bytes(map(int, data_text, _HEX))  # a value outside 0..255 raises too
-    except ValueError:
-        raise Violation("send: ID, DLC and data bytes must be hexadecimal, each byte 0 to ff") from None
-    extended = len(arb_text) > 3
-    if len(arb_text) > 8 or arb > (0x1FFFFFFF if extended else 0x7FF) or arb < 0:
-        raise Violation(f"send: id {arb_text} out of range")
-    if not 0 <= dlc <= 8 or len(data) != dlc:
-        raise Violation(
-            f"send: DLC {dlc_text} with {len(data_text)} data bytes (0 to 8 bytes, as the DLC says)"
-        )
+    if not _ID.fullmatch(arb_text):
+        raise Violation(f"send: id {arb_text!r} is not 3 hex digits (standard) or 8 (extended)")
+    extended = len(arb_text) == 8
+    arb = int(arb_text, 16)
+    if arb > (0x1FFFFFFF if extended else 0x7FF):
+        raise Violation(f"send: id {arb_text} out of range (at most {'1FFFFFFF' if extended else '7FF'})")
+    if len(dlc_text) != 1 or dlc_text not in "012345678":
+        raise Violation(f"send: DLC {dlc_text!r} is not one digit 0 to 8")
+    for byte in data_text:
+        if not _BYTE.fullmatch(byte):
+            raise Violation(f"send: data byte {byte!r} is not one or two hex digits")
+    if len(data_text) != int(dlc_text):
+        raise Violation(f"send: DLC {dlc_text} with {len(data_text)} data bytes (as many as the DLC says)")
+    data = bytes(int(byte, 16) for byte in data_text)
     return can.Message(arbitration_id=arb, is_extended_id=extended, data=data, timestamp=time.time())
 
 
@@ -158,11 +172,11 @@ class Client:
             start = buf.find(b"<")
             if start < 0:
                 if buf.strip():
-                    raise Violation("bytes outside '< >'")
+                    raise Violation("bytes outside a message")
                 buf = b""
                 break
             if buf[:start].strip():
-                raise Violation("bytes outside '< >'")
+                raise Violation("bytes outside a message")
             end = buf.find(b">", start)
             if end < 0:
                 if len(buf) - start > MAX_MESSAGE:
@@ -348,7 +362,7 @@ class SocketcandServer:
         for client in list(self.clients.values()):
             if client.drop_reason:
                 self.counts["dropped_slow"] += client.drop_reason.startswith("does not read")
-                self._close(client, client.drop_reason)
+                self._close(client, client.drop_reason, tell=True)  # its queue is dropped, not the line
             elif client.state is not Handshake.RAW and now - client.opened_at > self.handshake_s:
                 self.counts["violations"] += 1
                 self._close(client, f"no handshake within {self.handshake_s:g} s", tell=True)
@@ -371,7 +385,8 @@ class SocketcandServer:
                 self.counts["refused"] += 1
                 with contextlib.suppress(OSError):
                     sock.setblocking(False)
-                    sock.send(f"< error at most {self.max_clients} clients >".encode())
+                    full = f"{self.max_clients} of {self.max_clients} clients"
+                    sock.send(f"< error server full ({full}) >".encode())
                 sock.close()
                 continue
             sock.setblocking(False)
@@ -416,7 +431,7 @@ class SocketcandServer:
             client.outbuf.clear()
         if tell:
             with contextlib.suppress(OSError):
-                client.sock.send(f"< error {reason.replace('>', ')')} >".encode("ascii", "replace"))
+                client.sock.send(f"< error {error_text(reason)} >".encode("ascii", "replace"))
         if reason:
             self.reasons[reason.split(":")[0]] += 1
         with contextlib.suppress(KeyError, ValueError, OSError):

@@ -187,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(profile_rows()))
     print("\n### Stopping distance (the law pushing beyond the edge, Coulomb plant)\n")
     print(
-        "| J | torque limit, N m | speed at braking, rad/s | predicted, rad | stopped in, rad | left to the edge, rad |"
+        "| J | torque limit, N m | speed at braking, rad/s | predicted, rad | stopped in, rad "
+        "| left to the edge, rad |"
     )
     print("|---|---|---|---|---|---|")
     print("\n".join(stopping_rows()))

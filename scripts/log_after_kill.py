@@ -66,14 +66,15 @@ def one(suffix: str, seconds: float, work: Path) -> str:
         thread.join()
         listener.shutdown()
         emulator.stop()
-    frames = list(can.LogReader(str(log)))
+    absolute = {"relative_timestamp": False} if suffix == ".asc" else {}  # python-can's ASC default
+    frames = list(can.LogReader(str(log), **absolute))
     last = (frames[-1].arbitration_id, bytes(frames[-1].data))
     before = [x for x in seen if x[0] <= killed]
     at = max(i for i, x in enumerate(before) if (x[1], x[2]) == last)
     return (
         f"{suffix}: {len(frames)} frames in the file; its last frame was on the bus "
         f"{1e3 * (killed - before[at][0]):.0f} ms before the SIGKILL; {len(before) - at - 1} frames "
-        "after it are missing"
+        f"after it are missing; its timestamps end {killed - frames[-1].timestamp:.3f} s before the kill"
     )
 
 

@@ -427,6 +427,25 @@ def _silent_server(greeted: int = 0) -> tuple[socket.socket, threading.Event]:
     return server, taken
 
 
+def test_a_full_server_is_named_full() -> None:
+    from emulator.hub import Hub
+    from emulator.server import SocketcandServer
+
+    server = SocketcandServer(Hub(), "127.0.0.1", 0, max_clients=1).start()
+    held = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+    try:
+        assert held.recv(64) == b"< hi >"
+        proc = _run_on_server(server.port, "emulator")
+    finally:
+        held.close()
+        server.close()
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        "drive: error: CAN bus (interface socketcand, channel emulator): the socketcand server on "
+        f"127.0.0.1:{server.port} refused the connection: server full (1 of 1 clients)"
+    )
+
+
 def test_a_server_that_never_greets_is_not_waited_for_forever() -> None:
     server, _ = _silent_server()
     port = server.getsockname()[1]
@@ -483,5 +502,6 @@ def test_a_cia402_drive_that_is_not_there_is_one_line(tmp_path: Path, command: s
     assert proc.stderr.strip().splitlines()[-1] == (
         "drive: error: CiA 402 node 1: reading 0x1000: no SDO answer (No SDO response received); is the "
         "drive on the bus, at this node id and bit rate?"
+        + ("; zero torque sent, not acknowledged within 0.2 s by axis0" if command == "run" else "")
     )
     assert len(proc.stderr.strip().splitlines()) == 1

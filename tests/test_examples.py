@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import can
 import pytest
 import yaml
 
@@ -73,3 +74,30 @@ def test_the_demo_plays_the_plant_and_reference_asked_for(tmp_path: Path, plant:
     assert summary["stop_reason"] == "duration reached" and summary["ticks"] == 1000
     assert yaml.safe_load((out / "emulator.yaml").read_text())["plant"] == plant
     assert yaml.safe_load((out / "controller.yaml").read_text())["reference"] == {"type": reference}
+
+
+def test_the_demo_names_its_bus_as_python_can_takes_it(tmp_path: Path) -> None:
+    """``can.Bus(**bus)`` (and so ``python -m can.logger``) opens the bus the demo's settings
+    name: host, port and channel, not a URL only ``drive`` reads."""
+    from emulator.hub import Hub
+    from emulator.server import SocketcandServer
+
+    out = tmp_path / "run"
+    args = ["--lockstep", "--duration", "0.2", "--out", str(out), "--json"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "drive", "demo", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    bus = yaml.safe_load((out / "controller.yaml").read_text())["bus"]
+    assert (bus["interface"], bus["host"], bus["channel"]) == ("socketcand", "127.0.0.1", "emulator")
+    # the demo's emulator is gone; a server on the port it had stands in for it
+    server = SocketcandServer(Hub(), bus["host"], bus["port"], channel=bus["channel"]).start()
+    try:
+        opened = can.Bus(**bus)
+        opened.shutdown()
+    finally:
+        server.close()
+    assert server.counts["accepted"] == 1

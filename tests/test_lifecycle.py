@@ -74,7 +74,8 @@ def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(
     assert again.returncode == 1
     assert again.stderr.strip().splitlines()[-1] == (
         "drive: error: the drive is in fault from before this run (Watchdog): clear it with "
-        "'drive clear-fault --config FILE', or set clear_faults: true"
+        "'drive clear-fault --config FILE', or set clear_faults: true; zero torque delivered and "
+        "acknowledged (axis0 Fault)"
     )
     cleared = drive("clear-fault", *bus)
     assert cleared.returncode == 0, cleared.stderr

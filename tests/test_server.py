@@ -4,6 +4,7 @@ socket, a count), bounded so that a broken server fails the test instead of hang
 
 from __future__ import annotations
 
+import re
 import socket
 import struct
 import threading
@@ -102,12 +103,20 @@ def test_python_cans_client_joins_the_bus_and_never_hears_itself(
 @pytest.mark.parametrize(
     "hostile, why",
     [
-        (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "bytes outside"),
-        (b"< open emulator >< rawmode >< send 101 9 1 2 3 4 5 6 7 8 9 >", "DLC 9"),
-        (b"< open emulator >< rawmode >< send 801 1 0 >", "out of range"),
+        (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "bytes outside a message"),
+        (b"< open emulator >< rawmode >< send 101 9 1 2 3 4 5 6 7 8 9 >", "DLC '9' is not one digit 0 to 8"),
+        (b"< open emulator >< rawmode >< send 801 1 0 >", "id 801 out of range"),
         (b"< open emulator >< rawmode >< send 101 2 1 >", "DLC 2 with 1 data bytes"),
-        (b"< open emulator >< rawmode >< send 101 1 100 >", "each byte 0 to ff"),
-        (b"< open emulator >< rawmode >< send 1g1 1 0 >", "hexadecimal"),
+        (b"< open emulator >< rawmode >< send 101 1 100 >", "data byte '100' is not one or two hex digits"),
+        (b"< open emulator >< rawmode >< send 1g1 1 0 >", "id '1g1' is not 3 hex digits"),
+        # what Python's int() would take, socketcand does not
+        (b"< open emulator >< rawmode >< send 0x101 1 0 >", "id '0x101' is not 3 hex digits"),
+        (b"< open emulator >< rawmode >< send 0101 1 0 >", "id '0101' is not 3 hex digits"),
+        (b"< open emulator >< rawmode >< send 1_0 2 1 2 >", "id '1_0' is not 3 hex digits"),
+        (b"< open emulator >< rawmode >< send 101 +1 0 >", "DLC '+1' is not one digit"),
+        (b"< open emulator >< rawmode >< send 101 2 +1 0x2 >", "data byte '+1' is not one or two"),
+        (b"< open emulator >< rawmode >< send 101 1 1_ >", "data byte '1_' is not one or two"),
+        (b"< open emulator >< rawmode >< send 101 1 <0 >", "data byte '(0' is not"),
         (b"< open emulator >< rawmode >< " + b"x" * 200, "longer than 128 bytes"),
         (b"< open emulator >< rawmode >< \xff\xfe >", "not ASCII"),
         (b"< open emulator >< bcmmode >< add 1 0 101 0 >", "not served here"),
@@ -125,6 +134,7 @@ def test_what_is_not_the_protocol_closes_the_client_and_is_never_passed_on(
         said = read_until_closed(sock)
         sock.close()
         assert why in said.decode("ascii", "replace"), said
+        assert re.fullmatch(rb"(\s*<[^<>]*>)*\s*", said), said  # a client may split it on < and >
         assert listener.recv(0.2) is None
     finally:
         listener.shutdown()
@@ -137,7 +147,7 @@ def test_one_client_more_than_the_cap_is_refused(served: tuple[Hub, SocketcandSe
     held = [raw(server, b"< open emulator >< rawmode >") for _ in range(server.max_clients)]
     try:
         extra = socket.create_connection(("127.0.0.1", server.port), timeout=5)
-        assert read_until_closed(extra) == b"< error at most 4 clients >"
+        assert read_until_closed(extra) == b"< error server full (4 of 4 clients) >"
         extra.close()
         assert server.counts["refused"] == 1
     finally:
@@ -233,6 +243,43 @@ def test_parse_send_refuses_an_id_longer_than_29_bits() -> None:
         parse_send(["20000000", "0"])
 
 
+_TOKEN = st.text(alphabet="0123456789abcdefABCDEFxX_+- ", min_size=1, max_size=9).filter(
+    lambda t: t.strip() == t and " " not in t
+)
+
+
+@given(
+    arb=st.one_of(_TOKEN, st.from_regex(r"[0-9A-F]{3}|[0-9a-f]{8}", fullmatch=True)),
+    dlc=st.one_of(_TOKEN, st.sampled_from("012345678")),
+    data=st.lists(st.one_of(_TOKEN, st.from_regex(r"[0-9a-fA-F]{1,2}", fullmatch=True)), max_size=9),
+)
+def test_parse_send_takes_exactly_what_python_cans_client_could_have_said(
+    arb: str, dlc: str, data: list[str]
+) -> None:
+    """Any words at all: the server takes them only where they are a frame socketcand's
+    grammar allows, and then it is the frame python-can's client writes the same way."""
+    try:
+        msg = parse_send([arb, dlc, *data])
+    except Violation:
+        canonical = (
+            re.fullmatch(r"[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}", arb)
+            and int(arb, 16) <= (0x1FFFFFFF if len(arb) == 8 else 0x7FF)
+            and re.fullmatch(r"[0-8]", dlc)
+            and len(data) == int(dlc)
+            and all(re.fullmatch(r"[0-9A-Fa-f]{1,2}", b) for b in data)
+        )
+        assert not canonical, (arb, dlc, data)
+        return
+    assert (msg.arbitration_id, msg.is_extended_id) == (int(arb, 16), len(arb) == 8)
+    assert bytes(msg.data) == bytes(int(b, 16) for b in data)
+    again = parse_send(convert_can_message_to_ascii_message(msg).strip("<> ").split()[1:])
+    assert (again.arbitration_id, again.is_extended_id, again.data) == (
+        msg.arbitration_id,
+        msg.is_extended_id,
+        msg.data,
+    )
+
+
 def test_a_lockstep_run_through_the_server_under_attack_equals_the_offline_loop() -> None:
     """60 sessions held open, 10 that never read, 20 killed with SIGKILL, random bytes, resets,
     an oversized message and malformed frames, in waves, while the controller runs in
@@ -256,3 +303,77 @@ def test_a_lockstep_run_through_the_server_under_attack_equals_the_offline_loop(
     assert result["sessions"]["held open"] == 60 * waves and result["sessions"]["killed"] == 20 * waves
     assert server["clients"] == 0  # every one reaped by the end
     assert result["rss_growth_mib"] < 64
+
+
+class Dropper:
+    """A member of the hub that has the server drop every client once ``after`` frames
+    came through it, as the server drops one that does not read."""
+
+    def __init__(self, server: SocketcandServer, after: int) -> None:
+        self.server = server
+        self.after = after
+        self.seen = 0
+
+    def deliver(self, msg: can.Message) -> None:
+        self.seen += 1
+        if self.seen == self.after:
+            for c in list(self.server.clients.values()):
+                c._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
+
+
+def test_a_controller_the_server_drops_says_so_and_that_its_zero_was_not_delivered(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    """It used to blame the drive ("no valid encoder feedback for 50 ms") and believe its
+    zero had gone out; python-can's client logged a traceback of the server's error line."""
+    from drive.runtime.app import run_controller
+    from drive.settings.emulator import load_emulator_settings
+    from emulator.hub import LockstepMember
+    from emulator.node import DriveNode
+    from tests.conftest import EMULATED_MOTOR
+
+    hub = Hub()
+    stop = threading.Event()
+    server = SocketcandServer(hub, "127.0.0.1", 0).start()
+    emulated = load_emulator_settings(None, {"mode": "lockstep"})
+    member = LockstepMember(hub, stop)
+    node = DriveNode(emulated.per_axis()[0], member.port, emulated.codec, stop=stop)
+    member.attach(node)
+    hub.join(Dropper(server, after=1500))
+    try:
+        summary = run_controller(
+            None,
+            {"duration_s": 3.0, "feedback_wait_s": 5.0, "controller": dict(EMULATED_MOTOR)},
+            {"interface": "socketcand", "channel": server.url},
+            threading.Event(),
+        )
+    finally:
+        server.close()
+    assert summary.error is not None
+    assert "SessionEnded: the server ended this connection: does not read: more than 65536 bytes queued" in (
+        summary.error
+    ), summary.error
+    assert summary.zero_torque is not None and summary.zero_torque.startswith(
+        "zero torque not delivered: sending "
+    ), summary.zero_torque
+    assert "SessionEnded: not sent: the server ended this connection" in summary.zero_torque
+    assert summary.zero_torque in summary.stop_reason
+    assert summary.send_failures >= 1
+    assert "Traceback" not in capfd.readouterr().err
+
+
+def test_a_session_the_server_ends_is_said_on_every_read_and_send_after() -> None:
+    """python-can's client would read a closed connection as a silent bus, for ever."""
+    from drive.base.bus import open_bus
+    from drive.base.socketcand import SessionEnded
+
+    server = SocketcandServer(Hub(), "127.0.0.1", 0).start()
+    bus = open_bus({"interface": "socketcand", "channel": server.url})
+    try:
+        server.close()  # no error line: the socket closes
+        with pytest.raises(SessionEnded, match="^the server closed the connection$"):
+            bus.recv(5.0)
+        with pytest.raises(SessionEnded, match="^not sent: the server closed the connection$"):
+            bus.send(can.Message(arbitration_id=0x101, is_extended_id=False))
+    finally:
+        bus.shutdown()

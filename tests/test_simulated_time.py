@@ -124,7 +124,9 @@ def test_the_safe_stop_waits_for_the_drives_answer_in_drive_time() -> None:
     loop, bus, drive, clock = odrive_loop()
     sequencer.enable(loop, timeout_s=2.0)
     before = clock.now_ns
-    assert sequencer.safe_stop(loop) == ""
+    assert sequencer.safe_stop(loop) == sequencer.StopOutcome(
+        True, True, "zero torque delivered and acknowledged (axis0 Disabled)"
+    )
     idle = [m for m in bus.sent if drive.db.names.get(m.arbitration_id) == "Set_Axis_State"][-1]
     assert int(drive.db.decode("Set_Axis_State", idle.data)["Axis_Requested_State"]) == drive.db.idle
     # the next heartbeat (every 100 ms) says IDLE; the stop then logs what follows for 20 ms
@@ -147,3 +149,39 @@ def test_the_emulated_drive_samples_on_its_clock_and_stamps_each_frame_with_its_
     estimates = [m for m in bus.sent if m.arbitration_id == 0x009]
     stamps = [round((m.timestamp - clock.epoch) * 1e3, 6) for m in estimates]
     assert stamps == [float(k) for k in range(1, 51)]  # a frame a millisecond, on the millisecond
+
+
+def test_a_safe_stop_the_drive_does_not_answer_says_so() -> None:
+    loop, _, drive, clock = odrive_loop()
+    sequencer.enable(loop, timeout_s=2.0)
+    drive.obeys = False
+    before = clock.now_ns
+    outcome = sequencer.safe_stop(loop)
+    assert outcome == sequencer.StopOutcome(
+        True, False, "zero torque sent, not acknowledged within 0.2 s by axis0"
+    )
+    assert clock.now_ns - before == 200 * MS
+
+
+def test_a_safe_stop_the_bus_refuses_is_not_delivered_and_counted() -> None:
+    loop, bus, _, _ = odrive_loop()
+    sequencer.enable(loop, timeout_s=2.0)
+    bus.refuse_sends = 100
+    failures = loop.port.counts.send_failures
+    outcome = sequencer.safe_stop(loop)
+    assert not outcome.delivered and not outcome.acknowledged
+    assert outcome.text.startswith("zero torque not delivered: ") and "Transmit buffer full" in outcome.text
+    assert loop.port.counts.send_failures > failures
+
+
+def test_a_safe_stop_on_a_closed_connection_names_it_and_counts_the_zero() -> None:
+    loop, bus, _, _ = odrive_loop()
+    sequencer.enable(loop, timeout_s=2.0)
+
+    def closed(msg: can.Message, timeout: float | None = None) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    bus.send = closed  # type: ignore[method-assign]
+    outcome = sequencer.safe_stop(loop)
+    assert outcome.text.startswith("zero torque not delivered: sending ") and "Broken pipe" in outcome.text
+    assert loop.port.counts.send_failures == 1

@@ -4,6 +4,7 @@ enough to see a per-tick leak, measured with tracemalloc."""
 from __future__ import annotations
 
 import math
+import signal
 import struct
 import threading
 import tracemalloc
@@ -129,3 +130,39 @@ def test_the_traffic_log_reaches_the_file_while_the_run_goes_on(tmp_path: Path, 
     finally:
         log.close()
     assert sum(1 for _ in can.LogReader(str(path))) == 300
+
+
+_KILLED_MID_RUN = """
+import os, signal, sys, time
+import can
+from drive.runtime.traffic_log import TrafficLog
+
+log = TrafficLog(sys.argv[1])
+t0 = float(sys.argv[2])
+for k in range(300):
+    log(can.Message(arbitration_id=0x102, data=bytes([k % 256]) * 8, timestamp=t0 + k * 1e-3))
+deadline = time.monotonic() + 10.0
+while log._mark.frames < 300 and time.monotonic() < deadline:  # the writer's flush, seen
+    time.sleep(0.01)
+os.kill(os.getpid(), signal.SIGKILL)  # no close, no flush, no header written at the end
+"""
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+def test_a_log_cut_off_by_sigkill_reads_back_with_its_true_timestamps(tmp_path: Path, suffix: str) -> None:
+    """BLF writes its start time into its header only when it closes: a controller killed
+    with SIGKILL left a file whose frames read back as of 1970."""
+    import subprocess
+    import sys
+    import time
+
+    import can
+
+    path = tmp_path / f"killed{suffix}"
+    t0 = round(time.time(), 3)
+    proc = subprocess.run([sys.executable, "-c", _KILLED_MID_RUN, str(path), repr(t0)], timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    absolute = {"relative_timestamp": False} if suffix == ".asc" else {}  # python-can's ASC default
+    stamps = [msg.timestamp for msg in can.LogReader(str(path), **absolute)]
+    assert len(stamps) == 300
+    assert max(abs(t - (t0 + k * 1e-3)) for k, t in enumerate(stamps)) < 1e-5

@@ -366,8 +366,7 @@ def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sa
     genuine = intruder.sent[0][0]  # the sample of the genuine frame the forged one followed
     assert re.fullmatch(
         r"a position 1000 drive samples \(1000 ms\) after the last position came \d+\.\d ms after it: "
-        r"a sample count that jumped, not the drive's clock; another sender's or a corrupt frame; "
-        r"torque set to zero",
+        r"a sample count that jumped, not the drive's clock; another sender's or a corrupt frame",
         summary.error,
     ), summary.error
     assert genuine <= summary.drive_sample <= genuine + 2

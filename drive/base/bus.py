@@ -10,8 +10,9 @@ keyword arguments, ``can.ini`` / ``~/.canrc`` sections, ``CAN_INTERFACE`` and
   watches), and no echo of its own frames, unless the settings say otherwise;
 - socketcand: ``channel: socketcand://HOST:PORT/NAME`` stands for ``host``, ``port`` and
   ``channel: NAME`` (the emulator prints its server that way), the socket is tuned for
-  latency, and a port nobody listens on is said at once instead of python-can's 10 s of
-  retries.
+  latency, a port nobody listens on or a full server is said at once instead of
+  python-can's 10 s of retries, and a session the server ends is said as such
+  (:mod:`drive.base.socketcand`), not taken for a silent bus.
 """
 
 from __future__ import annotations
@@ -159,6 +160,12 @@ def _check_socketcand(config: dict[str, Any]) -> None:
         raise ConfigError(
             f"CAN bus ({_named(config)}): nothing answers on {host}:{port} ({exc.strerror or exc})"
         ) from None
+    if greeting.startswith(b"< error ") and greeting.rstrip().endswith(b">"):
+        said = greeting.decode("ascii", "replace").strip()[8:-1].strip()
+        raise ConfigError(
+            f"CAN bus ({_named(config)}): the socketcand server on {host}:{port} refused the "
+            f"connection: {said}"
+        )
     if not greeting.startswith(b"< hi >"):
         raise ConfigError(
             f"CAN bus ({_named(config)}): {host}:{port} greeted with {greeting[:32]!r}: not a "
@@ -183,11 +190,19 @@ def open_bus(config: dict[str, Any]) -> can.BusABC:
     if interface == "socketcand":
         config = socketcand_config(config)
         _check_socketcand(config)
-        # python-can's client warns of every message split across two reads, which TCP may do
-        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+        # python-can's client warns of every message split across two reads, which TCP may do,
+        # and logs a traceback for a line it cannot parse, which SocketcandBus names instead
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.CRITICAL)
     elif interface == "socketcan":
         _check_socketcan(config)
     try:
+        if interface == "socketcand":
+            from drive.base.socketcand import SocketcandBus
+
+            given = {k: v for k, v in config.items() if k != "context"}
+            settings = can.util.load_config(config=given, context=config.get("context"))
+            settings.pop("interface")
+            return SocketcandBus(**settings)
         return can.Bus(**config)
     except can.CanInterfaceNotImplementedError as exc:
         raise ConfigError(f"CAN bus ({_named(config)}): {exc}") from None

@@ -27,7 +27,6 @@ def _no_feedback(loop: ControlLoop, waited_s: float, limit: int) -> SafetyFault:
     return SafetyFault(
         f"no valid encoder feedback for {waited_s * 1e3:.0f} ms ({limit} ticks)"
         + (f" from {', '.join(missing)}" if len(loop.axes) > 1 else "")
-        + "; torque set to zero"
     )
 
 
@@ -122,7 +121,7 @@ class LocalClock:
                 silent[axis.name] = 0 if axis.awaiting_answer else silent[axis.name] + 1
                 if silent[axis.name] > self.limit:
                     raise SafetyFault(
-                        f"no valid encoder feedback for {silent[axis.name]} ticks; torque set to zero"
+                        f"no valid encoder feedback for {silent[axis.name]} ticks"
                         + (f" ({axis.name})" if len(loop.axes) > 1 else "")
                     )
             loop.tick(woke, late)

@@ -85,6 +85,7 @@ class Port:
         self.t_rx = self.t_read = 0
         self.stamp = 0.0  # the last received frame's timestamp (time.time() s): none goes below it
         self._failed_in_a_row = 0
+        self.send_error = ""  # why the last frame given up was
 
     def send(self, arbitration_id: int, data: bytes) -> float:
         """Send a frame; its timestamp (as logged), also where it was given up."""
@@ -101,9 +102,9 @@ class Port:
             if not self._retry(msg, exc):
                 return msg.timestamp
         except Exception as exc:  # any backend's failure, e.g. a remote bus whose server is gone
-            raise BusFault(
-                f"sending {self.name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
-            ) from exc
+            self.counts.send_failures += 1
+            self.send_error = f"sending {self.name(arbitration_id)} failed: {type(exc).__name__}: {exc}"
+            raise BusFault(self.send_error) from exc
         self._failed_in_a_row = 0
         if self.log is not None:
             self.log(msg)
@@ -121,10 +122,13 @@ class Port:
             except can.CanOperationError as again:
                 exc = again
             except Exception as other:
-                raise BusFault(
+                c.send_failures += 1
+                self.send_error = (
                     f"sending {self.name(msg.arbitration_id)} failed: {type(other).__name__}: {other}"
-                ) from other
+                )
+                raise BusFault(self.send_error) from other
         c.send_failures += 1
+        self.send_error = f"{self.name(msg.arbitration_id)} given up after {self.send_tries} tries: {exc}"
         self._failed_in_a_row += 1
         if self._failed_in_a_row >= self.max_send_failures:
             raise BusFault(

@@ -110,8 +110,8 @@ def start_drives(loop: ControlLoop, settings: DriveSettings) -> None:
     sequencer.enable(loop, settings.enable_timeout_s, settings.clear_faults)
 
 
-def stop_drives(loop: ControlLoop) -> str:
-    """The safe stop, whatever ended the run; a note if it could not be delivered."""
+def stop_drives(loop: ControlLoop) -> sequencer.StopOutcome:
+    """The safe stop, whatever ended the run, and what became of its zero torque."""
     for axis in loop.axes:
         axis.stopped_at = axis.newest_trusted_sample
     return sequencer.safe_stop(loop)
@@ -145,6 +145,7 @@ class Run:
         self.reason = "not started"
         self.error: str | None = None
         self.log_closed = False
+        self.stopped: sequencer.StopOutcome | None = None
 
     def __enter__(self) -> Run:
         arm(self.loop.stop)  # from here a signal asks for the safe stop
@@ -173,9 +174,9 @@ class Run:
         if kind is not None and self.error is None:
             self.reason = self.error = str(exc) if isinstance(exc, DriveError) else f"{kind.__name__}: {exc}"
         try:
-            note = stop_drives(self.loop)
-            if note:
-                self.reason += f"; {note}"
+            self.stopped = stop_drives(self.loop)
+            if not self.stopped.delivered:
+                self.reason += f"; {self.stopped.text}"
             if self.recorder is not None:
                 self.recorder.ended(self.axes, self.reason)
         finally:
@@ -187,6 +188,8 @@ class Run:
         """Timings, what was refused or lost, estimates; once the run is left, what the
         traffic log holds (and why not all, where it failed)."""
         out = loop_summary(self.loop, self.reason, self.error)
+        if self.stopped is not None:
+            out.zero_torque = self.stopped.text
         log = self.log
         if log is None or not self.log_closed:
             return out

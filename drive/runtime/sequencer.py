@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
 
 from drive.errors import SafetyFault
 from drive.protocol.states import DriveState
@@ -108,24 +109,40 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, DriveSta
     return [(a.name, a.state) for a in loop.axes if a.state not in CLEAR]
 
 
-def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
+@dataclass(frozen=True)
+class StopOutcome:
+    """What became of the safe stop's zero torque: ``delivered``, the bus took every frame
+    of it; ``acknowledged``, every drive then reported Disabled or Fault; ``text`` says it,
+    with why not where it was not."""
+
+    delivered: bool
+    acknowledged: bool
+    text: str
+
+
+def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
     """Zero torque, then disable, every axis; then log the drives' answers until each
     reports Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead bus
-    cannot take them.  Returns a note if the stop could not be delivered."""
+    cannot take them, and the outcome says so."""
     loop.supervisor.running = False
+    port = loop.port
+    failures = port.counts.send_failures
     try:
         for axis in loop.axes:
             for arb, data in axis.profile.shutdown():
-                loop.port.send(arb, data)
+                port.send(arb, data)
             axis.state = None
         if loop.cycle:
             loop.send_cycle()  # a SYNC-clocked drive takes the stop at once
-        now = loop.clock.ns
-        deadline = now() + round(acknowledge_s * 1e9)
-        while (
-            not all(axis.state in (DriveState.DISABLED, DriveState.FAULT) for axis in loop.axes)
-            and now() < deadline
-        ):
+    except BusFault as exc:
+        return StopOutcome(False, False, f"zero torque not delivered: {exc}")
+    if port.counts.send_failures > failures:
+        return StopOutcome(False, False, f"zero torque not delivered: {port.send_error}")
+    now = loop.clock.ns
+    deadline = now() + round(acknowledge_s * 1e9)
+    done = (DriveState.DISABLED, DriveState.FAULT)
+    try:
+        while not all(axis.state in done for axis in loop.axes) and now() < deadline:
             with contextlib.suppress(SafetyFault):
                 loop.wait(max(0.0, (deadline - now()) * 1e-9))
         # what the drive sends after its answer (to the stop's requests, queued behind older
@@ -135,5 +152,10 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> str:
                 if not loop.wait(min(0.02, max(0.0, (deadline - now()) * 1e-9))):
                     break
     except BusFault as exc:
-        return f"zero torque not delivered: {exc}"
-    return ""
+        return StopOutcome(True, False, f"zero torque sent, its acknowledgement not received: {exc}")
+    silent = [axis.name for axis in loop.axes if axis.state not in done]
+    if silent:
+        said = f"zero torque sent, not acknowledged within {acknowledge_s:g} s by {', '.join(silent)}"
+        return StopOutcome(True, False, said)
+    said = ", ".join(f"{axis.name} {axis.state}" for axis in loop.axes)
+    return StopOutcome(True, True, f"zero torque delivered and acknowledged ({said})")

@@ -67,6 +67,7 @@ class RunSummary:
     drive_sample: int | None = None
     bus_load: float | None = None
     stop_reason: str = ""
+    zero_torque: str | None = None  # what became of the safe stop's zero torque, and why
     drive_fault: str | None = None
     log_file: str | None = None
     log_frames: int | None = None

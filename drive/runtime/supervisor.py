@@ -105,7 +105,7 @@ class Supervisor:
             raise SafetyFault(
                 f"no valid encoder feedback for {samples} drive samples (feedback_timeout_ticks = "
                 f"{self.max_gap}): the bus was silent that long, or this position is another "
-                "sender's; torque set to zero" + self._where(axis)
+                "sender's" + self._where(axis)
             )
         if abs(step) > self.max_step * max(samples, 1):
             raise SafetyFault(
@@ -140,12 +140,11 @@ class Supervisor:
         if ours:
             raise SafetyFault(
                 f"the controller fell {samples} samples behind the drive (feedback_timeout_ticks = "
-                f"{self.max_gap}): a stall of its own; torque set to zero" + self._where(axis)
+                f"{self.max_gap}): a stall of its own" + self._where(axis)
             )
         raise SafetyFault(
             f"{samples} drive samples of encoder feedback came at once, late (feedback_timeout_ticks "
-            f"= {self.max_gap}): the drive, a gateway or the bus held them; torque set to zero"
-            + self._where(axis)
+            f"= {self.max_gap}): the drive, a gateway or the bus held them" + self._where(axis)
         )
 
     def silent_since(
@@ -157,7 +156,7 @@ class Supervisor:
             self._jumped("status", axis, drive_sample - last_sample, bus_s)
             raise SafetyFault(
                 f"no valid encoder feedback for {drive_sample - last_sample} drive samples "
-                f"(feedback_timeout_ticks = {self.max_gap}); torque set to zero" + self._where(axis)
+                f"(feedback_timeout_ticks = {self.max_gap})" + self._where(axis)
             )
 
     def _jumped(self, what: str, axis: str, samples: int, bus_s: float | None) -> None:
@@ -168,7 +167,7 @@ class Supervisor:
             raise SafetyFault(
                 f"a {what} {samples} drive samples ({claimed * 1e3:.0f} ms) after the last position "
                 f"came {bus_s * 1e3:.1f} ms after it: a sample count that jumped, not the drive's "
-                "clock; another sender's or a corrupt frame; torque set to zero" + self._where(axis)
+                "clock; another sender's or a corrupt frame" + self._where(axis)
             )
 
     # --- drive state and torque --------------------------------------------------------

@@ -158,6 +158,14 @@ class TrafficLog:
             file = getattr(writer, "file", None)
             if file is None:
                 return
+            if pending is not None and held:
+                # BLF's header (its start time above all: without it every frame reads back
+                # as of 1970) is written only when the file closes; a process killed before
+                # that leaves it blank, so it is brought up to date with every container
+                end = file.tell()
+                file.seek(0)
+                writer._write_header(end)
+                file.seek(end)
             file.flush()
             if getattr(writer, "_buffer_size", 0) == 0:  # all taken is in the file: a mark
                 blf = None

@@ -306,8 +306,8 @@ def _horizon_residuals(
         p = p + h * x
         x = x + h * accel
     e = y[anchors + horizon][:, None] - p
-    rms: np.ndarray = np.sqrt(np.mean(e * e, axis=0))
-    return rms / quantum(setup.encoder_bits)
+    rms: np.ndarray = np.sqrt(np.mean(e * e, axis=0)) / quantum(setup.encoder_bits)
+    return rms
 
 
 def horizon_residual(run: LoggedRun, result: ReplayResult, setup: ReplaySetup, horizon: int) -> float:
