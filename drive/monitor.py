@@ -67,10 +67,10 @@ class View:
     def feed(self, msg: can.Message) -> None:
         self.frames += 1
         t = self.last = msg.timestamp
-        self._bits.append((t, frame_bits(msg.dlc)[0]))
+        self._bits.append((t, frame_bits(msg.dlc, msg.is_extended_id)[0]))
         while self._bits and self._bits[0][0] < t - 1.0:
             self._bits.popleft()
-        if msg.is_error_frame:
+        if msg.is_error_frame or msg.is_extended_id:  # ours are 11-bit: a 29-bit frame is someone else's
             return
         try:
             commanded = self.profile.commanded(msg)

@@ -166,7 +166,8 @@ class DriveNode:
 
     def handle(self, msg: can.Message) -> bool:
         """Take in one frame; True if it is a fresh command answering the current sample."""
-        if msg.is_error_frame or msg.is_remote_frame:
+        # every protocol played here speaks 11-bit ids: a 29-bit frame is someone else's
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return False
         try:
             action = self.side.action(msg, self.stats.steps)

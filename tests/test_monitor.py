@@ -42,9 +42,11 @@ def test_the_view_of_a_logged_run_says_what_its_summary_says(tmp_path: Path) -> 
     shown = []
     for msg in can.LogReader(str(log)):
         view.feed(msg)
+        # someone else's 29-bit frame on the same low bits, garbage to our codecs: not read
+        view.feed(can.Message(arbitration_id=msg.arbitration_id, is_extended_id=True, data=b"\xff" * 8))
         if view.state == "Enabled":
             shown.append(view.estimates.get("theta1_hat"))
-    assert view.frames == summary.log_frames and view.refused == 0 and view.lost == 0
+    assert view.frames == 2 * summary.log_frames and view.refused == 0 and view.lost == 0
     assert view.state == "Disabled" and view.commanded == 0.0  # the safe stop, as the bus saw it
     last = [x for x in shown if x is not None][-1]
     assert last == pytest.approx(summary.theta1_hat, rel=1e-5)  # telemetry is float32
@@ -69,7 +71,10 @@ def test_the_monitor_sends_nothing() -> None:
     codec = Codec()
     frames = [
         can.Message(
-            arbitration_id=codec.command.frame_id, data=codec.command.encode((0.5, k & 0xF, k)), timestamp=k
+            arbitration_id=codec.command.frame_id,
+            is_extended_id=False,
+            data=codec.command.encode((0.5, k & 0xF, k)),
+            timestamp=k,
         )
         for k in range(50)
     ]

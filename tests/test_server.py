@@ -371,9 +371,9 @@ def test_a_session_the_server_ends_is_said_on_every_read_and_send_after() -> Non
     bus = open_bus({"interface": "socketcand", "channel": server.url})
     try:
         server.close()  # no error line: the socket closes
-        with pytest.raises(SessionEnded, match="^the server closed the connection$"):
+        with pytest.raises(SessionEnded, match=r"^the server closed the connection$"):
             bus.recv(5.0)
-        with pytest.raises(SessionEnded, match="^not sent: the server closed the connection$"):
+        with pytest.raises(SessionEnded, match=r"^not sent: the server closed the connection$"):
             bus.send(can.Message(arbitration_id=0x101, is_extended_id=False))
     finally:
         bus.shutdown()

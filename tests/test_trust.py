@@ -417,3 +417,52 @@ def test_a_late_report_of_the_applied_torque_is_not_another_senders(
     )
     assert summary.error is None, summary.error
     assert summary.stop_reason == "duration reached"
+
+
+# J1939-like traffic: engine and body PGNs, and 29-bit ids whose low 11 bits are ours
+J1939_IDS = (0x0CF00400, 0x18FEF100, 0x18FECA20, 0x18FF0101, 0x18FEF102, 0x00000101, 0x00000102, 0x00000120)
+
+
+def j1939_traffic(msg: can.Message, me: Intruder) -> list[can.Message]:
+    """For each of the controller's commands, one or two 8-byte 29-bit frames: about 1.33
+    frames a millisecond, 20 % of a 1 Mbit/s bus."""
+    if msg.is_extended_id or msg.arbitration_id != CODEC.command.frame_id:
+        return []
+    n = 2 if len(me.sent) % 4 == 3 else 1
+    k = len(me.sent)
+    return [
+        can.Message(
+            arbitration_id=J1939_IDS[(k + i) % len(J1939_IDS)],
+            is_extended_id=True,
+            data=bytes((k + i + j) & 0xFF for j in range(8)),
+        )
+        for i in range(n)
+    ]
+
+
+def test_29_bit_traffic_whose_low_bits_are_ours_leaves_the_run_untouched(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
+) -> None:
+    """An extended 0x00000101 latched the drive's SecondSender and an extended 0x00000102
+    was read as encoder feedback: the extended flag is part of the id."""
+    from drive.protocol.busload import frame_bits
+
+    duration = 3.0
+    log = tmp_path / "shared.blf"
+    intruder = Intruder(virtual_buses("trust-j1939"), j1939_traffic)
+    try:
+        summary, node = lockstep(
+            virtual_buses, "trust-j1939", FaultSettings(), duration, log={"file": str(log)}
+        )
+    finally:
+        intruder.close()
+    clean, _ = lockstep(virtual_buses, "trust-j1939-clean", FaultSettings(), duration)
+    assert summary.error is None and summary.stop_reason == "duration reached", summary.stop_reason
+    share = len(intruder.sent) * frame_bits(8, extended=True)[1] / (duration * 1e6)
+    assert share > 0.2, share
+    assert summary.extended_frames >= len(intruder.sent) * 0.95  # all but those of the stop
+    assert node.fault == "None" and node.stats.invalid_commands == 0
+    for key in ("theta1_hat", "theta2_hat", "rms_tracking_error", "last_sample"):
+        assert getattr(summary, key) == getattr(clean, key), key  # bit for bit: never read
+    read = tune(log, None, None, [3.0], None, progress=False)
+    assert read["extended_frames"] == summary.extended_frames

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 
-def frame_bits(dlc: int) -> tuple[int, int]:
-    """Bits on the wire of a classic CAN frame with an 11-bit id: (no stuffing, worst case).
+def frame_bits(dlc: int, extended: bool = False) -> tuple[int, int]:
+    """Bits on the wire of a classic CAN frame: (no stuffing, worst case).
 
-    47 fixed bits (SOF, id, RTR, IDE, r0, DLC, CRC, delimiters, ACK, EOF, IFS) plus the
-    data; stuffing applies to the 34 + 8 dlc bits from SOF to the CRC, at most one stuff
-    bit per 4 bits after the first.
+    With an 11-bit id, 47 fixed bits (SOF, id, RTR, IDE, r0, DLC, CRC, delimiters, ACK,
+    EOF, IFS) plus the data, stuffing over the 34 + 8 dlc bits from SOF to the CRC; a
+    29-bit id adds 20 (SRR, its 18 more id bits, r1), so 67 fixed and 54 + 8 dlc stuffed.
+    At most one stuff bit per 4 bits after the first.
     """
-    base = 47 + 8 * dlc
-    return base, base + (34 + 8 * dlc - 1) // 4
+    fixed, stuffed = (67, 54) if extended else (47, 34)
+    base = fixed + 8 * dlc
+    return base, base + (stuffed + 8 * dlc - 1) // 4
 
 
 def load(frames_per_tick: list[tuple[int, float]], rate_hz: float, axes: int, bitrate: float) -> float:

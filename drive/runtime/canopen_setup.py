@@ -87,7 +87,7 @@ def _network(port: Port) -> Iterator[Any]:
             except (BusFault, SafetyFault) as exc:  # a dead bus, another sender on ours
                 failure.append(exc)
                 return
-            if msg is not None and not msg.is_error_frame:
+            if msg is not None and not msg.is_error_frame and not msg.is_extended_id:
                 network.notify(msg.arbitration_id, bytes(msg.data), msg.timestamp)
 
     thread = threading.Thread(target=feed, name="canopen-setup", daemon=True)

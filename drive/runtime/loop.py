@@ -68,7 +68,8 @@ class ControlLoop:
 
     def handle(self, msg: can.Message) -> None:
         """Take in one received frame."""
-        if msg.is_error_frame or msg.is_remote_frame:  # the port counted and judged error frames
+        # the port counted and judged error frames; a 29-bit frame is someone else's (ours are 11-bit)
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         for axis in self.axes:
             try:

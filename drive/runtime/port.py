@@ -5,6 +5,8 @@ phase (set-up, start, run, stop) passes through it:
 
 - a frame received on an id the controller sends is someone else's (:class:`ForeignSender`):
   with the echo off, no transport hands a sender its own frames back;
+- a 29-bit (extended) frame is someone else's whatever its low bits (J1939, a BMS, a
+  gateway on a shared bus): counted, logged, never read as one of ours;
 - an error frame is counted by what it reports, and bus-off or error-passive ends the run;
 - a send the backend refuses (a full transmit queue: ENOBUFS, "Transmit buffer full") is
   retried within the tick; the frame is given up after ``send_tries`` and counted, and
@@ -50,6 +52,7 @@ class PortCounts:
     send_retries: int = 0  # sends the backend refused and that were tried again
     send_failures: int = 0  # frames given up after every try
     untrusted_timestamps: int = 0  # receive timestamps replaced by the read time
+    extended_frames: int = 0  # 29-bit frames: someone else's (every protocol here speaks 11-bit ids)
 
 
 class Port:
@@ -160,6 +163,8 @@ class Port:
             self.log(msg)
         if msg.is_error_frame:
             self._error_frame(msg)
+        elif msg.is_extended_id:  # the flag is part of the id: 0x00000101 is not 0x101
+            self.counts.extended_frames += 1
         elif msg.arbitration_id in self.own_ids:
             arb = msg.arbitration_id
             raise ForeignSender(

@@ -50,6 +50,7 @@ class RunSummary:
     send_retries: int = 0
     send_failures: int = 0
     untrusted_timestamps: int = 0
+    extended_frames: int = 0  # 29-bit frames on the bus: someone else's, not read
     saturation_reports: int = 0
     saturation: str | None = None
     jitter_p50_us: float = math.nan
@@ -111,6 +112,7 @@ def summary(
         send_retries=port.send_retries,
         send_failures=port.send_failures,
         untrusted_timestamps=port.untrusted_timestamps,
+        extended_frames=port.extended_frames,
         jitter_p50_us=jitter["p50"],
         jitter_p99_us=jitter["p99"],
         jitter_max_us=jitter["max"],

@@ -58,6 +58,7 @@ class LoggedRun:
     unanswered: int = 0  # positions observed but never answered (queued behind a newer one)
     inferred: int = 0  # samples whose torque was inferred (the drive's report was lost)
     foreign_frames: int = 0  # frames on the telemetry or truth ids that are not those
+    extended_frames: int = 0  # 29-bit frames: someone else's, not read
 
     @property
     def samples(self) -> int:
@@ -377,11 +378,13 @@ def read_log(
         if s.profile == "builtin"
         else _Listener(s, codec, rated_torque or {})
     )
-    frames = 0
+    frames = extended = 0
     try:
         for msg in reader:
             frames += 1
-            if not r.ended:
+            if msg.is_extended_id:  # ours are 11-bit: someone else's, whatever its low bits
+                extended += 1
+            elif not r.ended:
                 r.take(msg)
     except Exception as exc:
         if isinstance(exc, ConfigError):
@@ -389,6 +392,7 @@ def read_log(
         raise ConfigError(f"{p}: cannot read the log after {frames} frames: {exc}") from None
     series: _Series = r if isinstance(r, _Reader) else r.axes[names.index(axis or names[0])]
     series.run.frames = frames
+    series.run.extended_frames = extended
     if not series.index:
         said = f"{s.profile} drive" + (f" {axis or names[0]}" if len(names) > 1 else "")
         raise ConfigError(

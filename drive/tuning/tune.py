@@ -236,6 +236,7 @@ def tune(
         "unanswered_samples": run.unanswered,
         "repeated_frames": run.repeated_frames,
         "foreign_frames": run.foreign_frames,
+        "extended_frames": run.extended_frames,
         "torque_inferred_samples": run.inferred,
         "truth_frames": int(run.truth_index.size),
         "candidates": scores,
