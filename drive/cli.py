@@ -169,13 +169,16 @@ def _monitor(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from drive.tuning.report import make_report
 
+    notes: list[str] = []
     try:
-        paths = make_report(Path(args.run_dir), args.dbc, args.axis)
+        paths = make_report(Path(args.run_dir), args.dbc, args.axis, notes)
     except ImportError as exc:
         print(f"drive: {exc}", file=sys.stderr)
         return 1
     for path in paths:
         print(path)
+    for line in notes:
+        print(f"drive: {line}")
     return 0
 
 

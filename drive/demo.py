@@ -183,4 +183,6 @@ def run_demo(
         summary.plots = [str(p) for p in make_report(run_dir)]
     except ImportError as exc:
         summary.plots = str(exc)
+    except Exception as exc:  # a plot that fails is a line beside the summary, never its end
+        summary.plots = f"no plots: {type(exc).__name__}: {exc}"
     return summary

@@ -101,3 +101,22 @@ def test_the_demo_names_its_bus_as_python_can_takes_it(tmp_path: Path) -> None:
     finally:
         server.close()
     assert server.counts["accepted"] == 1
+
+
+def test_a_demo_whose_plots_fail_still_gives_its_summary(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An attacked run's log once made the plots raise, and the demo exited 2 with no summary."""
+    import threading
+
+    import drive.tuning.report
+    from drive.demo import run_demo
+    from drive.errors import ConfigError
+
+    def broken(run_dir: Path) -> list[Path]:
+        raise ConfigError(f"{run_dir}: cannot read the log")
+
+    monkeypatch.setattr(drive.tuning.report, "make_report", broken)
+    summary = run_demo(0.2, True, "traffic.blf", tmp_path / "run", 3.0, threading.Event())
+    assert summary.error is None and summary.ticks == 200
+    assert summary.plots == f"no plots: ConfigError: {tmp_path / 'run'}: cannot read the log"

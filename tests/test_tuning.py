@@ -450,3 +450,47 @@ def test_a_predicted_run_the_controller_stops_is_reported_not_raised() -> None:
     (stopped,) = model.predict(ControllerConfig(torque_limit=1.0), [(100.0, 100.0)], (100.0, 100.0), 0.0)
     assert stopped.rms_tracking_error is None and stopped.online
     assert stopped.stopped is not None and "observer diverging" in stopped.stopped
+
+
+@pytest.mark.parametrize(
+    ("scenario", "kinds"),
+    [
+        ("bad CRC (5 % of feedback)", {"corrupt"}),
+        ("reordered (2 %)", {"forged or replayed"}),
+        ("second sender, valid E2E (1 s)", {"foreign sender"}),
+        ("random flood on the protected ids (1 s)", {"foreign sender"}),
+        ("Disable from a third client (1 s)", {"foreign sender"}),
+    ],
+)
+def test_an_attacked_run_is_read_its_attack_counted_by_kind_and_never_used(
+    tmp_path: Path, scenario: str, kinds: set[str]
+) -> None:
+    """``drive tune`` and ``drive report`` refused these logs ("cannot read the log after
+    2683 frames: ... two senders", "CRC mismatch", "length 1, expected 8"), and where tune
+    read one it said foreign_frames 0 beside the intruder's frames."""
+    from scripts.fault_campaign import START_S, run_scenario
+
+    channel = "attacked"  # BLF numbers a channel by its digits, in 16 bits
+    row = run_scenario(scenario, 2.0, tmp_path, channel)
+    log = tmp_path / f"{channel}.blf"
+    codec = Codec()
+    ours = {codec.command.frame_id, codec.control.frame_id, *codec.telemetry.ids}
+    intruders = sum(1 for m in can.LogReader(str(log)) if m.is_rx and m.arbitration_id in ours)
+    run = read_log(log)
+    assert kinds <= set(run.untrusted), (run.untrusted, row["reason"])
+    assert run.foreign_frames >= intruders  # every frame another sender put on our ids, counted
+    if "foreign sender" in kinds:
+        assert intruders > 0
+    # where it came: at the fault's start or after it, never before
+    assert run.untrusted_sample is not None and run.untrusted_sample >= round(START_S * 1000) - 1
+    # never used: the samples observed are the drive's own, in order, up to the stop
+    assert np.all(np.diff(run.index) > 0)
+    proc = run_cli("-m", "drive", "tune", str(log), "--json")
+    assert proc.returncode == 0, proc.stderr
+    said = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert said["untrusted_frames"] == run.untrusted and said["foreign_frames"] == run.foreign_frames
+    if scenario.startswith("second sender"):
+        shown = run_cli("-m", "drive", "report", str(log))
+        assert shown.returncode == 0, shown.stderr
+        assert f"drive: {run.refused_line()}" in shown.stdout.splitlines()
+        assert "foreign sender" in run.refused_line() and "at drive sample" in run.refused_line()

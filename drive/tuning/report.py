@@ -54,6 +54,7 @@ class _Sheets:
     title: str
     ended: str
     t_end: float
+    attack: tuple[float, str] | None = None  # where the first frame the checks refused came, and it
     paths: list[Path] = field(default_factory=list)
 
     def save(self, fig: Any, name: str, what: str) -> None:
@@ -65,6 +66,10 @@ class _Sheets:
         self.paths.append(path)
 
     def mark_stop(self, ax: Any) -> None:
+        if self.attack is not None:
+            t, what = self.attack
+            short = what if len(what) <= 70 else what[:67] + "..."
+            ax.axvline(t, color="m", ls="--", lw=1, label=f"first refused: {short}")
         if self.ended:
             short = self.ended if len(self.ended) <= 70 else self.ended[:67] + "..."
             ax.axvline(self.t_end, color="r", ls=":", lw=1, label=f"end: {short}")
@@ -99,9 +104,12 @@ def _estimates(run: LoggedRun, settings: DriveSettings, spec: AxisSettings) -> t
     return series, "replayed with the run's gains"
 
 
-def make_report(run_dir: Path, dbc: str | Path | None = None, axis: str | None = None) -> list[Path]:
+def make_report(
+    run_dir: Path, dbc: str | Path | None = None, axis: str | None = None, notes: list[str] | None = None
+) -> list[Path]:
     """Write the plots of ``axis`` (default: the first) into ``run_dir`` (or the folder of
-    the log given) and return their paths."""
+    the log given) and return their paths; ``notes`` gets what the log holds that the
+    loop's checks refused (an attack's frames) and what ended the run, as lines."""
     if run_dir.is_file():
         log: Path | None = run_dir
         run_dir = run_dir.parent
@@ -120,6 +128,11 @@ def make_report(run_dir: Path, dbc: str | Path | None = None, axis: str | None =
     which = f" {name}" if len(settings.axis_list()) > 1 else ""
     title, lockstep, ended = _context(run_dir, settings.profile, c.k1, c.vartheta, which)
     sheets = _Sheets(plt, run_dir, title, ended, float(t[-1]) if t.size else 0.0)
+    if run.first_untrusted:
+        at = run.untrusted_sample if run.untrusted_sample is not None else int(run.index[0])
+        sheets.attack = (at * dt, run.first_untrusted)
+    if notes is not None:
+        notes += [line for line in (run.refused_line(), f"the run ended: {ended}" if ended else "") if line]
     tel, source = _estimates(run, settings, spec)
     _tracking(sheets, run, tel, dt)
     _speed(sheets, run, tel, dt, source)

@@ -24,7 +24,7 @@ import numpy as np
 
 from drive.core.encoder import quantum
 from drive.core.timeline import AppliedTorques
-from drive.errors import ConfigError, FrameError
+from drive.errors import AnotherSender, ConfigError, FrameError
 from drive.files import check_regular
 from drive.protocol.cia402 import CiA402Profile
 from drive.protocol.codec import Codec
@@ -57,13 +57,32 @@ class LoggedRun:
     command_gaps: int = 0  # commands missing, from counter gaps
     unanswered: int = 0  # positions observed but never answered (queued behind a newer one)
     inferred: int = 0  # samples whose torque was inferred (the drive's report was lost)
-    foreign_frames: int = 0  # frames on the telemetry or truth ids that are not those
+    foreign_frames: int = 0  # frames on the telemetry or truth ids that are not those, or received on ours
     extended_frames: int = 0  # 29-bit frames: someone else's, not read
+    untrusted: dict[str, int] = field(default_factory=dict)  # frames refused, by kind (UNTRUSTED)
+    first_untrusted: str = ""  # the first frame refused: its kind and what was wrong with it
+    untrusted_sample: int | None = None  # the drive sample the run had reached then
 
     @property
     def samples(self) -> int:
         """Positions observed (the length of each series)."""
         return int(self.index.size)
+
+    def refused_line(self) -> str:
+        """What the log holds that the checks refused, and where the first came; "" if nothing."""
+        if not self.untrusted:
+            return ""
+        kinds = ", ".join(f"{n} {kind}" for kind, n in self.untrusted.items())
+        at = "" if self.untrusted_sample is None else f" at drive sample {self.untrusted_sample}"
+        return f"frames refused, never used: {kinds}; the first{at}: {self.first_untrusted}"
+
+
+# what a frame refused in a log was, as the loop's checks tell it
+FORGED = "forged or replayed"  # a counter stream interleaved with the genuine one
+REPEATED = "repeated"  # the last frame again
+CORRUPT = "corrupt"  # CRC, length, a counter or sample out of order
+FOREIGN = "foreign sender"  # received on an id the controller sends
+UNTRUSTED = (FORGED, REPEATED, CORRUPT, FOREIGN)
 
 
 class _Series:
@@ -81,6 +100,21 @@ class _Series:
         self.commands: dict[int, tuple[float, float]] = {}  # answered sample -> (torque, time)
         empty = np.zeros(0)
         self.run = LoggedRun(empty, empty, empty, empty, empty, empty, empty, empty)
+
+    def refuse(self, kind: str, what: str) -> None:
+        """A frame that failed the loop's checks: counted by kind, never used; the first
+        is kept with the drive sample the run had reached, where the report marks it."""
+        run = self.run
+        run.untrusted[kind] = run.untrusted.get(kind, 0) + 1
+        if kind == REPEATED:
+            run.repeated_frames += 1
+        elif kind != FOREIGN:
+            run.invalid_frames += 1
+        else:
+            run.foreign_frames += 1
+        if not run.first_untrusted:
+            run.first_untrusted = f"{kind}: {what}"
+            run.untrusted_sample = self.index[-1] if self.index else None
 
     def _observe(self, event: Position, counts: int, t: float) -> None:
         """As :meth:`drive.runtime.axis.Axis.observe`: the torque held since the last."""
@@ -119,9 +153,11 @@ class _Series:
 
 
 class _Reader(_Series):
-    def __init__(self, codec: Codec, encoder_bits: int, hold: int) -> None:
+    def __init__(self, codec: Codec, encoder_bits: int, hold: int, directional: bool) -> None:
         super().__init__(hold)
         self.codec = codec
+        self.directional = directional  # the format keeps which frames were sent: ours
+        self.own = {codec.command.frame_id, codec.control.frame_id, *codec.telemetry.ids}
         self.profile = BuiltinProfile(codec, encoder_bits, hold)
         self.tel: dict[str, list[float]] = {
             k: [] for k in ("tick", "speed", "error", "theta1", "theta2", "level")
@@ -142,7 +178,26 @@ class _Reader(_Series):
             self.commands[sample] = (torque, t)
             self.held_command = None
 
+    def foreign(self, msg: can.Message) -> bool:
+        """Whether ``msg`` was received on an id the controller sends: another sender's, counted."""
+        arb = msg.arbitration_id
+        if not (self.directional and msg.is_rx and arb in self.own):
+            return False
+        name = self.codec.message_name(arb)
+        self.refuse(FOREIGN, f"{name} (0x{arb:03X}) received; the controller sends it")
+        return True
+
     def take(self, msg: can.Message) -> None:
+        if self.foreign(msg):
+            return
+        try:
+            self._take(msg)
+        except AnotherSender as exc:
+            self.refuse(FORGED, str(exc))
+        except FrameError as exc:
+            self.refuse(REPEATED if exc.repeated else CORRUPT, str(exc))
+
+    def _take(self, msg: can.Message) -> None:
         codec = self.codec
         arb = msg.arbitration_id
         data = bytes(msg.data)
@@ -170,15 +225,7 @@ class _Reader(_Series):
             return
         if arb not in (codec.feedback.frame_id, codec.status.frame_id):
             return
-        try:
-            event = self.profile.handle(msg)
-        except FrameError as exc:
-            if arb == codec.feedback.frame_id:
-                if exc.repeated:
-                    self.run.repeated_frames += 1
-                else:
-                    self.run.invalid_frames += 1
-            return
+        event = self.profile.handle(msg)  # what it refuses, take() counts
         if isinstance(event, State):
             if not self.running and event.state == DriveState.ENABLED:
                 self.running = True
@@ -230,7 +277,8 @@ class _AxisSeries(_Series):
         self.state: DriveState | None = None
         self.pending: tuple[Position, int, float] | None = None  # the newest position before the run
         self.arrivals = 0  # positions since every axis said Enabled
-        self.sends = set(profile.send_ids()) - {arb for arb, _ in profile.cycle_frames()}
+        self.own = set(profile.send_ids())  # every frame on these is the controller's, sent
+        self.sends = self.own - {arb for arb, _ in profile.cycle_frames()}
 
     def positioned(self, event: Position, t: float, running: bool) -> None:
         entry = (event, round(event.value / self.q), t)
@@ -248,7 +296,10 @@ class _Listener:
     Enabled, then the positions timed where they carry no sample count) with each axis's
     newest position, and ends at the first frame of a safe stop."""
 
-    def __init__(self, settings: DriveSettings, codec: Codec, rated: dict[str, float]) -> None:
+    def __init__(
+        self, settings: DriveSettings, codec: Codec, rated: dict[str, float], directional: bool
+    ) -> None:
+        self.directional = directional  # the format keeps which frames were sent: ours
         q = quantum(settings.encoder_bits)
         self.axes: list[_AxisSeries] = []
         for spec in settings.axis_list():
@@ -269,8 +320,21 @@ class _Listener:
         self.ended = False
         self.enabled = False  # every axis said Enabled, the positions being timed (ODrive)
 
+    def foreign(self, msg: can.Message) -> bool:
+        """Whether ``msg`` was received on an id the controller sends: another sender's,
+        counted on the first axis whose id it is."""
+        arb = msg.arbitration_id
+        if not (self.directional and msg.is_rx):
+            return False
+        for axis in self.axes:
+            if arb in axis.own:
+                name = axis.profile.message_name(arb)
+                axis.refuse(FOREIGN, f"{name} (0x{arb:03X}) received; the controller sends it")
+                return True
+        return False
+
     def take(self, msg: can.Message) -> None:
-        if msg.is_error_frame or msg.is_remote_frame:
+        if msg.is_error_frame or msg.is_remote_frame or self.foreign(msg):
             return
         arb = msg.arbitration_id
         t = float(msg.timestamp)
@@ -291,11 +355,11 @@ class _Listener:
                 return
             try:
                 event = profile.listen(msg)
+            except AnotherSender as exc:
+                axis.refuse(FORGED, str(exc))
+                return
             except FrameError as exc:
-                if exc.repeated:
-                    axis.run.repeated_frames += 1
-                else:
-                    axis.run.invalid_frames += 1
+                axis.refuse(REPEATED if exc.repeated else CORRUPT, str(exc))
                 return
             if event is None:
                 continue
@@ -330,6 +394,7 @@ class _Listener:
 
 
 LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
+UNDIRECTED = (".csv", ".db")  # python-can's writers of these keep no direction: every frame reads as received
 
 
 def find_log(run_dir: Path) -> Path:
@@ -374,9 +439,9 @@ def read_log(
     if axis is not None and axis not in names:
         raise ConfigError(f"{p}: no axis {axis!r} in the settings; expected one of {', '.join(names)}")
     r: _Reader | _Listener = (
-        _Reader(codec, s.encoder_bits, s.command_hold_samples)
+        _Reader(codec, s.encoder_bits, s.command_hold_samples, p.suffix.lower() not in UNDIRECTED)
         if s.profile == "builtin"
-        else _Listener(s, codec, rated_torque or {})
+        else _Listener(s, codec, rated_torque or {}, p.suffix.lower() not in UNDIRECTED)
     )
     frames = extended = 0
     try:
@@ -386,6 +451,8 @@ def read_log(
                 extended += 1
             elif not r.ended:
                 r.take(msg)
+            else:  # after the run's end, another sender's frames are still counted
+                r.foreign(msg)
     except Exception as exc:
         if isinstance(exc, ConfigError):
             raise

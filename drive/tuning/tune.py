@@ -237,6 +237,10 @@ def tune(
         "repeated_frames": run.repeated_frames,
         "foreign_frames": run.foreign_frames,
         "extended_frames": run.extended_frames,
+        "untrusted_frames": run.untrusted,  # by kind: forged or replayed, repeated, corrupt, foreign sender
+        "first_untrusted": run.first_untrusted or None,
+        "first_untrusted_sample": run.untrusted_sample,
+        "refused": run.refused_line() or None,
         "torque_inferred_samples": run.inferred,
         "truth_frames": int(run.truth_index.size),
         "candidates": scores,
@@ -354,6 +358,8 @@ def print_table(report: dict[str, Any]) -> None:
         f"invalid, {report['unanswered_samples']} samples without a command; settings from "
         f"{report['settings']}"
     )
+    if report.get("refused"):
+        print(report["refused"])
     horizon = report["candidates"][0]["horizon_samples"]
     head = (
         "k1",
