@@ -293,19 +293,19 @@ def _run_served(
 
     serve = settings.serve
     assert serve is not None
-    hub = Hub()
+    hub = Hub(serve.bitrate, serve.tx_queue)  # the server's loop runs it
     server = SocketcandServer(  # listening from here: a port in use is said before anything else
         hub, serve.host, serve.port, serve.channel, serve.max_clients, serve.queue_bytes, serve.handshake_s
     )
     nodes: list[DriveNode] = []
     for s in settings.per_axis():
-        member = LockstepMember(hub, stop)
+        member = LockstepMember(hub, stop, f"drive {s.node_id}")
         node = DriveNode(s, member.port, codec, stop=stop)
         if node.lockstep:  # answered on the server's thread
             member.attach(node)
         else:  # paced by its own thread, reading a queue
             member.port.shutdown()
-            node.bus = NodePort(hub, f"node {s.node_id}")
+            node.bus = NodePort(hub, f"drive {s.node_id}")
         nodes.append(node)
     if serve.allow_remote:
         print(
@@ -328,7 +328,8 @@ def _run_served(
         for n in nodes:
             n.bus.shutdown()
     return [{"node_id": n.settings.node_id, **r} for n, r in zip(nodes, results, strict=True)], {
-        "server": server.report()
+        "server": server.report(),
+        "bus": hub.report(),
     }
 
 

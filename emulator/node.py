@@ -48,6 +48,7 @@ class NodeStats:
     stale_commands: int = 0  # refused: answering a sample too old, or one not reached
     watchdog_faults: int = 0
     frames_sent: int = 0
+    frames_refused: int = 0  # not sent: the bus's transmit queue was full
     max_applied_age: int = 0  # oldest command ever applied, in samples after the one it answers
 
 
@@ -113,9 +114,13 @@ class DriveNode:
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
         stamp = self.clock.wall() if self._stamp is None else self._stamp
-        self.bus.send(
-            can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False)
-        )
+        try:
+            self.bus.send(
+                can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            )
+        except can.CanOperationError:  # the bus's transmit queue is full (ENOBUFS): this frame is lost
+            self.stats.frames_refused += 1
+            return
         self.stats.frames_sent += 1
 
     def send_status(self) -> None:
@@ -301,6 +306,7 @@ class DriveNode:
             "stale_commands": self.stats.stale_commands,
             "watchdog_faults": self.stats.watchdog_faults,
             "max_applied_age": self.stats.max_applied_age,
+            "frames_refused": self.stats.frames_refused,
             "last_refusal": self.last_refusal or None,
             "state": self.state,
             "fault": self.fault,

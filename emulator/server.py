@@ -38,7 +38,7 @@ import selectors
 import socket
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from enum import Enum
 from typing import Any
 
@@ -50,7 +50,9 @@ from emulator.hub import Hub
 MAX_MESSAGE = 128  # bytes from '<' to '>': the longest valid one is about 50
 MAX_FRAME_RATE = 20_000.0  # frames/s a client may send: above a 1 Mbit/s bus's ~17,000
 FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applies
-READ_SIZE = 65536
+SERVE_EVERY_S = 0.0005  # reads at most this long before the bus and the clients are served
+FLOODER_FLUSH_S = 0.005  # how often a client whose transmit queue is full is sent its frames
+READ_SIZE = 8192  # bytes read from a client at once: about 270 frames, well under a ms of parsing
 KEEPALIVE = {"TCP_KEEPIDLE": 5, "TCP_KEEPINTVL": 1, "TCP_KEEPCNT": 3}
 
 
@@ -80,6 +82,8 @@ def format_frame(msg: can.Message) -> bytes:
 
 _ID = re.compile(r"[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}")  # socketcand: 3 digits standard, 8 extended
 _BYTE = re.compile(r"[0-9A-Fa-f]{1,2}")
+# a send as python-can writes it (one space apart); anything else takes parse_send's way
+_FAST_SEND = re.compile(rb" send ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}) ([0-8])((?: [0-9A-Fa-f]{1,2})*) ")
 
 
 def parse_send(words: list[str]) -> can.Message:
@@ -110,19 +114,29 @@ def parse_send(words: list[str]) -> can.Message:
 class Client:
     """One connection: its protocol state, its queue of bytes to send, its frame budget."""
 
-    def __init__(self, server: SocketcandServer, sock: socket.socket) -> None:
+    def __init__(self, server: SocketcandServer, sock: socket.socket, name: str = "client") -> None:
         self.server = server
         self.sock = sock
+        self.name = name  # how the bus's report names its frames
         self.fileno = sock.fileno()
         self.state = Handshake.HELLO
         self.opened_at = self.raw_at = time.monotonic()
         self.inbuf = b""
+        # frames for it are appended by whichever thread delivers them (deque appends are
+        # atomic: no lock, so a drive's thread never waits on the server's sends); the
+        # server's thread moves them to outbuf and sends; queued - sent is what waits
+        self.pending: deque[bytes] = deque()
         self.outbuf = bytearray()
-        self.lock = threading.Lock()
+        self.queued = 0
+        self.sent = 0
         self.closed = False
         self.drop_reason = ""  # set by a writer on another thread; the server closes
         self.held = False  # raw mode answered, frames held until the client speaks (below)
         self.writing = False  # the server watches the socket for room
+        self.paused = False  # its transmit queue on the bus is full: its socket is not read
+        self.watched = True  # its socket is registered with the server's selector
+        self.writable = False  # select said its full socket has room again
+        self.flushed_at = 0.0  # when its queue was last sent
         self.tokens = FRAME_BURST
         self.refill_at = time.monotonic()
 
@@ -132,32 +146,38 @@ class Client:
         """Queue ``data``, up to the cap; the server's thread sends it (all socket writes are
         its own: a drive's thread that wrote to sockets itself would wait for the GIL after
         each one)."""
-        with self.lock:
-            if self.closed or self.drop_reason:
-                return
-            self.outbuf += data
-            if len(self.outbuf) > self.server.queue_bytes:
-                self._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
-                return
+        if self.closed or self.drop_reason:
+            return
+        self.pending.append(data)
+        self.queued += len(data)
+        if self.queued - self.sent > self.server.queue_bytes:
+            self._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
+            return
         self.server.dirty()
 
     def deliver(self, msg: can.Message) -> None:
-        self.write(format_frame(msg))
+        self.write(self.server.formatted(msg))
 
     def flush(self) -> bool:
-        """Send what the socket takes; whether some is left for when it can take more."""
-        with self.lock:
-            if not self.outbuf or self.closed or self.held:
-                return False
-            try:
-                sent = self.sock.send(self.outbuf)
-            except BlockingIOError:
-                return True
-            except OSError as exc:
-                self._drop(f"send failed: {exc.strerror}")
-                return False
-            del self.outbuf[:sent]
-            return bool(self.outbuf)
+        """Send what the socket takes (the server's thread alone); whether some is left for
+        when it can take more."""
+        if self.closed or self.held:
+            return False
+        pending, out = self.pending, self.outbuf
+        while pending:
+            out += pending.popleft()
+        if not out:
+            return False
+        try:
+            sent = self.sock.send(out)
+        except BlockingIOError:
+            return True
+        except OSError as exc:
+            self._drop(f"send failed: {exc.strerror}")
+            return False
+        del out[:sent]
+        self.sent += sent
+        return bool(out)
 
     def _drop(self, reason: str) -> None:
         self.drop_reason = reason
@@ -166,32 +186,49 @@ class Client:
     # --- from the client ----------------------------------------------------------------
 
     def take(self, data: bytes) -> None:
-        """Handle what the socket gave; raises Violation."""
-        buf = self.inbuf + data
-        while buf:
-            start = buf.find(b"<")
+        """Handle what the socket gave, up to where this client's transmit queue on the bus
+        is full: the rest waits (and its socket is not read meanwhile, so a flood is held
+        back in its own TCP stream, as socketcand's blocking write to a full CAN socket
+        holds it); raises Violation."""
+        buf = self.inbuf + data if self.inbuf else data
+        pos, n = 0, len(buf)
+        hub = self.server.hub
+        while pos < n:
+            start = buf.find(b"<", pos)
             if start < 0:
-                if buf.strip():
+                if buf[pos:].strip():
                     raise Violation("bytes outside a message")
-                buf = b""
+                pos = n
                 break
-            if buf[:start].strip():
+            if buf[pos:start].strip():
                 raise Violation("bytes outside a message")
             end = buf.find(b">", start)
             if end < 0:
-                if len(buf) - start > MAX_MESSAGE:
+                if n - start > MAX_MESSAGE:
                     raise Violation(f"a message longer than {MAX_MESSAGE} bytes")
-                buf = buf[start:]
+                pos = start
                 break
             if end - start > MAX_MESSAGE:
                 raise Violation(f"a message longer than {MAX_MESSAGE} bytes")
+            if self.state is Handshake.RAW and not hub.room(self):
+                self.paused = True
+                pos = start
+                break
+            pos = end + 1
+            fast = _FAST_SEND.fullmatch(buf, start + 1, end) if self.state is Handshake.RAW else None
+            if fast is not None:  # python-can's own spelling, taken without the words' parse
+                arb_text, dlc, data = fast.groups()
+                payload = bytes(int(b, 16) for b in data.split())
+                arb, extended = int(arb_text, 16), len(arb_text) == 8
+                if len(payload) == dlc[0] - 48 and arb <= (0x1FFFFFFF if extended else 0x7FF):
+                    self.transmit(arb, extended, payload)
+                    continue
             try:
                 text = buf[start + 1 : end].decode("ascii")
             except UnicodeDecodeError:
                 raise Violation("bytes that are not ASCII") from None
-            buf = buf[end + 1 :]
             self.command(text.split())
-        self.inbuf = buf
+        self.inbuf = buf[pos:]
 
     def command(self, words: list[str]) -> None:
         if not words:
@@ -216,22 +253,29 @@ class Client:
             # are held back until it speaks, or briefly for one that only listens
             self.write(b"< ok >")
             self.flush()  # now, alone; frames follow once it has been read
-            with self.lock:
-                self.held = True
+            self.held = True
             server.hub.join(self)
             return
         if verb == "send":
-            if self.held:
-                self.release()
-            self.spend()
-            server.hub.send(parse_send(args), self)
-            server.frames_in += 1
+            msg = parse_send(args)
+            self.transmit(msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
             return
         raise Violation(f"'{verb}' is not served here (raw mode only: open, rawmode, send, echo)")
 
+    def transmit(self, arb: int, extended: bool, data: bytes) -> None:
+        """A frame of this client's, checked, onto the bus."""
+        if self.held:
+            self.release()
+        self.spend()
+        server = self.server
+        msg = can.Message(arbitration_id=arb, is_extended_id=extended, data=data, timestamp=time.time())
+        if server.hub.send(msg, self):
+            server.frames_in += 1
+        else:  # its transmit queue is full, as a CAN socket's write fails with ENOBUFS
+            server.counts["frames_refused"] += 1
+
     def release(self) -> None:
-        with self.lock:
-            self.held = False
+        self.held = False
         self.server.dirty()
 
     def spend(self) -> None:
@@ -283,6 +327,8 @@ class SocketcandServer:
         self._wake_w.setblocking(False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
         self.clients: dict[int, Client] = {}
+        self._formatted_msg: can.Message | None = None  # the last frame delivered, and its text
+        self._formatted = b""
         self._woken = threading.Event()  # a wake-up byte is on its way: no need for another
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="socketcand", daemon=True)
@@ -311,12 +357,19 @@ class SocketcandServer:
     def report(self) -> dict[str, Any]:
         return {
             **{k: self.counts[k] for k in ("accepted", "refused", "dropped_slow", "violations", "reaped")},
+            "frames_refused": self.counts["frames_refused"],  # a client's transmit queue full
             "clients": len(self.clients),
             "frames_from_clients": self.frames_in,
             "closed_because": dict(self.reasons.most_common(8)),
         }
 
     # --- called from other threads ------------------------------------------------------
+
+    def formatted(self, msg: can.Message) -> bytes:
+        """``msg`` as every client is sent it, formatted once for all of them."""
+        if msg is not self._formatted_msg:
+            self._formatted_msg, self._formatted = msg, format_frame(msg)
+        return self._formatted
 
     def wake(self) -> None:
         with contextlib.suppress(BlockingIOError, OSError):
@@ -331,8 +384,19 @@ class SocketcandServer:
     # --- the server's thread ------------------------------------------------------------
 
     def _serve(self) -> None:
+        hub = self.hub
+        hub.runner = threading.get_ident()  # this loop runs the bus: a frame from elsewhere wakes it
+        hub.on_wait = self.dirty
         while not self._stop.is_set():
-            for key, events in self.selector.select(timeout=0.1):
+            due = hub.due_in()  # the bus's next frame, where this loop runs the bus
+            served = time.perf_counter()
+            for key, events in self.selector.select(timeout=0.1 if due is None else min(0.1, due)):
+                # many clients' reads at once (a flood's first writes): the bus and every
+                # client are served between them, so none waits for all of them
+                if time.perf_counter() - served > SERVE_EVERY_S:
+                    hub.advance()
+                    self._flush()
+                    served = time.perf_counter()
                 if key.data is None:
                     self._accept()
                 elif key.data == "wake":
@@ -342,20 +406,32 @@ class SocketcandServer:
                     # after draining: a writer that saw the flag still set queued its bytes
                     # before this, so the flush below sends them; one that sees it clear wakes us
                     self._woken.clear()
-                elif events & selectors.EVENT_READ:
-                    self._read(key.data)
+                else:
+                    if events & selectors.EVENT_WRITE:
+                        key.data.writable = True
+                    if events & selectors.EVENT_READ:
+                        self._read(key.data)
+            hub.advance()
+            self._resume()
             self._flush()
             self._housekeeping()
 
     def _flush(self) -> None:
         """Every client's queued bytes, one send each; a socket that takes only part of
         them is watched for room."""
+        now = time.monotonic()
         for client in list(self.clients.values()):
-            if client.outbuf and not client.closed:
+            due = bool(client.pending or client.outbuf)
+            if due and client.paused:  # it floods the bus: it is sent what it is due less often
+                due = now - client.flushed_at >= FLOODER_FLUSH_S
+            # one whose socket was full is tried again only once select says it has room
+            if due and not client.closed and (not client.writing or client.writable):
+                client.flushed_at = now
+                client.writable = False
                 left = client.flush()
                 if left != client.writing:
                     client.writing = left
-                    self._interest(client, selectors.EVENT_READ | (selectors.EVENT_WRITE if left else 0))
+                    self._watch(client)
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
@@ -369,14 +445,38 @@ class SocketcandServer:
             elif client.held and now - client.raw_at > self.hold_s:
                 client.release()
 
-    def _interest(self, client: Client, events: int) -> None:
+    def _watch(self, client: Client) -> None:
+        """Watch its socket for what is due: bytes to read unless it is paused, room to
+        write while bytes wait; neither, and it is not watched."""
+        events = (0 if client.paused else selectors.EVENT_READ) | (
+            selectors.EVENT_WRITE if client.writing else 0
+        )
         with contextlib.suppress(KeyError, ValueError, OSError):
-            self.selector.modify(client.sock, events, client)
+            if events == 0:
+                self.selector.unregister(client.sock)
+            elif client.watched:
+                self.selector.modify(client.sock, events, client)
+            else:
+                self.selector.register(client.sock, events, client)
+        client.watched = events != 0
+
+    def _resume(self) -> None:
+        """Clients held back by a full transmit queue read on once it has room."""
+        for client in list(self.clients.values()):
+            if client.paused and self.hub.room(client):
+                client.paused = False
+                try:
+                    client.take(b"")
+                except Violation as exc:
+                    self.counts["violations"] += 1
+                    self._close(client, str(exc), tell=True)
+                    continue
+                self._watch(client)
 
     def _accept(self) -> None:
         while True:
             try:
-                sock, _ = self.listener.accept()
+                sock, peer = self.listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # out of file descriptors, say: try again at the next wake-up
@@ -397,7 +497,7 @@ class SocketcandServer:
             for name, value in KEEPALIVE.items():
                 if hasattr(socket, name):
                     sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
-            client = Client(self, sock)
+            client = Client(self, sock, f"client :{peer[1]}")
             self.clients[client.fileno] = client
             self.counts["accepted"] += 1
             self.selector.register(sock, selectors.EVENT_READ, client)
@@ -421,14 +521,17 @@ class SocketcandServer:
         except Violation as exc:
             self.counts["violations"] += 1
             self._close(client, str(exc), tell=True)
+            return
+        if client.paused:
+            self._watch(client)
 
     def _close(self, client: Client, reason: str, tell: bool = False) -> None:
         if client.closed:
             return
         self.hub.leave(client)
-        with client.lock:
-            client.closed = True
-            client.outbuf.clear()
+        client.closed = True
+        client.pending.clear()
+        client.outbuf.clear()
         if tell:
             with contextlib.suppress(OSError):
                 client.sock.send(f"< error {error_text(reason)} >".encode("ascii", "replace"))

@@ -28,6 +28,7 @@ class SimulatedBus(can.BusABC):
         self.sent: list[can.Message] = []
         self.sources: list[Callable[[int], None]] = []  # called with a time: schedule up to it
         self.refuse_sends = 0  # the next sends the transmit queue refuses
+        self.broken: Exception | None = None  # raised by every send from now on (a closed socket)
         super().__init__(channel="simulated")
 
     def at(self, t_ns: int, arbitration_id: int, data: bytes, stamp: float | None = None) -> None:
@@ -39,6 +40,8 @@ class SimulatedBus(can.BusABC):
         heapq.heappush(self._due, (t_ns, next(self._order), make))
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.broken is not None:
+            raise self.broken
         if self.refuse_sends:
             self.refuse_sends -= 1
             raise can.CanOperationError("Transmit buffer full")

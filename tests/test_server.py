@@ -20,6 +20,7 @@ from can.interfaces.socketcand.socketcand import (
 from hypothesis import given
 from hypothesis import strategies as st
 
+from drive.protocol.busload import frame_bits
 from emulator.hub import Hub
 from emulator.server import SocketcandServer, Violation, format_frame, parse_send
 
@@ -198,23 +199,33 @@ def test_a_client_that_does_not_read_is_dropped_and_the_others_get_every_frame(
         stuck.close()
 
 
-def test_a_client_that_resets_or_floods_is_reaped(served: tuple[Hub, SocketcandServer, Recorder]) -> None:
+def test_a_client_that_resets_is_reaped_and_one_that_floods_is_held_to_the_wire(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
     _, server, drive = served
     gone = raw(server, b"< open emulator >< rawmode >")
     gone.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
     gone.close()  # RST, as a process killed mid-stream leaves it
     until(lambda: not server.clients, "the reset client to be reaped")
     flood = raw(server, b"< open emulator >< rawmode >")
-    frame = b"< send 101 1 0 >"
+    flood.settimeout(0.5)
+    frame = b"< send 7FF 1 0 >"
+    started = time.monotonic()
     try:
         for _ in range(100):
             flood.sendall(frame * 1000)  # 100,000 frames at once: no CAN bus carries that
     except OSError:
-        pass  # the server closed it on the way
-    until(lambda: not server.clients, "the flooding client to be closed")
+        pass  # held back: its socket is not read while its transmit queue is full
+    other = raw(server, b"< open emulator >")  # the server still answers another client at once
+    assert other.recv(64) == b"< ok >"
+    other.close()
+    until(lambda: len(drive.frames) > 1000, "the flood to reach the drive")
+    passed, elapsed = len(drive.frames), time.monotonic() - started
+    wire = 1e6 / (frame_bits(1)[1])  # 1-byte frames a second at 1 Mbit/s
+    assert passed <= wire * elapsed + server.hub.tx_queue + 1  # no more than the wire carries
+    assert server.counts["violations"] == 0 and len(server.clients) == 1  # held back, not dropped
     flood.close()
-    assert server.reasons["more than 20000 frames/s (no CAN bus carries that)"] == 1
-    assert len(drive.frames) < 10_000  # its burst and the rate, not the flood of 100,000
+    until(lambda: not server.clients, "the flooding client to be reaped")
 
 
 @given(

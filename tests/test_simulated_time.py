@@ -177,11 +177,23 @@ def test_a_safe_stop_the_bus_refuses_is_not_delivered_and_counted() -> None:
 def test_a_safe_stop_on_a_closed_connection_names_it_and_counts_the_zero() -> None:
     loop, bus, _, _ = odrive_loop()
     sequencer.enable(loop, timeout_s=2.0)
-
-    def closed(msg: can.Message, timeout: float | None = None) -> None:
-        raise BrokenPipeError(32, "Broken pipe")
-
-    bus.send = closed  # type: ignore[method-assign]
+    bus.broken = BrokenPipeError(32, "Broken pipe")  # the server closed the connection
     outcome = sequencer.safe_stop(loop)
     assert outcome.text.startswith("zero torque not delivered: sending ") and "Broken pipe" in outcome.text
     assert loop.port.counts.send_failures == 1
+
+
+def test_a_silence_under_a_flood_of_a_lower_id_names_who_had_the_bus() -> None:
+    loop, _, _, clock = odrive_loop()
+    sequencer.enable(loop, timeout_s=2.0)
+    since = clock.now_ns
+    clock.now_ns += 10 * MS
+    flood = can.Message(arbitration_id=0x000, is_extended_id=False, data=bytes(8))
+    for _ in range(700):  # 10 ms of 8-byte frames at 1 Mbit/s, nominal bits
+        loop.handle(flood)
+    said = loop.busiest(since)
+    assert (
+        said.startswith(": the bus is saturated by id 0x000, ")
+        and "a lower id wins every arbitration" in said
+    )
+    assert loop.busiest(clock.now_ns - 1000 * MS) == ""  # a tenth of the bus over a second: no one's

@@ -27,6 +27,7 @@ def _no_feedback(loop: ControlLoop, waited_s: float, limit: int) -> SafetyFault:
     return SafetyFault(
         f"no valid encoder feedback for {waited_s * 1e3:.0f} ms ({limit} ticks)"
         + (f" from {', '.join(missing)}" if len(loop.axes) > 1 else "")
+        + loop.busiest(loop.clock.ns() - round(waited_s * 1e9))
     )
 
 
@@ -123,6 +124,7 @@ class LocalClock:
                     raise SafetyFault(
                         f"no valid encoder feedback for {silent[axis.name]} ticks"
                         + (f" ({axis.name})" if len(loop.axes) > 1 else "")
+                        + loop.busiest(woke - silent[axis.name] * dt_ns)
                     )
             loop.tick(woke, late)
             k += 1

@@ -18,6 +18,7 @@ import can
 
 from drive.core.timeline import ForeignCommand
 from drive.errors import ConfigError, FrameError, SafetyFault
+from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Telemetry, TelemetryCodec
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
@@ -25,6 +26,7 @@ from drive.runtime.port import Port
 from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor, torque_tolerance
 
+EXTENDED = 1 << 31  # marks a 29-bit id where ids are keys, as Linux's CAN_EFF_FLAG
 PACE_SEEN_S = 0.2  # of drive samples timed against the wall clock before bus time may witness a gap
 
 
@@ -44,6 +46,7 @@ class ControlLoop:
         telemetry: TelemetryCodec | None = None,
         telemetry_every: int = 0,
         stop: threading.Event | None = None,
+        bitrate: float = 1e6,
     ) -> None:
         if not axes:
             raise ConfigError("no axis to control")
@@ -63,20 +66,27 @@ class ControlLoop:
         self._profiles = [axis.profile for axis in axes]
         self._next_cycle = 0  # when wait() sends them next (monotonic ns)
         self._dt = dt
+        self.others: dict[int, int] = {}  # bits of frames of no axis's, by id, since the last position
+        self.bitrate = bitrate  # of the bus, for what share of it a flood took
 
     # --- frames in ---------------------------------------------------------------------
 
     def handle(self, msg: can.Message) -> None:
         """Take in one received frame."""
-        # the port counted and judged error frames; a 29-bit frame is someone else's (ours are 11-bit)
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        if msg.is_error_frame or msg.is_remote_frame:  # the port counted and judged error frames
+            return
+        if msg.is_extended_id:  # someone else's, whatever its low bits: ours are 11-bit
+            self._other(msg)
             return
         for axis in self.axes:
             try:
                 event = axis.profile.handle(msg)
             except FrameError as exc:
                 arb = msg.arbitration_id
-                self.supervisor.refused(axis.name, arb, axis.profile.message_name(arb), exc)
+                try:
+                    self.supervisor.refused(axis.name, arb, axis.profile.message_name(arb), exc)
+                except SafetyFault as fault:  # a stream that failed its checks: who had the bus?
+                    raise SafetyFault(f"{fault}{self.busiest(axis.t_rx)}") from None
                 return
             if axis.profile.answers:  # a state machine's answer (CiA 402 start-up)
                 for arb, data in axis.profile.outbox():
@@ -85,6 +95,31 @@ class ControlLoop:
                 self.supervisor.accepted(msg.arbitration_id)
                 self._event(axis, event)
                 return
+        self._other(msg)
+
+    def _other(self, msg: can.Message) -> None:
+        """A frame of no axis's: its bits counted by id until the next valid position, so
+        that a silence can say who had the bus meanwhile."""
+        key = msg.arbitration_id | (EXTENDED if msg.is_extended_id else 0)
+        self.others[key] = self.others.get(key, 0) + frame_bits(len(msg.data), msg.is_extended_id)[0]
+
+    def busiest(self, since_ns: int) -> str:
+        """Who had the bus since ``since_ns`` (monotonic), where one id took most of it: the
+        words a feedback timeout adds; "" otherwise."""
+        if not self.others:
+            return ""
+        key, bits = max(self.others.items(), key=lambda kv: kv[1])
+        span = max(1, self.clock.ns() - since_ns) * 1e-9
+        share = bits / (span * self.bitrate)
+        if share < 0.5:
+            return ""
+        arb = key & ~EXTENDED
+        said = f"0x{arb:08X} (29-bit)" if key & EXTENDED else f"0x{arb:03X}"
+        return (
+            f": the bus is saturated by id {said}, {100 * min(share, 1.0):.0f} % of a "
+            f"{self.bitrate / 1e3:g} kbit/s bus meanwhile: a lower id wins every arbitration, so "
+            "no frame of ours or the drive's gets through"
+        )
 
     def _event(self, axis: Axis, event: Event) -> None:
         if isinstance(event, State):
@@ -111,6 +146,8 @@ class ControlLoop:
         except ForeignCommand as exc:
             raise SafetyFault(f"{exc}: another sender on the bus?" + self._which(axis)) from None
         axis.t_rx = self.port.t_rx
+        if self.others:
+            self.others.clear()
         if axis.first is None:
             axis.first = (sample, axis.t_rx)
         # only a position that passed every check

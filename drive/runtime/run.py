@@ -79,7 +79,10 @@ def make_loop(
     )
     watched = () if echo else own_ids(settings, axes, telemetry)
     port = Port(bus, log, axes[0].profile.message_name, watched, clock=clock)
-    return ControlLoop(port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop)
+    bitrate = settings.bus.get("bitrate") or 1e6  # a socketcand bus does not say: CAN's top rate
+    return ControlLoop(
+        port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop, float(bitrate)
+    )
 
 
 def _check_telemetry_ids(telemetry: TelemetryCodec, axes: list[Axis]) -> None:

@@ -35,6 +35,8 @@ class ServeSettings(Checked):
         "max_clients": (1, 1024),
         "queue_bytes": (1024, 16 * 2**20),
         "handshake_s": (0.01, 60.0),
+        "bitrate": (10_000, 1_000_000),
+        "tx_queue": (1, 100_000),
     }
 
     host: str = "127.0.0.1"
@@ -44,6 +46,8 @@ class ServeSettings(Checked):
     max_clients: int = 16  # one more is refused
     queue_bytes: int = 65536  # bytes queued for a client that does not read, then it is dropped
     handshake_s: float = 2.0  # to open the bus and enter raw mode, from connecting
+    bitrate: int = 1_000_000  # bit/s of the served bus: what it carries, frame by frame, lowest id first
+    tx_queue: int = 64  # frames a member (a drive, a client) may have waiting for the bus
 
     def rules(self) -> None:
         """Loopback unless remote serving is asked for; a channel name the protocol can carry."""

@@ -228,6 +228,17 @@ def tune(
         "axis": name,
         "axes": [settings.axis_name(a.node_id) for a in settings.axis_list()],
         "warning": warning,
+        **log_counts(run),
+        "candidates": scores,
+        "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},
+        "gains": gains,
+        "tracking": tracking,
+    }
+
+
+def log_counts(run: LoggedRun) -> dict[str, Any]:
+    """What the log held and what of it the loop's checks refused, as tune reports it."""
+    return {
         "frames": run.frames,
         "samples": run.samples,
         "invalid_frames": run.invalid_frames,
@@ -243,10 +254,6 @@ def tune(
         "refused": run.refused_line() or None,
         "torque_inferred_samples": run.inferred,
         "truth_frames": int(run.truth_index.size),
-        "candidates": scores,
-        "recommended": {"k1": best["k1"], "vartheta": best["vartheta"], "why": why},
-        "gains": gains,
-        "tracking": tracking,
     }
 
 

@@ -1,0 +1,128 @@
+"""The emulator's bus as a CAN bus: one frame on the wire at a time at its bitrate, the
+lowest id first, each member's transmit queue bounded.  Bus time is a simulated clock here:
+each rule to the nanosecond, no thread woken."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from drive.protocol.busload import frame_bits
+from emulator.hub import Hub, arbitration_key
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.ns = 0
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+class Member:
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.got: list[tuple[int, int]] = []  # (bus time, id)
+        self.clock: Clock | None = None
+
+    def deliver(self, msg: can.Message) -> None:
+        assert self.clock is not None
+        self.got.append((self.clock.ns, msg.arbitration_id))
+
+
+def frame(arb: int, extended: bool = False, dlc: int = 8) -> can.Message:
+    return can.Message(arbitration_id=arb, is_extended_id=extended, data=bytes(dlc))
+
+
+FRAME_NS = frame_bits(8)[1] * 1000  # an 8-byte 11-bit frame at 1 Mbit/s, worst case: 135 us
+
+
+Bus = tuple[Hub, Clock, Member, Member, Member]
+
+
+@pytest.fixture
+def bus() -> Bus:
+    clock = Clock()
+    hub = Hub(1_000_000, tx_queue=4, clock=clock)  # run by the test's thread
+    members = [Member(n) for n in ("controller", "flood", "listener")]
+    for m in members:
+        m.clock = clock
+        hub.join(m)
+    return hub, clock, *members
+
+
+def pump(hub: Hub, clock: Clock, until: int) -> None:
+    """The wire's thread, as it runs at each moment the wire frees."""
+    while clock.ns < until and hub.due_in() is not None:
+        clock.ns = min(until, max(clock.ns + 1, hub.free_at))
+        hub.advance()
+
+
+def test_a_frame_to_an_idle_wire_goes_at_once_and_holds_it_for_its_bits(bus: Bus) -> None:
+    hub, clock, controller, flood, listener = bus
+    assert hub.send(frame(0x101), controller)
+    assert listener.got == [(0, 0x101)] and flood.got == [(0, 0x101)] and controller.got == []
+    assert hub.free_at == FRAME_NS
+    assert hub.send(frame(0x102), flood)  # the wire is busy: it waits
+    assert listener.got == [(0, 0x101)]
+    pump(hub, clock, 10 * FRAME_NS)
+    assert listener.got[1] == (FRAME_NS, 0x102)
+
+
+def test_a_flood_of_higher_ids_delays_a_frame_by_the_one_on_the_wire_at_most(bus: Bus) -> None:
+    hub, clock, controller, flood, listener = bus
+    for _ in range(5):  # the first goes on the wire at once, four wait
+        assert hub.send(frame(0x7FF), flood)
+    assert not hub.send(frame(0x7FF), flood)  # its queue is full: refused, to it alone
+    clock.ns = FRAME_NS // 3  # the first 0x7FF is on the wire
+    assert hub.send(frame(0x101), controller)
+    pump(hub, clock, 20 * FRAME_NS)
+    order = [arb for _, arb in listener.got]
+    assert order == [0x7FF, 0x101, 0x7FF, 0x7FF, 0x7FF, 0x7FF]
+    assert listener.got[1][0] == FRAME_NS  # it waited for the frame on the wire, no more
+    assert hub.report()["senders"]["flood"]["refused"] == 1
+    report = hub.report()
+    assert report["senders"]["controller"]["max_wait_us"] == pytest.approx(
+        (FRAME_NS - FRAME_NS // 3) / 1e3, abs=0.1
+    )
+
+
+def test_a_flood_of_id_0_starves_everyone_else(bus: Bus) -> None:
+    hub, clock, controller, flood, listener = bus
+    assert hub.send(frame(0x101), controller)  # on the wire before the flood
+    for _ in range(4):
+        hub.send(frame(0x000), flood)
+    hub.send(frame(0x101), controller)
+    for step in range(1, 50):  # the flood keeps its queue full
+        clock.ns = step * FRAME_NS
+        while hub.send(frame(0x000), flood):
+            pass
+        hub.advance()
+    assert [arb for _, arb in listener.got].count(0x101) == 1  # the second never got the wire
+    assert all(arb == 0 for _, arb in listener.got[1:])
+    assert hub.report()["senders"]["flood"]["share"] > 0.95
+
+
+def test_the_wire_carries_no_more_than_its_bitrate(bus: Bus) -> None:
+    hub, clock, _, flood, listener = bus
+    sent = 0
+    for step in range(1000):
+        clock.ns = step * 10_000  # 10 us apart: far more than the wire carries
+        sent += hub.send(frame(0x7FF), flood)
+        hub.advance()
+    assert len(listener.got) <= clock.ns // FRAME_NS + 1
+    assert len(listener.got) >= clock.ns // FRAME_NS - 1
+    assert hub.report()["senders"]["flood"]["refused"] == 1000 - sent > 0
+
+
+@pytest.mark.parametrize(
+    ("a", "b"),
+    [
+        (frame(0x100), frame(0x101)),
+        (frame(0x101), frame(0x101 << 18, extended=True)),  # same base id: the 11-bit frame first
+        (frame(0x0FF << 18 | 0x3FFFF, extended=True), frame(0x100)),
+        (frame(0x00000101, extended=True), frame(0x001)),  # a 29-bit 0x101 is base id 0x000
+    ],
+)
+def test_arbitration_lets_the_lower_id_win(a: can.Message, b: can.Message) -> None:
+    assert arbitration_key(a) < arbitration_key(b)
