@@ -19,7 +19,7 @@ from typing import TextIO
 
 import can
 
-from drive.errors import FrameError
+from drive.errors import AnotherSender, FrameError
 from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
 from drive.protocol.profile import DriveProfile, Position, State
@@ -82,7 +82,7 @@ class View:
                 self._telemetry(msg)
                 return
             event = self.profile.listen(msg)
-        except FrameError:
+        except (FrameError, AnotherSender):  # corrupt, repeated, forged or replayed: shown, not used
             self.refused += 1
             return
         if isinstance(event, Position):

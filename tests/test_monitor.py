@@ -15,6 +15,7 @@ import can
 import pytest
 
 import drive
+from drive.core.encoder import quantum
 from drive.monitor import BARS, CLEAR, View, run_monitor, sparkline
 from drive.protocol.codec import Codec
 from drive.protocol.profile import BuiltinProfile
@@ -51,6 +52,29 @@ def test_the_view_of_a_logged_run_says_what_its_summary_says(tmp_path: Path) -> 
     last = [x for x in shown if x is not None][-1]
     assert last == pytest.approx(summary.theta1_hat, rel=1e-5)  # telemetry is float32
     assert any(line.startswith("estimates   x2hat") for line in view.lines())
+
+
+def test_the_view_of_an_attacked_run_shows_the_forged_frames_refused(tmp_path: Path) -> None:
+    """A frame that comes back after a later one interleaves with the drive's counters
+    (the loop's stop: two senders); the view counts it refused and goes on."""
+    log = tmp_path / "t.blf"
+    bus = can.Bus(interface="emulator")
+    try:
+        with drive.Loop(bus, {"controller": {"k1": 7.0}}, log=log) as loop:
+            loop.run(seconds=0.5)
+    finally:
+        bus.shutdown()
+    codec = Codec()
+    view = View(BuiltinProfile(codec, 16), codec, 1e6)
+    feedback = [m for m in can.LogReader(str(log)) if m.arbitration_id == codec.feedback.frame_id]
+    order = list(range(len(feedback)))
+    for k in range(50, len(order) - 2, 50):  # every 50th pair swapped: a skipped one comes back
+        order[k], order[k + 1] = order[k + 1], order[k]
+    for k in order:
+        view.feed(feedback[k])
+    assert view.refused >= len(feedback) // 50 - 1
+    last = codec.feedback.decode(feedback[-1].data).position * quantum(16)
+    assert view.position == pytest.approx(last, abs=1e-9)  # the drive's own frames still shown
 
 
 class _ListenOnly(can.BusABC):
