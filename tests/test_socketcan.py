@@ -32,6 +32,7 @@ from drive.runtime.run import make_axes, own_ids
 from drive.settings.controller import load_settings
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
+from tests.conftest import EMULATED_MOTOR
 from tests.test_hil import offline
 
 pytestmark = pytest.mark.vcan
@@ -165,7 +166,11 @@ def test_lockstep_on_vcan0_equals_the_offline_loop() -> None:
     node = DriveNode(EmulatorSettings(mode="lockstep"), node_bus, CODEC)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
-    overrides: dict[str, Any] = {"duration_s": 0.5, "controller": {"k1": 3.0}, "feedback_wait_s": 30.0}
+    overrides: dict[str, Any] = {
+        "duration_s": 0.5,
+        "controller": {"k1": 3.0, **EMULATED_MOTOR},  # a kernel bus: the motor's figures stated
+        "feedback_wait_s": 30.0,
+    }
     try:
         summary = run_controller(
             None, overrides, {"interface": "socketcan", "channel": CHANNEL}, threading.Event()
@@ -194,7 +199,9 @@ def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:
         assert emulator.stdout is not None
         assert emulator.stdout.readline().startswith("emulator: lugre plant, lockstep")
         config = tmp_path / "controller.yaml"
-        config.write_text(yaml.safe_dump({"feedback_wait_s": 30.0, "controller": {"k1": 3.0}}))
+        config.write_text(
+            yaml.safe_dump({"feedback_wait_s": 30.0, "controller": {"k1": 3.0, **EMULATED_MOTOR}})
+        )
         run = [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"]
         procs = {
             "run": subprocess.Popen([*run, "-i", "socketcan", "-c", CHANNEL, "--duration", "0.3"], **PIPES),
