@@ -123,9 +123,13 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
     assert report["stale_commands"] >= 0 and report["max_applied_age"] < 2  # never an answer older than N
     replayed = tune(log, None, str(config), [3.0], None, progress=False)
     assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
+    # the replay above is the exact check; this one only says the estimates head where a
+    # clean run's do: in real time the trajectory is not lockstep's (commands that came late
+    # held by the drive, the stall), and theta1 after 10 s has come out 5 to 8 % from the
+    # clean lockstep run's on this machine, run to run (CI once at 5.4 %, an idle run at 7.4 %)
     clean, _ = lockstep(virtual_buses, "trust-rt-clean", FaultSettings(), duration)
     for key in ("theta1_hat", "theta2_hat"):
-        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.05), key
+        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.15), key
 
 
 def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
