@@ -9,6 +9,9 @@ behaviour (the test suite runs on both builds).  What is not listed stays interp
 - An editable install (``pip install -e .``) is always pure, so that an edited ``.py``
   is what runs; ``python scripts/compiled_tree.py DIR`` makes a compiled copy of the tree.
 - Where the C compiler fails, the build says so in one line and goes on pure.
+
+Beside them, ``KERNELS``: C written by hand where mypyc cannot help (numpy arrays in a
+loop), each with a Python twin that runs where it is not built.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import os
 import sys
 from typing import Any
 
-from setuptools import setup
+from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 # each with why it runs every sample (docs/compiled-build.md says the rules this imposes)
@@ -60,6 +63,16 @@ COMPILED = [
     "emulator/plants/lugre.py",
     # the offline closed loop, a step a sample
     "emulator/simulate.py",
+    # a log read for tuning and reports, a frame at a time
+    "drive/tuning/traffic.py",
+]
+
+# no fused multiply-add: it would round otherwise than Python's and numpy's multiply, add
+STRICT_FLOAT = ["/fp:precise"] if sys.platform == "win32" else ["-O3", "-ffp-contract=off"]
+KERNELS = [
+    # the replay of a tuning grid: the observer over a log for a hundred candidates (its
+    # twin: the numpy path of drive/tuning/replay.py's replay_many)
+    ("drive.tuning._replay_kernel", "drive/tuning/_replay_kernel.c"),
 ]
 
 
@@ -94,7 +107,8 @@ def ext_modules() -> list[Any]:
         return []
     # the build's own environment holds mypy alone: the dependencies' types are unknown
     # there, so it reads no config (the project's strict check is CI's, on the source)
-    return list(mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3"))
+    kernels = [Extension(name, [source], extra_compile_args=STRICT_FLOAT) for name, source in KERNELS]
+    return [*mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3"), *kernels]
 
 
 setup(ext_modules=ext_modules(), cmdclass={"build_ext": OptionalBuildExt})

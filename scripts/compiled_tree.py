@@ -44,8 +44,13 @@ def build_wheel(source: Path, into: Path) -> Path:
 
 
 def expected(root: Path) -> set[str]:
-    """The modules setup.py compiles, as module paths without their suffix."""
+    """The modules setup.py compiles with mypyc, as module paths without their suffix."""
     return {m.removesuffix(".py") for m in re.findall(r'"([\w/]+\.py)"', (root / "setup.py").read_text())}
+
+
+def kernels(root: Path) -> set[str]:
+    """The C extensions setup.py builds from hand-written C, as module paths."""
+    return {m.removesuffix(".c") for m in re.findall(r'"([\w/]+\.c)"', (root / "setup.py").read_text())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         with zipfile.ZipFile(wheel) as whl:
             extensions = [n for n in whl.namelist() if n.endswith(".so")]
             modules = {n.split(".", 1)[0] for n in extensions if "/" in n}  # the shared library is at the top
-            listed = expected(HERE)
+            listed = expected(HERE) | kernels(HERE)
             if modules != listed:
                 raise SystemExit(
                     f"compiled_tree: {wheel}: its compiled modules are not setup.py's: "

@@ -9,6 +9,7 @@ bit: a semantic difference of the compiler would show there.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from drive.base.version import compiled
-from scripts.compiled_tree import expected
+from scripts.compiled_tree import expected, kernels
 
 ROOT = Path(__file__).resolve().parents[1]
 LISTED = sorted(expected(ROOT))
@@ -88,6 +89,9 @@ def test_the_build_is_all_or_nothing() -> None:
     kinds = {
         m: not (importlib.import_module(m.replace("/", ".")).__file__ or "").endswith(".py") for m in LISTED
     }
+    # the hand-written C beside them: built with them, or absent (its Python twin runs)
+    for kernel in kernels(ROOT):
+        kinds[kernel] = importlib.util.find_spec(kernel.replace("/", ".")) is not None
     assert len(set(kinds.values())) == 1, kinds
     assert compiled() == next(iter(kinds.values()))
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
+from drive.errors import ConfigError
 from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from drive.settings.emulator import EmulatorSettings
@@ -366,6 +367,41 @@ def test_the_grid_in_one_pass_equals_each_candidate_replayed_alone(logged_run: P
             assert np.allclose(a, b, rtol=1e-9, atol=1e-12), (together.k1, together.vartheta, key)
         assert together.horizon_rms_counts == pytest.approx(alone.horizon_rms_counts, rel=1e-9)
         assert together.scores(run)["settle_s"] == alone.scores(run)["settle_s"]
+
+
+@pytest.mark.parametrize("count_cell", [True, False])
+def test_the_c_replay_computes_what_the_numpy_one_does(logged_run: Path, count_cell: bool) -> None:
+    """The wheel's C loops and the numpy path (an editable install's) give every candidate
+    the same series and scores, diverging ones included; the C ones split the candidates
+    over threads, and a candidate's figures do not depend on its share."""
+    import dataclasses
+
+    from drive.tuning.replay import KERNEL_BUILT, replay, replay_many
+    from drive.tuning.tune import online_settings, replay_setup
+
+    if not KERNEL_BUILT:
+        pytest.skip("the pure build: the C replay is not built (bash .ci/run tests it on the wheel)")
+    online = online_settings(logged_run, None)
+    run = online.read()
+    _, spec = online.axis(None)
+    setup = dataclasses.replace(replay_setup(online.settings, spec), count_cell=count_cell)
+    grid = [(k1, v) for k1 in (0.01, 1.0, 7.0, 30.0) for v in (20.0, 100.0, 1e6)]  # 0.01: slow; 1e6: sign
+    kernel, numpy_path = (
+        replay_many(run, setup, grid, engine="kernel"),
+        replay_many(run, setup, grid, engine="numpy"),
+    )
+    for k, n in zip(kernel, numpy_path, strict=True):
+        for key in ("x2hat", "theta1", "theta2", "excitation", "residual_counts"):
+            a, b = getattr(k, key), getattr(n, key)
+            assert np.array_equal(np.isfinite(a), np.isfinite(b)), (k.k1, k.vartheta, key)
+            assert np.allclose(a, b, rtol=1e-8, atol=1e-12, equal_nan=True), (k.k1, k.vartheta, key)
+        assert k.horizon_rms_counts == pytest.approx(n.horizon_rms_counts, rel=1e-9, nan_ok=True)
+        assert k.scores(run)["settle_s"] == n.scores(run)["settle_s"]
+    alone = replay(run, setup, 7.0, 100.0)  # libm's tanh on both sides: equal to the bit
+    together = kernel[grid.index((7.0, 100.0))]
+    assert np.array_equal(together.x2hat, alone.x2hat) and np.array_equal(together.theta2, alone.theta2)
+    with pytest.raises(ConfigError, match="replay engine 'fortran'"):
+        replay_many(run, setup, grid, engine="fortran")
 
 
 def test_tracking_gains_predicted_on_the_identified_plant_track_as_running_them(tmp_path: Path) -> None:

@@ -9,9 +9,12 @@ holds the emulator's truth frames, the true speed error is reported too.
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +25,12 @@ from drive.core.excitation import ExcitationMonitor, level_series
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.errors import ConfigError
 from drive.tuning.traffic import LoggedRun
+
+try:  # the replay's loops in C (drive/tuning/_replay_kernel.c), where the wheel built them
+    from drive.tuning import _replay_kernel as _kernel
+except ImportError:
+    _kernel = None  # type: ignore[assignment]
+KERNEL_BUILT = _kernel is not None
 
 SETTLE_BAND = 0.05  # relative band around the final estimate that counts as settled
 RESIDUAL_TIE = 0.02  # residuals closer than this (relative) do not rank candidates
@@ -154,78 +163,159 @@ def replay_many(
     candidates: list[tuple[float, float]],
     progress: Callable[[float], None] | None = None,
     horizon: int = HORIZON,
+    engine: str | None = None,
 ) -> list[ReplayResult]:
-    """:func:`replay` of every ``(k1, vartheta)`` candidate in one pass over the log, the
-    candidates side by side in numpy arrays: the same expressions, so each result equals
-    its one-at-a-time replay to the last bits of rounding (``tests/test_tuning.py``)."""
+    """:func:`replay` of every ``(k1, vartheta)`` candidate in one pass over the log: the
+    same expressions, so each result equals its one-at-a-time replay to the last bits of
+    rounding (``tests/test_tuning.py``).
+
+    ``engine``: ``"kernel"``, the C loops of ``drive/tuning/_replay_kernel.c`` (built into
+    the wheel), the candidates split over the processor's cores; ``"numpy"``, the candidates
+    side by side in numpy arrays (an editable install or a pure wheel, where the kernel is
+    not built); ``None``, the kernel where it is built."""
     if not candidates:
         return []
-    k1 = np.array([c[0] for c in candidates], dtype=float)
-    v = np.array([c[1] for c in candidates], dtype=float)
-    q = quantum(setup.encoder_bits)
-    y = run.position
-    n, m = y.size, k1.size
-    x2h, t1, t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-    x2h[0], t1[0], t2[0] = _starts(setup, candidates, float(y[0]))
-    since = run.samples_since.astype(float)
-    h_all = since * setup.dt
-    u_all = run.torque_sum / (np.maximum(since, 1.0) * setup.inertia)
-    dy_all = np.diff(y, prepend=y[0])
-    tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    # each candidate's own position in its count's cell (CountCell), where the run had one
-    cell = setup.count_cell
-    half = CountCell(q).half
-    held, last, fed = np.full(m, float(y[0])), np.empty(m), np.empty(m)
-    mul, sub, add = np.multiply, np.subtract, np.add
-    step = max(1, n // 20)
-    inputs = zip(u_all.tolist(), h_all.tolist(), dy_all.tolist(), y.tolist(), strict=True)
-    next(inputs)
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate goes to inf, alone
-        for i, (u, h, dy, yi) in enumerate(inputs, start=1):
-            # FrictionObserver.update for every candidate, its expressions in its order; a
-            # few ufuncs into buffers, since at a hundred candidates each call's overhead
-            # is the cost
-            xp, a1, a2, row = x2h[i - 1], t1[i - 1], t2[i - 1], x2h[i]
-            mul(v, xp, out=tv)
-            np.tanh(tv, out=tv)
-            mul(a1, xp, out=acc)
-            sub(u, acc, out=acc)
-            mul(a2, tv, out=tmp)
-            acc -= tmp  # u - th1 x - th2 tanh(v x)
-            mul(h, xp, out=w)
-            if cell:  # CountCell.increment: the prediction held within the cell's inner half
-                held, last = last, held
-                add(last, w, out=held)
-                # np.clip's Python wrappers cost more than the two ufuncs at this size
-                np.minimum(np.maximum(held, yi - half, out=held), yi + half, out=held)
-                sub(held, last, out=fed)
-                w -= fed
-            else:
-                w -= dy  # h x - dy
-            mul(h, acc, out=row)
-            row += xp
-            mul(k1, w, out=tmp)
-            row -= tmp  # x + h accel - k1 w
-            w *= v
-            mul(w, xp, out=tmp)
-            add(a1, tmp, out=t1[i])
-            mul(w, tv, out=tmp)
-            add(a2, tmp, out=t2[i])
-            if progress is not None and i % step == 0:
-                progress(i / n)
-        resid = _one_sample_residuals(x2h, t1, t2, v, h_all, u_all, dy_all, q)
-        horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
-        # one candidate at a time, its speeds copied out (a column fits the cache, and the
-        # copy reuses the last one's memory): no transposed array of them all is made
-        window, dt = setup.excitation_window, setup.dt
-        levels = [level_series(np.ascontiguousarray(x2h[:, j]), window, dt, float(v[j])) for j in range(m)]
+    if engine is None:
+        engine = "kernel" if KERNEL_BUILT else "numpy"
+    if engine not in ("kernel", "numpy") or (engine == "kernel" and not KERNEL_BUILT):
+        raise ConfigError(
+            f"replay engine {engine!r}: expected 'numpy'" + (" or 'kernel'" if KERNEL_BUILT else "")
+        )
+    grid = _Grid(run, setup, candidates)
+    if engine == "kernel":
+        levels, resid, horizons = grid.kernel(horizon, progress)
+    else:
+        levels, resid, horizons = grid.numpy(horizon, progress)
     results = []
     t = run.index * setup.dt
     for j, (a, b) in enumerate(candidates):  # each candidate's series: its column, a view
-        result = ReplayResult(a, b, t, x2h[:, j], t1[:, j], t2[:, j], levels[j], resid[:, j])
+        result = ReplayResult(a, b, t, grid.x2h[:, j], grid.t1[:, j], grid.t2[:, j], levels[j], resid[:, j])
         result.horizon, result.horizon_rms_counts = horizon, float(horizons[j])
         results.append(result)
     return results
+
+
+class _Grid:
+    """The candidates' estimates over a log, one row a sample, one column a candidate, and
+    the series both engines start from."""
+
+    def __init__(self, run: LoggedRun, setup: ReplaySetup, candidates: list[tuple[float, float]]) -> None:
+        self.run, self.setup = run, setup
+        self.k1 = np.array([c[0] for c in candidates], dtype=float)
+        self.v = np.array([c[1] for c in candidates], dtype=float)
+        self.q = quantum(setup.encoder_bits)
+        y = run.position
+        n, m = y.size, self.k1.size
+        self.x2h, self.t1, self.t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+        self.x2h[0], self.t1[0], self.t2[0] = _starts(setup, candidates, float(y[0]))
+        self.since = run.samples_since.astype(float)
+        self.h = self.since * setup.dt
+        self.u = run.torque_sum / (np.maximum(self.since, 1.0) * setup.inertia)
+        self.dy = np.diff(y, prepend=y[0])
+
+    def kernel(
+        self, horizon: int, progress: Callable[[float], None] | None
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """The C loops, each over a share of the candidates in its own thread (they release
+        the interpreter's lock, and a candidate's figures do not depend on the split)."""
+        run, setup, v = self.run, self.setup, self.v
+        y = np.ascontiguousarray(run.position, dtype=float)
+        n, m = self.x2h.shape
+        resid, level = np.zeros((n, m)), np.empty((n, m))
+        held = np.full(m, float(y[0]))
+        half = CountCell(self.q).half
+        probe = ExcitationMonitor(setup.excitation_window, setup.dt, 1.0)  # its window, in blocks
+        args = (self.u, self.h, self.dy, y, self.k1, v, self.x2h, self.t1, self.t2, resid, level, held)
+        rest = (setup.count_cell, half, self.q, setup.dt, probe.blocks, probe.block)
+        _across(m, lambda j0, j1: _kernel.observe(*args, *rest, j0, j1))
+        if progress is not None:
+            progress(0.6)
+        sums = np.zeros(m)
+        start = int(0.2 * n)
+        count = len(range(start, n - horizon, ANCHOR_STRIDE))
+        frame = (y, self.u, self.h, v, self.x2h, self.t1, self.t2, sums)
+        _across(m, lambda j0, j1: _kernel.horizon(*frame, horizon, start, ANCHOR_STRIDE, j0, j1))
+        horizons = np.sqrt(sums / count) / self.q if count else np.full(m, math.nan)
+        if progress is not None:
+            progress(1.0)
+        return [level[:, j] for j in range(m)], resid, horizons
+
+    def numpy(
+        self, horizon: int, progress: Callable[[float], None] | None
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """The candidates side by side in numpy arrays, a sample at a time."""
+        run, setup, k1, v, q = self.run, self.setup, self.k1, self.v, self.q
+        x2h, t1, t2 = self.x2h, self.t1, self.t2
+        y = run.position
+        n, m = x2h.shape
+        tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+        # each candidate's own position in its count's cell (CountCell), where the run had one
+        cell = setup.count_cell
+        half = CountCell(q).half
+        held, last, fed = np.full(m, float(y[0])), np.empty(m), np.empty(m)
+        mul, sub, add = np.multiply, np.subtract, np.add
+        step = max(1, n // 20)
+        inputs = zip(self.u.tolist(), self.h.tolist(), self.dy.tolist(), y.tolist(), strict=True)
+        next(inputs)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate goes to inf, alone
+            for i, (u, h, dy, yi) in enumerate(inputs, start=1):
+                # FrictionObserver.update for every candidate, its expressions in its order; a
+                # few ufuncs into buffers, since at a hundred candidates each call's overhead
+                # is the cost
+                xp, a1, a2, row = x2h[i - 1], t1[i - 1], t2[i - 1], x2h[i]
+                mul(v, xp, out=tv)
+                np.tanh(tv, out=tv)
+                mul(a1, xp, out=acc)
+                sub(u, acc, out=acc)
+                mul(a2, tv, out=tmp)
+                acc -= tmp  # u - th1 x - th2 tanh(v x)
+                mul(h, xp, out=w)
+                if cell:  # CountCell.increment: the prediction held within the cell's inner half
+                    held, last = last, held
+                    add(last, w, out=held)
+                    # np.clip's Python wrappers cost more than the two ufuncs at this size
+                    np.minimum(np.maximum(held, yi - half, out=held), yi + half, out=held)
+                    sub(held, last, out=fed)
+                    w -= fed
+                else:
+                    w -= dy  # h x - dy
+                mul(h, acc, out=row)
+                row += xp
+                mul(k1, w, out=tmp)
+                row -= tmp  # x + h accel - k1 w
+                w *= v
+                mul(w, xp, out=tmp)
+                add(a1, tmp, out=t1[i])
+                mul(w, tv, out=tmp)
+                add(a2, tmp, out=t2[i])
+                if progress is not None and i % step == 0:
+                    progress(i / n)
+            resid = _one_sample_residuals(x2h, t1, t2, v, self.h, self.u, self.dy, q)
+            horizons = _horizon_residuals(run, x2h, t1, t2, v, setup, horizon)
+            # one candidate at a time, its speeds copied out (a column fits the cache, and the
+            # copy reuses the last one's memory): no transposed array of them all is made
+            window, dt = setup.excitation_window, setup.dt
+            levels = [
+                level_series(np.ascontiguousarray(x2h[:, j]), window, dt, float(v[j])) for j in range(m)
+            ]
+        return levels, resid, horizons
+
+
+def _across(m: int, call: Callable[[int, int], None]) -> None:
+    """``call(j0, j1)`` over the candidates ``0 <= j < m`` split in one share a core, each
+    share in its own thread (the calling one takes the first)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    parts = max(1, min(cores, m))
+    bounds = [m * k // parts for k in range(parts + 1)]
+    shares = list(itertools.pairwise(bounds))
+    if parts == 1:
+        call(0, m)
+        return
+    with ThreadPoolExecutor(parts - 1) as pool:
+        others = [pool.submit(call, j0, j1) for j0, j1 in shares[1:]]
+        call(*shares[0])
+        for f in others:
+            f.result()
 
 
 def _starts(

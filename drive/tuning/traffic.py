@@ -125,7 +125,6 @@ class _Series:
                 self.timeline.report(sample - 1, event.applied_age, strict=False)
             self.since.append(sample - last)
             self.torque_sum.append(self.timeline.torque_sum(last, sample))
-            self.run.feedback_gaps += sample - last - 1
         else:
             self.since.append(0)
             self.torque_sum.append(0.0)
@@ -141,6 +140,9 @@ class _Series:
         run.counts = np.asarray(self.counts)
         run.position = np.asarray(self.position)
         run.samples_since = np.asarray(self.since)
+        run.feedback_gaps = (
+            int(run.samples_since[1:].sum()) - (run.samples_since.size - 1) if self.since else 0
+        )
         run.torque_sum = np.asarray(self.torque_sum)
         answered = [self.commands.get(i, (math.nan, math.nan)) for i in self.index]
         run.torque = np.asarray([a[0] for a in answered])
@@ -170,6 +172,10 @@ class _Reader(_Series):
         self.first: tuple[Position, int, float] | None = None  # newest position before Enabled
         self.held_command: tuple[int, float, float] | None = None  # the last command, not yet recorded
         self.last_counter: int | None = None
+        self.feedback_id, self.status_id = codec.feedback.frame_id, codec.status.frame_id
+        self.command_id, self.control_id = codec.command.frame_id, codec.control.frame_id
+        self.unprotected = {*codec.telemetry.ids, codec.truth.frame_id}
+        self.in_counts = codec.roles.position_unit == "counts"
 
     def _flush_command(self) -> None:
         if self.held_command is not None:
@@ -188,7 +194,7 @@ class _Reader(_Series):
         return True
 
     def take(self, msg: can.Message) -> None:
-        if self.foreign(msg):
+        if self.directional and msg.is_rx and msg.arbitration_id in self.own and self.foreign(msg):
             return
         try:
             self._take(msg)
@@ -198,46 +204,52 @@ class _Reader(_Series):
             self.refuse(REPEATED if exc.repeated else CORRUPT, str(exc))
 
     def _take(self, msg: can.Message) -> None:
-        codec = self.codec
+        # every frame of a log passes here: the common ones first, each decoded once
         arb = msg.arbitration_id
-        data = bytes(msg.data)
-        t = float(msg.timestamp)
-        stopping = arb == codec.control.frame_id and self.held_command is not None and self.running
-        if (
-            stopping and codec.control.decode(data).command is ControlCommand.DISABLE
-        ):  # the safe stop: the run ends
-            self.ended = True
-            return
-        self._flush_command()
-        if arb == codec.command.frame_id:
-            cmd = codec.command.decode(data)
+        if self.held_command is not None:
+            if (
+                arb == self.control_id
+                and self.running
+                and self.codec.control.decode(bytes(msg.data)).command is ControlCommand.DISABLE
+            ):  # the safe stop: the run ends
+                self.ended = True
+                return
+            self._flush_command()
+        if arb == self.feedback_id or arb == self.status_id:
+            self._drive(msg)
+        elif arb == self.command_id:
+            torque, counter, sample = self.codec.command.fields(bytes(msg.data))  # TorqueCommand's
             if self.last_counter is not None:
-                self.run.command_gaps += max(0, ((cmd.counter - self.last_counter) & 0xF) - 1)
-            self.last_counter = cmd.counter
+                self.run.command_gaps += max(0, ((counter - self.last_counter) & 0xF) - 1)
+            self.last_counter = counter
             if self.running:
-                self.held_command = (self.profile.clock.near(cmd.sample), cmd.torque, t)
-            return
-        if arb in codec.telemetry.ids or arb == codec.truth.frame_id:
+                self.held_command = (self.profile.clock.near(sample), torque, float(msg.timestamp))
+        elif arb in self.unprotected:
             try:
-                self._unprotected(arb, data)
+                self._unprotected(arb, bytes(msg.data))
             except FrameError:  # another protocol's frame on the same id (CiA 402 RPDO1 of node 1)
                 self.run.foreign_frames += 1
-            return
-        if arb not in (codec.feedback.frame_id, codec.status.frame_id):
-            return
-        event = self.profile.handle(msg)  # what it refuses, take() counts
-        if isinstance(event, State):
-            if not self.running and event.state == DriveState.ENABLED:
-                self.running = True
-                if self.first is not None:
-                    self._observe(*self.first)
-            return
+
+    def _drive(self, msg: can.Message) -> None:
+        """A feedback or status frame, through the loop's own checks (what they refuse,
+        :meth:`take` counts)."""
+        event = self.profile.handle(msg)
         if isinstance(event, Position):
-            counts = int(codec.feedback.decode(data).position)
+            t = float(msg.timestamp)
+            # the position signal: in counts, from the position in rad (counts times the
+            # quantum, exactly undone), else decoded again
+            if self.in_counts:
+                counts = round(event.value / self.profile.q)
+            else:
+                counts = int(self.codec.feedback.decode(bytes(msg.data)).position)
             if self.running:
                 self._observe(event, counts, t)
             else:
                 self.first = (event, counts, t)
+        elif isinstance(event, State) and not self.running and event.state == DriveState.ENABLED:
+            self.running = True
+            if self.first is not None:
+                self._observe(*self.first)
 
     def _unprotected(self, arb: int, data: bytes) -> None:
         codec = self.codec
