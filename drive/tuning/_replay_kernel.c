@@ -68,14 +68,14 @@ typedef struct {
     double dt;
 } Window;
 
-static inline void level_row(const Window *w, Py_ssize_t count, const double *x, Py_ssize_t x_stride,
+static inline void level_row(const Window *w, Py_ssize_t count, const double *x, Py_ssize_t stride,
                              const double *tv, double *out) {
     const Py_ssize_t whole = count / w->block - w->blocks, begin = (whole > 0 ? whole : 0) * w->block;
     double *now = w->sums + 3 * w->width * (count % w->ring);
     const double *before = w->sums + 3 * w->width * ((count - 1) % w->ring);
     const double *then = w->sums + 3 * w->width * (begin % w->ring);
     for (Py_ssize_t j = 0; j < w->width; j++) {
-        const double xj = x[j * x_stride], t = tv[j];
+        const double xj = x[j * stride], t = tv[j];
         double *s = now + 3 * j;
         const double *b = before + 3 * j, *o = then + 3 * j;
         s[0] = b[0] + xj * xj;
@@ -83,15 +83,16 @@ static inline void level_row(const Window *w, Py_ssize_t count, const double *x,
         s[2] = b[2] + t * t;
         const double m11 = (s[0] - o[0]) * w->dt, m12 = (s[1] - o[1]) * w->dt, m22 = (s[2] - o[2]) * w->dt;
         const double lvl = 0.5 * (m11 + m22) - hypot(0.5 * (m11 - m22), m12);
-        out[j] = (isnan(lvl) || lvl > 0.0) ? lvl : 0.0; /* np.maximum(0, lvl) */
+        out[j * stride] = (isnan(lvl) || lvl > 0.0) ? lvl : 0.0; /* np.maximum(0, lvl) */
     }
 }
 
 /*
  * observe(u, h, dy, y, k1, v, x2h, t1, t2, resid, level, held, cell, half, q, dt, blocks, block, j0, j1)
  *
- * FrictionObserver.update of candidates j0 <= j < j1 over samples 1..n-1; rows 0 of x2h, t1,
- * t2 hold the starts, held each candidate's position in its count's cell (CountCell) where
+ * FrictionObserver.update of candidates j0 <= j < j1 over samples 1..n-1.  The series are
+ * m x n, a candidate's a row (contiguous, as its scores read it); column 0 of x2h, t1, t2
+ * holds the starts, held each candidate's position in its count's cell (CountCell) where
  * cell is true.  resid gets the one-sample residual in counts of each sample (row 0 left),
  * level the excitation level after each sample (a window of ``blocks`` blocks of ``block``
  * samples, dt each), from the same tanh(v x) the update takes.
@@ -144,22 +145,22 @@ static PyObject *observe(PyObject *self, PyObject *args) {
         memset(win.sums, 0, sizeof(double) * 3 * (size_t)width); /* the sums before the first sample */
     }
     for (Py_ssize_t i = 1; i <= n; i++) {
-        const Py_ssize_t prev = (i - 1) * m;
+        const Py_ssize_t prev = i - 1; /* candidate j's sample i: [j * n + i] */
         for (Py_ssize_t j = j0; j < j1; j++) {
-            tv[j - j0] = tanh(v[j] * x2h[prev + j]);
+            tv[j - j0] = tanh(v[j] * x2h[j * n + prev]);
         }
-        level_row(&win, i, x2h + prev + j0, 1, tv, level + prev + j0); /* after sample i - 1 */
+        level_row(&win, i, x2h + j0 * n + prev, n, tv, level + j0 * n + prev); /* after sample i - 1 */
         if (i == n) {
             break;
         }
         const double ui = u[i], hi = h[i], dyi = dy[i], yi = y[i];
         const double c = 0.5 * hi * hi, lo = yi - half, top = yi + half;
-        const Py_ssize_t row = i * m;
         for (Py_ssize_t j = j0; j < j1; j++) {
-            const double xp = x2h[prev + j], a1 = t1[prev + j], a2 = t2[prev + j], tvj = tv[j - j0];
+            const Py_ssize_t at = j * n + i;
+            const double xp = x2h[at - 1], a1 = t1[at - 1], a2 = t2[at - 1], tvj = tv[j - j0];
             const double acc = (ui - a1 * xp) - a2 * tvj; /* u - th1 x - th2 tanh(v x) */
             double w = hi * xp;
-            resid[row + j] = (dyi - (w + acc * c)) / q;
+            resid[at] = (dyi - (w + acc * c)) / q;
             if (cell) { /* CountCell.increment: the prediction held within the cell's inner half */
                 const double last = held[j];
                 const double now = np_min(np_max(last + w, lo), top);
@@ -168,10 +169,10 @@ static PyObject *observe(PyObject *self, PyObject *args) {
             } else {
                 w -= dyi; /* h x - dy */
             }
-            x2h[row + j] = (hi * acc + xp) - k1[j] * w; /* x + h accel - k1 w */
+            x2h[at] = (hi * acc + xp) - k1[j] * w; /* x + h accel - k1 w */
             w *= v[j];
-            t1[row + j] = a1 + w * xp;
-            t2[row + j] = a2 + w * tvj;
+            t1[at] = a1 + w * xp;
+            t2[at] = a2 + w * tvj;
         }
     }
     Py_END_ALLOW_THREADS
@@ -219,7 +220,8 @@ static PyObject *horizon(PyObject *self, PyObject *args) {
     const double *x2h = a[4].data, *t1 = a[5].data, *t2 = a[6].data;
     double *out = a[7].data;
     const Py_ssize_t width = j1 - j0;
-    double *x = width ? malloc(sizeof(double) * 2 * (size_t)width) : NULL, *p = x + width;
+    double *x = width ? malloc(sizeof(double) * 4 * (size_t)width) : NULL;
+    double *p = x + width, *a1 = x + 2 * width, *a2 = x + 3 * width; /* at the anchor */
     if (width && x == NULL) {
         release(a, 8);
         return PyErr_NoMemory();
@@ -229,15 +231,16 @@ static PyObject *horizon(PyObject *self, PyObject *args) {
         out[j] = 0.0;
     }
     for (Py_ssize_t i = start; i < n - steps; i += stride) {
-        const double *x0 = x2h + i * m + j0, *a1 = t1 + i * m + j0, *a2 = t2 + i * m + j0, *vj = v + j0;
         for (Py_ssize_t j = 0; j < width; j++) {
-            x[j] = x0[j];
+            x[j] = x2h[(j0 + j) * n + i];
+            a1[j] = t1[(j0 + j) * n + i];
+            a2[j] = t2[(j0 + j) * n + i];
             p[j] = y[i];
         }
         for (Py_ssize_t s = i + 1; s <= i + steps; s++) {
             const double us = u[s], hs = h[s];
             for (Py_ssize_t j = 0; j < width; j++) {
-                const double accel = (us - a1[j] * x[j]) - a2[j] * tanh(vj[j] * x[j]);
+                const double accel = (us - a1[j] * x[j]) - a2[j] * tanh(v[j0 + j] * x[j]);
                 p[j] = p[j] + hs * x[j];
                 x[j] = x[j] + hs * accel;
             }

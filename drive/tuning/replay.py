@@ -182,22 +182,27 @@ def replay_many(
             f"replay engine {engine!r}: expected 'numpy'" + (" or 'kernel'" if KERNEL_BUILT else "")
         )
     grid = _Grid(run, setup, candidates)
-    if engine == "kernel":
-        levels, resid, horizons = grid.kernel(horizon, progress)
-    else:
-        levels, resid, horizons = grid.numpy(horizon, progress)
+    series = grid.kernel(horizon, progress) if engine == "kernel" else grid.numpy(horizon, progress)
+    x2h, t1, t2, levels, resid, horizons = series
     results = []
     t = run.index * setup.dt
-    for j, (a, b) in enumerate(candidates):  # each candidate's series: its column, a view
-        result = ReplayResult(a, b, t, grid.x2h[:, j], grid.t1[:, j], grid.t2[:, j], levels[j], resid[:, j])
+    for j, (a, b) in enumerate(candidates):
+        result = ReplayResult(a, b, t, x2h[j], t1[j], t2[j], levels[j], resid[j])
         result.horizon, result.horizon_rms_counts = horizon, float(horizons[j])
         results.append(result)
     return results
 
 
+# each candidate's x2hat, theta1, theta2, excitation and one-sample residual series, and
+# its horizon residual
+Series = tuple[
+    list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray], np.ndarray
+]
+
+
 class _Grid:
-    """The candidates' estimates over a log, one row a sample, one column a candidate, and
-    the series both engines start from."""
+    """The candidates of a grid over a log: the inputs both engines take, and where each
+    candidate starts."""
 
     def __init__(self, run: LoggedRun, setup: ReplaySetup, candidates: list[tuple[float, float]]) -> None:
         self.run, self.setup = run, setup
@@ -205,27 +210,27 @@ class _Grid:
         self.v = np.array([c[1] for c in candidates], dtype=float)
         self.q = quantum(setup.encoder_bits)
         y = run.position
-        n, m = y.size, self.k1.size
-        self.x2h, self.t1, self.t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-        self.x2h[0], self.t1[0], self.t2[0] = _starts(setup, candidates, float(y[0]))
+        self.n, self.m = y.size, self.k1.size
+        self.starts = _starts(setup, candidates, float(y[0]))
         self.since = run.samples_since.astype(float)
         self.h = self.since * setup.dt
         self.u = run.torque_sum / (np.maximum(self.since, 1.0) * setup.inertia)
         self.dy = np.diff(y, prepend=y[0])
 
-    def kernel(
-        self, horizon: int, progress: Callable[[float], None] | None
-    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    def kernel(self, horizon: int, progress: Callable[[float], None] | None) -> Series:
         """The C loops, each over a share of the candidates in its own thread (they release
-        the interpreter's lock, and a candidate's figures do not depend on the split)."""
+        the interpreter's lock, and a candidate's figures do not depend on the split); a
+        candidate's series is a row, contiguous, as its scores read it."""
         run, setup, v = self.run, self.setup, self.v
         y = np.ascontiguousarray(run.position, dtype=float)
-        n, m = self.x2h.shape
-        resid, level = np.zeros((n, m)), np.empty((n, m))
+        n, m = self.n, self.m
+        x2h, t1, t2 = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
+        x2h[:, 0], t1[:, 0], t2[:, 0] = self.starts
+        resid, level = np.zeros((m, n)), np.empty((m, n))
         held = np.full(m, float(y[0]))
         half = CountCell(self.q).half
         probe = ExcitationMonitor(setup.excitation_window, setup.dt, 1.0)  # its window, in blocks
-        args = (self.u, self.h, self.dy, y, self.k1, v, self.x2h, self.t1, self.t2, resid, level, held)
+        args = (self.u, self.h, self.dy, y, self.k1, v, x2h, t1, t2, resid, level, held)
         rest = (setup.count_cell, half, self.q, setup.dt, probe.blocks, probe.block)
         _across(m, lambda j0, j1: _kernel.observe(*args, *rest, j0, j1))
         if progress is not None:
@@ -233,21 +238,21 @@ class _Grid:
         sums = np.zeros(m)
         start = int(0.2 * n)
         count = len(range(start, n - horizon, ANCHOR_STRIDE))
-        frame = (y, self.u, self.h, v, self.x2h, self.t1, self.t2, sums)
+        frame = (y, self.u, self.h, v, x2h, t1, t2, sums)
         _across(m, lambda j0, j1: _kernel.horizon(*frame, horizon, start, ANCHOR_STRIDE, j0, j1))
         horizons = np.sqrt(sums / count) / self.q if count else np.full(m, math.nan)
         if progress is not None:
             progress(1.0)
-        return [level[:, j] for j in range(m)], resid, horizons
+        return list(x2h), list(t1), list(t2), list(level), list(resid), horizons
 
-    def numpy(
-        self, horizon: int, progress: Callable[[float], None] | None
-    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-        """The candidates side by side in numpy arrays, a sample at a time."""
+    def numpy(self, horizon: int, progress: Callable[[float], None] | None) -> Series:
+        """The candidates side by side in numpy arrays, a sample at a time: a candidate's
+        series is a column (a view)."""
         run, setup, k1, v, q = self.run, self.setup, self.k1, self.v, self.q
-        x2h, t1, t2 = self.x2h, self.t1, self.t2
         y = run.position
-        n, m = x2h.shape
+        n, m = self.n, self.m
+        x2h, t1, t2 = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+        x2h[0], t1[0], t2[0] = self.starts
         tv, acc, w, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
         # each candidate's own position in its count's cell (CountCell), where the run had one
         cell = setup.count_cell
@@ -298,7 +303,7 @@ class _Grid:
             levels = [
                 level_series(np.ascontiguousarray(x2h[:, j]), window, dt, float(v[j])) for j in range(m)
             ]
-        return levels, resid, horizons
+        return list(x2h.T), list(t1.T), list(t2.T), levels, list(resid.T), horizons
 
 
 def _across(m: int, call: Callable[[int, int], None]) -> None:
