@@ -81,6 +81,7 @@ def format_frame(msg: can.Message) -> bytes:
 
 
 _ID = re.compile(r"[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}")  # socketcand: 3 digits standard, 8 extended
+ID_MAX = (0x7FF, 0x1FFFFFFF)  # the largest id, standard and extended
 _BYTE = re.compile(r"[0-9A-Fa-f]{1,2}")
 # a send as python-can writes it (one space apart); anything else takes parse_send's way
 _FAST_SEND = re.compile(rb" send ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}) ([0-8])((?: [0-9A-Fa-f]{1,2})*) ")
@@ -98,8 +99,8 @@ def parse_send(words: list[str]) -> can.Message:
         raise Violation(f"send: id {arb_text!r} is not 3 hex digits (standard) or 8 (extended)")
     extended = len(arb_text) == 8
     arb = int(arb_text, 16)
-    if arb > (0x1FFFFFFF if extended else 0x7FF):
-        raise Violation(f"send: id {arb_text} out of range (at most {'1FFFFFFF' if extended else '7FF'})")
+    if arb > ID_MAX[extended]:
+        raise Violation(f"send: id {arb_text} out of range (at most {ID_MAX[extended]:X})")
     if len(dlc_text) != 1 or dlc_text not in "012345678":
         raise Violation(f"send: DLC {dlc_text!r} is not one digit 0 to 8")
     for byte in data_text:
@@ -220,7 +221,7 @@ class Client:
                 arb_text, dlc, data = fast.groups()
                 payload = bytes(int(b, 16) for b in data.split())
                 arb, extended = int(arb_text, 16), len(arb_text) == 8
-                if len(payload) == dlc[0] - 48 and arb <= (0x1FFFFFFF if extended else 0x7FF):
+                if len(payload) == dlc[0] - 48 and arb <= ID_MAX[extended]:  # else parse_send says why
                     self.transmit(arb, extended, payload)
                     continue
             try:

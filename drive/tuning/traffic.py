@@ -85,6 +85,12 @@ FOREIGN = "foreign sender"  # received on an id the controller sends
 UNTRUSTED = (FORGED, REPEATED, CORRUPT, FOREIGN)
 
 
+def _received(directional: bool, msg: can.Message, own: set[int]) -> bool:
+    """Whether ``msg`` was received (a log that keeps directions says so) on one of the
+    controller's own ids ``own``: then another sender sent it."""
+    return directional and bool(msg.is_rx) and msg.arbitration_id in own
+
+
 class _Series:
     """The series of one axis, as the loop observed its positions."""
 
@@ -115,6 +121,10 @@ class _Series:
         if not run.first_untrusted:
             run.first_untrusted = f"{kind}: {what}"
             run.untrusted_sample = self.index[-1] if self.index else None
+
+    def refuse_foreign(self, name: str | None, arb: int) -> None:
+        """A frame received on an id the controller sends: another sender's."""
+        self.refuse(FOREIGN, f"{name or 'a frame'} (0x{arb:03X}) received; the controller sends it")
 
     def _observe(self, event: Position, counts: int, t: float) -> None:
         """As :meth:`drive.runtime.axis.Axis.observe`: the torque held since the last."""
@@ -186,15 +196,13 @@ class _Reader(_Series):
 
     def foreign(self, msg: can.Message) -> bool:
         """Whether ``msg`` was received on an id the controller sends: another sender's, counted."""
-        arb = msg.arbitration_id
-        if not (self.directional and msg.is_rx and arb in self.own):
+        if not _received(self.directional, msg, self.own):
             return False
-        name = self.codec.message_name(arb)
-        self.refuse(FOREIGN, f"{name} (0x{arb:03X}) received; the controller sends it")
+        self.refuse_foreign(self.codec.message_name(msg.arbitration_id), msg.arbitration_id)
         return True
 
     def take(self, msg: can.Message) -> None:
-        if self.directional and msg.is_rx and msg.arbitration_id in self.own and self.foreign(msg):
+        if self.foreign(msg):
             return
         try:
             self._take(msg)
@@ -335,13 +343,9 @@ class _Listener:
     def foreign(self, msg: can.Message) -> bool:
         """Whether ``msg`` was received on an id the controller sends: another sender's,
         counted on the first axis whose id it is."""
-        arb = msg.arbitration_id
-        if not (self.directional and msg.is_rx):
-            return False
         for axis in self.axes:
-            if arb in axis.own:
-                name = axis.profile.message_name(arb)
-                axis.refuse(FOREIGN, f"{name} (0x{arb:03X}) received; the controller sends it")
+            if _received(self.directional, msg, axis.own):
+                axis.refuse_foreign(axis.profile.message_name(msg.arbitration_id), msg.arbitration_id)
                 return True
         return False
 
