@@ -5,8 +5,17 @@ its path; none or ``default``: the defaults; keyword arguments override its keys
 runs them in lockstep inside ``send``: each frame the controller sends is taken by every
 node at once, and whatever the drives answer is waiting in ``recv`` when ``send``
 returns.  No thread, no process, no socket: the whole protocol and loop path at the
-speed of the code.  python-can finds it through the ``can.interface`` entry point, so it
-works wherever a bus is configured (``drive run -i emulator -c emulator.yaml``).
+speed of the code.
+
+Its wire (:class:`LockstepWire`) still carries no more than the bitrate (``bitrate``,
+else the settings' ``serve.bitrate``): frames go on it back to back, each for its bits'
+time, on the drive's clock; a frame is taken at once, and what it would have waited is
+accounted.  A sender whose frames would wait longer than its transmit queue holds is
+refused (``CanOperationError``, as a kernel's ENOBUFS), so a loop the bus cannot carry
+fails here as on a real bus, not only there.
+
+python-can finds it through the ``can.interface`` entry point, so it works wherever a bus
+is configured (``drive run -i emulator -c emulator.yaml``).
 """
 
 from __future__ import annotations
@@ -17,18 +26,73 @@ from typing import Any
 
 import can
 
+from drive.protocol.busload import frame_bits
 from drive.settings.emulator import load_emulator_settings
+from emulator.hub import BITRATE, DRIVE_TX_QUEUE, TX_QUEUE
 from emulator.node import DriveNode
 
 
-class _Wire(can.BusABC):
-    """What a node sends lands in the bus's receive queue; a node receives nothing by itself."""
+class LockstepWire:
+    """The in-process bus's wire: frames back to back at ``bitrate``, on the drive's clock
+    (its sample count times ``dt``); :meth:`carry` says whether a frame fits its sender's
+    queue, and the counts are the bus's report."""
 
-    def __init__(self, out: deque[can.Message]) -> None:
+    def __init__(self, bitrate: float, dt: float) -> None:
+        self.bitrate, self.dt = float(bitrate), dt
+        self.busy_until = 0.0  # s of drive time: when the wire is free again
+        self.now = 0.0  # s of drive time: the newest sample's start
+        self.bits = 0
+        self.frames = 0
+        self.refused = 0
+        self.max_wait = 0.0  # s: the longest a frame waited for the wire
+
+    def carry(self, msg: can.Message, sample: int, queue: int) -> bool:
+        """``msg``, sent at ``sample``, on the wire behind what is there; refused where more
+        than ``queue`` frames like it would wait ahead of it."""
+        now = sample * self.dt
+        self.now = max(self.now, now)
+        bits = frame_bits(len(msg.data), msg.is_extended_id)[1]  # worst-case stuffing, as the hub
+        start = max(self.busy_until, now)
+        if (start - now) * self.bitrate > queue * bits:
+            self.refused += 1
+            return False
+        self.busy_until = start + bits / self.bitrate
+        self.bits += bits
+        self.frames += 1
+        self.max_wait = max(self.max_wait, start - now)
+        return True
+
+    def report(self) -> dict[str, Any]:
+        elapsed = max(self.busy_until, self.now + self.dt)
+        return {
+            "bitrate": self.bitrate,
+            "load": self.bits / (self.bitrate * elapsed),
+            "frames": self.frames,
+            "refused": self.refused,
+            "max_wait_us": 1e6 * self.max_wait,
+        }
+
+
+def refusal(wire: LockstepWire, queue: int) -> str:
+    return (
+        f"Transmit buffer full: {queue} frames wait for the emulator's {wire.bitrate / 1e3:g} kbit/s "
+        "bus (ENOBUFS)"
+    )
+
+
+class _Wire(can.BusABC):
+    """What a node sends goes on the wire, then into the bus's receive queue; a node
+    receives nothing by itself."""
+
+    def __init__(self, out: deque[can.Message], wire: LockstepWire, clock: EmulatorBus) -> None:
         self._out = out
+        self._wire = wire
+        self._clock = clock
         super().__init__(channel="emulator-wire")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self._wire.carry(msg, self._clock.sample(), DRIVE_TX_QUEUE):
+            raise can.CanOperationError(refusal(self._wire, DRIVE_TX_QUEUE))
         self._out.append(msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
@@ -44,16 +108,28 @@ class EmulatorBus(can.BusABC):
         overrides["mode"] = "lockstep"
         if isinstance(overrides.get("firmware"), float):  # python-can casts "0.6" to a number
             overrides["firmware"] = f"{overrides['firmware']:g}"
-        overrides.pop("bitrate", None)
+        bitrate = overrides.pop("bitrate", None)
         settings = load_emulator_settings(path, overrides)
         codec = settings.codec
+        serve = settings.serve
+        self.wire = LockstepWire(bitrate or (serve.bitrate if serve else BITRATE), settings.dt)
+        self.tx_queue = serve.tx_queue if serve else TX_QUEUE
         self._queue: deque[can.Message] = deque()
-        self._wire = _Wire(self._queue)
-        self.nodes = [DriveNode(s, self._wire, codec) for s in settings.per_axis()]
+        self._port = _Wire(self._queue, self.wire, self)
+        self.nodes = [DriveNode(s, self._port, codec) for s in settings.per_axis()]
         self.channel_info = f"emulator {path or 'defaults'}"
         super().__init__(channel=channel, can_filters=kwargs.get("can_filters"))
 
+    def sample(self) -> int:
+        """The drives' clock: the newest sample any of them has reached."""
+        nodes = self.nodes
+        if len(nodes) == 1:  # every frame asks: the one drive's count, without a generator
+            return nodes[0].stats.steps
+        return max((node.stats.steps for node in nodes), default=0)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self.wire.carry(msg, self.sample(), self.tx_queue):
+            raise can.CanOperationError(refusal(self.wire, self.tx_queue))
         for node in self.nodes:
             node.take(msg)
 
@@ -80,5 +156,5 @@ class EmulatorBus(can.BusABC):
         return None, False
 
     def shutdown(self) -> None:
-        self._wire.shutdown()
+        self._port.shutdown()
         super().shutdown()

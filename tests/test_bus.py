@@ -126,3 +126,44 @@ def test_the_wire_carries_no_more_than_its_bitrate(bus: Bus) -> None:
 )
 def test_arbitration_lets_the_lower_id_win(a: can.Message, b: can.Message) -> None:
     assert arbitration_key(a) < arbitration_key(b)
+
+
+def _in_process_run(bitrate: int) -> tuple[dict[str, float], str | None, int]:
+    """A lockstep second on the in-process bus at ``bitrate``: its wire's report, how the
+    run ended, and the frames the controller gave up."""
+    import drive
+
+    bus = can.Bus(interface="emulator", bitrate=bitrate)
+    error = None
+    try:
+        with drive.Loop(bus, {}) as loop:
+            try:
+                loop.run(seconds=1.0)
+            except drive.DriveError as exc:
+                error = str(exc)
+        summary = loop.summary()
+        return bus.wire.report(), summary.stop_reason or error, summary.send_failures
+    finally:
+        bus.shutdown()
+
+
+def test_the_in_process_bus_carries_the_loop_at_its_bitrate_and_accounts_its_wire() -> None:
+    fast, ended, failures = _in_process_run(1_000_000)
+    half, _, _ = _in_process_run(500_000)
+    assert ended == "duration reached" and failures == 0
+    assert fast["refused"] == 0 and half["refused"] == 0 and fast["frames"] == half["frames"] > 2000
+    # the same frames take twice the wire at half the rate (to the last frame's end), and a
+    # third of it at 1 Mbit/s: a command and a feedback a millisecond, status and telemetry
+    assert half["load"] == pytest.approx(2 * fast["load"], rel=3e-3)
+    assert 0.25 < fast["load"] < 0.4
+    assert fast["max_wait_us"] < half["max_wait_us"] < 2e3  # a burst at the start, no backlog
+
+
+def test_a_loop_the_in_process_bus_cannot_carry_is_refused_as_a_full_transmit_queue() -> None:
+    # 260 % of 125 kbit/s: the controller's queue fills and its frames are refused (ENOBUFS),
+    # which a run on a real bus that slow meets too; the same refusals every time (lockstep)
+    report, ended, failures = _in_process_run(125_000)
+    assert report["refused"] > 0 and failures > 0
+    assert ended is not None and "Transmit buffer full" in ended and "125 kbit/s bus (ENOBUFS)" in ended
+    assert report["load"] == pytest.approx(1.0, abs=0.01)  # the wire was never idle
+    assert _in_process_run(125_000)[0] == report
