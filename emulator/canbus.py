@@ -27,9 +27,12 @@ from typing import Any
 import can
 
 from drive.protocol.busload import frame_bits
+from drive.protocol.states import DriveState
 from drive.settings.emulator import load_emulator_settings
 from emulator.hub import BITRATE, DRIVE_TX_QUEUE, TX_QUEUE
 from emulator.node import DriveNode
+
+ENABLED = DriveState.ENABLED
 
 
 class LockstepWire:
@@ -46,9 +49,14 @@ class LockstepWire:
         self.refused = 0
         self.max_wait = 0.0  # s: the longest a frame waited for the wire
 
-    def carry(self, msg: can.Message, sample: int, queue: int) -> bool:
+    def carry(self, msg: can.Message, sample: int, queue: int, timed: bool = True) -> bool:
         """``msg``, sent at ``sample``, on the wire behind what is there; refused where more
-        than ``queue`` frames like it would wait ahead of it."""
+        than ``queue`` frames like it would wait ahead of it.  ``timed``: the drive's clock
+        runs (a drive is enabled); before, in lockstep, no time passes between frames (the
+        set-up's SDO, the handshake), so they are counted and never wait."""
+        if not timed:
+            self.frames += 1
+            return True
         now = sample * self.dt
         self.now = max(self.now, now)
         bits = frame_bits(len(msg.data), msg.is_extended_id)[1]  # worst-case stuffing, as the hub
@@ -91,7 +99,7 @@ class _Wire(can.BusABC):
         super().__init__(channel="emulator-wire")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self._wire.carry(msg, self._clock.sample(), DRIVE_TX_QUEUE):
+        if not self._wire.carry(msg, self._clock.sample(), DRIVE_TX_QUEUE, self._clock.timed()):
             raise can.CanOperationError(refusal(self._wire, DRIVE_TX_QUEUE))
         self._out.append(msg)
 
@@ -127,8 +135,12 @@ class EmulatorBus(can.BusABC):
             return nodes[0].stats.steps
         return max((node.stats.steps for node in nodes), default=0)
 
+    def timed(self) -> bool:
+        """Whether the drives' clock runs: one of them is enabled."""
+        return any(node.state == ENABLED for node in self.nodes)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self.wire.carry(msg, self.sample(), self.tx_queue):
+        if not self.wire.carry(msg, self.sample(), self.tx_queue, self.timed()):
             raise can.CanOperationError(refusal(self.wire, self.tx_queue))
         for node in self.nodes:
             node.take(msg)
