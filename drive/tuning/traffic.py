@@ -13,6 +13,7 @@ loop's, real time or lockstep, losses and stalls included.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 from collections.abc import Iterable
@@ -460,6 +461,10 @@ def read_log(
         else _Listener(s, codec, rated_torque or {}, p.suffix.lower() not in UNDIRECTED)
     )
     frames = extended = 0
+    collecting = gc.isenabled()
+    # a log's frames and series make no reference cycles: the collector would only walk the
+    # growing series again and again (about 3 % of a drive tune)
+    gc.disable()
     try:
         for msg in reader:
             frames += 1
@@ -473,6 +478,9 @@ def read_log(
         if isinstance(exc, ConfigError):
             raise
         raise ConfigError(f"{p}: cannot read the log after {frames} frames: {exc}") from None
+    finally:
+        if collecting:
+            gc.enable()
     series: _Series = r if isinstance(r, _Reader) else r.axes[names.index(axis or names[0])]
     series.run.frames = frames
     series.run.extended_frames = extended
