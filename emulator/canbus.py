@@ -42,6 +42,8 @@ class LockstepWire:
 
     def __init__(self, bitrate: float, dt: float) -> None:
         self.bitrate, self.dt = float(bitrate), dt
+        # each frame's bits on the wire, worst-case stuffing as the hub's, by DLC: standard, extended
+        self._bits = ([frame_bits(n)[1] for n in range(9)], [frame_bits(n, True)[1] for n in range(9)])
         self.busy_until = 0.0  # s of drive time: when the wire is free again
         self.now = 0.0  # s of drive time: the newest sample's start
         self.bits = 0
@@ -49,25 +51,27 @@ class LockstepWire:
         self.refused = 0
         self.max_wait = 0.0  # s: the longest a frame waited for the wire
 
-    def carry(self, msg: can.Message, sample: int, queue: int, timed: bool = True) -> bool:
-        """``msg``, sent at ``sample``, on the wire behind what is there; refused where more
-        than ``queue`` frames like it would wait ahead of it.  ``timed``: the drive's clock
-        runs (a drive is enabled); before, in lockstep, no time passes between frames (the
-        set-up's SDO, the handshake), so they are counted and never wait."""
-        if not timed:
+    def carry(self, msg: can.Message, sample: int, queue: int) -> bool:
+        """``msg``, sent at drive ``sample``, on the wire behind what is there; refused where
+        more than ``queue`` frames like it would wait ahead of it.  A ``sample`` below 0: the
+        drive's clock does not run (no drive enabled): in lockstep no time passes between
+        frames then (the set-up's SDO, the handshake), so they are counted and never wait."""
+        if sample < 0:
             self.frames += 1
             return True
         now = sample * self.dt
-        self.now = max(self.now, now)
-        bits = frame_bits(len(msg.data), msg.is_extended_id)[1]  # worst-case stuffing, as the hub
-        start = max(self.busy_until, now)
+        if now > self.now:
+            self.now = now
+        bits = self._bits[msg.is_extended_id][len(msg.data)]
+        start = self.busy_until if self.busy_until > now else now
         if (start - now) * self.bitrate > queue * bits:
             self.refused += 1
             return False
         self.busy_until = start + bits / self.bitrate
         self.bits += bits
         self.frames += 1
-        self.max_wait = max(self.max_wait, start - now)
+        if start - now > self.max_wait:
+            self.max_wait = start - now
         return True
 
     def report(self) -> dict[str, Any]:
@@ -99,7 +103,7 @@ class _Wire(can.BusABC):
         super().__init__(channel="emulator-wire")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self._wire.carry(msg, self._clock.sample(), DRIVE_TX_QUEUE, self._clock.timed()):
+        if not self._wire.carry(msg, self._clock.timed_sample(), DRIVE_TX_QUEUE):
             raise can.CanOperationError(refusal(self._wire, DRIVE_TX_QUEUE))
         self._out.append(msg)
 
@@ -128,19 +132,19 @@ class EmulatorBus(can.BusABC):
         self.channel_info = f"emulator {path or 'defaults'}"
         super().__init__(channel=channel, can_filters=kwargs.get("can_filters"))
 
-    def sample(self) -> int:
-        """The drives' clock: the newest sample any of them has reached."""
+    def timed_sample(self) -> int:
+        """The drives' clock, the newest sample any has reached, where it runs (a drive is
+        enabled); else -1."""
         nodes = self.nodes
-        if len(nodes) == 1:  # every frame asks: the one drive's count, without a generator
-            return nodes[0].stats.steps
-        return max((node.stats.steps for node in nodes), default=0)
-
-    def timed(self) -> bool:
-        """Whether the drives' clock runs: one of them is enabled."""
-        return any(node.state == ENABLED for node in self.nodes)
+        if len(nodes) == 1:  # every frame asks: the one drive's, without a generator
+            node = nodes[0]
+            return node.stats.steps if node.state is ENABLED else -1
+        if not any(node.state is ENABLED for node in nodes):
+            return -1
+        return max(node.stats.steps for node in nodes)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self.wire.carry(msg, self.sample(), self.tx_queue, self.timed()):
+        if not self.wire.carry(msg, self.timed_sample(), self.tx_queue):
             raise can.CanOperationError(refusal(self.wire, self.tx_queue))
         for node in self.nodes:
             node.take(msg)
