@@ -404,6 +404,40 @@ def test_the_c_replay_computes_what_the_numpy_one_does(logged_run: Path, count_c
         replay_many(run, setup, grid, engine="fortran")
 
 
+@pytest.mark.parametrize("samples", [1, 2, 40])
+def test_a_log_shorter_than_the_horizon_replays_alike_in_both_engines(logged_run: Path, samples: int) -> None:
+    """A run of fewer samples than the horizon residual's 20 (a run stopped at once): both
+    engines give the same series and no horizon residual (NaN), and nothing breaks."""
+    import dataclasses
+
+    from drive.tuning.replay import KERNEL_BUILT, replay_many
+    from drive.tuning.tune import online_settings, replay_setup
+
+    if not KERNEL_BUILT:
+        pytest.skip("the pure build: the C replay is not built (bash .ci/run tests it on the wheel)")
+    online = online_settings(logged_run, None)
+    full = online.read()
+    cut = {
+        f.name: getattr(full, f.name)[:samples]
+        for f in dataclasses.fields(full)
+        if isinstance(getattr(full, f.name), np.ndarray) and getattr(full, f.name).shape == full.index.shape
+    }
+    run = dataclasses.replace(full, **cut)
+    _, spec = online.axis(None)
+    setup = replay_setup(online.settings, spec)
+    grid = [(1.0, 30.0), (7.0, 100.0), (20.0, 300.0)]
+    for k, n in zip(
+        replay_many(run, setup, grid, engine="kernel"),
+        replay_many(run, setup, grid, engine="numpy"),
+        strict=True,
+    ):
+        assert k.x2hat.size == samples
+        for key in ("x2hat", "theta1", "theta2", "excitation", "residual_counts"):
+            assert np.allclose(getattr(k, key), getattr(n, key), rtol=1e-12, atol=1e-15), key
+        assert k.horizon_rms_counts == pytest.approx(n.horizon_rms_counts, rel=1e-9, nan_ok=True)
+        assert samples > 20 or np.isnan(k.horizon_rms_counts)
+
+
 def test_tracking_gains_predicted_on_the_identified_plant_track_as_running_them(tmp_path: Path) -> None:
     # the Coulomb plant is eq. (1): once the replay has identified it, the closed loop on the
     # model must track as the emulated drive does, for the run's own gains and for others
