@@ -38,6 +38,12 @@ HORIZON = 20  # samples the model free-runs for the horizon residual
 ANCHOR_STRIDE = 4  # an anchor every this many samples
 
 
+def anchors(n: int, horizon: int) -> range:
+    """The samples the horizon residual free-runs from: every ``ANCHOR_STRIDE`` over the
+    last 80 % of a run of ``n`` samples, each with ``horizon`` samples after it."""
+    return range(int(0.2 * n), n - horizon, ANCHOR_STRIDE)
+
+
 @dataclass(frozen=True)
 class ReplaySetup:
     """What the online controller was, besides the gains under test."""
@@ -212,9 +218,9 @@ class _Grid:
         y = run.position
         self.n, self.m = y.size, self.k1.size
         self.starts = _starts(setup, candidates, float(y[0]))
-        self.since = run.samples_since.astype(float)
-        self.h = self.since * setup.dt
-        self.u = run.torque_sum / (np.maximum(self.since, 1.0) * setup.inertia)
+        since = run.samples_since.astype(float)
+        self.h = since * setup.dt
+        self.u = run.torque_sum / (np.maximum(since, 1.0) * setup.inertia)
         self.dy = np.diff(y, prepend=y[0])
 
     def kernel(self, horizon: int, progress: Callable[[float], None] | None) -> Series:
@@ -236,11 +242,10 @@ class _Grid:
         if progress is not None:
             progress(0.6)
         sums = np.zeros(m)
-        start = int(0.2 * n)
-        count = len(range(start, n - horizon, ANCHOR_STRIDE))
+        every = anchors(n, horizon)
         frame = (y, self.u, self.h, v, x2h, t1, t2, sums)
-        _across(m, lambda j0, j1: _kernel.horizon(*frame, horizon, start, ANCHOR_STRIDE, j0, j1))
-        horizons = np.sqrt(sums / count) / self.q if count else np.full(m, math.nan)
+        _across(m, lambda j0, j1: _kernel.horizon(*frame, horizon, every.start, every.step, j0, j1))
+        horizons = np.sqrt(sums / len(every)) / self.q if len(every) else np.full(m, math.nan)
         if progress is not None:
             progress(1.0)
         return list(x2h), list(t1), list(t2), list(level), list(resid), horizons
@@ -386,21 +391,22 @@ def _horizon_residuals(
     """:func:`horizon_residual` of every candidate, every anchor at once."""
     y = run.position
     n = y.size
-    anchors = np.arange(int(0.2 * n), n - horizon, ANCHOR_STRIDE)
-    if anchors.size == 0:
+    every = anchors(n, horizon)
+    at = np.arange(every.start, every.stop, every.step)
+    if at.size == 0:
         return np.full(x2h.shape[1], math.nan)
     since, torque_sum = run.samples_since, run.torque_sum
     dt, inertia = setup.dt, setup.inertia
-    x, a1, a2 = x2h[anchors], t1[anchors], t2[anchors]
-    p = np.repeat(y[anchors][:, None], x2h.shape[1], axis=1)
+    x, a1, a2 = x2h[at], t1[at], t2[at]
+    p = np.repeat(y[at][:, None], x2h.shape[1], axis=1)
     for j in range(1, horizon + 1):
-        idx = anchors + j
+        idx = at + j
         samples = since[idx].astype(float)[:, None]
         h = samples * dt
         accel = torque_sum[idx][:, None] / (samples * inertia) - a1 * x - a2 * np.tanh(v * x)
         p = p + h * x
         x = x + h * accel
-    e = y[anchors + horizon][:, None] - p
+    e = y[at + horizon][:, None] - p
     rms: np.ndarray = np.sqrt(np.mean(e * e, axis=0)) / quantum(setup.encoder_bits)
     return rms
 
@@ -425,7 +431,7 @@ def horizon_residual(run: LoggedRun, result: ReplayResult, setup: ReplaySetup, h
     x2h, th1, th2 = result.x2hat, result.theta1, result.theta2
     sq = 0.0
     count = 0
-    for i in range(int(0.2 * n), n - horizon, ANCHOR_STRIDE):
+    for i in anchors(n, horizon):
         x, a1, a2, p = float(x2h[i]), float(th1[i]), float(th2[i]), float(y[i])
         for j in range(i + 1, i + horizon + 1):
             samples = int(since[j])
