@@ -111,10 +111,16 @@ def ext_modules() -> list[Any]:
     except ImportError:  # a build without its build requirements (--no-build-isolation)
         print("friction-drive: mypyc is not installed; the wheel is pure Python")
         return []
-    # the build's own environment holds mypy alone: the dependencies' types are unknown
-    # there, so it reads no config (the project's strict check is CI's, on the source)
+    # the build's own environment holds mypy and numpy (whose array types the core's
+    # signatures use) but not the other dependencies, so it reads no config and takes their
+    # types as unknown (the project's strict check is CI's, on the source)
     kernels = [Extension(name, [source], extra_compile_args=STRICT_FLOAT) for name, source in KERNELS]
-    return [*mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3"), *kernels]
+    try:
+        compiled = mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3")
+    except SystemExit:  # mypyc printed its type errors above and gave up
+        print("friction-drive: mypyc refused the modules (its errors above); the wheel is pure Python")
+        return []
+    return [*compiled, *kernels]
 
 
 setup(ext_modules=ext_modules(), cmdclass={"build_ext": OptionalBuildExt})

@@ -51,24 +51,39 @@ def rss_mib(pid: int | str = "self") -> float:
     return float("nan")
 
 
-def join(port: int, channel: str, timeout: float = 5.0) -> socket.socket | None:
-    """A session through its handshake, or None if the server refused or closed it."""
+REFUSED = "refused"  # the outcome of a session the server turned away with its error line
+
+
+def join(port: int, channel: str, timeout: float = 5.0) -> socket.socket | str:
+    """A session through its handshake; else what the server said instead: its ``< error ...
+    >`` line (a refusal), or how it failed without one."""
     try:
         sock = socket.create_connection((HOST, port), timeout=timeout)
-        if sock.recv(64) != b"< hi >":
-            sock.close()
-            return None
-        sock.sendall(f"< open {channel} >".encode())
-        if sock.recv(64) != b"< ok >":
-            sock.close()
-            return None
-        sock.sendall(b"< rawmode >")
-        if not sock.recv(64).startswith(b"< ok >"):
-            sock.close()
-            return None
+    except OSError as exc:
+        return f"no connection: {exc}"
+    try:
+        for send, expect in (
+            (b"", b"< hi >"),
+            (f"< open {channel} >".encode(), b"< ok >"),
+            (b"< rawmode >", b"< ok >"),
+        ):
+            if send:
+                sock.sendall(send)
+            said = sock.recv(64)
+            if not said.startswith(expect):
+                sock.close()
+                return said.decode("ascii", "replace") if said.startswith(b"< error ") else f"said {said!r}"
         return sock
-    except OSError:
-        return None
+    except OSError as exc:
+        sock.close()
+        return f"closed without a word: {exc}"
+
+
+def outcome(joined: socket.socket | str) -> str:
+    """``joined`` as a tally's key: served, refused (full, with its line), or what went wrong."""
+    if isinstance(joined, socket.socket):
+        return "served"
+    return REFUSED if joined.startswith("< error server full") else joined
 
 
 class Readers:
@@ -109,29 +124,30 @@ class Readers:
                 key.fileobj.close()  # type: ignore[union-attr]
 
 
-def killed_children(port: int, channel: str, count: int) -> int:
-    """``count`` forked clients that join, then die by SIGKILL; how many had joined."""
+def killed_children(port: int, channel: str, count: int) -> dict[str, int]:
+    """``count`` forked clients that join, then die by SIGKILL; their outcomes, counted."""
     pids = []
     ready_r, ready_w = os.pipe()
     for _ in range(count):
         pid = os.fork()
-        if pid == 0:  # the child: join, say so, and wait to be killed
+        if pid == 0:  # the child: join, say how it went in one line, and wait to be killed
             os.close(ready_r)
-            sock = join(port, channel)
-            os.write(ready_w, b"1" if sock is not None else b"0")
+            said = outcome(join(port, channel))
+            os.write(ready_w, said.replace("\n", " ").encode()[:200] + b"\n")
             time.sleep(60)
             os._exit(0)
         pids.append(pid)
     os.close(ready_w)
-    joined = 0
+    tally: dict[str, int] = {}
     with os.fdopen(ready_r, "rb") as ready:
         for _ in range(count):
-            joined += ready.read(1) == b"1"
+            said = ready.readline().decode().strip()
+            tally[said] = tally.get(said, 0) + 1
     for pid in pids:
         os.kill(pid, signal.SIGKILL)
     for pid in pids:
         os.waitpid(pid, 0)
-    return joined
+    return tally
 
 
 def hostile(port: int, channel: str, rng: random.Random) -> dict[str, int]:
@@ -144,7 +160,7 @@ def hostile(port: int, channel: str, rng: random.Random) -> dict[str, int]:
         ("12-bit id", b"< send FFF 1 0 >"),
     ):
         sock = join(port, channel) if name != "random bytes" else socket.create_connection((HOST, port), 5)
-        if sock is None:
+        if isinstance(sock, str):
             said[name] = 0
             continue
         with contextlib.suppress(OSError):
@@ -152,10 +168,10 @@ def hostile(port: int, channel: str, rng: random.Random) -> dict[str, int]:
         sock.close()
         said[name] = 1
     reset = join(port, channel)
-    if reset is not None:
+    if not isinstance(reset, str):
         reset.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
         reset.close()
-    said["reset"] = int(reset is not None)
+    said["reset"] = int(not isinstance(reset, str))
     return said
 
 
@@ -219,35 +235,41 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
     quiet: list[socket.socket] = []
     memory: dict[str, float] = {}
     waves = 0
-    tally: dict[str, int] = {"held open": 0, "refused": 0, "never read": 0, "killed": 0}
+    # every session tried, by kind, counted by its outcome: served, refused (with the server's
+    # line) or anything else, which the server must never give
+    sessions: dict[str, dict[str, int]] = {"held open": {}, "never read": {}, "killed": {}}
+
+    def count(kind: str, said: str, n: int = 1) -> None:
+        sessions[kind][said] = sessions[kind].get(said, 0) + n
+
+    hostile_sent: dict[str, int] = {}
     try:
         time.sleep(min(2.0, duration / 5) if mode == "realtime" else 0.5)  # the run is under way
         memory["before"] = rss_mib(emulator.proc.pid)
         end = time.monotonic() + duration * 0.6
         while (time.monotonic() < end or mode == "lockstep") and controller.poll() is None:
-            held = Readers()  # 60 sessions at once: the cap admits some, refuses the rest
+            held = Readers()  # 60 sessions at once, beside the never-readers: the cap refuses the rest
             for _ in range(60):
-                sock = join(port, channel)
-                if sock is not None:
-                    held.add(sock)
-                    tally["held open"] += 1
-                else:
-                    tally["refused"] = tally.get("refused", 0) + 1
+                joined = join(port, channel)
+                count("held open", outcome(joined))
+                if not isinstance(joined, str):
+                    held.add(joined)
             time.sleep(0.3)
             held.close()
             for sock in quiet[:-10] if waves % 3 == 2 else []:
                 sock.close()  # never-readers the server has not dropped yet
             quiet = quiet[-10:] if waves % 3 == 2 else quiet
             for _ in range(10):  # they stay, reading nothing, until the server drops them
-                sock = join(port, channel)
-                if sock is not None:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-                    quiet.append(sock)
-                    tally["never read"] += 1
+                joined = join(port, channel)
+                count("never read", outcome(joined))
+                if not isinstance(joined, str):
+                    joined.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+                    quiet.append(joined)
             for _ in range(4):
-                tally["killed"] += killed_children(port, channel, 5)
+                for said, n in killed_children(port, channel, 5).items():
+                    count("killed", said, n)
             for name, n in hostile(port, channel, rng).items():
-                tally[name] = tally.get(name, 0) + n
+                hostile_sent[name] = hostile_sent.get(name, 0) + n
             waves += 1
             memory[f"wave {waves}"] = rss_mib(emulator.proc.pid)
         memory["after attacks"] = rss_mib(emulator.proc.pid)
@@ -263,7 +285,8 @@ def run(duration: float, mode: str = "realtime") -> dict[str, Any]:
     return {
         "duration_s": duration,
         "attack_waves": waves,
-        "sessions": tally,
+        "sessions": sessions,
+        "hostile": hostile_sent,
         "ticks": summary.get("ticks"),
         "theta1_hat": summary.get("theta1_hat"),
         "theta2_hat": summary.get("theta2_hat"),

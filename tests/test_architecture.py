@@ -212,3 +212,28 @@ def test_no_function_is_longer_than_a_screen() -> None:
                 if lines > 80:
                     long[f"{p.relative_to(ROOT)}:{node.lineno} {node.name}"] = lines
     assert long == {}
+
+
+def test_the_top_level_holds_only_what_the_readme_s_layout_names() -> None:
+    """Every file and folder that git keeps at the top is a row of the README's layout table:
+    a stray log (``drive.out``, once) is found here, not by a reader."""
+    import re
+    import shutil
+    import subprocess
+
+    import pytest
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout (an sdist): nothing tells a kept file from a stray one")
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("## Layout") :]
+    named = {
+        name.split("/")[0]
+        for row in table.splitlines()
+        if row.startswith("| `")
+        for name in re.findall(r"`([^`]+)`", row.split(" | ")[0])
+    }
+    kept = subprocess.run(["git", "ls-files"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+    top = {path.split("/")[0] for path in kept.splitlines()}
+    assert top - named == set()
+    assert {"drive", "emulator", "dbc", "tests", "scripts", "pyproject.toml", "README.md"} <= top

@@ -217,7 +217,9 @@ def test_the_command_line_commissions_and_refuses_by_one_line(tmp_path: Path) ->
     assert ok.returncode == 0, ok.stderr
     said = json.loads(ok.stdout)
     assert said["direction"] == "right" and said["inertia"] == pytest.approx(1e-4, rel=0.05)
-    assert "inertia: 0.0001" in out.read_text() or "inertia: 9." in out.read_text()
+    written = yaml.safe_load(out.read_text())["controller"]
+    assert written["inertia"] == pytest.approx(said["inertia"], rel=1e-5)  # what it said it measured
+    assert written["inertia"] == pytest.approx(1e-4, rel=0.05)
     run = run_cli("-m", "drive", "run", "--config", str(out), "--duration", "2", "--json")
     assert run.returncode == 0, run.stderr
     tuned = run_cli("-m", "drive", "tune", str(log), "--json")  # the log it measured from is read

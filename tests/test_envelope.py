@@ -15,7 +15,7 @@ import pytest
 import drive
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import position_to_counts, quantum
-from drive.core.envelope import EnvelopeConfig, EnvelopeStop
+from drive.core.envelope import Envelope, EnvelopeConfig, EnvelopeStop
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Chirp, Constant, Sine, StepRamp, span
 from drive.errors import ConfigError, SafetyFault
@@ -100,15 +100,26 @@ def test_the_loop_brakes_before_the_window_s_edge(v0: float, target: float) -> N
 
 
 def test_braking_stops_within_the_distance_it_predicts() -> None:
-    """Full braking from speed v stops within J v^2 / (2 T) + the held sample, on a
-    frictionless axis (friction only shortens it)."""
+    """Full braking from speed v stops within the distance the envelope predicts for it
+    (J v^2 / (2 T), the held sample, the margins), on a frictionless axis (friction only
+    shortens it): with the window's edge at that distance and a law that pushes past it,
+    the envelope brakes from the first sample and the axis stops inside, no sooner than
+    full braking can stop it and using most of the distance (the prediction is not loose)."""
     frictionless = CoulombFriction(0.0, 0.0, 100.0)
     for v0 in (2.0, 10.0, 30.0):
-        trace = run(Constant(0.0), EnvelopeConfig(window=(-10.0, 0.5), count=Q), v0=v0, friction=frictionless)
-        assert trace.ctrl is not None and trace.ctrl.envelope is not None
-        predicted = trace.ctrl.envelope.stopping_distance(v0, 0.0)
-        assert max(trace.position) < 0.5
-        assert predicted < 0.5 or max(trace.position) <= predicted
+        predicted = Envelope(EnvelopeConfig(window=(-10.0, 1.0), count=Q), 1e-3, 1e-4, 0.2).stopping_distance(
+            v0, 0.0
+        )
+        trace = run(
+            Constant(5.0), EnvelopeConfig(window=(-10.0, predicted), count=Q), v0=v0, friction=frictionless
+        )
+        assert trace.stop is None
+        assert trace.ctrl is not None and trace.ctrl.envelope is not None and trace.ctrl.envelope.braking > 0
+        physics = 1e-4 * v0**2 / (2 * 0.2)  # full braking at once, no margin
+        assert physics <= max(trace.position) <= predicted
+        assert max(trace.position) >= 0.7 * predicted
+        free = run(Constant(5.0), None, v0=v0, friction=frictionless)
+        assert max(free.position) > predicted  # the law alone goes past the edge
 
 
 def test_a_position_outside_the_window_is_a_named_stop() -> None:
@@ -133,7 +144,8 @@ def test_beyond_the_speed_limit_no_torque_speeds_the_axis_up_and_beyond_its_tole
     kept = np.diff(fast.position) * 1e3
     assert np.max(np.abs(kept)) < 7.0  # at most the limit and one sample's push past it
     stopped = run(Sine(amplitude=1.0, frequency=2.0), EnvelopeConfig(speed_limit=5.0, count=Q))
-    assert stopped.stop is None or "beyond 1.2 x the speed limit 5 rad/s" in str(stopped.stop)
+    assert stopped.stop is None  # the limit keeps the axis within its tolerance: no stop
+    assert np.max(np.abs(np.diff(stopped.position))) * 1e3 < 7.0
     overshoot = run(Constant(0.0), EnvelopeConfig(speed_limit=5.0, count=Q), v0=20.0)
     assert overshoot.stop is not None
     assert str(overshoot.stop).startswith("estimated speed 20 rad/s beyond 1.2 x the speed limit 5 rad/s")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import resource
@@ -49,7 +50,9 @@ def test_one_emulator_serves_run_after_run(emulator_process: Callable[..., Any],
         summary = run_controller(None, overrides, bus, threading.Event())
         assert summary.error is None, summary.error
         assert summary.ticks == 500
-        assert summary.rms_tracking_error == summary.rms_tracking_error  # a number, not NaN
+        # the chirp starts at 1 rad, the axis where the last run left it: an axis that did not
+        # follow would keep an RMS error near 1 rad over these 0.5 s (0.58 to 0.60 here)
+        assert math.isfinite(summary.rms_tracking_error) and summary.rms_tracking_error < 0.8
 
 
 def test_a_latched_fault_is_reported_at_start_and_cleared_on_request(

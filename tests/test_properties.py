@@ -170,13 +170,39 @@ def test_crc_check_value() -> None:
     assert _crc8h2f(b"123456789") == 0xDF  # CRC-8/AUTOSAR's check value
 
 
-@given(data=st.binary(min_size=8, max_size=8))
-def test_compiled_decoders_refuse_what_cantools_refuses(data: bytes) -> None:
-    for codec in (FAST, OLD):
-        try:
-            codec.feedback.decode(data)
-        except DriveError as exc:
-            assert "CRC mismatch" in str(exc)
+def _verdict(codec: Codec | CantoolsCodec, data: bytes) -> object:
+    """What a decoder makes of a frame: its fields, or the message it refuses it with."""
+    try:
+        return codec.feedback.decode(data)
+    except DriveError as exc:
+        return f"refused: {exc}"
+
+
+@given(
+    frame=st.one_of(
+        st.binary(min_size=8, max_size=8),  # noise: nearly all of it fails the CRC
+        st.tuples(
+            st.integers(-(2**31), 2**31 - 1),
+            st.integers(0, 15),
+            samples,
+            st.integers(0, 15),
+            st.integers(-1, 63),
+        ),  # a genuine frame, one of its bits flipped (-1: none)
+    )
+)
+def test_compiled_decoders_refuse_what_cantools_refuses(
+    frame: bytes | tuple[int, int, int, int, int],
+) -> None:
+    """Both decoders take the same frames, to the same fields, and refuse the same, with the
+    same message."""
+    if isinstance(frame, tuple):
+        data = bytearray(OLD.feedback.encode(frame[:4]))
+        if frame[4] >= 0:
+            data[frame[4] // 8] ^= 1 << (frame[4] % 8)
+        frame = bytes(data)
+    fast, old = _verdict(FAST, frame), _verdict(OLD, frame)
+    assert fast == old
+    assert not isinstance(old, str) or "CRC mismatch" in old
 
 
 # every signal in whole bytes: the layout unpacks them with one struct call, not shifts

@@ -336,7 +336,15 @@ def test_a_lockstep_run_through_the_server_under_attack_equals_the_offline_loop(
     server = result["server"]
     waves = result["attack_waves"]
     assert server["violations"] >= 4 * waves  # random bytes, oversized, DLC 300, 12-bit id
-    assert result["sessions"]["held open"] == 60 * waves and result["sessions"]["killed"] == 20 * waves
+    # every session was served or refused with the server's line, none dropped without a word
+    # (how many the cap refused depends on how fast the server reaps the last wave's)
+    tried = {"held open": 60, "never read": 10, "killed": 20}
+    for kind, per_wave in tried.items():
+        said = result["sessions"][kind]
+        assert set(said) <= {"served", "refused"}, (kind, said)
+        assert sum(said.values()) == per_wave * waves, (kind, said)
+    assert result["sessions"]["held open"]["served"] >= 60  # the first wave at least: all of it under the cap
+    assert result["hostile"]["oversized message"] >= 1
     assert server["clients"] == 0  # every one reaped by the end
     assert result["rss_growth_mib"] < 64
 

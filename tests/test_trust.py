@@ -120,7 +120,7 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
     report = emu.stop()
     assert summary.error is None, summary.error
     assert summary.samples_lost > 50  # the drops
-    assert report["stale_commands"] >= 0 and report["max_applied_age"] < 2  # never an answer older than N
+    assert report["max_applied_age"] < 2  # the drive never applied an answer older than the last sample
     replayed = tune(log, None, str(config), [3.0], None, progress=False)
     assert replayed["candidates"][0]["telemetry_max_rel_error"] < 1e-5
     # the replay above is the exact check; this one only says the estimates head where a

@@ -752,3 +752,14 @@ def test_ctrl_c_during_tune_is_one_line_and_130(
     assert drive.cli.main(["tune", str(logged_run), "--json"]) == 130
     err = capsys.readouterr().err
     assert err == "drive tune: stopped by SIGINT\n"
+
+
+def test_the_settle_time_counts_from_the_log_s_start_not_the_drive_s_clock() -> None:
+    """A log that begins 13 s into the drive's clock (commissioning ran first), whose estimates
+    leave the band last at 15.5 s: they settled 2.5 s into the log."""
+    from drive.tuning.replay import ReplayResult
+
+    t = 13.0 + 1e-3 * np.arange(20_000)
+    theta = np.where(t < 15.5, 0.0, 1.0)
+    result = ReplayResult(1.0, 100.0, t, t, theta, 2 * theta, t, t)
+    assert result.settle_time() == pytest.approx(2.5, abs=2e-3)

@@ -77,13 +77,15 @@ class ReplayResult:
     horizon: int = HORIZON
 
     def settle_time(self) -> float:
-        """First time after which both estimates stay within the band of their final value."""
+        """Seconds from the log's first position after which both estimates stay within the
+        band of their final value (the drive's clock may have run long before the log began)."""
         outside = np.zeros(self.t.size, dtype=bool)
         for series in (self.theta1, self.theta2):
             final = series[-1]
             outside |= np.abs(series - final) > SETTLE_BAND * abs(final) + 0.01
         idx = np.flatnonzero(outside)
-        return float(self.t[idx[-1] + 1]) if idx.size and idx[-1] + 1 < self.t.size else float(self.t[0])
+        settled = self.t[idx[-1] + 1] if idx.size and idx[-1] + 1 < self.t.size else self.t[0]
+        return float(settled - self.t[0])
 
     def scores(self, run: LoggedRun) -> dict[str, Any]:
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged replay scores inf or nan
