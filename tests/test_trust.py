@@ -292,89 +292,115 @@ def test_a_drive_that_disables_itself_stops_the_run(
     assert node.state == "Disabled"
 
 
+class BehindTheDrive(can.BusABC):
+    """The drive node's bus with a third sender right behind it: after each feedback the
+    drive sends while Enabled, ``act`` (the genuine frame's fields, this sender) decides
+    what follows it on the wire, at once.  The forged frames are scheduled by the drive's
+    samples, not by a thread that watches the bus and may come late on a loaded machine
+    (pinned to one busy core, that one came after the next genuine frame in 6 of 8 runs)."""
+
+    def __init__(self, node: DriveNode, act: Callable[[Any, BehindTheDrive], list[can.Message]]) -> None:
+        self.inner = node.bus
+        self.node = node
+        self.act = act
+        self.enabled = 0  # feedback frames the drive sent while enabled, this one included
+        self.sent: list[tuple[int, can.Message]] = []  # (the genuine frame's sample, a forged frame)
+        super().__init__(channel="behind the drive")
+        node.bus = self
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        if msg.arbitration_id != CODEC.feedback.frame_id or self.node.state != "Enabled":
+            return
+        self.enabled += 1
+        fb = CODEC.feedback.decode(msg.data)
+        for forged in self.act(fb, self):
+            self.inner.send(forged)
+            self.sent.append((fb.sample, forged))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:  # the inner bus is the fixture's to shut down
+        super().shutdown()
+
+
+def run_behind_the_drive(
+    virtual_buses: Callable[[str], can.BusABC],
+    channel: str,
+    act: Callable[[Any, BehindTheDrive], list[can.Message]],
+) -> tuple[Any, DriveNode, BehindTheDrive]:
+    """A 2 s real-time run of the built-in drive with ``act`` sending behind it."""
+    forgers: list[BehindTheDrive] = []
+    summary, nodes = run_against_nodes(
+        virtual_buses,
+        channel,
+        [EmulatorSettings(mode="realtime")],
+        {"duration_s": 2.0, "controller": {"k1": 3.0}, "feedback_wait_s": None},
+        prepare=lambda nodes: forgers.append(BehindTheDrive(nodes[0], act)),
+    )
+    forgers[0].shutdown()
+    return summary, nodes[0], forgers[0]
+
+
 def test_forged_feedback_interleaved_with_the_drives_stops_at_the_next_genuine_frame(
     virtual_buses: Callable[[str], can.BusABC],
 ) -> None:
-    """A third node that, after every 8th genuine EncoderFeedback, sends one of its own with
-    the counter and the sample two ahead, a valid CRC, the position moved by 546 counts and
-    no applied command reported, skipping the samples a DriveStatus cross-checks: the
-    controller takes at most that first forged frame, and stops at the next genuine one,
-    naming the stream.  In real time: in lockstep the drive would wait for an answer to
-    the sample the forged frame hid, and never send the next genuine one."""
-    from scripts.fault_campaign import Intruder, frame
+    """A third node that, from 300 samples after enable, follows every 8th genuine
+    EncoderFeedback with one of its own: the counter and the sample two ahead, a valid CRC,
+    the position moved by 546 counts and no applied command reported, skipping the samples
+    a DriveStatus cross-checks.  The controller takes at most that first forged frame, and
+    stops at the next genuine one, naming the stream.  In real time: in lockstep the drive
+    would wait for an answer to the sample the forged frame hid, and never send the next
+    genuine one."""
+    from scripts.fault_campaign import frame
 
-    seen = {"genuine": 0}
-
-    def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
-        if msg.arbitration_id != CODEC.feedback.frame_id or me.sample < 300:
-            return []
-        fb = CODEC.feedback.decode(msg.data)
-        seen["genuine"] += 1
-        if seen["genuine"] % 8 or (fb.sample + 2) % 10 == 0:
+    def forge(fb: Any, me: BehindTheDrive) -> list[can.Message]:
+        if me.enabled < 300 or me.enabled % 8 or (fb.sample + 2) % 10 == 0:
             return []
         counter, sample = (fb.counter + 2) & 0xF, (fb.sample + 2) & 0xFFFF
         return [
             frame(CODEC.feedback.frame_id, CODEC.feedback.encode((fb.position + 546, counter, sample, 15)))
         ]
 
-    intruder = Intruder(virtual_buses("trust-forged"), forge)
-    try:
-        summary, nodes = run_against_nodes(
-            virtual_buses,
-            "trust-forged",
-            [EmulatorSettings(mode="realtime")],
-            {"duration_s": 2.0, "controller": {"k1": 3.0}, "feedback_wait_s": None},
-        )
-    finally:
-        intruder.close()
-    first = intruder.sent[0][0] + 2  # the sample the first forged frame claimed
+    summary, node, forger = run_behind_the_drive(virtual_buses, "trust-forged", forge)
+    assert forger.sent, "nothing was forged"
+    first = forger.sent[0][0] + 2  # the sample the first forged frame claimed
     assert summary.last_sample <= first  # nothing observed after it: the next genuine frame stopped it
     assert re.fullmatch(
         r"EncoderFeedback \(0x102\): counter \d+ after \d+, which jumped 2: a skipped one came back: "
         r"two senders on the drive's stream \(a forged or replayed frame\)",
         summary.error,
     ), summary.error
-    assert summary.ticks < 1000  # long before the end of the run
-    assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
+    assert len(forger.sent) == 1  # stopped before a second one
+    assert node.state == "Disabled" and node.applied == 0.0
 
 
 def test_a_forged_sample_jump_is_named_and_the_summary_keeps_the_last_trusted_sample(
     virtual_buses: Callable[[str], can.BusABC],
 ) -> None:
-    """One frame, a millisecond after a genuine one, with the next counter, a valid CRC and
-    the sample 1000 ahead: not a drive silent for a second (the bus saw no second pass),
-    and the summary's drive sample is the last one the controller trusted, not the forged."""
-    from scripts.fault_campaign import Intruder, frame
+    """One frame right behind a genuine one, 800 samples after enable (past the 0.2 s of
+    positions timed against the wall clock, after which bus time may witness a gap), with
+    the next counter, a valid CRC and the sample 1000 ahead: not a drive silent for a
+    second (the bus saw no second pass), and the summary's drive sample is the last one the
+    controller trusted, not the forged."""
+    from scripts.fault_campaign import frame
 
-    def forge(msg: can.Message, me: Intruder) -> list[can.Message]:
-        # at drive sample 800: the run (which starts some 100 to 300 samples in, once the
-        # drive is enabled) has had its 0.2 s of positions timed against the wall clock, after
-        # which bus time may witness a gap (PACE_SEEN_S); at 300, a slow start-up left it 171
-        # ticks in, and the gap was judged as silence instead
-        if msg.arbitration_id != CODEC.feedback.frame_id or me.sample < 800 or me.sent:
+    def forge(fb: Any, me: BehindTheDrive) -> list[can.Message]:
+        if me.enabled != 800:
             return []
-        fb = CODEC.feedback.decode(msg.data)
         counter, sample = (fb.counter + 1) & 0xF, (fb.sample + 1000) & 0xFFFF
         return [frame(CODEC.feedback.frame_id, CODEC.feedback.encode((fb.position, counter, sample, 15)))]
 
-    intruder = Intruder(virtual_buses("trust-jump"), forge)
-    try:
-        summary, nodes = run_against_nodes(
-            virtual_buses,
-            "trust-jump",
-            [EmulatorSettings(mode="realtime")],
-            {"duration_s": 2.0, "controller": {"k1": 3.0}, "feedback_wait_s": None},
-        )
-    finally:
-        intruder.close()
-    genuine = intruder.sent[0][0]  # the sample of the genuine frame the forged one followed
+    summary, node, forger = run_behind_the_drive(virtual_buses, "trust-jump", forge)
+    genuine = forger.sent[0][0]  # the sample of the genuine frame the forged one followed
     assert re.fullmatch(
         r"a position 1000 drive samples \(1000 ms\) after the last position came \d+\.\d ms after it: "
         r"a sample count that jumped, not the drive's clock; another sender's or a corrupt frame",
         summary.error,
     ), summary.error
     assert genuine <= summary.drive_sample <= genuine + 2
-    assert nodes[0].state == "Disabled" and nodes[0].applied == 0.0
+    assert node.state == "Disabled" and node.applied == 0.0
 
 
 @pytest.mark.parametrize(
