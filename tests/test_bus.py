@@ -7,8 +7,9 @@ from __future__ import annotations
 import can
 import pytest
 
-from drive.protocol.busload import frame_bits
+from drive.protocol.busload import fd_frame_bits, frame_bits
 from emulator.hub import Hub, arbitration_key
+from tests.iso11898 import FD_LENGTHS, classic_bits, fd_bits
 
 
 class Clock:
@@ -34,7 +35,18 @@ def frame(arb: int, extended: bool = False, dlc: int = 8) -> can.Message:
     return can.Message(arbitration_id=arb, is_extended_id=extended, data=bytes(dlc))
 
 
-FRAME_NS = frame_bits(8)[1] * 1000  # an 8-byte 11-bit frame at 1 Mbit/s, worst case: 135 us
+FRAME_NS = classic_bits(8)[1] * 1000  # an 8-byte 11-bit frame at 1 Mbit/s, worst case: 135 us
+
+
+@pytest.mark.parametrize("extended", [False, True])
+def test_a_frame_s_bits_are_iso_11898_1_s_field_by_field(extended: bool) -> None:
+    """The bus load and the wire's timing count a frame's bits as the standard's fields add
+    up (tests/iso11898.py), classic and FD, every length, both id formats."""
+    for length in range(9):
+        assert frame_bits(length, extended) == classic_bits(length, extended), length
+    for length in FD_LENGTHS:
+        assert fd_frame_bits(length, extended) == fd_bits(length, extended), length
+    assert classic_bits(8) == (111, 135) and fd_bits(64) == (33, 679)  # counted by hand too
 
 
 Bus = tuple[Hub, Clock, Member, Member, Member]
@@ -173,7 +185,6 @@ def test_fd_frames_hold_the_wire_for_both_phases_and_only_an_fd_bus_takes_them()
     """A CAN FD frame on the in-process wire: its arbitration phase at the nominal rate, its
     data phase at the data rate where BRS is set (at the nominal rate where it is not), the
     data padded to a DLC's length; a classic bus refuses FD frames in one line."""
-    from drive.protocol.busload import fd_frame_bits
     from emulator.canbus import LockstepWire
 
     wire = LockstepWire(1_000_000, 1e-3, 5_000_000)
@@ -183,14 +194,13 @@ def test_fd_frames_hold_the_wire_for_both_phases_and_only_an_fd_bus_takes_them()
         )
         for brs in (True, False)
     }
-    nominal, data = fd_frame_bits(64)
+    nominal, data = fd_bits(64)
     assert wire.frame_time(fd[True]) == pytest.approx(nominal / 1e6 + data / 5e6)
     assert wire.frame_time(fd[False]) == pytest.approx((nominal + data) / 1e6)
     assert 150e-6 < wire.frame_time(fd[True]) < 200e-6  # a 64-byte frame at 1 and 5 Mbit/s
     odd = can.Message(arbitration_id=0x300, is_extended_id=False, is_fd=True, data=bytes(9))
     twelve = can.Message(arbitration_id=0x300, is_extended_id=False, is_fd=True, data=bytes(12))
     assert wire.frame_time(odd) == wire.frame_time(twelve)  # 9 bytes go as a 12-byte frame
-    assert fd_frame_bits(16)[1] + 4 * 8 + 4 < fd_frame_bits(20)[1]  # CRC 21 above 16 bytes
     for _ in range(3):  # back to back within one sample: each waits for the ones before
         assert wire.carry(fd[True], 0, queue=64)
     assert wire.max_wait == pytest.approx(2 * wire.frame_time(fd[True]))

@@ -38,11 +38,11 @@ def test_model_matched_estimates_converge_to_true_parameters(k1: float) -> None:
 @pytest.mark.parametrize(("plant", "k1"), [("lugre", 1.0), ("lugre", 3.0), ("lugre", 7.0), ("coulomb", 1.0)])
 def test_sampled_loop_lands_on_continuous_time_loop(plant: str, k1: float) -> None:
     pytest.importorskip("scipy")
-    from emulator.continuous import solve_continuous
+    from tests.paper_equations import closed_loop
 
     sc = scenario(plant, k1)
     sampled = simulate(sc).series
-    continuous = solve_continuous(sc)
+    continuous = closed_loop(sc)  # the paper's equations, written out again in the tests
     for key in ("theta1_hat", "theta2_hat"):
         assert sampled[key][-1] == pytest.approx(continuous[key][-1], rel=0.03), key
     # the sampled law tracks as the continuous-time loop does (docs/sampled-law.md); the
@@ -53,6 +53,22 @@ def test_sampled_loop_lands_on_continuous_time_loop(plant: str, k1: float) -> No
     if plant == "lugre":
         paper = simulate(replace(sc, controller=replace(sc.controller, law="paper"))).series
         assert rms_tail(paper) > 2.5 * reference
+
+
+def test_the_scripts_continuous_loop_is_the_paper_s() -> None:
+    """emulator.continuous (the figures' reference: scripts/reproduce_paper.py) integrates the
+    estimates with the production's right-hand sides; the paper's integral states of eq. (5),
+    written out again in the tests, give the same loop."""
+    pytest.importorskip("scipy")
+    from emulator.continuous import solve_continuous
+    from tests.paper_equations import closed_loop
+
+    for plant in ("lugre", "coulomb"):
+        sc = scenario(plant, 3.0, duration=20.0)
+        ours, paper = solve_continuous(sc), closed_loop(sc)
+        for key in ("x1", "x2", "x2hat", "theta1_hat", "theta2_hat"):
+            scale = float(np.max(np.abs(paper[key])))
+            assert float(np.max(np.abs(ours[key] - paper[key]))) < 1e-5 * scale, (plant, key)
 
 
 def rms_tail(series: dict[str, np.ndarray]) -> float:

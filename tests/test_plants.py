@@ -1,4 +1,5 @@
-"""Plants against tight-tolerance stiff reference solutions of the same zero-order hold."""
+"""Plants against tight-tolerance stiff reference solutions of the same zero-order hold, the
+equations of the references written out again in tests/paper_equations.py."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from emulator.plants import CoulombPlant, HydraulicPlant, LuGrePlant, Plant, make_plant
 from emulator.plants.expint import pair_step, phi1, phi2, scalar_step
+from tests.paper_equations import plant_rhs
 
 
 def torque_profile(t: float) -> float:
@@ -16,15 +18,20 @@ def torque_profile(t: float) -> float:
     return 2.0 * math.sin(2.0 * math.pi * 0.5 * t)
 
 
-def reference_response(plant: Plant, duration: float, dt: float) -> np.ndarray:
+def reference_response(name: str, start: tuple[float, ...], duration: float, dt: float) -> np.ndarray:
+    """The paper's plant ``name`` with its default parameters, from the equations written out
+    again in the tests (tests/paper_equations.py), each held sample solved tightly."""
     from scipy.integrate import solve_ivp
 
-    x = np.array(plant.state(), dtype=float)
+    from drive.settings.plant import PlantFields
+
+    rhs = plant_rhs(PlantFields(plant=name))  # type: ignore[arg-type]
+    x = np.array(start, dtype=float)
     out = [x.copy()]
     for k in range(round(duration / dt)):
         tau = torque_profile(k * dt)
         sol = solve_ivp(
-            lambda _t, s, tau=tau: plant.derivative(s, tau),
+            lambda _t, s, tau=tau: rhs(list(s), tau),
             (0.0, dt),
             x,
             method="Radau",
@@ -48,8 +55,8 @@ def stepped_response(plant: Plant, duration: float, dt: float) -> np.ndarray:
 def test_open_loop_response_matches_stiff_reference(name: str) -> None:
     pytest.importorskip("scipy")
     duration, dt = 4.0, 1e-3
-    ref_plant, plant = make_plant(name), make_plant(name)
-    ref = reference_response(ref_plant, duration, dt)
+    plant = make_plant(name)
+    ref = reference_response(name, plant.state(), duration, dt)
     got = stepped_response(plant, duration, dt)
     for i, label in ((0, "position"), (1, "velocity")):
         amplitude = np.max(np.abs(ref[:, i]))

@@ -17,6 +17,7 @@ from drive.settings.emulator import EmulatorAxis, EmulatorSettings, load_emulato
 from drive.settings.plant import CoulombFriction, Mechanics, PlantFields
 from emulator.plants import CoulombPlant, LuGrePlant, MechanicalAxis, Plant, plant_of
 from tests.conftest import run_cli
+from tests.paper_equations import plant_rhs
 
 FRICTIONLESS = CoulombFriction(viscous=0.0, coulomb=0.0)
 
@@ -26,12 +27,14 @@ def run(plant: Plant, torque: float, seconds: float, dt: float = 1e-3) -> None:
         plant.step(torque, dt)
 
 
-def reference(plant: Any, torque: float, seconds: float) -> np.ndarray:
-    """The plant's own right-hand side solved tightly: its state at ``seconds``."""
+def reference(fields: PlantFields, start: tuple[float, ...], torque: float, seconds: float) -> np.ndarray:
+    """The plant ``fields`` describes, its equations written out again in the tests
+    (tests/paper_equations.py), solved tightly from ``start``: its state at ``seconds``."""
+    rhs = plant_rhs(fields)
     sol = solve_ivp(
-        lambda _, x: plant.derivative(x, torque),
+        lambda _, x: rhs(list(x), torque),
         (0.0, seconds),
-        plant.state(),
+        list(start),
         method="Radau",
         rtol=1e-10,
         atol=1e-12,
@@ -73,9 +76,7 @@ def test_every_plant_takes_its_friction_and_inertia(name: str) -> None:
     plant.reset(0.0, 0.3)
     start = plant.state()
     run(plant, 0.0, 0.2)
-    ref = type(plant)(plant.params)  # type: ignore[attr-defined]
-    ref.set_state(start)
-    assert plant.state() == pytest.approx(tuple(reference(ref, 0.0, 0.2)), abs=2e-4)
+    assert plant.state() == pytest.approx(tuple(reference(fields, start, 0.0, 0.2)), abs=2e-4)
 
 
 def test_a_reversed_encoder_reads_against_the_torque() -> None:
@@ -134,16 +135,7 @@ def test_loads_cogging_and_the_torque_constant_match_the_stiff_solver(mech: Mech
     start = plant.state()
     run(plant, 1.5, 1.0)
     assert isinstance(plant, MechanicalAxis)
-    ref = MechanicalAxis(
-        CoulombPlant(plant.plant.params),  # type: ignore[attr-defined]
-        0.5,
-        load=mech.load_torque,
-        gravity=mech.gravity_torque,
-        cogging=(mech.cogging_torque, mech.cogging_periods),
-        gain=mech.torque_gain,
-    )
-    ref.set_state(start)
-    x, v = reference(ref, 1.5, 1.0)
+    x, v = reference(PlantFields(plant="coulomb", inertia=0.5, mechanics=mech), start, 1.5, 1.0)
     assert plant.state() == pytest.approx((x, v), abs=5e-3)  # the added torques held over a sample
 
 

@@ -207,13 +207,13 @@ def test_one_client_more_than_the_cap_is_told_so_in_http(
 
 
 def test_an_fd_frame_holds_the_wire_at_the_nominal_rate_then_the_data_rate() -> None:
-    from drive.protocol.busload import fd_frame_bits, frame_bits
+    from tests.iso11898 import classic_bits, fd_bits
 
     now = [0]
     hub = Hub(1_000_000, clock=lambda: now[0], data_bitrate=5_000_000)
     drive = Recorder()
     hub.join(drive)
-    nominal, data = fd_frame_bits(64, True)
+    nominal, data = fd_bits(64, True)
     for brs, took in ((True, nominal * 1000 + data * 200), (False, (nominal + data) * 1000)):
         start = hub.free_at
         now[0] = start
@@ -225,6 +225,6 @@ def test_an_fd_frame_holds_the_wire_at_the_nominal_rate_then_the_data_rate() -> 
     now[0] = hub.free_at
     assert hub.send(can.Message(arbitration_id=0x101, is_extended_id=False, data=bytes(8)), "client")
     assert (
-        hub.free_at - now[0] == frame_bits(8)[1] * 1000
+        hub.free_at - now[0] == classic_bits(8)[1] * 1000
     )  # a classic frame: its worst case at the nominal rate
     assert len(drive.frames) == 3

@@ -58,12 +58,12 @@ def test_non_finite_position_is_a_safety_fault() -> None:
 
 def test_continuous_time_tracking_error_falls_as_k1_grows() -> None:
     pytest.importorskip("scipy")
-    from emulator.continuous import solve_continuous
+    from tests.paper_equations import closed_loop
 
     errors = []
     for k1 in (1.0, 3.0, 7.0):
         sc = Scenario(plant="lugre", controller=ControllerConfig(observer=ObserverParams(k1=k1)))
-        s = solve_continuous(sc)
+        s = closed_loop(sc)  # the paper's equations, written out again in the tests
         tail = s["t"] >= 0.8 * sc.duration
         e = (s["r"] - s["x1"])[tail]
         errors.append(float(np.sqrt(np.mean(e * e))))
