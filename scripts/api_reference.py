@@ -1,7 +1,7 @@
 """The API reference, made from the docstrings of ``drive``'s public names.
 
-python scripts/api_reference.py          # writes docs/api.md
-python scripts/api_reference.py --check  # exit 1 if docs/api.md is not what it makes
+python -m scripts.api_reference          # writes docs/api.md
+python -m scripts.api_reference --check  # exit 1 if docs/api.md is not what it makes
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import drive
+from scripts._args import parse
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
@@ -44,7 +45,7 @@ def _members(cls: type) -> list[str]:
 def reference() -> str:
     parts = [
         "# API reference\n",
-        "Made by `python scripts/api_reference.py` from the docstrings of the names `drive` "
+        "Made by `python -m scripts.api_reference` from the docstrings of the names `drive` "
         "exports (`drive/__init__.py`); do not edit by hand.\n",
         _doc(drive) + "\n",
     ]
@@ -64,12 +65,13 @@ def reference() -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="compare with docs/api.md, write nothing")
-    args = parser.parse_args()
+    args = parse(parser, None, check=True)
     text = reference()
     if args.check:
         if not OUT.exists() or OUT.read_text() != text:
-            print(f"{OUT}: out of date; run python scripts/api_reference.py", file=sys.stderr)
+            print(f"{OUT}: out of date; run python -m scripts.api_reference", file=sys.stderr)
             return 1
+        print(f"{OUT}: up to date")
         return 0
     OUT.write_text(text)
     print(f"wrote {OUT}")

@@ -31,7 +31,8 @@ from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
 from emulator.plants import LuGreParams
 from emulator.simulate import Scenario, simulate
-from scripts.baselines import FAMILIES, PDLoop, run_estimator
+from scripts._args import parse
+from scripts._baselines import FAMILIES, PDLoop, run_estimator
 from scripts.bench_loop import instant, over_server, virtual_lockstep
 
 BITS = (12, 14, 16)
@@ -407,13 +408,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--quick", action="store_true", help="short runs: a smoke test, not figures")
-    parser.add_argument("--out", default="docs/benchmarks.md")
-    parser.add_argument("--json", default="docs/benchmarks.json")
-    args = parser.parse_args(argv)
-    duration = 20.0 if args.quick else 150.0
-    realtime_s = 3.0 if args.quick else 60.0
-    lockstep_s = 2.0 if args.quick else 10.0
+    parser.add_argument("--out", help="the tables' page (default docs/benchmarks.md; --quick: none)")
+    parser.add_argument("--json", help="the figures (default docs/benchmarks.json; --quick: none)")
+    args = parse(parser, argv)
+    if not args.quick:  # a short run's figures never overwrite the docs' unless asked to
+        args.out = args.out or "docs/benchmarks.md"
+        args.json = args.json or "docs/benchmarks.json"
+    duration = 2.0 if args.quick else 150.0
+    realtime_s = 0.5 if args.quick else 60.0
+    lockstep_s = 0.5 if args.quick else 10.0
     started = time.perf_counter()
     r: dict[str, Any] = {
         "command": "python -m scripts.bench" + (" " + " ".join(argv or sys.argv[1:])).rstrip(),
@@ -426,13 +429,15 @@ def main(argv: list[str] | None = None) -> int:
     r["tracking"] = tracking(duration, r["estimation"])
     with tempfile.TemporaryDirectory() as tmp:
         r["loop"] = loop(realtime_s, lockstep_s, Path(tmp))
-        r["emulator"] = emulator_speed(30.0 if not args.quick else 5.0, lockstep_s, Path(tmp))
+        r["emulator"] = emulator_speed(30.0 if not args.quick else 1.0, lockstep_s, Path(tmp))
     r["bus"] = bus(Codec())
     r["goals"] = goals(r)
     r["wall_s"] = time.perf_counter() - started
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(markdown(r))
-    Path(args.json).write_text(json.dumps(r, indent=2, default=float) + "\n")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(markdown(r))
+    if args.json:
+        Path(args.json).write_text(json.dumps(r, indent=2, default=float) + "\n")
     print(markdown(r))
     return 0
 

@@ -1,8 +1,8 @@
 """Latency, jitter and speed of the controller loop over CAN, side by side in one run.
 
-    python scripts/bench_loop.py [--realtime-seconds 20] [--recommended-seconds 60]
+    python -m scripts.bench_loop [--realtime-seconds 20] [--recommended-seconds 60]
                                  [--lockstep-seconds 10] [--json FILE]
-    python scripts/vcan_guest.py -- .venv/bin/python scripts/bench_loop.py --guest --lockstep-seconds 1
+    python -m scripts.vcan_guest -- .venv/bin/python -m scripts.bench_loop --guest --lockstep-seconds 1
 
 LuGre plant, chirp, 1 kHz, the built-in DBC:
 
@@ -55,6 +55,7 @@ from drive.runtime.run import Run, make_loop
 from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
 from emulator.node import DriveNode
+from scripts._args import parse
 
 KEYS = (
     "ticks",
@@ -299,7 +300,7 @@ def over_server(
     path.write_text(yaml.safe_dump(config))
     log = workdir / f"emulator-{mode}-{plant}-{server}.log"
     argv = {
-        "remote": [sys.executable, str(Path(__file__).with_name("remote_emulator.py")), str(path)],
+        "remote": [sys.executable, "-m", "scripts.remote_emulator", str(path)],
         "vcan0": [
             sys.executable,
             "-m",
@@ -320,8 +321,8 @@ def over_server(
         "rate_hz": rate_hz,
         **({"feedback_wait_s": 30.0} if mode == "lockstep" else {}),
     }
-    if controller:
-        overrides["controller"] = controller
+    # the served motor's inertia and torque limit, stated as a bus not the emulator's own asks
+    overrides["controller"] = {"inertia": 1.0, "torque_limit": 100.0, **(controller or {})}
     if realtime:
         overrides["realtime"] = realtime
     try:
@@ -364,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only lockstep on vcan0 against the socketcand server (inside scripts/vcan_guest.py)",
     )
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, realtime_seconds=0.5, recommended_seconds=0.5, lockstep_seconds=0.5)
     lock = args.lockstep_seconds
     if args.guest:
         return guest(lock, args.json)

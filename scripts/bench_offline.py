@@ -1,6 +1,6 @@
 """Real-time factor of the offline closed loop, and where the time per tick goes.
 
-    python scripts/bench_offline.py [--repeats N] [--duration S] [--json]
+    python -m scripts.bench_offline [--repeats N] [--duration S] [--json]
 
 Each repeat runs, side by side, the whole loop (LuGre plant, paper's chirp, 1 kHz) and its
 parts on the same data: the controller tick alone (fed the recorded positions) and the
@@ -25,6 +25,7 @@ from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.reference import Chirp
 from emulator.plants import LuGrePlant
 from emulator.simulate import Scenario, simulate
+from scripts._args import parse
 
 
 def bench(duration: float, repeats: int) -> dict[str, Any]:
@@ -67,7 +68,7 @@ def bench(duration: float, repeats: int) -> dict[str, Any]:
         }
 
     return {
-        "command": "python scripts/bench_offline.py " + " ".join(sys.argv[1:]),
+        "command": "python -m scripts.bench_offline " + " ".join(sys.argv[1:]),
         "python": sys.version.split()[0],
         "simulated_s": duration,
         "ticks": ticks,
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=150.0)
     parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, repeats=1, duration=2.0)
     r = bench(args.duration, args.repeats)
     if args.json:
         print(json.dumps(r, indent=2))

@@ -1,7 +1,7 @@
 """Speed of this tree against another checkout of the project, pair by pair.
 
     git worktree add /tmp/base <commit>
-    python scripts/bench_trees.py /tmp/base [--pairs 3]
+    python -m scripts.bench_trees /tmp/base [--pairs 3]
 
 Each pair runs the same measurement in the other tree, then in this one, each in a fresh
 process: the offline closed loop of every plant (``emulator simulate``'s loop, 30 s of the
@@ -19,6 +19,8 @@ import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from scripts._args import parse
 
 HERE = Path(__file__).resolve().parents[1]
 
@@ -70,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("other", type=Path, help="the other checkout (the baseline)")
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--json", help="write the pairs to this file")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, pairs=1)
     pairs = [(measure(args.other), measure(HERE)) for _ in range(args.pairs)]
     print(f"{'':38} {'other':>9} {'this':>9} {'this / other':>13}")
     for key in pairs[0][0]:

@@ -1,6 +1,6 @@
 """``drive tune`` of a 10 x 10 grid on a 60 s log: the whole command, and its parts by path.
 
-    python scripts/bench_tune.py [--seconds 60] [--repeat 3] [--alone]
+    python -m scripts.bench_tune [--seconds 60] [--repeat 3] [--alone]
 
 Makes a lockstep run of ``--seconds`` on the emulated drive in this process (LuGre,
 chirp, k1 = 7; its log and run record in a temporary folder), then times, ``--repeat``
@@ -34,6 +34,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from scripts._args import parse
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -74,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--alone", action="store_true", help="also replay each candidate alone (slow)")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=2.0, repeat=1)
     grid = [(k, v) for k in K1S for v in VARTHETAS]
     engines = ["kernel", "numpy"] if KERNEL_BUILT else ["numpy"]
     with tempfile.TemporaryDirectory() as tmp:

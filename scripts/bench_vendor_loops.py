@@ -38,6 +38,7 @@ from typing import Any
 import can
 
 import drive as api
+from scripts._args import parse
 
 MOTEUS = {"profile": "moteus", "node_id": 1}
 MIT = {"profile": "mit", "node_id": 1, "mit": {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0}}
@@ -158,7 +159,7 @@ def main() -> int:
     parser.add_argument("--cycles", type=int, default=2000)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--json", type=Path)
-    args = parser.parse_args()
+    args = parse(parser, None, cycles=100, rounds=1)
     times: dict[str, list[float]] = {name: [] for name in RUNS}
     for run in RUNS.values():  # once each, untimed: imports, first allocations
         run(50)

@@ -1,6 +1,6 @@
 """Floods against the real-time demo pair, through the emulator's socketcand server.
 
-    python scripts/bus_flood.py [--seconds 3]
+    python -m scripts.bus_flood [--seconds 3]
 
 The emulator (real time) serves its bus on 127.0.0.1; ``drive run`` joins it as a client;
 from 0.5 s on, flooding clients write frames on one id through their own sessions, and
@@ -28,6 +28,7 @@ import yaml
 
 from drive.demo import Emulator
 from drive.runtime.app import run_controller
+from scripts._args import parse
 
 HOST = "127.0.0.1"
 CASES = {
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=3.0, help="how long each run lasts")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--flood", nargs=7, help=argparse.SUPPRESS)  # the attacker's own process
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=0.5)
     if args.flood:
         port, arb, clients, rate, burst, start_s, seconds = args.flood
         flooders(int(port), int(arb), int(clients), float(rate), int(burst), float(start_s), float(seconds))

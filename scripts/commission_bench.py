@@ -1,7 +1,7 @@
 """How well ``drive commission`` measures an axis, and how far the envelope lets one run
 before it stops it: two markdown tables.
 
-    python scripts/commission_bench.py
+    python -m scripts.commission_bench
 
 1. **Identification.**  The commissioning script and the fit (``drive.core``) against
    each plant at three inertias, as is and with what a real axis adds, offline at 1 kHz
@@ -37,6 +37,7 @@ from drive.core.reference import Constant
 from drive.settings.plant import CoulombFriction, Mechanics, PlantFields
 from emulator.plants import plant_of
 from emulator.simulate import commission_offline
+from scripts._args import parse
 
 BITS = 16
 Q = quantum(BITS)
@@ -51,11 +52,11 @@ ADDED: dict[str, dict[str, Any]] = {
 BLDC = {"plant": "coulomb", "inertia": 1e-4, "coulomb": {"viscous": 1e-5, "coulomb": 0.02}}
 
 
-def identification_rows() -> list[str]:
+def identification_rows(quick: bool = False) -> list[str]:
     rows = []
-    for plant in ("coulomb", "lugre"):
-        for inertia, limit in AXES:
-            for name, mechanics in ADDED.items():
+    for plant in ("coulomb", "lugre")[: 1 if quick else None]:
+        for inertia, limit in AXES[: 1 if quick else None]:
+            for name, mechanics in list(ADDED.items())[: 1 if quick else None]:
                 model = PlantFields(
                     plant=plant,  # type: ignore[arg-type]
                     inertia=inertia,
@@ -87,9 +88,10 @@ def _identify(model: PlantFields, plan: Plan) -> str:
     )
 
 
-def profile_rows() -> list[str]:
+def profile_rows(quick: bool = False) -> list[str]:
     rows = []
-    for profile, node in (("builtin", 0), ("odrive", 3), ("cia402", 5)):
+    seconds = 1.0 if quick else 20.0
+    for profile, node in (("builtin", 0), ("odrive", 3), ("cia402", 5))[: 1 if quick else None]:
         where = {"profile": profile, "node_id": node}
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "commissioned.yaml"
@@ -105,7 +107,7 @@ def profile_rows() -> list[str]:
                 rows.append(f"| {profile} | {found.error} | | | | |")
                 continue
             written = yaml.safe_load(out.read_text())
-            rms = [_run(written, where, None), _run(written, where, 1e-4)]
+            rms = [_run(written, where, None, seconds), _run(written, where, 1e-4, seconds)]
         rows.append(
             f"| {profile} | {found.inertia / 1e-4 - 1:+.2%} | {found.coulomb / 0.02 - 1:+.1%} | "
             f"{found.seconds:.1f} | {rms[0]:.3g} | {rms[1]:.3g} |"
@@ -113,9 +115,9 @@ def profile_rows() -> list[str]:
     return rows
 
 
-def _run(written: dict[str, Any], where: dict[str, Any], inertia: float | None) -> float:
+def _run(written: dict[str, Any], where: dict[str, Any], inertia: float | None, seconds: float) -> float:
     settings = {k: v for k, v in written.items() if k != "bus"}
-    settings["duration_s"] = 20.0
+    settings["duration_s"] = seconds
     settings["controller"] = {**settings["controller"], **({} if inertia is None else {"inertia": inertia})}
     bus = can.Bus(interface="emulator", initial_position=0.0, initial_velocity=0.0, **BLDC, **where)
     try:
@@ -126,11 +128,11 @@ def _run(written: dict[str, Any], where: dict[str, Any], inertia: float | None) 
         bus.shutdown()
 
 
-def stopping_rows() -> list[str]:
+def stopping_rows(quick: bool = False) -> list[str]:
     rows = []
-    for inertia, limit in ((1e-4, 0.2), (1.0, 10.0), (50.0, 100.0)):
+    for inertia, limit in ((1e-4, 0.2), (1.0, 10.0), (50.0, 100.0))[: 1 if quick else None]:
         friction = CoulombFriction(0.1 * inertia, 0.1 * limit, 100.0)
-        for speed in (0.05, 2.0, 10.0, 40.0):
+        for speed in (0.05, 2.0, 10.0, 40.0)[: 1 if quick else None]:
             rows.append(f"| {inertia:g} | {limit:g} | {_stop(inertia, limit, friction, speed)} |")
     return rows
 
@@ -175,23 +177,24 @@ def _stop(inertia: float, limit: float, friction: CoulombFriction, speed: float)
 
 
 def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
+    args = parse(argparse.ArgumentParser(description=__doc__.splitlines()[0]), argv)
+    quick = args.quick  # the first row of each table, runs of 1 s
     print("### Identification, offline (window +-1 rad, 16-bit encoder, 1 kHz)\n")
     columns = ("plant", "J", "torque limit, N m", "the axis adds", "direction", "J error", "Coulomb error")
     print("| " + " | ".join(columns) + " | s | load, N m |")
     print("|---|---|---|---|---|---|---|---|---|")
-    print("\n".join(identification_rows()))
+    print("\n".join(identification_rows(quick)))
     print("\n### `drive commission` then `drive run`, the BLDC on the in-process emulator\n")
     print("| profile | J error | Coulomb error | s | RMS tracking, written J | RMS tracking, true J |")
     print("|---|---|---|---|---|---|")
-    print("\n".join(profile_rows()))
+    print("\n".join(profile_rows(quick)))
     print("\n### Stopping distance (the law pushing beyond the edge, Coulomb plant)\n")
     print(
         "| J | torque limit, N m | speed at braking, rad/s | predicted, rad | stopped in, rad "
         "| left to the edge, rad |"
     )
     print("|---|---|---|---|---|---|")
-    print("\n".join(stopping_rows()))
+    print("\n".join(stopping_rows(quick)))
     return 0
 
 

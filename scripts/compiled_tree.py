@@ -1,6 +1,6 @@
 """A copy of this tree with the wheel's compiled modules in place, to run anything on them.
 
-    python scripts/compiled_tree.py DIR [--wheel FILE]
+    python -m scripts.compiled_tree DIR [--wheel FILE]
 
 Copies the tree's files (tracked and untracked, not ignored) to DIR and puts beside each
 listed ``.py`` the C extension that the wheel built from it (``setup.py``): Python imports
@@ -20,6 +20,8 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
+
+from scripts._args import parse
 
 HERE = Path(__file__).resolve().parents[1]
 
@@ -57,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="where the copy goes (made anew)")
     parser.add_argument("--wheel", type=Path, help="the wheel whose extensions to use (else built)")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv)
     dest: Path = args.dir
     if dest.exists():
         shutil.rmtree(dest)

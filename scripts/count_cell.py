@@ -1,6 +1,6 @@
 """The observer fed count centres or held in each count's cell, by measurement.
 
-    python scripts/count_cell.py [--duration 150] [--k1 1 3 7] [--json FILE]
+    python -m scripts.count_cell [--duration 150] [--k1 1 3 7] [--json FILE]
 
 Offline (``emulator.simulate``), the paper's chirp, 150 s, the sampled law: for each
 plant (Coulomb, whose model the observer has exactly; LuGre, whose it has not), gain k1,
@@ -27,6 +27,7 @@ from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.observer import ObserverParams
 from emulator.simulate import Scenario, simulate
+from scripts._args import parse
 
 STARTS = (0.1, 0.3, -0.2, 0.5)
 RATES = (1000.0, 2000.0, 4000.0)
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=150.0)
     parser.add_argument("--k1", type=float, nargs="+", default=[1.0, 3.0, 7.0])
     parser.add_argument("--json", help="also write the rows to this file")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=2.0, k1=[3.0])
     rows = table(args.duration, args.k1)
     print(markdown(rows))
     if args.json:

@@ -1,6 +1,6 @@
 """The discretisation trap of the design notes, measured.
 
-    python scripts/discretization_trap.py [--duration S] [--rate HZ]
+    python -m scripts.discretization_trap [--duration S] [--rate HZ]
 
 Runs the LuGre chirp closed loop three ways for k1 in {1, 3, 7}: the continuous-time loop
 (stiff solver, the reference), the product's sampled observer, and forward Euler of the
@@ -24,6 +24,7 @@ from drive.core.observer import (
     log_cosh,
 )
 from emulator.simulate import Scenario, plant_and_controller
+from scripts._args import parse
 
 
 class ForwardEulerIntegralObserver(FrictionObserver):
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--duration", type=float, default=150.0)
     parser.add_argument("--rate", type=float, default=1000.0)
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=2.0)
     from emulator.continuous import solve_continuous
 
     print(f"LuGre plant, chirp, {args.duration:g} s, sampled at {args.rate:g} Hz; final th1hat, th2hat")

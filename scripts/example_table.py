@@ -1,6 +1,6 @@
 """The README's profile table: each example pair once, as its files say, with its figures.
 
-    python scripts/example_table.py [--seconds 20]
+    python -m scripts.example_table [--seconds 20]
 
 Each pair of docs/examples runs as in tests/test_examples.py (the emulator serving on
 127.0.0.1, ``drive run --config`` of the example joined to it), for ``--seconds`` in real
@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from scripts._args import parse
 from scripts.examples_under_load import EXAMPLES, PAIRS, one
 
 
@@ -39,7 +40,7 @@ def row(controller: str, summary: dict[str, Any]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=20.0)
-    args = parser.parse_args()
+    args = parse(parser, None, seconds=0.5)
     print(
         "| profile | controller file | rate, clock | ticks | RMS tracking, θ1, θ2 | refused frames | stop |"
     )

@@ -1,6 +1,6 @@
 """Each example pair, run after run, while CPU hogs compete for the cores.
 
-    python scripts/examples_under_load.py [--runs 10] [--seconds 5] [--hogs 2]
+    python -m scripts.examples_under_load [--runs 10] [--seconds 5] [--hogs 2]
 
 For every example under docs/examples with an emulator beside it: the emulator serving on
 127.0.0.1 (a port of its own), ``drive run --config`` of the example joined to it, for
@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from drive.demo import Emulator
+from scripts._args import parse
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 PAIRS = [
@@ -77,7 +78,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--fifo", type=int, help="run both programs under chrt -f PRIORITY")
-    args = parser.parse_args()
+    args = parse(parser, None, runs=1, seconds=0.5, hogs=1)
     hogs = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.hogs)]
     for hog in hogs:
         hog.start()

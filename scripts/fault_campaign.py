@@ -1,6 +1,6 @@
 """Every injected fault against the loop in lockstep, and what the controller did.
 
-    python scripts/fault_campaign.py [--duration S] [--json]
+    python -m scripts.fault_campaign [--duration S] [--json]
 
 The emulator node runs in a thread on python-can's in-process virtual bus with one fault
 configured (seeded), the controller against it; a third bus listens to everything.  Per
@@ -29,6 +29,7 @@ from drive.runtime.app import run_controller
 from drive.settings.emulator import EmulatorSettings
 from drive.settings.faults import FaultSettings
 from emulator.node import DriveNode
+from scripts._args import parse
 
 START_S = 0.5
 CODEC = Codec()
@@ -190,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--duration", type=float, default=2.0, help="seconds of each run (default 2)")
     parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=1.0)
     rows = campaign(args.duration)
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -1,6 +1,6 @@
 """How much of its traffic a controller killed with SIGKILL leaves out of its log.
 
-    python scripts/log_after_kill.py [--seconds 4]
+    python -m scripts.log_after_kill [--seconds 4]
 
 For .blf and .asc: the emulator (real time) serving on 127.0.0.1, a second listener on
 its bus recording every frame, and ``drive run --log FILE``; after ``--seconds`` the
@@ -25,6 +25,7 @@ import yaml
 
 from drive.base.bus import open_bus
 from drive.demo import Emulator
+from scripts._args import parse
 
 # the emulated motor's inertia and torque limit (the paper's), as any bus but the emulator's wants
 STATED = ("--set", "controller.inertia=1.0", "--set", "controller.torque_limit=100.0")
@@ -81,7 +82,7 @@ def one(suffix: str, seconds: float, work: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="how long the controller runs")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=1.5)
     with tempfile.TemporaryDirectory() as tmp:
         for suffix in (".blf", ".asc"):
             print(one(suffix, args.seconds, Path(tmp)), flush=True)

@@ -1,6 +1,6 @@
 """An ODrive in real time with a share of its Get_Encoder_Estimates dropped.
 
-    python scripts/odrive_drops.py [--seconds 15] [--drop 0.02] [--plant coulomb|lugre]
+    python -m scripts.odrive_drops [--seconds 15] [--drop 0.02] [--plant coulomb|lugre]
 
 Three runs of docs/examples/controller-odrive-0.6.yaml against the emulated ODrive of
 docs/examples/emulator-odrive-0.6.yaml (its own process, on its loopback server), the
@@ -33,6 +33,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from scripts._args import parse
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--drop", type=float, default=0.02, help="share of positions dropped")
     parser.add_argument("--plant", default="coulomb", choices=("coulomb", "lugre"))
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=1.0)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         cases = {"loss-free": (0.0, False), "cadence": (args.drop, False), "counted": (args.drop, True)}
@@ -123,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     exact = all(r["online"]["final_max_rel_error"] == 0.0 for r in runs.values())
     ok = worst_cadence <= 0.02 and exact
     print("within 2 % and replayed exactly" if ok else "NOT within 2 % or not replayed exactly")
+    if args.quick:  # estimates a second into a run are not yet where the 2 % is judged
+        print("(--quick: a smoke test; the 2 % is judged on runs of 15 s)")
+        return 0 if exact else 1
     return 0 if ok else 1
 
 

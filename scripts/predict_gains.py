@@ -1,6 +1,6 @@
 """How well ``drive tune --alpha1 .. --alpha2 ..`` predicts tracking gains it never ran.
 
-    python scripts/predict_gains.py [--plant coulomb] [--seconds 100]
+    python -m scripts.predict_gains [--plant coulomb] [--seconds 100]
 
 A lockstep run through the in-process emulator bus with the default tracking gains
 (alpha1 = alpha2 = 100, k1 = 7, the paper's chirp), logged; ``drive tune`` of that log
@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drive.runtime.app import run_controller
 from drive.tuning.tune import tune
+from scripts._args import parse
 
 ALPHA1 = [100.0, 400.0]
 ALPHA2 = [20.0, 100.0]
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--plant", choices=("coulomb", "lugre"), default="coulomb")
     parser.add_argument("--seconds", type=float, default=100.0)
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=2.0)
     with tempfile.TemporaryDirectory() as tmp:
         log, measured = run(Path(tmp) / "online", args.plant, args.seconds, 100.0, 100.0)
         report = tune(log, None, None, [7.0], None, progress=False, alpha1s=ALPHA1, alpha2s=ALPHA2)

@@ -2,7 +2,7 @@
 time: the controller of docs/examples/controller-bldc.yaml against it in lockstep through
 the in-process emulator bus, 20 s each; a table of how each went.
 
-    python scripts/real_axis.py [--duration 20]
+    python -m scripts.real_axis [--duration 20]
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from drive.runtime.app import run_controller
+from scripts._args import parse
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 CASES: dict[str, dict[str, Any]] = {
@@ -40,7 +41,7 @@ def run(mechanics: dict[str, Any], seconds: float) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=1.0)
     columns = (
         "the axis adds",
         "RMS tracking error, rad",

@@ -1,17 +1,19 @@
 """The emulator behind python-can-remote's websocket server: the benchmark's baseline.
 
-    python scripts/remote_emulator.py CONFIG
+    python -m scripts.remote_emulator CONFIG [--seconds S]
 
 Until the socketcand server replaced it, this is how ``emulator run`` served other
 processes: the drive nodes on a python-can ``virtual`` channel, and python-can-remote's
 ``RemoteServer`` giving each client a bus on the same channel.  It lives here, not in the
 package, only so that ``scripts/bench_loop.py`` can measure the new server against it in
 the same run.  It answers only the websocket upgrade and binds 127.0.0.1.  It prints
-``emulator: serving ws://127.0.0.1:PORT/`` and runs until SIGTERM or SIGINT.
+``emulator: serving ws://127.0.0.1:PORT/`` and runs until SIGTERM or SIGINT (or for
+``--seconds``).
 """
 
 from __future__ import annotations
 
+import argparse
 import signal
 import socket
 import sys
@@ -23,6 +25,7 @@ from can_remote.server import ClientRequestHandler, RemoteServer
 
 from drive.settings.emulator import load_emulator_settings
 from emulator.node import DriveNode
+from scripts._args import parse
 
 
 class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
@@ -33,8 +36,12 @@ class WebsocketOnly(ClientRequestHandler):  # type: ignore[misc]
             self.send_error(404)
 
 
-def main(argv: list[str]) -> int:
-    settings = load_emulator_settings(argv[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("config", nargs="?", help="the emulator's settings file (default: its defaults)")
+    parser.add_argument("--seconds", type=float, help="serve this long, then stop (default: until a signal)")
+    args = parse(parser, argv, seconds=0.5)
+    settings = load_emulator_settings(args.config)
     settings_bus = {"interface": "virtual", "channel": "remote-baseline"}
     codec = settings.codec
     stop = threading.Event()
@@ -51,6 +58,8 @@ def main(argv: list[str]) -> int:
 
     server.get_request = get_request
     threading.Thread(target=server.serve_forever, daemon=True).start()
+    if args.seconds is not None:
+        threading.Timer(args.seconds, stop.set).start()
     bus = can.Bus(**settings_bus)
     node = DriveNode(settings.per_axis()[0], bus, codec, stop=stop)
     print(f"emulator: serving ws://127.0.0.1:{server.server_port}/", flush=True)
@@ -64,4 +73,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

@@ -1,6 +1,6 @@
 """Regenerate the paper's Figures 1 to 8 and a table of final estimates and error norms.
 
-    python scripts/reproduce_paper.py OUTDIR [--duration S] [--no-continuous]
+    python -m scripts.reproduce_paper OUTDIR [--duration S] [--no-continuous]
 
 LuGre plant (Table 1), vartheta = 100, alpha1 = alpha2 = 100, k1 in {1, 3, 7},
 x1(0) = 0.1, x2(0) = 0.5, the paper's initial conditions, the sampled loop at 1 kHz.
@@ -23,6 +23,7 @@ from drive.core.observer import ObserverParams
 from drive.plotting import pyplot
 from emulator.plants import LuGreParams
 from emulator.simulate import Scenario, SimulationResult, ideal_torque, simulate
+from scripts._args import parse
 
 GAINS = (1.0, 3.0, 7.0)
 TRUE = LuGreParams()
@@ -170,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=150.0, help="chirp length (default 150 s)")
     parser.add_argument("--step-duration", type=float, default=60.0, help="step-ramp length (default 60 s)")
     parser.add_argument("--no-continuous", action="store_true", help="skip the stiff-solver columns")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=2.0, step_duration=2.0)
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     chirp = run_all("chirp", args.duration)

@@ -1,6 +1,6 @@
 """Which discretisation of eq. (22) to run, by measurement (docs/sampled-law.md).
 
-    python scripts/sampled_law.py [--duration 150] [--json]
+    python -m scripts.sampled_law [--duration 150] [--json]
 
 Offline, against the continuous-time loop (stiff solver): RMS tracking error over the
 last 20 % of the run and the final estimates, for
@@ -32,6 +32,7 @@ from drive.core.observer import ObserverParams
 from drive.core.reference import make_reference
 from emulator.plants import make_plant
 from emulator.simulate import Scenario
+from scripts._args import parse
 
 CASES: dict[str, dict[str, Any]] = {
     "LuGre, k1 = 1, 1 kHz": {"k1": 1.0},
@@ -145,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--duration", type=float, default=150.0)
     parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=2.0)
     laws: dict[str, dict[str, Any]] = {}
     for name, case in CASES.items():
         sampled = scenario(case, args.duration)

@@ -1,6 +1,6 @@
 """The emulator's socketcand server under attack while a real-time run goes on through it.
 
-    python scripts/server_attack.py [--duration S] [--json]
+    python -m scripts.server_attack [--duration S] [--json]
 
 Starts the emulator (real time, LuGre) serving on 127.0.0.1, then ``drive run`` against it
 for ``--duration`` seconds of real time, and meanwhile, from this process, in waves:
@@ -39,6 +39,7 @@ from typing import Any
 import yaml
 
 from drive.demo import Emulator
+from scripts._args import parse
 
 HOST = "127.0.0.1"
 
@@ -180,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds of the real-time run")
     parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, duration=2.0, mode="lockstep")
     result = run(args.duration, args.mode)
     if args.json:
         print(json.dumps(result))

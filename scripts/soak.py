@@ -1,6 +1,6 @@
 """An hour of drive time in one process, its resident memory read every minute.
 
-    python scripts/soak.py [--seconds 3600] [--json]
+    python -m scripts.soak [--seconds 3600] [--json]
 
 The controller and the emulated drive (LuGre plant) run in lockstep through the
 in-process emulator bus, as ``drive run -i emulator -c default`` does, with the traffic
@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import drive.runtime.app as app
+from scripts._args import parse
 
 
 def rss_mib() -> float:
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3600.0, help="drive time (default an hour)")
     parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv, seconds=2.0)
     minutes: dict[int, float] = {}
 
     def each_minute(loop: Any) -> None:

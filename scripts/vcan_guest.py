@@ -8,7 +8,7 @@ the guest sees the same files, the same venv and the same Python as the host.  P
 runs some 50x slower there: the guest is for behaviour (filters, echo, timestamps, errors,
 lockstep equality), never for timing.
 
-    python scripts/vcan_guest.py [--install] [--timeout S] -- COMMAND ...
+    python -m scripts.vcan_guest [--install] [--timeout S] -- COMMAND ...
 
 The command's exit code is this script's.  A guest that cannot start is one line on
 stderr and exit 3 (``--install`` first installs the packages with apt when missing):
@@ -27,6 +27,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from scripts._args import parse
 
 PACKAGES = ("qemu-system-x86", "linux-image-amd64", "busybox-static")
 MODULES = ("virtio_pci", "9pnet_virtio", "9p", "can", "can-raw", "vcan", "vxcan")  # vxcan: a tunnel pair
@@ -236,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--install", action="store_true", help="apt-get install what is missing first")
     parser.add_argument("--timeout", type=float, default=290.0, help="seconds for boot and command")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND ...")
-    args = parser.parse_args(argv)
+    args = parse(parser, argv)
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:
         parser.error("no command given (-- COMMAND ...)")

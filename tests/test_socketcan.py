@@ -43,7 +43,7 @@ CODEC = Codec()
 @pytest.fixture(autouse=True)
 def vcan0() -> None:
     if not Path("/sys/class/net", CHANNEL).exists():
-        message = f"no {CHANNEL} here: python scripts/vcan_guest.py -- python -m pytest -m vcan"
+        message = f"no {CHANNEL} here: python -m scripts.vcan_guest -- python -m pytest -m vcan"
         if os.environ.get("FRICTION_DRIVE_VCAN") == "required":
             pytest.fail(message)
         pytest.skip(message)
