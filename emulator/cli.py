@@ -296,7 +296,8 @@ def _run_served(
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The drives on the emulator's own bus, served to other processes over socketcand."""
     from emulator.hub import Hub, LockstepMember, NodePort
-    from emulator.server import SocketcandServer
+    from emulator.remote_client import RemoteClient
+    from emulator.server import Client, SocketcandServer
 
     serve = settings.serve
     assert serve is not None
@@ -309,7 +310,7 @@ def _run_served(
         serve.max_clients,
         serve.queue_bytes,
         serve.handshake_s,
-        protocol=serve.protocol,
+        client_class={"socketcand": Client, "remote": RemoteClient}[serve.protocol],
     )
     nodes: list[DriveNode] = []
     for s in settings.per_axis():

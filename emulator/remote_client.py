@@ -69,6 +69,9 @@ def accept_key(key: str) -> str:
 class RemoteClient(Client):
     """One WebSocket client: the upgrade, the bus request, then frames."""
 
+    SCHEME = "ws"  # python-can-remote's interface, remote, takes ws:// URLs
+    format = staticmethod(remote_frame)
+
     @staticmethod
     def refusal(reason: str) -> bytes:
         return f"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\nX-Reason: {reason}\r\n\r\n".encode()

@@ -117,7 +117,14 @@ def parse_send(words: list[str]) -> can.Message:
 
 
 class Client:
-    """One connection: its protocol state, its queue of bytes to send, its frame budget."""
+    """One connection: its protocol state, its queue of bytes to send, its frame budget.
+
+    A protocol is a subclass (:class:`emulator.remote_client.RemoteClient`): the server
+    takes the class, and the class says how a frame goes out and what its URL's scheme is.
+    """
+
+    SCHEME = "socketcand"  # the URL's scheme, as python-can's interface of the same name takes it
+    format = staticmethod(format_frame)  # a frame as this protocol sends it
 
     def __init__(self, server: SocketcandServer, sock: socket.socket, name: str = "client") -> None:
         self.server = server
@@ -332,19 +339,13 @@ class SocketcandServer:
         queue_bytes: int = 65536,
         handshake_s: float = 2.0,
         hold_s: float = 0.2,
-        protocol: str = "socketcand",
+        client_class: type[Client] = Client,
     ) -> None:
-        """``protocol``: ``socketcand``, or ``remote`` (python-can-remote's websocket
-        protocol, which carries CAN FD: :mod:`emulator.remote_client`)."""
-        if protocol == "remote":
-            from emulator.remote_client import RemoteClient, remote_frame
-
-            self.client_class: type[Client] = RemoteClient
-            self._format = remote_frame
-        else:
-            self.client_class = Client
-            self._format = format_frame
-        self.protocol = protocol
+        """``client_class``: the protocol, socketcand's (:class:`Client`) or another's
+        (python-can-remote's WebSocket protocol, which carries CAN FD:
+        :class:`emulator.remote_client.RemoteClient`)."""
+        self.client_class = client_class
+        self._format = client_class.format
         self.hub = hub
         self.channel = channel
         self.max_clients = max_clients
@@ -381,9 +382,7 @@ class SocketcandServer:
     def url(self) -> str:
         """What ``drive`` takes as the channel of ``interface: socketcand``."""
         host = f"[{self.host}]" if ":" in self.host else self.host
-        if self.protocol == "remote":  # python-can-remote's interface: remote
-            return f"ws://{host}:{self.port}/{self.channel}"
-        return f"socketcand://{host}:{self.port}/{self.channel}"
+        return f"{self.client_class.SCHEME}://{host}:{self.port}/{self.channel}"
 
     def start(self) -> SocketcandServer:
         self._thread.start()

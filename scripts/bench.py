@@ -29,7 +29,7 @@ from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
-from emulator.plants import LuGreParams
+from drive.settings.plant import LuGreFriction
 from emulator.simulate import Scenario, simulate
 from scripts._args import parse
 from scripts._baselines import FAMILIES, PDLoop, run_estimator
@@ -135,7 +135,7 @@ def tracking(duration: float, est: dict[str, Any]) -> dict[str, Any]:
     """Adaptive loop against PD on each baseline's speed (at its best estimation parameter),
     without and with a fixed friction feed-forward at the nominal values."""
     dt = 1e-3
-    nominal = (LuGreParams().sigma2, LuGreParams().fc)
+    nominal = (LuGreFriction().sigma2, LuGreFriction().fc)
     out: dict[str, Any] = {}
     for bits in BITS:
         results = {"adaptive (I&I observer + eq. 22, sampled law)": est[str(bits)]["tracking"]}

@@ -21,12 +21,12 @@ import numpy as np
 from drive.core.controller import ControllerConfig
 from drive.core.observer import ObserverParams
 from drive.plotting import pyplot
-from emulator.plants import LuGreParams
+from drive.settings.plant import LuGreFriction
 from emulator.simulate import Scenario, SimulationResult, ideal_torque, simulate
 from scripts._args import parse
 
 GAINS = (1.0, 3.0, 7.0)
-TRUE = LuGreParams()
+TRUE = LuGreFriction()
 
 
 def run_all(reference: str, duration: float) -> dict[float, SimulationResult]:

@@ -180,9 +180,9 @@ def test_each_axis_of_several_plays_its_own_motor() -> None:
     finally:
         bus.shutdown()
     assert [a.inertia for a in s.per_axis()] == [0.01, 40.0]
-    assert isinstance(plants[0], CoulombPlant) and plants[0].params.inertia == 0.01
+    assert isinstance(plants[0], CoulombPlant) and plants[0].inertia == 0.01
     assert isinstance(plants[1], MechanicalAxis) and plants[1].direction == -1.0
-    assert plants[1].plant.params.inertia == 40.0  # type: ignore[attr-defined]
+    assert plants[1].plant.inertia == 40.0  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize(

@@ -15,6 +15,7 @@ import can
 import pytest
 
 from emulator.hub import Hub
+from emulator.remote_client import RemoteClient
 from emulator.server import SocketcandServer
 from tests.test_server import Recorder, read_until_closed, until
 
@@ -56,7 +57,9 @@ def served(request: pytest.FixtureRequest) -> Iterator[tuple[Hub, SocketcandServ
     hub = Hub(data_bitrate=5_000_000 if request.param else None)
     drive = Recorder()
     hub.join(drive)
-    server = SocketcandServer(hub, "127.0.0.1", 0, max_clients=4, handshake_s=0.5, protocol="remote").start()
+    server = SocketcandServer(
+        hub, "127.0.0.1", 0, max_clients=4, handshake_s=0.5, client_class=RemoteClient
+    ).start()
     yield hub, server, drive
     server.close()
 

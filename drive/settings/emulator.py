@@ -206,8 +206,9 @@ def load_emulator_settings(
     """The file's settings (defaults where absent), ``overrides`` laid over them; ``bus``:
     keys of the bus from the command line, over the file's."""
     overrides = dict(overrides or {})
+    data = load_yaml(path) if path is not None else {}  # read once: its bus is looked at below
     if bus:
-        base = load_yaml(path).get("bus") if path is not None else None
+        base = data.get("bus")
         # a bus given on the command line alone is a virtual one, not the default's channel
         overrides["bus"] = {**(base if isinstance(base, dict) else {"interface": "virtual"}), **bus}
-    return load(EmulatorSettings, path, overrides)
+    return load(EmulatorSettings, path, overrides, data=data)

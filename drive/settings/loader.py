@@ -45,11 +45,14 @@ def load(
     overrides: dict[str, Any] | None = None,
     where: str | None = None,
     overrides_where: str = COMMAND_LINE,
+    data: dict[str, Any] | None = None,
 ) -> T:
     """``cls`` from the YAML file ``path`` (defaults where absent or ``None``), then with
     ``overrides`` laid over it (:func:`merged`); ``where``, ``overrides_where``: how errors
-    name the file's values (default: the file, else "defaults") and the overrides'."""
-    data: dict[str, Any] = load_yaml(path) if path is not None else {}
+    name the file's values (default: the file, else "defaults") and the overrides';
+    ``data``: the file's mapping, where the caller has read it already."""
+    if data is None:
+        data = load_yaml(path) if path is not None else {}
     where = where or (str(path) if path is not None else "defaults")
     settings = from_mapping(cls, data, where)
     if not overrides:

@@ -6,19 +6,16 @@ from drive.errors import ConfigError
 from drive.settings.plant import PlantFields
 from emulator.plants.axis import MechanicalAxis
 from emulator.plants.base import Plant
-from emulator.plants.coulomb import CoulombParams, CoulombPlant
-from emulator.plants.hydraulic import HydraulicParams, HydraulicPlant
-from emulator.plants.lugre import LuGreParams, LuGrePlant
+from emulator.plants.coulomb import CoulombPlant
+from emulator.plants.hydraulic import HydraulicPlant
+from emulator.plants.lugre import LuGrePlant
 
 PLANTS = ("coulomb", "lugre", "hydraulic")
 
 __all__ = [
     "PLANTS",
-    "CoulombParams",
     "CoulombPlant",
-    "HydraulicParams",
     "HydraulicPlant",
-    "LuGreParams",
     "LuGrePlant",
     "MechanicalAxis",
     "Plant",
@@ -35,14 +32,11 @@ def plant_of(model: PlantFields, name: str | None = None) -> Plant:
     j = model.inertia
     plant: Plant
     if kind == "coulomb":
-        c = model.coulomb
-        plant = CoulombPlant(CoulombParams(c.viscous, c.coulomb, c.vartheta, j))
+        plant = CoulombPlant(model.coulomb, j)
     elif kind == "lugre":
-        f = model.lugre
-        plant = LuGrePlant(LuGreParams(f.sigma0, f.sigma1, f.sigma2, f.fc, f.fs, f.vs, j))
+        plant = LuGrePlant(model.lugre, j)
     elif kind == "hydraulic":
-        h = model.hydraulic
-        plant = HydraulicPlant(HydraulicParams(h.coefficients, h.viscous, h.coulomb, h.vartheta, j))
+        plant = HydraulicPlant(model.hydraulic, j)
     else:
         raise ConfigError(f"unknown plant {kind!r}; expected one of {', '.join(PLANTS)}")
     m = model.mechanics

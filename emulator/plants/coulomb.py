@@ -4,20 +4,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
+from drive.settings.plant import CoulombFriction
 from emulator.plants.base import PlantState
 from emulator.plants.expint import scalar_step
-
-
-@dataclass(frozen=True)
-class CoulombParams:
-    """``J x2' = torque - viscous x2 - coulomb tanh(vartheta x2)``."""
-
-    viscous: float = 0.4
-    coulomb: float = 1.0
-    vartheta: float = 100.0
-    inertia: float = 1.0
 
 
 class CoulombPlant(PlantState):
@@ -25,25 +15,31 @@ class CoulombPlant(PlantState):
 
     STATES = 2
 
-    def __init__(self, params: CoulombParams | None = None) -> None:
+    def __init__(self, params: CoulombFriction | None = None, inertia: float = 1.0) -> None:
+        """``params``: the friction, as the settings state it (the paper's by default);
+        ``inertia``: kg m^2 (the paper's 1, lumped into the input)."""
         super().__init__()
-        self.params = params or CoulombParams()
+        self.params = p = params or CoulombFriction()
+        self.inertia = inertia
+        # what each step reads, as the plant's own floats (the settings' class is interpreted)
+        self._viscous, self._coulomb, self._vartheta = p.viscous, p.coulomb, p.vartheta
 
     def nominal_friction(self) -> tuple[float, float]:
-        p = self.params
-        return p.viscous / p.inertia, p.coulomb / p.inertia
+        return self._viscous / self.inertia, self._coulomb / self.inertia
 
     def derivative(self, state: Sequence[float], torque: float) -> list[float]:
-        p = self.params
         x2 = state[1]
-        return [x2, (torque - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2)) / p.inertia]
+        return [
+            x2,
+            (torque - self._viscous * x2 - self._coulomb * math.tanh(self._vartheta * x2)) / self.inertia,
+        ]
 
     def step(self, torque: float, dt: float) -> None:
-        p = self.params
+        b, c, v, j = self._viscous, self._coulomb, self._vartheta, self.inertia
         x2 = self._x2
-        t = math.tanh(p.vartheta * x2)
-        f = (torque - p.viscous * x2 - p.coulomb * t) / p.inertia
-        jac = -(p.viscous + p.coulomb * p.vartheta * (1.0 - t * t)) / p.inertia
+        t = math.tanh(v * x2)
+        f = (torque - b * x2 - c * t) / j
+        jac = -(b + c * v * (1.0 - t * t)) / j
         dv, iv = scalar_step(jac, f, dt)
         self._x1 += x2 * dt + iv
         self._x2 = x2 + dv

@@ -4,34 +4,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
-from drive.core.hydraulic_observer import HydraulicCoefficients
+from drive.settings.plant import HydraulicSystem
 from emulator.plants.base import PlantState
 from emulator.plants.expint import pair_step
-
-
-@dataclass(frozen=True)
-class HydraulicParams:
-    """``J x2' = a1 x3 - viscous x2 - coulomb tanh(vartheta x2)``, ``x3' = -a2 x2 - a3 x3 + u``.
-
-    The paper takes ``a1, a2, a3`` from Estrada et al. without numbers; the defaults of
-    :class:`HydraulicCoefficients` are ours.
-    """
-
-    coeffs: HydraulicCoefficients = field(default_factory=HydraulicCoefficients)
-    viscous: float = 0.4
-    coulomb: float = 1.0
-    vartheta: float = 100.0
-    inertia: float = 1.0
 
 
 class HydraulicPlant(PlantState):
     """Cylinder position ``x1``, speed ``x2`` and load pressure ``x3``; input ``u`` (valve)."""
 
-    def __init__(self, params: HydraulicParams | None = None) -> None:
+    def __init__(self, params: HydraulicSystem | None = None, inertia: float = 1.0) -> None:
+        """``params``: the friction and the known coefficients, as the settings state them
+        (the defaults of :class:`HydraulicCoefficients` are ours: the paper takes ``a1, a2,
+        a3`` from Estrada et al. without numbers); ``inertia``: kg m^2."""
         super().__init__()
-        self.params = params or HydraulicParams()
+        self.params = p = params or HydraulicSystem()
+        self.inertia = inertia
+        self.coeffs = p.coefficients
 
     @property
     def pressure(self) -> float:
@@ -39,22 +28,22 @@ class HydraulicPlant(PlantState):
 
     def nominal_friction(self) -> tuple[float, float]:
         p = self.params
-        return p.viscous / p.inertia, p.coulomb / p.inertia
+        return p.viscous / self.inertia, p.coulomb / self.inertia
 
     def derivative(self, state: Sequence[float], torque: float) -> list[float]:
-        p, c = self.params, self.params.coeffs
+        p, c = self.params, self.coeffs
         x2, x3 = state[1], state[2]
         return [
             x2,
-            (c.a1 * x3 - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2)) / p.inertia,
+            (c.a1 * x3 - p.viscous * x2 - p.coulomb * math.tanh(p.vartheta * x2)) / self.inertia,
             -c.a2 * x2 - c.a3 * x3 + torque,
         ]
 
     def step(self, torque: float, dt: float) -> None:
-        p, c = self.params, self.params.coeffs
+        p, c = self.params, self.coeffs
         x2, x3 = self._x2, self._x3
         t = math.tanh(p.vartheta * x2)
-        inv_j = 1.0 / p.inertia
+        inv_j = 1.0 / self.inertia
         f2 = (c.a1 * x3 - p.viscous * x2 - p.coulomb * t) * inv_j
         f3 = -c.a2 * x2 - c.a3 * x3 + torque
         jac22 = -(p.viscous + p.coulomb * p.vartheta * (1.0 - t * t)) * inv_j

@@ -4,23 +4,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
+from drive.settings.plant import LuGreFriction
 from emulator.plants.base import PlantState
 from emulator.plants.expint import pair_step
-
-
-@dataclass(frozen=True)
-class LuGreParams:
-    """Table 1 of the paper, and the inertia (1, lumped as in eq. 1)."""
-
-    sigma0: float = 1e5
-    sigma1: float = math.sqrt(1e5)
-    sigma2: float = 0.4
-    fc: float = 1.0
-    fs: float = 1.5
-    vs: float = 0.001
-    inertia: float = 1.0
 
 
 class LuGrePlant(PlantState):
@@ -33,9 +20,12 @@ class LuGrePlant(PlantState):
     speed amplitude in stick-slip (``tests/test_plants.py``).
     """
 
-    def __init__(self, params: LuGreParams | None = None) -> None:
+    def __init__(self, params: LuGreFriction | None = None, inertia: float = 1.0) -> None:
+        """``params``: the friction, as the settings state it (Table 1 by default);
+        ``inertia``: kg m^2 (the paper's 1, lumped into the input)."""
         super().__init__()
-        self.params = p = params or LuGreParams()
+        self.params = p = params or LuGreFriction()
+        self.inertia = inertia
         # what step() reads of the (frozen) parameters, in one tuple: it runs every sample
         self._step_constants = (
             p.sigma0,
@@ -45,7 +35,7 @@ class LuGrePlant(PlantState):
             p.fs - p.fc,
             p.vs,
             p.vs * p.vs,
-            1.0 / p.inertia,
+            1.0 / inertia,
         )
         self._dt = 0.0  # the step last asked for, and the substeps it takes
         self._substeps = 1
@@ -57,7 +47,7 @@ class LuGrePlant(PlantState):
 
     def nominal_friction(self) -> tuple[float, float]:
         p = self.params
-        return p.sigma2 / p.inertia, p.fc / p.inertia
+        return p.sigma2 / self.inertia, p.fc / self.inertia
 
     def friction(self) -> float:
         """Friction force ``sigma0 z + sigma1 z' + sigma2 x2`` in the current state."""
@@ -74,7 +64,7 @@ class LuGrePlant(PlantState):
         p = self.params
         v, z = state[1], state[2]
         zd = v - p.sigma0 * abs(v) * z / self._g(v)
-        return [v, (torque - p.sigma2 * v - p.sigma1 * zd - p.sigma0 * z) / p.inertia, zd]
+        return [v, (torque - p.sigma2 * v - p.sigma1 * zd - p.sigma0 * z) / self.inertia, zd]
 
     def step(self, torque: float, dt: float) -> None:
         """Advance ``dt``, in as many equal steps as the bristles' damping needs: ``sigma1 /
@@ -82,7 +72,7 @@ class LuGrePlant(PlantState):
         ``sigma1``: 3e5 1/s) is stepped within four of its time constants a step."""
         if dt != self._dt:
             self._dt = dt
-            self._substeps = max(1, math.ceil(self.params.sigma1 * dt / (4.0 * self.params.inertia)))
+            self._substeps = max(1, math.ceil(self.params.sigma1 * dt / (4.0 * self.inertia)))
         n = self._substeps
         if n == 1:
             self._step(torque, dt)
