@@ -20,6 +20,8 @@ while frames are being delivered (a lockstep drive's answer) queues behind them.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import queue
 import threading
 import time
@@ -59,7 +61,7 @@ def member_name(member: object) -> str:
 class _Sender:
     """One member's transmit queue, and what the report says of it."""
 
-    __slots__ = ("bits", "capacity", "frames", "max_wait_ns", "name", "origin", "queue", "refused")
+    __slots__ = ("bits", "capacity", "frames", "gone", "max_wait_ns", "name", "origin", "queue", "refused")
 
     def __init__(self, origin: object, capacity: int) -> None:
         self.origin = origin
@@ -67,6 +69,12 @@ class _Sender:
         self.capacity = int(getattr(origin, "tx_queue", None) or capacity)
         self.queue: deque[tuple[int, can.Message]] = deque()  # (queued, bus time ns; frame)
         self.bits = self.frames = self.refused = self.max_wait_ns = 0
+        self.gone = False  # it left the bus: its head, still in the hub's heaps, is passed over
+
+
+# a sender's head frame in one of the hub's heaps: (when it was queued or its id's key, a
+# tie-break, the sender)
+Head = tuple[int, int, _Sender]
 
 
 class Hub:
@@ -93,7 +101,13 @@ class Hub:
         self.on_wait: Callable[[], None] | None = None  # tells the runner a frame waits
         self._members: tuple[Member, ...] = ()
         self._senders: dict[object, _Sender] = {}
-        self._lock = threading.Lock()  # joining and leaving only
+        self._lock = threading.Lock()  # joining, leaving and the heads of the queues; never held to deliver
+        # each sender with frames has its head frame in one of two heaps: queued later than
+        # the wire last freed (by the time it was queued), or waiting for it (by its id's
+        # arbitration key), so that a frame on the wire costs O(log n) senders, not O(n)
+        self._later: list[Head] = []
+        self._contending: list[Head] = []
+        self._order = itertools.count()
         self.free_at = 0  # bus time the wire is free from
         self._delivering = False  # the runner is delivering: a frame it sends meanwhile queues
         self._ns_per_bit = 1e9 / bitrate
@@ -108,8 +122,11 @@ class Hub:
         with self._lock:
             self._members = tuple(m for m in self._members if m is not member)
             sender = self._senders.pop(member, None)  # its frames never reach the wire
-            if sender is not None and sender.frames + sender.refused:
-                self._gone[sender.name] = [sender.bits, sender.frames, sender.refused, sender.max_wait_ns]
+            if sender is not None:
+                sender.gone = True
+                sender.queue.clear()
+                if sender.frames + sender.refused:
+                    self._gone[sender.name] = [sender.bits, sender.frames, sender.refused, sender.max_wait_ns]
 
     def _sender(self, origin: object) -> _Sender:
         sender = self._senders.get(origin)
@@ -132,7 +149,10 @@ class Hub:
             sender.refused += 1
             return False
         now = self.clock()
-        sender.queue.append((now, msg))  # a deque's append needs no lock
+        with self._lock:
+            if not sender.queue:  # its first frame waiting: it heads its queue
+                heapq.heappush(self._later, (now, next(self._order), sender))
+            sender.queue.append((now, msg))
         if threading.get_ident() != self.runner:
             if self.on_wait is not None:
                 self.on_wait()
@@ -147,7 +167,7 @@ class Hub:
 
     def due_in(self) -> float | None:
         """Seconds until the wire frees for a frame that waits; None if none waits."""
-        if not any(s.queue for s in list(self._senders.values())):
+        if not (self._later or self._contending):
             return None
         return max(0.0, (self.free_at - self.clock()) * 1e-9)
 
@@ -157,17 +177,10 @@ class Hub:
         self._delivering = True
         try:
             while True:
-                heads = [(s.queue[0][0], s) for s in list(self._senders.values()) if s.queue]
-                if not heads:
+                taken = self._next(now)
+                if taken is None:
                     return
-                start = max(self.free_at, min(t for t, _ in heads))
-                if start > now:  # the wire is busy with an earlier frame
-                    return
-                # every frame waiting when the wire freed arbitrates; the lowest id wins
-                sender = min(
-                    (s for t, s in heads if t <= start), key=lambda s: arbitration_key(s.queue[0][1])
-                )
-                queued, msg = sender.queue.popleft()
+                sender, start, queued, msg = taken
                 if msg.is_fd:  # its data phase at the data rate where BRS is set, in nominal bits
                     nominal, data = fd_frame_bits(len(msg.data), msg.is_extended_id)
                     bits = nominal + round(data * (self._data_ratio if msg.bitrate_switch else 1.0))
@@ -184,6 +197,37 @@ class Hub:
                 now = self.clock()
         finally:
             self._delivering = False
+
+    def _next(self, now: int) -> tuple[_Sender, int, int, can.Message] | None:
+        """The frame that wins the wire when it frees, if that is by ``now``: every head
+        queued by then arbitrates and the lowest id wins; with its sender, the time it
+        starts on the wire and the time it was queued.  The winner's next frame heads its
+        queue."""
+        later, contending = self._later, self._contending
+        with self._lock:
+            while later and later[0][2].gone:
+                heapq.heappop(later)
+            while contending and contending[0][2].gone:
+                heapq.heappop(contending)
+            if contending:  # they were queued before the wire last freed: it starts at once
+                start = self.free_at
+            elif later:
+                start = max(self.free_at, later[0][0])
+            else:
+                return None
+            if start > now:  # the wire is busy with an earlier frame
+                return None
+            while later and later[0][0] <= start:
+                sender = heapq.heappop(later)[2]
+                if not sender.gone:
+                    heapq.heappush(
+                        contending, (arbitration_key(sender.queue[0][1]), next(self._order), sender)
+                    )
+            sender = heapq.heappop(contending)[2]
+            queued, msg = sender.queue.popleft()
+            if sender.queue:
+                heapq.heappush(later, (sender.queue[0][0], next(self._order), sender))
+        return sender, start, queued, msg
 
     def report(self) -> dict[str, Any]:
         """Bus load and each sender's share of the wire, frames refused for a full

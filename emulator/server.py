@@ -101,19 +101,25 @@ def parse_send(words: list[str]) -> can.Message:
     arb_text, dlc_text, *data_text = words
     if not _ID.fullmatch(arb_text):
         raise Violation(f"send: id {arb_text!r} is not 3 hex digits (standard) or 8 (extended)")
-    extended = len(arb_text) == 8
-    arb = int(arb_text, 16)
-    if arb > ID_MAX[extended]:
-        raise Violation(f"send: id {arb_text} out of range (at most {ID_MAX[extended]:X})")
     if len(dlc_text) != 1 or dlc_text not in "012345678":
         raise Violation(f"send: DLC {dlc_text!r} is not one digit 0 to 8")
     for byte in data_text:
         if not _BYTE.fullmatch(byte):
             raise Violation(f"send: data byte {byte!r} is not one or two hex digits")
-    if len(data_text) != int(dlc_text):
-        raise Violation(f"send: DLC {dlc_text} with {len(data_text)} data bytes (as many as the DLC says)")
+    extended = len(arb_text) == 8
+    arb = int(arb_text, 16)
+    check_send(arb_text, arb, extended, int(dlc_text), len(data_text))
     data = bytes(int(byte, 16) for byte in data_text)
     return can.Message(arbitration_id=arb, is_extended_id=extended, data=data, timestamp=time.time())
+
+
+def check_send(arb_text: str, arb: int, extended: bool, dlc: int, count: int) -> None:
+    """What the grammar leaves to check of a ``send``, for the fast path and the words' parse
+    alike: the id within its range, as many data bytes as the DLC says; raises Violation."""
+    if arb > ID_MAX[extended]:
+        raise Violation(f"send: id {arb_text} out of range (at most {ID_MAX[extended]:X})")
+    if count != dlc:
+        raise Violation(f"send: DLC {dlc} with {count} data bytes (as many as the DLC says)")
 
 
 class Client:
@@ -232,9 +238,9 @@ class Client:
                 arb_text, dlc, data = fast.groups()
                 payload = bytes(int(b, 16) for b in data.split())
                 arb, extended = int(arb_text, 16), len(arb_text) == 8
-                if len(payload) == dlc[0] - 48 and arb <= ID_MAX[extended]:  # else parse_send says why
-                    self.transmit(arb, extended, payload)
-                    continue
+                check_send(arb_text.decode(), arb, extended, dlc[0] - 48, len(payload))
+                self.transmit(arb, extended, payload)
+                continue
             try:
                 text = buf[start + 1 : end].decode("ascii")
             except UnicodeDecodeError:

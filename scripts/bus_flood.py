@@ -99,7 +99,10 @@ def run(case: dict[str, Any] | None, seconds: float, work: Path, start_s: float 
         if case is not None:
             args = [port, case["arb"], case["clients"], case["rate"], case["burst"], start_s, seconds]
             attacker = subprocess.Popen(
-                [sys.executable, __file__, "--flood", *map(str, args)], stdout=subprocess.PIPE, text=True
+                [sys.executable, "-m", "scripts.bus_flood", "--flood", *map(str, args)],
+                stdout=subprocess.PIPE,
+                text=True,
+                cwd=Path(__file__).resolve().parents[1],  # where scripts is a package
             )
             assert attacker.stdout is not None
             flooding = {f"client :{p}" for p in attacker.stdout.readline().split()}

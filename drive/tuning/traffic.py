@@ -89,14 +89,10 @@ FOREIGN = "foreign sender"  # received on an id the controller sends
 UNTRUSTED = (FORGED, REPEATED, CORRUPT, FOREIGN)
 
 
-def _received(directional: bool, rx: bool, arb: int, own: set[int]) -> bool:
-    """Whether a frame on ``arb`` was received (``rx``, where a log keeps directions) on one
-    of the controller's own ids ``own``: then another sender sent it."""
-    return directional and rx and arb in own
-
-
 class _Series:
     """The series of one axis, as the loop observed its positions."""
+
+    own: set[int]  # the ids the controller sends, as its subclass knows them
 
     def __init__(self, hold: int | None) -> None:
         self.timeline = AppliedTorques(hold)
@@ -132,9 +128,18 @@ class _Series:
             run.first_untrusted = f"{kind}: {what}"
             run.untrusted_sample = self.index[-1] if self.index else None
 
-    def refuse_foreign(self, name: str | None, arb: int) -> None:
-        """A frame received on an id the controller sends: another sender's."""
+    def foreign(self, arb: int, rx: bool, directional: bool) -> bool:
+        """Whether a frame on ``arb`` was received (``rx``, where the log keeps directions:
+        ``directional``) on an id the controller sends, ``own``: another sender's, counted."""
+        if not (directional and rx and arb in self.own):
+            return False
+        name = self.message_name(arb)
         self.refuse(FOREIGN, f"{name or 'a frame'} (0x{arb:03X}) received; the controller sends it")
+        return True
+
+    def message_name(self, arb: int) -> str | None:
+        """The name of the frame on ``arb``, where the profile knows it."""
+        raise NotImplementedError
 
     def _observe(self, event: Position, counts: int, t: float) -> None:
         """As :meth:`drive.runtime.axis.Axis.observe`: the torque held since the last."""
@@ -197,6 +202,9 @@ class _Reader(_Series):
         self.unprotected = {*codec.telemetry.ids, codec.truth.frame_id}
         self.in_counts = codec.roles.position_unit == "counts"
 
+    def message_name(self, arb: int) -> str | None:
+        return self.codec.message_name(arb)
+
     def _flush_command(self) -> None:
         if self.held_command is not None:
             sample, torque, t = self.held_command
@@ -204,17 +212,9 @@ class _Reader(_Series):
             self.commands[sample] = (torque, t)
             self.held_command = None
 
-    def foreign(self, arb: int, rx: bool) -> bool:
-        """Whether a frame on ``arb`` was received on an id the controller sends: another
-        sender's, counted."""
-        if not _received(self.directional, rx, arb, self.own):
-            return False
-        self.refuse_foreign(self.codec.message_name(arb), arb)
-        return True
-
     def take(self, arb: int, rx: bool, t: float, data: bytes) -> None:
         """One frame of the log: its id, whether it was received, its timestamp and data."""
-        if self.foreign(arb, rx):
+        if self.foreign(arb, rx, self.directional):
             return
         try:
             self._take(arb, t, data)
@@ -313,6 +313,9 @@ class _AxisSeries(_Series):
         self.speed: float | None = None  # with the last position
         self.pending_speed: float | None = None  # with the pending one
 
+    def message_name(self, arb: int) -> str | None:
+        return self.profile.message_name(arb)
+
     def positioned(self, event: Position, t: float, running: bool) -> None:
         entry = (event, round(event.value / self.q), t)
         self.speed = self.profile.reported().get("speed")
@@ -367,11 +370,8 @@ class _Listener:
     def foreign(self, msg: can.Message) -> bool:
         """Whether ``msg`` was received on an id the controller sends: another sender's,
         counted on the first axis whose id it is."""
-        for axis in self.axes:
-            if _received(self.directional, bool(msg.is_rx), frame_key(msg), axis.own):
-                axis.refuse_foreign(axis.profile.message_name(msg.arbitration_id), msg.arbitration_id)
-                return True
-        return False
+        key, rx = frame_key(msg), bool(msg.is_rx)
+        return any(axis.foreign(key, rx, self.directional) for axis in self.axes)
 
     def take(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame or self.foreign(msg):
@@ -472,7 +472,7 @@ def _read_records(r: _Reader, frames: Iterable[logpipe.Record], count: list[int]
         elif not r.ended:
             r.take(arb, bool(flags & logpipe.RX), t, data)
         else:  # after the run's end, another sender's frames are still counted
-            r.foreign(arb, bool(flags & logpipe.RX))
+            r.foreign(arb, bool(flags & logpipe.RX), r.directional)
 
 
 def _read_messages(r: _Listener, frames: Iterable[can.Message], count: list[int]) -> None:
