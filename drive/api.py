@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from drive.base.bus import is_emulated
+from drive.base.bus import is_emulated, is_lockstep
 from drive.core.observer import ObserverState
 from drive.errors import UsageError
 from drive.runtime.axis import Axis
@@ -64,7 +64,8 @@ class Loop:
         log: str | Path | None = None,
         stop: threading.Event | None = None,
     ) -> None:
-        self.settings = s = settings_of(settings)
+        s = settings_of(settings)
+        self.settings = s = s.in_lockstep() if is_lockstep(bus) else s
         s.require_stated(is_emulated(bus))
         self.axes: list[Axis] = make_axes(s)
         traffic = TrafficLog(log, fd=any(a.profile.fd for a in self.axes)) if log is not None else None

@@ -133,6 +133,7 @@ class _Wire(can.BusABC):
 
 class EmulatorBus(can.BusABC):
     emulated = True  # only the emulator's drives are on it (drive.base.bus.is_emulated)
+    lockstep = True  # they advance a sample per command (drive.base.bus.is_lockstep)
 
     def __init__(self, channel: Any = None, **kwargs: Any) -> None:
         path = None if channel in (None, "", "default") else str(channel)

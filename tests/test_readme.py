@@ -80,12 +80,16 @@ def test_a_readme_python_block_runs(block: str, tmp_path: Path) -> None:
 
 @pytest.mark.skipif(compiled(), reason="made from the Python source: compiled functions carry no signature")
 def test_the_api_reference_is_made_from_the_docstrings_as_they_are() -> None:
-    script = Path(__file__).resolve().parents[1] / "scripts" / "api_reference.py"
+    root = Path(__file__).resolve().parents[1]
     proc = subprocess.run(
-        [sys.executable, str(script), "--check"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "scripts.api_reference", "--check"],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        timeout=60,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "(undocumented)" not in (script.parents[1] / "docs" / "api.md").read_text()
+    assert "(undocumented)" not in (root / "docs" / "api.md").read_text()
 
 
 def test_the_public_names_resolve_and_import_drive_stays_light() -> None:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from drive.base.version import compiled
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.stem for p in (ROOT / "scripts").glob("*.py") if not p.stem.startswith("_"))
 # what a short mode still needs on its command line
@@ -47,6 +49,8 @@ def test_a_script_says_how_to_run_it(name: str) -> None:
 
 @pytest.mark.parametrize("name", [s for s in SCRIPTS if s not in CI_RUNS])
 def test_a_script_runs_in_its_short_mode(name: str, tmp_path: Path) -> None:
+    if name == "api_reference" and compiled():
+        pytest.skip("made from the Python source: compiled functions carry no signature")
     said = run(name, "--quick", *(a.format(tmp=tmp_path) for a in ARGUMENTS.get(name, [])))
     assert said.returncode == 0, (
         f"{name} --quick exited {said.returncode}:\n{said.stdout[-2000:]}\n{said.stderr[-3000:]}"

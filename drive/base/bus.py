@@ -60,6 +60,14 @@ def is_emulated(bus: str | can.BusABC | None) -> bool:
     return bus in EMULATED
 
 
+def is_lockstep(bus: str | can.BusABC | None) -> bool:
+    """Whether ``bus`` (an interface name, or an open bus) carries drives that advance a
+    sample per command, at the programs' pace (the in-process emulator bus says so)."""
+    if isinstance(bus, can.BusABC):
+        return bool(getattr(bus, "lockstep", False))
+    return bus == "emulator"
+
+
 IFF_UP = 0x1
 SYS_NET = Path("/sys/class/net")  # where Linux lists network interfaces, CAN ones too
 

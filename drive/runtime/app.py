@@ -13,7 +13,7 @@ from typing import Any
 import can
 from can.interfaces import VALID_INTERFACES
 
-from drive.base.bus import HARDWARE, is_emulated, open_bus, socketcan_config
+from drive.base.bus import HARDWARE, is_emulated, is_lockstep, open_bus, socketcan_config
 from drive.base.realtime import RealtimeSetup
 from drive.errors import BusError, SafetyFault
 from drive.protocol import busload
@@ -63,9 +63,10 @@ def run_controller(
     """Load the settings, open the bus and the log, run, close; ``progress``: one line on
     stdout, updated in place."""
     settings = load_settings(settings_path, overrides)
-    axes = make_axes(settings)
     bus_config = {**settings.bus, **bus_overrides}
     interface = bus_config.get("interface")
+    settings = settings.in_lockstep() if is_lockstep(interface) else settings
+    axes = make_axes(settings)
     if interface in VALID_INTERFACES:  # else opening the bus says what is wrong with it, first
         settings.require_stated(is_emulated(interface))
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum

@@ -21,7 +21,7 @@ from typing import Any
 import can
 import yaml
 
-from drive.base.bus import open_bus, socketcan_config
+from drive.base.bus import is_lockstep, open_bus, socketcan_config
 from drive.core.commissioning import Commissioning, Plan
 from drive.core.controller import AdaptiveController
 from drive.core.encoder import quantum
@@ -111,6 +111,8 @@ def commission(
     ``torque_limit``; write the settings to run it to ``out``, the traffic to ``log_path``.
     ``bus``: one already open (the caller shuts it down); else the settings' is opened."""
     settings = _settings(settings_path, overrides, torque_limit, window)
+    if is_lockstep(bus if bus is not None else {**settings.bus, **bus_overrides}.get("interface")):
+        settings = settings.in_lockstep()
     result = Commissioned(log_file=str(log_path))
     profile = settings.make_profile(settings.node_id)
     script = Commissioning(Plan(torque_limit, window, settings.dt, quantum(settings.encoder_bits)))

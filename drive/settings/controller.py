@@ -3,6 +3,7 @@ configuration and the drive's profile."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -33,6 +34,8 @@ from drive.settings.shared import (
     check_node_id,
     check_node_ids,
 )
+
+LOCKSTEP_WAIT_S = 5.0  # s a lockstep peer may take to answer: a loaded host's stall, not the drive's
 
 
 @dataclass(frozen=True)
@@ -317,6 +320,15 @@ class DriveSettings(SharedDriveSettings):
             c = axis.controller
             keys += [f"{where}.{key}" for key in ("inertia", "torque_limit") if getattr(c, key) is None]
         return keys
+
+    def in_lockstep(self) -> DriveSettings:
+        """These settings against a peer that advances a sample per command (the
+        emulator's in-process bus): its samples pass at the programs' pace, not the wall
+        clock's, so positions are never timed against the wall clock and a position is
+        waited for ``LOCKSTEP_WAIT_S`` (unless the settings say how long)."""
+        if self.feedback_wait_s is not None:
+            return self
+        return dataclasses.replace(self, feedback_wait_s=LOCKSTEP_WAIT_S)
 
     def require_stated(self, emulated: bool) -> None:
         """A drive that is not the emulator's is not run on the paper's inertia and torque
