@@ -19,7 +19,7 @@ so ``import drive`` stays light for the command line):
   (called against its contract).
 
 The emulated drive, for your own tests, is a python-can interface:
-``can.Bus(interface="emulator")`` (see :mod:`emulator.canbus`).
+``can.Bus(interface="emulator")`` (see :mod:`emulator.bus.canbus`).
 """
 
 from __future__ import annotations

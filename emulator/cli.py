@@ -22,8 +22,8 @@ from drive.errors import DriveError
 from drive.settings.emulator import EmulatorSettings
 from drive.settings.loader import merged
 from drive.settings.options import add_set_argument, assignments, bounded, choices_of
-from emulator.node import DriveNode
-from emulator.simulate import Scenario, simulate
+from emulator.drives.node import DriveNode
+from emulator.offline.simulate import Scenario, simulate
 
 if TYPE_CHECKING:
     import threading
@@ -295,9 +295,9 @@ def _run_served(
     settings: EmulatorSettings, codec: Codec, stop: threading.Event
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The drives on the emulator's own bus, served to other processes over socketcand."""
-    from emulator.hub import Hub, LockstepMember, NodePort
-    from emulator.remote_client import RemoteClient
-    from emulator.server import Client, SocketcandServer
+    from emulator.bus.hub import Hub, LockstepMember, NodePort
+    from emulator.bus.remote import RemoteClient
+    from emulator.bus.server import Client, SocketcandServer
 
     serve = settings.serve
     assert serve is not None

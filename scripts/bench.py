@@ -30,7 +30,7 @@ from drive.core.observer import ObserverParams
 from drive.protocol.busload import frame_bits
 from drive.protocol.codec import Codec
 from drive.settings.plant import LuGreFriction
-from emulator.simulate import Scenario, simulate
+from emulator.offline.simulate import Scenario, simulate
 from scripts._args import parse
 from scripts._baselines import FAMILIES, PDLoop, run_estimator
 from scripts.bench_loop import instant, over_server, virtual_lockstep

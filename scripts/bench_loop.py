@@ -54,7 +54,7 @@ from drive.runtime.axis import Axis
 from drive.runtime.run import Run, make_loop
 from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from scripts._args import parse
 
 KEYS = (

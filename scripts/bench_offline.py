@@ -23,8 +23,8 @@ from typing import Any
 from drive.calibration import calibration
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.reference import Chirp
+from emulator.offline.simulate import Scenario, simulate
 from emulator.plants import LuGrePlant
-from emulator.simulate import Scenario, simulate
 from scripts._args import parse
 
 

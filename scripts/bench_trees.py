@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parents[1]
 MEASURE = """
 import argparse, json, statistics
 from emulator.cli import add_scenario_arguments, scenario_from_args
-from emulator.simulate import simulate
+from emulator.offline.simulate import simulate
 import scripts.bench_loop as bl
 p = argparse.ArgumentParser()
 add_scenario_arguments(p)

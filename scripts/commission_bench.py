@@ -5,7 +5,7 @@ before it stops it: two markdown tables.
 
 1. **Identification.**  The commissioning script and the fit (``drive.core``) against
    each plant at three inertias, as is and with what a real axis adds, offline at 1 kHz
-   with a 16-bit encoder (``emulator.simulate.commission_offline``), window +-1 rad; then
+   with a 16-bit encoder (``emulator.offline.simulate.commission_offline``), window +-1 rad; then
    ``drive commission`` itself through the loop on the in-process emulator for each
    profile, on the small BLDC, and ``drive run`` with the settings it wrote beside the
    same run given the true inertia.
@@ -35,8 +35,8 @@ from drive.core.identify import NotIdentifiable, identify
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Constant
 from drive.settings.plant import CoulombFriction, Mechanics, PlantFields
+from emulator.offline.simulate import commission_offline
 from emulator.plants import plant_of
-from emulator.simulate import commission_offline
 from scripts._args import parse
 
 BITS = 16

@@ -2,7 +2,7 @@
 
     python -m scripts.count_cell [--duration 150] [--k1 1 3 7] [--json FILE]
 
-Offline (``emulator.simulate``), the paper's chirp, 150 s, the sampled law: for each
+Offline (``emulator.offline.simulate``), the paper's chirp, 150 s, the sampled law: for each
 plant (Coulomb, whose model the observer has exactly; LuGre, whose it has not), gain k1,
 encoder of 14 and 16 bits and loop rate of 1, 2 and 4 kHz, the RMS tracking error over
 the last 20 % of the run with the observer fed each count's centre as an exact position
@@ -26,7 +26,7 @@ from typing import Any
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum
 from drive.core.observer import ObserverParams
-from emulator.simulate import Scenario, simulate
+from emulator.offline.simulate import Scenario, simulate
 from scripts._args import parse
 
 STARTS = (0.1, 0.3, -0.2, 0.5)

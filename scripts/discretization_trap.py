@@ -23,7 +23,7 @@ from drive.core.observer import (
     integral_states,
     log_cosh,
 )
-from emulator.simulate import Scenario, plant_and_controller
+from emulator.offline.simulate import Scenario, plant_and_controller
 from scripts._args import parse
 
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=150.0)
     parser.add_argument("--rate", type=float, default=1000.0)
     args = parse(parser, argv, duration=2.0)
-    from emulator.continuous import solve_continuous
+    from emulator.offline.continuous import solve_continuous
 
     print(f"LuGre plant, chirp, {args.duration:g} s, sampled at {args.rate:g} Hz; final th1hat, th2hat")
     print("| k1 | continuous time | this update | forward Euler of integral states |")

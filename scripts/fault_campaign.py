@@ -28,7 +28,7 @@ from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from drive.settings.emulator import EmulatorSettings
 from drive.settings.faults import FaultSettings
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from scripts._args import parse
 
 START_S = 0.5

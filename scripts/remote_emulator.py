@@ -24,7 +24,7 @@ import can
 from can_remote.server import ClientRequestHandler, RemoteServer
 
 from drive.settings.emulator import load_emulator_settings
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from scripts._args import parse
 
 

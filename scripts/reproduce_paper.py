@@ -22,7 +22,7 @@ from drive.core.controller import ControllerConfig
 from drive.core.observer import ObserverParams
 from drive.plotting import pyplot
 from drive.settings.plant import LuGreFriction
-from emulator.simulate import Scenario, SimulationResult, ideal_torque, simulate
+from emulator.offline.simulate import Scenario, SimulationResult, ideal_torque, simulate
 from scripts._args import parse
 
 GAINS = (1.0, 3.0, 7.0)
@@ -150,7 +150,7 @@ def table(runs: dict[str, dict[float, SimulationResult]], continuous: bool) -> s
                 f"| {s['rms_velocity_error']:.3e} | {s['max_abs_torque']:.1f} |"
             )
             if continuous:
-                from emulator.continuous import solve_continuous
+                from emulator.offline.continuous import solve_continuous
 
                 ct = solve_continuous(res.scenario)
                 tail = ct["t"] >= 0.8 * res.scenario.duration

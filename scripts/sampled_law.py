@@ -30,8 +30,8 @@ from drive.core.encoder import counts_to_position, position_to_counts, quantum
 from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.observer import ObserverParams
 from drive.core.reference import make_reference
+from emulator.offline.simulate import Scenario
 from emulator.plants import make_plant
-from emulator.simulate import Scenario
 from scripts._args import parse
 
 CASES: dict[str, dict[str, Any]] = {
@@ -129,7 +129,7 @@ def run(sc: Scenario, instant: bool = False, delay: float = 0.0, oracle: bool = 
 
 
 def continuous(sc: Scenario) -> dict[str, float]:
-    from emulator.continuous import solve_continuous
+    from emulator.offline.continuous import solve_continuous
 
     s = solve_continuous(sc)
     tail = s["t"] >= 0.8 * s["t"][-1]

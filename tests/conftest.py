@@ -19,7 +19,7 @@ from drive.protocol.codec import Codec
 from drive.runtime.app import run_controller
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 
 # the motor the emulator plays unless told otherwise (the paper's inertia, its drive's torque
 # limit): what a controller on any bus but the emulator's in-process ones must be told

@@ -140,7 +140,7 @@ def law(
 
 
 def closed_loop(scenario: object) -> dict[str, np.ndarray]:
-    """The continuous-time loop of a mechanical ``emulator.simulate.Scenario`` (the plant
+    """The continuous-time loop of a mechanical ``emulator.offline.simulate.Scenario`` (the plant
     ``coulomb`` or ``lugre``, an ideal axis), solved by LSODA at tight tolerance: eq. (5)
     and eq. (22) on the plant's equations above, the exact position, the torque clipped at
     the limit.  Series at the controller's sample times, as ``solve_continuous`` gives."""

@@ -55,7 +55,7 @@ def test_the_runtime_reads_the_clock_through_its_time_source_alone() -> None:
     runtime = sorted([*(ROOT / "drive" / "runtime").glob("*.py"), *(ROOT / "drive" / "base").glob("*.py")])
     offenders = [p.name for p in runtime if "time" in imports(p) and p.name != "timesource.py"]
     assert offenders == []
-    emulated = ROOT / "emulator" / "node.py"
+    emulated = ROOT / "emulator" / "drives" / "node.py"
     assert "time" not in imports(emulated)  # the emulated drive's schedule too
 
 
@@ -179,7 +179,7 @@ def test_the_control_loop_runs_without_numpy() -> None:
     import sys
 
     code = (
-        "import sys, can, drive.runtime.app, emulator.canbus\n"
+        "import sys, can, drive.runtime.app, emulator.bus.canbus\n"
         "print(drive.runtime.app.run_controller(None, {'duration_s': 0.05}, {'interface': 'emulator'},"
         " __import__('threading').Event()).ticks, 'numpy' in sys.modules)\n"
     )
@@ -237,3 +237,47 @@ def test_the_top_level_holds_only_what_the_readme_s_layout_names() -> None:
     top = {path.split("/")[0] for path in kept.splitlines()}
     assert top - named == set()
     assert {"drive", "emulator", "dbc", "tests", "scripts", "pyproject.toml", "README.md"} <= top
+
+
+def _rooms_imported(path: Path, top: str) -> set[str]:
+    """The rooms of package ``top`` (its sub-packages, or its top-level modules) that the
+    module at ``path`` imports."""
+    tree = ast.parse(path.read_text())
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        names = (
+            [a.name for a in node.names]
+            if isinstance(node, ast.Import)
+            else [node.module]
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0
+            else []
+        )
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == top and len(parts) > 1:
+                found.add(parts[1])
+    return found
+
+
+# each room of the emulator, and the rooms below it that it may import
+EMULATOR_ROOMS = {
+    "plants": {"plants"},  # pure numbers
+    "drives": {"drives", "plants"},  # the drive's side of each protocol, on a plant
+    "offline": {"offline", "drives", "plants"},  # the closed loop in simulated time
+    "bus": {"bus", "drives"},  # the buses the drives are on, and their servers
+}
+
+
+def test_the_emulator_s_rooms_import_only_the_rooms_below_them() -> None:
+    """emulator/: the plants at the bottom, the drives on them, the offline loop and the
+    buses above the drives, the command line (cli.py) over all of it; no room imports one
+    above it or beside it."""
+    offenders = {}
+    for room, allowed in EMULATOR_ROOMS.items():
+        for p in (ROOT / "emulator" / room).glob("*.py"):
+            wrong = _rooms_imported(p, "emulator") - allowed
+            if wrong:
+                offenders[str(p.relative_to(ROOT))] = sorted(wrong)
+    assert offenders == {}
+    loose = sorted(p.name for p in (ROOT / "emulator").glob("*.py"))
+    assert loose == ["__init__.py", "__main__.py", "cli.py", "plots.py"]  # the rest lives in rooms

@@ -398,8 +398,8 @@ def _run_on_server(port: int, channel: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_a_socketcand_channel_the_server_does_not_serve_is_named(tmp_path: Path) -> None:
-    from emulator.hub import Hub
-    from emulator.server import SocketcandServer
+    from emulator.bus.hub import Hub
+    from emulator.bus.server import SocketcandServer
 
     server = SocketcandServer(Hub(), "127.0.0.1", 0).start()
     try:
@@ -481,8 +481,8 @@ def _silent_server(greeted: int = 0) -> tuple[socket.socket, threading.Event]:
 
 
 def test_a_full_server_is_named_full() -> None:
-    from emulator.hub import Hub
-    from emulator.server import SocketcandServer
+    from emulator.bus.hub import Hub
+    from emulator.bus.server import SocketcandServer
 
     server = SocketcandServer(Hub(), "127.0.0.1", 0, max_clients=1).start()
     held = socket.create_connection(("127.0.0.1", server.port), timeout=5)

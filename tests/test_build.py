@@ -45,7 +45,7 @@ sys.meta_path.insert(0, FromSource())
 RUNS = """
 import hashlib, json, threading
 from emulator.cli import add_scenario_arguments, scenario_from_args
-from emulator.simulate import simulate
+from emulator.offline.simulate import simulate
 from drive.base.version import compiled
 from drive.runtime.app import run_controller
 import argparse
@@ -79,7 +79,7 @@ def test_setup_compiles_the_per_sample_modules_and_they_exist() -> None:
     assert len(LISTED) > 20
     missing = [m for m in LISTED if not (ROOT / f"{m}.py").exists()]
     assert missing == []
-    for core in ("drive/core/observer", "drive/core/controller", "drive/runtime/loop", "emulator/node"):
+    for core in ("drive/core/observer", "drive/core/controller", "drive/runtime/loop", "emulator/drives/node"):
         assert core in LISTED
 
 

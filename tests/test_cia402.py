@@ -20,7 +20,7 @@ from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command
 from drive.protocol.profile import Position, State
 from drive.protocol.states import DriveState
 from drive.settings.emulator import CiA402Quirks, EmulatorSettings
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from tests.conftest import run_against_nodes
 
 NODE = 5

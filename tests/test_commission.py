@@ -20,7 +20,7 @@ from drive.core.commissioning import CommissionStop, Plan
 from drive.core.encoder import quantum
 from drive.core.identify import NotIdentifiable, identify
 from drive.settings.plant import Mechanics, PlantFields
-from emulator.simulate import commission_offline
+from emulator.offline.simulate import commission_offline
 from tests.conftest import run_cli
 
 BITS = 16

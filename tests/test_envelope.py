@@ -318,8 +318,8 @@ def test_a_drive_already_outside_its_window_is_given_no_torque(profile: str) -> 
 
 
 def test_the_emulator_s_offline_loop_keeps_the_same_envelope() -> None:
-    """``emulator.simulate``'s Python API: the controller's configuration carries the envelope."""
-    from emulator.simulate import Scenario, simulate
+    """``emulator.offline.simulate``'s Python API: the controller's configuration carries the envelope."""
+    from emulator.offline.simulate import Scenario, simulate
 
     cfg = ControllerConfig(
         inertia=1.0, torque_limit=10.0, initial="estimates", envelope=EnvelopeConfig(count=Q)

@@ -95,8 +95,8 @@ def test_the_demo_plays_the_plant_and_reference_asked_for(tmp_path: Path, plant:
 def test_the_demo_names_its_bus_as_python_can_takes_it(tmp_path: Path) -> None:
     """``can.Bus(**bus)`` (and so ``python -m can.logger``) opens the bus the demo's settings
     name: host, port and channel, not a URL only ``drive`` reads."""
-    from emulator.hub import Hub
-    from emulator.server import SocketcandServer
+    from emulator.bus.hub import Hub
+    from emulator.bus.server import SocketcandServer
 
     out = tmp_path / "run"
     args = ["--lockstep", "--duration", "0.2", "--out", str(out), "--json"]

@@ -22,8 +22,8 @@ from drive.runtime.run import Run, make_loop
 from drive.runtime.traffic_log import TrafficLog
 from drive.settings.controller import DriveSettings, load_settings
 from drive.settings.emulator import EmulatorSettings
-from emulator.node import DriveNode
-from emulator.simulate import Scenario, simulate
+from emulator.drives.node import DriveNode
+from emulator.offline.simulate import Scenario, simulate
 from tests.conftest import EMULATED_MOTOR, run_cli
 
 DURATION = 3.0

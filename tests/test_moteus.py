@@ -192,7 +192,7 @@ def test_a_moteus_in_timeout_is_a_fault_that_says_so() -> None:
     """The emulated drive's watchdog expiry is mode 11, and the profile names it."""
     from drive.protocol.moteus import MoteusProfile
     from drive.protocol.states import DriveState, FaultCode
-    from emulator.moteus_drive import MoteusSide
+    from emulator.drives.moteus import MoteusSide
 
     profile = MoteusProfile(1)
     side = MoteusSide(1, 1e-4)

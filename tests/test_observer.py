@@ -17,7 +17,7 @@ from drive.core.observer import (
     paper_initial_state,
 )
 from drive.core.reference import Chirp
-from emulator.simulate import Scenario, simulate
+from emulator.offline.simulate import Scenario, simulate
 
 
 def scenario(plant: str, k1: float, duration: float = 150.0) -> Scenario:
@@ -56,11 +56,11 @@ def test_sampled_loop_lands_on_continuous_time_loop(plant: str, k1: float) -> No
 
 
 def test_the_scripts_continuous_loop_is_the_paper_s() -> None:
-    """emulator.continuous (the figures' reference: scripts/reproduce_paper.py) integrates the
+    """emulator.offline.continuous (the figures' reference: scripts/reproduce_paper.py) integrates the
     estimates with the production's right-hand sides; the paper's integral states of eq. (5),
     written out again in the tests, give the same loop."""
     pytest.importorskip("scipy")
-    from emulator.continuous import solve_continuous
+    from emulator.offline.continuous import solve_continuous
     from tests.paper_equations import closed_loop
 
     for plant in ("lugre", "coulomb"):

@@ -19,7 +19,7 @@ from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings, ODriveQuirks
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from tests.conftest import run_against_nodes, run_cli
 
 NODE = 3
@@ -211,7 +211,7 @@ def test_the_0_5_6_dbc_encodes_and_decodes_as_the_official_one() -> None:
 
 
 def test_the_emulated_odrive_takes_official_8_byte_and_4_byte_frames() -> None:
-    from emulator.protocols import ODriveSide
+    from emulator.drives.odrive import ODriveSide
 
     side = ODriveSide(NODE, 16, "0.5.6")
     official = cantools.database.load_file(str(OFFICIAL_056), strict=False)
@@ -328,7 +328,7 @@ def test_the_0_5_6_value_tables_are_the_firmwares_enums() -> None:
 
 
 def test_the_emulated_0_6_odrive_takes_odrives_8_byte_and_4_byte_frames() -> None:
-    from emulator.protocols import ODriveSide
+    from emulator.drives.odrive import ODriveSide
 
     side = ODriveSide(NODE, 16, "0.6")
 

@@ -14,9 +14,9 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from emulator.hub import Hub
-from emulator.remote_client import RemoteClient
-from emulator.server import SocketcandServer
+from emulator.bus.hub import Hub
+from emulator.bus.remote import RemoteClient
+from emulator.bus.server import SocketcandServer
 from tests.test_server import Recorder, read_until_closed, until
 
 pytest.importorskip("can_remote")

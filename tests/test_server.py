@@ -21,8 +21,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drive.protocol.busload import frame_bits
-from emulator.hub import Hub
-from emulator.server import SocketcandServer, Violation, format_frame, parse_send
+from emulator.bus.hub import Hub
+from emulator.bus.server import SocketcandServer, Violation, format_frame, parse_send
 
 
 class Recorder:
@@ -372,8 +372,8 @@ def test_a_controller_the_server_drops_says_so_and_that_its_zero_was_not_deliver
     zero had gone out; python-can's client logged a traceback of the server's error line."""
     from drive.runtime.app import run_controller
     from drive.settings.emulator import load_emulator_settings
-    from emulator.hub import LockstepMember
-    from emulator.node import DriveNode
+    from emulator.bus.hub import LockstepMember
+    from emulator.drives.node import DriveNode
     from tests.conftest import EMULATED_MOTOR
 
     hub = Hub()

@@ -137,7 +137,7 @@ def test_the_safe_stop_waits_for_the_drives_answer_in_drive_time() -> None:
 
 def test_the_emulated_drive_samples_on_its_clock_and_stamps_each_frame_with_its_sample() -> None:
     from drive.settings.emulator import EmulatorSettings
-    from emulator.node import DriveNode
+    from emulator.drives.node import DriveNode
 
     clock = SimulatedTime()
     bus = SimulatedBus(clock)

@@ -31,7 +31,7 @@ from drive.runtime.port import BusFault, ForeignSender, Port
 from drive.runtime.run import make_axes, own_ids
 from drive.settings.controller import load_settings
 from drive.settings.emulator import EmulatorSettings, MitMotor
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from tests.conftest import EMULATED_MOTOR
 from tests.test_hil import offline
 

@@ -10,7 +10,7 @@ from drive.core.laws import TrackingGains
 from drive.core.observer import FrictionObserver, ObserverParams, paper_initial_state
 from drive.core.reference import Chirp, Constant
 from drive.errors import SafetyFault
-from emulator.simulate import Scenario
+from emulator.offline.simulate import Scenario
 
 
 def test_paper_gains_give_poles_near_minus_1_and_minus_99() -> None:

@@ -22,8 +22,8 @@ from drive.settings.controller import load_settings
 from drive.settings.emulator import EmulatorSettings
 from drive.settings.faults import FaultSettings
 from drive.tuning.tune import tune
-from emulator.node import DriveNode
-from emulator.simulate import Scenario, simulate
+from emulator.drives.node import DriveNode
+from emulator.offline.simulate import Scenario, simulate
 from scripts.fault_campaign import Intruder, frame, second_sender
 from tests.conftest import EMULATED_MOTOR, run_against_nodes, wait_for_log
 

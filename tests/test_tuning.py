@@ -23,7 +23,7 @@ from drive.settings.controller import load_settings
 from drive.settings.emulator import EmulatorSettings
 from drive.tuning.traffic import read_log
 from drive.tuning.tune import tune
-from emulator.node import DriveNode
+from emulator.drives.node import DriveNode
 from scripts.predict_gains import run as emulated_run
 from tests.conftest import run_cli
 

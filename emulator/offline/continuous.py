@@ -13,7 +13,7 @@ from drive.core.laws import HydraulicLaw, MechanicalLaw
 from drive.core.observer import observer_derivative, paper_initial_state
 from drive.core.reference import make_reference
 from drive.errors import UsageError
-from emulator.simulate import Scenario, plant_and_controller
+from emulator.offline.simulate import Scenario, plant_and_controller
 
 
 def solve_continuous(

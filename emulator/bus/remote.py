@@ -10,7 +10,7 @@ socketcand's raw mode has no CAN FD frame (linux-can/socketcand issue 12, open s
 big-endian timestamp (double), arbitration id (uint32), DLC (uint8) and flags (uint8:
 extended 0x1, remote 0x2, error 0x4, FD 0x8, BRS 0x10, ESI 0x20), then the data.  A
 JSON ``message`` event is taken too.  Everything else the server's rules for a client
-hold as for socketcand (:mod:`emulator.server`): whatever is not the protocol closes the
+hold as for socketcand (:mod:`emulator.bus.server`): whatever is not the protocol closes the
 client, with a close frame that says why.
 """
 
@@ -25,7 +25,7 @@ from typing import Any
 import can
 from can.util import dlc2len, len2dlc
 
-from emulator.server import ID_MAX, Client, Goodbye, Handshake, Violation
+from emulator.bus.server import ID_MAX, Client, Goodbye, Handshake, Violation
 
 SUBPROTOCOL = "can.binary+json.v1"
 GUID = b"258EAFA5-E914-47DA-95CA-C5AB0DC85B11"  # RFC 6455's, for the accept key

@@ -19,7 +19,7 @@ from drive.protocol.mit import ENTER, EXIT, SPECIAL, ZERO, MitCodec
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import MitMotor
-from emulator.protocols import Act, Action, DriveSide
+from emulator.drives.side import Act, Action, DriveSide
 
 REQUESTS = {ENTER: Act.ENABLE, EXIT: Act.DISABLE, ZERO: Act.OTHER}
 

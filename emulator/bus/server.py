@@ -45,7 +45,7 @@ from typing import Any
 import can
 
 from drive.errors import ConfigError
-from emulator.hub import Hub
+from emulator.bus.hub import Hub
 
 MAX_MESSAGE = 128  # bytes from '<' to '>': the longest valid one is about 50
 MAX_FRAME_RATE = 20_000.0  # frames/s a client may send: above a 1 Mbit/s bus's ~17,000
@@ -125,7 +125,7 @@ def check_send(arb_text: str, arb: int, extended: bool, dlc: int, count: int) ->
 class Client:
     """One connection: its protocol state, its queue of bytes to send, its frame budget.
 
-    A protocol is a subclass (:class:`emulator.remote_client.RemoteClient`): the server
+    A protocol is a subclass (:class:`emulator.bus.remote.RemoteClient`): the server
     takes the class, and the class says how a frame goes out and what its URL's scheme is.
     """
 
@@ -349,7 +349,7 @@ class SocketcandServer:
     ) -> None:
         """``client_class``: the protocol, socketcand's (:class:`Client`) or another's
         (python-can-remote's WebSocket protocol, which carries CAN FD:
-        :class:`emulator.remote_client.RemoteClient`)."""
+        :class:`emulator.bus.remote.RemoteClient`)."""
         self.client_class = client_class
         self._format = client_class.format
         self.hub = hub

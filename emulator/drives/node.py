@@ -2,7 +2,7 @@
 
 States ``Disabled``, ``Enabled`` and ``Fault`` (the DBC's ``DriveState`` table).  Time is
 the drive's sample count: each feedback names its sample, and over each sample the drive
-applies the newest fresh command (:class:`emulator.command_gate.CommandGate`), or zero.
+applies the newest fresh command (:class:`emulator.drives.command_gate.CommandGate`), or zero.
 The watchdog counts samples too: ``watchdog_ms`` worth of samples with no fresh command
 faults the drive.  Two modes, which differ only in what makes a sample pass:
 
@@ -32,23 +32,15 @@ from drive.protocol.codec import Codec
 from drive.protocol.profile import message
 from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import EmulatorSettings
-from emulator.command_gate import CommandGate
-from emulator.faults import FaultInjector
+from emulator.drives.builtin import BuiltinSide
+from emulator.drives.command_gate import CommandGate
+from emulator.drives.faults import FaultInjector
+from emulator.drives.odrive import ODriveSide
+from emulator.drives.side import OTHER, SYNC, TORQUE, Act, Action, DriveSide, FaultRequest
 from emulator.plants import LuGrePlant, MechanicalAxis, Plant, plant_of
-from emulator.protocols import (
-    OTHER,
-    SYNC,
-    TORQUE,
-    Act,
-    Action,
-    BuiltinSide,
-    DriveSide,
-    FaultRequest,
-    ODriveSide,
-)
 
 INT32 = (-(2**31), 2**31 - 1)
-ENABLED = DriveState.ENABLED  # read on every sample: as emulator.protocols's TORQUE, SYNC, OTHER
+ENABLED = DriveState.ENABLED  # read on every sample: as emulator.drives.side's TORQUE, SYNC, OTHER
 
 
 @dataclass
@@ -69,17 +61,17 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
         every = 1 if rate_ms is None else max(1, round(rate_ms * 1e-3 * settings.rate_hz))
         return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware, every)
     if settings.profile == "cia402":
-        from emulator.cia402_drive import CiA402Side
+        from emulator.drives.cia402 import CiA402Side
 
         return CiA402Side(
             settings.node_id, settings.rated_torque, settings.encoder_bits, settings.rate_hz, settings.cia402
         )
     if settings.profile == "mit":
-        from emulator.mit_motor import MitSide
+        from emulator.drives.mit import MitSide
 
         return MitSide(settings.node_id, settings.mit, quantum(settings.encoder_bits))
     if settings.profile == "moteus":
-        from emulator.moteus_drive import MoteusSide
+        from emulator.drives.moteus import MoteusSide
 
         return MoteusSide(settings.node_id, quantum(settings.encoder_bits), settings.moteus.fault_code)
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque

@@ -30,8 +30,8 @@ import can
 from drive.protocol.busload import fd_frame_bits, frame_bits
 from drive.protocol.states import DriveState
 from drive.settings.emulator import load_emulator_settings
-from emulator.hub import BITRATE, DRIVE_TX_QUEUE, TX_QUEUE
-from emulator.node import DriveNode
+from emulator.bus.hub import BITRATE, DRIVE_TX_QUEUE, TX_QUEUE
+from emulator.drives.node import DriveNode
 
 ENABLED = DriveState.ENABLED
 

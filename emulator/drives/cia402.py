@@ -26,7 +26,7 @@ from drive.protocol.cia402 import CiA402State as S
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import CiA402Quirks
-from emulator.protocols import Act, Action, DriveSide
+from emulator.drives.side import Act, Action, DriveSide
 
 
 class _Outbox:

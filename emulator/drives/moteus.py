@@ -26,7 +26,7 @@ from drive.core.units import TWO_PI
 from drive.errors import FrameError
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState, FaultCode
-from emulator.protocols import Act, Action, DriveSide
+from emulator.drives.side import Act, Action, DriveSide
 
 INT8, INT16, INT32, F32 = 0, 1, 2, 3
 FORMATS = ("<b", "<h", "<i", "<f")

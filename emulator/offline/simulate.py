@@ -23,8 +23,8 @@ from drive.core.timeline import NO_COMMAND, AppliedTorques
 from drive.errors import ConfigError
 from drive.settings.faults import FaultSettings
 from drive.settings.plant import PlantFields
-from emulator.command_gate import CommandGate
-from emulator.faults import FaultInjector
+from emulator.drives.command_gate import CommandGate
+from emulator.drives.faults import FaultInjector
 from emulator.plants import Plant, plant_of
 
 SIGNALS = ("t", "r", "x1", "y", "x2", "x2hat", "theta1_hat", "theta2_hat", "torque", "excitation")

@@ -1,0 +1,109 @@
+"""An ODrive's side of CAN Simple, either firmware line."""
+
+from __future__ import annotations
+
+import math
+
+import can
+
+from drive.core.encoder import quantum
+from drive.core.units import TWO_PI
+from drive.errors import ConfigError, FrameError
+from drive.protocol.odrive import ODriveDatabase, odrive_dbc
+from drive.protocol.profile import Frame
+from drive.protocol.states import DriveState, FaultCode
+from emulator.drives.side import Act, Action, DriveSide
+
+# The axis error each of the emulator's faults raises, by the names of either firmware
+# line (the first its DBC's Axis_Error table has)
+ODRIVE_ERRORS = {
+    FaultCode.WATCHDOG: ("WATCHDOG_TIMER_EXPIRED",),
+    FaultCode.EMERGENCY_STOP: ("ESTOP_REQUESTED",),
+    FaultCode.POSITION_OVERFLOW: ("ENCODER_FAILED", "MISSING_ESTIMATE"),  # 0.5.6, 0.6
+    FaultCode.INJECTED: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    FaultCode.COMMAND_INTEGRITY: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+    FaultCode.SECOND_SENDER: ("CONTROLLER_FAILED", "SYSTEM_LEVEL"),
+}
+
+
+class ODriveSide(DriveSide):
+    """An ODrive of either firmware line; with the 0.6 line's Get_Torques, it reports the
+    torque it used with each heartbeat."""
+
+    any_frame_feeds_watchdog = True
+
+    def __init__(
+        self, node_id: int, encoder_bits: int, firmware: str = "0.6", encoder_every: int = 1
+    ) -> None:
+        """``encoder_every``: samples between two Get_Encoder_Estimates (its encoder_msg_rate_ms)."""
+        self.db = ODriveDatabase(node_id, odrive_dbc(firmware))
+        self.encoder_every = encoder_every
+        self._encoder_sent = -1  # the sample of the last Get_Encoder_Estimates
+        self.q = quantum(encoder_bits)
+        # factory default of both lines: position control, in which Set_Input_Torque is no torque command
+        self.control_mode = self.db.choice("Set_Controller_Mode", "Control_Mode", "POSITION_CONTROL")
+        self.errors: dict[str, int] = {
+            fault: self._error_bit(names) for fault, names in ODRIVE_ERRORS.items()
+        }
+
+    def _error_bit(self, names: tuple[str, ...]) -> int:
+        for name in names:
+            try:
+                return self.db.choice("Heartbeat", "Axis_Error", name)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{self.db.path}: Heartbeat.Axis_Error has none of {', '.join(names)}")
+
+    def action(self, msg: can.Message, sample: int) -> Action | None:
+        name = self.db.names.get(msg.arbitration_id)
+        if name is None or name in ("Heartbeat", "Get_Encoder_Estimates"):
+            return None
+        v = self.db.decode(name, msg.data)
+        if name == "Set_Input_Torque":
+            torque = float(v["Input_Torque"])
+            if not math.isfinite(torque):
+                raise FrameError(f"Set_Input_Torque: {torque} is not finite")
+            # an ODrive applies torque setpoints only in torque control
+            return (
+                Action(Act.TORQUE, torque, None)
+                if self.control_mode == self.db.torque_control
+                else Action(Act.OTHER, 0.0, None)
+            )
+        if name == "Set_Controller_Mode":
+            self.control_mode = int(v["Control_Mode"])
+            return Action(Act.OTHER, 0.0, None)
+        if name == "Set_Axis_State":
+            requested = int(v["Axis_Requested_State"])
+            if requested == self.db.closed_loop:
+                return Action(Act.ENABLE, 0.0, None)
+            if requested == self.db.idle:
+                return Action(Act.DISABLE, 0.0, None)
+            return Action(Act.OTHER, 0.0, None)
+        if name == "Clear_Errors":
+            return Action(Act.CLEAR_FAULT, 0.0, None)
+        if name == "Estop":
+            return Action(Act.ESTOP, 0.0, None)
+        return Action(Act.OTHER, 0.0, None)
+
+    def feedback(self, counts: int, velocity: float, applied: float, sample: int, age: int) -> Frame | None:
+        if self.encoder_every > 1:  # the firmware's timer: once a period, once a sample at most
+            if sample % self.encoder_every or sample == self._encoder_sent:
+                return None
+            self._encoder_sent = sample
+        return self.db.encode(
+            "Get_Encoder_Estimates",
+            {"Pos_Estimate": counts * self.q / TWO_PI, "Vel_Estimate": velocity / TWO_PI},
+        )
+
+    def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
+        error = 0 if state != DriveState.FAULT else self.errors.get(fault, self.errors[FaultCode.INJECTED])
+        axis_state = self.db.closed_loop if state == DriveState.ENABLED else self.db.idle
+        heartbeat = self.db.messages["Heartbeat"]
+        values = {s.name: 0 for s in heartbeat.signals}  # the flags of either firmware line: clear
+        values.update(Axis_Error=error, Axis_State=axis_state)
+        frames = [self.db.encode("Heartbeat", values)]
+        if "Get_Torques" in self.db.messages:
+            frames.append(
+                self.db.encode("Get_Torques", {"Torque_Target": applied, "Torque_Estimate": applied})
+            )
+        return frames
