@@ -48,7 +48,7 @@ from drive.demo import Emulator
 from drive.errors import FrameError
 from drive.protocol.codec import Codec
 from drive.protocol.message import MessageCodec, R
-from drive.protocol.profile import BuiltinProfile
+from drive.protocol.profiles.builtin import BuiltinProfile
 from drive.runtime.app import run_controller, run_loop
 from drive.runtime.axis import Axis
 from drive.runtime.run import Run, make_loop

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import can
 
 from drive.base.timesource import SimulatedTime
-from drive.protocol.odrive import ODriveDatabase
+from drive.protocol.profiles.odrive import ODriveDatabase
 
 
 class SimulatedBus(can.BusABC):

@@ -37,7 +37,7 @@ def test_numerical_core_and_plants_do_no_io() -> None:
 def test_the_protocol_layer_takes_units_from_the_core_not_the_controller() -> None:
     allowed = {"drive.core.units", "drive.core.encoder", "drive.core.timeline"}
     offenders = {}
-    for p in (ROOT / "drive" / "protocol").glob("*.py"):
+    for p in (ROOT / "drive" / "protocol").rglob("*.py"):
         tree = ast.parse(p.read_text())
         core = {
             n.module
@@ -281,3 +281,20 @@ def test_the_emulator_s_rooms_import_only_the_rooms_below_them() -> None:
     assert offenders == {}
     loose = sorted(p.name for p in (ROOT / "emulator").glob("*.py"))
     assert loose == ["__init__.py", "__main__.py", "cli.py", "plots.py"]  # the rest lives in rooms
+
+
+def test_the_protocol_machinery_knows_no_profile() -> None:
+    """drive/protocol/: the frame and codec machinery (DBC codecs and layouts, E2E, drive
+    time, replies, the profile's interface) below the profiles (drive/protocol/profiles/),
+    each of which stands on it and on no other profile."""
+    machinery = {
+        p.name: sorted(m for m in _drive_modules(p) if m.startswith("drive.protocol.profiles"))
+        for p in (ROOT / "drive" / "protocol").glob("*.py")
+    }
+    assert {k: v for k, v in machinery.items() if v} == {}
+    profiles = {
+        p.name: sorted(m for m in _drive_modules(p) if m.startswith("drive.protocol.profiles"))
+        for p in (ROOT / "drive" / "protocol" / "profiles").glob("*.py")
+    }
+    assert {k: v for k, v in profiles.items() if v} == {}
+    assert len(profiles) >= 6  # builtin, odrive, cia402, mit, moteus and the package

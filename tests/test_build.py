@@ -79,7 +79,12 @@ def test_setup_compiles_the_per_sample_modules_and_they_exist() -> None:
     assert len(LISTED) > 20
     missing = [m for m in LISTED if not (ROOT / f"{m}.py").exists()]
     assert missing == []
-    for core in ("drive/core/observer", "drive/core/controller", "drive/runtime/loop", "emulator/drives/node"):
+    for core in (
+        "drive/core/observer",
+        "drive/core/controller",
+        "drive/runtime/loop",
+        "emulator/drives/node",
+    ):
         assert core in LISTED
 
 

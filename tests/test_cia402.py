@@ -15,9 +15,9 @@ import cantools
 import pytest
 
 from drive.errors import ConfigError
-from drive.protocol import cia402 as p
-from drive.protocol.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.profile import Position, State
+from drive.protocol.profiles import cia402 as p
+from drive.protocol.profiles.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.states import DriveState
 from drive.settings.emulator import CiA402Quirks, EmulatorSettings
 from emulator.drives.node import DriveNode

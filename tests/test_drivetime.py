@@ -9,8 +9,8 @@ import pytest
 
 from drive.errors import FrameError
 from drive.protocol.drivetime import PACE_FRAMES, Cadence, SyncGrid
-from drive.protocol.odrive import ODriveProfile
 from drive.protocol.profile import Position
+from drive.protocol.profiles.odrive import ODriveProfile
 
 DT = 1e-3
 

@@ -15,7 +15,7 @@ import yaml
 
 from drive.core.controller import AdaptiveController
 from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile
+from drive.protocol.profiles.builtin import BuiltinProfile
 from drive.runtime.app import run_controller, run_loop
 from drive.runtime.axis import Axis
 from drive.runtime.run import Run, make_loop

@@ -11,7 +11,7 @@ import pytest
 
 import drive as api
 from drive.errors import ConfigError, FrameError
-from drive.protocol.mit import ENTER, EXIT, PRESETS, ZERO, MitCodec, MitProfile, from_code, to_code
+from drive.protocol.profiles.mit import ENTER, EXIT, PRESETS, ZERO, MitCodec, MitProfile, from_code, to_code
 from drive.settings.controller import DriveSettings
 from drive.settings.schema import from_mapping
 from drive.tuning.tune import tune

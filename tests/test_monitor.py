@@ -18,7 +18,7 @@ import drive
 from drive.core.encoder import quantum
 from drive.monitor import BARS, CLEAR, View, run_monitor, sparkline
 from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile
+from drive.protocol.profiles.builtin import BuiltinProfile
 from tests.conftest import STATED, read_terminal, wait_for_log
 
 

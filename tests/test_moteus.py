@@ -190,7 +190,7 @@ def test_a_moteus_that_stops_by_itself_stops_the_run() -> None:
 
 def test_a_moteus_in_timeout_is_a_fault_that_says_so() -> None:
     """The emulated drive's watchdog expiry is mode 11, and the profile names it."""
-    from drive.protocol.moteus import MoteusProfile
+    from drive.protocol.profiles.moteus import MoteusProfile
     from drive.protocol.states import DriveState, FaultCode
     from emulator.drives.moteus import MoteusSide
 

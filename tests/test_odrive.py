@@ -15,8 +15,8 @@ import pytest
 from drive.errors import FrameError
 from drive.protocol import busload
 from drive.protocol.codec import Codec
-from drive.protocol.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.protocol.profile import Position, State
+from drive.protocol.profiles.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings, ODriveQuirks
 from emulator.drives.node import DriveNode
@@ -182,7 +182,7 @@ OFFICIAL_056 = Path(__file__).parent / "data" / "odrive-cansimple-fw-v0.5.6.dbc"
 
 
 def test_the_0_5_6_dbc_encodes_and_decodes_as_the_official_one() -> None:
-    from drive.protocol.odrive import odrive_dbc
+    from drive.protocol.profiles.odrive import odrive_dbc
 
     official = cantools.database.load_file(str(OFFICIAL_056), strict=False)
     ours = cantools.database.load_file(str(odrive_dbc("0.5.6")), strict=True)

@@ -216,7 +216,8 @@ def test_position_unit_is_a_role(tmp_path: Path, unit: str, value: float, expect
     import can
 
     from drive.protocol.codec import Roles
-    from drive.protocol.profile import BuiltinProfile, Position
+    from drive.protocol.profile import Position
+    from drive.protocol.profiles.builtin import BuiltinProfile
 
     text = (
         DEFAULT_DBC.read_text().replace(

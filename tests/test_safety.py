@@ -266,7 +266,7 @@ def test_feedback_that_came_while_the_host_stopped_the_controller_is_not_silence
 
     from drive.core.controller import AdaptiveController
     from drive.protocol.codec import Codec
-    from drive.protocol.profile import BuiltinProfile
+    from drive.protocol.profiles.builtin import BuiltinProfile
     from drive.runtime.app import run_loop
     from drive.runtime.axis import Axis
     from drive.runtime.run import Run, make_loop

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import can
 
 from drive.errors import ConfigError, SafetyFault
-from drive.protocol import cia402 as p
+from drive.protocol.profiles import cia402 as p
 from drive.runtime.port import BusFault, Port
 
 if TYPE_CHECKING:

@@ -19,10 +19,11 @@ from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference, span
 from drive.errors import ConfigError
 from drive.files import read_capped
-from drive.protocol.cia402 import CiA402Profile
-from drive.protocol.mit import MitProfile
-from drive.protocol.odrive import ODriveProfile, odrive_dbc
-from drive.protocol.profile import BuiltinProfile, DriveProfile
+from drive.protocol.profile import DriveProfile
+from drive.protocol.profiles.builtin import BuiltinProfile
+from drive.protocol.profiles.cia402 import CiA402Profile
+from drive.protocol.profiles.mit import MitProfile
+from drive.protocol.profiles.odrive import ODriveProfile, odrive_dbc
 from drive.settings.loader import COMMAND_LINE, load
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
@@ -280,7 +281,7 @@ class DriveSettings(SharedDriveSettings):
         if self.profile == "mit":
             return MitProfile(self.mit.codec(node_id), self.mit.set_zero)
         if self.profile == "moteus":
-            from drive.protocol.moteus import MoteusProfile  # the moteus package: an extra
+            from drive.protocol.profiles.moteus import MoteusProfile  # the moteus package: an extra
 
             return MoteusProfile(node_id, self.moteus.source_id, self.moteus.prefix)
         return BuiltinProfile(self.codec, self.encoder_bits, self.command_hold_samples)

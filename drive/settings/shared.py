@@ -13,8 +13,8 @@ from functools import cached_property
 from typing import ClassVar, Literal
 
 from drive.errors import ConfigError
-from drive.protocol import cia402, mit, odrive
 from drive.protocol.codec import DEFAULT_DBC, Codec, Roles
+from drive.protocol.profiles import cia402, mit, odrive
 from drive.settings.schema import Checked, FieldError, Ranges
 
 Profile = Literal["builtin", "odrive", "cia402", "mit", "moteus"]

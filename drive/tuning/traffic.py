@@ -2,7 +2,7 @@
 
 Any log python-can reads (``can.LogReader``: blf, asc, candump log, csv, trc, mf4 with
 asammdf) is decoded with the DBC and fed, frame by frame in logged order, through the same
-pieces the loop used: :class:`drive.protocol.profile.BuiltinProfile` refuses what the loop
+pieces the loop used: :class:`drive.protocol.profiles.builtin.BuiltinProfile` refuses what the loop
 refused (CRC, counter, sample order) and places each position at its drive sample, and
 :class:`drive.core.timeline.AppliedTorques` turns the commands sent and the drive's reports
 into the torque held over every sample.  The run starts where the drive first reports
@@ -26,9 +26,10 @@ import numpy as np
 from drive.core.timeline import AppliedTorques
 from drive.errors import AnotherSender, ConfigError, FrameError
 from drive.files import check_regular
-from drive.protocol.cia402 import CiA402Profile
 from drive.protocol.codec import Codec
-from drive.protocol.profile import BuiltinProfile, DriveProfile, Event, Position, State, frame_key
+from drive.protocol.profile import DriveProfile, Event, Position, State, frame_key
+from drive.protocol.profiles.builtin import BuiltinProfile
+from drive.protocol.profiles.cia402 import CiA402Profile
 from drive.protocol.states import ControlCommand, DriveState
 from drive.runtime.sequencer import CADENCE_SEEN
 from drive.settings.controller import DriveSettings, load_settings

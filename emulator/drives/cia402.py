@@ -6,7 +6,7 @@ default until a master writes another one; it takes PDOs only once NMT has start
 and reads its RPDO1 and writes its TPDO1 by the mapping in its dictionary at that moment
 (python-canopen's ``PdoMap``).  SYNC is its clock: one SYNC, one sample, one TPDO1 (if
 synchronous), and a heartbeat every 0x1017 ms of those samples.  The device-control
-state machine is :mod:`drive.protocol.cia402`'s tables.  Quirks of real drives, for
+state machine is :mod:`drive.protocol.profiles.cia402`'s tables.  Quirks of real drives, for
 tests (``cia402`` in the emulator settings): start in FAULT, a statusword that lags the
 state by some SYNCs, a drive that takes 0x6060 = 10 but stays in its old mode.
 """
@@ -21,9 +21,9 @@ import can
 
 from drive.core.units import TWO_PI
 from drive.errors import FrameError
-from drive.protocol import cia402 as p
-from drive.protocol.cia402 import CiA402State as S
 from drive.protocol.profile import Frame
+from drive.protocol.profiles import cia402 as p
+from drive.protocol.profiles.cia402 import CiA402State as S
 from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import CiA402Quirks
 from emulator.drives.side import Act, Action, DriveSide

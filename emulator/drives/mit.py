@@ -1,5 +1,5 @@
 """The emulated MIT-mode motor: a reply to every frame on its id, written from the
-protocol as its vendors publish it (``dbc/mit.dbc``, :mod:`drive.protocol.mit`).
+protocol as its vendors publish it (``dbc/mit.dbc``, :mod:`drive.protocol.profiles.mit`).
 
 Enter motor mode enables it, exit disables it, set zero makes the position where it
 stands the zero (a motor that leaves motor mode by itself tells it by its error code, as
@@ -15,8 +15,8 @@ from __future__ import annotations
 import can
 
 from drive.errors import FrameError
-from drive.protocol.mit import ENTER, EXIT, SPECIAL, ZERO, MitCodec
 from drive.protocol.profile import Frame
+from drive.protocol.profiles.mit import ENTER, EXIT, SPECIAL, ZERO, MitCodec
 from drive.protocol.states import DriveState, FaultCode
 from drive.settings.emulator import MitMotor
 from emulator.drives.side import Act, Action, DriveSide

@@ -9,8 +9,8 @@ import can
 from drive.core.encoder import quantum
 from drive.core.units import TWO_PI
 from drive.errors import ConfigError, FrameError
-from drive.protocol.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.profile import Frame
+from drive.protocol.profiles.odrive import ODriveDatabase, odrive_dbc
 from drive.protocol.states import DriveState, FaultCode
 from emulator.drives.side import Act, Action, DriveSide
 
