@@ -47,6 +47,7 @@ def test_a_script_says_how_to_run_it(name: str) -> None:
     assert said.stdout.startswith("usage:") and "--quick" in said.stdout, said.stdout
 
 
+@pytest.mark.scripts
 @pytest.mark.parametrize("name", [s for s in SCRIPTS if s not in CI_RUNS])
 def test_a_script_runs_in_its_short_mode(name: str, tmp_path: Path) -> None:
     if name == "api_reference" and compiled():

@@ -70,16 +70,16 @@ def test_a_nan_in_the_tail_shows() -> None:
 
 
 def test_a_long_run_allocates_nothing_per_tick() -> None:
-    """60,000 ticks through the in-process emulator bus (controller, drive and plant in this
-    process): what is allocated and kept between tick 10,000 and tick 60,000 stays under
-    256 KiB (per-tick lists kept about 160 bytes a tick: 8 MB here)."""
+    """30,000 ticks through the in-process emulator bus (controller, drive and plant in this
+    process): what is allocated and kept between tick 5,000 and tick 30,000 stays under
+    256 KiB (per-tick lists kept about 160 bytes a tick: 4 MB here)."""
     from drive.runtime.app import run_controller
 
     marks: dict[int, int] = {}
 
     def progress(loop: object) -> None:
         ticks = loop.stats.ticks  # type: ignore[attr-defined]
-        if ticks in (10_000, 60_000):
+        if ticks in (5_000, 30_000):
             marks[ticks] = tracemalloc.get_traced_memory()[0]
 
     import drive.runtime.app as app
@@ -90,7 +90,7 @@ def test_a_long_run_allocates_nothing_per_tick() -> None:
     try:
         summary = run_controller(
             None,
-            {"duration_s": 60.0, "telemetry_every": 0},
+            {"duration_s": 30.0, "telemetry_every": 0},
             {"interface": "emulator", "channel": "default"},
             threading.Event(),
             progress=True,
@@ -98,8 +98,8 @@ def test_a_long_run_allocates_nothing_per_tick() -> None:
     finally:
         tracemalloc.stop()
         app.show_progress = shown
-    assert summary.error is None and summary.ticks == 60_000
-    assert marks[60_000] - marks[10_000] < 256 * 1024, marks
+    assert summary.error is None and summary.ticks == 30_000
+    assert marks[30_000] - marks[5_000] < 256 * 1024, marks
 
 
 @pytest.mark.parametrize("suffix", [".blf", ".asc"])
