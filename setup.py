@@ -107,6 +107,9 @@ BUILDS = {"bdist_wheel", "build_ext", "build", "install"}
 
 
 def ext_modules() -> list[Any]:
+    kernels = [Extension(name, [source], extra_compile_args=STRICT_FLOAT) for name, source in KERNELS]
+    if "sdist" in sys.argv[1:]:  # the sdist carries the hand-written C: a wheel built from it compiles it
+        return kernels
     if os.environ.get("FRICTION_DRIVE_PURE") == "1" or not BUILDS & set(sys.argv[1:]):
         return []
     try:
@@ -117,7 +120,6 @@ def ext_modules() -> list[Any]:
     # the build's own environment holds mypy and numpy (whose array types the core's
     # signatures use) but not the other dependencies, so it reads no config and takes their
     # types as unknown (the project's strict check is CI's, on the source)
-    kernels = [Extension(name, [source], extra_compile_args=STRICT_FLOAT) for name, source in KERNELS]
     try:
         compiled = mypycify(["--config-file=", "--ignore-missing-imports", *COMPILED], opt_level="3")
     except SystemExit:  # mypyc printed its type errors above and gave up

@@ -365,19 +365,20 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only lockstep on vcan0 against the socketcand server (inside scripts/vcan_guest.py)",
     )
-    args = parse(parser, argv, realtime_seconds=0.5, recommended_seconds=0.5, lockstep_seconds=0.5)
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each pair compared side by side")
+    args = parse(parser, argv, realtime_seconds=0.5, recommended_seconds=0.5, lockstep_seconds=0.5, repeats=1)
     lock = args.lockstep_seconds
     if args.guest:
         return guest(lock, args.json)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         plan: dict[str, Any] = {}
-        for i in range(3):
+        for i in range(args.repeats):
             plan[f"tick alone, old path (cantools), run {i + 1}"] = lambda: instant(lock, fast=False)
             plan[f"tick alone, new path, run {i + 1}"] = lambda: instant(lock, fast=True)
         plan["lockstep, in-process emulator bus"] = lambda: emulator_bus(lock)
         plan["lockstep, virtual bus, emulator thread"] = lambda: virtual_lockstep(lock)
-        for i in range(3):  # the new server and the old, interleaved
+        for i in range(args.repeats):  # the new server and the old, interleaved
             for name, server in SERVERS.items():
                 plan[f"lockstep, {name}, one CPU, run {i + 1}"] = lambda v=server: over_server(
                     lock, "lockstep", work, pinned=True, server=v

@@ -40,12 +40,13 @@ def row(controller: str, summary: dict[str, Any]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=20.0)
-    args = parse(parser, None, seconds=0.5)
+    parser.add_argument("--pairs", type=int, help="the first N example pairs only (default: all)")
+    args = parse(parser, None, seconds=0.5, pairs=2)
     print(
         "| profile | controller file | rate, clock | ticks | RMS tracking, θ1, θ2 | refused frames | stop |"
     )
     print("|---|---|---|---|---|---|---|")
-    for controller, emulator in PAIRS:
+    for controller, emulator in PAIRS[: args.pairs]:
         with tempfile.TemporaryDirectory() as tmp:
             summary = one(controller, emulator, args.seconds, Path(tmp), None)
         print(row(controller, summary), flush=True)

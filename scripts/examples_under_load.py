@@ -78,13 +78,14 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--fifo", type=int, help="run both programs under chrt -f PRIORITY")
-    args = parse(parser, None, runs=1, seconds=0.5, hogs=1)
+    parser.add_argument("--pairs", type=int, help="the first N example pairs only (default: all)")
+    args = parse(parser, None, runs=1, seconds=0.5, hogs=1, pairs=2)
     hogs = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.hogs)]
     for hog in hogs:
         hog.start()
     early = 0
     try:
-        for controller, emulator in PAIRS:
+        for controller, emulator in PAIRS[: args.pairs]:
             reasons: Counter[str] = Counter()
             overruns = []
             for k in range(args.runs):

@@ -156,3 +156,34 @@ def test_tests_and_scripts_replace_no_method_and_subclass_only_what_allows_it() 
                     assert p.parent.name == "scripts", f"{p.name}: a test subclasses {bases & allowing}"
     assert replaced == []
     assert subclassed == []
+
+
+def test_the_sdist_carries_every_source_its_wheel_compiles(tmp_path: Path) -> None:
+    """``python -m build`` makes the wheel from the sdist: a source the sdist lacks is a
+    module the wheel cannot compile (its C replay kernel was missing, and the wheel built
+    from a fresh clone's sdist came out pure)."""
+    import shutil
+    import tarfile
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout: the tracked files are not known")
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True)
+    src = tmp_path / "src"
+    for name in tracked.stdout.splitlines():  # a fresh clone: no egg-info, no build of before
+        if (ROOT / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, src / name)
+    made = subprocess.run(
+        [sys.executable, "setup.py", "-q", "sdist", "-d", str(tmp_path / "dist")],
+        cwd=src,
+        capture_output=True,
+        text=True,
+    )
+    assert made.returncode == 0, made.stderr[-2000:]
+    with tarfile.open(next((tmp_path / "dist").glob("*.tar.gz"))) as sdist:
+        inside = {"/".join(n.split("/")[1:]) for n in sdist.getnames()}
+    needed = (
+        {f"{m}.py" for m in LISTED} | {f"{k}.c" for k in kernels(ROOT)} | {f"{k}.pyi" for k in kernels(ROOT)}
+    )
+    assert needed - inside == set()
+    assert {"pyproject.toml", "setup.py", "dbc/drive.dbc", "dbc/cia402_cst.eds"} <= inside

@@ -40,6 +40,7 @@ def test_every_script_is_listed() -> None:
     assert len(SCRIPTS) > 20 and set(ARGUMENTS) | set(CI_RUNS) <= set(SCRIPTS)
 
 
+@pytest.mark.scripts
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_a_script_says_how_to_run_it(name: str) -> None:
     said = run(name, "--help")

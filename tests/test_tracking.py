@@ -62,7 +62,10 @@ def test_continuous_time_tracking_error_falls_as_k1_grows() -> None:
 
     errors = []
     for k1 in (1.0, 3.0, 7.0):
-        sc = Scenario(plant="lugre", controller=ControllerConfig(observer=ObserverParams(k1=k1)))
+        # 60 s of the chirp: the order holds from there on (150 s, the paper's, takes 2.5x longer)
+        sc = Scenario(
+            plant="lugre", duration=60.0, controller=ControllerConfig(observer=ObserverParams(k1=k1))
+        )
         s = closed_loop(sc)  # the paper's equations, written out again in the tests
         tail = s["t"] >= 0.8 * sc.duration
         e = (s["r"] - s["x1"])[tail]
