@@ -57,6 +57,15 @@ def one(suffix: str, seconds: float, work: Path) -> str:
         stderr=subprocess.DEVNULL,
     )
     try:
+        # the run under way (its log begun: a loaded host takes seconds to start the
+        # controller), then ``seconds`` of it
+        deadline = time.monotonic() + 60.0
+        while (not log.exists() or log.stat().st_size < 4096) and time.monotonic() < deadline:
+            if controller.poll() is not None:
+                raise SystemExit(
+                    f"log_after_kill: the controller exited {controller.returncode} before its run"
+                )
+            time.sleep(0.05)
         time.sleep(seconds)
         controller.send_signal(signal.SIGKILL)
         killed = time.time()

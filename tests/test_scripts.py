@@ -1,5 +1,6 @@
 """Every script under scripts/ runs: its --help, and its short mode (``--quick``, seconds in
-all), as users type them.  A script that no longer runs is found here, not by the next
+all), as users type them.  Marked ``scripts``: the suite leaves them out unless asked
+(``python -m pytest -m scripts``); CI runs them on the compiled build.  A script that no longer runs is found here, not by the next
 reader of the figures it made (bench_loop.py's once failed on settings that had changed)."""
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import pytest
 
 from drive.base.version import compiled
 
+pytestmark = pytest.mark.scripts
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.stem for p in (ROOT / "scripts").glob("*.py") if not p.stem.startswith("_"))
 # what a short mode still needs on its command line
@@ -40,7 +42,6 @@ def test_every_script_is_listed() -> None:
     assert len(SCRIPTS) > 20 and set(ARGUMENTS) | set(CI_RUNS) <= set(SCRIPTS)
 
 
-@pytest.mark.scripts
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_a_script_says_how_to_run_it(name: str) -> None:
     said = run(name, "--help")
@@ -48,7 +49,6 @@ def test_a_script_says_how_to_run_it(name: str) -> None:
     assert said.stdout.startswith("usage:") and "--quick" in said.stdout, said.stdout
 
 
-@pytest.mark.scripts
 @pytest.mark.parametrize("name", [s for s in SCRIPTS if s not in CI_RUNS])
 def test_a_script_runs_in_its_short_mode(name: str, tmp_path: Path) -> None:
     if name == "api_reference" and compiled():
