@@ -17,30 +17,40 @@ FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)  # the DLCs
 Field = tuple[str, int, str, bool]
 
 
+START: list[Field] = [("SOF", 1, "nominal", True), ("base id", 11, "nominal", True)]
+# a 29-bit id's: the 11-bit id's RTR (classic) or RRS (FD) becomes SRR, and 18 bits more follow
+EXTENSION: list[Field] = [
+    ("SRR", 1, "nominal", True),
+    ("IDE", 1, "nominal", True),
+    ("id extension", 18, "nominal", True),
+]
+END: list[Field] = [
+    ("ACK slot", 1, "nominal", False),
+    ("ACK delimiter", 1, "nominal", False),
+    ("EOF", 7, "nominal", False),
+    ("IFS", 3, "nominal", False),
+]
+
+
 def classic_fields(length: int, extended: bool) -> list[Field]:
     """A classic data frame (CBFF or CEFF)."""
-    arbitration: list[Field] = [("SOF", 1, "nominal", True), ("base id", 11, "nominal", True)]
     if extended:
-        arbitration += [
-            ("SRR", 1, "nominal", True),
-            ("IDE", 1, "nominal", True),
-            ("id extension", 18, "nominal", True),
+        control = [
+            *EXTENSION,
             ("RTR", 1, "nominal", True),
             ("r1", 1, "nominal", True),
             ("r0", 1, "nominal", True),
         ]
     else:
-        arbitration += [("RTR", 1, "nominal", True), ("IDE", 1, "nominal", True), ("r0", 1, "nominal", True)]
+        control = [("RTR", 1, "nominal", True), ("IDE", 1, "nominal", True), ("r0", 1, "nominal", True)]
     return [
-        *arbitration,
+        *START,
+        *control,
         ("DLC", 4, "nominal", True),
         ("data", 8 * length, "nominal", True),
         ("CRC", 15, "nominal", True),
         ("CRC delimiter", 1, "nominal", False),
-        ("ACK slot", 1, "nominal", False),
-        ("ACK delimiter", 1, "nominal", False),
-        ("EOF", 7, "nominal", False),
-        ("IFS", 3, "nominal", False),
+        *END,
     ]
 
 
@@ -48,19 +58,11 @@ def fd_fields(length: int, extended: bool) -> list[Field]:
     """An FD data frame (FBFF or FEFF) carrying ``length`` bytes, one of ``FD_LENGTHS``.  The
     bit rate switches at BRS's sample point and back at the CRC delimiter's."""
     assert length in FD_LENGTHS, length
-    arbitration: list[Field] = [("SOF", 1, "nominal", True), ("base id", 11, "nominal", True)]
-    if extended:
-        arbitration += [
-            ("SRR", 1, "nominal", True),
-            ("IDE", 1, "nominal", True),
-            ("id extension", 18, "nominal", True),
-        ]
-    else:
-        arbitration += [("IDE", 1, "nominal", True)]
     crc = 17 if length <= 16 else 21
     stuff_count = 4  # 3 bits, Gray-coded, and a parity bit
     return [
-        *arbitration,
+        *START,
+        *(EXTENSION if extended else [("IDE", 1, "nominal", True)]),
         ("RRS", 1, "nominal", True),
         ("FDF", 1, "nominal", True),
         ("res", 1, "nominal", True),
@@ -74,10 +76,7 @@ def fd_fields(length: int, extended: bool) -> list[Field]:
         # stuff count and the CRC
         ("fixed stuff bits", 1 + (stuff_count + crc) // 4, "data", False),
         ("CRC delimiter", 1, "data", False),
-        ("ACK slot", 1, "nominal", False),
-        ("ACK delimiter", 1, "nominal", False),
-        ("EOF", 7, "nominal", False),
-        ("IFS", 3, "nominal", False),
+        *END,
     ]
 
 

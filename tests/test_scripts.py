@@ -1,7 +1,8 @@
 """Every script under scripts/ runs: its --help, and its short mode (``--quick``, seconds in
 all), as users type them.  Marked ``scripts``: the suite leaves them out unless asked
-(``python -m pytest -m scripts``); CI runs them on the compiled build.  A script that no longer runs is found here, not by the next
-reader of the figures it made (bench_loop.py's once failed on settings that had changed)."""
+(``python -m pytest -m scripts``); CI runs them on the compiled build.  A script that no
+longer runs is found here, not by the next reader of the figures it made (bench_loop.py's
+once failed on settings that had changed)."""
 
 from __future__ import annotations
 
