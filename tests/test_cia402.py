@@ -19,7 +19,9 @@ from drive.protocol.profile import Position, State
 from drive.protocol.profiles import cia402 as p
 from drive.protocol.profiles.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.states import DriveState
-from drive.settings.emulator import CiA402Quirks, EmulatorSettings
+from drive.runtime.supervisor import DRIFT_WINDOW
+from drive.settings.emulator import CiA402Quirks, EmulatorSettings, MeasuredTorque
+from drive.settings.faults import FaultSettings
 from emulator.drives.node import DriveNode
 from tests.conftest import run_against_nodes
 
@@ -201,11 +203,17 @@ def run(
     channel: str,
     quirks: CiA402Quirks | None = None,
     prepare: Callable[[list[DriveNode]], None] | None = None,
+    emulator: dict[str, Any] | None = None,
     **overrides: Any,
 ) -> tuple[dict[str, Any], DriveNode, list[can.Message]]:
     sniffer = make_bus(channel)
     emulated = EmulatorSettings(
-        mode="lockstep", profile="cia402", node_id=NODE, rated_torque=RATED, cia402=quirks or CiA402Quirks()
+        mode="lockstep",
+        profile="cia402",
+        node_id=NODE,
+        rated_torque=RATED,
+        cia402=quirks or CiA402Quirks(),
+        **(emulator or {}),
     )
     summary, (node,) = run_against_nodes(
         make_bus,
@@ -485,3 +493,49 @@ def test_a_lost_tpdo1_counts_two_samples_by_the_syncs_and_the_log_replays_the_ru
     assert report["feedback_gaps"] == summary.samples_lost
     online = next(c for c in report["candidates"] if c["online"])
     assert online["final_max_rel_error"] == 0.0
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.003, 0.03])
+def test_a_torque_actual_measured_from_the_currents_runs_a_whole_run(
+    virtual_buses: Callable[[str], can.BusABC], noise: float
+) -> None:
+    """0x6077 as drives compute it, from the measured currents: a current loop's lag and
+    noise of ``noise`` rated torques (1 sigma; AMK says 0x6077 may differ by 3 %).  The
+    supervision took it for another sender after 3 ticks at 0.3 % while it asked for an
+    exact echo (its band 0, as below)."""
+    measured = MeasuredTorque(noise=noise, seed=11)
+    summary, _, _ = run(
+        virtual_buses, f"cia-noise-{noise}", emulator={"measured_torque": measured}, duration_s=5.0
+    )
+    assert summary.error is None, summary.error
+    assert summary.ticks == 5000 and summary.saturation_reports == 0
+    if noise:
+        exact, _, _ = run(
+            virtual_buses,
+            f"cia-noise-exact-{noise}",
+            emulator={"measured_torque": measured},
+            duration_s=5.0,
+            cia402={"torque_actual_band": 0.0},
+        )
+        assert exact.error is not None and "applied torque is not ours" in exact.error
+        assert exact.ticks < 50
+
+
+@pytest.mark.parametrize(("foreign", "within"), [(3.0, 2), (0.8, 2 + DRIFT_WINDOW)])
+def test_a_second_senders_torque_under_measurement_noise_stops_the_run(
+    virtual_buses: Callable[[str], can.BusABC], foreign: float, within: int
+) -> None:
+    """Another sender the controller cannot see adds ``foreign`` N m from 1 s on, to a
+    drive that measures with 3 % of noise: beyond twice the band (0.1 rated: 1 N m) the
+    first report stops the run; below it, beyond half the band, the mean of the window."""
+    summary, node, _ = run(
+        virtual_buses,
+        f"cia-foreign-{foreign}",
+        emulator={
+            "measured_torque": MeasuredTorque(noise=0.03, seed=5),
+            "faults": FaultSettings(foreign_torque=foreign, start_s=1.0),
+        },
+        duration_s=3.0,
+    )
+    assert summary.error is not None and "applied torque is not ours" in summary.error, summary.error
+    assert 1000 <= node.sample <= 1000 + within + 2, node.sample

@@ -71,7 +71,10 @@ def test_moteus_controller_drives_the_emulated_moteus_to_a_closed_loop_and_back(
     first, driven, stopped = replies[0].values, replies[-2].values, replies[-1].values
     assert first[moteus.Register.MODE] == moteus.Mode.STOPPED
     assert driven[moteus.Register.MODE] == moteus.Mode.POSITION and driven[moteus.Register.FAULT] == 0
-    assert driven[moteus.Register.TORQUE] == pytest.approx(0.5, abs=1e-6)
+    # the torque it measured: the command, within five of the measurement's 1 % sigma
+    torques = [r.values[moteus.Register.TORQUE] for r in replies[200:-1]]
+    assert sum(torques) / len(torques) == pytest.approx(0.5, abs=0.005)
+    assert max(abs(t - 0.5) for t in torques) < 0.05
     # it turned the way the torque pushes, and told so in revolutions and Hz
     assert driven[moteus.Register.POSITION] > replies[1].values[moteus.Register.POSITION] + 0.001
     assert driven[moteus.Register.VELOCITY] > 0

@@ -12,14 +12,16 @@ import can
 import cantools
 import pytest
 
-from drive.errors import FrameError
+from drive.errors import ConfigError, FrameError
 from drive.protocol import busload
 from drive.protocol.codec import Codec
 from drive.protocol.profile import Position, State
 from drive.protocol.profiles.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
+from drive.protocol.states import DriveState, FaultCode
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings, ODriveQuirks
 from emulator.drives.node import DriveNode
+from emulator.drives.odrive import ODriveSide
 from tests.conftest import run_against_nodes, run_cli
 
 NODE = 3
@@ -46,12 +48,14 @@ def test_golden_bytes() -> None:
     p = ODriveProfile(NODE)  # 0.6: 8-byte frames, as ODrive's definitions of the line say
     assert p.command(1.5) == [(0x6E, struct.pack("<fI", 1.5, 0))]
     start = p.startup()
-    assert start == [
-        (0x78, b"\x00"),  # Clear_Errors
+    assert start == [  # no Clear_Errors: a fault from before is cleared only when asked
         (0x6B, struct.pack("<II", 1, 1)),  # Set_Controller_Mode: TORQUE_CONTROL, PASSTHROUGH
         (0x6E, struct.pack("<fI", 0.0, 0)),  # zero torque before closing the loop
         (0x67, struct.pack("<II", 8, 0)),  # Set_Axis_State: CLOSED_LOOP_CONTROL
     ]
+    assert p.feeding() == [(0x6E, struct.pack("<fI", 0.0, 0))]  # each period, until closed loop
+    assert p.clear_fault() == [(0x78, b"\x00")]  # Clear_Errors, Identify 0 (1 blinks the LED)
+    assert ODriveProfile(NODE, odrive_dbc("0.5.6")).clear_fault() == [(0x78, b"")]
     # then IDLE
     assert p.shutdown() == [(0x6E, struct.pack("<fI", 0.0, 0)), (0x67, struct.pack("<II", 1, 0))]
 
@@ -67,6 +71,10 @@ def test_events() -> None:
     assert p.handle(torques) == State("Enabled", applied_torque=0.5)  # the setpoint the drive used
     idle = can.Message(arbitration_id=0x61, data=struct.pack("<IBBBB", 0, 1, 0, 0, 0), is_extended_id=False)
     assert p.handle(idle) == State("Disabled", detail="axis state IDLE")
+    failed = can.Message(
+        arbitration_id=0x61, data=struct.pack("<IBBBB", 0, 1, 14, 0, 0), is_extended_id=False
+    )
+    assert p.handle(failed) == State("Disabled", detail="axis state IDLE, procedure result NOT_CALIBRATED")
     fault = can.Message(
         arbitration_id=0x61, data=struct.pack("<IBBBB", 0x01000100, 1, 0, 0, 0), is_extended_id=False
     )
@@ -102,7 +110,8 @@ def test_end_to_end_in_lockstep(virtual_buses: Callable[[str], can.BusABC]) -> N
         frames.append(m)
     assert {m.arbitration_id >> 5 for m in frames} == {NODE}
     sent = [m for m in frames if m.arbitration_id in (0x78, 0x6B, 0x6E, 0x67)]
-    assert [m.arbitration_id for m in sent[:4]] == [0x78, 0x6B, 0x6E, 0x67]
+    assert [m.arbitration_id for m in sent[:3]] == [0x6B, 0x6E, 0x67]
+    assert 0x78 not in {m.arbitration_id for m in sent}  # a drive with no fault is not cleared
     assert (sent[-2].arbitration_id, sent[-1].arbitration_id) == (0x6E, 0x67)
     assert struct.unpack_from("<f", sent[-2].data)[0] == 0.0
     assert struct.unpack_from("<I", sent[-1].data)[0] == 1  # IDLE
@@ -140,7 +149,7 @@ def test_emulated_odrive_watchdog_faults_and_reports_axis_error(
     assert node.state == "Enabled"
     node.advance()
     assert node.state == "Fault" and node.fault == "Watchdog"
-    (arb, data), _torques = node.side.status(node.state, node.fault, node.applied, node.sample)
+    (arb, data), _torques = node.side.status(node.state, node.fault, node.applied, -1)  # all frames
     assert profile.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False)) == State(
         "Fault", "axis error 0x1000000 (WATCHDOG_TIMER_EXPIRED)"
     )
@@ -211,9 +220,8 @@ def test_the_0_5_6_dbc_encodes_and_decodes_as_the_official_one() -> None:
 
 
 def test_the_emulated_odrive_takes_official_8_byte_and_4_byte_frames() -> None:
-    from emulator.drives.odrive import ODriveSide
 
-    side = ODriveSide(NODE, 16, "0.5.6")
+    side = ODriveSide(EmulatorSettings(profile="odrive", node_id=NODE, encoder_bits=16, firmware="0.5.6"))
     official = cantools.database.load_file(str(OFFICIAL_056), strict=False)
     mode = official.get_message_by_name("Axis0_Set_Controller_Mode")
     state = official.get_message_by_name("Axis0_Set_Axis_State")
@@ -307,6 +315,9 @@ def test_the_0_6_value_tables_are_the_firmwares_enums() -> None:
     assert choices(db, "Set_Controller_Mode", "Input_Mode") == official_06_enum(
         "ODriveInputMode", "INPUT_MODE_"
     )
+    assert choices(db, "Heartbeat", "Procedure_Result") == official_06_enum(
+        "ODriveProcedureResult", "PROCEDURE_RESULT_"
+    )
     # the bits that moved between the lines
     assert (db.get_message_by_name("Heartbeat").get_signal_by_name("Axis_Error").choices[0x01000000]) == (
         "WATCHDOG_TIMER_EXPIRED"
@@ -328,9 +339,8 @@ def test_the_0_5_6_value_tables_are_the_firmwares_enums() -> None:
 
 
 def test_the_emulated_0_6_odrive_takes_odrives_8_byte_and_4_byte_frames() -> None:
-    from emulator.drives.odrive import ODriveSide
 
-    side = ODriveSide(NODE, 16, "0.6")
+    side = ODriveSide(EmulatorSettings(profile="odrive", node_id=NODE, encoder_bits=16, firmware="0.6"))
 
     def frame(cmd: int, data: bytes) -> can.Message:
         return can.Message(arbitration_id=NODE << 5 | cmd, data=data, is_extended_id=False)
@@ -346,13 +356,19 @@ def test_the_emulated_0_6_odrive_takes_odrives_8_byte_and_4_byte_frames() -> Non
 def test_odrive_from_idle_to_closed_loop_and_back(
     virtual_buses: Callable[[str], can.BusABC], firmware: str, clear_length: int
 ) -> None:
+    """From a latched fault (a watchdog that expired in a run before), cleared as asked."""
     channel = f"odrive-{firmware}"
     sniffer = virtual_buses(channel)
+
+    def in_fault(nodes: list[DriveNode]) -> None:
+        nodes[0].state, nodes[0].fault = DriveState.FAULT, FaultCode.WATCHDOG
+
     summary, (node,) = run_against_nodes(
         virtual_buses,
         channel,
         [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE, firmware=firmware)],  # type: ignore[arg-type]
-        {"profile": "odrive", "firmware": firmware, "node_id": NODE, "duration_s": 1.0},
+        {"profile": "odrive", "firmware": firmware, "node_id": NODE, "duration_s": 1.0, "clear_faults": True},
+        prepare=in_fault,
     )
     assert summary.error is None and summary.ticks == 1000
     assert summary.saturation_reports == 0
@@ -505,3 +521,179 @@ def test_in_real_time_a_lost_position_counts_two_samples_and_the_log_replays_the
     assert missing > 20 and summary.samples_lost == missing == run.feedback_gaps
     online = next(c for c in tune(log, None, None, None, None, progress=False)["candidates"] if c["online"])
     assert online["final_max_rel_error"] == 0.0
+
+
+def heartbeat_of(node: DriveNode) -> can.Message:
+    (arb, data), *_ = node.side.status(node.state, node.fault, node.applied, -1)
+    return can.Message(arbitration_id=arb, data=data, is_extended_id=False)
+
+
+def give(node: DriveNode, frames: list[tuple[int, bytes]]) -> None:
+    for arb, data in frames:
+        node.handle(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+
+
+@pytest.mark.parametrize("firmware", ["0.5.6", "0.6"])
+def test_an_idle_0_5_6_odrive_latches_its_watchdog_and_the_start_up_clears_it(
+    virtual_buses: Callable[[str], can.BusABC], firmware: str
+) -> None:
+    """fw-v0.5.6 checks the watchdog every cycle in every state (main.cpp): an axis no
+    controller talks to latches WATCHDOG_TIMER_EXPIRED in IDLE.  The start-up takes that
+    for what it is, clears it, and asks for closed loop again; 0.6 latches nothing."""
+    settings = EmulatorSettings(profile="odrive", node_id=NODE, firmware=firmware, watchdog_ms=20.0)  # type: ignore[arg-type]
+    node = DriveNode(settings, virtual_buses(f"odrive-idle-{firmware}"), Codec())
+    for _ in range(30):
+        node.advance()
+    if firmware == "0.6":
+        assert node.state == "Disabled"
+        return
+    assert node.state == "Fault" and node.fault == "Watchdog"
+    profile = ODriveProfile(NODE, odrive_dbc(firmware))
+    give(node, profile.startup())
+    assert node.state == "Fault"  # closed loop refused while the error is latched
+    event = profile.handle(heartbeat_of(node))
+    assert event == State("Disabled", detail="axis state IDLE, watchdog expired in IDLE")
+    answer = profile.outbox()
+    assert [arb for arb, _ in answer] == [NODE << 5 | 0x18, NODE << 5 | 0x07]  # Clear_Errors, closed loop
+    give(node, answer)
+    assert node.state == "Enabled"
+    # a watchdog that expired in a run is the same on the bus; any other error is not cleared
+    node.state, node.fault = DriveState.FAULT, FaultCode.INJECTED
+    assert profile.handle(heartbeat_of(node)) == State("Fault", "axis error 0x200 (CONTROLLER_FAILED)")
+
+
+@pytest.mark.parametrize("firmware", ["0.5.6", "0.6"])
+def test_the_start_up_feeds_the_watchdog_until_the_heartbeat_says_closed_loop(
+    virtual_buses: Callable[[str], can.BusABC], firmware: str
+) -> None:
+    """The heartbeat goes out on its 100 ms timer only; the watchdog (20 ms) runs from
+    the closed-loop request on.  Without a zero torque each period meanwhile, every start
+    faulted WATCHDOG_TIMER_EXPIRED before the heartbeat said CLOSED_LOOP_CONTROL."""
+    summary, (node,) = run_against_nodes(
+        virtual_buses,
+        f"odrive-feed-{firmware}",
+        [
+            EmulatorSettings(
+                mode="realtime", profile="odrive", node_id=NODE, firmware=firmware, watchdog_ms=20.0
+            )
+        ],  # type: ignore[arg-type]
+        {
+            "profile": "odrive",
+            "firmware": firmware,
+            "node_id": NODE,
+            "duration_s": 0.3,
+            "feedback_wait_s": None,
+            "feedback_timeout_ticks": 500,  # a stall of this shared host is not what is tested
+        },
+    )
+    assert summary.error is None, summary.error
+    assert summary.ticks > 250
+    # 0.5.6's latch in IDLE, before the start-up (which clears it) and after the stop, at most
+    assert node.stats.watchdog_faults <= (2 if firmware == "0.5.6" else 0)
+
+
+def test_vel_limit_holds_the_torque_in_torque_control_and_overspeed_disarms(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """controller.cpp: torque within (+-vel_limit - vel) * vel_gain; beyond 1.2 vel_limit
+    the axis disarms (the factory's 2 turn/s and 1/6 N m/(turn/s))."""
+    factory = ODriveQuirks(vel_limit=2.0)
+    side = ODriveSide(EmulatorSettings(profile="odrive", node_id=NODE, odrive=factory))
+    side.control_mode = side.db.torque_control
+    turn = 2 * 3.141592653589793
+    assert side.limited(5.0, 0.0) == pytest.approx(2.0 / 6.0)  # at rest: 1/3 N m at most
+    assert side.limited(0.1, 1.0 * turn) == pytest.approx(0.1)
+    assert side.limited(0.1, 2.2 * turn) == pytest.approx(-0.2 / 6.0)  # beyond it: against the command
+    assert not side.overspeed
+    assert side.limited(0.1, 2.5 * turn) == 0.0 and side.overspeed
+    node = DriveNode(
+        EmulatorSettings(
+            mode="lockstep", profile="odrive", node_id=NODE, odrive=factory, initial_velocity=16.0
+        ),
+        virtual_buses("odrive-overspeed"),
+        Codec(),
+    )
+    give(node, ODriveProfile(NODE).startup())
+    node.advance()
+    assert node.state == "Fault" and node.fault == "Overspeed"
+    assert ODriveProfile(NODE).handle(heartbeat_of(node)) == State(
+        "Fault", "axis error 0x8000 (VELOCITY_LIMIT_VIOLATION)"
+    )
+
+
+def test_the_envelope_keeps_under_the_odrives_vel_limit_and_names_it() -> None:
+    from drive.settings.controller import DriveSettings, ODriveSettings, load_settings
+
+    factory = DriveSettings(profile="odrive")
+    assert factory.controller_config().envelope.speed_limit == pytest.approx(
+        0.9 * 2.0 * 2 * 3.141592653589793
+    )
+    assert DriveSettings(
+        profile="odrive", odrive=ODriveSettings(vel_limit=None)
+    ).controller_config().envelope.speed_limit == (float("inf"))
+    with pytest.raises(
+        ConfigError, match=r"speed_limit: 20 rad/s.*the ODrive's vel_limit 2 turn/s \(12.6 rad/s"
+    ):
+        load_settings(None, {"profile": "odrive", "controller": {"envelope": {"speed_limit": 20.0}}})
+
+
+def test_a_remote_frame_is_answered_and_the_extra_estimate_does_not_stop_the_run(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """Another node polls Get_Encoder_Estimates by remote frame every 7 samples: the
+    drive answers each (can_simple.cpp), and the loop drops the extra estimates as it
+    drops repetitions, with no error."""
+    poll = can.Message(arbitration_id=NODE << 5 | 0x09, is_remote_frame=True, is_extended_id=False, dlc=8)
+
+    def polled(nodes: list[DriveNode]) -> None:
+        def on_sample(node: DriveNode) -> None:
+            if node.sample % 7 == 0 and node.state == "Enabled":
+                node.handle(poll)
+
+        nodes[0].on_sample = on_sample
+
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        "odrive-rtr",
+        [EmulatorSettings(mode="realtime", profile="odrive", node_id=NODE)],
+        {
+            "profile": "odrive",
+            "node_id": NODE,
+            "duration_s": 0.5,
+            "feedback_wait_s": None,
+            "feedback_timeout_ticks": 500,
+        },
+        prepare=polled,
+    )
+    assert summary.error is None, summary.error
+    assert summary.repeated_frames > 40 and summary.invalid_frames == 0
+
+
+def test_node_63_is_the_unaddressed_id_of_0_6() -> None:
+    with pytest.raises(
+        ConfigError, match=r"ODrive node_id 63: firmware 0\.6 keeps it for an axis with no node id"
+    ):
+        ODriveProfile(63)
+    assert ODriveProfile(63, odrive_dbc("0.5.6")).db.ids["Heartbeat"] == 63 << 5 | 0x01
+
+
+def test_drive_clear_fault_clears_a_latched_odrive(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """A controller killed mid-run leaves WATCHDOG_TIMER_EXPIRED latched; ``drive
+    clear-fault`` sends Clear_Errors (it sent nothing, and answered "not cleared")."""
+    import threading
+
+    from drive.runtime.app import clear_drive_faults
+
+    node = DriveNode(EmulatorSettings(profile="odrive", node_id=NODE), virtual_buses("odrive-clear"), Codec())
+    node.state, node.fault = DriveState.FAULT, FaultCode.WATCHDOG
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        still = clear_drive_faults(
+            None, {"profile": "odrive", "node_id": NODE}, {"interface": "virtual", "channel": "odrive-clear"}
+        )
+    finally:
+        node.stop.set()
+        thread.join(timeout=5)
+    assert still == []
+    assert node.state == "Disabled"

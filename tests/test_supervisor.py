@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from drive.core.timeline import NO_COMMAND, AppliedTorques, ForeignCommand
@@ -111,3 +113,35 @@ def test_a_slow_drive_is_slow_by_the_median_and_the_mean_alike() -> None:
     bunched = [0, 10 * ms, 20 * ms, 20 * ms, 20 * ms, 50 * ms, 60 * ms, 70 * ms]  # a 10 ms drive, bunched
     with pytest.raises(SafetyFault, match=r"every 10\.0 ms .* where 10 passed: advice, or set rate_hz = 100"):
         sup.cadence("axis0", bunched, 1e-3, "advice")
+
+
+def test_a_measured_torque_strays_within_its_band_a_second_senders_does_not() -> None:
+    """Noise of a third of the band, 20 000 samples: never a stop.  A torque half a band
+    and more beyond the commands: stopped once the window's mean holds it.  A drive that
+    clamps (less, the same sign) is saturation, however long."""
+    import random
+
+    from drive.runtime.supervisor import DRIFT_WINDOW
+
+    rng = random.Random(2)
+    band = 0.1
+    sup = supervisor()
+    for k in range(20_000):
+        expected = 3.0 * math.sin(k * 1e-3)
+        sup.applied("axis0", expected, expected + rng.gauss(0.0, band / 3), 20.0, 1e-3, band)
+    assert sup.counts.saturation_reports == 0
+    for k in range(DRIFT_WINDOW * 4):
+        try:
+            sup.applied("axis0", 1.0, 1.0 + 0.6 * band + rng.gauss(0.0, band / 3), 20.0, 1e-3, band)
+        except SafetyFault as fault:
+            assert "on average beyond the commands" in str(fault)
+            assert k < DRIFT_WINDOW
+            break
+    else:
+        raise AssertionError("a torque 0.6 band beyond ours was never judged another's")
+    with pytest.raises(SafetyFault, match=r"applied torque is not ours: the drive applied 1\.3 N m"):
+        sup.applied("axis0", 1.0, 1.0 + 3 * band, 20.0, 1e-3, band)  # beyond twice the band at once
+    clamped = supervisor()
+    for _ in range(DRIFT_WINDOW * 4):
+        clamped.applied("axis0", 5.0, 4.0 + rng.gauss(0.0, band / 3), 20.0, 1e-3, band)
+    assert clamped.counts.saturation_reports > 0

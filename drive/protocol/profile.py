@@ -84,6 +84,12 @@ class DriveProfile(ABC):
     hold: int | None = None
     #: the step of the torque the drive reports applying (0: float32)
     quantum: float = 0.0
+    #: how far the drive's report of the torque it applied may stray from it, N m: the
+    #: drive measures it (0: the report is the torque it applied)
+    measured_band: float = 0.0
+    #: of how many of the last commands a report of the applied torque with no sample may
+    #: be (0: any in flight); a measured one is paired with the nearest, so fewer is sharper
+    reports_among: int = 0
     #: whether the profile answers frames itself (its :meth:`outbox`)
     answers: bool = False
     #: whether :meth:`clear_fault` retries and times out by itself (then a Fault reported
@@ -184,6 +190,11 @@ class DriveProfile(ABC):
 
     def clear_fault(self) -> list[Frame]:
         """Frames that ask the drive to clear a latched fault (none: the start-up does)."""
+        return []
+
+    def feeding(self) -> list[Frame]:
+        """Frames that keep the drive's watchdog fed while the start-up waits for it to
+        report Enabled, sent once a period (none: the start-up's frames do)."""
         return []
 
     def outbox(self) -> list[Frame]:

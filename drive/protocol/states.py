@@ -42,6 +42,7 @@ class FaultCode(TextEnum):
     INJECTED = "Injected"
     COMMAND_INTEGRITY = "CommandIntegrity"
     SECOND_SENDER = "SecondSender"
+    OVERSPEED = "Overspeed"  # faster than the drive's own speed limit allows (ODrive)
 
 
 class ControlCommand(TextEnum):

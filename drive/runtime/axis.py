@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from itertools import islice
 
 from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
@@ -112,12 +113,13 @@ class Axis:
         self.tracking.add(self.ctrl.tracking_error)
         self.recent.append(torque)
 
-    def nearest_command(self, applied: float, tol: float) -> float | None:
-        """Of the last commands, one within ``tol`` of ``applied`` (the newest first: mostly
-        the first looked at), else the nearest: where a protocol does not say which command
-        a report of the applied torque is about, it is about one of those in flight."""
+    def nearest_command(self, applied: float, tol: float, among: int = 0) -> float | None:
+        """Of the last commands (the last ``among``, where not 0), one within ``tol`` of
+        ``applied`` (the newest first: mostly the first looked at), else the nearest: where
+        a protocol does not say which command a report of the applied torque is about, it
+        is about one of those in flight."""
         best = None
-        for torque in reversed(self.recent):
+        for torque in islice(reversed(self.recent), among or None):
             if abs(torque - applied) <= tol:
                 return torque
             if best is None or abs(torque - applied) < abs(best - applied):

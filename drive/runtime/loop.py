@@ -67,6 +67,7 @@ class ControlLoop:
         self._extended = any(p.extended for p in self._profiles)  # 29-bit ids are ours too
         self._polled = [p for p in self._profiles if p.polls]
         self._next_cycle = 0  # when wait() sends them next (monotonic ns)
+        self.feeding: list[tuple[int, bytes]] = []  # sent by wait() once a period too (start-up)
         self._dt = dt
         self.others: dict[int, int] = {}  # bits of frames of no axis's, by id, since the last position
         self.bitrate = bitrate  # of the bus, for what share of it a flood took
@@ -161,16 +162,25 @@ class ControlLoop:
         sup = self.supervisor
         sup.state(axis.name, state)
         if sup.running and state.applied_torque is not None:
+            profile = axis.profile
             if state.sample is None:  # the protocol does not say over which sample: a recent command
-                tol = torque_tolerance(axis.profile.quantum, state.applied_torque)
-                expected = axis.nearest_command(state.applied_torque, tol)
+                # within a step, else the nearest (a measurement's noise, not the newer, decides)
+                tol = torque_tolerance(profile.quantum, state.applied_torque)
+                expected = axis.nearest_command(state.applied_torque, tol, profile.reports_among)
             else:
                 gap = state.sample - (axis.sample if axis.sample is not None else state.sample)
                 bus_s = self._since(axis) if gap > sup.max_gap else None  # only a gap needs it
                 sup.silent_since(axis.name, axis.sample, state.sample, bus_s)
                 expected = axis.timeline.reported(state.sample - 1)
             if expected is not None:
-                sup.applied(axis.name, expected, state.applied_torque, axis.ctrl.limit, axis.profile.quantum)
+                sup.applied(
+                    axis.name,
+                    expected,
+                    state.applied_torque,
+                    axis.ctrl.limit,
+                    profile.quantum,
+                    profile.measured_band,
+                )
         if state.sample is not None:
             # only a status that passed every check
             axis.newest_trusted_sample = max(axis.newest_trusted_sample, state.sample)
@@ -203,8 +213,9 @@ class ControlLoop:
 
     def wait(self, timeout: float) -> bool:
         """:meth:`receive` between runs of ticks (start-up, stop): the bus's cycle frames go
-        out every period meanwhile, so a drive clocked by SYNC keeps answering."""
-        if self.cycle:
+        out every period meanwhile, so a drive clocked by SYNC keeps answering, and so do
+        the frames that feed a drive's watchdog while the start-up waits (:attr:`feeding`)."""
+        if self.cycle or self.feeding:
             now = self.clock.ns()
             if now >= self._next_cycle:
                 self.send_cycle()
@@ -212,6 +223,8 @@ class ControlLoop:
         return self.receive(max(0.0, timeout))
 
     def send_cycle(self) -> None:
+        for arb, data in self.feeding:
+            self.port.send(arb, data)
         self._send_cycle()
         self._next_cycle = self.clock.ns() + self.dt_ns
 

@@ -29,6 +29,17 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     for axis in loop.axes:
         axis.state = None
         _send(loop, axis.profile.startup())
+    # until the run starts, a drive whose watchdog runs from the request on is fed (not a
+    # lockstep peer, whose samples, watchdog's included, pass by the commands alone)
+    if loop.supervisor.wall_time:
+        loop.feeding = [f for axis in loop.axes for f in axis.profile.feeding()]
+    try:
+        _enable(loop, timeout_s, clear_faults)
+    finally:
+        loop.feeding = []
+
+
+def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool) -> None:
     cleared: set[str] = set()  # axes asked to clear their fault
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
     now = loop.clock.ns

@@ -9,18 +9,25 @@ what it tolerates.  The supervisor watches:
 - the drive's state: a fault at any time, and anything but Enabled while running;
 - the torque the drive says it applied against the command it answered: less, same sign,
   is saturation (reported); more, or the other sign, is someone else's torque; beyond
-  the controller's limit is a fault either way.
+  the controller's limit is a fault either way.  Where the drive measures that torque
+  (from its currents: noise, a current loop's lag), a band says how far a measurement
+  may stray: another sender is one sample beyond twice the band, or the mean of the last
+  ``DRIFT_WINDOW`` beyond half of it, which noise does not hold and a second sender's
+  torque does.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections import deque
 from dataclasses import dataclass, field
 
 from drive.errors import FrameError, SafetyFault
 from drive.protocol.e2e import E2EStatus, E2EWindow
 from drive.protocol.profile import State
 from drive.protocol.states import DriveState
+
+DRIFT_WINDOW = 16  # measured samples whose mean difference from the commands is judged
 
 
 def torque_tolerance(resolution: float, torque: float) -> float:
@@ -64,6 +71,7 @@ class Supervisor:
         self.windows: dict[int, E2EWindow] = {}
         self.counts = SupervisorCounts()
         self.running = False  # between a completed enable and the stop
+        self._drift: dict[str, tuple[deque[float], deque[float]]] = {}  # by axis: differences, commands
 
     def _where(self, axis: str) -> str:
         return f" ({axis})" if self.several else ""
@@ -183,24 +191,60 @@ class Supervisor:
                 + self._where(axis)
             )
 
-    def applied(self, axis: str, expected: float, applied: float, limit: float, resolution: float) -> None:
-        """The drive applied ``applied`` N m where this controller's command said ``expected``."""
+    def applied(
+        self, axis: str, expected: float, applied: float, limit: float, resolution: float, band: float = 0.0
+    ) -> None:
+        """The drive applied ``applied`` N m where this controller's command said ``expected``;
+        ``band``: how far the drive's measurement of it may stray (0: it reports the torque
+        it applied, exactly)."""
         tol = torque_tolerance(resolution, expected)
-        if abs(applied) > limit + tol:
+        if abs(applied) > limit + tol + band:
             raise SafetyFault(
                 f"the drive applied {applied:.4g} N m, beyond the torque limit {limit:g} N m"
                 + self._where(axis)
             )
+        if band:
+            self._drifted(axis, applied - expected, expected, band)
+            tol += 2.0 * band
         if abs(applied - expected) <= tol:
             return
         if abs(applied) < abs(expected) and applied * expected >= 0.0:
-            c = self.counts
-            c.saturation_reports += 1
-            c.last_saturation = (
-                f"the drive applied {applied:.4g} N m for a command of {expected:.4g}" + self._where(axis)
-            )
+            self._saturated(axis, f"the drive applied {applied:.4g} N m for a command of {expected:.4g}")
             return
         raise SafetyFault(
             f"applied torque is not ours: the drive applied {applied:.4g} N m for a command of "
             f"{expected:.4g}: another sender on the bus?" + self._where(axis)
+        )
+
+    def _saturated(self, axis: str, said: str) -> None:
+        c = self.counts
+        c.saturation_reports += 1
+        c.last_saturation = said + self._where(axis)
+
+    def _drifted(self, axis: str, difference: float, expected: float, band: float) -> None:
+        """The mean of the last measured differences: noise averages out, a second sender's
+        torque stays.  Less torque than commanded, the same sign, is the drive's clamp."""
+        drift = self._drift.get(axis)
+        if drift is None:
+            drift = self._drift[axis] = (deque(maxlen=DRIFT_WINDOW), deque(maxlen=DRIFT_WINDOW))
+        differences, commands = drift
+        differences.append(difference)
+        commands.append(expected)
+        if len(differences) < DRIFT_WINDOW:
+            return
+        mean = sum(differences) / DRIFT_WINDOW
+        if abs(mean) <= 0.5 * band:
+            return
+        command = sum(commands) / DRIFT_WINDOW
+        differences.clear()
+        commands.clear()
+        if mean * command < 0.0 and abs(mean) <= abs(command):
+            self._saturated(
+                axis, f"the drive applied {mean:+.3g} N m on average for commands of {command:.4g}"
+            )
+            return
+        raise SafetyFault(
+            f"applied torque is not ours: over the last {DRIFT_WINDOW} samples the drive applied "
+            f"{mean:+.3g} N m on average beyond the commands (its measurement strays by {band:g} N m "
+            "at most): another sender on the bus?" + self._where(axis)
         )

@@ -182,6 +182,7 @@ class CiA402Settings(Checked):
         "fault_reset_s": (0.001, 60.0),
         "fault_reset_tries": (1, 100),
         "sdo_timeout_s": (0.001, 60.0),
+        "torque_actual_band": (0.0, 10.0),
     }
 
     eds: str | None = None  # the drive's EDS file; default: the shipped generic CST drive
@@ -190,6 +191,27 @@ class CiA402Settings(Checked):
     fault_reset_s: float = 0.4  # drive time given to each fault reset (python-canopen waits 0.4 s)
     fault_reset_tries: int = 3
     sdo_timeout_s: float = 0.5  # per SDO answer
+    # how far 0x6077, which drives compute from the measured currents, may stray from the
+    # torque applied, in rated torques 0x6076 (AMK: up to 3 %); 0: the drive echoes it
+    torque_actual_band: float = 0.1
+
+
+@dataclass(frozen=True)
+class ODriveSettings(Checked):
+    """What the controller must know of the ODrive's own configuration (profile odrive)."""
+
+    RANGES: ClassVar[Ranges] = {"vel_limit": (1e-3, 1e4), "vel_limit_tolerance": (1.0, 100.0)}
+
+    # the drive's controller.config.vel_limit, turn/s (the factory's 2): in torque control it
+    # holds the torque within (+-vel_limit - vel) * vel_gain, so beyond it the torque turns
+    # against the command, and beyond vel_limit_tolerance of it the axis disarms.  The
+    # envelope keeps the axis under ODRIVE_SPEED_SHARE of it.  null: the drive's are off
+    # (enable_torque_mode_vel_limit and enable_overspeed_error false)
+    vel_limit: float | None = 2.0
+    vel_limit_tolerance: float = 1.2
+
+
+ODRIVE_SPEED_SHARE = 0.9  # of the ODrive's vel_limit, where the envelope stops speeding the axis up
 
 
 class AxisPlan(NamedTuple):
@@ -223,6 +245,7 @@ class DriveSettings(SharedDriveSettings):
     cia402: CiA402Settings = field(default_factory=CiA402Settings)
     mit: MitSettings = field(default_factory=MitSettings)
     moteus: MoteusSettings = field(default_factory=MoteusSettings)
+    odrive: ODriveSettings = field(default_factory=ODriveSettings)
     # default drive; local for profile mit, whose motor sends nothing unasked
     clock: Literal["drive", "local"] = None  # type: ignore[assignment]  # resolved in __post_init__
     duration_s: float | None = None
@@ -277,6 +300,7 @@ class DriveSettings(SharedDriveSettings):
                 self.rate_hz,
                 c.fault_reset_s,
                 c.fault_reset_tries,
+                torque_actual_band=c.torque_actual_band,
             )
         if self.profile == "mit":
             return MitProfile(self.mit.codec(node_id), self.mit.set_zero)
@@ -376,8 +400,34 @@ class DriveSettings(SharedDriveSettings):
             torque_resolution=torque_resolution,
             law=c.law,
             position_quantum=self.position_step if c.count_cell else None,
-            envelope=c.envelope.config(self.position_step),
+            envelope=self.drive_envelope(c.envelope.config(self.position_step)),
         )
+
+    def drive_envelope(self, envelope: EnvelopeConfig) -> EnvelopeConfig:
+        """``envelope`` within the drive's own speed limit, where it has one (ODrive's
+        vel_limit in torque control): a speed limit above it is refused, none is set to
+        :data:`ODRIVE_SPEED_SHARE` of it."""
+        o = self.odrive
+        if self.profile != "odrive" or o.vel_limit is None:
+            return envelope
+        drive = 2.0 * math.pi * o.vel_limit  # rad/s
+        keep = ODRIVE_SPEED_SHARE * drive
+        said = (
+            f"the ODrive's vel_limit {o.vel_limit:g} turn/s ({drive:.3g} rad/s; odrive.vel_limit, "
+            "its axis's controller.config.vel_limit)"
+        )
+        if envelope.speed_limit == math.inf:
+            return dataclasses.replace(envelope, speed_limit=keep)
+        if envelope.speed_limit > drive or (
+            envelope.speed_limit * envelope.speed_tolerance >= drive * o.vel_limit_tolerance
+        ):
+            raise ConfigError(
+                f"controller.envelope.speed_limit: {envelope.speed_limit:g} rad/s, and the stop at "
+                f"{envelope.speed_tolerance:g} x it, must stay under {said}, beyond which the drive "
+                f"turns its torque against the command, and {o.vel_limit_tolerance:g} x it, where it "
+                "disarms: lower the speed limit, or raise the drive's vel_limit and odrive.vel_limit"
+            )
+        return envelope
 
     @property
     def position_step(self) -> float:

@@ -97,11 +97,51 @@ class CiA402Quirks(Checked):
 class ODriveQuirks(Checked):
     """How the emulated ODrive departs from one set up for this loop (``odrive:`` in its settings)."""
 
-    RANGES: ClassVar[Ranges] = {"encoder_msg_rate_ms": (0.001, 10000.0)}
+    RANGES: ClassVar[Ranges] = {
+        "encoder_msg_rate_ms": (0.001, 10000.0),
+        "heartbeat_msg_rate_ms": (1.0, 10000.0),
+        "torques_msg_rate_ms": (1.0, 10000.0),
+        "vel_limit": (1e-3, 1e4),
+        "vel_gain": (1e-6, 1e4),
+        "vel_limit_tolerance": (1.0, 100.0),
+    }
 
     # ms between two Get_Encoder_Estimates: the drive's config.can.encoder_msg_rate_ms (0.6)
     # or encoder_rate_ms (0.5.6, 10 by default); null: one a sample, as the loop wants
     encoder_msg_rate_ms: float | None = None
+    # the heartbeat goes out on its timer only, state changes included (the factory's 100 ms)
+    heartbeat_msg_rate_ms: float = 100.0
+    # 0.6's Get_Torques (config.can.torques_msg_rate_ms; the factory's 0 is off: null)
+    torques_msg_rate_ms: float | None = 10.0
+    # controller.config.vel_limit, turn/s: in torque control the torque is held within
+    # (+-vel_limit - vel) * vel_gain, and beyond vel_limit_tolerance of it the axis disarms
+    # (OVERSPEED).  The factory sets 2 turn/s and 1/6 N m/(turn/s); null: no limit, as an
+    # axis set up for this loop (enable_torque_mode_vel_limit and enable_overspeed_error off)
+    vel_limit: float | None = None
+    vel_gain: float = 1.0 / 6.0
+    vel_limit_tolerance: float = 1.2
+
+
+@dataclass(frozen=True)
+class MeasuredTorque(Checked):
+    """How a drive measures the torque it reports (``measured_torque:``): the current
+    loop's first-order lag behind the torque applied, white noise and a ripple with
+    position, the last two in fractions of ``rated_torque``.  Reported by the drives whose
+    protocol carries a measured torque (CiA 402's 0x6077, ODrive's Torque_Estimate, MIT
+    mode's and moteus's replies); the built-in drive reports the torque it applied."""
+
+    RANGES: ClassVar[Ranges] = {
+        "lag_ms": (0.0, 1000.0),
+        "noise": (0.0, 1.0),
+        "ripple": (0.0, 1.0),
+        "ripple_per_rev": (0, 10000),
+    }
+
+    lag_ms: float = 0.16  # the time constant of a current loop of 1 kHz bandwidth
+    noise: float = 0.01  # 1 sigma; 3 sigma is the 3 % by which AMK says 0x6077 may differ
+    ripple: float = 0.0  # amplitude
+    ripple_per_rev: int = 6  # periods per mechanical revolution
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -141,7 +181,8 @@ class EmulatorSettings(SharedDriveSettings, PlantFields):
 
     bus: dict[str, Any] = field(default_factory=lambda: {"interface": "virtual", "channel": "friction-drive"})
     serve: ServeSettings | None = None
-    rated_torque: float = 1.0  # N m, 0x6076 of the CiA 402 drive
+    rated_torque: float = 1.0  # N m: 0x6076 of the CiA 402 drive, the scale of measured_torque
+    measured_torque: MeasuredTorque = field(default_factory=MeasuredTorque)
     cia402: CiA402Quirks = field(default_factory=CiA402Quirks)  # its EDS and quirks
     odrive: ODriveQuirks = field(default_factory=ODriveQuirks)
     mit: MitMotor = field(default_factory=MitMotor)

@@ -24,6 +24,7 @@ class FaultSettings(Checked):
         "corrupt_rate": (0.0, 1.0),
         "stale_rate": (0.0, 1.0),
         "reorder_rate": (0.0, 1.0),
+        "foreign_torque": (-10000.0, 10000.0),
     }
 
     seed: int = 0
@@ -43,6 +44,9 @@ class FaultSettings(Checked):
     # from the start, the drive's reports of the applied torque say what it applied this
     # many status periods before (its positions stay on time)
     applied_lag_statuses: int = 0
+    # from start_s, the drive applies this torque (N m) on top of the commands, as from a
+    # second sender the controller cannot see (behind a gateway): only its reports tell
+    foreign_torque: float = 0.0
 
     @property
     def any(self) -> bool:
@@ -59,5 +63,6 @@ class FaultSettings(Checked):
                 self.drive_fault,
                 self.drive_disable,
                 self.applied_lag_statuses,
+                self.foreign_torque,
             )
         )

@@ -182,7 +182,9 @@ class CiA402Side(DriveSide):
             {
                 p.STATUSWORD_OBJECT: self._shown[0],
                 p.POSITION_ACTUAL: counts,
-                p.TORQUE_ACTUAL: round(applied / self.step),
+                p.TORQUE_ACTUAL: max(
+                    -32768, min(32767, round(self.measured / self.step))
+                ),  # 0x6077: measured
                 p.MODES_DISPLAY: self.mode,
                 p.VELOCITY_ACTUAL: round(velocity / TWO_PI * self.counts_per_revolution),  # inc/s
             }

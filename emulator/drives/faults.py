@@ -52,6 +52,10 @@ class FaultInjector:
         self._applied.append(applied)
         return self._applied[0]
 
+    def foreign(self, step: int) -> float:
+        """The torque another sender adds at ``step``, N m."""
+        return self.s.foreign_torque if self.s.foreign_torque and self.active(step) else 0.0
+
     def drive_fault(self, step: int) -> bool:
         if self.s.drive_fault and self.active(step):
             self._hit(step)

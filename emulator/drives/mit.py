@@ -73,7 +73,7 @@ class MitSide(DriveSide):
         data = self.codec.reply(
             position - self.offset,
             velocity,
-            applied,
+            self.measured,  # the reply's torque: measured from the phase currents
             s.reply_length,
             s.temperature,
             s.fault_code if fault else 0,

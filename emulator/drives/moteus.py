@@ -208,7 +208,7 @@ class MoteusSide(DriveSide):
         if not self.owed or self.reply_to is None:
             return None
         self.owed = False
-        values = self._registers(counts * self.q / TWO_PI, velocity / TWO_PI, applied)
+        values = self._registers(counts * self.q / TWO_PI, velocity / TWO_PI, self.measured)  # measured
         out = bytearray()
         for kind, start, count in self.reads:
             have = [r for r in range(start, start + count) if r in values]

@@ -35,6 +35,7 @@ from drive.settings.emulator import EmulatorSettings
 from emulator.drives.builtin import BuiltinSide
 from emulator.drives.command_gate import CommandGate
 from emulator.drives.faults import FaultInjector
+from emulator.drives.measured import TorqueMeasurement
 from emulator.drives.odrive import ODriveSide
 from emulator.drives.side import OTHER, SYNC, TORQUE, Act, Action, DriveSide, FaultRequest
 from emulator.plants import LuGrePlant, MechanicalAxis, Plant, plant_of
@@ -59,7 +60,7 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "odrive":
         rate_ms = settings.odrive.encoder_msg_rate_ms
         every = 1 if rate_ms is None else max(1, round(rate_ms * 1e-3 * settings.rate_hz))
-        return ODriveSide(settings.node_id, settings.encoder_bits, settings.firmware, every)
+        return ODriveSide(settings, every)
     if settings.profile == "cia402":
         from emulator.drives.cia402 import CiA402Side
 
@@ -110,6 +111,10 @@ class DriveNode:
         self._commanded = False  # a valid command since the last SYNC (SYNC-driven profiles)
         self._delayed: deque[int] = deque(maxlen=settings.transport_delay_samples + 1)
         self.faults = FaultInjector(settings.faults, settings.dt) if settings.faults.any else None
+        self.measurement = TorqueMeasurement(settings.measured_torque, settings.rated_torque, settings.dt)
+        # a drive with its own timers (ODrive) says a new state in its next status, not at once
+        # (but in lockstep, where its timers stand while the controller waits for that state)
+        self._status_at_once = self.side.status_on_change or settings.mode == "lockstep"
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None
@@ -132,23 +137,40 @@ class DriveNode:
             return
         self.stats.frames_sent += 1
 
-    def send_status(self) -> None:
+    def send_status(self, due: bool = False) -> None:
+        """The state frames: all of them, or (``due``) those a side's own timers send now."""
         faults = self.faults
         applied = self.applied if faults is None else faults.reported_applied(self.applied, self.sample)
-        for arb, data in self.side.status(self.state, self.fault, applied, self.sample):
+        side = self.side
+        sample = -1 if side.own_timers and not due else self.sample
+        for arb, data in side.status(self.state, self.fault, applied, sample):
             self._send(arb, data)
+
+    def _changed(self) -> None:
+        """The state changed, or a request asked for it: said at once, where the drive does."""
+        if self._status_at_once:
+            self.send_status()
 
     def _to_fault(self, fault: FaultCode) -> None:
         self.state = DriveState.FAULT
         self.fault = fault
+        self._off()
+        self._changed()
+
+    def _off(self) -> None:
+        """No torque from now on: the bridge is off, so is the current it measures."""
         self.applied = 0.0
         self.gate.reset()
-        self.send_status()
+        self.measurement.reset()
+        self.side.measured = 0.0
+
+    def _counts(self) -> int:
+        return nearest_count(self.plant.position, self._q)
 
     def send_feedback(self) -> bool:
         """The feedback of the current sample; whether it went on the bus (faults may drop it)."""
         steps = self.stats.steps
-        counts = nearest_count(self.plant.position, self._q)
+        counts = self._counts()
         faults = self.faults
         if faults is not None:
             counts += faults.position_offset(steps)
@@ -181,9 +203,13 @@ class DriveNode:
     def handle(self, msg: can.Message) -> bool:
         """Take in one frame; True if it is a fresh command answering the current sample."""
         # a 29-bit frame is someone else's, but where the protocol's own ids are (moteus)
-        if msg.is_error_frame or msg.is_remote_frame or (msg.is_extended_id and not self.side.extended):
+        if msg.is_error_frame or (msg.is_extended_id and not self.side.extended):
             return False
         side = self.side
+        if msg.is_remote_frame:  # a request for a frame the drive sends (ODrive's Get_*)
+            for arb, data in side.remote(msg.arbitration_id, self._counts(), self.plant.velocity):
+                self._send(arb, data)
+            return False
         try:
             action = side.action(msg, self.stats.steps)
         except FrameError as exc:  # a FaultRequest faults an enabled drive too
@@ -198,6 +224,8 @@ class DriveNode:
         self._answer()
         if action is None:
             return False
+        if side.any_frame_feeds_watchdog:
+            self.fed_at = self.stats.steps
         if side.command_clocked:
             self._clocked(action)
             return False
@@ -215,8 +243,6 @@ class DriveNode:
             return self._commanded and not self.side.sync_driven
         if what is not OTHER:
             self._control(what)
-        elif self.side.any_frame_feeds_watchdog:
-            self.fed_at = self.sample
         return False
 
     def _clocked(self, action: Action) -> None:
@@ -253,9 +279,8 @@ class DriveNode:
 
     def _disable(self) -> None:
         self.state = DriveState.DISABLED
-        self.applied = 0.0
-        self.gate.reset()
-        self.send_status()
+        self._off()
+        self._changed()
 
     def _control(self, command: Act) -> None:
         if command is Act.ENABLE and self.state == DriveState.DISABLED:
@@ -264,7 +289,7 @@ class DriveNode:
             self.gate.reset()
             self.side.new_session()
             self.age = NO_COMMAND
-            self.send_status()
+            self._changed()
             if self.settings.mode == "lockstep" and not self.side.sync_driven:
                 self.send_feedback()  # the first sample, which the first command answers
         elif command is Act.DISABLE and self.state == DriveState.ENABLED:
@@ -273,17 +298,18 @@ class DriveNode:
             self.state = DriveState.DISABLED
             self.fault = FaultCode.NONE
             self.side.new_session()
-            self.send_status()
+            self._changed()
         elif command is Act.ESTOP:
             self._to_fault(FaultCode.EMERGENCY_STOP)
         else:  # a request the state does not take (Enable in fault, say): answered with the state
-            self.send_status()
+            self._changed()
 
     def advance(self, feedback: bool = True) -> bool:
         """One sample of the plant with what the gate selects, then its feedback (where
         ``feedback``: a drive that replies to each frame replies once it took the frame);
         whether that feedback reached the bus."""
         s = self.stats.steps
+        side = self.side
         torque, age = 0.0, NO_COMMAND
         if self.state == ENABLED:
             if s - self.fed_at >= self.settings.watchdog_samples:
@@ -293,8 +319,23 @@ class DriveNode:
                 torque, age = self.gate.select(s)
                 if age != NO_COMMAND and age > self.stats.max_applied_age:
                     self.stats.max_applied_age = age
+                if self.faults is not None:
+                    torque += self.faults.foreign(s)
+                if side.limits:  # the drive's own limits on the torque (ODrive's vel_limit)
+                    torque = side.limited(torque, self.plant.velocity)
+                    if side.overspeed:
+                        self._to_fault(FaultCode.OVERSPEED)
+                        torque = 0.0
+        elif (  # 0.5.6 checks it in IDLE too
+            side.watchdog_always
+            and self.state == DriveState.DISABLED
+            and s - self.fed_at >= self.settings.watchdog_samples
+        ):
+            self.stats.watchdog_faults += 1
+            self._to_fault(FaultCode.WATCHDOG)
         self.plant.step(torque, self.settings.dt)
         self.applied, self.age = torque, age
+        side.measured = self.measurement.step(torque, self.plant.position)
         self.stats.steps += 1
         if self.on_sample is not None:
             self.on_sample(self)
@@ -305,7 +346,9 @@ class DriveNode:
             elif faults.drive_disables(self.stats.steps):
                 self._disable()
         delivered = self.send_feedback() if feedback else True
-        if self.stats.steps % self.settings.status_every == 0:
+        if side.own_timers:
+            self.send_status(due=True)
+        elif self.stats.steps % self.settings.status_every == 0:
             self.send_status()
         return delivered
 

@@ -77,6 +77,18 @@ class DriveSide(ABC):
     #: whether the protocol's own ids are 29-bit (moteus's commands)
     extended = False
     owed = False  # a reply owed (command-clocked sides)
+    #: whether the drive says a new state at once (else in its next status, on its timer)
+    status_on_change = True
+    #: whether :meth:`status` is asked every sample for the frames its own timers send
+    #: then (else all of them every ``status_every`` samples)
+    own_timers = False
+    #: whether the watchdog runs in Disabled too (ODrive 0.5.6)
+    watchdog_always = False
+    #: whether the drive limits the torque by itself (:meth:`limited`)
+    limits = False
+    overspeed = False  # set by limited(): the drive disarms
+    #: the torque the drive measured over the last sample (N m; the node sets it)
+    measured = 0.0
 
     #: samples a command applies over after the one it answers (None: until the watchdog)
     hold: int | None = None
@@ -96,7 +108,17 @@ class DriveSide(ABC):
 
     @abstractmethod
     def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
-        """The state frames (none where the feedback frame carries the state)."""
+        """The state frames (none where the feedback frame carries the state); ``sample``
+        -1 for all of them at once, else (:attr:`own_timers`) those due at ``sample``."""
+
+    def limited(self, torque: float, velocity: float) -> float:
+        """The torque the drive applies for ``torque`` at ``velocity`` rad/s (where it
+        :attr:`limits`); sets :attr:`overspeed` where it disarms instead."""
+        return torque
+
+    def remote(self, arbitration_id: int, counts: int, velocity: float) -> list[Frame]:
+        """The answer to a remote frame on ``arbitration_id`` (none: the drive ignores them)."""
+        return []
 
     def outbox(self) -> list[Frame]:
         """Frames the drive sends in answer to the frame it just took (SDO, heartbeat)."""

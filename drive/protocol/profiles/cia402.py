@@ -259,6 +259,9 @@ class CiA402Profile(DriveProfile):
 
     name = "cia402"
     answers = True
+    # a TPDO1 reports 0x6077 of the sample that ended at its SYNC: the command taken at the
+    # SYNC before, or (a drive that applies one SYNC later) the one before it
+    reports_among = 3
     resets_itself = True  # retries and times out its own fault reset
 
     def __init__(
@@ -270,8 +273,12 @@ class CiA402Profile(DriveProfile):
         fault_reset_s: float = 0.4,
         fault_reset_tries: int = 3,
         dbc: str | Path = CIA402_DBC,
+        torque_actual_band: float = 0.1,
     ) -> None:
+        """``torque_actual_band``: how far 0x6077, measured from the currents, may stray
+        from the torque applied, in rated torques."""
         self.db = CiA402Database(node_id, dbc)
+        self.band_of_rated = torque_actual_band
         self.rated: float | None = None
         self.step = self.quantum = torque_step(1.0)
         if rated_torque is not None:
@@ -305,6 +312,7 @@ class CiA402Profile(DriveProfile):
             raise ConfigError(f"rated_torque (0x6076) must be > 0 N m, got {rated_torque}")
         self.rated = rated_torque
         self.step = self.quantum = torque_step(rated_torque)
+        self.measured_band = self.band_of_rated * rated_torque
 
     def monitor_heartbeat(self, period_ms: int) -> None:
         """Consume the heartbeat: silent for 1.5 periods (counted in TPDO1s, the drive's

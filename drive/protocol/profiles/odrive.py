@@ -4,14 +4,19 @@ both the controller's profile and the emulated ODrive use.
 ``dbc/odrive_cansimple_0.5.6.dbc`` and ``dbc/odrive_cansimple.dbc`` (0.6) hold the frames
 and the value tables (axis states, axis error bits, modes), each checked against ODrive
 Robotics' own definitions of its line (``tests/data``).  Ids are ``node_id << 5 |
-cmd_id``; the DBCs hold node 0.  Start-up: Clear_Errors, then Set_Controller_Mode (torque
-control, passthrough), a zero torque, and Set_Axis_State CLOSED_LOOP_CONTROL; the drive is
-enabled when its Heartbeat reports that state with no axis error, and any other state
-during the run stops it.  Each tick sends Set_Input_Torque (float32 N m), which also feeds
-the axis watchdog.  Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates,
-float32 revolutions, sent on the drive's own clock with no sample count: each is placed
-at its sample by the stream's cadence, from its receive timestamp
-(:class:`drive.protocol.drivetime.Cadence`), so a lost one counts as a gap.  The 0.6
+cmd_id``; the DBCs hold node 0 (0.6 keeps node 63 for the unaddressed).  Start-up:
+Set_Controller_Mode (torque control, passthrough), a zero torque, and Set_Axis_State
+CLOSED_LOOP_CONTROL, then a zero torque every period until the Heartbeat, which the drive
+sends on its own timer, reports that state with no axis error: any frame to the axis feeds
+its watchdog, which 0.5.6 runs in every state and 0.6 from closed loop on.  Any other state
+during the run stops it.  A latched axis error is cleared by Clear_Errors (``drive
+clear-fault``, ``clear_faults``), but for 0.5.6's watchdog that expired in IDLE while no
+controller talked to the axis: the start-up clears it, then asks for closed loop again.
+Each tick sends Set_Input_Torque (float32 N m), which also feeds the axis watchdog.
+Shutdown: zero torque, then IDLE.  Position: Get_Encoder_Estimates, float32 revolutions,
+sent on the drive's own clock with no sample count: each is placed at its sample by the
+stream's cadence, from its receive timestamp (:class:`drive.protocol.drivetime.Cadence`),
+so a lost one counts as a gap.  The 0.6
 line's Get_Torques reports the torque setpoint the drive uses, which the loop holds
 against its own commands.  ODrive frames carry no counter and no CRC.
 """
@@ -48,6 +53,19 @@ def odrive_dbc(firmware: str) -> Path:
 
 
 NODE_IDS: tuple[int, int] = (0, 0x3F)  # the 6 bits of node id in each CAN Simple id
+UNADDRESSED = 0x3F  # 0.6: the id of an axis with no node id yet (address discovery)
+
+
+def check_node_id(node_id: int, firmware: str) -> None:
+    """Raise ConfigError where ``node_id`` is not an axis's on ``firmware``."""
+    low, high = NODE_IDS
+    if not low <= node_id <= high:
+        raise ConfigError(f"ODrive node_id: expected a number from {low} to {high}, got {node_id}")
+    if firmware != "0.5.6" and node_id == UNADDRESSED:
+        raise ConfigError(
+            f"ODrive node_id {UNADDRESSED}: firmware {firmware} keeps it for an axis with no node id "
+            f"(address discovery): expected a number from {low} to {high - 1}"
+        )
 
 
 class ODriveDatabase(NodeMessages):
@@ -64,10 +82,14 @@ class ODriveDatabase(NodeMessages):
     )
 
     def __init__(self, node_id: int, dbc: str | Path = ODRIVE_DBC) -> None:
-        low, high = NODE_IDS
-        if not low <= node_id <= high:
-            raise ConfigError(f"ODrive node_id: expected a number from {low} to {high}, got {node_id}")
         super().__init__(dbc, self.REQUIRED, "ODrive CAN Simple", optional=("Get_Torques",))
+        # 0.6's heartbeat carries Procedure_Result; 0.5.6's has none
+        self.firmware = (
+            "0.6"
+            if "Procedure_Result" in {sig.name for sig in self.messages["Heartbeat"].signals}
+            else "0.5.6"
+        )
+        check_node_id(node_id, self.firmware)
         self.node_id = node_id
         self.lenient = True  # the firmware reads the bytes it needs and ignores the length
         self._set_ids({name: (node_id << 5) | m.frame_id for name, m in self.messages.items()})
@@ -76,6 +98,7 @@ class ODriveDatabase(NodeMessages):
         self.idle = self.choice("Set_Axis_State", "Axis_Requested_State", "IDLE")
         self.torque_control = self.choice("Set_Controller_Mode", "Control_Mode", "TORQUE_CONTROL")
         self.passthrough = self.choice("Set_Controller_Mode", "Input_Mode", "PASSTHROUGH")
+        self.watchdog_error = self.choice("Heartbeat", "Axis_Error", "WATCHDOG_TIMER_EXPIRED")
 
     def _choices(self, message: str, signal: str) -> dict[Any, Any]:
         return dict(self.messages[message].get_signal_by_name(signal).choices or {})
@@ -121,24 +144,45 @@ class ODriveProfile(DriveProfile):
         )
         self._state: DriveState | None = None  # by the last heartbeat
         self._node_id = node_id
+        self._starting = False  # between the start-up's frames and closed loop
+        self._out: list[Frame] = []
+
+    @property
+    def answers(self) -> bool:  # type: ignore[override]  # only while starting
+        return bool(self._out)
 
     def startup(self) -> list[Frame]:
         db = self.db
         self._state = None
+        self._starting = True
         return [
-            db.encode("Clear_Errors", {s.name: 0 for s in db.messages["Clear_Errors"].signals}),
             db.encode(
                 "Set_Controller_Mode",
                 {"Control_Mode": self.db.torque_control, "Input_Mode": self.db.passthrough},
             ),
             *self.command(0.0, 0),
-            db.encode("Set_Axis_State", {"Axis_Requested_State": self.db.closed_loop}),
+            self._closed_loop(),
         ]
+
+    def _closed_loop(self) -> Frame:
+        return self.db.encode("Set_Axis_State", {"Axis_Requested_State": self.db.closed_loop})
+
+    def feeding(self) -> list[Frame]:
+        return self.command(0.0, 0)
+
+    def clear_fault(self) -> list[Frame]:
+        # 0.6's Clear_Errors has an Identify byte (1 blinks the LED); 0.5.6's is empty
+        return [self.db.encode("Clear_Errors", {s.name: 0 for s in self.db.messages["Clear_Errors"].signals})]
+
+    def outbox(self) -> list[Frame]:
+        out, self._out = self._out, []
+        return out
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
         return [(self._torque_id, self._torque.encode((torque,)))]
 
     def shutdown(self) -> list[Frame]:
+        self._starting = False
         return [
             *self.command(0.0, 0),
             self.db.encode("Set_Axis_State", {"Axis_Requested_State": self.db.idle}),
@@ -152,18 +196,7 @@ class ODriveProfile(DriveProfile):
                 raise FrameError(f"Get_Encoder_Estimates: position {position} is not finite")
             return Position(position * TWO_PI, sample=self._place(msg))
         if name == "Heartbeat":
-            v = self.db.decode(name, msg.data)
-            error = int(v["Axis_Error"])
-            if error:
-                self._state = DriveState.FAULT
-                return State(DriveState.FAULT, f"axis error {self.db.axis_error(error)}")
-            state = int(v["Axis_State"])
-            if state == self.db.closed_loop:
-                self._state = DriveState.ENABLED
-                return State(DriveState.ENABLED)
-            self._state = DriveState.DISABLED
-            label = self.db.label("Heartbeat", "Axis_State", state)
-            return State(DriveState.DISABLED, detail=f"axis state {label}")
+            return self._heartbeat(self.db.decode(name, msg.data))
         if name == "Get_Torques" and self._torques is not None:
             target = self._torques.decode(msg.data)[0]
             if not math.isfinite(target):
@@ -171,6 +204,33 @@ class ODriveProfile(DriveProfile):
             # the heartbeat says the state; this says the torque the controller used
             return None if self._state is None else State(self._state, applied_torque=target)
         return None
+
+    def _heartbeat(self, v: dict[str, Any]) -> State:
+        db = self.db
+        error, state = int(v["Axis_Error"]), int(v["Axis_State"])
+        label = db.label("Heartbeat", "Axis_State", state)
+        if error == db.watchdog_error and state == db.idle and self._starting and db.firmware == "0.5.6":
+            # 0.5.6 runs its watchdog in IDLE too: it expired while no controller talked to
+            # the axis, not while one commanded it; cleared, then closed loop asked again
+            if not self._out:
+                self._out = [*self.clear_fault(), self._closed_loop()]
+            self._state = DriveState.DISABLED
+            self.waiting_for = "axis state IDLE with WATCHDOG_TIMER_EXPIRED from before (cleared)"
+            return State(DriveState.DISABLED, detail=f"axis state {label}, watchdog expired in IDLE")
+        if error:
+            self._state = DriveState.FAULT
+            return State(DriveState.FAULT, f"axis error {db.axis_error(error)}")
+        if state == db.closed_loop:
+            self._state = DriveState.ENABLED
+            self._starting = False
+            return State(DriveState.ENABLED)
+        self._state = DriveState.DISABLED
+        detail = f"axis state {label}"
+        result = int(v.get("Procedure_Result", 0))  # 0.6: why the last state request ended
+        if result:
+            detail += f", procedure result {db.label('Heartbeat', 'Procedure_Result', result)}"
+        self.waiting_for = detail
+        return State(DriveState.DISABLED, detail=detail)
 
     def _place(self, msg: can.Message) -> int:
         """The drive sample of a position, by the stream's cadence.  A second frame in one
