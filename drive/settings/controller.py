@@ -183,6 +183,7 @@ class CiA402Settings(Checked):
         "fault_reset_tries": (1, 100),
         "sdo_timeout_s": (0.001, 60.0),
         "torque_actual_band": (0.0, 10.0),
+        "torque_actual_among": (1, 1000),
     }
 
     eds: str | None = None  # the drive's EDS file; default: the shipped generic CST drive
@@ -194,6 +195,10 @@ class CiA402Settings(Checked):
     # how far 0x6077, which drives compute from the measured currents, may stray from the
     # torque applied, in rated torques 0x6076 (AMK: up to 3 %); 0: the drive echoes it
     torque_actual_band: float = 0.1
+    # of how many of the last commands a TPDO1's 0x6077 may be: the one taken at the SYNC
+    # before, or the one before it; more where a gateway delays the drive's frames (then a
+    # second sender's torque within the commands' span over as many ticks goes unseen)
+    torque_actual_among: int = 3
 
 
 @dataclass(frozen=True)
@@ -301,6 +306,7 @@ class DriveSettings(SharedDriveSettings):
                 c.fault_reset_s,
                 c.fault_reset_tries,
                 torque_actual_band=c.torque_actual_band,
+                torque_actual_among=c.torque_actual_among,
             )
         if self.profile == "mit":
             return MitProfile(self.mit.codec(node_id), self.mit.set_zero)

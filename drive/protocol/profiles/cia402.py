@@ -260,7 +260,8 @@ class CiA402Profile(DriveProfile):
     name = "cia402"
     answers = True
     # a TPDO1 reports 0x6077 of the sample that ended at its SYNC: the command taken at the
-    # SYNC before, or (a drive that applies one SYNC later) the one before it
+    # SYNC before, or (a drive that applies one SYNC later) the one before it; more where a
+    # gateway delays the drive's frames (cia402.torque_actual_among)
     reports_among = 3
     resets_itself = True  # retries and times out its own fault reset
 
@@ -274,9 +275,12 @@ class CiA402Profile(DriveProfile):
         fault_reset_tries: int = 3,
         dbc: str | Path = CIA402_DBC,
         torque_actual_band: float = 0.1,
+        torque_actual_among: int = 3,
     ) -> None:
         """``torque_actual_band``: how far 0x6077, measured from the currents, may stray
-        from the torque applied, in rated torques."""
+        from the torque applied, in rated torques; ``torque_actual_among``: of how many of
+        the last commands it may be."""
+        self.reports_among = torque_actual_among
         self.db = CiA402Database(node_id, dbc)
         self.band_of_rated = torque_actual_band
         self.rated: float | None = None
