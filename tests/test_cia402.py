@@ -37,9 +37,13 @@ def test_dbc_loads_strictly_and_ids_follow_the_node() -> None:
         "TPDO1": 0x181,
         "RPDO1": 0x201,
         "Heartbeat": 0x701,
+        "EMCY": 0x81,
+        "MasterHeartbeat": 0x77F,
     }
     ids = CiA402Profile(NODE, RATED, 16).db.ids
     assert (ids["TPDO1"], ids["RPDO1"], ids["Heartbeat"], ids["SYNC"]) == (0x185, 0x205, 0x705, 0x80)
+    assert (ids["EMCY"], ids["MasterHeartbeat"]) == (0x85, 0x77F)
+    assert CiA402Profile(NODE, RATED, 16, master_id=1).db.ids["MasterHeartbeat"] == 0x701
 
 
 @pytest.mark.parametrize(("message", "mapping"), [("RPDO1", p.RPDO1_MAPPING), ("TPDO1", p.TPDO1_MAPPING)])
@@ -539,3 +543,181 @@ def test_a_second_senders_torque_under_measurement_noise_stops_the_run(
     )
     assert summary.error is not None and "applied torque is not ours" in summary.error, summary.error
     assert 1000 <= node.sample <= 1000 + within + 2, node.sample
+
+
+def eds_changed(path: Path, section: str, **keys: str) -> Path:
+    """The shipped EDS with ``keys`` of ``[section]`` set (DefaultValue, LowLimit...)."""
+    text = p.CIA402_EDS.read_text()
+    head = f"[{section}]\n"
+    start = text.index(head) + len(head)
+    end = text.index("\n\n", start)
+    lines = [line for line in text[start:end].splitlines() if line.split("=")[0] not in keys]
+    lines += [f"{key}={value}" for key, value in keys.items()]
+    path.write_text(text[:start] + "\n".join(lines) + text[end:])
+    return path
+
+
+def test_a_drive_that_faults_says_why_in_an_emcy_named_in_the_stop(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """The emulated drive sends EMCY on each fault (CANopenNode does) and code 0 on its
+    reset; the controller names the newest in the stop and in the summary's notes."""
+    summary, _, frames = run(
+        virtual_buses,
+        "cia-emcy",
+        emulator={"faults": FaultSettings(drive_fault=True, start_s=0.5)},
+    )
+    assert summary.error == (
+        "the drive reports a fault: statusword 0x0208 (FAULT); it sent EMCY 0x1000 (Generic), "
+        "error register 0x01"
+    )
+    assert "the drive sent EMCY 0x1000 (Generic), error register 0x01" in summary.notes
+    emcy = [m for m in frames if m.arbitration_id == 0x80 + NODE]
+    assert [bytes(m.data[:3]) for m in emcy] == [b"\x00\x10\x01"]
+    # cleared on the next run: the reset's EMCY, code 0
+    _, _, frames = run(virtual_buses, "cia-emcy-reset", CiA402Quirks(start_in_fault=True), clear_faults=True)
+    assert [bytes(m.data[:3]) for m in frames if m.arbitration_id == 0x80 + NODE] == [b"\x00\x00\x00"]
+
+
+def realtime_cia402(
+    make_bus: Callable[[str], can.BusABC],
+    channel: str,
+    drop: Callable[[DriveNode, can.Message], bool],
+    sync_watch_periods: float,
+) -> tuple[Any, DriveNode]:
+    """A real-time run of 1.5 s, the emulated drive watching its bus by its own clock;
+    ``drop``: which frames never reach it (from the drive's own samples on)."""
+
+    class Gateway(can.BusABC):
+        def __init__(self, node: DriveNode) -> None:
+            self.inner, self.node = node.bus, node
+            super().__init__(channel="gateway")
+            node.bus = self
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            self.inner.send(msg, timeout)
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            msg = self.inner.recv(timeout)
+            return (None if msg is not None and drop(self.node, msg) else msg), False
+
+        def shutdown(self) -> None:  # the inner bus is the fixture's to shut down
+            super().shutdown()
+
+    gateways: list[Gateway] = []
+    summary, (node,) = run_against_nodes(
+        make_bus,
+        channel,
+        [
+            EmulatorSettings(
+                mode="realtime",
+                profile="cia402",
+                node_id=NODE,
+                rated_torque=RATED,
+                # a watch of the SYNC by 1.5 periods trips on a stall of this shared host
+                cia402=CiA402Quirks(sync_watch_periods=sync_watch_periods),
+            )
+        ],
+        {
+            "profile": "cia402",
+            "node_id": NODE,
+            "clock": "local",
+            "duration_s": 1.5,
+            "feedback_wait_s": None,
+            "feedback_timeout_ticks": 500,  # a stall of this shared host is not what is tested
+            "controller": {"k1": 3.0},
+        },
+        prepare=lambda nodes: gateways.append(Gateway(nodes[0])),
+    )
+    for gateway in gateways:
+        gateway.shutdown()
+    return summary, node
+
+
+def test_the_drive_watches_the_controllers_heartbeat_and_faults_when_it_stops(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """The set-up writes the drive's consumer 0x1016 (the controller's node 127, 150 ms)
+    and the controller beats every 50 ms: a drive whose controller hung faults (EMCY
+    0x8130) instead of holding its torque.  Here its heartbeat stops reaching the drive."""
+    beat = 0x700 + 127
+
+    def after_half_a_second(node: DriveNode, msg: can.Message) -> bool:
+        return msg.arbitration_id == beat and node.sample > 500
+
+    summary, node = realtime_cia402(virtual_buses, "cia-consumer", after_half_a_second, 1000.0)
+    consumer = node.side.node.sdo[0x1016][1].raw  # type: ignore[attr-defined]
+    assert consumer == 127 << 16 | 150
+    assert node.fault == "HeartbeatLost"
+    assert summary.error is not None and "it sent EMCY 0x8130 (HeartbeatOrLifeGuard)" in summary.error
+    assert 600 <= node.sample <= 760  # 150 ms after the last beat it had (one of the last 50 samples)
+
+
+def test_the_drive_faults_when_the_sync_stops(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """1.5 periods of 0x1006 with no SYNC, in operation enabled: EMCY 0x8100 and a fault;
+    the controller, whose TPDO1s stopped with the SYNC, has the EMCY in its notes."""
+
+    def after_half_a_second(node: DriveNode, msg: can.Message) -> bool:
+        return msg.arbitration_id == 0x80 and node.sample > 500
+
+    summary, node = realtime_cia402(virtual_buses, "cia-sync-lost", after_half_a_second, 20.0)
+    assert node.fault == "SyncLost" and node.sample > 500
+    assert summary.error is not None
+    assert any("EMCY 0x8100 (Communication)" in note for note in summary.notes), summary.notes
+
+
+def test_the_mode_switch_waits_as_the_peers_do(virtual_buses: Callable[[str], can.BusABC]) -> None:
+    """A drive whose 0x6061 shows mode 10 only 100 ms after 0x6060 asked (ten reads in a
+    row used to give up within a few ms): polled every 20 ms for cia402.mode_switch_s."""
+    slow = CiA402Quirks(mode_switch_ms=100.0)
+    summary, _, _ = run(virtual_buses, "cia-slow-mode", slow)
+    assert summary.error is None, summary.error
+    summary, _, _ = run(virtual_buses, "cia-slow-mode-short", slow, cia402={"mode_switch_s": 0.05})
+    assert summary.error is not None and "0x6061 (modes of operation display) reads 0" in summary.error
+
+
+def test_a_target_clipped_at_0x6072_is_saturation_not_a_fault(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
+) -> None:
+    """0x6072 = 1.5 rated torques (15 N m): the drive clips the target there and clears
+    statusword bit 12 meanwhile (Synapticon's does), which stopped the run as a fault."""
+    eds = str(eds_changed(tmp_path / "clip.eds", "6072", DefaultValue="1500"))
+    summary, _, _ = run(virtual_buses, "cia-clip", CiA402Quirks(eds=eds), cia402={"eds": eds})
+    assert summary.error is None, summary.error
+    assert summary.saturation_reports > 0
+    assert any(n.startswith("the drive clipped the target torque at 0x6072 (15 N m)") for n in summary.notes)
+
+
+@pytest.mark.parametrize(
+    ("section", "keys", "rate", "said"),
+    [
+        (
+            "6091sub1",
+            {"DefaultValue": "3"},
+            1000,
+            "0x6091 (gear ratio) reads 3:1 motor to shaft revolutions; the loop counts 0x6064 in "
+            "encoder increments of the motor: set it to 1:1",
+        ),
+        (
+            "60C2sub2",
+            {"LowLimit": "-3", "HighLimit": "-3"},
+            2000,
+            "rate_hz 2000: the period 500 µs is not value × 10^index with value 1 to 255 and the "
+            "index from -3 to -3, as its EDS allows, as 0x60C2 (interpolation time period) needs; "
+            "choose a rate such as 1000, 2000 or 4000 that it can say",
+        ),
+    ],
+)
+def test_what_the_eds_says_of_scaling_and_timing_is_held_to(
+    virtual_buses: Callable[[str], can.BusABC],
+    tmp_path: Path,
+    section: str,
+    keys: dict[str, str],
+    rate: int,
+    said: str,
+) -> None:
+    eds = str(eds_changed(tmp_path / "drive.eds", section, **keys))
+    summary, _, _ = run(
+        virtual_buses, f"cia-{section}", CiA402Quirks(eds=eds), cia402={"eds": eds}, rate_hz=rate
+    )
+    assert summary.error == f"CiA 402 node 5: {said}"

@@ -206,6 +206,16 @@ class DriveProfile(ABC):
         after each tick's commands, and between frames while the loop waits to start or stop."""
         return []
 
+    def periodic(self) -> list[tuple[int, Frame]]:
+        """Frames the bus needs every so many periods, as (periods, frame), alongside the
+        cycle frames (CiA 402: the controller's own heartbeat, which the drive consumes)."""
+        return []
+
+    def notes(self) -> list[str]:
+        """What the drive said of itself that the run's summary should carry (CiA 402: its
+        EMCY, its warning bit), each a sentence."""
+        return []
+
     def cycle_sent(self, arbitration_id: int, t: float) -> None:  # noqa: B027 (most have no cycle)
         """A frame on an id of :meth:`cycle_frames` went out, stamped ``t`` (s, the frame's
         timestamp as the traffic log keeps it): the drive's time, where a SYNC counts it."""

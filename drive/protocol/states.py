@@ -43,6 +43,8 @@ class FaultCode(TextEnum):
     COMMAND_INTEGRITY = "CommandIntegrity"
     SECOND_SENDER = "SecondSender"
     OVERSPEED = "Overspeed"  # faster than the drive's own speed limit allows (ODrive)
+    HEARTBEAT_LOST = "HeartbeatLost"  # the controller's heartbeat fell silent (CiA 402's 0x1016)
+    SYNC_LOST = "SyncLost"  # the SYNC fell silent (CiA 402)
 
 
 class ControlCommand(TextEnum):

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import can
 
+from drive.base.timesource import TimeSource
 from drive.errors import ConfigError, SafetyFault
 from drive.protocol.profiles import cia402 as p
 from drive.runtime.port import BusFault, Port
@@ -37,6 +38,9 @@ T = TypeVar("T")
 
 # python-canopen logs each SDO it aborts on stderr; the set-up says what failed, in one line
 logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
+
+
+MODE_POLL_NS = 20_000_000  # between two reads of 0x6061 (ros2_canopen's 20 ms)
 
 
 class SetupError(SafetyFault):
@@ -117,7 +121,7 @@ def configure(loop: ControlLoop, settings: DriveSettings) -> None:
             node = canopen.RemoteNode(profile.db.node_id, load_eds(eds, profile.db.node_id))
             node.sdo.RESPONSE_TIMEOUT = c.sdo_timeout_s
             network.add_node(node)
-            _Node(node, profile, settings).configure()
+            _Node(node, profile, settings, loop.clock).configure()
             try:
                 profile.check_torque_limit(axis.ctrl.limit)
             except ConfigError as exc:
@@ -125,8 +129,11 @@ def configure(loop: ControlLoop, settings: DriveSettings) -> None:
 
 
 class _Node:
-    def __init__(self, node: Any, profile: p.CiA402Profile, settings: DriveSettings) -> None:
+    def __init__(
+        self, node: Any, profile: p.CiA402Profile, settings: DriveSettings, clock: TimeSource
+    ) -> None:
         self.node = node
+        self.clock = clock
         self.profile = profile
         self.settings = settings
         self.id = profile.db.node_id
@@ -246,21 +253,32 @@ class _Node:
 
     def set_timing(self) -> None:
         dt = self.settings.dt
-        value, index = p.interpolation_period(dt)
-        if self.has(p.COMMUNICATION_CYCLE):
-            self.write(p.COMMUNICATION_CYCLE, round(dt * 1e6))
         if not self.has(p.INTERPOLATION_PERIOD):
             raise self.fail("its EDS has no 0x60C2 (interpolation time period), which CST needs")
+        entry = self.node.object_dictionary[p.INTERPOLATION_PERIOD][2]
+        low = -9 if entry.min is None else int(entry.min)
+        high = 0 if entry.max is None else int(entry.max)
+        try:
+            value, index = p.interpolation_period(dt, low, high, entry.default)
+        except ConfigError as exc:
+            raise self.fail(str(exc)) from None
+        if self.has(p.COMMUNICATION_CYCLE):
+            self.write(p.COMMUNICATION_CYCLE, round(dt * 1e6))
         self.write(p.INTERPOLATION_PERIOD, value, 1)
         self.write(p.INTERPOLATION_PERIOD, index, 2)
 
     def set_mode(self) -> None:
+        """0x6060 = 10, then 0x6061 polled every 20 ms until it shows it, for
+        ``mode_switch_s`` (a drive takes its time: ros2_canopen waits 5 s)."""
         self.write(p.MODES_OF_OPERATION, p.CST)
+        clock = self.clock
+        deadline = clock.ns() + round(self.settings.cia402.mode_switch_s * 1e9)
         shown = self.read(p.MODES_DISPLAY)
-        for _ in range(9):  # a drive may take a few ms to switch; each read is a round trip
-            if shown == p.CST:
-                return
+        while shown != p.CST and clock.ns() < deadline:
+            clock.sleep_until(min(deadline, clock.ns() + MODE_POLL_NS))
             shown = self.read(p.MODES_DISPLAY)
+        if shown == p.CST:
+            return
         supported = ""
         if self.has(p.SUPPORTED_MODES):
             modes = self.read(p.SUPPORTED_MODES)
@@ -282,6 +300,15 @@ class _Node:
                 f"{s.rated_torque:g}; remove rated_torque to use the drive's"
             )
         self.profile.set_rated(rated)
+        if self.has(p.MAX_TORQUE):  # where the drive clips the target (statusword bit 12 clear)
+            self.profile.max_torque = self.read(p.MAX_TORQUE) * self.profile.step
+        if self.has(p.GEAR_RATIO):  # some drives scale 0x6064 by it (SMC): the loop counts the encoder
+            motor, shaft = self.read(p.GEAR_RATIO, 1), self.read(p.GEAR_RATIO, 2)
+            if motor != shaft:
+                raise self.fail(
+                    f"0x6091 (gear ratio) reads {motor}:{shaft} motor to shaft revolutions; the loop "
+                    "counts 0x6064 in encoder increments of the motor: set it to 1:1"
+                )
         if self.has(p.ENCODER_RESOLUTION):
             increments = self.read(p.ENCODER_RESOLUTION, 1)
             revolutions = self.read(p.ENCODER_RESOLUTION, 2)
@@ -295,7 +322,17 @@ class _Node:
                 )
 
     def set_heartbeat(self) -> None:
-        want = self.settings.cia402.heartbeat_ms
+        c = self.settings.cia402
+        want = c.heartbeat_ms
         if self.read(p.HEARTBEAT_TIME) != want:
             self.write(p.HEARTBEAT_TIME, want)
         self.profile.monitor_heartbeat(want)
+        if not c.heartbeat_consumer_ms:
+            return
+        if not self.has(p.HEARTBEAT_CONSUMER):
+            raise self.fail(
+                "its EDS has no 0x1016 (consumer heartbeat time), so it cannot watch the controller's "
+                "heartbeat: set cia402.heartbeat_consumer_ms: 0, and its own SYNC or RPDO watch (0x6007)"
+            )
+        consumer = c.master_node_id << 16 | c.heartbeat_consumer_ms
+        self.write(p.HEARTBEAT_CONSUMER, consumer, 1)

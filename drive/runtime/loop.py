@@ -63,6 +63,9 @@ class ControlLoop:
         self.progress_every = 250
         # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
         self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
+        # and those every so many periods (a controller's heartbeat), with them
+        self.periodic = list(dict.fromkeys(f for axis in axes for f in axis.profile.periodic()))
+        self._cycles = 0
         self._profiles = [axis.profile for axis in axes]
         self._extended = any(p.extended for p in self._profiles)  # 29-bit ids are ours too
         self._polled = [p for p in self._profiles if p.polls]
@@ -234,6 +237,11 @@ class ControlLoop:
             t = self.port.send(arb, data)
             for profile in self._profiles:
                 profile.cycle_sent(arb, t)
+        if self.periodic:
+            self._cycles += 1
+            for every, (arb, data) in self.periodic:
+                if self._cycles % every == 0:
+                    self.port.send(arb, data)
 
     def drain(self) -> None:
         """Handle every frame already waiting."""

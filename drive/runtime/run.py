@@ -141,7 +141,10 @@ def stop_drives(loop: ControlLoop) -> sequencer.StopOutcome:
 
 def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummary:
     """The summary of ``loop`` as it stands, ended by ``reason`` (``error``: a fault's)."""
-    return summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
+    out = summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
+    several = len(loop.axes) > 1
+    out.notes += [f"{a.name}: {n}" if several else n for a in loop.axes for n in a.profile.notes()]
+    return out
 
 
 class Run:

@@ -184,6 +184,10 @@ class CiA402Settings(Checked):
         "sdo_timeout_s": (0.001, 60.0),
         "torque_actual_band": (0.0, 10.0),
         "torque_actual_among": (1, 1000),
+        "master_node_id": (1, 127),
+        "master_heartbeat_ms": (0, 65535),
+        "heartbeat_consumer_ms": (0, 65535),
+        "mode_switch_s": (0.0, 60.0),
     }
 
     eds: str | None = None  # the drive's EDS file; default: the shipped generic CST drive
@@ -199,6 +203,16 @@ class CiA402Settings(Checked):
     # before, or the one before it; more where a gateway delays the drive's frames (then a
     # second sender's torque within the commands' span over as many ticks goes unseen)
     torque_actual_among: int = 3
+    # the controller's own heartbeat (0x700 + master_node_id), every master_heartbeat_ms
+    # while it runs; the drive's consumer 0x1016 is set to heartbeat_consumer_ms of it, so a
+    # drive whose controller died faults (its 0x6007 reaction) instead of holding the torque
+    # (0: neither)
+    master_node_id: int = 127
+    master_heartbeat_ms: int = 50
+    heartbeat_consumer_ms: int = 150
+    # how long 0x6061 may take to show mode 10 after 0x6060 = 10, polled every 20 ms
+    # (ros2_canopen waits 5 s, python-canopen 0.5 s)
+    mode_switch_s: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -285,6 +299,21 @@ class DriveSettings(SharedDriveSettings):
         else:
             check_node_ids(self.profile, [a.node_id for a in self.axes])
         check_mit(self.profile, self.mit, [a.node_id for a in self.axis_list()])
+        c = self.cia402
+        if self.profile == "cia402" and c.master_node_id in [a.node_id for a in self.axis_list()]:
+            raise FieldError(
+                "cia402.master_node_id", f"{c.master_node_id} is a drive's node id: expected another"
+            )
+        if (
+            self.profile == "cia402"
+            and c.heartbeat_consumer_ms
+            and c.heartbeat_consumer_ms <= c.master_heartbeat_ms
+        ):
+            raise FieldError(
+                "cia402.heartbeat_consumer_ms",
+                f"expected more than master_heartbeat_ms ({c.master_heartbeat_ms}), "
+                f"got {c.heartbeat_consumer_ms}",
+            )
         if self.profile in ("mit", "moteus") and self.clock == "drive" and self.feedback_wait_s is None:
             raise FieldError(
                 "clock",
@@ -307,6 +336,8 @@ class DriveSettings(SharedDriveSettings):
                 c.fault_reset_tries,
                 torque_actual_band=c.torque_actual_band,
                 torque_actual_among=c.torque_actual_among,
+                master_id=c.master_node_id,
+                master_heartbeat_ms=c.master_heartbeat_ms if c.heartbeat_consumer_ms else 0,
             )
         if self.profile == "mit":
             return MitProfile(self.mit.codec(node_id), self.mit.set_zero)

@@ -85,12 +85,20 @@ class EmulatorAxis(PlantFields):
 class CiA402Quirks(Checked):
     """How the emulated drive departs from the ideal one (``cia402:`` in its settings)."""
 
-    RANGES: ClassVar[Ranges] = {"statusword_lag": (0, 16)}
+    RANGES: ClassVar[Ranges] = {
+        "statusword_lag": (0, 16),
+        "mode_switch_ms": (0.0, 60000.0),
+        "sync_watch_periods": (1.0, 1e6),
+    }
 
     eds: str | None = None  # the drive's EDS; default the shipped generic CST drive
     start_in_fault: bool = False  # as after a power cycle with an error latched
     statusword_lag: int = 0  # SYNCs by which the statusword in TPDO1 lags the state
     refuse_cst: bool = False  # takes 0x6060 = 10, but 0x6061 stays at its old mode
+    mode_switch_ms: float = 0.0  # 0x6061 shows a new mode this long after 0x6060 asked for it
+    # run in real time, it faults (EMCY 0x8100) after this many SYNC periods (0x1006) with
+    # no SYNC, in operation enabled (CANopenNode's 1.5; null: no watch)
+    sync_watch_periods: float | None = 1.5
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,19 @@ and reads its RPDO1 and writes its TPDO1 by the mapping in its dictionary at tha
 synchronous), and a heartbeat every 0x1017 ms of those samples.  The device-control
 state machine is :mod:`drive.protocol.profiles.cia402`'s tables.  Quirks of real drives, for
 tests (``cia402`` in the emulator settings): start in FAULT, a statusword that lags the
-state by some SYNCs, a drive that takes 0x6060 = 10 but stays in its old mode.
+state by some SYNCs, a drive that takes 0x6060 = 10 but stays in its old mode, or
+shows it some milliseconds late.
+
+As real drives do: it sends EMCY on each fault (and code 0 on its reset); it clips the
+target torque at 0x6072, clearing statusword bit 12 meanwhile; it drops a synchronous RPDO
+that comes later after the SYNC than the window 0x1007; and, run in real time, it watches
+the controller's heartbeat by its consumer 0x1016 and the SYNC by its period 0x1006, and
+faults (EMCY 0x8130, 0x8100) in operation enabled when either falls silent.
 """
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from pathlib import Path
 from typing import Any, cast
@@ -39,8 +47,22 @@ class _Outbox:
         self.frames.append((msg.arbitration_id, bytes(msg.data)))
 
 
+# the EMCY each of the emulator's faults raises (CiA 301, 402 codes), with its error register
+EMCY = {
+    FaultCode.WATCHDOG: (0x8250, 0x11),  # RPDO timeout; generic, communication
+    FaultCode.HEARTBEAT_LOST: (0x8130, 0x11),
+    FaultCode.SYNC_LOST: (0x8100, 0x11),
+    FaultCode.POSITION_OVERFLOW: (0x7300, 0x01),
+    FaultCode.OVERSPEED: (0x8400, 0x01),
+    FaultCode.COMMAND_INTEGRITY: (0x8200, 0x11),
+    FaultCode.SECOND_SENDER: (0x8200, 0x11),
+}
+GENERIC = (0x1000, 0x01)
+
+
 class CiA402Side(DriveSide):
     sync_driven = True
+    watches = True
 
     def __init__(
         self,
@@ -84,19 +106,37 @@ class CiA402Side(DriveSide):
         self._syncs = 0
         self._last_tpdo = b""
         self._shown: deque[int] = deque(maxlen=self.quirks.statusword_lag + 1)
+        self.now = time.monotonic  # s; the node sets its own clock's
+        self._mode_asked = (0, 0.0)  # the mode 0x6060 asked for, and when
+        self.clipping = False  # the target beyond 0x6072 in the last RPDO
+        self._last_sync: float | None = None  # when the last SYNC came, since NMT start
+        self._last_master: float | None = None  # when the controller's heartbeat last came
+        self.late_rpdos = 0  # dropped: after the sync window 0x1007
 
     # --- the object dictionary -----------------------------------------------------------
 
     def statusword(self) -> int:
         word = p.STATUSWORD[self.state] | 0x0200  # bit 9: remote, the controlword is obeyed
-        if self.state == S.OPERATION_ENABLED and self.mode == p.CST:
+        if self.state == S.OPERATION_ENABLED and self.mode == p.CST and not self.clipping:
             word |= p.FOLLOWS_TARGET
         return word
+
+    def _object(self, index: int, subindex: int = 0) -> int:
+        """An object's value as the dictionary holds it now (written, else the EDS default)."""
+        data: Any = self.node.sdo
+        entry = data[index] if not subindex else data[index][subindex]
+        return int(entry.raw)
+
+    def _has(self, index: int) -> bool:
+        return index in self.node.object_dictionary
 
     def _read(self, index: int, subindex: int, od: Any) -> int | None:
         if index == p.STATUSWORD_OBJECT:
             return self.statusword()
         if index == p.MODES_DISPLAY:
+            asked, at = self._mode_asked
+            if asked != self.mode and self.now() - at >= self.quirks.mode_switch_ms * 1e-3:
+                self._set_mode(asked)
             return self.mode
         if index == p.SUPPORTED_MODES and self.quirks.refuse_cst:
             return int(od.default) & ~p.CST_SUPPORTED
@@ -104,7 +144,10 @@ class CiA402Side(DriveSide):
 
     def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         if index == p.MODES_OF_OPERATION:
-            self._set_mode(int(od.decode_raw(data)))
+            mode = int(od.decode_raw(data))
+            self._mode_asked = (mode, self.now())
+            if not self.quirks.mode_switch_ms:
+                self._set_mode(mode)
         elif index == p.HEARTBEAT_TIME:
             self.heartbeat_ms = int(od.decode_raw(data))
 
@@ -141,8 +184,17 @@ class CiA402Side(DriveSide):
             return self._nmt_changed() if name == "NMT" else Action(Act.OTHER, 0.0, None)
         if name == "SYNC":
             self._heartbeat()
+            if self.operational:
+                self._last_sync = self.now()
             return Action(Act.SYNC, 0.0, None) if self.operational else None
+        if name == "MasterHeartbeat" or arb == self._consumed_id():
+            self._last_master = self.now()
+            return None
         if name != "RPDO1" or not self.operational or not self.rpdo.enabled:
+            return None
+        window = self._object(p.SYNC_WINDOW) if self._has(p.SYNC_WINDOW) else 0
+        if window and self._last_sync is not None and self.now() - self._last_sync > window * 1e-6:
+            self.late_rpdos += 1  # CiA 301: a synchronous RPDO after the window is not taken
             return None
         needed = (self.rpdo.length + 7) // 8
         if len(msg.data) < needed:  # a real drive raises EMCY 0x8210 and ignores it
@@ -161,10 +213,44 @@ class CiA402Side(DriveSide):
         if before == S.OPERATION_ENABLED and after != before:
             return Action(Act.DISABLE, 0.0, None)
         if before == S.FAULT and after != before:
+            self._bus.frames.append(self._emcy(p.EMCY_RESET, 0))  # the errors are reset
             return Action(Act.CLEAR_FAULT, 0.0, None)
         if after == S.OPERATION_ENABLED and self.mode == p.CST:
-            return Action(Act.TORQUE, self.values.get(p.TARGET_TORQUE, 0) * self.step, None)
+            target = self.values.get(p.TARGET_TORQUE, 0)
+            most = self._object(p.MAX_TORQUE) if self._has(p.MAX_TORQUE) else 32767
+            self.clipping = abs(target) > most
+            return Action(Act.TORQUE, max(-most, min(most, target)) * self.step, None)
         return Action(Act.OTHER, 0.0, None)
+
+    def _consumed_id(self) -> int:
+        """The heartbeat 0x1016 watches (0x700 + its producer), 0 if none."""
+        if not self._has(p.HEARTBEAT_CONSUMER):
+            return 0
+        entry = self._object(p.HEARTBEAT_CONSUMER, 1)
+        return 0x700 + (entry >> 16 & 0x7F) if entry & 0xFFFF else 0
+
+    def watch(self) -> FaultCode | None:
+        """Run in real time, between frames: the controller's heartbeat (0x1016) or the SYNC
+        (``sync_watch_periods`` of 0x1006) silent too long, while it commands torque, is a fault."""
+        if self.state != S.OPERATION_ENABLED or not self.operational:
+            return None
+        now = self.now()
+        consumer = self._object(p.HEARTBEAT_CONSUMER, 1) & 0xFFFF if self._has(p.HEARTBEAT_CONSUMER) else 0
+        if consumer and self._last_master is not None and now - self._last_master > consumer * 1e-3:
+            return FaultCode.HEARTBEAT_LOST
+        cycle = self._object(p.COMMUNICATION_CYCLE) if self._has(p.COMMUNICATION_CYCLE) else 0
+        periods = self.quirks.sync_watch_periods
+        if (
+            cycle
+            and periods
+            and self._last_sync is not None
+            and now - self._last_sync > periods * cycle * 1e-6
+        ):
+            return FaultCode.SYNC_LOST
+        return None
+
+    def _emcy(self, code: int, register: int) -> Frame:
+        return self.db.encode("EMCY", {"ErrorCode": code, "ErrorRegister": register, "ManufacturerError": 0})
 
     def _heartbeat(self) -> None:
         self._syncs += 1
@@ -202,10 +288,13 @@ class CiA402Side(DriveSide):
         return self.tpdo.cob_id, data
 
     def status(self, state: DriveState, fault: FaultCode, applied: float, sample: int) -> list[Frame]:
-        # the drive's own faults (watchdog, injected) move the state machine to FAULT;
-        # the statusword goes out with the next TPDO1
+        # the drive's own faults (watchdog, injected) move the state machine to FAULT, and
+        # say why in an EMCY; the statusword goes out with the next TPDO1
         if state == DriveState.FAULT:
-            self.state = S.FAULT
+            if self.state != S.FAULT:
+                self.state = S.FAULT
+                code, register = EMCY.get(fault, GENERIC)
+                return [self._emcy(code, register)]
         elif state == DriveState.DISABLED and self.state == S.OPERATION_ENABLED:  # disabled itself
             self.state = S.SWITCH_ON_DISABLED
         return []

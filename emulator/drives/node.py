@@ -41,6 +41,7 @@ from emulator.drives.side import OTHER, SYNC, TORQUE, Act, Action, DriveSide, Fa
 from emulator.plants import LuGrePlant, MechanicalAxis, Plant, plant_of
 
 INT32 = (-(2**31), 2**31 - 1)
+WATCH_S = 0.002  # between two looks at a watched bus, where no frame comes
 ENABLED = DriveState.ENABLED  # read on every sample: as emulator.drives.side's TORQUE, SYNC, OTHER
 
 
@@ -115,6 +116,8 @@ class DriveNode:
         # a drive with its own timers (ODrive) says a new state in its next status, not at once
         # (but in lockstep, where its timers stand while the controller waits for that state)
         self._status_at_once = self.side.status_on_change or settings.mode == "lockstep"
+        if self.side.watches:  # its own clock, for what it watches
+            self.side.now = lambda: clock.ns() * 1e-9
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None
@@ -392,10 +395,16 @@ class DriveNode:
         return self.stop.is_set() or (limit is not None and self.stats.steps >= limit)
 
     def _run_lockstep(self, limit: int | None) -> None:
+        # a drive that watches its bus by its own clock (CiA 402's heartbeat consumer and
+        # SYNC period), run in real time, looks between frames too
+        watching = self.side.watches and self.settings.mode == "realtime"
+        wait = WATCH_S if watching else 0.05
         while not self._done(limit):
-            msg = self.bus.recv(0.05)
+            msg = self.bus.recv(wait)
             if msg is not None:
                 self.take(msg, limit)
+            if watching and self.state == ENABLED and (fault := self.side.watch()) is not None:
+                self._to_fault(fault)
 
     def take(self, msg: can.Message, limit: int | None = None) -> None:
         """Lockstep: take one frame; a fresh command for the current sample advances the

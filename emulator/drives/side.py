@@ -11,6 +11,7 @@ raises :class:`FaultRequest`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from enum import Enum
 from typing import NamedTuple
 
@@ -89,6 +90,9 @@ class DriveSide(ABC):
     overspeed = False  # set by limited(): the drive disarms
     #: the torque the drive measured over the last sample (N m; the node sets it)
     measured = 0.0
+    #: whether the drive watches its bus by its own clock (:meth:`watch`, :attr:`now`)
+    watches = False
+    now: Callable[[], float]  # its clock, s (the node sets it where the drive watches)
 
     #: samples a command applies over after the one it answers (None: until the watchdog)
     hold: int | None = None
@@ -115,6 +119,11 @@ class DriveSide(ABC):
         """The torque the drive applies for ``torque`` at ``velocity`` rad/s (where it
         :attr:`limits`); sets :attr:`overspeed` where it disarms instead."""
         return torque
+
+    def watch(self) -> FaultCode | None:
+        """Between frames, in real time: the fault the drive's own watch of the bus raises
+        now (a consumed heartbeat or the SYNC fallen silent), if any."""
+        return None
 
     def remote(self, arbitration_id: int, counts: int, velocity: float) -> list[Frame]:
         """The answer to a remote frame on ``arbitration_id`` (none: the drive ignores them)."""

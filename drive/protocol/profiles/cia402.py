@@ -78,6 +78,15 @@ OBJECT_NAMES = {
 
 
 NODE_IDS: tuple[int, int] = (1, 127)  # CANopen: 0 addresses every node
+MASTER_ID = 127  # the controller's own node id, by default: its heartbeat is 0x700 + it
+HEARTBEAT_CONSUMER = 0x1016  # sub 1: (producer node id << 16) | consumer time, ms
+EMCY_RESET = 0x0000  # the EMCY code that says the errors were reset
+
+
+def emcy_said(code: int, register: int, names: dict[int, str]) -> str:
+    """An EMCY's error code as the standards name it (CiA 301, 402), and its error register."""
+    name = names.get(code) or names.get(code & 0xFF00) or "device specific"
+    return f"EMCY 0x{code:04X} ({name}), error register 0x{register:02X}"
 
 
 class CiA402State(TextEnum):
@@ -119,6 +128,10 @@ STATES: dict[CiA402State, tuple[int, int]] = {
 STATUSWORD = {name: value for name, (_, value) in STATES.items()}
 # statusword bit 12 in the cyclic synchronous modes: the drive follows the target value
 FOLLOWS_TARGET = 0x1000
+WARNING = 0x0080  # statusword bit 7: a warning, the drive still runs
+MAX_TORQUE = 0x6072  # per mille of the rated torque
+GEAR_RATIO = 0x6091  # sub 1 motor, sub 2 shaft revolutions
+SYNC_WINDOW = 0x1007  # µs after a SYNC in which a synchronous RPDO is taken
 
 # read on every tick: a module name costs less than the enum's attribute
 _ENABLE_OPERATION = CiA402Command.ENABLE_OPERATION
@@ -197,16 +210,25 @@ def counts_per_revolution(encoder_bits: int) -> int:
     return 1 << encoder_bits
 
 
-def interpolation_period(dt: float) -> tuple[int, int]:
+def interpolation_period(
+    dt: float, low: int = -9, high: int = 0, prefer: int | None = None
+) -> tuple[int, int]:
     """0x60C2 for the period ``dt`` (s): ``(value, index)`` with value × 10^index = dt,
-    value an UNSIGNED8."""
-    for index in range(0, -10, -1):
+    value an UNSIGNED8 and the index within ``[low, high]`` (what the drive's EDS allows;
+    ``prefer``, its default, first where it can say ``dt``)."""
+    indices = [i for i in range(high, low - 1, -1)]
+    if prefer in indices:
+        indices.remove(prefer)
+        indices.insert(0, prefer)
+    for index in indices:
         value = round(dt / 10.0**index)
         if 1 <= value <= 255 and math.isclose(value * 10.0**index, dt, rel_tol=1e-9):
             return value, index
+    allowed = "" if (low, high) == (-9, 0) else f" and the index from {low} to {high}, as its EDS allows"
     raise ConfigError(
         f"rate_hz {1 / dt:g}: the period {dt * 1e6:g} µs is not value × 10^index with value "
-        "1 to 255, as 0x60C2 (interpolation time period) needs; choose a rate such as 1000, 2000 or 4000"
+        f"1 to 255{allowed}, as 0x60C2 (interpolation time period) needs; choose a rate such as "
+        "1000, 2000 or 4000" + (" that it can say" if allowed else "")
     )
 
 
@@ -217,24 +239,25 @@ def describe_mapping(mapping: tuple[tuple[int, int, int], ...]) -> str:
 
 
 class CiA402Database(NodeMessages):
-    """The PDO, SYNC, NMT and heartbeat frames of one node."""
+    """The PDO, SYNC, NMT, EMCY and heartbeat frames of one node, and the controller's
+    heartbeat (``master_id``: its node id)."""
 
-    MESSAGES = ("NMT", "SYNC", "TPDO1", "RPDO1", "Heartbeat")
+    MESSAGES = ("NMT", "SYNC", "TPDO1", "RPDO1", "Heartbeat", "EMCY", "MasterHeartbeat")
 
-    def __init__(self, node_id: int, dbc: str | Path = CIA402_DBC) -> None:
+    def __init__(self, node_id: int, dbc: str | Path = CIA402_DBC, master_id: int = MASTER_ID) -> None:
         low, high = NODE_IDS
         if not low <= node_id <= high:
             raise ConfigError(f"CANopen node_id: expected a number from {low} to {high}, got {node_id}")
         super().__init__(dbc, self.MESSAGES, "CiA 402 profile")
         self.node_id = node_id
-        # the DBC is written for node 1: node-addressed ids move with the node id, NMT and SYNC do not
+        self.master_id = master_id
+        # the DBC is written for node 1 and master 127: node-addressed ids move with the
+        # node id, the controller's heartbeat with its own, NMT and SYNC do not
         m = self.messages
-        self._set_ids(
-            {
-                name: m[name].frame_id + (node_id - 1 if name not in ("NMT", "SYNC") else 0)
-                for name in self.MESSAGES
-            }
-        )
+        moved = {"NMT": 0, "SYNC": 0, "MasterHeartbeat": master_id - MASTER_ID}
+        self._set_ids({name: m[name].frame_id + moved.get(name, node_id - 1) for name in self.MESSAGES})
+        codes = m["EMCY"].get_signal_by_name("ErrorCode").choices or {}
+        self.emcy_codes = {int(value): str(name) for value, name in codes.items()}
         self.sdo_response = 0x580 + node_id  # python-canopen's SDO client reads these
         self.sdo_request = 0x600 + node_id  # and sends these
         # NMT states of the heartbeat (CiA 301), by the names of the DBC's table
@@ -276,12 +299,16 @@ class CiA402Profile(DriveProfile):
         dbc: str | Path = CIA402_DBC,
         torque_actual_band: float = 0.1,
         torque_actual_among: int = 3,
+        master_id: int = MASTER_ID,
+        master_heartbeat_ms: int = 0,
     ) -> None:
         """``torque_actual_band``: how far 0x6077, measured from the currents, may stray
         from the torque applied, in rated torques; ``torque_actual_among``: of how many of
-        the last commands it may be."""
+        the last commands it may be; ``master_heartbeat_ms``: the controller's own heartbeat
+        period (0: none), which the drive consumes by 0x1016."""
         self.reports_among = torque_actual_among
-        self.db = CiA402Database(node_id, dbc)
+        self.master_heartbeat_ms = master_heartbeat_ms
+        self.db = CiA402Database(node_id, dbc, master_id)
         self.band_of_rated = torque_actual_band
         self.rated: float | None = None
         self.step = self.quantum = torque_step(1.0)
@@ -303,6 +330,11 @@ class CiA402Profile(DriveProfile):
         self.waiting_for = ""  # what start-up waits for, for the timeout's message
         self._sync = self.db.encode("SYNC", {})
         self._sync_id = self._sync[0]
+        self.max_torque: float | None = None  # N m, of 0x6072 (max torque), read at set-up
+        self._torque = 0.0  # of the last command
+        self.emcy: list[str] = []  # each EMCY received, as said
+        self.warnings = 0  # TPDO1s with the warning bit (statusword bit 7) set
+        self.clipped = 0  # TPDO1s with bit 12 clear under a command beyond 0x6072
         self.syncs = SyncGrid()
         self._sample = -1  # of the last TPDO1 placed
         # the per-tick PDOs, compiled from the DBC and checked against cantools
@@ -348,11 +380,33 @@ class CiA402Profile(DriveProfile):
     def cycle_frames(self) -> list[Frame]:
         return [self._sync]
 
+    def periodic(self) -> list[tuple[int, Frame]]:
+        if not self.master_heartbeat_ms:
+            return []
+        every = max(1, round(self.master_heartbeat_ms * self.rate_hz / 1000.0))
+        beat = self.db.encode("MasterHeartbeat", {"NMT_State": self.db.nmt_codes["OPERATIONAL"]})
+        return [(every, beat)]
+
+    def notes(self) -> list[str]:
+        said = []
+        if self.emcy:
+            more = f" ({len(self.emcy)} in all)" if len(self.emcy) > 1 else ""
+            said.append(f"the drive sent {self.emcy[-1]}{more}")
+        if self.warnings:
+            said.append(f"the drive set its warning bit (statusword bit 7) in {self.warnings} TPDO1s")
+        if self.clipped:
+            said.append(
+                f"the drive clipped the target torque at 0x6072 ({self.max_torque:g} N m) in {self.clipped} "
+                "TPDO1s (bit 12 clear)"
+            )
+        return said
+
     def cycle_sent(self, arbitration_id: int, t: float) -> None:
         if arbitration_id == self._sync_id:
             self.syncs.synced(t)
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
+        self._torque = torque
         return [self._rpdo(_ENABLE_OPERATION, torque)]
 
     def shutdown(self) -> list[Frame]:
@@ -374,6 +428,12 @@ class CiA402Profile(DriveProfile):
         name = self.db.names.get(msg.arbitration_id)
         if name == "TPDO1":
             return self._tpdo(msg.data, float(msg.timestamp))
+        if name == "EMCY":
+            v = self.db.decode(name, msg.data)
+            code = int(v["ErrorCode"])
+            said = emcy_said(code, int(v["ErrorRegister"]), self.db.emcy_codes)
+            self.emcy.append(said)
+            return None
         if name == "Heartbeat" and msg.data:
             self._since_heartbeat = 0
             nmt = msg.data[0] & 0x7F
@@ -408,11 +468,19 @@ class CiA402Profile(DriveProfile):
             )
         state = state_of(statusword)
         said = f"statusword 0x{statusword:04X} ({state})"
+        if statusword & WARNING:
+            self.warnings += 1
         if state in (CiA402State.FAULT, CiA402State.FAULT_REACTION_ACTIVE):
+            if self.emcy and not self._resetting:  # why, where the drive said
+                said += f"; it sent {self.emcy[-1]}"
             return self._fault(state, said)
         self._resetting = False
         if state == CiA402State.OPERATION_ENABLED:
-            if statusword & FOLLOWS_TARGET:
+            clipping = self.max_torque is not None and abs(self._torque) > self.max_torque
+            if statusword & FOLLOWS_TARGET or (clipping and not self._starting):
+                # bit 12 clears where 0x6072 clips the target (Synapticon): the torque
+                # actual value says how much, as saturation
+                self.clipped += not statusword & FOLLOWS_TARGET
                 self._starting = False
                 return Position(
                     position * self.q,
@@ -462,11 +530,11 @@ class CiA402Profile(DriveProfile):
 
     def receive_ids(self) -> list[int]:
         ids = self.db.ids
-        return [ids["TPDO1"], ids["Heartbeat"], self.db.sdo_response]
+        return [ids["TPDO1"], ids["Heartbeat"], ids["EMCY"], self.db.sdo_response]
 
     def send_ids(self) -> list[int]:
         ids = self.db.ids
-        return [ids["RPDO1"], ids["SYNC"], ids["NMT"], self.db.sdo_request]
+        return [ids["RPDO1"], ids["SYNC"], ids["NMT"], ids["MasterHeartbeat"], self.db.sdo_request]
 
     def check_torque_limit(self, limit: float) -> None:
         if self.rated is not None and limit > 32.767 * self.rated:
