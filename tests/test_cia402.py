@@ -721,3 +721,18 @@ def test_what_the_eds_says_of_scaling_and_timing_is_held_to(
         virtual_buses, f"cia-{section}", CiA402Quirks(eds=eds), cia402={"eds": eds}, rate_hz=rate
     )
     assert summary.error == f"CiA 402 node 5: {said}"
+
+
+def test_the_rpdos_answer_each_sync_within_the_drives_sync_window(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """The set-up writes the sync window 0x1007 (0.8 of the period); on its own clock the
+    loop opens each period with the SYNC and answers within it, as a CANopen master does.
+    The emulated drive drops an RPDO that comes after the window: the loop used to send its
+    RPDO just before the next SYNC, a period after the last, so every one came too late."""
+    summary, node = realtime_cia402(virtual_buses, "cia-window", lambda node, msg: False, 1000.0)
+    assert summary.error is None, summary.error
+    side: Any = node.side
+    assert side.node.sdo[p.SYNC_WINDOW].raw == 800  # µs, at 1 kHz
+    # a stall of this shared host makes a late one now and then; before, all were
+    assert side.late_rpdos <= 0.05 * summary.ticks, (side.late_rpdos, summary.ticks)

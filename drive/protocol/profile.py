@@ -206,6 +206,11 @@ class DriveProfile(ABC):
         after each tick's commands, and between frames while the loop waits to start or stop."""
         return []
 
+    #: where the loop runs on its own clock, the cycle frames open each period and the
+    #: commands answer within this share of it (CiA 402: the SYNC, then the RPDOs within
+    #: the drive's sync window 0x1007); 0: the commands go out first, the cycle after them
+    cycle_window: float = 0.0
+
     def periodic(self) -> list[tuple[int, Frame]]:
         """Frames the bus needs every so many periods, as (periods, frame), alongside the
         cycle frames (CiA 402: the controller's own heartbeat, which the drive consumes)."""

@@ -264,6 +264,8 @@ class _Node:
             raise self.fail(str(exc)) from None
         if self.has(p.COMMUNICATION_CYCLE):
             self.write(p.COMMUNICATION_CYCLE, round(dt * 1e6))
+        if self.has(p.SYNC_WINDOW):  # the loop's RPDOs go out within it, after each SYNC
+            self.write(p.SYNC_WINDOW, round(p.SYNC_WINDOW_SHARE * dt * 1e6))
         self.write(p.INTERPOLATION_PERIOD, value, 1)
         self.write(p.INTERPOLATION_PERIOD, index, 2)
 

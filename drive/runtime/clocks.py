@@ -5,7 +5,10 @@
   time is the drive's: the wait is bounded by the feedback timeout.
 - :class:`LocalClock`: a tick at each period of the monotonic clock (absolute deadlines,
   sleep then spin); the axes with a fresh position are answered, the others hold their
-  last command, and an axis silent for the feedback timeout stops the run.  Positions are
+  last command, and an axis silent for the feedback timeout stops the run.  Where the bus
+  has cycle frames that open the period (CiA 402's SYNC), they go out at the deadline, and
+  the tick follows as soon as every axis answered them, or at the end of the window in
+  which the drive takes commands (0x1007).  Positions are
   placed at their drive sample by the profile, whatever the clock: from the frame's count,
   the SYNCs sent, or the drive's cadence (:mod:`drive.protocol.drivetime`).
 """
@@ -43,6 +46,15 @@ def _late_look(loop: ControlLoop) -> bool:
         if loop.every_axis_awaits_answer() or not loop.receive(0.0):
             break
     return loop.every_axis_awaits_answer()
+
+
+def _answered_since(loop: ControlLoop, t_ns: int) -> bool:
+    """Whether every axis has a fresh position that came after ``t_ns`` (the SYNC it
+    answers), not one of the period before (which came after that period's tick)."""
+    for axis in loop.axes:  # noqa: SIM110  # not all() of a generator: a few times a tick
+        if not axis.awaiting_answer or axis.t_rx < t_ns:
+            return False
+    return True
 
 
 class DriveClock:
@@ -111,6 +123,8 @@ class LocalClock:
         silent = {axis.name: 0 for axis in loop.axes}
         start = clock.ns()
         dt_ns = loop.dt_ns
+        first = loop.cycle_first = bool(loop.cycle_window)
+        window_ns = round(loop.cycle_window * dt_ns)
         k = 0
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             deadline = start + k * dt_ns
@@ -118,6 +132,11 @@ class LocalClock:
             loop.stats.jitter_ns.add(woke - deadline)
             late = woke - deadline
             loop.drain()
+            if first:  # the period opens with the SYNC; its answers are waited for, in the window
+                loop.send_cycle()
+                close = loop.cycle_at + window_ns
+                while not _answered_since(loop, loop.cycle_at) and (now := clock.ns()) < close:
+                    loop.receive((close - now) * 1e-9)
             for axis in loop.axes:
                 silent[axis.name] = 0 if axis.awaiting_answer else silent[axis.name] + 1
                 if silent[axis.name] > self.limit:

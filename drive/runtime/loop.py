@@ -66,6 +66,13 @@ class ControlLoop:
         # and those every so many periods (a controller's heartbeat), with them
         self.periodic = list(dict.fromkeys(f for axis in axes for f in axis.profile.periodic()))
         self._cycles = 0
+        # on its own clock, the loop opens each period with the cycle frames and answers
+        # within this share of it (LocalClock sets cycle_first); 0: commands, then the cycle
+        windows = [a.profile.cycle_window for a in axes if a.profile.cycle_window]
+        self.cycle_window = min(windows) if self.cycle and windows else 0.0
+        self.cycle_first = False
+        self.cycle_at = 0  # when send_cycle() last sent them (monotonic ns)
+        self.late_for_window = 0  # ticks whose commands went out after that window
         self._profiles = [axis.profile for axis in axes]
         self._extended = any(p.extended for p in self._profiles)  # 29-bit ids are ours too
         self._polled = [p for p in self._profiles if p.polls]
@@ -229,7 +236,8 @@ class ControlLoop:
         for arb, data in self.feeding:
             self.port.send(arb, data)
         self._send_cycle()
-        self._next_cycle = self.clock.ns() + self.dt_ns
+        self.cycle_at = self.clock.ns()
+        self._next_cycle = self.cycle_at + self.dt_ns
 
     def _send_cycle(self) -> None:
         """The cycle frames, each stamp told to the profiles (a SYNC counts the drive's time)."""
@@ -277,13 +285,15 @@ class ControlLoop:
             if self._polled:  # replies to each frame: told apart by their time
                 for profile in self._polled:
                     profile.stamp(t)
-            if self.cycle:
+            if self.cycle and not self.cycle_first:
                 self._send_cycle()
         finally:  # a command may have gone out before a send failed: its record is kept
             for axis in self.axes:
                 if axis.command_unrecorded:
                     axis.keep()
         sent = ns()
+        if self.cycle_first and frames and sent - self.cycle_at > self.cycle_window * self.dt_ns:
+            self.late_for_window += 1
         st = self.stats
         st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
         st.latency_ns.add(sent - t_in)

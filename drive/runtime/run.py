@@ -144,6 +144,11 @@ def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummar
     out = summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
     several = len(loop.axes) > 1
     out.notes += [f"{a.name}: {n}" if several else n for a in loop.axes for n in a.profile.notes()]
+    if loop.late_for_window:
+        out.notes.append(
+            f"{loop.late_for_window} ticks' commands went out later than {loop.cycle_window:g} of the "
+            "period after the SYNC, outside the drive's sync window 0x1007: it held its last command"
+        )
     return out
 
 

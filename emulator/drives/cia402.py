@@ -112,6 +112,7 @@ class CiA402Side(DriveSide):
         self._last_sync: float | None = None  # when the last SYNC came, since NMT start
         self._last_master: float | None = None  # when the controller's heartbeat last came
         self.late_rpdos = 0  # dropped: after the sync window 0x1007
+        self.timed = False  # run in real time: the window is timed (lockstep has no time)
 
     # --- the object dictionary -----------------------------------------------------------
 
@@ -192,7 +193,7 @@ class CiA402Side(DriveSide):
             return None
         if name != "RPDO1" or not self.operational or not self.rpdo.enabled:
             return None
-        window = self._object(p.SYNC_WINDOW) if self._has(p.SYNC_WINDOW) else 0
+        window = self._object(p.SYNC_WINDOW) if self.timed and self._has(p.SYNC_WINDOW) else 0
         if window and self._last_sync is not None and self.now() - self._last_sync > window * 1e-6:
             self.late_rpdos += 1  # CiA 301: a synchronous RPDO after the window is not taken
             return None

@@ -118,6 +118,7 @@ class DriveNode:
         self._status_at_once = self.side.status_on_change or settings.mode == "lockstep"
         if self.side.watches:  # its own clock, for what it watches
             self.side.now = lambda: clock.ns() * 1e-9
+            self.side.timed = settings.mode == "realtime"
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None

@@ -20,6 +20,7 @@ loop's rate, resets a fault with retries when asked to, and consumes the heartbe
 from __future__ import annotations
 
 import math
+from collections import deque
 from enum import IntEnum
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,7 @@ WARNING = 0x0080  # statusword bit 7: a warning, the drive still runs
 MAX_TORQUE = 0x6072  # per mille of the rated torque
 GEAR_RATIO = 0x6091  # sub 1 motor, sub 2 shaft revolutions
 SYNC_WINDOW = 0x1007  # µs after a SYNC in which a synchronous RPDO is taken
+SYNC_WINDOW_SHARE = 0.8  # of the period: the window the set-up writes, the loop answers within
 
 # read on every tick: a module name costs less than the enum's attribute
 _ENABLE_OPERATION = CiA402Command.ENABLE_OPERATION
@@ -282,6 +284,7 @@ class CiA402Profile(DriveProfile):
 
     name = "cia402"
     answers = True
+    cycle_window = SYNC_WINDOW_SHARE  # the RPDOs go out within 0x1007 after the SYNC
     # a TPDO1 reports 0x6077 of the sample that ended at its SYNC: the command taken at the
     # SYNC before, or (a drive that applies one SYNC later) the one before it; more where a
     # gateway delays the drive's frames (cia402.torque_actual_among)
@@ -331,7 +334,7 @@ class CiA402Profile(DriveProfile):
         self._sync = self.db.encode("SYNC", {})
         self._sync_id = self._sync[0]
         self.max_torque: float | None = None  # N m, of 0x6072 (max torque), read at set-up
-        self._torque = 0.0  # of the last command
+        self._torques: deque[float] = deque(maxlen=torque_actual_among)  # the last commands
         self.emcy: list[str] = []  # each EMCY received, as said
         self.warnings = 0  # TPDO1s with the warning bit (statusword bit 7) set
         self.clipped = 0  # TPDO1s with bit 12 clear under a command beyond 0x6072
@@ -406,7 +409,7 @@ class CiA402Profile(DriveProfile):
             self.syncs.synced(t)
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
-        self._torque = torque
+        self._torques.append(torque)
         return [self._rpdo(_ENABLE_OPERATION, torque)]
 
     def shutdown(self) -> list[Frame]:
@@ -476,11 +479,11 @@ class CiA402Profile(DriveProfile):
             return self._fault(state, said)
         self._resetting = False
         if state == CiA402State.OPERATION_ENABLED:
-            clipping = self.max_torque is not None and abs(self._torque) > self.max_torque
-            if statusword & FOLLOWS_TARGET or (clipping and not self._starting):
+            follows = statusword & FOLLOWS_TARGET
+            if follows or (not self._starting and self._clipping()):
                 # bit 12 clears where 0x6072 clips the target (Synapticon): the torque
                 # actual value says how much, as saturation
-                self.clipped += not statusword & FOLLOWS_TARGET
+                self.clipped += not follows
                 self._starting = False
                 return Position(
                     position * self.q,
@@ -497,6 +500,11 @@ class CiA402Profile(DriveProfile):
             if state in TOWARDS_ENABLED:
                 self._out.append(self._rpdo(TOWARDS_ENABLED[state], 0.0))
         return State(DriveState.DISABLED, detail=said)
+
+    def _clipping(self) -> bool:
+        """Whether one of the commands the drive may be applying is beyond 0x6072."""
+        most = self.max_torque
+        return most is not None and any(abs(t) > most for t in self._torques)
 
     def _fault(self, state: CiA402State, said: str) -> State | None:
         """The fault as the loop should see it; ``None`` while a reset is under way (the
