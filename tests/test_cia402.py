@@ -736,3 +736,99 @@ def test_the_rpdos_answer_each_sync_within_the_drives_sync_window(
     assert side.node.sdo[p.SYNC_WINDOW].raw == 800  # µs, at 1 kHz
     # a stall of this shared host makes a late one now and then; before, all were
     assert side.late_rpdos <= 0.05 * summary.ticks, (side.late_rpdos, summary.ticks)
+
+
+def eds_adding(path: Path, index: int, text: str) -> Path:
+    """The shipped EDS with object ``index`` added, its sections ``text``."""
+    eds = p.CIA402_EDS.read_text()
+    count = int(re.search(r"\[OptionalObjects\]\nSupportedObjects=(\d+)", eds).group(1))  # type: ignore[union-attr]
+    eds = eds.replace(
+        f"[OptionalObjects]\nSupportedObjects={count}\n",
+        f"[OptionalObjects]\nSupportedObjects={count + 1}\n{count + 1}=0x{index:04X}\n",
+    )
+    path.write_text(eds.replace("[6502]\n", text.strip() + "\n\n[6502]\n"))
+    return path
+
+
+LIMITS = """
+[607D]
+ParameterName=Software position limit
+ObjectType=0x8
+SubNumber=3
+
+[607Dsub0]
+ParameterName=Highest sub-index supported
+ObjectType=0x7
+DataType=0x0005
+AccessType=const
+DefaultValue=2
+PDOMapping=0
+
+[607Dsub1]
+ParameterName=Min position limit
+ObjectType=0x7
+DataType=0x0004
+AccessType=rw
+DefaultValue=-65536
+PDOMapping=0
+
+[607Dsub2]
+ParameterName=Max position limit
+ObjectType=0x7
+DataType=0x0004
+AccessType=rw
+DefaultValue=65536
+PDOMapping=0
+"""
+
+
+def test_a_software_position_limit_must_hold_the_envelopes_window(
+    virtual_buses: Callable[[str], can.BusABC], tmp_path: Path
+) -> None:
+    """0x607D [-65536, 65536] increments is +-2 pi rad at 16 bits: the drive quick-stops
+    beyond it in torque mode too, with no reason on the bus; the set-up names it."""
+    eds = str(eds_adding(tmp_path / "limits.eds", 0x607D, LIMITS))
+    summary, _, _ = run(virtual_buses, "cia-limit", CiA402Quirks(eds=eds), cia402={"eds": eds})
+    assert summary.error == (
+        "CiA 402 node 5: 0x607D (software position limit) is [-65536, 65536] increments ([-6.28319, "
+        "6.28319] rad), beyond which the drive quick-stops, in torque mode too: set "
+        "controller.envelope.window within it (none is set)"
+    )
+    inside = {"controller": {"k1": 3.0, "envelope": {"window": [-6.0, 6.0]}}}
+    summary, _, _ = run(virtual_buses, "cia-limit-in", CiA402Quirks(eds=eds), cia402={"eds": eds}, **inside)
+    assert summary.error is None, summary.error
+
+
+def test_0x607e_is_named_for_a_wrong_direction_where_the_eds_says_it_covers_the_torque(
+    tmp_path: Path,
+) -> None:
+    """Mitsubishi MR-J5 and SMC LECSN-T: 0x607E bit 5 is the torque polarity; the generic
+    drive's EDS says nothing of it, and there 0x607E is no fix (csp/csv only)."""
+    from types import SimpleNamespace
+
+    from drive.base.timesource import SYSTEM
+    from drive.runtime.canopen_setup import _Node
+    from drive.settings.controller import load_settings
+
+    polarity = """
+[607E]
+ParameterName=Polarity
+ObjectType=0x7
+DataType=0x0005
+AccessType=rw
+DefaultValue=0
+PDOMapping=0
+Description=bit 5: torque polarity
+"""
+    settings = load_settings(None, {"profile": "cia402", "node_id": NODE})
+    for eds, said in (
+        (
+            eds_adding(tmp_path / "polarity.eds", 0x607E, polarity),
+            "0x607E (polarity): its EDS says 'Polarity bit 5: torque polarity'",
+        ),
+        (p.CIA402_EDS, "0x607E covers csp/csv only"),
+    ):
+        profile = CiA402Profile(NODE, RATED, 16)
+        drive = SimpleNamespace(object_dictionary=canopen.import_od(str(eds), NODE))
+        _Node(drive, profile, settings, SYSTEM).read_limits()
+        assert said in profile.direction_fix

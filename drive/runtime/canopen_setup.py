@@ -304,6 +304,7 @@ class _Node:
         self.profile.set_rated(rated)
         if self.has(p.MAX_TORQUE):  # where the drive clips the target (statusword bit 12 clear)
             self.profile.max_torque = self.read(p.MAX_TORQUE) * self.profile.step
+        self.read_limits()
         if self.has(p.GEAR_RATIO):  # some drives scale 0x6064 by it (SMC): the loop counts the encoder
             motor, shaft = self.read(p.GEAR_RATIO, 1), self.read(p.GEAR_RATIO, 2)
             if motor != shaft:
@@ -322,6 +323,36 @@ class _Node:
                     f"0x608F (position encoder resolution) reads {increments} increments per {revolutions} "
                     f"revolution(s), but encoder_bits: {s.encoder_bits} means {expected}: {hint}"
                 )
+
+    def read_limits(self) -> None:
+        """0x607D, where the drive quick-stops in torque mode too (Danfoss, Novanta): the
+        envelope's window must lie within it; 0x607E, where its EDS says it covers the
+        torque (Mitsubishi MR-J5, SMC), is where a wrong direction is put right."""
+        if self.has(p.POLARITY):
+            od = self.node.object_dictionary[p.POLARITY]
+            said = f"{od.name} {od.description}".strip()
+            if "torque" in said.lower():
+                self.profile.direction_fix = f"0x607E (polarity): its EDS says {said!r}"
+        if not self.has(p.POSITION_LIMIT):
+            return
+        low, high = self.read(p.POSITION_LIMIT, 1), self.read(p.POSITION_LIMIT, 2)
+        if low == high == 0:
+            return
+        q = self.profile.q
+        self.profile.limits = (low * q, high * q)
+        axes = self.settings.axis_list()
+        index = next(i for i, a in enumerate(axes) if a.node_id == self.id)
+        envelope = axes[index].controller.envelope
+        key = "controller" if self.settings.axes is None else f"axes[{index}].controller"
+        window = envelope.window
+        inside = window is not None and low * q <= window[0] < window[1] <= high * q
+        if not inside:
+            said = "none is set" if window is None else f"it is {window}"
+            raise self.fail(
+                f"0x607D (software position limit) is [{low}, {high}] increments ([{low * q:.6g}, "
+                f"{high * q:.6g}] rad), beyond which the drive quick-stops, in torque mode too: "
+                f"set {key}.envelope.window within it ({said})"
+            )
 
     def set_heartbeat(self) -> None:
         c = self.settings.cia402

@@ -58,6 +58,8 @@ EMCY = {
     FaultCode.SECOND_SENDER: (0x8200, 0x11),
 }
 GENERIC = (0x1000, 0x01)
+EVENT_DRIVEN = 254  # transmission types 254 and 255: a TPDO goes out on a change
+QUICK_STOP_OPTION = 0x605A  # 0 to 4: then switch on disabled; 5 to 8: stay in quick stop active
 
 
 class CiA402Side(DriveSide):
@@ -113,6 +115,7 @@ class CiA402Side(DriveSide):
         self._last_master: float | None = None  # when the controller's heartbeat last came
         self.late_rpdos = 0  # dropped: after the sync window 0x1007
         self.timed = False  # run in real time: the window is timed (lockstep has no time)
+        self._event_sent = 0.0  # when an event-driven TPDO1 last went out
 
     # --- the object dictionary -----------------------------------------------------------
 
@@ -135,9 +138,7 @@ class CiA402Side(DriveSide):
         if index == p.STATUSWORD_OBJECT:
             return self.statusword()
         if index == p.MODES_DISPLAY:
-            asked, at = self._mode_asked
-            if asked != self.mode and self.now() - at >= self.quirks.mode_switch_ms * 1e-3:
-                self._set_mode(asked)
+            self._settle_mode()
             return self.mode
         if index == p.SUPPORTED_MODES and self.quirks.refuse_cst:
             return int(od.default) & ~p.CST_SUPPORTED
@@ -152,6 +153,12 @@ class CiA402Side(DriveSide):
         elif index == p.HEARTBEAT_TIME:
             self.heartbeat_ms = int(od.decode_raw(data))
 
+    def _settle_mode(self) -> None:
+        """The mode 0x6060 asked for, once the drive took its time to switch to it."""
+        asked, at = self._mode_asked
+        if asked != self.mode and self.now() - at >= self.quirks.mode_switch_ms * 1e-3:
+            self._set_mode(asked)
+
     def _set_mode(self, mode: int) -> None:
         if mode == p.CST and self.quirks.refuse_cst:
             return
@@ -160,8 +167,26 @@ class CiA402Side(DriveSide):
     # --- frames ------------------------------------------------------------------------
 
     def outbox(self) -> list[Frame]:
+        if self.quirks.mode_switch_ms:
+            self._settle_mode()
+        tpdo = self.tpdo
+        if self.operational and tpdo is not None and tpdo.enabled and tpdo.trans_type >= EVENT_DRIVEN:
+            self._event_tpdo()  # an event-driven TPDO1 goes out as its objects change
         out, self._bus.frames = self._bus.frames, []
         return out
+
+    def _event_tpdo(self) -> None:
+        self.values[p.STATUSWORD_OBJECT] = self.statusword()
+        self.values[p.MODES_DISPLAY] = self.mode
+        for var in self.tpdo.map:
+            var.raw = self.values.get(var.index, 0)
+        data = bytes(self.tpdo.data)
+        now = self.now()
+        timer = self.tpdo.event_timer or 0  # ms: sent then too, changed or not (CiA 301)
+        if data != self._last_tpdo or (timer and now - self._event_sent >= timer * 1e-3):
+            self._last_tpdo = data
+            self._event_sent = now
+            self._bus.frames.append((self.tpdo.cob_id, data))
 
     def _nmt_changed(self) -> Action:
         operational = self.node.nmt.state == "OPERATIONAL"
@@ -208,6 +233,8 @@ class CiA402Side(DriveSide):
             self._set_mode(self.values[p.MODES_OF_OPERATION])
         before = self.state
         after = p.TRANSITIONS.get((before, p.command_of(self.controlword, previous)), before)
+        if after == S.QUICK_STOP_ACTIVE and self._quick_stop_ends():
+            after = S.SWITCH_ON_DISABLED  # it stopped (at once here), then left quick stop
         self.state = after
         if after == S.OPERATION_ENABLED and before != after:
             return Action(Act.ENABLE, 0.0, None)
@@ -222,6 +249,11 @@ class CiA402Side(DriveSide):
             self.clipping = abs(target) > most
             return Action(Act.TORQUE, max(-most, min(most, target)) * self.step, None)
         return Action(Act.OTHER, 0.0, None)
+
+    def _quick_stop_ends(self) -> bool:
+        """Whether a quick stop ends in switch on disabled (0x605A 0 to 4), not in quick
+        stop active (5 to 8), as CiA 402 has it; without the object, the former."""
+        return not self._has(QUICK_STOP_OPTION) or self._object(QUICK_STOP_OPTION) <= 4
 
     def _consumed_id(self) -> int:
         """The heartbeat 0x1016 watches (0x700 + its producer), 0 if none."""

@@ -116,6 +116,7 @@ class DriveNode:
         # a drive with its own timers (ODrive) says a new state in its next status, not at once
         # (but in lockstep, where its timers stand while the controller waits for that state)
         self._status_at_once = self.side.status_on_change or settings.mode == "lockstep"
+        self._timed = settings.mode == "realtime"
         if self.side.watches:  # its own clock, for what it watches
             self.side.now = lambda: clock.ns() * 1e-9
             self.side.timed = settings.mode == "realtime"
@@ -235,8 +236,9 @@ class DriveNode:
             return False
         what, value, answered = action.what, action.torque, action.answers
         if what is SYNC:
-            # one sample: the plant moves only under a command taken since the last SYNC
-            if self.state == ENABLED and self._commanded:
+            # one sample: in lockstep the plant moves only under a command taken since the
+            # last SYNC; in real time at each SYNC, under what the drive holds
+            if self.state == ENABLED and (self._commanded or self._timed):
                 self._commanded = False
                 self.advance()
             else:

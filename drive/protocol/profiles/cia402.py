@@ -132,6 +132,8 @@ FOLLOWS_TARGET = 0x1000
 WARNING = 0x0080  # statusword bit 7: a warning, the drive still runs
 MAX_TORQUE = 0x6072  # per mille of the rated torque
 GEAR_RATIO = 0x6091  # sub 1 motor, sub 2 shaft revolutions
+POSITION_LIMIT = 0x607D  # software position limit: sub 1 min, sub 2 max, increments (0, 0: none)
+POLARITY = 0x607E
 SYNC_WINDOW = 0x1007  # µs after a SYNC in which a synchronous RPDO is taken
 SYNC_WINDOW_SHARE = 0.8  # of the period: the window the set-up writes, the loop answers within
 
@@ -338,6 +340,7 @@ class CiA402Profile(DriveProfile):
         self.emcy: list[str] = []  # each EMCY received, as said
         self.warnings = 0  # TPDO1s with the warning bit (statusword bit 7) set
         self.clipped = 0  # TPDO1s with bit 12 clear under a command beyond 0x6072
+        self.limits: tuple[float, float] | None = None  # rad, of 0x607D, read at set-up
         self.syncs = SyncGrid()
         self._sample = -1  # of the last TPDO1 placed
         # the per-tick PDOs, compiled from the DBC and checked against cantools
