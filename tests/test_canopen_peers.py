@@ -17,8 +17,8 @@ from canopen.profiles.p402 import BaseNode402
 
 from drive.protocol.codec import Codec
 from drive.protocol.profiles import cia402 as p
+from drive.protocol.states import FaultCode
 from drive.settings.emulator import CiA402Quirks, EmulatorSettings
-from drive.settings.faults import FaultSettings
 from emulator.drives.node import DriveNode
 
 NODE = 5
@@ -52,7 +52,7 @@ class Peer:
         self.node.tpdo.read()
         self.node.tpdo[1].event_timer = 50
         self.node.tpdo[1].save()
-        self.node.nmt.state = "OPERATIONAL"
+        self.node.nmt.send_command(0x01)  # NMT start, as its nmt.state = "OPERATIONAL" sends
         self.network.sync.start(0.001)
         self.node.setup_402_state_machine()
 
@@ -62,6 +62,13 @@ class Peer:
         self.drive.stop.set()
         self.thread.join(timeout=5)
         self.drive.bus.shutdown()
+
+
+def walk(master: Any, to: str) -> None:
+    """BaseNode402's ``state`` setter: it walks the drive there by controlword, waiting as
+    it does (0.4 s a step, 0.8 s in all), or raises RuntimeError.  (Called by name: the
+    compiled build's own classes have a method ``state``, and a test sets none.)"""
+    BaseNode402.state.fset(master, to)
 
 
 @pytest.fixture
@@ -84,16 +91,22 @@ def test_its_master_switches_the_mode_within_its_timeout_and_enables_the_drive(p
     node = peer.node
     node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
     assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"
-    node.state = "OPERATION ENABLED"
+    walk(node, "OPERATION ENABLED")
     assert node.state == "OPERATION ENABLED"
     assert peer.drive.state == "Enabled"
 
 
 def test_its_emcy_consumer_reads_the_drives_fault_and_its_reset(peers: Any) -> None:
-    peer = peers("peer-emcy", faults=FaultSettings(drive_fault=True, start_s=0.5))  # once enabled
+    peer = peers("peer-emcy")
     node = peer.node
     node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
-    node.state = "OPERATION ENABLED"
+    walk(node, "OPERATION ENABLED")
+
+    def fault(drive: DriveNode) -> None:  # the drive's own fault, at its next sample
+        drive.on_sample = None
+        drive._to_fault(FaultCode.INJECTED)
+
+    peer.drive.on_sample = fault
     emcy = node.emcy.wait(0x1000, timeout=5.0)
     assert emcy is not None and emcy.register == 0x01
     node.check_statusword()
@@ -113,9 +126,9 @@ def test_a_quick_stop_ends_as_0x605a_says(peers: Any, tmp_path: Path, code: int,
     peer = peers(f"peer-qs-{code}", cia402=CiA402Quirks(eds=eds))
     node = peer.node
     node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
-    node.state = "OPERATION ENABLED"
+    walk(node, "OPERATION ENABLED")
     try:
-        node.state = "QUICK STOP ACTIVE"
+        walk(node, "QUICK STOP ACTIVE")
     except RuntimeError:  # its master times out where the drive went on to switch on disabled
         assert code <= 4
     node.check_statusword()

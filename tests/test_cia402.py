@@ -832,3 +832,15 @@ Description=bit 5: torque polarity
         drive = SimpleNamespace(object_dictionary=canopen.import_od(str(eds), NODE))
         _Node(drive, profile, settings, SYSTEM).read_limits()
         assert said in profile.direction_fix
+
+
+def test_the_warning_bit_is_counted_and_said() -> None:
+    profile = CiA402Profile(NODE, RATED, 16)
+    profile.syncs.synced(0.0)
+    tpdo = can.Message(
+        arbitration_id=0x185, data=struct.pack("<HiH", 0x1237 | 0x0080, 0, 0), is_extended_id=False
+    )
+    tpdo.timestamp = 0.0005
+    event = profile.handle(tpdo)
+    assert isinstance(event, Position) and event.state == State("Enabled", applied_torque=0.0)
+    assert profile.notes() == ["the drive set its warning bit (statusword bit 7) in 1 TPDO1s"]

@@ -697,3 +697,24 @@ def test_drive_clear_fault_clears_a_latched_odrive(virtual_buses: Callable[[str]
         thread.join(timeout=5)
     assert still == []
     assert node.state == "Disabled"
+
+
+def test_a_0_6_odrive_that_sends_no_get_torques_is_named_in_the_notes(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """Get_Torques is off from the factory: the run goes on, and says what it could not check."""
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        "odrive-no-torques",
+        [
+            EmulatorSettings(
+                mode="lockstep", profile="odrive", node_id=NODE, odrive=ODriveQuirks(torques_msg_rate_ms=None)
+            )
+        ],
+        {"profile": "odrive", "node_id": NODE, "duration_s": 0.2},
+    )
+    assert summary.error is None, summary.error
+    assert summary.notes == [
+        "no Get_Torques came (off from the factory), so the torque the drive applied was not held to "
+        f"the commands: set config.can.torques_msg_rate_ms = 10 on the ODrive axis of node_id {NODE}"
+    ]

@@ -295,9 +295,9 @@ class DriveSettings(SharedDriveSettings):
     def rules(self) -> None:
         """The node id, or each axis's (distinct), within what the profile can address."""
         if self.axes is None:
-            check_node_id(self.profile, self.node_id)
+            check_node_id(self.profile, self.node_id, firmware=self.firmware)
         else:
-            check_node_ids(self.profile, [a.node_id for a in self.axes])
+            check_node_ids(self.profile, [a.node_id for a in self.axes], firmware=self.firmware)
         check_mit(self.profile, self.mit, [a.node_id for a in self.axis_list()])
         c = self.cia402
         if self.profile == "cia402" and c.master_node_id in [a.node_id for a in self.axis_list()]:

@@ -211,9 +211,11 @@ class EmulatorSettings(SharedDriveSettings, PlantFields):
     def rules(self) -> None:
         """Node ids the profile can address (distinct drives), and one bus: served, or configured."""
         if self.axes is None:
-            check_node_id(self.profile, self.node_id)
+            check_node_id(self.profile, self.node_id, firmware=self.firmware)
         else:
-            check_node_ids(self.profile, [a.node_id for a in self.axes], what="drives")
+            check_node_ids(
+                self.profile, [a.node_id for a in self.axes], what="drives", firmware=self.firmware
+            )
         check_mit(
             self.profile, self.mit, [self.node_id] if self.axes is None else [a.node_id for a in self.axes]
         )

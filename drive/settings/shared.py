@@ -122,19 +122,25 @@ def check_mit(profile: str, settings: MitSettings, node_ids: list[int]) -> None:
             settings.codec(node_id)
 
 
-def check_node_id(profile: str, node_id: int, key: str = "node_id") -> None:
+def check_node_id(profile: str, node_id: int, key: str = "node_id", firmware: str = "0.6") -> None:
     if profile in NODE_IDS:
         low, high = NODE_IDS[profile]
         if not low <= node_id <= high:
             raise FieldError(
                 key, f"expected a number from {low} to {high} for profile {profile}, got {node_id}"
             )
+    if profile == "odrive" and firmware != "0.5.6" and node_id == odrive.UNADDRESSED:
+        raise FieldError(
+            key,
+            f"{node_id} is the id of an axis with no node id on ODrive firmware {firmware} (address "
+            f"discovery): expected 0 to {odrive.UNADDRESSED - 1}",
+        )
 
 
-def check_node_ids(profile: str, node_ids: list[int], what: str = "axes") -> None:
+def check_node_ids(profile: str, node_ids: list[int], what: str = "axes", firmware: str = "0.6") -> None:
     """Several axes on one bus need distinct node ids, and a profile that has them."""
     for i, node_id in enumerate(node_ids):
-        check_node_id(profile, node_id, f"axes[{i}].node_id")
+        check_node_id(profile, node_id, f"axes[{i}].node_id", firmware)
     if not node_ids or len(set(node_ids)) != len(node_ids):
         raise FieldError("axes", f"expected distinct node ids, got {node_ids}")
     if profile == "builtin" and len(node_ids) > 1:

@@ -146,6 +146,7 @@ class ODriveProfile(DriveProfile):
         self._node_id = node_id
         self._starting = False  # between the start-up's frames and closed loop
         self._out: list[Frame] = []
+        self.torques_seen = 0  # Get_Torques received
 
     @property
     def answers(self) -> bool:  # type: ignore[override]  # only while starting
@@ -198,12 +199,22 @@ class ODriveProfile(DriveProfile):
         if name == "Heartbeat":
             return self._heartbeat(self.db.decode(name, msg.data))
         if name == "Get_Torques" and self._torques is not None:
+            self.torques_seen += 1
             target = self._torques.decode(msg.data)[0]
             if not math.isfinite(target):
                 raise FrameError(f"Get_Torques: torque target {target} is not finite")
             # the heartbeat says the state; this says the torque the controller used
             return None if self._state is None else State(self._state, applied_torque=target)
         return None
+
+    def notes(self) -> list[str]:
+        if self._torques is None or self.torques_seen:
+            return []
+        return [
+            "no Get_Torques came (off from the factory), so the torque the drive applied was not held "
+            f"to the commands: set config.can.torques_msg_rate_ms = 10 on the ODrive axis of node_id "
+            f"{self._node_id}"
+        ]
 
     def _heartbeat(self, v: dict[str, Any]) -> State:
         db = self.db
