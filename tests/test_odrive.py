@@ -16,7 +16,7 @@ from drive.errors import ConfigError, FrameError
 from drive.protocol import busload
 from drive.protocol.codec import Codec
 from drive.protocol.profile import Position, State
-from drive.protocol.profiles.odrive import ODRIVE_DBC, ODriveProfile, odrive_dbc
+from drive.protocol.profiles.odrive import ODRIVE_DBC, ODriveDatabase, ODriveProfile, odrive_dbc
 from drive.protocol.states import DriveState, FaultCode
 from drive.runtime.stats import RunSummary
 from drive.settings.emulator import EmulatorSettings, ODriveQuirks
@@ -718,3 +718,34 @@ def test_a_0_6_odrive_that_sends_no_get_torques_is_named_in_the_notes(
         "no Get_Torques came (off from the factory), so the torque the drive applied was not held to "
         f"the commands: set config.can.torques_msg_rate_ms = 10 on the ODrive axis of node_id {NODE}"
     ]
+
+
+def test_another_tools_mode_change_shows_in_the_setpoint_and_stops_the_run(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """Set_Input_Torque is a feed-forward outside torque control (controller.cpp), so a
+    drive another tool put in velocity control goes on taking our frames; its Get_Torques
+    setpoint is then its own loop's, not ours.  The emulated drive took the frames for
+    nothing: in real time its zero setpoint passed for saturation; in lockstep, where they
+    no longer ended a sample, the run stalled until its feedback timeout."""
+    velocity = ODriveDatabase(NODE).encode(
+        "Set_Controller_Mode",
+        {"Control_Mode": 2, "Input_Mode": 1},  # VELOCITY_CONTROL, PASSTHROUGH
+    )
+
+    def switched(nodes: list[DriveNode]) -> None:
+        def on_sample(node: DriveNode) -> None:
+            if node.sample == 300:
+                node.handle(can.Message(arbitration_id=velocity[0], data=velocity[1], is_extended_id=False))
+
+        nodes[0].on_sample = on_sample
+
+    summary, _ = run_against_nodes(
+        virtual_buses,
+        "odrive-mode-change",
+        [EmulatorSettings(mode="lockstep", profile="odrive", node_id=NODE)],
+        {"profile": "odrive", "node_id": NODE, "duration_s": 1.0, "controller": {"k1": 3.0}},
+        prepare=switched,
+    )
+    assert summary.error is not None and "applied torque is not ours" in summary.error, summary.error
+    assert summary.ticks < 330

@@ -9,6 +9,9 @@
   ``(+-vel_limit - vel) * vel_gain`` and beyond ``vel_limit_tolerance * vel_limit`` the axis
   disarms (0.5.6: CONTROLLER_FAILED, for the controller's OVERSPEED; 0.6:
   VELOCITY_LIMIT_VIOLATION);
+- Set_Input_Torque is kept in any control mode: outside torque control it is the
+  feed-forward of the drive's own loop, played as a velocity loop held at zero speed
+  (``vel_gain``), so a mode another tool sets shows in Get_Torques' setpoint;
 - a remote frame on a Get_* id is answered with that frame;
 - Get_Torques reports the torque setpoint the controller used and the torque measured.
 """
@@ -63,7 +66,8 @@ class ODriveSide(DriveSide):
 
         self.heartbeat_every = every(q.heartbeat_msg_rate_ms)
         self.torques_every = every(q.torques_msg_rate_ms) if "Get_Torques" in self.db.messages else 0
-        self.limits = q.vel_limit is not None
+        self.limits = True  # its own loop, outside torque control; vel_limit, where set
+        self.limited_speed = q.vel_limit is not None
         self.vel_limit = TWO_PI * (q.vel_limit or 0.0)  # rad/s
         self.vel_gain = q.vel_gain / TWO_PI  # N m/(rad/s)
         self.overspeed_at = q.vel_limit_tolerance * self.vel_limit
@@ -91,12 +95,7 @@ class ODriveSide(DriveSide):
             torque = float(v["Input_Torque"])
             if not math.isfinite(torque):
                 raise FrameError(f"Set_Input_Torque: {torque} is not finite")
-            # an ODrive applies torque setpoints only in torque control
-            return (
-                Action(Act.TORQUE, torque, None)
-                if self.control_mode == self.db.torque_control
-                else Action(Act.OTHER, 0.0, None)
-            )
+            return Action(Act.TORQUE, torque, None)  # in another mode, its loop's feed-forward
         if name == "Set_Controller_Mode":
             self.control_mode = int(v["Control_Mode"])
             return Action(Act.OTHER, 0.0, None)
@@ -114,11 +113,14 @@ class ODriveSide(DriveSide):
         return Action(Act.OTHER, 0.0, None)
 
     def limited(self, torque: float, velocity: float) -> float:
-        if abs(velocity) > self.overspeed_at:
+        if self.limited_speed and abs(velocity) > self.overspeed_at:  # in every mode
             self.overspeed = True
             return 0.0
-        self.overspeed = False
         if self.control_mode != self.db.torque_control:
+            # position or velocity control: its own loop, here holding zero speed, with
+            # the torque setpoint as feed-forward (controller.cpp)
+            return torque - self.vel_gain * velocity
+        if not self.limited_speed:
             return torque
         high = (self.vel_limit - velocity) * self.vel_gain
         low = (-self.vel_limit - velocity) * self.vel_gain
