@@ -146,11 +146,9 @@ class ODriveProfile(DriveProfile):
         self._node_id = node_id
         self._starting = False  # between the start-up's frames and closed loop
         self._out: list[Frame] = []
+        # an attribute, not a property: the compiled loop reads it as the base class's
+        self.answers = False  # frames queued for outbox(): only while starting
         self.torques_seen = 0  # Get_Torques received
-
-    @property
-    def answers(self) -> bool:  # type: ignore[override]  # only while starting
-        return bool(self._out)
 
     def startup(self) -> list[Frame]:
         db = self.db
@@ -177,6 +175,7 @@ class ODriveProfile(DriveProfile):
 
     def outbox(self) -> list[Frame]:
         out, self._out = self._out, []
+        self.answers = False
         return out
 
     def command(self, torque: float, sample: int = 0) -> list[Frame]:
@@ -225,6 +224,7 @@ class ODriveProfile(DriveProfile):
             # the axis, not while one commanded it; cleared, then closed loop asked again
             if not self._out:
                 self._out = [*self.clear_fault(), self._closed_loop()]
+                self.answers = True
             self._state = DriveState.DISABLED
             self.waiting_for = "axis state IDLE with WATCHDOG_TIMER_EXPIRED from before (cleared)"
             return State(DriveState.DISABLED, detail=f"axis state {label}, watchdog expired in IDLE")
