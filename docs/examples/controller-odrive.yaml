@@ -22,15 +22,21 @@
 #   odrv0.axis0.config.enable_watchdog = True
 #   odrv0.axis0.config.watchdog_timeout = 0.1           # s without a frame to the axis: IDLE
 #   odrv0.save_configuration()
-# The loop then sends Clear_Errors, Set_Controller_Mode (torque, passthrough), a zero
-# torque and CLOSED_LOOP_CONTROL, with the frame lengths of the official DBC of 0.5.6; any
-# axis state other than CLOSED_LOOP_CONTROL during the run stops it.
+# The loop then sends Set_Controller_Mode (torque, passthrough), a zero torque and
+# CLOSED_LOOP_CONTROL, with the frame lengths of the official DBC of 0.5.6, and a zero
+# torque every tick until the heartbeat says closed loop (the watchdog runs meanwhile); any
+# axis state other than CLOSED_LOOP_CONTROL during the run stops it. 0.5.6 latches its
+# watchdog in IDLE whenever no controller talks to it: the start-up clears that error
+# alone; any other takes drive clear-fault, or clear_faults: true.
+# The drive's vel_limit (2 turn/s from the factory) is odrive.vel_limit below: the envelope
+# keeps under 0.9 of it, since beyond it the drive disarms (OVERSPEED, on by default).
 profile: odrive
 firmware: "0.5.6"
 node_id: 0
 bus: {interface: socketcan, channel: can0, bitrate: 1000000}
 rate_hz: 1000
 clock: drive               # one tick per Get_Encoder_Estimates frame
+odrive: {vel_limit: 2.0}   # turn/s: the drive's controller.config.vel_limit
 telemetry_every: 0         # telemetry ids 0x200-0x202 are ODrive node 16's: keep them off the bus
 duration_s: 20
 controller:
