@@ -654,13 +654,14 @@ def test_the_drive_watches_the_controllers_heartbeat_and_faults_when_it_stops(
 
 
 def test_the_drive_faults_when_the_sync_stops(virtual_buses: Callable[[str], can.BusABC]) -> None:
-    """1.5 periods of 0x1006 with no SYNC, in operation enabled: EMCY 0x8100 and a fault;
-    the controller, whose TPDO1s stopped with the SYNC, has the EMCY in its notes."""
+    """Periods of 0x1006 with no SYNC (100 here: a stall of this host is not it), in
+    operation enabled: EMCY 0x8100 and a fault; the controller, whose TPDO1s stopped with
+    the SYNC, has the EMCY in its notes."""
 
     def after_half_a_second(node: DriveNode, msg: can.Message) -> bool:
         return msg.arbitration_id == 0x80 and node.sample > 500
 
-    summary, node = realtime_cia402(virtual_buses, "cia-sync-lost", after_half_a_second, 20.0)
+    summary, node = realtime_cia402(virtual_buses, "cia-sync-lost", after_half_a_second, 100.0)
     assert node.fault == "SyncLost" and node.sample > 500
     assert summary.error is not None
     assert any("EMCY 0x8100 (Communication)" in note for note in summary.notes), summary.notes

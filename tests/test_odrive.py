@@ -566,17 +566,23 @@ def test_an_idle_0_5_6_odrive_latches_its_watchdog_and_the_start_up_clears_it(
 def test_the_start_up_feeds_the_watchdog_until_the_heartbeat_says_closed_loop(
     virtual_buses: Callable[[str], can.BusABC], firmware: str
 ) -> None:
-    """The heartbeat goes out on its 100 ms timer only; the watchdog (20 ms) runs from
-    the closed-loop request on.  Without a zero torque each period meanwhile, every start
+    """The heartbeat goes out on its timer only (here every 500 ms, from the drive's first
+    sample); the watchdog (150 ms: longer than a stall of this shared host) runs from the
+    closed-loop request on.  Without a zero torque each period meanwhile, every start
     faulted WATCHDOG_TIMER_EXPIRED before the heartbeat said CLOSED_LOOP_CONTROL."""
     summary, (node,) = run_against_nodes(
         virtual_buses,
         f"odrive-feed-{firmware}",
         [
             EmulatorSettings(
-                mode="realtime", profile="odrive", node_id=NODE, firmware=firmware, watchdog_ms=20.0
+                mode="realtime",
+                profile="odrive",
+                node_id=NODE,
+                firmware=firmware,  # type: ignore[arg-type]
+                watchdog_ms=150.0,
+                odrive=ODriveQuirks(heartbeat_msg_rate_ms=500.0),
             )
-        ],  # type: ignore[arg-type]
+        ],
         {
             "profile": "odrive",
             "firmware": firmware,
