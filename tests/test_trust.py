@@ -443,8 +443,14 @@ def test_a_late_report_of_the_applied_torque_is_not_another_senders(
             "duration_s": 1.5,
             "feedback_wait_s": None,
             "controller": {"k1": 3.0, "torque_limit": 20.0},  # never saturated: each command differs
-            # a report may be of any command of the feedback timeout's (3 by default)
-            **({"cia402": {"torque_actual_among": 50}} if drive["profile"] == "cia402" else {}),
+            # a report may be of any command of the feedback timeout's (3 by default), and
+            # its pairing is that loose: the band wider too (0.1 rated by default), else a
+            # loaded host's late ticks tip the window's mean past half of it (CI: +0.08 N m)
+            **(
+                {"cia402": {"torque_actual_among": 50, "torque_actual_band": 0.5}}
+                if drive["profile"] == "cia402"
+                else {}
+            ),
         },
     )
     assert summary.error is None, summary.error
