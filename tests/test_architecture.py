@@ -292,8 +292,13 @@ def test_the_protocol_machinery_knows_no_profile() -> None:
         for p in (ROOT / "drive" / "protocol").glob("*.py")
     }
     assert {k: v for k, v in machinery.items() if v} == {}
+    # a profile may stand on its own tables (mit on mit_presets), on no other profile
     profiles = {
-        p.name: sorted(m for m in _drive_modules(p) if m.startswith("drive.protocol.profiles"))
+        p.name: sorted(
+            m
+            for m in _drive_modules(p)
+            if m.startswith("drive.protocol.profiles") and not m.rsplit(".", 1)[-1].startswith(p.stem + "_")
+        )
         for p in (ROOT / "drive" / "protocol" / "profiles").glob("*.py")
     }
     assert {k: v for k, v in profiles.items() if v} == {}

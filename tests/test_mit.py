@@ -10,7 +10,7 @@ import can
 import pytest
 
 import drive as api
-from drive.errors import ConfigError, FrameError
+from drive.errors import ConfigError, FrameError, SafetyFault
 from drive.protocol.profiles.mit import ENTER, EXIT, PRESETS, ZERO, MitCodec, MitProfile, from_code, to_code
 from drive.settings.controller import DriveSettings
 from drive.settings.schema import from_mapping
@@ -30,14 +30,14 @@ def run(
 
 
 def test_the_special_frames_are_the_protocols_bytes() -> None:
-    codec = MitCodec(1, PRESETS["ak80-9"])
+    codec = MitCodec(1, PRESETS["ak80-9"].ranges)
     assert codec.special(ENTER) == bytes.fromhex("fffffffffffffffc")
     assert codec.special(EXIT) == bytes.fromhex("fffffffffffffffd")
     assert codec.special(ZERO) == bytes.fromhex("fffffffffffffffe")
 
 
 def test_a_torque_command_is_kp_kd_zero_and_the_nearest_code() -> None:
-    codec = MitCodec(1, PRESETS["ak80-9"])  # T ±18 N m
+    codec = MitCodec(1, PRESETS["ak80-9"].ranges)  # T ±18 N m
     data = codec.torque(1.0)
     p, v, kp, kd, t = codec.command_fields(data)
     assert (kp, kd) == (0, 0) and p == to_code(0.0, -12.5, 12.5, 16) and v == to_code(0.0, -50, 50, 12)
@@ -100,7 +100,7 @@ def test_a_motor_in_fault_stops_the_run_by_its_error_code() -> None:
     summary = run(
         1.0, {"faults": {"start_s": 0.3, "drive_fault": True}, "mit": {"preset": "ak80-9", "fault_code": 7}}
     )
-    assert summary.error == "the drive reports a fault: error code 7"
+    assert summary.error == "the drive reports a fault: error code 7 (motor lock-up)"
     assert summary.zero_torque == "zero torque delivered and acknowledged (axis0 Fault)"
     assert summary.ticks < 400
 
@@ -111,9 +111,28 @@ def test_an_encoder_jump_stops_the_run() -> None:
     assert summary.zero_torque.startswith("zero torque delivered and acknowledged")
 
 
-def test_a_six_byte_reply_is_taken() -> None:
-    summary = run(1.0, {"mit": {"preset": "ak80-9", "reply_length": 6}})
+@pytest.mark.parametrize(
+    "firmware",
+    [
+        {"preset": "ak80-9-v2"},  # DFKI's V2 firmware: 6 bytes
+        {"preset": "ak80-9", "reply_length": 6},
+        {"firmware": "katz", "p_max": 12.5, "v_max": 65.0, "t_max": 18.0},  # 7 bytes, the bus voltage
+        {"preset": "ak80-9", "reply_on": "motor"},  # some CubeMars firmware: on the motor's own id
+        {"preset": "AK80-9", "temperature_offset": 0},
+    ],
+)
+def test_each_firmware_variant_runs_against_the_motor_set_up_as_it(firmware: dict[str, Any]) -> None:
+    summary = run(1.0, {"mit": firmware}, mit=firmware)
     assert summary.error is None and summary.invalid_frames == 0 and summary.ticks == 1000
+
+
+def test_a_reply_of_another_length_than_the_firmwares_is_refused_by_name() -> None:
+    with pytest.raises(SafetyFault, match=r"within 0.5 s \(1 of its frames refused, the last: MIT_Reply "):
+        run(0.5, {"mit": {"preset": "ak80-9", "reply_length": 6}}, enable_timeout_s=0.5)
+    with pytest.raises(
+        SafetyFault, match=r"length 6, expected 8 \(mit.reply_length, as the motor's firmware"
+    ):
+        run(0.5, {"mit": {"preset": "ak80-9", "reply_length": 6}}, enable_timeout_s=0.5)
 
 
 def profile() -> MitProfile:
@@ -124,7 +143,7 @@ def profile() -> MitProfile:
 
 
 def reply(codec: MitCodec, position: float, motor: int = 1, length: int = 8) -> can.Message:
-    data = bytearray(codec.reply(position, 0.0, 0.0, length, 30, 0))
+    data = bytearray(codec.reply(position, 0.0, 0.0))
     data[0] = motor
     return can.Message(arbitration_id=0, data=bytes(data), is_extended_id=False)
 
@@ -143,11 +162,16 @@ def test_replies_are_judged_one_to_each_frame() -> None:
     assert p.handle(reply(p.codec, 0.1, motor=2)) is None  # another motor's, on the same master id
     p.command(1.0, 0)
     second = p.handle(reply(p.codec, 0.2))
-    assert second is not None and second.sample == 1 and second.state is None  # no news: not said again
+    assert second is not None and second.sample == 1 and second.state is not None
+    # its torque, with the command the motor held over its sample: the one before frame 1
+    assert second.state.applied_torque == p.quantize(0.0) and second.state.commanded == 0.0
+    p.command(2.0, 1)
+    third = p.handle(reply(p.codec, 0.2))
+    assert third is not None and third.state is not None and third.state.commanded == p.quantize(1.0)
     with pytest.raises(FrameError, match="end of its range"):
-        p.command(1.0, 1)
+        p.command(1.0, 2)
         p.handle(reply(p.codec, 20.0))
-    with pytest.raises(FrameError, match="length 7"):
+    with pytest.raises(FrameError, match="length 7, expected 8"):
         p.handle(can.Message(arbitration_id=0, data=bytes([1, 0, 0, 0, 0, 0, 0]), is_extended_id=False))
 
 
@@ -170,7 +194,9 @@ def test_a_poll_writes_off_the_reply_still_owed() -> None:
         ({**MIT, "node_id": 0}, "node_id: expected a number from 1 to 127 for profile mit"),
         ({**MIT, "clock": "drive"}, "clock: a mit drive replies at once"),
         ({**MIT, "mit": {"preset": "ak80-9", "reply_id": 1}}, "reply_id 1 is the motor's own id"),
-        ({**MIT, "mit": {"preset": "ak80-8"}}, "mit.preset: expected 'ak10-9'"),
+        ({**MIT, "mit": {"preset": "ak80-99"}}, "mit.preset: expected one of ak10-9, "),
+        ({**MIT, "mit": {"preset": "dm-j4310", "reply_length": 7}}, "reply_length 7: expected 8 for Damiao"),
+        ({**MIT, "mit": {"preset": "ak80-9", "firmware": "mini"}}, "mit.firmware: expected "),
     ],
 )
 def test_bad_mit_settings_are_refused_in_one_line(keys: dict[str, Any], said: str) -> None:
@@ -187,7 +213,7 @@ def test_a_torque_limit_beyond_t_max_is_refused() -> None:
 def test_the_clock_is_local_by_default_and_ranges_override_the_preset() -> None:
     settings = from_mapping(DriveSettings, {**MIT, "mit": {"preset": "ak80-9", "t_max": 9.0}}, "mit.yaml")
     assert settings.clock == "local"
-    assert settings.mit.ranges() == PRESETS["ak80-9"]._replace(t_max=9.0)
+    assert settings.mit.ranges() == PRESETS["ak80-9"].ranges._replace(t_max=9.0)
 
 
 def test_the_motors_own_speed_is_logged_and_shown_beside_the_estimate(tmp_path: Path) -> None:
@@ -239,9 +265,90 @@ def test_a_reply_later_than_the_next_tick_is_told_by_its_time_from_the_polls_own
     assert frame_then_reply(p.poll, 0.0003).sample == 24 and p.late == 1
 
 
-def test_a_motor_that_leaves_motor_mode_by_itself_stops_the_run_by_its_error_code() -> None:
-    """The reply has no mode: a motor that stops obeying says so by its error code alone
-    (a 6-byte reply cannot, and then the envelope's runaway check is what is left)."""
+def test_a_motor_that_leaves_motor_mode_by_itself_stops_the_run_by_its_torque() -> None:
+    """The reply has no mode: a motor that stops obeying says so by its error code where it
+    has one, else by the torque it reports against the command it should hold."""
     summary = run(1.0, {"faults": {"start_s": 0.5, "drive_disable": True}})
-    assert summary.error == "the drive reports a fault: error code 1"
-    assert 500 <= summary.ticks <= 502
+    assert summary.error is not None
+    assert summary.error.startswith(
+        "the drive stopped applying its commands: it reports 0.004396 N m for a command"
+    )
+    assert 500 <= summary.ticks <= 510
+
+
+def test_a_can_timeout_of_one_period_zeroes_the_command_after_a_poll_and_the_run_stops_on_it() -> None:
+    """Katz firmware's CAN timeout zeroes the command and stays in motor mode, no error
+    code, and a special frame does not reset it: with a timeout of one period, the poll
+    after a lost reply lets it expire.  The emulated motor does the same, and the replies'
+    torque tells it."""
+    lossy = {"watchdog_ms": 1.0, "faults": {"start_s": 0.3, "drop_rate": 0.05, "seed": 3}}
+    local = {"clock": "local", "feedback_wait_s": None}
+    summary = run(1.0, lossy, **local)
+    assert summary.error is not None and "stopped applying its commands" in summary.error
+    assert 300 < summary.ticks < 500
+    # within the band, the same run goes on: the band is the tolerance, named in the settings
+    wide = run(1.0, lossy, mit={"preset": "ak80-9", "torque_band": 18.0}, **local)
+    assert wide.error is None and wide.ticks == 1000 and wide.samples_lost > 10
+
+
+def test_set_zero_leaves_motor_mode_sets_the_zero_and_waits_out_the_flash_write() -> None:
+    p = MitProfile(MitCodec(1, PRESETS["ak80-9"].ranges), set_zero=True, zero_wait_s=1.5)
+    codec = p.codec
+    assert p.startup() == [
+        (1, codec.special(EXIT)),
+        (1, codec.special(ZERO)),
+    ]  # zeroed outside motor mode only
+    assert p.startup_wait_s == 1.5 and "1.5 s (mit.zero_wait_s)" in p.startup_wait_for
+    assert p.startup_after() == [(1, codec.special(ENTER))]
+    assert (
+        MitProfile(codec).startup() == [(1, codec.special(ENTER))] and MitProfile(codec).startup_wait_s == 0
+    )
+
+
+def special(code: int) -> can.Message:
+    return can.Message(
+        arbitration_id=1, data=MitCodec(1, PRESETS["ak80-9"].ranges).special(code), is_extended_id=False
+    )
+
+
+def test_the_emulated_motor_zeroes_outside_motor_mode_only_and_is_silent_while_it_writes() -> None:
+    bus = can.Bus(
+        interface="emulator",
+        channel="default",
+        mode="lockstep",
+        profile="mit",
+        node_id=1,
+        mit={"preset": "ak80-9", "zero_silence_ms": 50.0},
+        initial_position=1.0,
+    )
+    try:
+        side = bus.nodes[0].side
+        t = [100.0]
+        side.now = lambda: t[0]  # the motor's clock, stepped by hand
+        bus.send(special(ENTER))
+        bus.send(special(ZERO))  # in motor mode: ignored, answered
+        assert side.zeros_ignored == 1 and side.zeros == 0 and len(list(iter(lambda: bus.recv(0), None))) == 2
+        bus.send(special(EXIT))
+        bus.send(special(ZERO))  # taken; its reply at once, then silence
+        assert side.zeros == 1 and len(list(iter(lambda: bus.recv(0), None))) == 2
+        t[0] += 0.049
+        bus.send(special(ENTER))  # lost in the flash write
+        assert bus.recv(0) is None and bus.nodes[0].state == "Disabled"
+        t[0] += 0.002
+        bus.send(special(ENTER))
+        reply = MitCodec(1, PRESETS["ak80-9"].ranges).decode_reply(bus.recv(0).data)
+        assert bus.nodes[0].state == "Enabled" and abs(reply.position) < 1e-3  # 1 rad from the zero set
+    finally:
+        bus.shutdown()
+
+
+def test_a_run_with_set_zero_waits_out_the_silence_and_starts_at_zero(tmp_path: Path) -> None:
+    motor = {"initial_position": 1.0, "mit": {"preset": "ak80-9", "zero_silence_ms": 200.0}}
+    log = tmp_path / "zero.blf"
+    summary = run(0.2, motor, log=log, mit={"preset": "ak80-9", "set_zero": True, "zero_wait_s": 0.3})
+    assert summary.error is None and summary.ticks == 200
+    assert abs(api.read_log(log).position[0]) < 0.01  # where it stood is its zero
+    # a wait shorter than the silence: the enter frame is lost in it, and the start-up says why
+    said = r"its enter frame came while it wrote its zero\? \(mit.zero_wait_s 0.05 s\)"
+    with pytest.raises(SafetyFault, match=said):
+        run(0.2, motor, mit={"preset": "ak80-9", "set_zero": True, "zero_wait_s": 0.05}, enable_timeout_s=0.3)

@@ -17,11 +17,14 @@ from typing import Any
 import can
 import pytest
 
+from drive.protocol.profiles.mit_presets import PRESETS
+
 canmotorlib = pytest.importorskip("motor_driver.canmotorlib")
 
 CAN_EFF_FLAG = 0x80000000
 FRAME = struct.Struct("=IB3x8s")  # struct can_frame
 # the driver's AK80_9_V1p1 ranges, given to the emulated motor
+SILENCE_MS = 40.0  # the emulated motor's silence after set zero (a real one's: about a second)
 RANGES = {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0, "kp_max": 500.0, "kd_max": 5.0}
 
 
@@ -60,8 +63,44 @@ class RawSocket:
         return frame[:size], ("can0",)  # a datagram read into a shorter buffer is cut, as the kernel does
 
 
-@pytest.fixture
-def motor(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
+# each motor type of DFKI's driver, as our preset of its firmware
+DFKI_TYPES = {
+    "AK80_6_V1": "ak80-6-v1",
+    "AK80_6_V1p1": "ak80-6-v1.1",
+    "AK80_6_V2": "ak80-6-v2",
+    "AK80_9_V1p1": "ak80-9-v1.1",
+    "AK80_9_V2": "ak80-9-v2",
+    "AK70_10_V1p1": "ak70-10-v1.1",
+    "AK10_9_V1p1": "ak10-9-v1.1",
+}
+
+
+def test_the_presets_of_dfkis_firmware_are_its_drivers_own_ranges() -> None:
+    for motor_type, name in DFKI_TYPES.items():
+        ctrl = canmotorlib.CanMotorController.__new__(canmotorlib.CanMotorController)
+        params = {
+            "AK80_6_V1": canmotorlib.AK80_6_V1_PARAMS,
+            "AK80_6_V1p1": canmotorlib.AK80_6_V1p1_PARAMS,
+            "AK80_6_V2": canmotorlib.AK80_6_V2_PARAMS,
+            "AK80_9_V1p1": canmotorlib.AK80_9_V1p1_PARAMS,
+            "AK80_9_V2": canmotorlib.AK80_9_V2_PARAMS,
+            "AK70_10_V1p1": canmotorlib.AK70_10_V1p1_params,
+            "AK10_9_V1p1": canmotorlib.AK10_9_V1p1_PARAMS,
+        }[motor_type]
+        assert ctrl is not None and motor_type in canmotorlib.legitimate_motors
+        r = PRESETS[name].ranges
+        assert (r.p_max, r.v_max, r.t_max, r.kp_max, r.kd_max) == (
+            params["P_MAX"],
+            params["V_MAX"],
+            params["T_MAX"],
+            params["KP_MAX"],
+            params["KD_MAX"],
+        ), motor_type
+        assert (params["P_MIN"], params["V_MIN"], params["T_MIN"]) == (-r.p_max, -r.v_max, -r.t_max)
+
+
+@pytest.fixture(params=["AK80_9_V1p1"])
+def motor(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
     bus = can.Bus(
         interface="emulator",
         channel="default",
@@ -69,7 +108,7 @@ def motor(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
         profile="mit",
         node_id=1,
         torque_limit=18.0,
-        mit=RANGES,
+        mit={"preset": DFKI_TYPES[request.param], "zero_silence_ms": SILENCE_MS},
     )
     raw = RawSocket(bus)
     real = canmotorlib.socket
@@ -82,7 +121,8 @@ def motor(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
         CAN_RAW_LOOPBACK=real.CAN_RAW_LOOPBACK,
     )
     monkeypatch.setattr(canmotorlib, "socket", fake)
-    monkeypatch.setattr(canmotorlib, "set_zero_sleep", 0.0)  # its wait for a real motor's flash write
+    # its wait for a real motor's flash write (1.5 s for ~1 s), scaled as the motor's silence is
+    monkeypatch.setattr(canmotorlib, "set_zero_sleep", 1.5 * SILENCE_MS * 1e-3)
     monkeypatch.setattr(canmotorlib.CanMotorController, "can_socket_declared", False)
     try:
         yield bus, raw
@@ -90,26 +130,44 @@ def motor(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
         bus.shutdown()
 
 
+@pytest.mark.parametrize("motor", list(DFKI_TYPES), indirect=True)
 def test_dfki_driver_enters_zeroes_drives_reads_back_and_exits(motor: tuple[Any, RawSocket]) -> None:
+    """Each motor type the driver speaks, against the emulated motor set up as that firmware."""
     bus, raw = motor
     node = bus.nodes[0]
-    ctrl = canmotorlib.CanMotorController("can0", motor_id=1, motor_type="AK80_9_V1p1")
+    motor_type = next(t for t, name in DFKI_TYPES.items() if name == node.settings.mit.preset)
+    r = PRESETS[node.settings.mit.preset].ranges
+    p_step, v_step, t_step = 2 * r.p_max / 65535, 2 * r.v_max / 4095, 2 * r.t_max / 4095
+    ctrl = canmotorlib.CanMotorController("can0", motor_id=1, motor_type=motor_type)
+    sign = ctrl.motorParams["AXIS_DIRECTION"]  # the driver's own frame: -1 on some firmware, both ways
     pos, vel, _ = ctrl.enable_motor()  # set zero, then enter motor mode
     assert node.state == "Enabled"
     assert [bytes(m.data).hex() for m in raw.sent] == ["fffffffffffffffe", "fffffffffffffffc"]
-    assert abs(pos) <= 25 / 65535  # zero set where it stood
-    assert vel == pytest.approx(node.plant.velocity, abs=45 / 4095)  # the emulator's initial speed
+    assert abs(pos) <= p_step  # zero set where it stood
+    assert vel == pytest.approx(sign * node.plant.velocity, abs=v_step)  # the emulator's initial speed
     origin = node.plant.position
-    for _ in range(400):  # 0.4 s of the motor's samples at 2 N m feedforward, kp = kd = 0
-        pos, vel, torque = ctrl.send_rad_command(0.0, 0.0, 0.0, 0.0, 2.0)
+    for _ in range(400):  # 0.4 s of the motor's samples at 2 N m on the motor, kp = kd = 0
+        pos, vel, torque = ctrl.send_rad_command(0.0, 0.0, 0.0, 0.0, 2.0 * sign)
     moved = node.plant.position - origin
     assert moved > 0.02  # it turned the way the torque pushes
     # what the driver reads back is where the motor is, to the reply's 16-bit code
-    assert pos == pytest.approx(moved, abs=25 / 65535)
-    assert vel == pytest.approx(node.plant.velocity, abs=45 / 4095)
-    assert torque == pytest.approx(node.applied, abs=36 / 4095)
-    assert node.applied == pytest.approx(2.0, abs=36 / 4095)  # its t_ff, decoded with its own ranges
+    assert pos == pytest.approx(sign * moved, abs=p_step)
+    assert vel == pytest.approx(sign * node.plant.velocity, abs=v_step)
+    assert torque == pytest.approx(sign * node.applied, abs=t_step + 0.05)  # measured: noise 0.01 of rated
+    assert node.applied == pytest.approx(2.0, abs=t_step)  # its t_ff, decoded with its own ranges
     ctrl.disable_motor()  # a zero command, then exit motor mode
     assert node.state == "Disabled" and node.applied == 0.0
     assert bytes(raw.sent[-1].data).hex() == "fffffffffffffffd"
     assert node.stats.invalid_commands == 0 and node.side.gains_refused == 0
+
+
+def test_dfki_driver_without_its_wait_after_set_zero_loses_its_enter_frame(
+    motor: tuple[Any, RawSocket], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The driver waits after set zero because the motor is silent while it writes flash:
+    without the wait, its enter frame falls in the silence, as on a real motor."""
+    bus, _ = motor
+    monkeypatch.setattr(canmotorlib, "set_zero_sleep", 0.0)
+    ctrl = canmotorlib.CanMotorController("can0", motor_id=1, motor_type="AK80_9_V1p1")
+    assert ctrl.enable_motor() is None  # it prints its error and returns nothing
+    assert bus.nodes[0].state == "Disabled" and bus.nodes[0].side.zeros == 1

@@ -46,7 +46,8 @@ class State(NamedTuple):
     """The drive's state: ``Enabled``, ``Disabled`` or ``Fault``, with the fault's text.
 
     ``applied_torque``, where the drive reports it, is the torque it applied over the sample
-    that ended at drive sample ``sample`` (``None``: the protocol does not say which).
+    that ended at drive sample ``sample`` (``None``: the protocol does not say which);
+    ``commanded``, where the profile knows it, the command the drive held over that sample.
     """
 
     state: DriveState
@@ -54,6 +55,7 @@ class State(NamedTuple):
     applied_torque: float | None = None
     sample: int | None = None
     detail: str = ""  # what the protocol calls the state, where it says more (ODrive: the axis state)
+    commanded: float | None = None
 
 
 class Position(NamedTuple):
@@ -90,6 +92,14 @@ class DriveProfile(ABC):
     #: of how many of the last commands a report of the applied torque with no sample may
     #: be (0: any in flight); a measured one is paired with the nearest, so fewer is sharper
     reports_among: int = 0
+    #: whether the drive may apply less torque than commanded, of the same sign, by its own
+    #: limits (saturation, counted); else any shortfall beyond :attr:`measured_band` stops
+    clamps: bool = True
+    #: s the start-up waits between :meth:`startup` and :meth:`startup_after` (a motor
+    #: that writes its zero to flash is silent meanwhile)
+    startup_wait_s: float = 0.0
+    #: what that wait is for, said when it begins
+    startup_wait_for: str = ""
     #: whether the profile answers frames itself (its :meth:`outbox`)
     answers: bool = False
     #: whether :meth:`clear_fault` retries and times out by itself (then a Fault reported
@@ -187,6 +197,10 @@ class DriveProfile(ABC):
     def send_ids(self) -> list[int]:
         """The ids the controller sends to this drive: a frame on one of them from the bus is
         another sender's (watched, so in the kernel filters too)."""
+
+    def startup_after(self) -> list[Frame]:
+        """The start-up's frames after its wait (:attr:`startup_wait_s`)."""
+        return []
 
     def clear_fault(self) -> list[Frame]:
         """Frames that ask the drive to clear a latched fault (none: the start-up does)."""

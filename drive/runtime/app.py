@@ -49,6 +49,10 @@ def run_loop(run: Run) -> RunSummary:
     return out
 
 
+def _say(text: str) -> None:
+    print(f"drive: {text}", file=sys.stderr, flush=True)
+
+
 def _warn(text: str) -> None:
     print(f"drive: warning: {text}", file=sys.stderr)
 
@@ -103,6 +107,7 @@ def run_controller(
                 log.close()
             raise
         run = Run(settings, loop, log=log, source=settings_path or "defaults")
+        loop.note = _say
         if progress:
             loop.progress = show_progress
             loop.progress_every = max(1, round(settings.rate_hz / 4))

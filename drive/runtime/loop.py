@@ -61,6 +61,7 @@ class ControlLoop:
         self.dt_ns = round(1e9 * dt)
         self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
         self.progress_every = 250
+        self.note: Callable[[str], None] | None = None  # told what the start-up waits for
         # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
         self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
         # and those every so many periods (a controller's heartbeat), with them
@@ -173,7 +174,9 @@ class ControlLoop:
         sup.state(axis.name, state)
         if sup.running and state.applied_torque is not None:
             profile = axis.profile
-            if state.sample is None:  # the protocol does not say over which sample: a recent command
+            if state.commanded is not None:  # the profile knows the command held over it
+                expected: float | None = state.commanded
+            elif state.sample is None:  # the protocol does not say over which sample: a recent command
                 # within a step, else the nearest (a measurement's noise, not the newer, decides)
                 tol = torque_tolerance(profile.quantum, state.applied_torque)
                 expected = axis.nearest_command(state.applied_torque, tol, profile.reports_among)
@@ -190,6 +193,7 @@ class ControlLoop:
                     axis.ctrl.limit,
                     profile.quantum,
                     profile.measured_band,
+                    profile.clamps,
                 )
         if state.sample is not None:
             # only a status that passed every check

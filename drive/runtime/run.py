@@ -44,8 +44,9 @@ def make_axes(settings: DriveSettings) -> list[Axis]:
 
 
 def own_ids(settings: DriveSettings, axes: list[Axis], telemetry: TelemetryCodec | None) -> set[int]:
-    """The ids this controller sends: the profiles' and the telemetry's."""
-    ids = {i for axis in axes for i in axis.profile.send_ids()}
+    """The ids this controller sends, where nothing comes back on them: the profiles' (but
+    an id a drive also replies on, as some MIT-mode firmware does) and the telemetry's."""
+    ids = {i for axis in axes for i in set(axis.profile.send_ids()) - set(axis.profile.receive_ids())}
     if telemetry is not None and settings.telemetry_every:
         ids |= set(telemetry.ids)
     return ids

@@ -6,7 +6,9 @@ import contextlib
 from dataclasses import dataclass
 
 from drive.errors import SafetyFault
+from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState
+from drive.runtime.axis import Axis
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 
@@ -26,27 +28,45 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     A drive in fault from before is cleared only with ``clear_faults``; else the run does
     not start, and the message says how to clear it.
     """
+    after: dict[str, int] = {}  # axis: when (ns) the rest of its start-up goes out
     for axis in loop.axes:
-        axis.state = None
-        _send(loop, axis.profile.startup())
+        _start(loop, axis, after)
     # until the run starts, a drive whose watchdog runs from the request on is fed (not a
     # lockstep peer, whose samples, watchdog's included, pass by the commands alone)
     if loop.supervisor.wall_time:
         loop.feeding = [f for axis in loop.axes for f in axis.profile.feeding()]
     try:
-        _enable(loop, timeout_s, clear_faults)
+        _enable(loop, timeout_s, clear_faults, after)
     finally:
         loop.feeding = []
 
 
-def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool) -> None:
+def _start(loop: ControlLoop, axis: Axis, after: dict[str, int], frames: list[Frame] | None = None) -> None:
+    """``frames`` then the axis's start-up; where it waits midway (a zero written to flash),
+    the wait is said, and its end noted in ``after``."""
+    axis.state = None
+    profile = axis.profile
+    _send(loop, (frames or []) + profile.startup())
+    if profile.startup_wait_s > 0.0:
+        after[axis.name] = loop.clock.ns() + round(profile.startup_wait_s * 1e9)
+        if loop.note is not None:
+            loop.note(f"{axis.name}: {profile.startup_wait_for}")
+
+
+def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict[str, int]) -> None:
     cleared: set[str] = set()  # axes asked to clear their fault
     recovered: set[str] = set()  # of those, the ones that reported a state other than Fault since
     now = loop.clock.ns
-    deadline = now() + round(timeout_s * 1e9)
+    # the timeout counts from the last frame of the start-up: a wait midway is not the drive's
+    deadline = now() + round(timeout_s * 1e9) + max([0, *(at - now() for at in after.values())])
+    by_name = {axis.name: axis for axis in loop.axes}
     while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
         if loop.stop.is_set():  # asked to stop before the run began: the safe stop follows
             return
+        for name, at in list(after.items()):
+            if now() >= at:
+                del after[name]
+                _send(loop, by_name[name].profile.startup_after())
         remaining = (deadline - now()) * 1e-9
         if remaining <= 0:
             several = len(loop.axes) > 1
@@ -55,13 +75,16 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool) -> None:
                 for a in loop.axes
                 if a.state != DriveState.ENABLED
             ]
+            counts = loop.supervisor.counts
+            if counts.invalid_frames:  # what it did send, where it was refused
+                said.append(f"{counts.invalid_frames} of its frames refused, the last: {counts.last_refused}")
             detail = "; ".join(filter(None, said))
             raise SafetyFault(
                 f"the drive did not report Enabled within {timeout_s:g} s"
                 + (f" ({detail})" if detail else "")
             )
         try:
-            loop.wait(remaining)
+            loop.wait(min([remaining, *((at - now()) * 1e-9 for at in after.values())]))
         except SafetyFault:
             if any(
                 a.state == DriveState.FAULT and a.name in cleared - recovered and not a.profile.resets_itself
@@ -80,8 +103,7 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool) -> None:
                 ) from None
             for axis, frames in zip(faulted, requests, strict=True):
                 cleared.add(axis.name)
-                axis.state = None
-                _send(loop, frames + axis.profile.startup())
+                _start(loop, axis, after, frames)
             loop.supervisor.counts.drive_fault = None
         recovered |= {
             a.name

@@ -39,6 +39,7 @@ def torque_tolerance(resolution: float, torque: float) -> float:
 @dataclass
 class SupervisorCounts:
     invalid_frames: int = 0  # refused: CRC, length, counter, sample order
+    last_refused: str = ""  # why the newest of them was
     repeated_frames: int = 0  # refused as repetitions (discarded, not errors)
     saturation_reports: int = 0
     last_saturation: str = ""
@@ -90,6 +91,7 @@ class Supervisor:
             c.repeated_frames += 1
             return
         c.invalid_frames += 1
+        c.last_refused = str(error)
         c.by_message[name] = c.by_message.get(name, 0) + 1
         window = self._window(arbitration_id)
         if not window.record(E2EStatus.ERROR):
@@ -192,11 +194,19 @@ class Supervisor:
             )
 
     def applied(
-        self, axis: str, expected: float, applied: float, limit: float, resolution: float, band: float = 0.0
+        self,
+        axis: str,
+        expected: float,
+        applied: float,
+        limit: float,
+        resolution: float,
+        band: float = 0.0,
+        clamps: bool = True,
     ) -> None:
         """The drive applied ``applied`` N m where this controller's command said ``expected``;
         ``band``: how far the drive's measurement of it may stray (0: it reports the torque
-        it applied, exactly)."""
+        it applied, exactly); ``clamps``: whether the drive may apply less by its own limits
+        (else less is a drive that stopped obeying)."""
         tol = torque_tolerance(resolution, expected)
         if abs(applied) > limit + tol + band:
             raise SafetyFault(
@@ -204,11 +214,15 @@ class Supervisor:
                 + self._where(axis)
             )
         if band:
-            self._drifted(axis, applied - expected, expected, band)
+            self._drifted(axis, applied - expected, expected, band, clamps)
             tol += 2.0 * band
         if abs(applied - expected) <= tol:
             return
         if abs(applied) < abs(expected) and applied * expected >= 0.0:
+            if not clamps:
+                raise SafetyFault(
+                    self._disobeyed(f"{applied:.4g} N m for a command of {expected:.4g}", band, axis)
+                )
             self._saturated(axis, f"the drive applied {applied:.4g} N m for a command of {expected:.4g}")
             return
         raise SafetyFault(
@@ -216,12 +230,19 @@ class Supervisor:
             f"{expected:.4g}: another sender on the bus?" + self._where(axis)
         )
 
+    def _disobeyed(self, said: str, band: float, axis: str) -> str:
+        return (
+            f"the drive stopped applying its commands: it reports {said} (its report strays by "
+            f"{band:g} N m at most; a timeout in its firmware zeroes the command silently)"
+            + self._where(axis)
+        )
+
     def _saturated(self, axis: str, said: str) -> None:
         c = self.counts
         c.saturation_reports += 1
         c.last_saturation = said + self._where(axis)
 
-    def _drifted(self, axis: str, difference: float, expected: float, band: float) -> None:
+    def _drifted(self, axis: str, difference: float, expected: float, band: float, clamps: bool) -> None:
         """The mean of the last measured differences: noise averages out, a second sender's
         torque stays.  Less torque than commanded, the same sign, is the drive's clamp."""
         drift = self._drift.get(axis)
@@ -239,6 +260,9 @@ class Supervisor:
         differences.clear()
         commands.clear()
         if mean * command < 0.0 and abs(mean) <= abs(command):
+            if not clamps:
+                said = f"{command + mean:+.3g} N m on average for commands of {command:.4g}"
+                raise SafetyFault(self._disobeyed(said, band, axis))
             self._saturated(
                 axis, f"the drive applied {mean:+.3g} N m on average for commands of {command:.4g}"
             )

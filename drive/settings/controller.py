@@ -340,7 +340,8 @@ class DriveSettings(SharedDriveSettings):
                 master_heartbeat_ms=c.master_heartbeat_ms if c.heartbeat_consumer_ms else 0,
             )
         if self.profile == "mit":
-            return MitProfile(self.mit.codec(node_id), self.mit.set_zero)
+            m = self.mit
+            return MitProfile(m.codec(node_id), m.set_zero, m.zero_wait_s, m.torque_band)
         if self.profile == "moteus":
             from drive.protocol.profiles.moteus import MoteusProfile  # the moteus package: an extra
 

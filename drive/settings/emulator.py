@@ -154,14 +154,22 @@ class MeasuredTorque(Checked):
 
 @dataclass(frozen=True)
 class MitMotor(MitSettings):
-    """The emulated MIT-mode motor (``mit:`` in its settings): its ranges and ids as the
-    controller's, and what its firmware puts in the reply."""
+    """The emulated MIT-mode motor (``mit:`` in its settings): its ranges, ids and firmware
+    as the controller's, and what its firmware does."""
 
-    RANGES: ClassVar[Ranges] = {**MitSettings.RANGES, "fault_code": (1, 255), "temperature": (0, 255)}
+    RANGES: ClassVar[Ranges] = {
+        **MitSettings.RANGES,
+        "fault_code": (1, 255),
+        "temperature": (-40, 215),
+        "voltage": (0.0, 40.0),
+        "zero_silence_ms": (0.0, 60000.0),
+    }
 
-    reply_length: Literal[6, 8] = 8  # 6: the Mini Cheetah's, no temperature or error code
-    fault_code: int = 1  # the error code an 8-byte reply carries while the motor is in fault
-    temperature: int = 30  # deg C, in an 8-byte reply
+    # in fault: CubeMars's error code (null: 2, over-current), Damiao's state (null: 0xA, over-current)
+    fault_code: int | None = None
+    temperature: float = 30.0  # deg C, where the reply has it
+    voltage: float = 24.0  # V, in Katz firmware's 7-byte reply
+    zero_silence_ms: float = 1000.0  # after set zero outside motor mode: writing flash, no reply
 
 
 @dataclass(frozen=True)

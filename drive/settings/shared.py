@@ -14,7 +14,7 @@ from typing import ClassVar, Literal
 
 from drive.errors import ConfigError
 from drive.protocol.codec import DEFAULT_DBC, Codec, Roles
-from drive.protocol.profiles import cia402, mit, odrive
+from drive.protocol.profiles import cia402, mit, mit_presets, odrive
 from drive.settings.schema import Checked, FieldError, Ranges
 
 Profile = Literal["builtin", "odrive", "cia402", "mit", "moteus"]
@@ -71,8 +71,9 @@ class MoteusSettings(Checked):
 
 @dataclass(frozen=True)
 class MitSettings(Checked):
-    """An MIT-mode motor's ranges and ids (``mit:``, profile mit): a named preset, each
-    range given over it; without a preset, p_max, v_max and t_max must all be given."""
+    """An MIT-mode motor's ranges, ids and firmware (``mit:``, profile mit): a named preset
+    (:mod:`drive.protocol.profiles.mit_presets`), each key given over it; without a preset,
+    p_max, v_max and t_max must all be given."""
 
     RANGES: ClassVar[Ranges] = {
         "p_max": (1e-3, 1e6),
@@ -81,34 +82,69 @@ class MitSettings(Checked):
         "kp_max": (1e-3, 1e6),
         "kd_max": (1e-3, 1e6),
         "reply_id": (0, 0x7FF),
+        "temperature_offset": (-255, 255),
+        "zero_wait_s": (0.0, 60.0),
+        "torque_band": (1e-6, 1e6),
     }
 
-    preset: Literal["ak10-9", "ak60-6", "ak70-10", "ak80-6", "ak80-9"] | None = None
+    preset: str | None = None  # a model (and firmware) as its vendor writes it: AK80-6, ak80-9-v2, dm-j4310
     p_max: float | None = None  # rad: positions over [-p_max, p_max]
     v_max: float | None = None  # rad/s
     t_max: float | None = None  # N m
     kp_max: float | None = None  # N m/rad (500 on every preset)
     kd_max: float | None = None  # N m s/rad (5 on every preset)
+    # the firmware's family (null: the preset's, else cubemars): what its reply holds
+    firmware: Literal["cubemars", "katz", "damiao"] | None = None
     reply_id: int = 0  # the master id the motor replies on
-    set_zero: bool = False  # set the motor's zero where it stands, before entering motor mode
+    reply_on: Literal["master", "motor"] = "master"  # motor: firmware that replies on the motor's own id
+    # bytes of the reply (null: the preset's, else the family's): 6 the Mini Cheetah's, 7 with
+    # the bus voltage (Katz firmware since July 2023), 8 with temperature and error (CubeMars)
+    reply_length: Literal[6, 7, 8] | None = None
+    temperature_offset: int | None = None  # deg C in the temperature byte (null: CubeMars's 40, else 0)
+    set_zero: bool = False  # set the motor's zero where it stands (outside motor mode) before the run
+    zero_wait_s: float = 1.5  # s the start-up waits after set zero: the motor writes flash, silent
+    torque_band: float | None = None  # N m a reply's torque may stray from the command (null: 5% of t_max)
+
+    def rules(self) -> None:
+        if self.preset is not None and mit_presets.preset(self.preset) is None:
+            raise FieldError(
+                "mit.preset", f"expected one of {', '.join(mit_presets.PRESETS)}, got {self.preset!r}"
+            )
+
+    def model(self) -> mit_presets.Preset | None:
+        return None if self.preset is None else mit_presets.preset(self.preset)
 
     def ranges(self) -> mit.MitRanges:
         """The motor's ranges: the preset's, each one given over it."""
-        base = mit.PRESETS[self.preset] if self.preset is not None else None
+        model = self.model()
         given = {k: getattr(self, k) for k in mit.MitRanges._fields if getattr(self, k) is not None}
-        if base is None:
+        if model is None:
             missing = [k for k in ("p_max", "v_max", "t_max") if k not in given]
             if missing:
                 raise FieldError(
                     "mit",
-                    f"expected a preset ({', '.join(mit.PRESETS)}) or {', '.join(missing)}",
+                    f"expected a preset ({', '.join(mit_presets.PRESETS)}) or {', '.join(missing)}",
                 )
             return mit.MitRanges(**given)
-        return base._replace(**given)
+        return model.ranges._replace(**given)
+
+    def firmware_of(self) -> mit.MitFirmware:
+        """What the motor's firmware replies: the keys given, over the preset's, over its family's."""
+        model = self.model()
+        family = self.firmware or (model.family if model is not None else "cubemars")
+        defaults = mit_presets.FAMILIES[family]
+        own = model is not None and model.family == family  # the preset's length, for its own family
+        length = self.reply_length or (model.reply_length if model is not None and own else None)
+        return mit.MitFirmware(
+            family,
+            length or defaults.reply_length,
+            defaults.temperature_offset if self.temperature_offset is None else self.temperature_offset,
+            self.reply_on == "motor",
+        )
 
     def codec(self, node_id: int) -> mit.MitCodec:
         try:
-            return mit.MitCodec(node_id, self.ranges(), self.reply_id)
+            return mit.MitCodec(node_id, self.ranges(), self.reply_id, self.firmware_of())
         except FieldError:
             raise
         except ConfigError as exc:
@@ -116,7 +152,8 @@ class MitSettings(Checked):
 
 
 def check_mit(profile: str, settings: MitSettings, node_ids: list[int]) -> None:
-    """Profile mit: the motor's ranges known, and no motor replying on its own id."""
+    """Profile mit: the motor's ranges known, and no motor replying on its own id unless its
+    firmware does (``reply_on: motor``)."""
     if profile == "mit":
         for node_id in node_ids:
             settings.codec(node_id)

@@ -308,8 +308,9 @@ class _AxisSeries(_Series):
         self.state: DriveState | None = None
         self.pending: tuple[Position, int, float] | None = None  # the newest position before the run
         self.arrivals = 0  # positions since every axis said Enabled
-        self.own = set(profile.send_ids())  # every frame on these is the controller's, sent
-        self.sends = self.own - {arb for arb, _ in profile.cycle_frames()}
+        # every frame on these is the controller's, sent (an id the drive replies on too: not)
+        self.own = set(profile.send_ids()) - set(profile.receive_ids())
+        self.sends = set(profile.send_ids()) - {arb for arb, _ in profile.cycle_frames()}
         self.said: list[tuple[int, float]] = []  # (sample, the drive's own speed)
         self.speed: float | None = None  # with the last position
         self.pending_speed: float | None = None  # with the pending one
@@ -392,7 +393,7 @@ class _Listener:
                     axis.timeline.command(axis.index[-1], torque)
                     axis.commands[axis.index[-1]] = (torque, t)
                 return
-            if arb in axis.sends:  # the loop's own request: the state it waits for is to come
+            if arb in axis.sends and arb in axis.own:  # the loop's request: the state it waits for is to come
                 if not self.running:
                     axis.state = None
                 return

@@ -52,6 +52,7 @@ class NodeStats:
     invalid_commands: int = 0
     stale_commands: int = 0  # refused: answering a sample too old, or one not reached
     watchdog_faults: int = 0
+    watchdog_zeroed: int = 0  # samples the watchdog held at zero torque (where it zeroes)
     frames_sent: int = 0
     frames_refused: int = 0  # not sent: the bus's transmit queue was full
     max_applied_age: int = 0  # oldest command ever applied, in samples after the one it answers
@@ -319,8 +320,11 @@ class DriveNode:
         torque, age = 0.0, NO_COMMAND
         if self.state == ENABLED:
             if s - self.fed_at >= self.settings.watchdog_samples:
-                self.stats.watchdog_faults += 1
-                self._to_fault(FaultCode.WATCHDOG)
+                if side.watchdog_zeroes:  # the command zeroed, the drive enabled still, nothing said
+                    self.stats.watchdog_zeroed += 1
+                else:
+                    self.stats.watchdog_faults += 1
+                    self._to_fault(FaultCode.WATCHDOG)
             else:
                 torque, age = self.gate.select(s)
                 if age != NO_COMMAND and age > self.stats.max_applied_age:
@@ -387,6 +391,7 @@ class DriveNode:
             "invalid_commands": self.stats.invalid_commands,
             "stale_commands": self.stats.stale_commands,
             "watchdog_faults": self.stats.watchdog_faults,
+            "watchdog_zeroed": self.stats.watchdog_zeroed,
             "max_applied_age": self.stats.max_applied_age,
             "frames_refused": self.stats.frames_refused,
             "last_refusal": self.last_refusal or None,

@@ -83,6 +83,9 @@ class DriveSide(ABC):
     #: whether :meth:`status` is asked every sample for the frames its own timers send
     #: then (else all of them every ``status_every`` samples)
     own_timers = False
+    #: whether the watchdog's expiry zeroes the command and leaves the drive enabled, with
+    #: no fault (Katz's MIT-mode firmware), instead of faulting it
+    watchdog_zeroes = False
     #: whether the watchdog runs in Disabled too (ODrive 0.5.6)
     watchdog_always = False
     #: whether the drive limits the torque by itself (:meth:`limited`)
