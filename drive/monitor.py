@@ -154,7 +154,8 @@ class View:
         ]
         said = self.profile.reported()
         if said:
-            words = {"speed": " rad/s", "torque": " N m", "temperature": " deg C", "voltage": " V"}
+            words = {"speed": " rad/s", "torque": " N m", "voltage": " V"}
+            words.update(temperature=" deg C", rotor_temperature=" deg C")
             told = ", ".join(f"{k} {num(v, words.get(k, ''))}" for k, v in said.items())
             out.append(f"drive says  {told} (its own: the law uses neither)")
         if e:

@@ -352,3 +352,32 @@ def test_a_run_with_set_zero_waits_out_the_silence_and_starts_at_zero(tmp_path: 
     said = r"its enter frame came while it wrote its zero\? \(mit.zero_wait_s 0.05 s\)"
     with pytest.raises(SafetyFault, match=said):
         run(0.2, motor, mit={"preset": "ak80-9", "set_zero": True, "zero_wait_s": 0.05}, enable_timeout_s=0.3)
+
+
+def test_cubemars_writes_the_temperature_plus_40_and_the_offset_is_a_setting() -> None:
+    ranges = PRESETS["ak80-9"].ranges
+    cubemars = MitCodec(1, ranges)
+    assert cubemars.reply(0.0, 0.0, 0.0, temperature=30.0)[6] == 70
+    assert cubemars.decode_reply(cubemars.reply(0.0, 0.0, 0.0, temperature=30.0)).temperature == 30.0
+    raw = from_mapping(DriveSettings, {**MIT, "mit": {"preset": "ak80-9", "temperature_offset": 0}}, "m.yaml")
+    assert raw.mit.codec(1).reply(0.0, 0.0, 0.0, temperature=30.0)[6] == 30
+
+
+def test_katz_firmwares_bus_voltage_reaches_the_monitor(tmp_path: Path) -> None:
+    katz = {"firmware": "katz", "p_max": 12.5, "v_max": 65.0, "t_max": 18.0}
+    log = tmp_path / "katz.blf"
+    run(0.3, {"mit": {**katz, "voltage": 31.5}}, log=log, mit=katz)
+    _, said = monitor_view({**MIT, "mit": katz}, log)
+    assert "voltage 31.53 V" in said and "temperature" not in said  # 8 bits over 0-40 V: 0.16 V a step
+
+
+def test_a_run_with_replies_on_the_motors_own_id_replays_from_its_log(tmp_path: Path) -> None:
+    """Commands and replies share the motor's id: the log's direction tells them apart."""
+    shared = {"preset": "ak80-9", "reply_on": "motor"}
+    log = tmp_path / "shared.blf"
+    summary = run(1.5, {"mit": shared}, log=log, mit=shared)
+    assert summary.error is None and summary.ticks == 1500
+    report = tune(log, None, None, None, None, progress=False)  # the run's settings, beside its log
+    online = next(c for c in report["candidates"] if c["online"])
+    assert online["final_max_rel_error"] == 0.0
+    assert (online["theta1_hat"], online["theta2_hat"]) == (summary.theta1_hat, summary.theta2_hat)
