@@ -225,8 +225,24 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
         r"x.txt: the suffix picks",
     ),
     # MIT mode and moteus: the motor's ranges, ids, clock and the bus they need
-    ("mit ranges", RUN, "profile: mit\nnode_id: 1\n", r"bad.yaml: mit: expected a preset \(ak10-9, "),
-    ("mit preset", RUN, "profile: mit\nnode_id: 1\nmit: {preset: ak99}\n", r"bad.yaml: mit.preset: expected"),
+    (
+        "mit ranges",
+        RUN,
+        "profile: mit\nnode_id: 1\n",
+        r"bad.yaml: mit: expected a preset, one of docs/protocols.md's 26 \(ak80-9, dm-j4310 ...\), or p_max",
+    ),
+    (
+        "mit preset",
+        RUN,
+        "profile: mit\nnode_id: 1\nmit: {preset: ak99}\n",
+        r"bad.yaml: mit.preset: expected one of",
+    ),
+    (
+        "mit reply length",
+        RUN,
+        "profile: mit\nnode_id: 1\nmit: {preset: ak80-9, reply_length: 5}\n",
+        r"mit.reply_length: expected 6 or 7 or 8 or null, got 5",
+    ),
     ("mit id", RUN, "profile: mit\nmit: {preset: ak80-9}\n", r"node_id: expected a number from 1 to 127"),
     (
         "mit reply id",
@@ -252,7 +268,13 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
         "profile: mit\nnode_id: 1\nmit: {preset: ak80-9}\ncontroller: {torque_limit: 50}\n",
         r"torque limit 50 N m is beyond the motor's T_MAX of 18 N m",
     ),
-    ("moteus id", RUN, "profile: moteus\nnode_id: 0\n", r"node_id: expected a number from 1 to 127"),
+    ("moteus id", RUN, "profile: moteus\nnode_id: 0\n", r"node_id: expected a number from 1 to 126"),
+    (
+        "moteus broadcast id",
+        RUN,
+        "profile: moteus\nnode_id: 127\n",
+        r"node_id: expected a number from 1 to 126",
+    ),
     (
         "moteus classic bus",
         (*RUN, "-i", "emulator", "-c", "default"),

@@ -194,7 +194,10 @@ def test_a_poll_writes_off_the_reply_still_owed() -> None:
         ({**MIT, "node_id": 0}, "node_id: expected a number from 1 to 127 for profile mit"),
         ({**MIT, "clock": "drive"}, "clock: a mit drive replies at once"),
         ({**MIT, "mit": {"preset": "ak80-9", "reply_id": 1}}, "reply_id 1 is the motor's own id"),
-        ({**MIT, "mit": {"preset": "ak80-99"}}, "mit.preset: expected one of ak10-9, "),
+        (
+            {**MIT, "mit": {"preset": "ak80-99"}},
+            "mit.preset: expected one of docs/protocols.md's 26",
+        ),
         ({**MIT, "mit": {"preset": "dm-j4310", "reply_length": 7}}, "reply_length 7: expected 8 for Damiao"),
         ({**MIT, "mit": {"preset": "ak80-9", "firmware": "mini"}}, "mit.firmware: expected "),
     ],

@@ -58,6 +58,8 @@ def transport(monkeypatch: pytest.MonkeyPatch) -> Any:
 
 
 def test_moteus_controller_drives_the_emulated_moteus_to_a_closed_loop_and_back(transport: Any) -> None:
+    """As the firmware: each reply tells the state as its frame was parsed, and from stopped
+    the drive passes modes 2 to 4 on the next frames before position mode."""
     c = moteus.Controller(id=1, transport=transport())
 
     async def session() -> list[Any]:
@@ -65,19 +67,24 @@ def test_moteus_controller_drives_the_emulated_moteus_to_a_closed_loop_and_back(
         for _ in range(300):  # 0.3 s of its samples at 0.5 N m, kp_scale = kd_scale = 0
             replies.append(await c.set_position(**TORQUE_ONLY, feedforward_torque=0.5, query=True))
         replies.append(await c.set_stop(query=True))
+        replies.append(await c.query())
         return replies
 
     replies = asyncio.run(session())
-    first, driven, stopped = replies[0].values, replies[-2].values, replies[-1].values
+    modes = [r.values[moteus.Register.MODE] for r in replies]
+    assert modes[:7] == [0, 0, 2, 3, 4, 10, 10]  # stop; the first position command's reply says stopped
+    first, driven, stopped = replies[0].values, replies[-3].values, replies[-1].values
     assert first[moteus.Register.MODE] == moteus.Mode.STOPPED
     assert driven[moteus.Register.MODE] == moteus.Mode.POSITION and driven[moteus.Register.FAULT] == 0
     # the torque it measured: the command, within five of the measurement's 1 % sigma
-    torques = [r.values[moteus.Register.TORQUE] for r in replies[200:-1]]
+    torques = [r.values[moteus.Register.TORQUE] for r in replies[200:-2]]
     assert sum(torques) / len(torques) == pytest.approx(0.5, abs=0.005)
     assert max(abs(t - 0.5) for t in torques) < 0.05
     # it turned the way the torque pushes, and told so in revolutions and Hz
-    assert driven[moteus.Register.POSITION] > replies[1].values[moteus.Register.POSITION] + 0.001
+    assert driven[moteus.Register.POSITION] > replies[5].values[moteus.Register.POSITION] + 0.001
     assert driven[moteus.Register.VELOCITY] > 0
+    # the stop's own reply still says position mode; the query after it, stopped and no torque
+    assert modes[-2] == moteus.Mode.POSITION
     assert stopped[moteus.Register.MODE] == moteus.Mode.STOPPED and stopped[moteus.Register.TORQUE] == 0.0
 
 
@@ -102,9 +109,9 @@ def test_moteus_controller_reads_a_fault_and_clears_it_with_a_stop(transport: An
         faulted.values[moteus.Register.MODE] == moteus.Mode.FAULT
         and faulted.values[moteus.Register.FAULT] == 33
     )
+    assert cleared.values[moteus.Register.MODE] == moteus.Mode.FAULT  # as its stop was parsed
     assert (
-        cleared.values[moteus.Register.MODE] == moteus.Mode.STOPPED
-        and after.values[moteus.Register.FAULT] == 0
+        after.values[moteus.Register.MODE] == moteus.Mode.STOPPED and after.values[moteus.Register.FAULT] == 0
     )
 
 
@@ -179,7 +186,8 @@ def test_the_drives_own_speed_is_logged_and_shown_beside_the_estimate(tmp_path: 
     run(1.0, log=log)
     series = api.read_log(log)
     assert series.drive_index.size == series.index.size
-    assert series.drive_speed[0] == pytest.approx(0.5, abs=1e-6)  # float32 Hz, times 2 pi
+    # the emulator starts at 0.5 rad/s; one sample at no torque passes as it enters position mode
+    assert series.drive_speed[0] == pytest.approx(0.5, abs=0.01)
     view, said = monitor_view(MOTEUS, log)
     assert "speed" in said and "voltage 24 V" in said and "temperature 30 deg C" in said
     assert view.refused == 0 and view.state == "Disabled"
@@ -200,8 +208,8 @@ def test_a_moteus_in_timeout_is_a_fault_that_says_so() -> None:
     profile = MoteusProfile(1)
     side = MoteusSide(1, 1e-4)
     arb, data = profile.startup()[0]
-    side.action(can.Message(arbitration_id=arb & 0x1FFFFFFF, is_extended_id=True, is_fd=True, data=data), 0)
     side.status(DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 0)
+    side.action(can.Message(arbitration_id=arb & 0x1FFFFFFF, is_extended_id=True, is_fd=True, data=data), 0)
     key, reply = side.feedback(0, 0.0, 0.0, 0, 15)
     event = profile.handle(
         can.Message(arbitration_id=key & 0x7FF, is_extended_id=False, is_fd=True, data=reply)
@@ -234,3 +242,139 @@ def test_the_traffic_log_keeps_an_fd_frames_brs_and_esi(tmp_path: Path, suffix: 
     back = list(can.LogReader(str(tmp_path / f"esi{suffix}")))
     assert [(m.bitrate_switch, m.error_state_indicator) for m in back] == flags
     assert all(m.is_fd and bytes(m.data) == bytes(range(24)) for m in back)
+
+
+def reply_frame(profile: Any, side: Any, frame: tuple[int, bytes], obey: bool = True) -> Any:
+    """``frame`` taken by the emulated side (the state it asks for told back to it, where
+    it ``obey``s), and its reply handled by ``profile``."""
+    from drive.base.canid import EXTENDED
+    from drive.protocol.states import DriveState, FaultCode
+
+    arb, data = frame
+    msg = can.Message(arbitration_id=arb & 0x1FFFFFFF, is_extended_id=True, is_fd=True, data=data)
+    action = side.action(msg, 0)
+    if obey and action is not None and action.what in ("Enable", "Disable"):
+        state = DriveState.ENABLED if action.what == "Enable" else DriveState.DISABLED
+        side.status(state, FaultCode.NONE, 0.0, 0)
+    key, reply = side.feedback(0, 0.0, 0.0, 0, 15)
+    extended = bool(key & EXTENDED)
+    answer = can.Message(arbitration_id=key & 0x1FFFFFFF, is_extended_id=extended, is_fd=True, data=reply)
+    return profile.handle(answer)
+
+
+def test_the_start_up_goes_on_through_stopped_and_preparing_and_a_stop_is_confirmed_by_a_query() -> None:
+    from drive.protocol.profiles.moteus import MoteusProfile
+    from emulator.drives.moteus import MoteusSide
+
+    profile, side = MoteusProfile(1), MoteusSide(1, 1e-4)
+    said = []
+    frames = profile.startup()
+    for _ in range(5):
+        event = reply_frame(profile, side, frames[0])
+        said.append(
+            event.state.detail if event.state is not None and event.state.detail else str(event.state)
+        )
+        frames = profile.outbox()
+        if not frames:
+            break
+    assert said[:4] == ["mode 0 (stopped)", "mode 2 (preparing)", "mode 3 (preparing)", "mode 4 (preparing)"]
+    assert event.state is not None and event.state.state == "Enabled" and not frames
+    # the stop's reply says the mode it was parsed in: no state yet, a query follows
+    stop = profile.shutdown()
+    reply_frame(profile, side, stop[0])
+    event = reply_frame(profile, side, stop[1])
+    assert event.state is None
+    query = profile.outbox()
+    assert (
+        len(query) == 1
+        and profile.kind(
+            can.Message(
+                arbitration_id=query[0][0] & 0x1FFFFFFF, is_extended_id=True, is_fd=True, data=query[0][1]
+            )
+        )
+        == "poll"
+    )
+    assert reply_frame(profile, side, query[0]).state.state == "Disabled"
+
+
+def test_a_stop_the_drive_does_not_take_is_told_from_its_own_reply() -> None:
+    """After the stop's reply (still position mode), the query's reply still says position
+    mode: the stop was not taken, and the state says so."""
+    from drive.protocol.profiles.moteus import MoteusProfile
+    from emulator.drives.moteus import MoteusSide
+
+    profile, side = MoteusProfile(1), MoteusSide(1, 1e-4)
+    frames = profile.startup()
+    while frames:
+        reply_frame(profile, side, frames[0])
+        frames = profile.outbox()
+    stop = profile.shutdown()
+    reply_frame(profile, side, stop[0])
+    assert reply_frame(profile, side, stop[1], obey=False).state is None  # a stop it does not take
+    assert reply_frame(profile, side, profile.outbox()[0]).state.state == "Enabled"
+
+
+@pytest.mark.parametrize(
+    ("limit", "code", "name"),
+    [
+        ({"position_max": 0.02}, 103, "servopos.position_min or servopos.position_max"),
+        ({"max_velocity": 0.1}, 96, "servo.max_velocity"),
+    ],
+)
+def test_a_torque_cut_by_the_drives_limit_stops_the_run_by_its_name_or_is_counted(
+    limit: dict[str, float], code: int, name: str
+) -> None:
+    stopped = run(2.0, {"moteus": limit})
+    assert stopped.error is not None and stopped.ticks < 2000
+    assert stopped.error.startswith(f"the drive reports a fault: torque limited by {name} (code {code})")
+    counted = run(2.0, {"moteus": limit}, moteus={"limits": "count"})
+    assert counted.ticks == 2000 and counted.error is None
+    assert any(f"torque limited by {name} (code {code}) in" in n for n in counted.notes)
+
+
+def test_the_bus_load_is_the_frames_mjbots_package_builds_as_the_wire_carries_them() -> None:
+    """The estimate (a 32-byte command on a 29-bit id, a 24-byte reply, CAN FD with BRS)
+    against the in-process bus's account of the frames the run put on its wire."""
+    from drive.protocol import busload
+    from drive.settings.controller import DriveSettings
+    from drive.settings.schema import from_mapping
+
+    bus = can.Bus(**FD_BUS, mode="lockstep", profile="moteus", node_id=1, torque_limit=10.0)
+    try:
+        with api.Loop(bus, LOCKSTEP) as loop:
+            loop.run(seconds=1.0)
+        wire = bus.wire  # type: ignore[attr-defined]
+        carried = wire.busy / 1.0  # s of the wire a second
+    finally:
+        bus.shutdown()
+    profile = from_mapping(DriveSettings, MOTEUS, "m.yaml").make_profile(1)
+    frames = profile.frames_per_tick(0)
+    assert [(f.length, f.extended, f.fd, f.brs) for f in frames] == [
+        (32, True, True, True),
+        (24, False, True, True),
+    ]
+    estimate = busload.load(frames, 1000.0, 1, 1e6, 5e6)
+    assert carried == pytest.approx(estimate, rel=0.03)
+    # without BRS, at the nominal rate all through: about 2.7 times two classic frames
+    slow = busload.load(frames, 1000.0, 1, 1e6)
+    assert slow / busload.load([(8, 1.0), (8, 1.0)], 1000.0, 1, 1e6) == pytest.approx(2.7, abs=0.2)
+
+
+def test_a_prefix_on_both_sides_runs_and_every_frame_carries_it(tmp_path: Path) -> None:
+    log = tmp_path / "prefix.blf"
+    summary = run(0.5, {"moteus": {"prefix": 5}}, log=log, moteus={"prefix": 5})
+    assert summary.error is None and summary.ticks == 500
+    ids = {m.arbitration_id >> 16 for m in can.LogReader(str(log)) if not m.is_error_frame}
+    assert ids == {5}
+    # a prefix the drive does not have: no frame of the controller's is its
+    with pytest.raises(Exception, match="did not report Enabled"):
+        run(0.2, {"moteus": {"prefix": 4}}, moteus={"prefix": 5}, enable_timeout_s=0.2)
+
+
+def test_node_id_127_is_the_broadcast_address_and_refused() -> None:
+    from drive.errors import ConfigError
+    from drive.settings.controller import DriveSettings
+    from drive.settings.schema import from_mapping
+
+    with pytest.raises(ConfigError, match="node_id: expected a number from 1 to 126 for profile moteus"):
+        from_mapping(DriveSettings, {**MOTEUS, "node_id": 127}, "m.yaml")

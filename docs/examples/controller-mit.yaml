@@ -14,9 +14,10 @@
 profile: mit
 node_id: 1
 mit:
-  preset: ak80-9
-  reply_id: 0
-  set_zero: false
+  preset: ak80-9          # the model and firmware, as CubeMars writes it (AK80-9; ak80-9-v2 ...)
+  reply_id: 0             # the master id it replies on (reply_on: motor, where it replies on its own)
+  set_zero: false         # true: leave motor mode, set the zero, wait zero_wait_s (1.5) for its flash
+  torque_band: 0.9        # N m a reply's torque may stray from the command held (5 % of T_MAX)
 bus: {interface: socketcan, channel: can0, bitrate: 1000000}
 rate_hz: 500              # a command and its reply within each period: through a USB adapter
                           # a round trip takes 0.7-1.3 ms, and a reply later than the next

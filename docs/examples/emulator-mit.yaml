@@ -8,10 +8,11 @@ serve: {host: 127.0.0.1, port: 29536}   # the controller joins with -i socketcan
 profile: mit
 node_id: 1
 mit:
-  preset: ak80-9          # P ±12.5 rad, V ±50 rad/s, T ±18 N m (CubeMars's manual, 5.3)
+  preset: ak80-9          # P ±12.5 rad, V ±50 rad/s, T ±18 N m (CubeMars's manual V1.0.18, p. 63)
   reply_id: 0
-  reply_length: 8         # 6: the Mini Cheetah's reply, without temperature and error code
-  fault_code: 1           # the error code its reply carries in fault
+  reply_length: 8         # + temperature + 40 and error code; 6: the V1/V2 firmware's, 7: Katz's
+  fault_code: 2           # the error code its reply carries in fault (2: over-current)
+  zero_silence_ms: 1000   # after set zero: writing flash, no frame taken or answered
 plant: coulomb
 inertia: 0.005            # kg m^2 at the output
 coulomb: {viscous: 0.01, coulomb: 0.15, vartheta: 100.0}

@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import NamedTuple
+
 from can.util import dlc2len, len2dlc
+
+
+class BusFrame(NamedTuple):
+    """A frame of the steady traffic: its data bytes, how many a tick, and its kind (a
+    plain ``(length, per_tick)`` pair is a classic frame on an 11-bit id)."""
+
+    length: int
+    per_tick: float
+    extended: bool = False
+    fd: bool = False
+    brs: bool = False
 
 
 def frame_bits(dlc: int, extended: bool = False) -> tuple[int, int]:
@@ -49,9 +63,27 @@ def nominal_bits(length: int, extended: bool, fd: bool, brs: bool, ratio: float 
     return nominal + round(data * (ratio if brs else 1.0))
 
 
-def load(frames_per_tick: list[tuple[int, float]], rate_hz: float, axes: int, bitrate: float) -> float:
-    """Worst-case share of the bus: ``frames_per_tick`` holds (dlc, frames per tick)."""
-    bits = sum(frame_bits(dlc)[1] * n for dlc, n in frames_per_tick)
+def worst_bits(frame: tuple[int, float] | BusFrame, ratio: float = 1.0) -> float:
+    """A frame's worst-case time on the wire, in bits at the nominal rate (a CAN FD frame's
+    data phase counts ``ratio``, nominal over data bit rate, a bit where BRS is set)."""
+    f = frame if isinstance(frame, BusFrame) else BusFrame(*frame)
+    if not f.fd:
+        return frame_bits(f.length, f.extended)[1]
+    nominal, data = fd_frame_bits(f.length, f.extended)
+    return nominal + data * (ratio if f.brs else 1.0)
+
+
+def load(
+    frames_per_tick: Iterable[tuple[int, float] | BusFrame],
+    rate_hz: float,
+    axes: int,
+    bitrate: float,
+    data_bitrate: float | None = None,
+) -> float:
+    """Worst-case share of the bus: ``frames_per_tick`` holds each frame with how many a
+    tick go out; ``data_bitrate``: a CAN FD bus's data phase rate (None: the nominal)."""
+    ratio = bitrate / data_bitrate if data_bitrate else 1.0
+    bits = sum(worst_bits(f, ratio) * (f[1]) for f in frames_per_tick)
     return axes * bits * rate_hz / bitrate
 
 

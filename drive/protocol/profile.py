@@ -9,11 +9,13 @@ profile and its DBC.  The profiles themselves are :mod:`drive.protocol.profiles`
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import can
 
 from drive.base.canid import EXTENDED, FD, ID_MASK
+from drive.protocol.busload import BusFrame
 from drive.protocol.states import DriveState, FaultCode
 
 new_record = tuple.__new__  # a NamedTuple from a tuple in its field order, checked by no one
@@ -249,7 +251,7 @@ class DriveProfile(ABC):
         return self.handle(msg)
 
     @abstractmethod
-    def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
+    def frames_per_tick(self, telemetry_every: int) -> Sequence[tuple[int, float] | BusFrame]:
         """(DLC, frames per tick) of the steady traffic, both directions, for the bus load."""
 
     def message_name(self, arbitration_id: int) -> str:

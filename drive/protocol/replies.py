@@ -126,8 +126,9 @@ class OneReplyEach(DriveProfile):
                 self.round_trip = took
         return n
 
-    def position(self, value: float, n: int, data: bytes | bytearray, state: State) -> Position:
-        """The position of a reply placed at ``n``, with its state where it is news."""
+    def position(self, value: float, n: int, data: bytes | bytearray, state: State | None) -> Position:
+        """The position of a reply placed at ``n``, with its state where it is news (None:
+        the reply does not tell it)."""
         self.replied = n
         self._last = bytes(data)
         said = None if state == self._said else state

@@ -75,7 +75,10 @@ def run_controller(
         settings.require_stated(is_emulated(interface))
     bitrate = float(bus_config.get("bitrate") or 1_000_000)  # unknown: assume the classic maximum
     frames = axes[0].profile.frames_per_tick(settings.telemetry_every)
-    share = busload.load(frames, settings.rate_hz, len(axes), bitrate)
+    data_bitrate = bus_config.get("data_bitrate")
+    share = busload.load(
+        frames, settings.rate_hz, len(axes), bitrate, float(data_bitrate) if data_bitrate else None
+    )
     warn = busload.warning(share, settings.rate_hz, len(axes), bitrate)
     if warn is not None:
         _warn(warn)

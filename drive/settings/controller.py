@@ -345,7 +345,7 @@ class DriveSettings(SharedDriveSettings):
         if self.profile == "moteus":
             from drive.protocol.profiles.moteus import MoteusProfile  # the moteus package: an extra
 
-            return MoteusProfile(node_id, self.moteus.source_id, self.moteus.prefix)
+            return MoteusProfile(node_id, self.moteus.source_id, self.moteus.prefix, self.moteus.limits)
         return BuiltinProfile(self.codec, self.encoder_bits, self.command_hold_samples)
 
     def axis_name(self, node_id: int) -> str:

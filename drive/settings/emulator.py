@@ -176,9 +176,21 @@ class MitMotor(MitSettings):
 class MoteusDrive(Checked):
     """The emulated moteus (``moteus:`` in its settings)."""
 
-    RANGES: ClassVar[Ranges] = {"fault_code": (32, 127)}
+    RANGES: ClassVar[Ranges] = {
+        "fault_code": (32, 127),
+        "prefix": (0, 0x1FFF),
+        "position_min": (-1e9, 1e9),
+        "position_max": (-1e9, 1e9),
+        "max_velocity": (0.0, 1e6),
+    }
 
     fault_code: int = 33  # the fault register in mode 1 (33: motor driver fault)
+    prefix: int = 0  # the 13-bit can_prefix of its ids
+    # its limits in position mode (null: none): beyond them the torque that would go further
+    # is cut, and the fault register says which (96: servo.max_velocity, 103: servopos)
+    position_min: float | None = None  # revolutions (servopos.position_min)
+    position_max: float | None = None  # revolutions (servopos.position_max)
+    max_velocity: float | None = None  # Hz (servo.max_velocity)
 
 
 @dataclass(frozen=True)

@@ -55,18 +55,27 @@ class SharedDriveSettings(Checked):
 
 
 # the node ids each profile can address (the built-in drive has fixed ids: any is taken)
-NODE_IDS = {"odrive": odrive.NODE_IDS, "cia402": cia402.NODE_IDS, "mit": mit.NODE_IDS, "moteus": (1, 127)}
+NODE_IDS = {
+    "odrive": odrive.NODE_IDS,
+    "cia402": cia402.NODE_IDS,
+    "mit": mit.NODE_IDS,
+    "moteus": (1, 126),
+}  # moteus: 0x7F broadcasts
 
 
 @dataclass(frozen=True)
 class MoteusSettings(Checked):
     """The ids of a moteus (``moteus:``, profile moteus): the source id the controller sends
-    from, and the 13-bit prefix of every id (moteus's ``can_prefix``)."""
+    from, and the 13-bit prefix of every id (moteus's ``can_prefix``); what a torque limit
+    the drive reports does to the run."""
 
-    RANGES: ClassVar[Ranges] = {"source_id": (0, 127), "prefix": (0, 0x1FFF)}
+    RANGES: ClassVar[Ranges] = {"source_id": (0, 126), "prefix": (0, 0x1FFF)}
 
     source_id: int = 0
     prefix: int = 0
+    # the drive cuts the torque at its own limits (velocity, position, power, current,
+    # temperature) and says which in position mode: stop the run on it, or count it
+    limits: Literal["stop", "count"] = "stop"
 
 
 @dataclass(frozen=True)
@@ -107,9 +116,7 @@ class MitSettings(Checked):
 
     def rules(self) -> None:
         if self.preset is not None and mit_presets.preset(self.preset) is None:
-            raise FieldError(
-                "mit.preset", f"expected one of {', '.join(mit_presets.PRESETS)}, got {self.preset!r}"
-            )
+            raise FieldError("preset", f"expected {mit_presets.known()}, got {self.preset!r}")
 
     def model(self) -> mit_presets.Preset | None:
         return None if self.preset is None else mit_presets.preset(self.preset)
@@ -123,7 +130,7 @@ class MitSettings(Checked):
             if missing:
                 raise FieldError(
                     "mit",
-                    f"expected a preset ({', '.join(mit_presets.PRESETS)}) or {', '.join(missing)}",
+                    f"expected a preset, {mit_presets.known()}, or {', '.join(missing)}",
                 )
             return mit.MitRanges(**given)
         return model.ranges._replace(**given)

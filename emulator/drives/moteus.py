@@ -26,6 +26,7 @@ from drive.core.units import TWO_PI
 from drive.errors import FrameError
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState, FaultCode
+from drive.settings.emulator import MoteusDrive
 from emulator.drives.side import Act, Action, DriveSide
 
 INT8, INT16, INT32, F32 = 0, 1, 2, 3
@@ -126,13 +127,25 @@ class MoteusSide(DriveSide):
     extended = True
     hold: int | None = None  # it holds the last command until its watchdog
 
-    def __init__(self, node_id: int, q: float, fault_code: int = 33, voltage: float = 24.0) -> None:
+    def __init__(
+        self, node_id: int, q: float, settings: MoteusDrive | None = None, voltage: float = 24.0
+    ) -> None:
+        s = settings or MoteusDrive()
         self.node_id = node_id
+        self.prefix = s.prefix
         self.q = q  # rad a count of the emulated encoder
-        self.fault_code = fault_code  # mode 1's fault code for a fault that is not the watchdog's
+        self.fault_code = s.fault_code  # mode 1's fault code for a fault that is not the watchdog's
         self.voltage = voltage
+        nan = math.nan
+        self.position_min = nan if s.position_min is None else s.position_min  # revolutions
+        self.position_max = nan if s.position_max is None else s.position_max
+        self.max_velocity = nan if s.max_velocity is None else s.max_velocity  # Hz
+        self.limits = any(v is not None for v in (s.position_min, s.position_max, s.max_velocity))
+        self.limit_code = 0  # what limited the torque over the last sample (0: nothing)
         self.state = DriveState.DISABLED
         self.fault = FaultCode.NONE
+        self.preparing: int | None = None  # the mode (2, 3, 4) it passes on its way to position mode
+        self.parsed = STOPPED  # the mode as the frame was parsed: what its reply says
         self.written: dict[int, float] = {}  # the command registers of the last frame
         self.reads: list[tuple[int, int, int]] = []  # (kind, start, count) of the last frame
         self.errors: list[tuple[int, int, int]] = []  # (subframe, register, error) to reply
@@ -140,17 +153,40 @@ class MoteusSide(DriveSide):
         self.owed = False
         self.scales_refused = 0
 
+    def mode(self) -> int:
+        if self.preparing is not None:
+            return self.preparing
+        if self.state == DriveState.ENABLED:
+            return POSITION_MODE
+        if self.state == DriveState.FAULT:
+            return TIMEOUT if self.fault == FaultCode.WATCHDOG else FAULTED
+        return STOPPED
+
+    def _prepare(self) -> bool:
+        """One stage of the way from stopped to position mode a frame; True once there."""
+        if self.preparing is None:
+            return False
+        if self.preparing == 4:
+            self.preparing = None
+            return True
+        self.preparing += 1
+        return False
+
     def action(self, msg: can.Message, sample: int) -> Action | None:
         arb = msg.arbitration_id
-        if arb & 0x7F != self.node_id or arb >> 16:  # another's, or another prefix's
+        if arb & 0x7F != self.node_id or arb >> 16 != self.prefix:  # another's, or another prefix's
             return None
         self.reply_to = (arb >> 8) & 0x7F if arb & 0x8000 else None
         self._parse(bytes(msg.data))
         self.owed = self.reply_to is not None and bool(self.reads or self.errors)
+        # the reply is built as the frame is parsed: the state before the frame takes effect
+        self.parsed = self.mode()
+        ready = self._prepare()
         mode = self.written.get(0x000)
         if mode is None:
-            return Action(Act.OTHER)
+            return Action(Act.ENABLE if ready else Act.OTHER)
         if mode == STOPPED:
+            self.preparing = None
             return Action(Act.CLEAR_FAULT if self.state == DriveState.FAULT else Act.DISABLE)
         if mode != POSITION_MODE:
             self.errors.append((WRITE_ERROR, 0x000, 1))
@@ -172,8 +208,24 @@ class MoteusSide(DriveSide):
         if not math.isnan(limit):
             torque = max(-limit, min(limit, torque))
         if self.state == DriveState.DISABLED:
-            return Action(Act.ENABLE, torque, None)  # the node enables, then takes the torque
+            if ready:
+                return Action(Act.ENABLE, torque, None)  # the node enables, then takes the torque
+            if self.preparing is None and self.state == DriveState.DISABLED:
+                self.preparing = 2  # from stopped, on its way: modes 2 to 4 on the next frames
+            return Action(Act.OTHER)
         return Action(Act.TORQUE, torque, None)
+
+    def limited(self, torque: float, velocity: float, position: float) -> float:
+        """Position mode's own limits: the torque that would speed it past servo.max_velocity,
+        or push it further past servopos.position_min/max, is cut (rad/s, rad in)."""
+        hz, rev = velocity / TWO_PI, position / TWO_PI
+        code = 0
+        if abs(hz) > self.max_velocity and torque * hz > 0.0:
+            torque, code = 0.0, 96
+        if (rev < self.position_min and torque < 0.0) or (rev > self.position_max and torque > 0.0):
+            torque, code = 0.0, 103
+        self.limit_code = code
+        return torque
 
     def _parse(self, data: bytes) -> None:
         self.written, self.reads, self.errors = {}, [], []
@@ -226,18 +278,14 @@ class MoteusSide(DriveSide):
         for group, register, error in self.errors:
             out += bytes([group]) + put_varuint(register) + put_varuint(error)
         out += bytes([NOP]) * (dlc2len(len2dlc(len(out))) - len(out))
-        arb = self.node_id << 8 | self.reply_to
+        arb = self.prefix << 16 | self.node_id << 8 | self.reply_to
         return arb | FD | (EXTENDED if arb > 0x7FF else 0), bytes(out)
 
     def _registers(self, position: float, velocity: float, torque: float) -> dict[int, float]:
-        """What a read can have, in the registers' units (revolutions, Hz, N m)."""
-        if self.state == DriveState.ENABLED:
-            mode = POSITION_MODE
-        elif self.state == DriveState.FAULT:
-            mode = TIMEOUT if self.fault == FaultCode.WATCHDOG else FAULTED
-        else:
-            mode = STOPPED
-        fault = self.fault_code if mode == FAULTED else 0
+        """What a read can have, in the registers' units (revolutions, Hz, N m): the mode and
+        fault as the frame was parsed, the measurements now."""
+        mode = self.parsed
+        fault = self.fault_code if mode == FAULTED else self.limit_code if mode == POSITION_MODE else 0
         return {
             0x000: mode,
             0x001: position,

@@ -76,7 +76,7 @@ def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
     if settings.profile == "moteus":
         from emulator.drives.moteus import MoteusSide
 
-        return MoteusSide(settings.node_id, quantum(settings.encoder_bits), settings.moteus.fault_code)
+        return MoteusSide(settings.node_id, quantum(settings.encoder_bits), settings.moteus)
     codec.check_torque_limit(settings.torque_limit)  # its status frame reports the applied torque
     return BuiltinSide(codec, settings.command_hold_samples, encoder_bits=settings.encoder_bits)
 
@@ -332,7 +332,7 @@ class DriveNode:
                 if self.faults is not None:
                     torque += self.faults.foreign(s)
                 if side.limits:  # the drive's own limits on the torque (ODrive's vel_limit)
-                    torque = side.limited(torque, self.plant.velocity)
+                    torque = side.limited(torque, self.plant.velocity, self.plant.position)
                     if side.overspeed:
                         self._to_fault(FaultCode.OVERSPEED)
                         torque = 0.0

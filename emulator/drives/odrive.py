@@ -112,7 +112,7 @@ class ODriveSide(DriveSide):
             return Action(Act.ESTOP, 0.0, None)
         return Action(Act.OTHER, 0.0, None)
 
-    def limited(self, torque: float, velocity: float) -> float:
+    def limited(self, torque: float, velocity: float, position: float) -> float:
         if self.limited_speed and abs(velocity) > self.overspeed_at:  # in every mode
             self.overspeed = True
             return 0.0

@@ -119,9 +119,9 @@ class DriveSide(ABC):
         """The state frames (none where the feedback frame carries the state); ``sample``
         -1 for all of them at once, else (:attr:`own_timers`) those due at ``sample``."""
 
-    def limited(self, torque: float, velocity: float) -> float:
-        """The torque the drive applies for ``torque`` at ``velocity`` rad/s (where it
-        :attr:`limits`); sets :attr:`overspeed` where it disarms instead."""
+    def limited(self, torque: float, velocity: float, position: float) -> float:
+        """The torque the drive applies for ``torque`` at ``velocity`` rad/s and ``position``
+        rad (where it :attr:`limits`); sets :attr:`overspeed` where it disarms instead."""
         return torque
 
     def watch(self) -> FaultCode | None:

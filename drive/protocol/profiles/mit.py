@@ -157,8 +157,7 @@ class MitCodec:
             reply_id = motor_id
         elif reply_id == motor_id:
             raise ConfigError(
-                f"MIT reply_id {reply_id} is the motor's own id: expected the master id "
-                "(or reply_on: motor, for firmware that replies on the motor's id)"
+                f"MIT reply_id {reply_id} is the motor's own id: expected the master id (or reply_on: motor)"
             )
         self.firmware = firmware
         self.reply_name = reply_message(firmware)

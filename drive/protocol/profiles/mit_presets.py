@@ -104,3 +104,8 @@ PRESETS: dict[str, Preset] = {
 def preset(name: str) -> Preset | None:
     """The preset ``name`` names, as written or in lower case; None if there is none."""
     return PRESETS.get(name) or PRESETS.get(name.lower())
+
+
+def known() -> str:
+    """The presets, as an error message names them (all of them would not fit a line)."""
+    return f"one of docs/protocols.md's {len(PRESETS)} (ak80-9, dm-j4310 ...)"

@@ -9,10 +9,18 @@ kd_scale = 0, the position command unset (NaN) and velocity 0: the feedforward t
 the torque.  Each command queries mode, position, velocity, torque, voltage, temperature
 and fault; the reply says the mode, which is the state (10 position: Enabled; 0 stopped:
 Disabled; 1 fault, 11 timeout: Fault).  Drive time is the count of frames, one reply to
-each (:mod:`drive.protocol.replies`); a tick with no fresh reply sends a query.  Start-up
-is a position command at zero torque, repeated while the reply says the drive is
-preparing (modes 2 to 4); a fault from before is cleared, where asked, by a stop, as
-``moteus.Controller.set_stop`` does.  Every stop ends in a stop (mode 0): no torque.
+each (:mod:`drive.protocol.replies`); a tick with no fresh reply sends a query.
+
+The firmware builds a reply as it parses the frame (mjlib's ``micro_server.cc``): the
+reply tells the state before the frame takes effect, and from stopped the drive passes
+modes 2 to 4 before 10 on later cycles.  So the start-up is a position command at zero
+torque, repeated while the reply says stopped or preparing; the reply to a stop still
+says the mode it stopped from, so a query follows, and its reply tells a stop taken (mode
+0) from one not taken.  A fault from before is cleared, where asked, by a stop, as
+``moteus.Controller.set_stop`` does.  In position mode the fault register names what
+limits the torque (codes 96 to 103: velocity, power, voltage, current, temperature,
+position limits): the run stops on it, named, or (``limits: count``) counts it.  Every stop
+ends in a stop (mode 0): no torque.
 """
 
 from __future__ import annotations
@@ -26,11 +34,12 @@ from can.util import dlc2len, len2dlc
 from drive.base.canid import EXTENDED, FD, ID_MASK
 from drive.core.units import TWO_PI, float32
 from drive.errors import ConfigError, FrameError
+from drive.protocol.busload import BusFrame
 from drive.protocol.profile import Event, Frame, State
 from drive.protocol.replies import COMMAND, ENTER, EXIT, OTHER, POLL, OneReplyEach
 from drive.protocol.states import DriveState
 
-NODE_IDS: tuple[int, int] = (1, 127)
+NODE_IDS: tuple[int, int] = (1, 126)  # 0x7F is the broadcast address (mjlib/multiplex/format.h)
 MODES = {
     0: "stopped",
     1: "fault",
@@ -64,11 +73,27 @@ FAULTS = {
     49: "position control error",
     50: "velocity control error",
 }
+# Codes the fault register holds in position mode, without a fault: what limits the torque
+# (docs/protocol/registers.md, register 0x00f)
+LIMITS = {
+    96: "servo.max_velocity",
+    97: "servo.max_power_W",
+    98: "the maximum system voltage",
+    99: "servo.max_current_A",
+    100: "servo.fault_temperature",
+    101: "servo.motor_fault_temperature",
+    102: "the commanded maximum torque",
+    103: "servopos.position_min or servopos.position_max",
+}
 PAD = 0x50  # a NOP subframe: the padding to a CAN FD length
 
 
 def fault_text(code: int) -> str:
     return f"fault {code} ({FAULTS[code]})" if code in FAULTS else f"fault {code}"
+
+
+def limit_text(code: int) -> str:
+    return f"torque limited by {LIMITS[code]} (code {code})"
 
 
 def load_moteus() -> Any:
@@ -96,7 +121,7 @@ class MoteusProfile(OneReplyEach):
     fd = True
     answers = True  # a start-up command again while the drive prepares
 
-    def __init__(self, node_id: int, source_id: int = 0, prefix: int = 0) -> None:
+    def __init__(self, node_id: int, source_id: int = 0, prefix: int = 0, limits: str = "stop") -> None:
         super().__init__("moteus reply")
         low, high = NODE_IDS
         if not low <= node_id <= high:
@@ -112,6 +137,10 @@ class MoteusProfile(OneReplyEach):
         self._reply_extended = reply > 0x7FF
         self._reply_key = reply | (EXTENDED if reply > 0x7FF else 0)
         self._again = False  # the last reply said the drive prepares: send the start-up again
+        self._query = False  # the reply to a stop told the mode before it: ask again
+        self._enabled = False  # position mode reached since the start-up
+        self.count_limits = limits == "count"
+        self.limited: dict[int, int] = {}  # replies by the limit code they held
         self.last_values: dict[int, Any] = {}  # the newest reply's registers, for the log's views
 
     # --- frames out --------------------------------------------------------------------
@@ -133,10 +162,13 @@ class MoteusProfile(OneReplyEach):
 
     def startup(self) -> list[Frame]:
         self._reset()
-        self._again = False
+        self._again = self._query = self._enabled = False
         return [self._out(self._position(0.0), ENTER)]
 
     def outbox(self) -> list[Frame]:
+        if self._query:
+            self._query = False
+            return self.poll()
         if not self._again:
             return []
         self._again = False
@@ -188,7 +220,7 @@ class MoteusProfile(OneReplyEach):
         if mode == POSITION_MODE:
             if self.enter_at is None or self.exit_at is not None:
                 return ENTER
-            return COMMAND if self.replied >= self.enter_at else OTHER
+            return COMMAND if self._enabled else OTHER  # before position mode: the start-up's again
         return POLL if not written else OTHER
 
     def commanded(self, msg: can.Message) -> float | None:
@@ -216,13 +248,27 @@ class MoteusProfile(OneReplyEach):
             raise FrameError(f"moteus reply: position {position} is not finite")
         n = self.placed(data, float(msg.timestamp))
         self.last_values = values
-        state = self._state(int(mode), int(values.get(0x00F, 0)))
-        self._again = self.enter_at is not None and self.exit_at is None and int(mode) in PREPARING
-        return self.position(float(position) * TWO_PI, n, data, state)
+        mode = int(mode)
+        starting = self.enter_at is not None and self.exit_at is None
+        if mode == POSITION_MODE and starting:
+            self._enabled = True
+        # the state before the frame: until position mode, the start-up goes on
+        self._again = starting and not self._enabled and mode in (STOPPED, *PREPARING)
+        value = float(position) * TWO_PI
+        if self.exit_at is not None and n == self.exit_at and mode != STOPPED:
+            self._query = True  # the stop's own reply tells the mode it stopped from: ask again
+            return self.position(value, n, data, None)
+        return self.position(value, n, data, self._state(mode, int(values.get(0x00F, 0))))
 
-    @staticmethod
-    def _state(mode: int, fault: int) -> State:
+    def _state(self, mode: int, fault: int) -> State:
         if mode == POSITION_MODE:
+            if fault in LIMITS:
+                if not self.count_limits:
+                    return State(
+                        DriveState.FAULT,
+                        f"{limit_text(fault)}: it applies less than commanded (moteus.limits: count goes on)",
+                    )
+                self.limited[fault] = self.limited.get(fault, 0) + 1
             return State(DriveState.ENABLED)
         if mode == FAULTED:
             return State(DriveState.FAULT, fault_text(fault))
@@ -233,6 +279,14 @@ class MoteusProfile(OneReplyEach):
                 "a stop clears it",
             )
         return State(DriveState.DISABLED, detail=f"mode {mode} ({MODES.get(mode, 'not position')})")
+
+    def notes(self) -> list[str]:
+        if not self.limited:
+            return []
+        said = ", ".join(f"{limit_text(code)} in {n}" for code, n in sorted(self.limited.items()))
+        return [
+            f"the moteus limited its torque below the command in {sum(self.limited.values())} replies: {said}"
+        ]
 
     # --- the rest ----------------------------------------------------------------------
 
@@ -249,8 +303,16 @@ class MoteusProfile(OneReplyEach):
     def send_ids(self) -> list[int]:
         return [self._command_key & ~FD]
 
-    def frames_per_tick(self, telemetry_every: int) -> list[tuple[int, float]]:
-        return [(8, 1.0), (8, 1.0)]
+    def frames_per_tick(self, telemetry_every: int) -> list[BusFrame]:
+        """A position command and its reply, as mjbots's package builds and sizes them: CAN
+        FD with BRS, the command on its 29-bit id."""
+        command = self.controller.make_position(
+            position=math.nan, velocity=0.0, feedforward_torque=0.0, kp_scale=0.0, kd_scale=0.0, query=True
+        )
+        return [
+            BusFrame(len(padded(bytes(command.data))), 1.0, bool(self._command_key & EXTENDED), True, True),
+            BusFrame(dlc2len(len2dlc(command.expected_reply_size)), 1.0, self._reply_extended, True, True),
+        ]
 
     def message_name(self, arbitration_id: int) -> str:
         key = arbitration_id & (ID_MASK | EXTENDED)
