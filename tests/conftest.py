@@ -129,6 +129,13 @@ def read_terminal(leader: int) -> bytes:
     return out
 
 
+def mit_motor(mit: dict[str, Any], **keys: Any) -> can.BusABC:
+    """The emulated MIT-mode motor (id 1, ``mit:`` its firmware) on the in-process bus, in lockstep."""
+    return can.Bus(
+        interface="emulator", channel="default", mode="lockstep", profile="mit", node_id=1, mit=mit, **keys
+    )
+
+
 def lockstep_loop(
     bus_keys: dict[str, Any], settings: dict[str, Any], seconds: float, log: Path | None = None
 ) -> RunSummary:

@@ -16,7 +16,7 @@ from drive.protocol.profiles.mit_presets import PRESETS
 from drive.protocol.states import FaultCode
 from drive.settings.controller import DriveSettings
 from drive.settings.schema import from_mapping
-from tests.conftest import lockstep_loop
+from tests.conftest import lockstep_loop, mit_motor
 
 DAMIAO = {"preset": "dm-j4310", "reply_id": 0x11}  # Damiao's master id: commonly the motor id + 0x10
 SETTINGS = {"profile": "mit", "node_id": 1, "mit": DAMIAO}
@@ -91,15 +91,7 @@ def test_a_damiao_can_timeout_is_its_communication_lost_state() -> None:
 @pytest.fixture
 def motor() -> Iterator[tuple[Any, can.BusABC]]:
     damiao = pytest.importorskip("damiao_motor")
-    bus = can.Bus(
-        interface="emulator",
-        channel="default",
-        mode="lockstep",
-        profile="mit",
-        node_id=1,
-        torque_limit=10.0,
-        mit={**DAMIAO, "temperature": 35.0},
-    )
+    bus = mit_motor({**DAMIAO, "temperature": 35.0}, torque_limit=10.0)
     try:
         yield damiao.DaMiaoMotor(1, 0x11, bus, motor_type="4310"), bus
     finally:

@@ -15,7 +15,7 @@ from drive.protocol.profiles.mit import ENTER, EXIT, PRESETS, ZERO, MitCodec, Mi
 from drive.settings.controller import DriveSettings
 from drive.settings.schema import from_mapping
 from drive.tuning.tune import tune
-from tests.conftest import lockstep_loop, monitor_view
+from tests.conftest import lockstep_loop, mit_motor, monitor_view
 
 MIT = {"profile": "mit", "node_id": 1, "mit": {"preset": "ak80-9"}}
 LOCKSTEP = {**MIT, "clock": "drive", "feedback_wait_s": 5.0, "controller": {"torque_limit": 10.0, "k1": 7.0}}
@@ -315,15 +315,7 @@ def special(code: int) -> can.Message:
 
 
 def test_the_emulated_motor_zeroes_outside_motor_mode_only_and_is_silent_while_it_writes() -> None:
-    bus = can.Bus(
-        interface="emulator",
-        channel="default",
-        mode="lockstep",
-        profile="mit",
-        node_id=1,
-        mit={"preset": "ak80-9", "zero_silence_ms": 50.0},
-        initial_position=1.0,
-    )
+    bus = mit_motor({"preset": "ak80-9", "zero_silence_ms": 50.0}, initial_position=1.0)
     try:
         side = bus.nodes[0].side
         t = [100.0]
@@ -352,7 +344,7 @@ def test_a_run_with_set_zero_waits_out_the_silence_and_starts_at_zero(tmp_path: 
     assert summary.error is None and summary.ticks == 200
     assert abs(api.read_log(log).position[0]) < 0.01  # where it stood is its zero
     # a wait shorter than the silence: the enter frame is lost in it, and the start-up says why
-    said = r"its enter frame came while it wrote its zero\? \(mit.zero_wait_s 0.05 s\)"
+    said = r"its enter frame came while it wrote its zero\? mit.zero_wait_s is 0.05 s"
     with pytest.raises(SafetyFault, match=said):
         run(0.2, motor, mit={"preset": "ak80-9", "set_zero": True, "zero_wait_s": 0.05}, enable_timeout_s=0.3)
 

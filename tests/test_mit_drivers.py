@@ -18,6 +18,7 @@ import can
 import pytest
 
 from drive.protocol.profiles.mit_presets import PRESETS
+from tests.conftest import mit_motor
 
 canmotorlib = pytest.importorskip("motor_driver.canmotorlib")
 
@@ -101,15 +102,7 @@ def test_the_presets_of_dfkis_firmware_are_its_drivers_own_ranges() -> None:
 
 @pytest.fixture(params=["AK80_9_V1p1"])
 def motor(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, RawSocket]]:
-    bus = can.Bus(
-        interface="emulator",
-        channel="default",
-        mode="lockstep",
-        profile="mit",
-        node_id=1,
-        torque_limit=18.0,
-        mit={"preset": DFKI_TYPES[request.param], "zero_silence_ms": SILENCE_MS},
-    )
+    bus = mit_motor({"preset": DFKI_TYPES[request.param], "zero_silence_ms": SILENCE_MS}, torque_limit=18.0)
     raw = RawSocket(bus)
     real = canmotorlib.socket
     fake = types.SimpleNamespace(

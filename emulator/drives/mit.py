@@ -45,7 +45,6 @@ REQUESTS = {ENTER: Act.ENABLE, EXIT: Act.DISABLE}
 
 class MitSide(DriveSide):
     command_clocked = True
-    watches = True  # its clock times the silence after set zero
     hold: int | None = None  # the motor holds its last command (until the watchdog)
 
     def __init__(self, node_id: int, settings: MitMotor, q: float) -> None:

@@ -118,9 +118,9 @@ class DriveNode:
         # (but in lockstep, where its timers stand while the controller waits for that state)
         self._status_at_once = self.side.status_on_change or settings.mode == "lockstep"
         self._timed = settings.mode == "realtime"
-        if self.side.watches:  # its own clock, for what it watches
-            self.side.now = lambda: clock.ns() * 1e-9
-            self.side.timed = settings.mode == "realtime"
+        # its own clock, for what it watches or times (an MIT motor's silence after set zero)
+        self.side.now = lambda: clock.ns() * 1e-9
+        self.side.timed = settings.mode == "realtime"
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None

@@ -95,7 +95,7 @@ class DriveSide(ABC):
     measured = 0.0
     #: whether the drive watches its bus by its own clock (:meth:`watch`, :attr:`now`)
     watches = False
-    now: Callable[[], float]  # its clock, s (the node sets it where the drive watches)
+    now: Callable[[], float]  # its clock, s (the node sets it)
     timed = False  # whether it runs in real time, where what it watches is timed
 
     #: samples a command applies over after the one it answers (None: until the watchdog)

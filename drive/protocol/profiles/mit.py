@@ -349,7 +349,7 @@ class MitProfile(OneReplyEach):
         if self.set_zero:  # taken outside motor mode only: leave it first, then wait out the flash
             self.startup_wait_s = self.zero_wait_s
             wait = self.zero_wait_s
-            self.waiting_for = f"its enter frame came while it wrote its zero? (mit.zero_wait_s {wait:g} s)"
+            self.waiting_for = f"its enter frame came while it wrote its zero? mit.zero_wait_s is {wait:g} s"
             self.startup_wait_for = (
                 f"setting the motor's zero: it writes it to flash and is silent meanwhile; waiting "
                 f"{self.zero_wait_s:g} s (mit.zero_wait_s) before entering motor mode"
