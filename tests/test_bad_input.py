@@ -7,6 +7,8 @@ the settings file written from the case's text, ``{d}`` the test's folder.
 from __future__ import annotations
 
 import contextlib
+import importlib
+import io
 import json
 import os
 import re
@@ -302,9 +304,31 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
 ]
 
 
+# these through a process of their own, as a user meets them; the rest in this one (the same
+# main(), its exit code and its stderr; a process each would cost half a minute of start-ups)
+IN_A_PROCESS = {"malformed", "python tag", "mit ranges", "moteus classic bus"}
+
+
+def test_some_cases_run_through_a_process_of_their_own() -> None:
+    assert IN_A_PROCESS.issubset(c[0] for c in CASES)
+
+
+def run_main(*args: str) -> subprocess.CompletedProcess[str]:
+    """``python -m drive|emulator ARGS`` run in this process: its exit code and stderr."""
+    assert args[0] == "-m" and args[1] in ("drive", "emulator"), args
+    main = importlib.import_module(f"{args[1]}.cli").main
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            code = main(list(args[2:]))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+
+
 @pytest.mark.parametrize(("command", "text", "expected"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line_and_exit_2(
-    tmp_path: Path, command: tuple[str, ...], text: str, expected: str
+    tmp_path: Path, request: pytest.FixtureRequest, command: tuple[str, ...], text: str, expected: str
 ) -> None:
     settings = tmp_path / "bad.yaml"
     settings.write_text(text.replace("{d}", str(tmp_path)))
@@ -321,7 +345,8 @@ def test_bad_input_is_one_line_and_exit_2(
         (tmp_path / f"{name}.blf").write_text("not a log\n")
         (tmp_path / f"{name}.blf.run.json").write_text(record)
     args = [a.replace("{f}", str(settings)).replace("{d}", str(tmp_path)) for a in command]
-    proc = run_cli(*args, timeout=60)
+    case = request.node.callspec.id
+    proc = run_cli(*args, timeout=60) if case in IN_A_PROCESS else run_main(*args)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1, proc.stderr

@@ -607,11 +607,11 @@ def test_vel_limit_holds_the_torque_in_torque_control_and_overspeed_disarms(
     side = ODriveSide(EmulatorSettings(profile="odrive", node_id=NODE, odrive=factory))
     side.control_mode = side.db.torque_control
     turn = 2 * 3.141592653589793
-    assert side.limited(5.0, 0.0) == pytest.approx(2.0 / 6.0)  # at rest: 1/3 N m at most
-    assert side.limited(0.1, 1.0 * turn) == pytest.approx(0.1)
-    assert side.limited(0.1, 2.2 * turn) == pytest.approx(-0.2 / 6.0)  # beyond it: against the command
+    assert side.limited(5.0, 0.0, 0.0) == pytest.approx(2.0 / 6.0)  # at rest: 1/3 N m at most
+    assert side.limited(0.1, 1.0 * turn, 0.0) == pytest.approx(0.1)
+    assert side.limited(0.1, 2.2 * turn, 0.0) == pytest.approx(-0.2 / 6.0)  # beyond it: against the command
     assert not side.overspeed
-    assert side.limited(0.1, 2.5 * turn) == 0.0 and side.overspeed
+    assert side.limited(0.1, 2.5 * turn, 0.0) == 0.0 and side.overspeed
     node = DriveNode(
         EmulatorSettings(
             mode="lockstep", profile="odrive", node_id=NODE, odrive=factory, initial_velocity=16.0
