@@ -282,13 +282,14 @@ def test_dfki_driver_commands_the_emulated_mit_motor_on_its_own_raw_socket() -> 
         pytest.skip("no vxcan here (modprobe vxcan)")
     ip("link", "set", "up", "vxcan0")
     ip("link", "set", "up", "vxcan1")
-    ranges = MitMotor(p_max=12.5, v_max=22.5, t_max=18.0)  # the driver's AK80_9_V1p1 figures
+    # the driver's AK80_9_V1p1 figures; its silence after set zero short, as the driver's wait
+    ranges = MitMotor(preset="ak80-9-v1.1", zero_silence_ms=40.0)
     settings = EmulatorSettings(mode="lockstep", profile="mit", node_id=1, torque_limit=18.0, mit=ranges)
     node_bus = can.Bus(interface="socketcan", channel="vxcan1")
     node = DriveNode(settings, node_bus, CODEC)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
-    canmotorlib.set_zero_sleep = 0.0  # its wait for a real motor's flash write
+    canmotorlib.set_zero_sleep = 0.06  # its wait for a real motor's flash write (1.5 s), scaled likewise
     canmotorlib.CanMotorController.can_socket_declared = False
     try:
         motor = canmotorlib.CanMotorController(

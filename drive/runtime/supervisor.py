@@ -19,7 +19,6 @@ what it tolerates.  The supervisor watches:
 from __future__ import annotations
 
 import itertools
-from collections import deque
 from dataclasses import dataclass, field
 
 from drive.errors import FrameError, SafetyFault
@@ -34,6 +33,36 @@ def torque_tolerance(resolution: float, torque: float) -> float:
     """How far a reported applied torque may be from the command it is about: a step of
     the signal, or float32's rounding."""
     return 1.5 * resolution + 1e-6 * abs(torque)
+
+
+class DriftWindow:
+    """The last ``DRIFT_WINDOW`` differences of a measured torque from its commands, and the
+    commands, with the differences' running sum."""
+
+    def __init__(self) -> None:
+        self.differences = [0.0] * DRIFT_WINDOW
+        self.commands = [0.0] * DRIFT_WINDOW
+        self.n = 0  # reports taken since the last clear
+        self.sum_differences = 0.0
+
+    def add(self, difference: float, command: float) -> bool:
+        """Take one report; whether the window is full."""
+        i = self.n % DRIFT_WINDOW
+        if self.n >= DRIFT_WINDOW:
+            self.sum_differences -= self.differences[i]
+        self.differences[i] = difference
+        self.commands[i] = command
+        self.sum_differences += difference
+        self.n += 1
+        return self.n >= DRIFT_WINDOW
+
+    def means(self) -> tuple[float, float]:
+        """The mean difference and the mean command, summed anew (no running rounding)."""
+        return sum(self.differences) / DRIFT_WINDOW, sum(self.commands) / DRIFT_WINDOW
+
+    def clear(self) -> None:
+        self.n = 0
+        self.sum_differences = 0.0
 
 
 @dataclass
@@ -72,7 +101,7 @@ class Supervisor:
         self.windows: dict[int, E2EWindow] = {}
         self.counts = SupervisorCounts()
         self.running = False  # between a completed enable and the stop
-        self._drift: dict[str, tuple[deque[float], deque[float]]] = {}  # by axis: differences, commands
+        self._drift: dict[str, DriftWindow] = {}  # by axis: the last measured differences and commands
 
     def _where(self, axis: str) -> str:
         return f" ({axis})" if self.several else ""
@@ -245,20 +274,17 @@ class Supervisor:
     def _drifted(self, axis: str, difference: float, expected: float, band: float, clamps: bool) -> None:
         """The mean of the last measured differences: noise averages out, a second sender's
         torque stays.  Less torque than commanded, the same sign, is the drive's clamp."""
-        drift = self._drift.get(axis)
-        if drift is None:
-            drift = self._drift[axis] = (deque(maxlen=DRIFT_WINDOW), deque(maxlen=DRIFT_WINDOW))
-        differences, commands = drift
-        differences.append(difference)
-        commands.append(expected)
-        if len(differences) < DRIFT_WINDOW:
+        window = self._drift.get(axis)
+        if window is None:
+            window = self._drift[axis] = DriftWindow()
+        if not window.add(difference, expected):
             return
-        mean = sum(differences) / DRIFT_WINDOW
+        if abs(window.sum_differences) <= 0.5 * band * DRIFT_WINDOW:  # running sums: O(1) a report
+            return
+        mean, command = window.means()  # exact, where it decides
+        window.clear()
         if abs(mean) <= 0.5 * band:
             return
-        command = sum(commands) / DRIFT_WINDOW
-        differences.clear()
-        commands.clear()
         if mean * command < 0.0 and abs(mean) <= abs(command):
             if not clamps:
                 said = f"{command + mean:+.3g} N m on average for commands of {command:.4g}"

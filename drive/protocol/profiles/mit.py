@@ -251,28 +251,54 @@ class MitCodec:
                 f"{self.reply_name} (0x{self.reply_id:03X}): length {n}, expected {fw.reply_length} "
                 "(mit.reply_length, as the motor's firmware replies)"
             )
-        values = self._reply.decode(bytes(data).ljust(self._reply.length, b"\0"))
+        size = self._reply.length  # a 6-byte reply is read as the 8-byte one, cut
+        values = self._reply.decode(data if n == size else bytes(data).ljust(size, b"\0"))
+        offset = fw.temperature_offset
+        if fw.family == "damiao":  # the state before the id, two temperatures, no error
+            status, motor, p, v, t, mos, rotor = values
+            return self._read(
+                motor,
+                p,
+                v,
+                t,
+                float(mos) - offset,
+                status=int(status),
+                rotor_temperature=float(rotor) - offset,
+            )
+        if n == 7:
+            motor, p, v, t, vb = values
+            return self._read(motor, p, v, t, voltage=from_code(vb, 0.0, VOLTAGE_MAX, 8))
+        motor, p, v, t, temp, err = values
+        if n == 8:
+            return self._read(motor, p, v, t, float(temp) - offset, int(err))
+        return self._read(motor, p, v, t)
+
+    def _read(
+        self,
+        motor: int,
+        p: int,
+        v: int,
+        t: int,
+        temperature: float | None = None,
+        error: int | None = None,
+        voltage: float | None = None,
+        status: int | None = None,
+        rotor_temperature: float | None = None,
+    ) -> MitReply:
+        """A reply's codes, in the motor's units."""
         r = self.ranges
-        first = 1 if fw.family == "damiao" else 0  # Damiao: the state before the id
-        motor, p, v, t = (int(x) for x in values[first : first + 4])
-        reply = MitReply(
-            motor,
+        return MitReply(
+            int(motor),
             from_code(p, -r.p_max, r.p_max, 16),
             from_code(v, -r.v_max, r.v_max, 12),
             from_code(t, -r.t_max, r.t_max, 12),
-            p,
+            int(p),
+            temperature,
+            error,
+            voltage,
+            status,
+            rotor_temperature,
         )
-        offset = fw.temperature_offset
-        if fw.family == "damiao":
-            status, mos, rotor = values[0], values[5], values[6]
-            return reply._replace(
-                temperature=float(mos) - offset, status=int(status), rotor_temperature=float(rotor) - offset
-            )
-        if n == 7:
-            return reply._replace(voltage=from_code(int(values[4]), 0.0, VOLTAGE_MAX, 8))
-        if n == 8:
-            return reply._replace(temperature=float(values[4]) - offset, error=int(values[5]))
-        return reply
 
 
 class MitProfile(OneReplyEach):
