@@ -421,8 +421,10 @@ def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.Bus
         tpdos = [i for i, m in enumerate(frames) if i >= start and m.arbitration_id == 0x180 + node]
         answered = sum(m.arbitration_id == 0x80 for m in frames[start : tpdos[-1]])
         assert len(tpdos) == answered >= summary.ticks
-    # both drives ran on the same SYNCs: as many samples each as the bus had SYNCs with both enabled
-    assert nodes[0].sample == nodes[1].sample >= 500
+    # both drives ran on the same SYNCs, as many samples each as the bus had SYNCs with both
+    # enabled: but the stop disables one drive, then the other, and a SYNC between the two
+    # (the loop's cycle goes on while it stops) is the second's alone
+    assert abs(nodes[0].sample - nodes[1].sample) <= 1 and min(nodes[0].sample, nodes[1].sample) >= 500
 
 
 def eds_without(path: Path, *objects: str) -> Path:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from itertools import islice
 
 from drive.core.controller import AdaptiveController
 from drive.core.timeline import AppliedTorques
@@ -119,7 +118,11 @@ class Axis:
         a protocol does not say which command a report of the applied torque is about, it
         is about one of those in flight."""
         best = None
-        for torque in islice(reversed(self.recent), among or None):
+        recent = self.recent
+        n = len(recent)
+        oldest = n - among if 0 < among < n else 0
+        for i in range(n - 1, oldest - 1, -1):  # by index: no iterator made a report (compiled)
+            torque = recent[i]
             if abs(torque - applied) <= tol:
                 return torque
             if best is None or abs(torque - applied) < abs(best - applied):
