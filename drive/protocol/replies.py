@@ -53,9 +53,23 @@ class OneReplyEach(DriveProfile):
         self.frames = -1  # sample of the newest frame sent
         self.replied = -1  # sample of the newest reply taken
         self.floor = 0  # the oldest frame a reply may still answer
+        self.cleared_at = -2  # the frame of the newest clear request
         self.enter_at: int | None = None  # the frame that started the drive
         self.exit_at: int | None = None  # the frame that stopped it
         self._said: State | None = None
+
+    def _restart(self) -> None:
+        """A new start-up: drive time anew, but right after a clear request whose reply is
+        still owed: that reply is then placed at its own frame, and the start-up's after it."""
+        if self.cleared_at != self.frames or self.replied >= self.frames:
+            self._reset()
+            return
+        self.enter_at = self.exit_at = None
+        self._said = None
+
+    def cleared(self) -> None:
+        """The newest frame counted is a clear request (the start-up may follow at once)."""
+        self.cleared_at = self.frames
 
     def _out(self, frame: Frame, kind: str, answers: int | None = None) -> Frame:
         """A frame to the drive, counted as ``kind``; ``answers``: the sample a command
@@ -66,7 +80,7 @@ class OneReplyEach(DriveProfile):
 
     def _count(self, kind: str, answers: int | None) -> None:
         if kind == ENTER and self.exit_at is not None:
-            self._reset()  # a new start-up
+            self._restart()  # a new start-up
         k = self.frames
         held = self._held[k & RING] if k >= 0 else -1
         self.frames = k = k + 1

@@ -371,7 +371,7 @@ class MitProfile(OneReplyEach):
             self._torque[0] = 0.0
 
     def startup(self) -> list[Frame]:
-        self._reset()
+        self._restart()
         if self.set_zero:  # taken outside motor mode only: leave it first, then wait out the flash
             self.startup_wait_s = self.zero_wait_s
             wait = self.zero_wait_s
@@ -396,7 +396,9 @@ class MitProfile(OneReplyEach):
         """Damiao's clear-error frame; MIT mode elsewhere has none (a power cycle clears)."""
         if not self.damiao:
             return []
-        return [self._out((self._motor_id, self.codec.special(CLEAR)), OTHER)]
+        frame = self._out((self._motor_id, self.codec.special(CLEAR)), OTHER)
+        self.cleared()
+        return [frame]
 
     def command(self, torque: float, sample: int) -> list[Frame]:
         frame = self._out((self._motor_id, self.codec.torque(torque)), COMMAND, sample)

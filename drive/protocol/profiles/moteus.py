@@ -161,7 +161,7 @@ class MoteusProfile(OneReplyEach):
         )
 
     def startup(self) -> list[Frame]:
-        self._reset()
+        self._restart()
         self._again = self._query = self._enabled = False
         return [self._out(self._position(0.0), ENTER)]
 
@@ -188,7 +188,9 @@ class MoteusProfile(OneReplyEach):
 
     def clear_fault(self) -> list[Frame]:
         """A stop: moteus clears its fault when stopped (``set_stop``)."""
-        return [self._out(self._frame(self.controller.make_stop(query=True)), EXIT)]
+        frame = self._out(self._frame(self.controller.make_stop(query=True)), EXIT)
+        self.cleared()
+        return [frame]
 
     # --- frames seen -------------------------------------------------------------------
 
