@@ -160,12 +160,12 @@ def test_replies_are_judged_one_to_each_frame() -> None:
         p.handle(reply(p.codec, 0.1))
     assert repeated.value.repeated
     assert p.handle(reply(p.codec, 0.1, motor=2)) is None  # another motor's, on the same master id
-    p.command(1.0, 0)
+    p.command(p.quantize(1.0), 0)
     second = p.handle(reply(p.codec, 0.2))
     assert second is not None and second.sample == 1 and second.state is not None
     # its torque, with the command the motor held over its sample: the one before frame 1
     assert second.state.applied_torque == p.quantize(0.0) and second.state.commanded == 0.0
-    p.command(2.0, 1)
+    p.command(p.quantize(2.0), 1)
     third = p.handle(reply(p.codec, 0.2))
     assert third is not None and third.state is not None and third.state.commanded == p.quantize(1.0)
     with pytest.raises(FrameError, match="end of its range"):

@@ -42,6 +42,7 @@ class OneReplyEach(DriveProfile):
         self.reply_name = reply_name  # how a refused reply is named
         self.counting = True  # False: a listener, which counts the frames it sees (sent())
         self._held = array("q", [-1]) * (RING + 1)  # by frame: the sample its held command answers
+        self._held_torque = array("d", [0.0]) * (RING + 1)  # by frame: that command's torque
         self._sent_at = array("d", [0.0]) * (RING + 1)  # by frame: its send time (0: not told)
         self._last = b""
         self.round_trip = math.inf  # s: the shortest from a frame's send to its reply
@@ -71,21 +72,30 @@ class OneReplyEach(DriveProfile):
         """The newest frame counted is a clear request (the start-up may follow at once)."""
         self.cleared_at = self.frames
 
-    def _out(self, frame: Frame, kind: str, answers: int | None = None) -> Frame:
+    def _out(self, frame: Frame, kind: str, answers: int | None = None, torque: float = 0.0) -> Frame:
         """A frame to the drive, counted as ``kind``; ``answers``: the sample a command
-        answers (the drive goes on holding the one before through any other frame)."""
+        answers, ``torque`` its torque as the drive takes it (the drive goes on holding the
+        one before through any other frame)."""
         if self.counting:
-            self._count(kind, answers)
+            self._count(kind, answers, torque)
         return frame
 
-    def _count(self, kind: str, answers: int | None) -> None:
+    def _count(self, kind: str, answers: int | None, torque: float = 0.0) -> None:
         if kind == ENTER and self.exit_at is not None:
             self._restart()  # a new start-up
         k = self.frames
-        held = self._held[k & RING] if k >= 0 else -1
+        i = (k + 1) & RING
+        if kind == COMMAND and answers is not None:
+            self._held[i] = answers
+            self._held_torque[i] = torque
+        elif k >= 0:
+            self._held[i] = self._held[k & RING]
+            self._held_torque[i] = self._held_torque[k & RING]
+        else:
+            self._held[i] = -1
+            self._held_torque[i] = 0.0
         self.frames = k = k + 1
-        self._held[k & RING] = answers if kind == COMMAND and answers is not None else held
-        self._sent_at[k & RING] = 0.0
+        self._sent_at[i] = 0.0
         if kind == ENTER and self.enter_at is None:
             self.enter_at = k
         elif kind == POLL:
@@ -139,6 +149,10 @@ class OneReplyEach(DriveProfile):
             if took < self.round_trip:
                 self.round_trip = took
         return n
+
+    def held_torque(self, n: int) -> float:
+        """The torque the drive held after frame ``n`` (0 before any command)."""
+        return self._held_torque[n & RING]
 
     def position(self, value: float, n: int, data: bytes | bytearray, state: State | None) -> Position:
         """The position of a reply placed at ``n``, with its state where it is news (None:

@@ -24,7 +24,6 @@ flash, silent for about a second: the start-up leaves motor mode, sets the zero,
 
 from __future__ import annotations
 
-from array import array
 from typing import NamedTuple
 
 import can
@@ -35,7 +34,7 @@ from drive.protocol.layout import Layout
 from drive.protocol.nodedb import NodeMessages
 from drive.protocol.profile import Event, Frame, State
 from drive.protocol.profiles.mit_presets import FAMILIES, PRESETS, MitRanges
-from drive.protocol.replies import COMMAND, OTHER, POLL, RING, OneReplyEach
+from drive.protocol.replies import COMMAND, OTHER, POLL, OneReplyEach
 from drive.protocol.replies import ENTER as ENTER_KIND
 from drive.protocol.replies import EXIT as EXIT_KIND
 from drive.protocol.states import DriveState
@@ -336,7 +335,6 @@ class MitProfile(OneReplyEach):
         self._specials = {codec.special(ENTER): ENTER_KIND, codec.special(EXIT): EXIT_KIND}
         self._zero = codec.special(ZERO)
         self._others = {self._zero, codec.special(CLEAR)}
-        self._torque = array("d", [0.0]) * (RING + 1)  # by frame: the command held after it
 
     def reported(self) -> dict[str, float]:
         r = self.last_reply
@@ -361,14 +359,6 @@ class MitProfile(OneReplyEach):
         if kind is not None:
             return kind
         return OTHER if data in self._others or len(data) != 8 else COMMAND
-
-    def _count(self, kind: str, answers: int | None) -> None:
-        super()._count(kind, answers)
-        k = self.frames
-        if k > 0 and kind != COMMAND:
-            self._torque[k & RING] = self._torque[(k - 1) & RING]
-        elif kind != COMMAND:
-            self._torque[0] = 0.0
 
     def startup(self) -> list[Frame]:
         self._restart()
@@ -401,10 +391,8 @@ class MitProfile(OneReplyEach):
         return [frame]
 
     def command(self, torque: float, sample: int) -> list[Frame]:
-        frame = self._out((self._motor_id, self.codec.torque(torque)), COMMAND, sample)
-        if self.counting:
-            self._torque[self.frames & RING] = self.codec.quantize(torque)
-        return [frame]
+        """``torque``: quantised already, as the motor decodes it (the stop's own: its nearest)."""
+        return [self._out((self._motor_id, self.codec.torque(torque)), COMMAND, sample, torque)]
 
     def poll(self) -> list[Frame]:
         """Enter motor mode again: the vendor's way to read the state without a command."""
@@ -412,7 +400,7 @@ class MitProfile(OneReplyEach):
 
     def shutdown(self) -> list[Frame]:
         return [
-            *self.command(0.0, max(self.replied, 0)),
+            *self.command(self.codec.quantize(0.0), max(self.replied, 0)),
             self._out((self._motor_id, self.codec.special(EXIT)), EXIT_KIND),
         ]
 
@@ -422,10 +410,12 @@ class MitProfile(OneReplyEach):
         return self.codec.decode_command(self.codec.command_fields(msg.data))[4]
 
     def sent(self, msg: can.Message) -> None:
-        super().sent(msg)
         if not self.counting and self.kind(msg) == COMMAND:  # a listener: the torque it saw sent
-            codes = self.codec.command_fields(msg.data)
-            self._torque[self.frames & RING] = self.codec.decode_command(codes)[4]
+            torque = self.codec.decode_command(self.codec.command_fields(msg.data))[4]
+            self._count(COMMAND, self.replied, torque)
+            self.stamp(float(msg.timestamp))
+            return
+        super().sent(msg)
 
     def _is_reply(self, msg: can.Message, data: bytes) -> bool:
         """On an id both directions share, whether a frame a listener saw is the motor's
@@ -480,7 +470,7 @@ class MitProfile(OneReplyEach):
         (the one before frame ``n``: a frame's reply is built before it takes the frame)."""
         if n <= (self.enter_at if self.enter_at is not None else 0):
             return State(DriveState.ENABLED)
-        return State(DriveState.ENABLED, applied_torque=reply.torque, commanded=self._torque[(n - 1) & RING])
+        return State(DriveState.ENABLED, applied_torque=reply.torque, commanded=self.held_torque(n - 1))
 
     def quantize(self, torque: float) -> float:
         return self.codec.quantize(torque)
