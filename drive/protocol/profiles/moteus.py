@@ -255,7 +255,7 @@ class MoteusProfile(OneReplyEach):
         if mode == POSITION_MODE and starting:
             self._enabled = True
         # the state before the frame: until position mode, the start-up goes on
-        self._again = starting and not self._enabled and mode in (STOPPED, *PREPARING)
+        self._again = starting and not self._enabled and (mode == STOPPED or mode in PREPARING)
         value = float(position) * TWO_PI
         if self.exit_at is not None and n == self.exit_at and mode != STOPPED:
             self._query = True  # the stop's own reply tells the mode it stopped from: ask again
