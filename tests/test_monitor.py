@@ -197,7 +197,12 @@ def test_the_view_decodes_each_profile_with_its_own_code(tmp_path: Path, profile
         view.feed(msg)
         states.add(view.state)
     assert {"Enabled", "Disabled"} <= states
-    assert view.frames == loop.summary().log_frames and view.refused == 0
+    # it refuses what the loop refused (none, but where a stall of this host bunched the
+    # arrivals an ODrive's positions are placed by: then the same ones)
+    summary = loop.summary()
+    assert (
+        view.frames == summary.log_frames and view.refused == summary.repeated_frames + summary.invalid_frames
+    )
     assert view.commanded == 0.0 and view.position is not None  # the safe stop's zero, seen on the bus
     assert view.applied is not None
     assert view.estimates == {}  # no built-in telemetry on a drive's bus
