@@ -114,7 +114,9 @@ def dfki(n: int) -> float:
 
     from tests.test_mit_drivers import RawSocket
 
-    bus = can.Bus(interface="emulator", channel="default", torque_limit=18.0, mode="lockstep", **MIT)
+    # the motor's silence after set zero (a real one's: about a second) short, as the driver's wait
+    keys = {**MIT, "mit": {**MIT["mit"], "zero_silence_ms": 20.0}}
+    bus = can.Bus(interface="emulator", channel="default", torque_limit=18.0, mode="lockstep", **keys)
     raw = RawSocket(bus)
     real = canmotorlib.socket
     saved = (
@@ -126,7 +128,7 @@ def dfki(n: int) -> float:
         socket=lambda *args: raw,
         **{k: getattr(real, k) for k in ("AF_CAN", "SOCK_RAW", "CAN_RAW", "SOL_CAN_RAW", "CAN_RAW_LOOPBACK")},
     )
-    canmotorlib.set_zero_sleep = 0.0
+    canmotorlib.set_zero_sleep = 0.03  # its wait after set zero (1.5 s for a real motor), scaled likewise
     canmotorlib.CanMotorController.can_socket_declared = False
     try:
         with contextlib.redirect_stdout(None):  # it prints its every step
