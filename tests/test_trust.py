@@ -126,10 +126,11 @@ def test_realtime_run_with_losses_and_a_stall_replays_exactly(
     # the replay above is the exact check; this one only says the estimates head where a
     # clean run's do: in real time the trajectory is not lockstep's (commands that came late
     # held by the drive, the stall), and theta1 after 10 s has come out 5 to 8 % from the
-    # clean lockstep run's on this machine, run to run (CI once at 5.4 %, an idle run at 7.4 %)
+    # clean lockstep run's on this machine, run to run (CI once at 5.4 %, an idle run at 7.4 %,
+    # a slow CI host at 15.2 %)
     clean, _ = lockstep(virtual_buses, "trust-rt-clean", FaultSettings(), duration)
     for key in ("theta1_hat", "theta2_hat"):
-        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.15), key
+        assert getattr(summary, key) == pytest.approx(getattr(clean, key), rel=0.25), key
 
 
 def test_a_second_sender_with_valid_e2e_is_stopped_within_20_ms(
