@@ -14,12 +14,15 @@ import canopen
 import cantools
 import pytest
 
+from drive.core.controller import AdaptiveController
 from drive.errors import ConfigError
 from drive.protocol.profile import Position, State
 from drive.protocol.profiles import cia402 as p
 from drive.protocol.profiles.cia402 import CIA402_DBC, STATUSWORD, CiA402Profile, command_of, state_of
 from drive.protocol.states import DriveState
+from drive.runtime.axis import Axis
 from drive.runtime.supervisor import DRIFT_WINDOW
+from drive.settings.controller import load_settings
 from drive.settings.emulator import CiA402Quirks, EmulatorSettings, MeasuredTorque
 from drive.settings.faults import FaultSettings
 from emulator.drives.node import DriveNode
@@ -618,6 +621,10 @@ def realtime_cia402(
                 rated_torque=RATED,
                 # a watch of the SYNC by 1.5 periods trips on a stall of this shared host
                 cia402=CiA402Quirks(sync_watch_periods=sync_watch_periods),
+                # and so does its RPDO timeout: a stall of this process queues SYNCs the
+                # loop saw no TPDO1 for, and a burst of them unanswered counts 100 ms (the
+                # default) at once; the watches tested here are the others
+                watchdog_ms=1000.0,
             )
         ],
         {
@@ -650,7 +657,7 @@ def test_the_drive_watches_the_controllers_heartbeat_and_faults_when_it_stops(
     summary, node = realtime_cia402(virtual_buses, "cia-consumer", after_half_a_second, 1000.0)
     consumer = node.side.node.sdo[0x1016][1].raw  # type: ignore[attr-defined]
     assert consumer == 127 << 16 | 150
-    assert node.fault == "HeartbeatLost"
+    assert node.fault == "HeartbeatLost", (summary.error, node.sample)
     assert summary.error is not None and "it sent EMCY 0x8130 (HeartbeatOrLifeGuard)" in summary.error
     assert 600 <= node.sample <= 760  # 150 ms after the last beat it had (one of the last 50 samples)
 
@@ -664,7 +671,7 @@ def test_the_drive_faults_when_the_sync_stops(virtual_buses: Callable[[str], can
         return msg.arbitration_id == 0x80 and node.sample > 500
 
     summary, node = realtime_cia402(virtual_buses, "cia-sync-lost", after_half_a_second, 100.0)
-    assert node.fault == "SyncLost" and node.sample > 500
+    assert node.fault == "SyncLost" and node.sample > 500, (summary.error, node.sample)
     assert summary.error is not None
     assert any("EMCY 0x8100 (Communication)" in note for note in summary.notes), summary.notes
 
@@ -737,8 +744,9 @@ def test_the_rpdos_answer_each_sync_within_the_drives_sync_window(
     assert summary.error is None, summary.error
     side: Any = node.side
     assert side.node.sdo[p.SYNC_WINDOW].raw == 800  # µs, at 1 kHz
-    # a stall of this shared host makes a late one now and then; before, all were
-    assert side.late_rpdos <= 0.05 * summary.ticks, (side.late_rpdos, summary.ticks)
+    # a stall of this shared host makes a late one now and then (5 % beside three CPU
+    # hogs on two cores); before, all were
+    assert side.late_rpdos <= 0.25 * summary.ticks, (side.late_rpdos, summary.ticks)
 
 
 def eds_adding(path: Path, index: int, text: str) -> Path:
@@ -847,3 +855,26 @@ def test_the_warning_bit_is_counted_and_said() -> None:
     event = profile.handle(tpdo)
     assert isinstance(event, Position) and event.state == State("Enabled", applied_torque=0.0)
     assert profile.notes() == ["the drive set its warning bit (statusword bit 7) in 1 TPDO1s"]
+
+
+def test_the_start_ups_zero_explains_a_report_before_the_first_commands_are_in_flight() -> None:
+    """A TPDO1 reports the command taken at the SYNC before, or the one before it: after
+    the first command, that is the zero the drive held from its start-up.  A report of zero
+    then is not another sender's torque (it stopped a run on a loaded host at its first tick,
+    "the drive applied -0.07 N m for a command of 89.77")."""
+    settings = load_settings(None, {"controller": {"k1": 3.0}})
+    profile = CiA402Profile(NODE, RATED, 16)
+    ctrl = AdaptiveController(settings.controller_config(profile.quantum), settings.make_reference())
+    axis = Axis(profile, ctrl)
+    axis.observe(Position(0.1), 0)
+    axis.answer()
+    axis.keep()  # the first command: far from zero
+    tol = 1e-3
+    assert abs(ctrl.torque) > 1.0
+    among = profile.reports_among
+    # the start-up's zero explains a report of zero before the first commands are all in flight
+    assert axis.nearest_command(0.0, tol, among) == 0.0
+    assert axis.nearest_command(0.02, tol, among) == ctrl.torque  # not zero: of the command
+    for _ in range(among):
+        axis.keep()
+    assert axis.nearest_command(0.0, tol, among) == ctrl.torque  # the zero is no longer in flight

@@ -112,11 +112,13 @@ class Axis:
         self.tracking.add(self.ctrl.tracking_error)
         self.recent.append(torque)
 
-    def nearest_command(self, applied: float, tol: float, among: int = 0) -> float | None:
+    def nearest_command(self, applied: float, tol: float, among: int = 0, band: float = 0.0) -> float | None:
         """Of the last commands (the last ``among``, where not 0), one within ``tol`` of
         ``applied`` (the newest first: mostly the first looked at), else the nearest: where
         a protocol does not say which command a report of the applied torque is about, it
-        is about one of those in flight."""
+        is about one of those in flight.  Before ``among`` commands went out, a report of
+        zero (within ``tol`` and twice the measurement's ``band``) is of the one before the
+        first: the zero the drive held since its start-up."""
         best = None
         recent = self.recent
         n = len(recent)
@@ -127,6 +129,8 @@ class Axis:
                 return torque
             if best is None or abs(torque - applied) < abs(best - applied):
                 best = torque
+        if n < (among or recent.maxlen or 0) and abs(applied) <= tol + 2.0 * band:
+            return 0.0
         return best
 
     def summary(self) -> AxisSummary:

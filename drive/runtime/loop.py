@@ -179,7 +179,9 @@ class ControlLoop:
             elif state.sample is None:  # the protocol does not say over which sample: a recent command
                 # within a step, else the nearest (a measurement's noise, not the newer, decides)
                 tol = torque_tolerance(profile.quantum, state.applied_torque)
-                expected = axis.nearest_command(state.applied_torque, tol, profile.reports_among)
+                expected = axis.nearest_command(
+                    state.applied_torque, tol, profile.reports_among, profile.measured_band
+                )
             else:
                 gap = state.sample - (axis.sample if axis.sample is not None else state.sample)
                 bus_s = self._since(axis) if gap > sup.max_gap else None  # only a gap needs it
