@@ -34,6 +34,7 @@ COMPILED = [
     "drive/core/laws.py",
     "drive/core/observer.py",
     "drive/core/reference.py",
+    "drive/core/terms.py",
     "drive/core/timeline.py",
     "drive/core/units.py",
     # every frame in and out: the profiles, drive time, E2E checks, the message codecs

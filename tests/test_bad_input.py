@@ -117,6 +117,27 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
         r"bad.yaml: controller.inertia: expected a number",
     ),
     ("alpha1 huge", RUN, "controller: {alpha1: 1e308}\n", r"bad.yaml: controller.alpha1: expected a number"),
+    ("bandwidth < 0", RUN, "controller: {bandwidth: -5}\n", r"bad.yaml: controller.bandwidth: expected a"),
+    (
+        "bandwidth and poles",
+        RUN,
+        "controller: {bandwidth: 100, poles: [-1, -2]}\n",
+        r"bad.yaml: controller.bandwidth: expected either bandwidth or poles, got both",
+    ),
+    ("terms gain", RUN, "controller: {terms: {gain: .inf}}\n", r"controller.terms.gain: expected a finite"),
+    (
+        "terms harmonics",
+        RUN,
+        "controller: {terms: {cogging_periods: 14, cogging_harmonics: 0}}\n",
+        r"bad.yaml: controller.terms.cogging_harmonics: expected a number from 1 to 16",
+    ),
+    ("terms load", RUN, "controller: {terms: {load: maybe}}\n", r"controller.terms.load: expected bool"),
+    (
+        "terms hydraulic",
+        RUN,
+        "controller: {hydraulic: {a1: 1, a2: 1, a3: 1}, terms: {load: true}}\n",
+        r"bad.yaml: controller.terms: expected none with hydraulic",
+    ),
     (
         "theta1 inf",
         RUN,

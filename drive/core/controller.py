@@ -20,6 +20,7 @@ from drive.core.hydraulic_observer import HydraulicCoefficients, HydraulicObserv
 from drive.core.laws import HydraulicLaw, MechanicalLaw, TrackingGains
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
 from drive.core.reference import Reference
+from drive.core.terms import AxisTerms, PositionTerms
 from drive.core.units import round_to_step
 from drive.errors import ConfigError, SafetyFault
 
@@ -57,6 +58,8 @@ class ControllerConfig:
             ``docs/sampled-law.md``); ``None``: positions taken as exact.
         envelope: The window, speed and slew limits and the runaway check the command
             is kept within (:mod:`drive.core.envelope`); ``None``: none.
+        terms: The position torques (load, gravity, cogging) the observer estimates and
+            the law cancels (:mod:`drive.core.terms`); ``None``: the paper's model alone.
     """
 
     dt: float = 1e-3
@@ -76,6 +79,7 @@ class ControllerConfig:
     law: Law = "sampled"
     position_quantum: float | None = None
     envelope: EnvelopeConfig | None = None
+    terms: AxisTerms | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt > 0.0 and math.isfinite(self.dt)):
@@ -92,6 +96,8 @@ class ControllerConfig:
             raise ConfigError(f"initial must be 'paper' or 'estimates', got {self.initial!r}")
         if self.law not in ("sampled", "paper"):
             raise ConfigError(f"law must be 'sampled' or 'paper', got {self.law!r}")
+        if self.terms is not None and self.terms.any and self.hydraulic is not None:
+            raise ConfigError("terms: the hydro-mechanical observer takes no position terms")
 
 
 @mypyc_attr(allow_interpreted_subclasses=True)  # subclassed by scripts and tests
@@ -120,8 +126,10 @@ class AdaptiveController:
         self.resolution = config.torque_resolution
         self.quantize = quantize
         self.observer: FrictionObserver
+        terms = config.terms
+        self.terms = PositionTerms(terms) if terms is not None and terms.any else None
         if config.hydraulic is None:
-            self.observer = FrictionObserver(config.observer)
+            self.observer = FrictionObserver(config.observer, None, self.terms)
             self.law: MechanicalLaw | HydraulicLaw = MechanicalLaw(config.gains)
         else:
             self.observer = HydraulicObserver(config.observer, config.hydraulic, config.theta2_bound)
@@ -135,6 +143,9 @@ class AdaptiveController:
         self._midpoint = config.law == "sampled"
         self._bounds = (config.speed_bound, config.theta_bound)
         self._rounds = quantize is not None or self.resolution is not None  # else as_sent is the identity
+        self._integral = config.gains.alpha0 > 0.0
+        self.z = 0.0  # the integral of the tracking error y - r (rad s), with an integral gain
+        self._samples = 0  # drive samples the last position came after
         self.tick = 0  # positions observed
         self.sample = 0  # drive samples since the first position: the reference's time is sample * dt
         self.position = 0.0
@@ -182,6 +193,9 @@ class AdaptiveController:
                 torque_sum = self.torque * samples
             h = samples * self.dt
             dy = position - self.position if cell is None else cell.increment(position, h * obs.x2hat)
+            terms = self.terms
+            if terms is not None:  # held at the sample's start, as the input is
+                terms.regress(self.position)
             # exact over any number of samples with x2hat held: u is the mean input
             obs.update(dy, torque_sum / (samples * self.inertia), h)
             self.sample += samples
@@ -192,14 +206,17 @@ class AdaptiveController:
                 -speed_bound <= obs.x2hat <= speed_bound
                 and -theta_bound <= obs.theta1_hat <= theta_bound
                 and -theta_bound <= obs.theta2_hat <= theta_bound
+                and (terms is None or terms.largest() <= theta_bound)
             ):
                 if not obs.is_finite():
                     raise SafetyFault(f"observer state is not finite at sample {self.sample}")
                 raise SafetyFault(
                     f"observer diverging at sample {self.sample}: x2hat = {obs.x2hat:.3g}, "
-                    f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g} "
-                    f"(bounds {speed_bound:g}, {theta_bound:g})"
+                    f"th1hat = {obs.theta1_hat:.3g}, th2hat = {obs.theta2_hat:.3g}"
+                    + ("" if terms is None else f", largest term {terms.largest():.3g}")
+                    + f" (bounds {speed_bound:g}, {theta_bound:g})"
                 )
+        self._samples = samples if self.tick else 0
         env = self.envelope
         if env is not None and env.checks:
             env.check(position, obs.x2hat, self.sample, samples if self.tick else 0)
@@ -224,12 +241,14 @@ class AdaptiveController:
         r, rd, rdd = self.reference(t)
         self.r = r
         y = self.position
+        if self._integral and not self.saturated:  # frozen while saturated: no wind-up
+            self.z += (y - r) * self._samples * self.dt
         if self._midpoint:
             h = self.dt
             acc = obs.acceleration(self.torque / self.inertia)
             y = y + 0.5 * h * obs.x2hat - 0.125 * h * h * acc  # x1(t + h/2), x2hat(t) being x2(t + h/2)
             r, rd, rdd = self.reference(t + 0.5 * h)
-        torque = self.inertia * self.law(obs, y, r, rd, rdd)
+        torque = self.inertia * self.law(obs, y, r, rd, rdd, self.z)
         if torque != torque:  # NaN would pass the clamp below as -limit
             raise SafetyFault(f"torque command is not finite at sample {self.sample}")
         limit = self.limit

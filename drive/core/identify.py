@@ -166,7 +166,8 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
     )
     y = avg_u[i2] - avg_u[i1]
     scale = np.sqrt(np.mean(a * a, axis=0))
-    if np.any(scale == 0.0):  # one way only: Coulomb and load are one
+    # one way only: Coulomb and load are one; no torque over any window: nothing to fit
+    if np.any(scale == 0.0) or not float(y @ y) > 0.0:
         return None
     an = a / scale
     gram = an.T @ an
@@ -179,11 +180,14 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
     residual = y - an @ coef
     sigma2 = float(residual @ residual) / max(1, len(y) - 4)
     cov = sigma2 * np.linalg.inv(gram)
+    spread = math.sqrt(max(0.0, float(cov[1, 1] * cov[2, 2])))
+    if not spread > 0.0:  # an exact fit (no noise left): the correlation is not defined
+        return None
     return _Fit(
         estimate=coef / scale,
         error=np.sqrt(np.abs(np.diag(cov))) / scale,
         condition=float(np.linalg.cond(an)),
         residual=float(math.sqrt(float(residual @ residual) / float(y @ y))),
-        correlation=float(cov[1, 2] / math.sqrt(cov[1, 1] * cov[2, 2])),
+        correlation=float(cov[1, 2] / spread),
         windows=len(y),
     )

@@ -18,20 +18,37 @@ from drive.errors import ConfigError, UsageError
 
 @dataclass(frozen=True)
 class TrackingGains:
-    """Target error dynamics ``e1'' + alpha2 e1' + alpha1 e1 = 0``.
+    """Target error dynamics ``e1'' + alpha2 e1' + alpha1 e1 + alpha0 z = 0``, ``z' = e1``.
 
-    The paper's ``alpha1 = alpha2 = 100`` place the poles near -1.01 and -98.99 (its text
-    says -98 and -10, which these gains do not give); :meth:`from_poles` takes poles instead.
+    The paper's ``alpha1 = alpha2 = 100`` (and no integral, ``alpha0 = 0``) place the poles
+    near -1.01 and -98.99 (its text says -98 and -10, which these gains do not give);
+    :meth:`from_poles` takes poles instead, :meth:`from_bandwidth` three at ``-w`` with the
+    integral of the error: a torque no term models then leaves no error in steady state.
     """
 
     alpha1: float = 100.0
     alpha2: float = 100.0
+    alpha0: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("alpha1", "alpha2"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
                 raise ConfigError(f"tracking gain {name} must be a finite number > 0, got {value!r}")
+        if not (self.alpha0 >= 0.0 and math.isfinite(self.alpha0)):
+            raise ConfigError(f"tracking gain alpha0 must be a finite number >= 0, got {self.alpha0!r}")
+        if self.alpha0 >= self.alpha1 * self.alpha2:  # Routh-Hurwitz for s^3 + a2 s^2 + a1 s + a0
+            raise ConfigError(
+                f"tracking gain alpha0 {self.alpha0:g} must be below alpha1 alpha2 "
+                f"({self.alpha1 * self.alpha2:g}), else the error dynamics are unstable"
+            )
+
+    @classmethod
+    def from_bandwidth(cls, w: float) -> TrackingGains:
+        """Three poles at ``-w`` (rad/s), the error's integral among the states: ``(s + w)^3``."""
+        if not (w > 0.0 and math.isfinite(w)):
+            raise ConfigError(f"bandwidth must be a finite number > 0, got {w!r}")
+        return cls(alpha1=3.0 * w * w, alpha2=3.0 * w, alpha0=w * w * w)
 
     @classmethod
     def from_poles(cls, p1: complex, p2: complex) -> TrackingGains:
@@ -47,26 +64,42 @@ class TrackingGains:
             raise ConfigError(f"poles {p1}, {p2} must have negative real parts")
         return cls(alpha1=complex(product).real, alpha2=-complex(total).real)
 
-    def poles(self) -> tuple[complex, complex]:
-        """The roots of ``s^2 + alpha2 s + alpha1``: the tracking error's own dynamics."""
+    def poles(self) -> tuple[complex, ...]:
+        """The roots of ``s^2 + alpha2 s + alpha1`` (with the integral: of ``s^3 + alpha2 s^2 +
+        alpha1 s + alpha0``): the tracking error's own dynamics."""
+        if self.alpha0:
+            import numpy  # a report's, not the tick's: the loop runs without numpy
+
+            roots = numpy.roots([1.0, self.alpha2, self.alpha1, self.alpha0])
+            return tuple(complex(root) for root in sorted(roots, key=lambda z: -z.real))
         d = cmath.sqrt(self.alpha2 * self.alpha2 - 4.0 * self.alpha1)
         return (-self.alpha2 + d) / 2.0, (-self.alpha2 - d) / 2.0
 
 
 class MechanicalLaw:
-    """Eq. (22): ``u = th1 x2hat + th2 tanh(v x2hat) + r'' - a1 e1 - a2 (x2hat - r')``."""
+    """Eq. (22): ``u = th1 x2hat + th2 tanh(v x2hat) + r'' - a1 e1 - a2 (x2hat - r')``, less
+    ``a0 z`` (``z`` the error's integral) with an integral, plus the observer's estimate of
+    the position's torques (load, gravity, cogging) where it has them."""
 
-    __slots__ = ("alpha1", "alpha2", "gains")
+    __slots__ = ("alpha0", "alpha1", "alpha2", "gains")
 
     def __init__(self, gains: TrackingGains) -> None:
         self.gains = gains
+        self.alpha0 = gains.alpha0
         self.alpha1 = gains.alpha1
         self.alpha2 = gains.alpha2
 
-    def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
+    def __call__(
+        self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float, z: float = 0.0
+    ) -> float:
         x2 = obs.x2hat
         friction = obs.theta1_hat * x2 + obs.theta2_hat * obs.tanh_x2hat
-        return friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
+        u = friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
+        if obs.terms is not None:  # the paper's sum untouched without them: bit for bit
+            u += obs.terms.torque(y)
+        if self.alpha0:
+            u -= self.alpha0 * z
+        return u
 
 
 class HydraulicLaw:
@@ -88,9 +121,29 @@ class HydraulicLaw:
         self.coeffs = coeffs
         self.pressure_gain = pressure_gain
 
-    def __call__(self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float) -> float:
+    def __call__(
+        self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float, z: float = 0.0
+    ) -> float:
         if not isinstance(obs, HydraulicObserver):
             raise UsageError("HydraulicLaw needs a HydraulicObserver")
         c = self.coeffs
-        x3_ref = self.mechanical(obs, y, r, rd, rdd) / c.a1
+        x3_ref = self.mechanical(obs, y, r, rd, rdd, z) / c.a1
         return c.a2 * obs.x2hat + c.a3 * obs.x3hat + self.pressure_gain * (x3_ref - obs.x3hat)
+
+
+RATE_SHARE = 0.3  # w h: the bandwidth's share of the sample rate (a sampled loop holds to ~0.5)
+NOISE_SHARE = 0.02  # of the torque limit, what one count of position noise may command
+
+
+def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float) -> float:
+    """The tracking bandwidth (rad/s, three poles at ``-w`` with the integral) an axis allows:
+
+    - the rate: ``w h`` at most :data:`RATE_SHARE`;
+    - the encoder: one count ``q`` of error commands ``J alpha1 q = 3 J w^2 q``, kept within
+      :data:`NOISE_SHARE` of the torque limit, so the counts' noise stays small in the torque.
+
+    The observer's ``k1`` is then ``w`` too: its speed error settles as fast as the law's.
+    """
+    by_rate = RATE_SHARE / dt
+    by_noise = math.sqrt(NOISE_SHARE * torque_limit / (3.0 * inertia * count))
+    return min(by_rate, by_noise)

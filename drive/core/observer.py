@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from mypy_extensions import mypyc_attr
 
+from drive.core.terms import PositionTerms
 from drive.errors import ConfigError
 
 
@@ -110,12 +111,17 @@ class FrictionObserver:
     through :meth:`reset` or :meth:`set_speed`, which keep the two together.
     """
 
-    __slots__ = ("k1", "params", "tanh_x2hat", "theta1_hat", "theta2_hat", "vartheta", "x2hat")
+    __slots__ = ("k1", "params", "tanh_x2hat", "terms", "theta1_hat", "theta2_hat", "vartheta", "x2hat")
 
-    def __init__(self, params: ObserverParams, state: ObserverState | None = None) -> None:
+    def __init__(
+        self, params: ObserverParams, state: ObserverState | None = None, terms: PositionTerms | None = None
+    ) -> None:
+        """``terms``: the position torques estimated too (:mod:`drive.core.terms`); their
+        regressors are held by the caller at each sample's start (:meth:`PositionTerms.regress`)."""
         self.params = params
         self.k1 = params.k1
         self.vartheta = params.vartheta
+        self.terms = terms
         self.reset(state or ObserverState())
 
     def reset(self, state: ObserverState) -> None:
@@ -145,6 +151,10 @@ class FrictionObserver:
         x2 = self.x2hat
         tv = self.tanh_x2hat
         w = dt * x2 - dy  # integral of (x2hat - x2) over the sample, x2hat held
+        terms = self.terms
+        if terms is not None:  # the position's torques, held as the input is
+            u = u - terms.held()
+            terms.adapt(w)
         new = x2 + dt * (u - self.theta1_hat * x2 - self.theta2_hat * tv) - self.k1 * w
         self.x2hat = new
         self.tanh_x2hat = math.tanh(self.vartheta * new)
@@ -154,11 +164,14 @@ class FrictionObserver:
 
     def is_finite(self) -> bool:
         """Whether every estimate is a finite number (a diverged observer is not)."""
-        return math.isfinite(self.x2hat + self.theta1_hat + self.theta2_hat)
+        terms = 0.0 if self.terms is None else self.terms.largest()
+        return math.isfinite(self.x2hat + self.theta1_hat + self.theta2_hat + terms)
 
     def acceleration(self, u: float) -> float:
         """The model's acceleration at the estimates with input ``u`` (torque / J) held."""
-        return u - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat
+        a = u - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat
+        terms = self.terms
+        return a if terms is None else a - terms.held()
 
 
 def observer_derivative(

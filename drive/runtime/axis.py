@@ -33,6 +33,8 @@ class AxisSummary:
     samples_lost: int = 0
     torque_inferred_samples: int = 0
     envelope_braking: int = 0
+    # the position terms' estimates (controller.terms), N m: load, gravity's sin and cos, cogging's
+    terms: dict[str, float] | None = None
 
 
 class Axis:
@@ -146,4 +148,13 @@ class Axis:
             samples_lost=self.samples_lost,
             torque_inferred_samples=self.timeline.inferred,
             envelope_braking=0 if self.ctrl.envelope is None else self.ctrl.envelope.braking,
+            terms=self._terms(),
         )
+
+    def _terms(self) -> dict[str, float] | None:
+        ctrl = self.ctrl
+        terms, config = ctrl.terms, ctrl.config.terms
+        if terms is None or config is None:
+            return None
+        j = ctrl.inertia
+        return {name: j * value for name, value in zip(config.names(), terms.estimates, strict=True)}

@@ -25,7 +25,9 @@ from drive.base.bus import is_lockstep, open_bus, socketcan_config
 from drive.core.commissioning import Commissioning, Plan
 from drive.core.controller import AdaptiveController
 from drive.core.encoder import quantum
+from drive.core.envelope import EnvelopeConfig
 from drive.core.identify import Identified, NotIdentifiable, identify
+from drive.core.laws import axis_bandwidth
 from drive.core.reference import Constant
 from drive.errors import ConfigError
 from drive.runtime.app import run_loop
@@ -38,7 +40,7 @@ from drive.settings.controller import DriveSettings, load_settings
 LONGEST_S = 120.0  # a commissioning that has not finished by then is stopped
 SPEED_MARGIN = 2.0  # the envelope's speed limit over the written reference's peak speed
 TORQUE_SHARE = 0.5  # of the torque limit, what the written reference may ask at its peak
-MAX_FREQUENCY_HZ = 0.5  # of the written reference
+REFERENCE_SHARE = 0.05  # of the tracking bandwidth, the written reference's frequency at most (rad/s)
 RUN_FIFO_PRIORITY = 40  # SCHED_FIFO of the written settings, below the kernel's IRQ threads (50)
 
 
@@ -243,11 +245,20 @@ def commissioned_settings(
             f"torque limit {torque_limit:g} N m: the friction and load found ({friction:.4g} N m) take "
             f"more than {TORQUE_SHARE:.0%} of it; give a larger one"
         )
-    # at most 0.5 Hz: the paper's gains put the law's slow pole near 1 rad/s
-    omega = min(math.sqrt(headroom / (j * amplitude)), 2.0 * math.pi * MAX_FREQUENCY_HZ)
+    # the gains follow the axis (drive.core.laws.axis_bandwidth): its rate, encoder, inertia
+    # and torque limit; the reference stays well inside that bandwidth
+    bandwidth = axis_bandwidth(settings.dt, settings.position_step, j, torque_limit)
+    omega = min(math.sqrt(headroom / (j * amplitude)), REFERENCE_SHARE * bandwidth)
+    # and its envelope's speed limit within the drive's own (ODrive's vel_limit), where it has one
+    drive_speed = settings.drive_envelope(EnvelopeConfig()).speed_limit
+    omega = min(omega, drive_speed / (SPEED_MARGIN * amplitude))
     controller = dict(base.get("controller") or {})
+    for stated in ("alpha1", "alpha2", "poles"):  # replaced by the bandwidth
+        controller.pop(stated, None)
     controller.update(
         {
+            "bandwidth": _round(bandwidth),
+            "k1": _round(bandwidth),
             "inertia": _round(j),
             "torque_limit": torque_limit,
             "initial": "estimates",

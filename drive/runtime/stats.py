@@ -63,6 +63,7 @@ class RunSummary:
     rx_to_tx_p99_us: float = math.nan
     theta1_hat: float = math.nan  # the first axis's, as in AxisSummary
     theta2_hat: float = math.nan
+    terms: dict[str, float] | None = None  # the first axis's position terms, N m (controller.terms)
     rms_tracking_error: float = math.nan
     max_tracking_error: float = math.nan
     last_sample: int | None = None

@@ -17,6 +17,7 @@ from drive.core.hydraulic_observer import HydraulicCoefficients
 from drive.core.laws import TrackingGains
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Reference, make_reference, span
+from drive.core.terms import AxisTerms
 from drive.errors import ConfigError
 from drive.files import read_capped
 from drive.protocol.profile import DriveProfile
@@ -77,6 +78,29 @@ class EnvelopeSettings(Checked):
 
 
 @dataclass(frozen=True)
+class TermsSettings(Checked):
+    """The position torques the observer estimates and the law cancels
+    (:mod:`drive.core.terms`); each off by default."""
+
+    RANGES: ClassVar[Ranges] = {
+        "cogging_periods": (0, 100000),
+        "cogging_harmonics": (1, 16),
+        "gain": (1e-06, 1e9),
+    }
+
+    load: bool = False  # a constant torque
+    gravity: bool = False  # m g l sin(x - x0), x at the load, rad
+    cogging_periods: int = 0  # N, cogging periods a revolution; 0: none
+    cogging_harmonics: int = 1  # k = 1..K of N
+    gain: float = 1000.0  # the estimates' adaptation gain
+
+    def config(self) -> AxisTerms | None:
+        if not (self.load or self.gravity or self.cogging_periods):
+            return None
+        return AxisTerms(self.load, self.gravity, self.cogging_periods, self.cogging_harmonics, self.gain)
+
+
+@dataclass(frozen=True)
 class ControllerSettings(Checked):
     """Observer and tracking law (see :class:`drive.core.controller.ControllerConfig`)."""
 
@@ -86,6 +110,7 @@ class ControllerSettings(Checked):
         "alpha1": (0.0, 100000000.0),
         "alpha2": (0.0, 100000000.0),
         "poles": (-1000000.0, -1e-06),
+        "bandwidth": (1e-03, 1e5),
         "inertia": (1e-09, 1000000.0),
         "torque_limit": (1e-06, 10000.0),
         "initial_speed": (-10000.0, 10000.0),
@@ -100,6 +125,9 @@ class ControllerSettings(Checked):
     alpha1: float = 100.0
     alpha2: float = 100.0
     poles: list[float] | None = None
+    # rad/s: three poles at -bandwidth, the error's integral among the states (alpha0);
+    # stated instead of alpha1, alpha2 or poles
+    bandwidth: float | None = None
     # None: not stated; only the emulator runs without them (EMULATED_AXIS below)
     inertia: float | None = None
     torque_limit: float | None = None
@@ -115,11 +143,25 @@ class ControllerSettings(Checked):
     # encoder_bits (docs/sampled-law.md); false: each count's centre taken as exact
     count_cell: bool = True
     envelope: EnvelopeSettings = field(default_factory=EnvelopeSettings)
+    terms: TermsSettings = field(default_factory=TermsSettings)
 
     def rules(self) -> None:
-        """Poles come in a pair."""
+        """Poles come in a pair; a bandwidth replaces them; the hydro-mechanical observer
+        takes no position terms."""
         if self.poles is not None and len(self.poles) != 2:
             raise FieldError("poles", f"expected two real poles, got {self.poles}")
+        if self.bandwidth is not None and self.poles is not None:
+            raise FieldError("bandwidth", "expected either bandwidth or poles, got both")
+        if self.hydraulic is not None and self.terms.config() is not None:
+            raise FieldError("terms", "expected none with hydraulic: its observer takes no position terms")
+
+    def gains(self) -> TrackingGains:
+        """The law's gains as stated: a bandwidth, poles, or alpha1 and alpha2."""
+        if self.bandwidth is not None:
+            return TrackingGains.from_bandwidth(self.bandwidth)
+        if self.poles:
+            return TrackingGains.from_poles(*self.poles)
+        return TrackingGains(self.alpha1, self.alpha2)
 
 
 EMULATED_AXIS = (1.0, 100.0)  # the paper's J, kg m^2, and a torque limit, N m: the emulator's motor
@@ -423,11 +465,10 @@ class DriveSettings(SharedDriveSettings):
     ) -> ControllerConfig:
         """The :class:`ControllerConfig` of ``controller`` (default: the file's top-level one)."""
         c = controller or self.controller
-        gains = TrackingGains.from_poles(*c.poles) if c.poles else TrackingGains(c.alpha1, c.alpha2)
         return ControllerConfig(
             dt=self.dt,
             observer=ObserverParams(k1=c.k1, vartheta=c.vartheta),
-            gains=gains,
+            gains=c.gains(),
             inertia=EMULATED_AXIS[0] if c.inertia is None else c.inertia,
             torque_limit=EMULATED_AXIS[1] if c.torque_limit is None else c.torque_limit,
             initial=c.initial,
@@ -439,6 +480,7 @@ class DriveSettings(SharedDriveSettings):
             law=c.law,
             position_quantum=self.position_step if c.count_cell else None,
             envelope=self.drive_envelope(c.envelope.config(self.position_step)),
+            terms=c.terms.config(),
         )
 
     def drive_envelope(self, envelope: EnvelopeConfig) -> EnvelopeConfig:

@@ -67,6 +67,11 @@ class OnlineRun:
 def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
     """What the online controller of the axis ``spec`` was, besides its gains."""
     c = settings.controller_config(controller=spec.controller)  # as the controller took it
+    if c.terms is not None:  # its replay would be of another observer than the run's
+        raise ConfigError(
+            f"controller.terms ({', '.join(c.terms.names())}): drive tune does not replay the "
+            "position terms yet; tune the run's k1 on a run without them"
+        )
     return ReplaySetup(
         dt=c.dt,
         encoder_bits=settings.encoder_bits,

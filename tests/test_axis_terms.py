@@ -1,0 +1,214 @@
+"""Gains from the axis and the position terms (issue 39): a bandwidth with the error's
+integral, and load, gravity and cogging estimated from the position alone."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from drive.core.controller import ControllerConfig
+from drive.core.encoder import quantum
+from drive.core.identify import NotIdentifiable, identify
+from drive.core.laws import TrackingGains, axis_bandwidth
+from drive.core.observer import ObserverParams
+from drive.core.terms import AxisTerms
+from drive.errors import ConfigError
+from drive.runtime.app import run_controller
+from drive.settings.controller import load_settings
+from drive.settings.plant import CoulombFriction, LuGreFriction, Mechanics, PlantFields
+from drive.tuning.tune import replay_setup
+from emulator.offline.simulate import Scenario, simulate
+
+DT = 1e-3
+Q = quantum(16)
+GIMBAL = PlantFields(
+    plant="coulomb",
+    inertia=5e-5,
+    initial_position=0.0,
+    initial_velocity=0.0,
+    coulomb=CoulombFriction(viscous=2e-5, coulomb=1e-3),
+    mechanics=Mechanics(cogging_torque=1.5e-3, cogging_periods=14),
+)
+ARM = PlantFields(
+    plant="lugre",
+    inertia=2e-3,
+    initial_position=0.0,
+    initial_velocity=0.0,
+    lugre=LuGreFriction(sigma0=1e3, sigma1=1.0, sigma2=2e-3, fc=0.02, fs=0.03, vs=0.01),
+    mechanics=Mechanics(gravity_torque=0.2),
+)
+
+
+def offline(model: PlantFields, limit: float, terms: AxisTerms | None, seconds: float = 10.0, **gains: float):
+    """The law on ``model`` with the axis's bandwidth (or ``gains``), a 0.4 rad 1 Hz sine."""
+    w = axis_bandwidth(DT, Q, model.inertia, limit)
+    config = ControllerConfig(
+        dt=DT,
+        observer=ObserverParams(k1=w),
+        gains=TrackingGains(**gains) if gains else TrackingGains.from_bandwidth(w),
+        inertia=model.inertia,
+        torque_limit=limit,
+        initial="estimates",
+        position_quantum=Q,
+        terms=terms,
+    )
+    scenario = Scenario(
+        plant=model.plant,
+        reference="sine",
+        reference_params={"amplitude": 0.4, "frequency": 1.0},
+        duration=seconds,
+        controller=config,
+        encoder_bits=16,
+        x1_0=0.0,
+        x2_0=0.0,
+        model=model,
+    )
+    return simulate(scenario)
+
+
+def test_a_bandwidth_places_three_poles_with_the_integral() -> None:
+    gains = TrackingGains.from_bandwidth(300.0)
+    assert (gains.alpha2, gains.alpha1, gains.alpha0) == (900.0, 270000.0, 27e6)
+    assert all(abs(p + 300.0) < 1.0 for p in gains.poles())  # a triple root: the rounding spreads it
+    with pytest.raises(ConfigError, match=r"alpha0 .* must be below alpha1 alpha2"):
+        TrackingGains(alpha1=1.0, alpha2=1.0, alpha0=1.0)
+
+
+def test_the_bandwidth_follows_the_rate_and_the_encoder() -> None:
+    """0.3 of the rate where the encoder allows it; lower on a heavy axis with a weak motor,
+    whose torque a count of noise would otherwise shake."""
+    assert axis_bandwidth(1e-3, Q, 5e-5, 0.2) == pytest.approx(300.0)
+    assert axis_bandwidth(1e-4, Q, 5e-5, 0.2) == pytest.approx(math.sqrt(0.02 * 0.2 / (3 * 5e-5 * Q)))
+    heavy = axis_bandwidth(1e-3, Q, 1.0, 100.0)
+    assert 3.0 * 1.0 * heavy * heavy * Q == pytest.approx(0.02 * 100.0)
+
+
+def test_the_integral_takes_out_a_constant_load() -> None:
+    """A load no term models: without the integral it leaves about T / (J alpha1) of error
+    on the same two poles; with it, a few counts."""
+    screw = PlantFields(
+        plant="coulomb",
+        inertia=1e-3,
+        initial_position=0.0,
+        initial_velocity=0.0,
+        coulomb=CoulombFriction(viscous=1e-3, coulomb=0.01),
+        mechanics=Mechanics(load_torque=0.05),
+    )
+    w = axis_bandwidth(DT, Q, 1e-3, 1.0)
+    gains = TrackingGains.from_bandwidth(w)
+    with_integral = offline(screw, 1.0, None).summary()["rms_tracking_error"]
+    two_poles = offline(screw, 1.0, None, alpha1=gains.alpha1, alpha2=gains.alpha2)
+    without = two_poles.summary()["rms_tracking_error"]
+    assert with_integral < 0.2 * without, (with_integral, without)
+    assert with_integral < 3 * Q
+
+
+def test_cogging_is_estimated_from_the_position_and_cancelled() -> None:
+    """Tc sin(14 x), 1.5 mN m on a gimbal motor of 5e-5 kg m^2: the first harmonic's
+    estimate lands on it (sine part Tc, cosine part 0) and the error falls below half."""
+    plain = offline(GIMBAL, 0.2, None)
+    result = offline(GIMBAL, 0.2, AxisTerms(cogging_periods=14))
+    # the series hold theta1/theta2 only: the terms' estimates are read off the controller
+    # through a run's summary below; here the tracking
+    assert result.summary()["rms_tracking_error"] < 0.5 * plain.summary()["rms_tracking_error"]
+
+
+def run_over_the_bus(mechanics: dict[str, float], terms: dict[str, object]) -> dict[str, object]:
+    """The whole flow a user runs: ``drive run`` in lockstep against the emulated gimbal."""
+    motor = {
+        "plant": "coulomb",
+        "inertia": 5e-5,
+        "initial_position": 0.0,
+        "initial_velocity": 0.0,
+        "coulomb": {"viscous": 2e-5, "coulomb": 1e-3},
+        "mechanics": mechanics,
+    }
+    w = axis_bandwidth(DT, Q, 5e-5, 0.2)
+    overrides = {
+        "duration_s": 8.0,
+        "reference": {"type": "sine", "params": {"amplitude": 0.4, "frequency": 1.0}},
+        "controller": {"inertia": 5e-5, "torque_limit": 0.2, "bandwidth": w, "k1": w, "terms": terms},
+        "log": {"file": None},
+    }
+    bus = {"interface": "emulator", "channel": "default", **motor}
+    return run_controller(None, overrides, bus, threading.Event()).as_dict()
+
+
+def test_the_run_reports_the_cogging_it_found() -> None:
+    summary = run_over_the_bus({"cogging_torque": 1.5e-3, "cogging_periods": 14}, {"cogging_periods": 14})
+    assert summary["error"] is None, summary["error"]
+    terms = summary["terms"]
+    assert isinstance(terms, dict)
+    assert terms["cogging1_sin"] == pytest.approx(1.5e-3, rel=0.1)  # N m: the axis adds -Tc sin(N x)
+    assert abs(terms["cogging1_cos"]) < 0.1 * 1.5e-3
+
+
+def test_gravity_is_estimated_on_an_arm_with_stiction() -> None:
+    """m g l sin(x) = 0.2 N m on a LuGre arm: the estimate of the sine part lands on it."""
+    from emulator.offline.simulate import plant_and_controller
+
+    model = ARM
+    w = axis_bandwidth(DT, Q, model.inertia, 1.0)
+    config = ControllerConfig(
+        dt=DT,
+        observer=ObserverParams(k1=w),
+        gains=TrackingGains.from_bandwidth(w),
+        inertia=model.inertia,
+        torque_limit=1.0,
+        initial="estimates",
+        position_quantum=Q,
+        terms=AxisTerms(gravity=True),
+    )
+    scenario = Scenario(
+        plant="lugre",
+        reference="sine",
+        reference_params={"amplitude": 0.8, "frequency": 0.5},
+        duration=10.0,
+        controller=config,
+        encoder_bits=16,
+        x1_0=0.0,
+        x2_0=0.0,
+        model=model,
+    )
+    plant, ctrl = plant_and_controller(scenario)
+    for _ in range(scenario.ticks):
+        plant.step(ctrl.step(round(plant.position / Q) * Q), DT)
+    assert ctrl.terms is not None
+    sin_part, cos_part = (model.inertia * e for e in ctrl.terms.estimates)
+    assert sin_part == pytest.approx(0.2, rel=0.1)
+    assert abs(cos_part) < 0.02
+
+
+def test_no_terms_leaves_the_paper_law_bit_for_bit() -> None:
+    """Terms all off is the paper's observer and law: the same numbers to the last bit."""
+    base = offline(GIMBAL, 0.2, None, seconds=1.0, alpha1=100.0, alpha2=100.0)
+    off = offline(GIMBAL, 0.2, AxisTerms(), seconds=1.0, alpha1=100.0, alpha2=100.0)
+    for name in ("x2hat", "theta1_hat", "theta2_hat", "torque"):
+        assert np.array_equal(base.series[name], off.series[name])
+
+
+def test_drive_tune_says_it_does_not_replay_the_terms() -> None:
+    settings = load_settings(None, {"controller": {"terms": {"load": True}}})
+    with pytest.raises(ConfigError, match=r"controller.terms \(load\): drive tune does not replay"):
+        replay_setup(settings, settings.axis_list()[0])
+
+
+def test_a_record_with_no_torque_is_refused_not_a_traceback() -> None:
+    """A geared arm's commissioning crashed on ``y @ y`` = 0 (ZeroDivisionError)."""
+    x = np.concatenate((np.linspace(0.0, 1.0, 2000), np.linspace(1.0, 0.0, 2000)))
+    with pytest.raises(NotIdentifiable):
+        identify(x, np.zeros_like(x), DT, Q)
+
+
+def test_a_zero_terms_config_is_none() -> None:
+    assert replace(AxisTerms(), load=False).any is False
+    assert AxisTerms(cogging_periods=3, cogging_harmonics=2).names() == [
+        "cogging1_sin",
+        "cogging1_cos",
+        "cogging2_sin",
+        "cogging2_cos",
+    ]
