@@ -84,7 +84,7 @@ AXES = {
             mechanics=Mechanics(load_torque=0.02, torque_gain=0.85),
         ),
         1.0,
-        AxisTerms(load=True),
+        AxisTerms(load=True, torque_gain=True),
         "J 1e-3, load 0.02 N m, torque constant 15 % low",
     ),
     "flywheel": RealAxis(

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,9 +19,10 @@ from drive.core.observer import ObserverParams
 from drive.core.terms import AxisTerms
 from drive.errors import ConfigError
 from drive.runtime.app import run_controller
-from drive.settings.controller import load_settings
 from drive.settings.plant import CoulombFriction, LuGreFriction, Mechanics, PlantFields
-from drive.tuning.tune import replay_setup
+from drive.tuning.replay import replay
+from drive.tuning.traffic import read_log
+from drive.tuning.tune import online_settings, replay_setup, tune
 from emulator.offline.simulate import Scenario, simulate
 
 DT = 1e-3
@@ -117,7 +119,9 @@ def test_cogging_is_estimated_from_the_position_and_cancelled() -> None:
     assert result.summary()["rms_tracking_error"] < 0.5 * plain.summary()["rms_tracking_error"]
 
 
-def run_over_the_bus(mechanics: dict[str, float], terms: dict[str, object]) -> dict[str, object]:
+def run_over_the_bus(
+    mechanics: dict[str, float], terms: dict[str, object], log: str | None = None, seconds: float = 8.0
+) -> dict[str, object]:
     """The whole flow a user runs: ``drive run`` in lockstep against the emulated gimbal."""
     motor = {
         "plant": "coulomb",
@@ -129,10 +133,10 @@ def run_over_the_bus(mechanics: dict[str, float], terms: dict[str, object]) -> d
     }
     w = axis_bandwidth(DT, Q, 5e-5, 0.2)
     overrides = {
-        "duration_s": 8.0,
+        "duration_s": seconds,
         "reference": {"type": "sine", "params": {"amplitude": 0.4, "frequency": 1.0}},
         "controller": {"inertia": 5e-5, "torque_limit": 0.2, "bandwidth": w, "k1": w, "terms": terms},
-        "log": {"file": None},
+        "log": {"file": log},
     }
     bus = {"interface": "emulator", "channel": "default", **motor}
     return run_controller(None, overrides, bus, threading.Event()).as_dict()
@@ -191,10 +195,26 @@ def test_no_terms_leaves_the_paper_law_bit_for_bit() -> None:
         assert np.array_equal(base.series[name], off.series[name])
 
 
-def test_drive_tune_says_it_does_not_replay_the_terms() -> None:
-    settings = load_settings(None, {"controller": {"terms": {"load": True}}})
-    with pytest.raises(ConfigError, match=r"controller.terms \(load\): drive tune does not replay"):
-        replay_setup(settings, settings.axis_list()[0])
+def test_drive_tune_replays_the_terms_to_the_runs_own_estimates(tmp_path: Path) -> None:
+    """The log of a run with cogging terms replays, its gain and its terms, to the run's
+    own estimates exactly; the candidates are scored with the terms in their model."""
+    log = tmp_path / "gimbal.blf"
+    summary = run_over_the_bus(
+        {"cogging_torque": 1.5e-3, "cogging_periods": 14}, {"cogging_periods": 14}, log=str(log), seconds=2.0
+    )
+    assert summary["error"] is None, summary["error"]
+    report = tune(log, None, None, None, None, progress=False)
+    online = next(c for c in report["candidates"] if c["online"])
+    assert online["final_max_rel_error"] == 0.0
+    settings = online_settings(log, None).settings  # as the run's record holds them
+    spec = settings.axis_list()[0]
+    setup = replay_setup(settings, spec)
+    assert setup.terms is not None
+    replayed = replay(read_log(log, settings), setup, spec.controller.k1, spec.controller.vartheta)
+    assert replayed.terms is not None
+    terms = summary["terms"]
+    assert isinstance(terms, dict)
+    assert [5e-5 * e for e in replayed.terms[-1]] == [terms["cogging1_sin"], terms["cogging1_cos"]]
 
 
 def test_a_record_with_no_torque_is_refused_not_a_traceback() -> None:
@@ -212,3 +232,56 @@ def test_a_zero_terms_config_is_none() -> None:
         "cogging2_sin",
         "cogging2_cos",
     ]
+
+
+def test_a_torque_constant_that_is_off_is_estimated_where_the_input_excites_it() -> None:
+    """A lead screw whose motor gives 0.85 of the torque asked, under a load of 0.02 N m: at
+    5 Hz (large inputs) both estimates land, and the error falls to under half."""
+    from emulator.offline.simulate import plant_and_controller
+
+    screw = PlantFields(
+        plant="coulomb",
+        inertia=1e-3,
+        initial_position=0.0,
+        initial_velocity=0.0,
+        coulomb=CoulombFriction(viscous=1e-3, coulomb=0.01),
+        mechanics=Mechanics(load_torque=0.02, torque_gain=0.85),
+    )
+    errors = []
+    for terms in (AxisTerms(load=True), AxisTerms(load=True, torque_gain=True)):
+        w = axis_bandwidth(DT, Q, screw.inertia, 1.0)
+        config = ControllerConfig(
+            dt=DT,
+            observer=ObserverParams(k1=w),
+            gains=TrackingGains.from_bandwidth(w),
+            inertia=screw.inertia,
+            torque_limit=1.0,
+            initial="estimates",
+            position_quantum=Q,
+            terms=terms,
+        )
+        scenario = Scenario(
+            plant="coulomb",
+            reference="sine",
+            reference_params={"amplitude": 0.4, "frequency": 5.0},
+            duration=10.0,
+            controller=config,
+            encoder_bits=16,
+            x1_0=0.0,
+            x2_0=0.0,
+            model=screw,
+        )
+        plant, ctrl = plant_and_controller(scenario)
+        square = 0.0
+        for k in range(scenario.ticks):
+            x1 = plant.position
+            torque = ctrl.step(round(x1 / Q) * Q)
+            if k >= scenario.ticks // 2:
+                square += (ctrl.r - x1) ** 2
+            plant.step(torque, DT)
+        errors.append(math.sqrt(square / (scenario.ticks // 2)))
+    assert ctrl.terms is not None
+    load, gain = ctrl.terms.estimates
+    assert screw.inertia * load == pytest.approx(0.02, rel=0.05)
+    assert 1.0 + gain == pytest.approx(0.85, rel=0.02)
+    assert errors[1] < 0.5 * errors[0], errors  # 4.2e-4 to 8e-5 here

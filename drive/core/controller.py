@@ -127,7 +127,8 @@ class AdaptiveController:
         self.quantize = quantize
         self.observer: FrictionObserver
         terms = config.terms
-        self.terms = PositionTerms(terms) if terms is not None and terms.any else None
+        scale = config.torque_limit / config.inertia  # the input's scale, rad/s^2
+        self.terms = PositionTerms(terms, scale) if terms is not None and terms.any else None
         if config.hydraulic is None:
             self.observer = FrictionObserver(config.observer, None, self.terms)
             self.law: MechanicalLaw | HydraulicLaw = MechanicalLaw(config.gains)

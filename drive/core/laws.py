@@ -95,10 +95,11 @@ class MechanicalLaw:
         x2 = obs.x2hat
         friction = obs.theta1_hat * x2 + obs.theta2_hat * obs.tanh_x2hat
         u = friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
-        if obs.terms is not None:  # the paper's sum untouched without them: bit for bit
-            u += obs.terms.torque(y)
         if self.alpha0:
             u -= self.alpha0 * z
+        terms = obs.terms
+        if terms is not None:  # the paper's sum untouched without them: bit for bit
+            u = terms.command(u + terms.torque(y))
         return u
 
 

@@ -153,7 +153,7 @@ class FrictionObserver:
         w = dt * x2 - dy  # integral of (x2hat - x2) over the sample, x2hat held
         terms = self.terms
         if terms is not None:  # the position's torques, held as the input is
-            u = u - terms.held()
+            u = u - terms.held(u)
             terms.adapt(w)
         new = x2 + dt * (u - self.theta1_hat * x2 - self.theta2_hat * tv) - self.k1 * w
         self.x2hat = new
@@ -171,7 +171,7 @@ class FrictionObserver:
         """The model's acceleration at the estimates with input ``u`` (torque / J) held."""
         a = u - self.theta1_hat * self.x2hat - self.theta2_hat * self.tanh_x2hat
         terms = self.terms
-        return a if terms is None else a - terms.held()
+        return a if terms is None else a - terms.held(u)
 
 
 def observer_derivative(

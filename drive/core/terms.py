@@ -33,6 +33,8 @@ class AxisTerms:
         cogging_periods: ``N``, cogging periods a revolution; 0: no cogging terms.
         cogging_harmonics: How many harmonics ``k = 1..K`` of ``N`` are estimated.
         gain: ``gamma``, the estimates' adaptation gain.
+        torque_gain: The torque constant's error ``d``: the axis applies ``(1 + d)`` times
+            the command (regressor ``-u``, its gain ``gamma`` over the input's scale squared).
     """
 
     load: bool = False
@@ -40,6 +42,7 @@ class AxisTerms:
     cogging_periods: int = 0
     cogging_harmonics: int = 1
     gain: float = 1000.0
+    torque_gain: bool = False
 
     def __post_init__(self) -> None:
         if not (self.gain > 0.0 and math.isfinite(self.gain)):
@@ -52,7 +55,7 @@ class AxisTerms:
 
     @property
     def any(self) -> bool:
-        return self.load or self.gravity or self.cogging_periods > 0
+        return self.load or self.gravity or self.cogging_periods > 0 or self.torque_gain
 
     def names(self) -> list[str]:
         """The estimates' names, in their order."""
@@ -61,22 +64,39 @@ class AxisTerms:
             out += ["gravity_sin", "gravity_cos"]
         for k in range(1, self.cogging_periods and self.cogging_harmonics + 1):
             out += [f"cogging{k}_sin", f"cogging{k}_cos"]
-        return out
+        return out + (["torque_gain"] if self.torque_gain else [])
 
 
 class PositionTerms:
     """The estimates of :class:`AxisTerms` and their regressors at a position."""
 
-    __slots__ = ("at", "estimates", "gain", "gravity", "harmonics", "load", "periods", "psi")
+    __slots__ = (
+        "at",
+        "estimates",
+        "gain",
+        "gain_at",
+        "gravity",
+        "harmonics",
+        "input_gain",
+        "load",
+        "periods",
+        "positional",
+        "psi",
+    )
 
-    def __init__(self, terms: AxisTerms) -> None:
+    def __init__(self, terms: AxisTerms, input_scale: float = 1.0) -> None:
+        """``input_scale``: the input's scale (the torque limit over the inertia, rad/s^2):
+        the torque gain's estimate moves by ``gamma / scale^2`` so that it is unitless."""
         self.load = terms.load
         self.gravity = terms.gravity
         self.periods = float(terms.cogging_periods)
         self.harmonics = terms.cogging_harmonics if terms.cogging_periods else 0
         self.gain = terms.gain
         n = len(terms.names())
-        self.estimates = [0.0] * n  # per unit inertia, rad/s^2
+        self.positional = n - 1 if terms.torque_gain else n  # the position's terms come first
+        self.gain_at = n - 1 if terms.torque_gain else -1
+        self.input_gain = terms.gain / (input_scale * input_scale)
+        self.estimates = [0.0] * n  # per unit inertia, rad/s^2 (the torque gain's: unitless)
         self.psi = [0.0] * n  # the regressors at the position the sample started from
         self.at = [0.0] * n  # at the law's position (two buffers: no list made a sample)
 
@@ -99,14 +119,16 @@ class PositionTerms:
             psi[i + 1] = math.cos(phase)
             i += 2
 
-    def held(self) -> float:
-        """``sum thj psi_j`` at the regressors held now (rad/s^2)."""
-        return self._dot(self.psi)
+    def held(self, u: float) -> float:
+        """``sum thj psi_j`` at the regressors held now and the input ``u`` (rad/s^2)."""
+        if self.gain_at >= 0:
+            self.psi[self.gain_at] = -u
+        return self._dot(self.psi, len(self.psi))
 
-    def _dot(self, psi: list[float]) -> float:
+    def _dot(self, psi: list[float], n: int) -> float:
         total = 0.0
         est = self.estimates
-        for j in range(len(est)):
+        for j in range(n):
             total += est[j] * psi[j]
         return total
 
@@ -114,15 +136,24 @@ class PositionTerms:
         """``thj += gamma w psi_j`` (``vw``: ``w``, the sample's integral of ``x2hat - x2``)."""
         g = self.gain * vw
         est, psi = self.estimates, self.psi
-        for j in range(len(est)):
+        for j in range(self.positional):
             est[j] += g * psi[j]
+        if self.gain_at >= 0:
+            est[self.gain_at] += self.input_gain * vw * psi[self.gain_at]
 
     def torque(self, y: float) -> float:
         """``sum thj psi_j(y)``: the estimated position torque at ``y``, per unit inertia (the
         regressors held for the observer stay)."""
         at = self.at
         self._fill(at, y)
-        return self._dot(at)
+        return self._dot(at, self.positional)
+
+    def command(self, u: float) -> float:
+        """The input that makes ``u`` on an axis whose torque constant is off by the estimate
+        (``u / (1 + d)``, the gain kept above a fifth)."""
+        if self.gain_at < 0:
+            return u
+        return u / max(0.2, 1.0 + self.estimates[self.gain_at])
 
     def largest(self) -> float:
         """The largest estimate in magnitude (NaN where one is not a number)."""

@@ -157,4 +157,7 @@ class Axis:
         if terms is None or config is None:
             return None
         j = ctrl.inertia
-        return {name: j * value for name, value in zip(config.names(), terms.estimates, strict=True)}
+        found = {name: j * value for name, value in zip(config.names(), terms.estimates, strict=True)}
+        if config.torque_gain:  # unitless: the torque the axis applies over the command
+            found["torque_gain"] = 1.0 + terms.estimates[-1]
+        return found

@@ -93,11 +93,14 @@ class TermsSettings(Checked):
     cogging_periods: int = 0  # N, cogging periods a revolution; 0: none
     cogging_harmonics: int = 1  # k = 1..K of N
     gain: float = 1000.0  # the estimates' adaptation gain
+    torque_gain: bool = False  # the torque constant's error: the axis applies (1 + d) x the command
 
     def config(self) -> AxisTerms | None:
-        if not (self.load or self.gravity or self.cogging_periods):
+        if not (self.load or self.gravity or self.cogging_periods or self.torque_gain):
             return None
-        return AxisTerms(self.load, self.gravity, self.cogging_periods, self.cogging_harmonics, self.gain)
+        return AxisTerms(
+            self.load, self.gravity, self.cogging_periods, self.cogging_harmonics, self.gain, self.torque_gain
+        )
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import numpy as np
 from drive.core.encoder import CountCell, quantum
 from drive.core.excitation import ExcitationMonitor, level_series
 from drive.core.observer import FrictionObserver, ObserverParams, ObserverState, paper_initial_state
+from drive.core.terms import AxisTerms, PositionTerms
 from drive.errors import ConfigError
 from drive.tuning.traffic import LoggedRun
 
@@ -56,6 +57,8 @@ class ReplaySetup:
     excitation_window: float = 2.0
     count_cell: bool = True  # the controller's position_quantum: see drive.core.encoder.CountCell
     position_step: float | None = None  # rad of the drive's positions (None: a count of encoder_bits)
+    terms: AxisTerms | None = None  # the position terms it estimated (controller.terms)
+    input_scale: float = 100.0  # the torque limit over the inertia, rad/s^2: the terms' torque gain's scale
 
     @property
     def q(self) -> float:
@@ -75,6 +78,7 @@ class ReplayResult:
     residual_counts: np.ndarray
     horizon_rms_counts: float = math.nan
     horizon: int = HORIZON
+    terms: np.ndarray | None = None  # (samples, terms): the position terms' estimates, where any
 
     def settle_time(self) -> float:
         """Seconds from the log's first position after which both estimates stay within the
@@ -130,7 +134,9 @@ def replay(
     q = setup.q
     y = run.position
     n = y.size
-    obs = FrictionObserver(params)
+    terms = None if setup.terms is None else PositionTerms(setup.terms, setup.input_scale)
+    obs = FrictionObserver(params, None, terms)
+    found = None if terms is None else np.zeros((n, len(terms.estimates)))
     obs.reset(
         paper_initial_state(params, float(y[0])) if setup.initial == "paper" else setup.initial_estimates
     )
@@ -157,15 +163,20 @@ def replay(
         u = float(torque_sum[i]) / (samples * inertia)
         h = samples * dt
         x = obs.x2hat
+        if terms is not None:  # held at the sample's start, as AdaptiveController.observe holds them
+            terms.regress(float(y[i - 1]))
         accel = obs.acceleration(u)
         dy = float(y[i]) - float(y[i - 1])
         resid[i] = (dy - (h * x + 0.5 * h * h * accel)) / q
         obs.update(dy if cell is None else cell.increment(float(y[i]), h * x), u, h)
         monitor.update(obs.x2hat, obs.tanh_x2hat)
         x2h[i], th1[i], th2[i], exc[i] = obs.x2hat, obs.theta1_hat, obs.theta2_hat, monitor.level
+        if found is not None and terms is not None:
+            found[i] = terms.estimates
         if progress is not None and i % step == 0:
             progress(i / n)
     result = ReplayResult(k1, vartheta, index * dt, x2h, th1, th2, exc, resid)
+    result.terms = found
     result.horizon = horizon
     result.horizon_rms_counts = horizon_residual(run, result, setup, horizon)
     return result
@@ -192,6 +203,8 @@ def replay_many(
     if not candidates:
         return []
     engine = _engine(engine)
+    if setup.terms is not None:  # the grid's engines model friction alone: one replay each
+        return [replay(run, setup, a, b, None, horizon) for a, b in candidates]
     grid = _Grid(run, setup, candidates)
     series = grid.kernel(horizon, progress, out) if engine == "kernel" else grid.numpy(horizon, progress)
     x2h, t1, t2, levels, resid, horizons = series
@@ -493,14 +506,22 @@ def horizon_residual(run: LoggedRun, result: ReplayResult, setup: ReplaySetup, h
     torque_sum = run.torque_sum
     dt, inertia, v = setup.dt, setup.inertia, result.vartheta
     x2h, th1, th2 = result.x2hat, result.theta1, result.theta2
+    terms = None if setup.terms is None else PositionTerms(setup.terms, setup.input_scale)
+    found = result.terms
     sq = 0.0
     count = 0
     for i in anchors(n, horizon):
         x, a1, a2, p = float(x2h[i]), float(th1[i]), float(th2[i]), float(y[i])
+        if terms is not None and found is not None:  # the model's terms as they were at the anchor
+            terms.estimates = [float(e) for e in found[i]]
         for j in range(i + 1, i + horizon + 1):
             samples = int(since[j])
             h = samples * dt
-            accel = float(torque_sum[j]) / (samples * inertia) - a1 * x - a2 * math.tanh(v * x)
+            u = float(torque_sum[j]) / (samples * inertia)
+            accel = u - a1 * x - a2 * math.tanh(v * x)
+            if terms is not None:
+                terms.regress(p)
+                accel -= terms.held(u)
             p += h * x
             x += h * accel
         e = float(y[i + horizon]) - p

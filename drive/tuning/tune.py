@@ -67,11 +67,6 @@ class OnlineRun:
 def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
     """What the online controller of the axis ``spec`` was, besides its gains."""
     c = settings.controller_config(controller=spec.controller)  # as the controller took it
-    if c.terms is not None:  # its replay would be of another observer than the run's
-        raise ConfigError(
-            f"controller.terms ({', '.join(c.terms.names())}): drive tune does not replay the "
-            "position terms yet; tune the run's k1 on a run without them"
-        )
     return ReplaySetup(
         dt=c.dt,
         encoder_bits=settings.encoder_bits,
@@ -81,6 +76,8 @@ def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
         initial_estimates=c.initial_estimates,
         excitation_window=c.excitation_window,
         count_cell=c.position_quantum is not None,
+        terms=c.terms,
+        input_scale=c.torque_limit / c.inertia,
     )
 
 
