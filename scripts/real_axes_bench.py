@@ -14,7 +14,8 @@ sines of 0.1, 1 and 5 Hz (0.4 rad, less where the peak torque would pass half th
 - ``+ anticogging``: that PID with a cogging map measured as ODrive's firmware measures
   one (3600 positions a turn, each held by the loop, the holding torque kept, its mean
   removed), where the axis has cogging;
-- ``oracle``: the law of ``+ terms`` fed the true speed (its observer runs on as it does).
+- ``oracle``: the law of ``+ terms`` fed the true speed, at the middle of the coming sample
+  as the sampled law takes it (its observer runs on as it does).
 
     python -m scripts.real_axes_bench [--duration 20] [--axes gimbal,arm]
 """
@@ -241,7 +242,10 @@ def oracle_rms(axis: RealAxis, frequency: float, duration: float, config: Contro
         x1 = plant.position
         ctrl.observe(reading(x1, q))
         own = obs.x2hat
-        obs.set_speed(plant.velocity)
+        # the law takes its speed as the mean over the coming sample (the sampled law,
+        # docs/sampled-law.md): the true one there, to first order, under the torque held
+        acceleration = plant.derivative(plant.state(), ctrl.torque)[1]
+        obs.set_speed(plant.velocity + 0.5 * DT * acceleration)
         torque = ctrl.command()
         obs.set_speed(own)
         if k >= settle:
