@@ -164,3 +164,35 @@ def monitor_view(settings: dict[str, Any], log: Path) -> tuple[Any, str]:
     for msg in can.LogReader(str(log)):
         view.feed(msg)
     return view, next(line for line in view.lines() if line.startswith("drive says"))
+
+
+def fault_from_before(
+    make_bus: Callable[[], can.BusABC],
+    settings: dict[str, Any],
+    refused: str,
+    after_refusal: Callable[[DriveNode], None] | None = None,
+) -> None:
+    """A drive latched in fault before this controller started (a run killed): without
+    ``clear_faults`` the start-up is refused (``refused``, a regex), with it the run clears
+    the fault and runs 0.3 s clean; ``after_refusal`` checks the node after the refusal."""
+    import drive as api
+    from drive.errors import SafetyFault
+    from drive.protocol.states import FaultCode
+
+    for clear in (False, True):
+        bus = make_bus()
+        try:
+            node = bus.nodes[0]  # type: ignore[attr-defined]
+            node._to_fault(FaultCode.INJECTED)
+            if not clear:
+                with pytest.raises(SafetyFault, match=refused):
+                    api.Loop(bus, settings).__enter__()
+                if after_refusal is not None:
+                    after_refusal(node)
+                continue
+            with api.Loop(bus, {**settings, "clear_faults": True}) as loop:
+                loop.run(seconds=0.3)
+            summary = loop.summary()
+            assert summary.error is None and summary.ticks == 300 and summary.invalid_frames == 0
+        finally:
+            bus.shutdown()

@@ -44,9 +44,26 @@ ARM = PlantFields(
     mechanics=Mechanics(gravity_torque=0.2),
 )
 
+SCREW = PlantFields(  # a lead screw whose motor gives 0.85 of the torque asked, under a load
+    plant="coulomb",
+    inertia=1e-3,
+    initial_position=0.0,
+    initial_velocity=0.0,
+    coulomb=CoulombFriction(viscous=1e-3, coulomb=0.01),
+    mechanics=Mechanics(load_torque=0.02, torque_gain=0.85),
+)
 
-def offline(model: PlantFields, limit: float, terms: AxisTerms | None, seconds: float = 10.0, **gains: float):
-    """The law on ``model`` with the axis's bandwidth (or ``gains``), a 0.4 rad 1 Hz sine."""
+
+def sine_on(
+    model: PlantFields,
+    limit: float,
+    terms: AxisTerms | None,
+    seconds: float = 10.0,
+    sine: tuple[float, float] = (0.4, 1.0),
+    **gains: float,
+) -> Scenario:
+    """The law on ``model`` with the axis's bandwidth (or ``gains``), tracking ``sine``
+    (amplitude, rad, and frequency, Hz) from rest at 0."""
     w = axis_bandwidth(DT, Q, model.inertia, limit)
     config = ControllerConfig(
         dt=DT,
@@ -58,10 +75,10 @@ def offline(model: PlantFields, limit: float, terms: AxisTerms | None, seconds: 
         position_quantum=Q,
         terms=terms,
     )
-    scenario = Scenario(
+    return Scenario(
         plant=model.plant,
         reference="sine",
-        reference_params={"amplitude": 0.4, "frequency": 1.0},
+        reference_params={"amplitude": sine[0], "frequency": sine[1]},
         duration=seconds,
         controller=config,
         encoder_bits=16,
@@ -69,7 +86,10 @@ def offline(model: PlantFields, limit: float, terms: AxisTerms | None, seconds: 
         x2_0=0.0,
         model=model,
     )
-    return simulate(scenario)
+
+
+def offline(model: PlantFields, limit: float, terms: AxisTerms | None, seconds: float = 10.0, **gains: float):
+    return simulate(sine_on(model, limit, terms, seconds, **gains))
 
 
 def test_a_bandwidth_places_three_poles_with_the_integral() -> None:
@@ -92,14 +112,7 @@ def test_the_bandwidth_follows_the_rate_and_the_encoder() -> None:
 def test_the_integral_takes_out_a_constant_load() -> None:
     """A load no term models: without the integral it leaves about T / (J alpha1) of error
     on the same two poles; with it, a few counts."""
-    screw = PlantFields(
-        plant="coulomb",
-        inertia=1e-3,
-        initial_position=0.0,
-        initial_velocity=0.0,
-        coulomb=CoulombFriction(viscous=1e-3, coulomb=0.01),
-        mechanics=Mechanics(load_torque=0.05),
-    )
+    screw = replace(SCREW, mechanics=Mechanics(load_torque=0.05))
     w = axis_bandwidth(DT, Q, 1e-3, 1.0)
     gains = TrackingGains.from_bandwidth(w)
     with_integral = offline(screw, 1.0, None).summary()["rms_tracking_error"]
@@ -156,28 +169,7 @@ def test_gravity_is_estimated_on_an_arm_with_stiction() -> None:
     from emulator.offline.simulate import plant_and_controller
 
     model = ARM
-    w = axis_bandwidth(DT, Q, model.inertia, 1.0)
-    config = ControllerConfig(
-        dt=DT,
-        observer=ObserverParams(k1=w),
-        gains=TrackingGains.from_bandwidth(w),
-        inertia=model.inertia,
-        torque_limit=1.0,
-        initial="estimates",
-        position_quantum=Q,
-        terms=AxisTerms(gravity=True),
-    )
-    scenario = Scenario(
-        plant="lugre",
-        reference="sine",
-        reference_params={"amplitude": 0.8, "frequency": 0.5},
-        duration=10.0,
-        controller=config,
-        encoder_bits=16,
-        x1_0=0.0,
-        x2_0=0.0,
-        model=model,
-    )
+    scenario = sine_on(model, 1.0, AxisTerms(gravity=True), 10.0, (0.8, 0.5))
     plant, ctrl = plant_and_controller(scenario)
     for _ in range(scenario.ticks):
         plant.step(ctrl.step(round(plant.position / Q) * Q), DT)
@@ -239,38 +231,10 @@ def test_a_torque_constant_that_is_off_is_estimated_where_the_input_excites_it()
     5 Hz (large inputs) both estimates land, and the error falls to under half."""
     from emulator.offline.simulate import plant_and_controller
 
-    screw = PlantFields(
-        plant="coulomb",
-        inertia=1e-3,
-        initial_position=0.0,
-        initial_velocity=0.0,
-        coulomb=CoulombFriction(viscous=1e-3, coulomb=0.01),
-        mechanics=Mechanics(load_torque=0.02, torque_gain=0.85),
-    )
+    screw = SCREW
     errors = []
     for terms in (AxisTerms(load=True), AxisTerms(load=True, torque_gain=True)):
-        w = axis_bandwidth(DT, Q, screw.inertia, 1.0)
-        config = ControllerConfig(
-            dt=DT,
-            observer=ObserverParams(k1=w),
-            gains=TrackingGains.from_bandwidth(w),
-            inertia=screw.inertia,
-            torque_limit=1.0,
-            initial="estimates",
-            position_quantum=Q,
-            terms=terms,
-        )
-        scenario = Scenario(
-            plant="coulomb",
-            reference="sine",
-            reference_params={"amplitude": 0.4, "frequency": 5.0},
-            duration=10.0,
-            controller=config,
-            encoder_bits=16,
-            x1_0=0.0,
-            x2_0=0.0,
-            model=screw,
-        )
+        scenario = sine_on(screw, 1.0, terms, 10.0, (0.4, 5.0))
         plant, ctrl = plant_and_controller(scenario)
         square = 0.0
         for k in range(scenario.ticks):

@@ -16,7 +16,7 @@ from drive.protocol.profiles.mit_presets import PRESETS
 from drive.protocol.states import FaultCode
 from drive.settings.controller import DriveSettings
 from drive.settings.schema import from_mapping
-from tests.conftest import lockstep_loop, mit_motor
+from tests.conftest import fault_from_before, lockstep_loop, mit_motor
 
 DAMIAO = {"preset": "dm-j4310", "reply_id": 0x11}  # Damiao's master id: commonly the motor id + 0x10
 SETTINGS = {"profile": "mit", "node_id": 1, "mit": DAMIAO}
@@ -145,21 +145,6 @@ def test_damiaos_driver_enables_drives_reads_back_disables_and_clears_the_emulat
 
 
 def test_a_damiao_fault_from_before_is_cleared_by_its_clear_error_frame() -> None:
-    import drive as api
-    from drive.errors import SafetyFault
-
-    for clear in (False, True):
-        bus = mit_motor(DAMIAO, torque_limit=10.0)
-        try:
-            node = bus.nodes[0]  # type: ignore[attr-defined]
-            node._to_fault(FaultCode.INJECTED)  # latched before this controller started
-            if not clear:
-                with pytest.raises(SafetyFault, match=r"state 0xA \(over-current\)\): clear it with"):
-                    api.Loop(bus, LOCKSTEP).__enter__()
-                continue
-            with api.Loop(bus, {**LOCKSTEP, "clear_faults": True}) as loop:
-                loop.run(seconds=0.3)
-            summary = loop.summary()
-            assert summary.error is None and summary.ticks == 300 and summary.invalid_frames == 0
-        finally:
-            bus.shutdown()
+    fault_from_before(
+        lambda: mit_motor(DAMIAO, torque_limit=10.0), LOCKSTEP, r"state 0xA \(over-current\)\): clear it with"
+    )

@@ -16,7 +16,7 @@ import pytest
 
 import drive as api
 from drive.tuning.tune import tune
-from tests.conftest import lockstep_loop, monitor_view
+from tests.conftest import fault_from_before, lockstep_loop, monitor_view
 
 moteus = pytest.importorskip("moteus")
 
@@ -384,22 +384,13 @@ def test_a_fault_from_before_is_cleared_by_a_stop_and_the_run_starts() -> None:
     """The stop and the start-up go out back to back: the stop's reply (fault, as parsed) is
     placed at its own frame, the start-up's after it.  Without clear_faults the run does not
     start; its safe stop, a stop, clears the fault all the same (moteus clears on a stop)."""
-    from drive.errors import SafetyFault
-    from drive.protocol.states import FaultCode
 
-    for clear in (False, True):
-        bus = can.Bus(**FD_BUS, mode="lockstep", profile="moteus", node_id=1, torque_limit=10.0)
-        try:
-            node = bus.nodes[0]  # type: ignore[attr-defined]
-            node._to_fault(FaultCode.INJECTED)  # latched before this controller started (a run killed)
-            if not clear:
-                with pytest.raises(SafetyFault, match="in fault from before this run"):
-                    api.Loop(bus, LOCKSTEP).__enter__()
-                assert node.state == "Disabled"
-                continue
-            with api.Loop(bus, {**LOCKSTEP, "clear_faults": True}) as loop:
-                loop.run(seconds=0.3)
-            summary = loop.summary()
-            assert summary.error is None and summary.ticks == 300 and summary.invalid_frames == 0
-        finally:
-            bus.shutdown()
+    def disabled(node: Any) -> None:
+        assert node.state == "Disabled"
+
+    fault_from_before(
+        lambda: can.Bus(**FD_BUS, mode="lockstep", profile="moteus", node_id=1, torque_limit=10.0),
+        LOCKSTEP,
+        "in fault from before this run",
+        disabled,
+    )
