@@ -138,6 +138,10 @@ def test_commissioned_on_every_profile_then_run_as_well_as_the_true_inertia(
     assert (tmp_path / "commission.blf").stat().st_size > 0
     # the written file asks for SCHED_FIFO, as every example does (a loaded machine overran)
     assert yaml.safe_load(written.read_text())["realtime"] == {"fifo_priority": 40}
+    # the gains the axis allows at 1 kHz: 0.3 of the rate, half that where the drive takes a
+    # command a SYNC late (CiA 402)
+    gains = yaml.safe_load(written.read_text())["controller"]
+    assert gains["bandwidth"] == gains["k1"] == (150.0 if profile == "cia402" else 300.0)
     logged = drive.read_log(tmp_path / "commission.blf", {"profile": profile, "node_id": node})
     assert len(logged.position) > 1000  # the log holds what it measured from
 

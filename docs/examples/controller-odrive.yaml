@@ -39,11 +39,15 @@ clock: drive               # one tick per Get_Encoder_Estimates frame
 odrive: {vel_limit: 2.0}   # turn/s: the drive's controller.config.vel_limit
 telemetry_every: 0         # telemetry ids 0x200-0x202 are ODrive node 16's: keep them off the bus
 duration_s: 20
-controller:
-  k1: 7.0
-  inertia: 0.0005          # kg m^2 of rotor and load
+controller:               # a D5065-class motor and hub, as drive commission measures and writes it
+  bandwidth: 300.0         # rad/s: 0.3 of the rate (drive/core/laws.py, axis_bandwidth)
+  k1: 300.0
+  inertia: 0.0002          # kg m^2 of rotor and hub
   torque_limit: 1.0        # N m
-reference: {type: sine, params: {amplitude: 1.0, frequency: 0.2}}
+  initial: estimates
+  initial_theta1: 0.5      # viscous / J, 1/s
+  initial_theta2: 50.0     # Coulomb / J, rad/s^2
+reference: {type: sine, params: {amplitude: 1.0, frequency: 0.5}}   # 3.1 rad/s at its peak
 log: {file: runs/odrive-0.5.6.blf}
 realtime:
   fifo_priority: 40      # SCHED_FIFO where permitted (root or CAP_SYS_NICE; else a note): a

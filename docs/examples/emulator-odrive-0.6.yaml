@@ -7,7 +7,14 @@ serve: {host: 127.0.0.1, port: 29536}   # the controller joins with -i socketcan
 profile: odrive
 firmware: "0.6"
 node_id: 0
-plant: lugre
+# The motor: a D5065-class outrunner with its hub (ODrive's own motor kit): rotor and hub
+# 2e-4 kg m^2, 0.01 N m of Coulomb friction, 1e-4 N m s/rad viscous, as the controller
+# file states them.
+plant: coulomb
+inertia: 0.0002                  # kg m^2
+coulomb: {viscous: 0.0001, coulomb: 0.01, vartheta: 100.0}
+initial_position: 0.0
+initial_velocity: 0.0
 encoder_bits: 16
 rate_hz: 1000
 mode: realtime

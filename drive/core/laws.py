@@ -136,15 +136,16 @@ RATE_SHARE = 0.3  # w h: the bandwidth's share of the sample rate (a sampled loo
 NOISE_SHARE = 0.02  # of the torque limit, what one count of position noise may command
 
 
-def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float) -> float:
+def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float, delay: int = 0) -> float:
     """The tracking bandwidth (rad/s, three poles at ``-w`` with the integral) an axis allows:
 
-    - the rate: ``w h`` at most :data:`RATE_SHARE`;
+    - the rate: ``w h`` at most :data:`RATE_SHARE`, ``w (1 + delay) h`` where the drive
+      takes a command ``delay`` samples late (the lag's phase ``w delay h`` stays small);
     - the encoder: one count ``q`` of error commands ``J alpha1 q = 3 J w^2 q``, kept within
       :data:`NOISE_SHARE` of the torque limit, so the counts' noise stays small in the torque.
 
     The observer's ``k1`` is then ``w`` too: its speed error settles as fast as the law's.
     """
-    by_rate = RATE_SHARE / dt
+    by_rate = RATE_SHARE / (dt * (1 + delay))
     by_noise = math.sqrt(NOISE_SHARE * torque_limit / (3.0 * inertia * count))
     return min(by_rate, by_noise)

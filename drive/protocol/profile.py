@@ -88,6 +88,9 @@ class DriveProfile(ABC):
     hold: int | None = None
     #: the step of the torque the drive reports applying (0: float32)
     quantum: float = 0.0
+    #: samples a command waits in the drive beyond the sample it answers before it acts (a
+    #: CiA 402 drive takes it at the next SYNC): the tracking bandwidth allows less for it
+    command_delay: int = 0
     #: how far the drive's report of the torque it applied may stray from it, N m: the
     #: drive measures it (0: the report is the torque it applied)
     measured_band: float = 0.0

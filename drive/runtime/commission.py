@@ -247,7 +247,8 @@ def commissioned_settings(
         )
     # the gains follow the axis (drive.core.laws.axis_bandwidth): its rate, encoder, inertia
     # and torque limit; the reference stays well inside that bandwidth
-    bandwidth = axis_bandwidth(settings.dt, settings.position_step, j, torque_limit)
+    delay = settings.make_profile(settings.node_id).command_delay
+    bandwidth = axis_bandwidth(settings.dt, settings.position_step, j, torque_limit, delay)
     omega = min(math.sqrt(headroom / (j * amplitude)), REFERENCE_SHARE * bandwidth)
     # and its envelope's speed limit within the drive's own (ODrive's vel_limit), where it has one
     drive_speed = settings.drive_envelope(EnvelopeConfig()).speed_limit

@@ -287,6 +287,7 @@ class CiA402Profile(DriveProfile):
     name = "cia402"
     answers = True
     cycle_window = SYNC_WINDOW_SHARE  # the RPDOs go out within 0x1007 after the SYNC
+    command_delay = 1  # the RPDO answering a SYNC's TPDO1 is taken at the next SYNC
     # a TPDO1 reports 0x6077 of the sample that ended at its SYNC: the command taken at the
     # SYNC before, or (a drive that applies one SYNC later) the one before it; more where a
     # gateway delays the drive's frames (cia402.torque_actual_among)
