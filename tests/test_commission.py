@@ -234,3 +234,23 @@ def test_the_command_line_commissions_and_refuses_by_one_line(tmp_path: Path) ->
     small = run_cli(*args, "--torque-limit", "0.2", "--window", "-0.001", "3")
     assert small.returncode == 1
     assert small.stderr.strip().splitlines()[-1].startswith("drive: error: the window leaves 0.001 rad")
+
+
+def test_a_load_found_is_written_as_the_observers_load_term() -> None:
+    """A load beyond 1 % of the torque limit is estimated on in the run (controller.terms.load),
+    as the friction is; a smaller one, within what the fit tells from zero, is not."""
+    from drive.core.identify import Identified
+    from drive.runtime.commission import commissioned_settings
+    from drive.settings.controller import load_settings
+
+    settings = load_settings(None, {})
+
+    def written(load: float) -> dict[str, Any]:
+        found = Identified(1e-4, 1e-5, 0.02, load, 1e-4, 1e-3, 5.0, 100, 40.0)
+        controller: dict[str, Any] = commissioned_settings(None, {}, {}, settings, found, 0.2, (-2.5, 2.5))[
+            "controller"
+        ]
+        return controller
+
+    assert written(0.01)["terms"] == {"load": True}
+    assert "terms" not in written(0.001)

@@ -40,6 +40,7 @@ from drive.settings.controller import DriveSettings, load_settings
 LONGEST_S = 120.0  # a commissioning that has not finished by then is stopped
 SPEED_MARGIN = 2.0  # the envelope's speed limit over the written reference's peak speed
 TORQUE_SHARE = 0.5  # of the torque limit, what the written reference may ask at its peak
+LOAD_SHARE = 0.01  # of the torque limit: a load found beyond it gets the observer's load term
 REFERENCE_SHARE = 0.05  # of the tracking bandwidth, the written reference's frequency at most (rad/s)
 RUN_FIFO_PRIORITY = 40  # SCHED_FIFO of the written settings, below the kernel's IRQ threads (50)
 
@@ -271,6 +272,8 @@ def commissioned_settings(
             },
         }
     )
+    if abs(found.load) > LOAD_SHARE * torque_limit:  # estimated on, as the friction is
+        controller["terms"] = {**(controller.get("terms") or {}), "load": True}
     base["controller"] = controller
     base["reference"] = {
         "type": "sine",
