@@ -4,10 +4,11 @@
 
 Three runs of docs/examples/controller-odrive-0.6.yaml against the emulated ODrive of
 docs/examples/emulator-odrive-0.6.yaml (its own process, on its loopback server), the
-same seeded plant each time.  The default plant is the paper's Coulomb model, whose
+same seeded plant each time, the paper's J = 1 in place of the example's motor.  The
+default plant is the paper's Coulomb model, whose
 friction parameters are constants the estimates converge to (viscous 0.4, Coulomb 1.0
 per unit inertia; the controller's inertia, gain and reference set for it); ``lugre`` is
-the examples' own, whose effective parameters move with the motion:
+the paper's LuGre, whose effective parameters move with the motion:
 
 - loss-free;
 - with ``--drop`` of the positions dropped (seeded), each position placed by the stream's
@@ -51,14 +52,21 @@ def one_run(
 ) -> dict[str, Any]:
     """A run of the example pair; its summary and the tune report's online candidate."""
     emulator = yaml.safe_load((EXAMPLES / "emulator-odrive-0.6.yaml").read_text())
+    # the paper's J = 1 plant with its own friction, not the example's small motor: the
+    # estimates are compared with constants, under the paper's gains
     emulator["plant"] = plant
-    controller: dict[str, Any] = {}
+    emulator["inertia"] = 1.0
+    emulator.pop("coulomb", None)
+    paper = {"bandwidth": None, "initial_theta1": 0.0, "initial_theta2": 0.0}
+    controller: dict[str, Any] = {"controller": {**paper, "k1": 7.0, "inertia": 0.0005, "torque_limit": 1.0}}
     if plant == "coulomb":  # the paper's model: its parameters are constants to converge to
         emulator["torque_limit"] = 10.0
         controller = {
-            "controller": {"k1": 20.0, "inertia": 1.0, "torque_limit": 10.0},
+            "controller": {**paper, "k1": 20.0, "inertia": 1.0, "torque_limit": 10.0},
             "reference": {"type": "sine", "params": {"amplitude": 0.2, "frequency": 1.0}},
         }
+    else:  # as the example ran before it played a small motor
+        controller["reference"] = {"type": "sine", "params": {"amplitude": 1.0, "frequency": 0.2}}
     emulator["bus"] = {"interface": "virtual", "channel": f"drops-{name}-{folder.name}"}
     emulator["serve"] = {"host": "127.0.0.1", "port": 0}
     emulator["duration_s"] = seconds + 30.0
