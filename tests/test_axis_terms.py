@@ -198,6 +198,7 @@ def test_drive_tune_replays_the_terms_to_the_runs_own_estimates(tmp_path: Path) 
     report = tune(log, None, None, None, None, progress=False)
     online = next(c for c in report["candidates"] if c["online"])
     assert online["final_max_rel_error"] == 0.0
+    assert online["terms"] == summary["terms"]  # N m, as the run's summary gives them
     settings = online_settings(log, None).settings  # as the run's record holds them
     spec = settings.axis_list()[0]
     setup = replay_setup(settings, spec)

@@ -158,6 +158,18 @@ def score_grid(
     return scores, online
 
 
+def replayed_terms(setup: ReplaySetup, result: ReplayResult) -> dict[str, float] | None:
+    """The position terms' final estimates of a replay, by name, in N m (the torque gain:
+    the ratio the axis applies), as the run's summary gives them."""
+    if setup.terms is None or result.terms is None:
+        return None
+    values = [float(v) for v in result.terms[-1]]
+    out = {n: setup.inertia * v for n, v in zip(setup.terms.names(), values, strict=True)}
+    if setup.terms.torque_gain:
+        out["torque_gain"] = 1.0 + values[-1]
+    return out
+
+
 def loop_delay(run: LoggedRun, dt: float) -> tuple[float, int | None]:
     """The loop's delay as the log shows it, s (feedback to command, p99, and half a sample
     of hold; at least the drive's own lateness), and that lateness in samples where the
@@ -208,10 +220,12 @@ def tune(
         s["online"] = pair == online_pair
         s["telemetry_max_rel_error"] = None
         s["final_max_rel_error"] = None
+        s["terms"] = None
         if s["online"] and replayed is not None:
             s["telemetry_max_rel_error"] = telemetry_mismatch(run, replayed)
             final = online.final(name)
             s["final_max_rel_error"] = final_mismatch(final, replayed) if final else None
+            s["terms"] = replayed_terms(setup, replayed)
         scores.append(s)
     best, why = recommend(scores)
     delay, late = loop_delay(run, settings.dt)
@@ -413,6 +427,9 @@ def print_table(report: dict[str, Any]) -> None:
             f"* online gain; replay vs the run's own final estimates (its run record): max relative "
             f"difference {online[0]['final_max_rel_error']:.1e}"
         )
+    if online and online[0].get("terms"):
+        said = ", ".join(f"{n} {v:.4g}" for n, v in online[0]["terms"].items())
+        print(f"* online gain; the position terms' final estimates (N m; torque_gain a ratio): {said}")
     print(f"recommended: {report['recommended']['why']}")
     gains = report.get("gains")
     if gains:
