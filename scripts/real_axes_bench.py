@@ -6,7 +6,8 @@ sines of 0.1, 1 and 5 Hz (0.4 rad, less where the peak torque would pass half th
 
 - ``paper gains``: the law as it ran before, alpha1 = alpha2 = 100, k1 = 1;
 - ``bandwidth``: the law with :func:`drive.core.laws.axis_bandwidth`'s three poles, the
-  error's integral and ``k1 = w`` (the gains ``drive commission`` writes);
+  error's integral and ``k1 = w`` (the gains ``drive commission`` writes; ``--k1-share``:
+  another multiple of ``w``);
 - ``+ terms``: that, with the position terms the axis has (controller.terms);
 - ``PID``: the loop moteus and ODrive ship (feed-forward ``J r''``, P, I with conditional
   integration, D on a filtered backward difference), given the true inertia, its
@@ -17,7 +18,7 @@ sines of 0.1, 1 and 5 Hz (0.4 rad, less where the peak torque would pass half th
 - ``oracle``: the law of ``+ terms`` fed the true speed, at the middle of the coming sample
   as the sampled law takes it (its observer runs on as it does).
 
-    python -m scripts.real_axes_bench [--duration 20] [--axes gimbal,arm]
+    python -m scripts.real_axes_bench [--duration 20] [--axes gimbal,arm] [--k1-share 1]
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def law_rms(axis: RealAxis, frequency: float, duration: float, config: Controlle
     return float(np.sqrt(np.mean(e * e)))
 
 
-def config(axis: RealAxis, paper: bool, terms: bool) -> ControllerConfig:
+def config(axis: RealAxis, paper: bool, terms: bool, k1_share: float = 1.0) -> ControllerConfig:
     j, limit = axis.model.inertia, axis.torque_limit
     base = ControllerConfig(
         dt=DT,
@@ -144,7 +145,7 @@ def config(axis: RealAxis, paper: bool, terms: bool) -> ControllerConfig:
     w = axis_bandwidth(DT, quantum(BITS), j, limit)
     return replace(
         base,
-        observer=ObserverParams(k1=w),
+        observer=ObserverParams(k1=k1_share * w),
         gains=TrackingGains.from_bandwidth(w),
         terms=axis.terms if terms else None,
     )
@@ -258,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--axes", default=",".join(AXES))
+    parser.add_argument("--k1-share", type=float, default=1.0, help="the observer's k1 over the bandwidth")
     args = parse(parser, argv, duration=3.0, axes="gimbal")
     print(
         "| axis | Hz | paper gains | bandwidth | + terms | oracle | best PID | (its grid point) "
@@ -269,9 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         cogging = cogging_map(axis) if axis.model.mechanics.cogging_torque else None
         for f in FREQUENCIES:
             paper = law_rms(axis, f, args.duration, config(axis, True, False))
-            plain = law_rms(axis, f, args.duration, config(axis, False, False))
-            terms = law_rms(axis, f, args.duration, config(axis, False, True)) if axis.terms else plain
-            oracle = oracle_rms(axis, f, args.duration, config(axis, False, True))
+            ours = config(axis, False, True, args.k1_share)
+            plain = law_rms(axis, f, args.duration, config(axis, False, False, args.k1_share))
+            terms = law_rms(axis, f, args.duration, ours) if axis.terms else plain
+            oracle = oracle_rms(axis, f, args.duration, ours)
             pid, where = best_pid(axis, f, args.duration)
             mapped = best_pid(axis, f, args.duration, cogging)[0] if cogging is not None else math.nan
             baseline = min(pid, mapped) if cogging is not None else pid
