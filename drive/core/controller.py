@@ -131,7 +131,7 @@ class AdaptiveController:
         self.terms = PositionTerms(terms, scale) if terms is not None and terms.any else None
         if config.hydraulic is None:
             self.observer = FrictionObserver(config.observer, None, self.terms)
-            self.law: MechanicalLaw | HydraulicLaw = MechanicalLaw(config.gains)
+            self.law: MechanicalLaw | HydraulicLaw = MechanicalLaw(config.gains, self.terms is not None)
         else:
             self.observer = HydraulicObserver(config.observer, config.hydraulic, config.theta2_bound)
             self.law = HydraulicLaw(config.gains, config.hydraulic, config.pressure_gain)

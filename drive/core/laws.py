@@ -81,13 +81,15 @@ class MechanicalLaw:
     ``a0 z`` (``z`` the error's integral) with an integral, plus the observer's estimate of
     the position's torques (load, gravity, cogging) where it has them."""
 
-    __slots__ = ("alpha0", "alpha1", "alpha2", "gains")
+    __slots__ = ("alpha0", "alpha1", "alpha2", "gains", "paper")
 
-    def __init__(self, gains: TrackingGains) -> None:
+    def __init__(self, gains: TrackingGains, terms: bool = False) -> None:
+        """``terms``: whether the observer estimates position terms (the law cancels them)."""
         self.gains = gains
         self.alpha0 = gains.alpha0
         self.alpha1 = gains.alpha1
         self.alpha2 = gains.alpha2
+        self.paper = not (terms or gains.alpha0)  # eq. (22) alone, read once a sample
 
     def __call__(
         self, obs: FrictionObserver, y: float, r: float, rd: float, rdd: float, z: float = 0.0
@@ -95,10 +97,11 @@ class MechanicalLaw:
         x2 = obs.x2hat
         friction = obs.theta1_hat * x2 + obs.theta2_hat * obs.tanh_x2hat
         u = friction + rdd - self.alpha1 * (y - r) - self.alpha2 * (x2 - rd)
-        if self.alpha0:
-            u -= self.alpha0 * z
+        if self.paper:  # the paper's sum untouched: bit for bit
+            return u
+        u -= self.alpha0 * z
         terms = obs.terms
-        if terms is not None:  # the paper's sum untouched without them: bit for bit
+        if terms is not None:
             u = terms.command(u + terms.torque(y))
         return u
 
