@@ -25,7 +25,8 @@ rate_hz: 500              # a command and its reply within each period: through 
 clock: local              # the motor replies to each frame at once: the loop keeps the time
 duration_s: 20
 controller:
-  k1: 7.0
+  bandwidth: 84.0        # rad/s: the reply's 16-bit position over ±12.5 rad limits it (axis_bandwidth)
+  k1: 84.0
   inertia: 0.005          # kg m^2 at the output (drive commission measures it)
   torque_limit: 2.0       # N m, within the motor's T_MAX of 18
 reference: {type: sine, params: {amplitude: 1.0, frequency: 0.5}}

@@ -17,11 +17,13 @@ profile: moteus
 node_id: 1
 moteus: {source_id: 0, prefix: 0}
 bus: {interface: socketcan, channel: can0, fd: true, bitrate: 1000000, data_bitrate: 5000000}
+encoder_bits: 14            # a moteus r4's onboard AS5047, as the counts it reports
 rate_hz: 500                # a command and its reply within each period, through a USB adapter
 clock: local                # the drive replies to each frame at once: the loop keeps the time
 duration_s: 20
 controller:
-  k1: 7.0
+  bandwidth: 93.0           # rad/s: its 14-bit encoder limits it (drive/core/laws.py, axis_bandwidth)
+  k1: 93.0
   inertia: 0.002            # kg m^2 at the output (drive commission measures it)
   torque_limit: 1.0         # N m
 reference: {type: sine, params: {amplitude: 1.0, frequency: 0.5}}
