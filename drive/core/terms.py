@@ -66,6 +66,14 @@ class AxisTerms:
             out += [f"cogging{k}_sin", f"cogging{k}_cos"]
         return out + (["torque_gain"] if self.torque_gain else [])
 
+    def said(self, estimates: list[float], inertia: float) -> dict[str, float]:
+        """The estimates by name, in N m (the torque gain as the ratio the axis applies), as a
+        run's summary and ``drive tune`` give them."""
+        out = {name: inertia * value for name, value in zip(self.names(), estimates, strict=True)}
+        if self.torque_gain:
+            out["torque_gain"] = 1.0 + estimates[-1]
+        return out
+
 
 class PositionTerms:
     """The estimates of :class:`AxisTerms` and their regressors at a position."""

@@ -156,8 +156,4 @@ class Axis:
         terms, config = ctrl.terms, ctrl.config.terms
         if terms is None or config is None:
             return None
-        j = ctrl.inertia
-        found = {name: j * value for name, value in zip(config.names(), terms.estimates, strict=True)}
-        if config.torque_gain:  # unitless: the torque the axis applies over the command
-            found["torque_gain"] = 1.0 + terms.estimates[-1]
-        return found
+        return config.said(terms.estimates, ctrl.inertia)

@@ -163,11 +163,7 @@ def replayed_terms(setup: ReplaySetup, result: ReplayResult) -> dict[str, float]
     the ratio the axis applies), as the run's summary gives them."""
     if setup.terms is None or result.terms is None:
         return None
-    values = [float(v) for v in result.terms[-1]]
-    out = {n: setup.inertia * v for n, v in zip(setup.terms.names(), values, strict=True)}
-    if setup.terms.torque_gain:
-        out["torque_gain"] = 1.0 + values[-1]
-    return out
+    return setup.terms.said([float(v) for v in result.terms[-1]], setup.inertia)
 
 
 def loop_delay(run: LoggedRun, dt: float) -> tuple[float, int | None]:
