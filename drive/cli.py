@@ -58,6 +58,8 @@ def _run(args: argparse.Namespace) -> int:
         overrides["duration_s"] = args.duration
     if args.log is not None:
         overrides["log"] = {"file": args.log, "max_bytes": args.max_bytes}
+    if args.foxglove is not None:
+        overrides = merged(overrides, {"log": {"foxglove": args.foxglove}})
     overrides = merged(overrides, assignments(args.assignments))
     bus_overrides = bus_arguments(args)
     from drive.runtime.app import run_controller
@@ -111,6 +113,7 @@ def _demo(args: argparse.Namespace) -> int:
         reference=args.reference,
         stop=stop_on_signals(),
         progress=not args.json and sys.stdout.isatty(),
+        foxglove=args.foxglove,
     )
     return finish(summary, args.json)
 
@@ -187,6 +190,19 @@ if TYPE_CHECKING:  # what add_subparsers returns: one parser per command
     Sub = argparse._SubParsersAction[OneLineParser]
 
 
+def add_foxglove_argument(parser: argparse.ArgumentParser) -> None:
+    from drive.settings.address import FOXGLOVE
+
+    parser.add_argument(
+        "--foxglove",
+        nargs="?",
+        const=FOXGLOVE,
+        metavar="HOST:PORT",
+        help=f"serve the run live to Foxglove over its WebSocket protocol (default {FOXGLOVE}; "
+        "another host only when named)",
+    )
+
+
 def _add_run(sub: Sub) -> None:
     """``drive run``: the controller on a bus."""
     import can.cli
@@ -200,13 +216,14 @@ def _add_run(sub: Sub) -> None:
         type=bounded(DriveSettings, "duration_s"),
         help="seconds; default: the file's, else until a signal",
     )
-    run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .asc, .log, ...)")
+    run.add_argument("--log", help="traffic log file; the suffix picks the format (.blf, .mcap, .asc, ...)")
     run.add_argument(
         "--max-bytes",
         type=bounded(LogSettings, "max_bytes"),
         default=0,
         help="rotate the log at this size (0: never)",
     )
+    add_foxglove_argument(run)
     add_set_argument(run, "the settings")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     can.cli.add_bus_arguments(run)
@@ -275,7 +292,12 @@ def _add_demo(sub: Sub) -> None:
         default="chirp",
         help="what to track (default chirp)",
     )
-    demo.add_argument("--log", default="traffic.blf", help="log file name in the run folder")
+    demo.add_argument(
+        "--log",
+        default="traffic.blf",
+        help="log file name in the run folder (.mcap: with decoded channels)",
+    )
+    add_foxglove_argument(demo)
     demo.add_argument("--out", help="run folder (default runs/demo-<time>)")
     demo.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     demo.set_defaults(func=_demo)
@@ -286,7 +308,7 @@ def _add_tune(sub: Sub) -> None:
     from drive.settings.controller import ControllerSettings
 
     tune = sub.add_parser("tune", help="replay a logged run with candidate observer gains")
-    tune.add_argument("log", help="any log python-can reads: .blf .asc .log .csv .trc .mf4")
+    tune.add_argument("log", help="any log python-can reads: .blf .mcap .asc .log .csv .trc .mf4")
     tune.add_argument("--dbc", help="DBC file (default: the settings', else dbc/drive.dbc)")
     tune.add_argument(
         "--config",

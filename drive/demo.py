@@ -125,6 +125,7 @@ def run_demo(
     progress: bool = False,
     plant: str = "lugre",
     reference: str = "chirp",
+    foxglove: str | None = None,
 ) -> RunSummary:
     if out is None:
         check_log_path(Path("runs") / log_name)  # before anything is created
@@ -156,7 +157,7 @@ def run_demo(
         "reference": {"type": reference},
         # lockstep runs at the pace of two processes, not of the drive's clock
         **({"feedback_wait_s": 5.0} if lockstep else {}),
-        "log": {"file": str(run_dir / log_name)},
+        "log": {"file": str(run_dir / log_name), "foxglove": foxglove},
     }
     if lockstep:
         # both processes on one CPU: each round trip then wakes no second, idle core

@@ -19,6 +19,7 @@ from drive.errors import BusError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.states import DriveState
 from drive.runtime import sequencer
+from drive.runtime.live import FoxgloveSink
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_ids
@@ -95,21 +96,25 @@ def run_controller(
             "from its own echo, so another sender there goes unseen"
         )
     fd = any(a.profile.fd for a in axes)
-    log = TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd) if settings.log.file else None
+    live = open_live(settings.log.foxglove)
+    try:
+        log = TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd) if settings.log.file else None
+    except BaseException:
+        if live is not None:
+            live.close()
+        raise
     try:
         bus = open_bus(bus_config)
     except BaseException:
-        if log is not None:
-            log.close()
+        _close(log, live)
         raise
     try:
         try:
             loop = make_loop(settings, bus, axes, settings.codec.telemetry, log, stop, echo)
         except BaseException:
-            if log is not None:
-                log.close()
+            _close(log, live)
             raise
-        run = Run(settings, loop, log=log, source=settings_path or "defaults")
+        run = Run(settings, loop, log=log, source=settings_path or "defaults", live=live)
         loop.note = _say
         if progress:
             loop.progress = show_progress
@@ -124,6 +129,28 @@ def run_controller(
             bus._is_shutdown = True  # keep python-can from trying again at exit
     result.bus_load = share
     return result
+
+
+def open_live(address: str | None) -> FoxgloveSink | None:
+    """The live view's server, before anything touches the bus (a port in use: one line)."""
+    if address is None:
+        return None
+    from drive.runtime.live import FoxgloveSink
+    from drive.settings.address import is_loopback, parse_address
+
+    host, _ = parse_address(address)
+    if not is_loopback(host):
+        _warn(f"foxglove: serving on {host}, beyond this machine: anyone who reaches it sees the run")
+    live = FoxgloveSink(address)
+    _say(f"foxglove: serving ws://{live.host}:{live.port}")
+    return live
+
+
+def _close(log: TrafficLog | None, live: FoxgloveSink | None) -> None:
+    if log is not None:
+        log.close()
+    if live is not None:
+        live.close()
 
 
 def watch_bus(

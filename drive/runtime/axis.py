@@ -67,6 +67,8 @@ class Axis:
         self.pending: Position | None = None  # the newest position received before the run
         self.arrivals: deque[int] = deque(maxlen=16)  # of positions placed by arrival, before the run
         self.state: DriveState | None = None  # as the drive last said it; None: not yet
+        self.fault = ""  # the fault it last said, with the state
+        self.applied = math.nan  # N m: the torque it last reported applying (NaN: none yet)
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last

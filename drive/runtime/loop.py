@@ -23,6 +23,7 @@ from drive.protocol.busload import nominal_bits
 from drive.protocol.codec import Telemetry, TelemetryCodec
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
+from drive.runtime.channels import TickRing
 from drive.runtime.port import Port
 from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor, torque_tolerance
@@ -62,6 +63,7 @@ class ControlLoop:
         self.progress: Callable[[ControlLoop], None] | None = None  # called every progress_every ticks
         self.progress_every = 250
         self.note: Callable[[str], None] | None = None  # told what the start-up waits for
+        self.ring: TickRing | None = None  # each tick's numbers, for the decoded channels
         # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
         self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
         # and those every so many periods (a controller's heartbeat), with them
@@ -170,6 +172,9 @@ class ControlLoop:
 
     def _state(self, axis: Axis, state: State) -> None:
         axis.state = state.state
+        axis.fault = state.fault
+        if state.applied_torque is not None:
+            axis.applied = state.applied_torque
         sup = self.supervisor
         sup.state(axis.name, state)
         if sup.running and state.applied_torque is not None:
@@ -301,7 +306,8 @@ class ControlLoop:
         if self.cycle_first and frames and sent - self.cycle_at > self.cycle_window * self.dt_ns:
             self.late_for_window += 1
         st = self.stats
-        st.compute_ns.add(encoded - (t_in if t_start is None else t_start))
+        compute = encoded - (t_in if t_start is None else t_start)
+        st.compute_ns.add(compute)
         st.latency_ns.add(sent - t_in)
         stalled = late_ns > STALL_NS
         st.stalls += stalled
@@ -309,6 +315,8 @@ class ControlLoop:
             st.overruns += 1
             st.overruns_in_stalls += stalled
         st.ticks += 1
+        if self.ring is not None:
+            self.ring.add(self, t_in, compute, sent - t_in, late_ns)
         if self.progress is not None and st.ticks % self.progress_every == 0:
             self.progress(self)
         if self.telemetry is not None and st.ticks % self.telemetry_every == 0:

@@ -22,9 +22,13 @@ from drive.errors import ConfigError, DriveError
 from drive.protocol.codec import TelemetryCodec
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
+from drive.runtime.channels import Channels, TickRing
 from drive.runtime.clocks import make_clock
+from drive.runtime.live import FoxgloveSink
 from drive.runtime.loop import ControlLoop
+from drive.runtime.mcap_log import McapWriter
 from drive.runtime.port import Port
+from drive.runtime.publish import McapSink, Publisher, Sink
 from drive.runtime.record import Recorder
 from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
@@ -153,9 +157,25 @@ def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummar
     return out
 
 
+def _both(
+    first: Callable[[can.Message], None] | None, second: Callable[[can.Message], None]
+) -> Callable[[can.Message], None]:
+    """The port's log hook handing each frame to ``first`` (the traffic log), then ``second``."""
+    if first is None:
+        return second
+
+    def both(msg: can.Message) -> None:
+        first(msg)
+        second(msg)
+
+    return both
+
+
 class Run:
     """The run of ``loop`` (:func:`make_loop` of ``settings``); ``log``: its traffic log, if
-    it has one, which the run closes; ``source``: how the run record names the settings."""
+    it has one, which the run closes; ``source``: how the run record names the settings;
+    ``live``: a live view (:class:`~drive.runtime.live.FoxgloveSink`), which the run closes.
+    An MCAP log and a live view get the decoded channels (:mod:`drive.runtime.channels`)."""
 
     def __init__(
         self,
@@ -164,12 +184,14 @@ class Run:
         *,
         log: TrafficLog | None = None,
         source: str = "settings",
+        live: FoxgloveSink | None = None,
     ) -> None:
         s = self.settings = settings
         self.loop = loop
         self.axes = loop.axes
         self.log = log
         self.recorder = Recorder(log.path, s, source) if log is not None else None
+        self.publisher = self._publisher(live)
         self.clock = make_clock(
             s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
         )
@@ -178,12 +200,45 @@ class Run:
         self.log_closed = False
         self.stopped: sequencer.StopOutcome | None = None
 
+    def _publisher(self, live: FoxgloveSink | None) -> Publisher | None:
+        """The decoded channels' thread, where an MCAP log or a live view takes them."""
+        log, loop = self.log, self.loop
+        mcap = log is not None and isinstance(log.current(), McapWriter)
+        if not mcap and live is None:
+            return None
+        loop.ring = ring = TickRing(self.axes)
+        clock = loop.clock
+        channels = Channels(ring, self.settings.dt, round(clock.wall() * 1e9) - clock.ns())
+        schemas = channels.schemas()
+        sinks: list[Sink] = []
+        if log is not None and mcap:
+            sinks.append(McapSink(log.current, schemas))
+        if live is not None:
+            live.declare(schemas)
+            sinks.append(live)
+        publisher = Publisher(ring, channels, sinks, [live] if live is not None else [], clock)
+        if live is not None:  # every frame in and out to the live view too
+            loop.port.log = _both(loop.port.log, publisher.frame)
+        return publisher
+
+    def _metadata(self, name: str, values: dict[str, object]) -> None:
+        writer = self.log.current() if self.log is not None else None
+        if isinstance(writer, McapWriter):
+            try:
+                writer.metadata(name, values)
+            except Exception as exc:  # as a failed frame write: the traffic log says it
+                self.log.error = self.log.error or f"writing failed: {type(exc).__name__}: {exc}"  # type: ignore[union-attr]
+
     def __enter__(self) -> Run:
         arm(self.loop.stop)  # from here a signal asks for the safe stop
+        if self.publisher is not None:
+            self.publisher.start()
         try:
             start_drives(self.loop, self.settings)
             if self.recorder is not None:
                 self.recorder.started(self.axes)
+                record = self.recorder.record
+                self._metadata("settings", {"settings": record.settings, "source": record.source})
         except BaseException as exc:  # no __exit__ follows a failed __enter__: stop here
             self.__exit__(type(exc), exc, exc.__traceback__)
             raise
@@ -211,9 +266,20 @@ class Run:
             if self.recorder is not None:
                 self.recorder.ended(self.axes, self.reason)
         finally:
+            if self.publisher is not None:
+                self.publisher.close()
+            if self.recorder is not None:
+                self._metadata("run", self.recorder.record.__dict__)
+            self._metadata("summary", self._stop_summary().as_dict())
             if self.log is not None:
                 self.log.close()
                 self.log_closed = True
+
+    def _stop_summary(self) -> RunSummary:
+        out = loop_summary(self.loop, self.reason, self.error)
+        if self.stopped is not None:
+            out.zero_torque = self.stopped.text
+        return out
 
     def summary(self) -> RunSummary:
         """Timings, what was refused or lost, estimates; once the run is left, what the

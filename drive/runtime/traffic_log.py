@@ -1,14 +1,14 @@
 """CAN traffic logs through python-can's writers, off the tick's thread.
 
 The format follows the file suffix (``.blf``, ``.asc``, ``.log``, ``.csv``, ``.trc``,
-``.mf4``, ``.db``) as ``can.Logger`` decides; only formats that python-can also reads are
-accepted, so every log can be replayed.  With ``max_bytes`` the log rotates through
-``can.SizedRotatingLogger``.  Frames are queued by the loop and written by a thread, so a
-slow disk never delays a command.  A write that fails (a full disk) is reported once, as
-:class:`LogFault`, on the next frame the loop logs, which stops the run safely.  The file is
-then cut back to the last flush that reached the disk, so it ends on a whole frame, reads
-back whole, and holds exactly :attr:`TrafficLog.logged` frames; the rest are counted as not
-logged.
+``.mf4``, ``.db``, and ``.mcap`` of :mod:`drive.runtime.mcap_log`) as ``can.Logger``
+decides; only formats that python-can also reads are accepted, so every log can be
+replayed.  With ``max_bytes`` the log rotates through ``can.SizedRotatingLogger``.
+Frames are queued by the loop and written by a thread, so a slow disk never delays a
+command.  A write that fails (a full disk) is reported once, as :class:`LogFault`, on the
+next frame the loop logs, which stops the run safely.  The file is then cut back to the
+last flush that reached the disk, so it ends on a whole frame, reads back whole, and
+holds exactly :attr:`TrafficLog.logged` frames; the rest are counted as not logged.
 """
 
 from __future__ import annotations
@@ -28,9 +28,11 @@ from can.io.player import MESSAGE_READERS
 
 from drive.base.timesource import SYSTEM, TimeSource
 from drive.errors import ConfigError, DriveError
+from drive.runtime import mcap_log
 from drive.runtime.port import TIMESTAMP_WINDOW_S
 
 _STOP = None
+mcap_log.register()
 FORMATS = tuple(sorted(set(MESSAGE_WRITERS) & set(MESSAGE_READERS)))
 
 
@@ -38,7 +40,13 @@ class LogFault(DriveError):
     """The traffic log could not be written."""
 
 
-FD_FORMATS = (".asc", ".blf", ".log", ".mf4")  # python-can's formats that keep CAN FD frames and flags
+FD_FORMATS = (
+    ".asc",
+    ".blf",
+    ".log",
+    ".mcap",
+    ".mf4",
+)  # python-can's formats that keep CAN FD frames and flags
 
 
 def check_log_path(path: str | Path, fd: bool = False) -> Path:
@@ -56,6 +64,8 @@ def check_log_path(path: str | Path, fd: bool = False) -> Path:
         )
     if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
         raise ConfigError(f"{p}: .mf4 logs need asammdf: pip install 'friction-drive[mf4]'")
+    if suffix == mcap_log.SUFFIX:
+        mcap_log.need_mcap(p)
     folder = p.parent
     while not folder.exists():
         folder = folder.parent
@@ -106,7 +116,7 @@ class TrafficLog:
         self.error: str | None = None
         self._reported = False
         self._written = 0  # frames the writer took without an error
-        self._mark = _Mark(self._current(), None, 0, None)
+        self._mark = _Mark(self.current(), None, 0, None)
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._drain, name="traffic-log", daemon=True)
         self._thread.start()
@@ -140,17 +150,17 @@ class TrafficLog:
                 return
             if self.error is not None:
                 continue
-            before = self._current()
+            before = self.current()
             try:
                 self.writer.on_message_received(msg)
             except Exception as exc:  # a full disk, a removed file: reported once
                 self._fail(exc)
                 continue
-            if self._current() is not before:  # rotated: the closed files hold all before this
-                self._mark = _Mark(self._current(), None, self._written, None)
+            if self.current() is not before:  # rotated: the closed files hold all before this
+                self._mark = _Mark(self.current(), None, self._written, None)
             self._written += 1
 
-    def _current(self) -> Any:
+    def current(self) -> Any:
         return getattr(self.writer, "writer", self.writer)  # a rotating logger's current file
 
     def _flush(self) -> None:
@@ -160,8 +170,11 @@ class TrafficLog:
         one is written now, as the writer itself does when it closes."""
         if self.error is not None:
             return
-        writer = self._current()
+        writer = self.current()
         try:
+            if isinstance(writer, mcap_log.McapWriter):  # its chunk being filled, written whole
+                self._mark = _Mark(writer, writer.end_chunk(), self._written, None)
+                return
             pending = getattr(writer, "_flush", None)  # python-can's BLFWriter
             held: int = getattr(writer, "_buffer_size", 0)
             if pending is not None and held:
@@ -201,7 +214,7 @@ class TrafficLog:
     def _cut_back(self) -> int:
         """After a failed write: the current file cut to its last mark, its header made
         good; the frames the log then holds."""
-        writer = self._current()
+        writer = self.current()
         file = getattr(writer, "file", None)
         if file is None:  # a database or MF4 log: what python-can reads back of it
             return self._mark.frames + _count_back(self.path)

@@ -25,6 +25,7 @@ from drive.protocol.profiles.builtin import BuiltinProfile
 from drive.protocol.profiles.cia402 import CiA402Profile
 from drive.protocol.profiles.mit import MitProfile
 from drive.protocol.profiles.odrive import ODriveProfile, odrive_dbc
+from drive.settings.address import parse_address
 from drive.settings.loader import COMMAND_LINE, load
 from drive.settings.realtime import RealtimeSettings
 from drive.settings.schema import Checked, FieldError, Ranges
@@ -191,7 +192,9 @@ class AxisSettings(Checked):
 
 @dataclass(frozen=True)
 class LogSettings(Checked):
-    """The traffic log: its file (the suffix picks the format), rotated at ``max_bytes`` (0: never)."""
+    """The traffic log: its file (the suffix picks the format; ``.mcap`` adds the decoded
+    channels), rotated at ``max_bytes`` (0: never); ``foxglove``: ``HOST:PORT`` to serve the
+    same channels live to Foxglove (null: none)."""
 
     RANGES: ClassVar[Ranges] = {
         "max_bytes": (0, 1099511627776),
@@ -199,6 +202,15 @@ class LogSettings(Checked):
 
     file: str | None = None
     max_bytes: int = 0
+    foxglove: str | None = None
+
+    def rules(self) -> None:
+        """The live view's address reads as HOST:PORT."""
+        if self.foxglove is not None:
+            try:
+                parse_address(self.foxglove)
+            except ConfigError as exc:
+                raise FieldError("foxglove", str(exc).split(": ", 1)[1]) from None
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """A logged run rebuilt from its CAN traffic, as the controller saw it.
 
-Any log python-can reads (``can.LogReader``: blf, asc, candump log, csv, trc, mf4 with
-asammdf) is decoded with the DBC and fed, frame by frame in logged order, through the same
+Any log python-can reads (``can.LogReader``: blf, mcap, asc, candump log, csv, trc, mf4
+with asammdf) is decoded with the DBC and fed, frame by frame in logged order, through the same
 pieces the loop used: :class:`drive.protocol.profiles.builtin.BuiltinProfile` refuses what the loop
 refused (CRC, counter, sample order) and places each position at its drive sample, and
 :class:`drive.core.timeline.AppliedTorques` turns the commands sent and the drive's reports
@@ -31,6 +31,7 @@ from drive.protocol.profile import DriveProfile, Event, Position, State, frame_k
 from drive.protocol.profiles.builtin import BuiltinProfile
 from drive.protocol.profiles.cia402 import CiA402Profile
 from drive.protocol.states import ControlCommand, DriveState
+from drive.runtime import mcap_log
 from drive.runtime.sequencer import CADENCE_SEEN
 from drive.settings.controller import DriveSettings, load_settings
 from drive.tuning import logpipe
@@ -437,7 +438,7 @@ class _Listener:
                 a.pending = None
 
 
-LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
+LOG_SUFFIXES = (".blf", ".mcap", ".asc", ".log", ".csv", ".trc", ".mf4")
 UNDIRECTED = (".csv", ".db")  # python-can's writers of these keep no direction: every frame reads as received
 
 
@@ -457,6 +458,9 @@ def find_log(run_dir: Path) -> Path:
 def _log_reader(p: Path) -> Iterable[can.Message]:
     if p.stat().st_size == 0:
         raise ConfigError(f"{p}: empty file, no frames")
+    if p.suffix.lower() == mcap_log.SUFFIX:
+        mcap_log.need_mcap(p)
+        mcap_log.register()
     try:
         return can.LogReader(str(p))
     except ValueError as exc:
