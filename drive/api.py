@@ -15,6 +15,7 @@ the block's exit stops the drives the same way.
 
 from __future__ import annotations
 
+import sys
 import threading
 from collections.abc import Mapping
 from pathlib import Path
@@ -27,6 +28,7 @@ from drive.base.bus import is_emulated, is_lockstep
 from drive.core.observer import ObserverState
 from drive.errors import UsageError
 from drive.runtime.axis import Axis
+from drive.runtime.live import FoxgloveSink
 from drive.runtime.run import Run, make_axes, make_loop
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
@@ -38,6 +40,10 @@ if TYPE_CHECKING:
     from drive.runtime.commission import Commissioned
 
 Settings = DriveSettings | Mapping[str, Any] | str | Path | None
+
+
+def _say(text: str) -> None:
+    print(f"drive: {text}", file=sys.stderr, flush=True)
 
 
 def settings_of(settings: Settings) -> DriveSettings:
@@ -63,15 +69,20 @@ class Loop:
         *,
         log: str | Path | None = None,
         stop: threading.Event | None = None,
+        foxglove: str | None = None,
     ) -> None:
+        """``foxglove``: ``HOST:PORT`` to serve the run live (as ``--foxglove``; default the
+        settings' ``log.foxglove``)."""
         s = settings_of(settings)
         self.settings = s = s.in_lockstep() if is_lockstep(bus) else s
         s.require_stated(is_emulated(bus))
         self.axes: list[Axis] = make_axes(s)
         traffic = TrafficLog(log, fd=any(a.profile.fd for a in self.axes)) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
+        address = foxglove or s.log.foxglove
+        live = None if address is None else FoxgloveSink.serve(address, _say, _say)
         loop = make_loop(s, bus, self.axes, s.codec.telemetry, traffic, stop or threading.Event())
-        self._run = Run(s, loop, log=traffic, source=source)
+        self._run = Run(s, loop, log=traffic, source=source, live=live)
         self._ran = False
 
     def __enter__(self) -> Loop:

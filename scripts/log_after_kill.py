@@ -2,16 +2,18 @@
 
     python -m scripts.log_after_kill [--seconds 4]
 
-For .blf and .asc: the emulator (real time) serving on 127.0.0.1, a second listener on
+For .blf, .asc and .mcap: the emulator (real time) serving on 127.0.0.1, a second listener on
 its bus recording every frame, and ``drive run --log FILE``; after ``--seconds`` the
 controller is killed with SIGKILL (no close, no flush).  The log's last frame is found in
 the listener's record: how long before the kill it was on the bus, and how many frames
-came after it (those the file lacks).
+came after it (those the file lacks).  Of an MCAP log, the decoded channels too: how many
+ticks' rows it holds, and how long before the kill the last of them was logged.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import subprocess
 import sys
@@ -85,6 +87,20 @@ def one(suffix: str, seconds: float, work: Path) -> str:
         f"{suffix}: {len(frames)} frames in the file; its last frame was on the bus "
         f"{1e3 * (killed - before[at][0]):.0f} ms before the SIGKILL; {len(before) - at - 1} frames "
         f"after it are missing; its timestamps end {killed - frames[-1].timestamp:.3f} s before the kill"
+        + (_rows(log, killed) if suffix == ".mcap" else "")
+    )
+
+
+def _rows(log: Path, killed: float) -> str:
+    """What an MCAP log kept of the decoded channels: the loop's rows."""
+    from drive.runtime.mcap_log import messages
+
+    with log.open("rb") as f:
+        rows = [(t, json.loads(data)["tick"]) for _, t, data in messages(f, "/loop")]
+    last_t, last_tick = rows[-1] if rows else (0, 0)
+    return (
+        f"; decoded channels: {len(rows)} ticks' rows (the last, tick {last_tick}, "
+        f"logged {1e3 * (killed - last_t * 1e-9):.0f} ms before the kill)"
     )
 
 
@@ -93,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=4.0, help="how long the controller runs")
     args = parse(parser, argv, seconds=1.5)
     with tempfile.TemporaryDirectory() as tmp:
-        for suffix in (".blf", ".asc"):
+        for suffix in (".blf", ".asc", ".mcap"):
             print(one(suffix, args.seconds, Path(tmp)), flush=True)
     return 0
 

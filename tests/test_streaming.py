@@ -102,7 +102,7 @@ def test_a_long_run_allocates_nothing_per_tick() -> None:
     assert marks[30_000] - marks[5_000] < 256 * 1024, marks
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".mcap"])
 def test_the_traffic_log_reaches_the_file_while_the_run_goes_on(tmp_path: Path, suffix: str) -> None:
     """Without a close (a process killed with SIGKILL gets none), what was logged is in the
     file within the flush period: BLF alone would hold its 128 KiB container (here all of
@@ -148,7 +148,7 @@ os.kill(os.getpid(), signal.SIGKILL)  # no close, no flush, no header written at
 """
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".mcap"])
 def test_a_log_cut_off_by_sigkill_reads_back_with_its_true_timestamps(tmp_path: Path, suffix: str) -> None:
     """BLF writes its start time into its header only when it closes: a controller killed
     with SIGKILL left a file whose frames read back as of 1970."""

@@ -133,17 +133,7 @@ def run_controller(
 
 def open_live(address: str | None) -> FoxgloveSink | None:
     """The live view's server, before anything touches the bus (a port in use: one line)."""
-    if address is None:
-        return None
-    from drive.runtime.live import FoxgloveSink
-    from drive.settings.address import is_loopback, parse_address
-
-    host, _ = parse_address(address)
-    if not is_loopback(host):
-        _warn(f"foxglove: serving on {host}, beyond this machine: anyone who reaches it sees the run")
-    live = FoxgloveSink(address)
-    _say(f"foxglove: serving ws://{live.host}:{live.port}")
-    return live
+    return None if address is None else FoxgloveSink.serve(address, _say, _warn)
 
 
 def _close(log: TrafficLog | None, live: FoxgloveSink | None) -> None:

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from drive.runtime.loop import ControlLoop
 
 LOOP_TOPIC = "/loop"
+STATE_EVERY_NS = 1_000_000_000  # the state is published again this often, changed or not
 ROWS = 4096  # ticks the ring holds: 4 s at 1 kHz, far more than a reader's pause
 STATES = list(DriveState)
 
@@ -135,6 +136,7 @@ class Channels:
             for a, n in zip(ring.axes, ring.terms, strict=True)
         ]
         self._state: dict[str, int] = {}
+        self._said_at: dict[str, int] = {}  # when each topic's state was last published
 
     @staticmethod
     def _term_names(axis: Axis) -> list[str]:
@@ -238,17 +240,23 @@ class Channels:
 
     def states(self, t: int) -> Iterator[Message]:
         """The axes' states where they changed since the last row (between runs of ticks:
-        the start-up, the stop), at wall-clock ``t`` ns."""
+        the start-up, the stop), and again each second (a live view that joins late sees
+        them), at wall-clock ``t`` ns."""
         for axis, topic, _, _ in self.axes:
             code = STATES.index(axis.state) if axis.state is not None else -1
-            changed = self._changed(axis, topic, code, axis.sample if axis.sample is not None else 0, t)
+            sample = axis.sample if axis.sample is not None else 0
+            again = t - self._said_at.get(topic, t) >= STATE_EVERY_NS
+            changed = self._changed(axis, topic, code, sample, t, again)
             if changed is not None:
                 yield changed
 
-    def _changed(self, axis: Axis, topic: str, code: int, sample: int, t: int) -> Message | None:
-        if self._state.get(topic) == code:
+    def _changed(
+        self, axis: Axis, topic: str, code: int, sample: int, t: int, again: bool = False
+    ) -> Message | None:
+        if self._state.get(topic) == code and not again:
             return None
         self._state[topic] = code
+        self._said_at[topic] = t
         said = STATES[code].value if code >= 0 else "unknown"
         body = {"state": said, "fault": str(axis.fault or ""), "sample": max(sample, 0)}
         return f"{topic}/state", t, json.dumps(body).encode()

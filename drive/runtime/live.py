@@ -11,11 +11,12 @@ and goes on.
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Callable
 from typing import Any
 
 from drive.errors import ConfigError
 from drive.runtime.mcap_log import FRAME_SCHEMA, FRAME_TOPIC
-from drive.settings.address import parse_address
+from drive.settings.address import is_loopback, parse_address
 
 BACKLOG = 4096  # messages queued per client before its oldest are dropped
 
@@ -49,6 +50,16 @@ class FoxgloveSink:
         self.host, self.port = host, int(self.server.port)
         self.channels: dict[str, Any] = {}
         self._stopped = False
+
+    @classmethod
+    def serve(cls, address: str, say: Callable[[str], None], warn: Callable[[str], None]) -> FoxgloveSink:
+        """The server on ``address``, said where it listens; a host beyond loopback warned of."""
+        host, _ = parse_address(address)
+        if not is_loopback(host):
+            warn(f"foxglove: serving on {host}, beyond this machine: whoever reaches it sees the run")
+        live = cls(address)
+        say(f"foxglove: serving ws://{live.host}:{live.port}")
+        return live
 
     def declare(self, schemas: dict[str, dict[str, Any]]) -> None:
         """A JSON channel for each topic, with its JSON Schema (and the frames')."""

@@ -175,7 +175,7 @@ class McapReader(MessageReader):
         self.file = open(file, "rb") if isinstance(file, (str, Path)) else file  # noqa: SIM115
 
     def __iter__(self) -> Iterator[can.Message]:
-        for _, data in messages(self.file, FRAME_TOPIC):
+        for _, _, data in messages(self.file, FRAME_TOPIC):
             yield frame_from_json(data)
         self.stop()
 
@@ -183,8 +183,8 @@ class McapReader(MessageReader):
         self.file.close()
 
 
-def messages(file: Any, *topics: str) -> Iterator[tuple[str, bytes]]:
-    """(topic, data) of every message on ``topics`` (all where none), in file order, up to
+def messages(file: Any, *topics: str) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time in ns, data) of every message on ``topics`` (all where none), in file order, up to
     a torn tail."""
     from mcap.exceptions import McapError
     from mcap.reader import NonSeekingReader
@@ -193,7 +193,7 @@ def messages(file: Any, *topics: str) -> Iterator[tuple[str, bytes]]:
     wanted = list(topics) or None
     try:
         for _, channel, message in reader.iter_messages(wanted, log_time_order=False):
-            yield channel.topic, message.data
+            yield channel.topic, message.log_time, message.data
     except (McapError, EOFError, ValueError, struct.error) as exc:  # a torn tail: what came before stands
         if isinstance(exc, McapError) and "magic" in str(exc).lower():
             raise
