@@ -201,6 +201,9 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
     ("emu any host", EMU, "serve: {host: 0.0.0.0}\n", r"serve.host: 0.0.0.0 is not a loopback address"),
     ("tune empty", ("-m", "drive", "tune", "{d}/empty.blf"), "", r"empty.blf: empty file, no frames"),
     ("tune not blf", ("-m", "drive", "tune", "{d}/text.blf"), "", r"text.blf: not a readable .blf log"),
+    ("tune not mcap", ("-m", "drive", "tune", "{d}/text.mcap"), "", r"text.mcap: not a readable .mcap log"),
+    ("foxglove address", RUN, "log:\n  foxglove: here:there\n", r"bad.yaml: log.foxglove: expected HOST:PORT"),
+    ("foxglove port", RUN, "log:\n  foxglove: ':70000'\n", r"bad.yaml: log.foxglove: expected a port in 0..65535"),
     ("tune fifo", ("-m", "drive", "tune", "{d}/fifo.blf"), "", r"fifo.blf: a FIFO, not a file \(a traffic"),
     ("tune device", ("-m", "drive", "tune", "/dev/zero"), "", r"/dev/zero: a character device, not a file"),
     ("report fifo", ("-m", "drive", "report", "{d}/folder"), "", r"traffic.blf: a FIFO, not a file"),
@@ -355,6 +358,7 @@ def test_bad_input_is_one_line_and_exit_2(
     settings.write_text(text.replace("{d}", str(tmp_path)))
     (tmp_path / "empty.blf").write_bytes(b"")
     (tmp_path / "text.blf").write_text("not a log\n")
+    (tmp_path / "text.mcap").write_text("not a log\n")
     os.mkfifo(tmp_path / "fifo.blf")  # a reader that opened it would wait for a writer forever
     (tmp_path / "folder").mkdir()
     os.mkfifo(tmp_path / "folder" / "traffic.blf")

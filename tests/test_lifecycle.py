@@ -127,7 +127,7 @@ def test_killing_the_demo_leaves_no_emulator_behind(tmp_path: Path) -> None:
     assert not any(_alive(p) for p in emulators)
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".mcap"])
 def test_a_full_disk_stops_the_run_names_the_file_and_counts_what_it_holds(
     emulator_process: Callable[..., Any], tmp_path: Path, suffix: str
 ) -> None:

@@ -16,7 +16,6 @@ jsonschema = pytest.importorskip("jsonschema")
 from mcap.reader import make_reader  # noqa: E402
 
 from drive.runtime import mcap_log  # noqa: E402
-from drive.runtime.traffic_log import TrafficLog  # noqa: E402
 from tests.conftest import lockstep_loop  # noqa: E402
 
 T0 = 1798000000.0
@@ -138,30 +137,3 @@ def test_tune_reads_an_mcap_log_as_it_reads_the_same_frames_in_blf(tmp_path: Pat
     from_blf = tune(blf, None, None, [1.0, 3.0, 7.0], None, progress=False)
     assert from_mcap["candidates"] == from_blf["candidates"]
     assert from_mcap["candidates"] and from_mcap["warning"] == from_blf["warning"]
-
-
-def test_a_failed_write_cuts_the_mcap_log_back_to_what_reads_whole(tmp_path: Path) -> None:
-    log = TrafficLog(tmp_path / "x.mcap")
-    writer = log.current()
-    assert isinstance(writer, mcap_log.McapWriter)
-    for i in range(50):
-        log(can.Message(timestamp=1.0 + i, arbitration_id=1, data=b"\x00"))
-    log._queue.put(None)  # the drain thread stops after these, then the disk "fills"
-    log._thread.join()
-    log._flush()
-    writer.add = _full  # type: ignore[method-assign]
-    log._thread = __import__("threading").Thread(target=log._drain, daemon=True)
-    log._thread.start()
-    for i in range(10):
-        log(can.Message(timestamp=100.0 + i, arbitration_id=2, data=b"\x01"))
-    log.close()
-    assert log.error is not None and log.logged == 50 and log.unlogged == 10
-    assert len(list(can.LogReader(str(tmp_path / "x.mcap")))) == 50
-
-
-def _not_json(word: str) -> None:
-    raise ValueError(f"{word} in a message: not JSON")
-
-
-def _full(*_: object) -> None:
-    raise OSError(28, "No space left on device")

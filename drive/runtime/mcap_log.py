@@ -166,6 +166,13 @@ class McapWriter(SizedMessageWriter):
         self.file.close()
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class NotMcap(Exception):
+    """A file that does not begin as an MCAP file does."""
+
+
 class McapReader(MessageReader):
     """The frames of ``/can`` in an MCAP file, in the order written, up to a torn tail
     (a run killed mid-write)."""
@@ -173,6 +180,11 @@ class McapReader(MessageReader):
     def __init__(self, file: Any, **kwargs: Any) -> None:
         need_mcap(file)
         self.file = open(file, "rb") if isinstance(file, (str, Path)) else file  # noqa: SIM115
+        start = self.file.read(len(MAGIC))
+        if start != MAGIC:
+            self.file.close()
+            raise NotMcap(f"expected an MCAP file (magic {MAGIC[:5]!r}), got {start!r}")
+        self.file.seek(0)
 
     def __iter__(self) -> Iterator[can.Message]:
         for _, _, data in messages(self.file, FRAME_TOPIC):

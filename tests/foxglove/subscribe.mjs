@@ -2,7 +2,8 @@
 //   node subscribe.mjs ws://127.0.0.1:PORT SECONDS [--stall]
 // subscribes to every channel the server advertises and, after SECONDS or when the server
 // closes, prints one JSON object: per topic the messages received, the schema's name and
-// encoding, the first message, and the span of log times; every message is parsed as JSON.
+// encoding, the first and last messages, and the span of log times; every message is parsed
+// as JSON.
 // --stall: subscribes, then stops reading the socket (a client that has gone quiet).
 import protocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
@@ -53,6 +54,7 @@ client.on("advertise", (advertised) => {
       encoding: channel.encoding,
       schema: channel.schema,
       first: null,
+      last: null,
       firstLogTime: null,
       lastLogTime: null,
     };
@@ -72,6 +74,7 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   try {
     const body = JSON.parse(decoder.decode(data));
     entry.first ??= body;
+    entry.last = body;
   } catch {
     badJson += 1;
   }
