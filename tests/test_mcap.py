@@ -137,3 +137,7 @@ def test_tune_reads_an_mcap_log_as_it_reads_the_same_frames_in_blf(tmp_path: Pat
     from_blf = tune(blf, None, None, [1.0, 3.0, 7.0], None, progress=False)
     assert from_mcap["candidates"] == from_blf["candidates"]
     assert from_mcap["candidates"] and from_mcap["warning"] == from_blf["warning"]
+
+
+def _not_json(word: str) -> None:
+    raise ValueError(f"{word} in a message: not JSON")
