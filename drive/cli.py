@@ -166,7 +166,9 @@ def _clear_fault(args: argparse.Namespace) -> int:
 def _monitor(args: argparse.Namespace) -> int:
     from drive.runtime.app import watch_bus
 
-    watch_bus(args.config, assignments(args.assignments), bus_arguments(args), args.seconds, args.every)
+    watch_bus(
+        args.config, assignments(args.assignments), bus_arguments(args), args.seconds, args.every, args.log
+    )
     return 0
 
 
@@ -366,6 +368,9 @@ def _add_monitor(sub: Sub) -> None:
     monitor.add_argument("--seconds", type=number(1e-3, 1e7), help="stop after this long (default: Ctrl-C)")
     monitor.add_argument(
         "--every", type=number(0.02, 60.0), default=0.25, help="refresh period, s (default 0.25)"
+    )
+    monitor.add_argument(
+        "--log", help="play this traffic log (.blf, .mcap, ...) through the view instead of a bus"
     )
     can.cli.add_bus_arguments(monitor)
     monitor.set_defaults(func=_monitor)

@@ -186,6 +186,24 @@ class View:
         )
 
 
+def play_log(frames: Iterable[can.Message], view: View, every_s: float, out: TextIO = sys.stdout) -> int:
+    """Feed ``view`` a whole log: a line each ``every_s`` of the log's own time, then the
+    view at its end; the frames it held."""
+    shown: float | None = None
+    count = 0
+    for msg in frames:
+        view.feed(msg)
+        count += 1
+        if shown is None:
+            shown = msg.timestamp
+        elif msg.timestamp - shown >= every_s:
+            shown = msg.timestamp
+            out.write(f"{msg.timestamp:.3f} {view.line()}\n")
+    out.write("\n".join(view.lines()) + "\n")
+    out.flush()
+    return count
+
+
 def run_monitor(
     bus: can.BusABC, view: View, seconds: float | None, every_s: float = 0.25, out: TextIO = sys.stdout
 ) -> None:

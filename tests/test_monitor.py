@@ -54,6 +54,37 @@ def test_the_view_of_a_logged_run_says_what_its_summary_says(tmp_path: Path) -> 
     assert any(line.startswith("estimates   x2hat") for line in view.lines())
 
 
+@pytest.mark.parametrize("suffix", [".blf", ".mcap"])
+def test_drive_monitor_plays_a_log_of_either_format_to_the_run_s_end(tmp_path: Path, suffix: str) -> None:
+    if suffix == ".mcap":
+        pytest.importorskip("mcap")
+    log = tmp_path / f"t{suffix}"
+    bus = can.Bus(interface="emulator")
+    try:
+        with drive.Loop(bus, {"controller": {"k1": 7.0}}, log=log) as loop:
+            loop.run(seconds=1.0)
+    finally:
+        bus.shutdown()
+    summary = loop.summary()
+    proc = subprocess.run(
+        [sys.executable, "-m", "drive", "monitor", "--log", str(log), "--every", "0.02"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    periodic = [line for line in lines if line.split(" ", 1)[0].replace(".", "").isdigit()]
+    stamps = [float(line.split(" ", 1)[0]) for line in periodic]
+    assert len(stamps) >= 2 and stamps == sorted(stamps)  # a line each 20 ms of the log's own time
+    assert "state       Disabled" in lines  # the safe stop, as the bus saw it
+    assert f"bus         {summary.log_frames} frames, 0 refused, 0 samples lost" in proc.stdout
+    theta1 = (
+        next(line for line in lines if line.startswith("estimates")).split("theta1_hat ")[1].split(",")[0]
+    )
+    assert float(theta1) == pytest.approx(summary.theta1_hat, rel=1e-3)
+
+
 def test_the_view_of_an_attacked_run_shows_the_forged_frames_refused(tmp_path: Path) -> None:
     """A frame that comes back after a later one interleaves with the drive's counters
     (the loop's stop: two senders); the view counts it refused and goes on."""

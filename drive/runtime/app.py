@@ -149,17 +149,25 @@ def watch_bus(
     bus_overrides: dict[str, Any],
     seconds: float | None,
     every_s: float,
+    log: str | None = None,
 ) -> None:
     """``drive monitor``: the bus of the settings (command-line keys over them), listened
-    to for ``seconds`` (until Ctrl-C if ``None``), the view on stdout."""
-    from drive.monitor import View, run_monitor
+    to for ``seconds`` (until Ctrl-C if ``None``), the view on stdout; with ``log``, that
+    traffic log played through the view instead, at its own pace."""
+    from drive.monitor import View, play_log, run_monitor
 
     settings = load_settings(settings_path, overrides)
     axes = make_axes(settings)
     config = {**settings.bus, **bus_overrides}
+    bitrate = float(config.get("bitrate") or 1_000_000)
+    if log is not None:
+        from drive.tuning.traffic import open_log
+
+        play_log(open_log(log), View(axes[0].profile, settings.codec, bitrate), every_s)
+        return
     bus = open_bus(config)
     try:
-        view = View(axes[0].profile, settings.codec, float(config.get("bitrate") or 1_000_000))
+        view = View(axes[0].profile, settings.codec, bitrate)
         with contextlib.suppress(KeyboardInterrupt):
             run_monitor(bus, view, seconds, every_s)
     except can.CanError as exc:  # the server gone, the interface down: one line, exit 1

@@ -469,6 +469,12 @@ def _log_reader(p: Path) -> Iterable[can.Message]:
         raise ConfigError(f"{p}: not a readable {p.suffix} log: {type(exc).__name__}: {exc}") from None
 
 
+def open_log(path: str | Path) -> Iterable[can.Message]:
+    """The frames of a traffic log file, in any format python-can reads; refused in one line
+    where it is not a readable log (a FIFO, an empty file, another format)."""
+    return _log_reader(check_regular(path, "a traffic log"))
+
+
 def _read_records(r: _Reader, frames: Iterable[logpipe.Record], count: list[int]) -> None:
     """The built-in drive's log, a record a frame (see :mod:`drive.tuning.logpipe`)."""
     for t, arb, flags, data in frames:
