@@ -28,7 +28,7 @@ from drive.base.bus import is_emulated, is_lockstep
 from drive.core.observer import ObserverState
 from drive.errors import UsageError
 from drive.runtime.axis import Axis
-from drive.runtime.live import FoxgloveSink
+from drive.runtime.live import LiveView
 from drive.runtime.run import Run, make_axes, make_loop
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
@@ -80,7 +80,7 @@ class Loop:
         traffic = TrafficLog(log, fd=any(a.profile.fd for a in self.axes)) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
         address = foxglove or s.log.foxglove
-        live = None if address is None else FoxgloveSink.serve(address, _say, _say)
+        live = None if address is None else LiveView.serve(address, self.axes, s.dt, _say, _say)
         loop = make_loop(s, bus, self.axes, s.codec.telemetry, traffic, stop or threading.Event())
         self._run = Run(s, loop, log=traffic, source=source, live=live)
         self._ran = False

@@ -119,7 +119,8 @@ def test_a_client_that_stops_reading_costs_the_run_nothing(emulator_process: Cal
     assert summary.stop_reason == "duration reached"
     loop = got["topics"]["/loop"]
     assert loop["count"] == loop["last"]["tick"] - loop["first"]["tick"] + 1  # the other client: all
-    assert run.loop._run.publisher is not None and run.loop._run.publisher.error is None
+    live = run.loop._run.live
+    assert live is not None and live.proc.returncode == 0  # the view's process ended as asked
 
 
 def test_a_port_already_taken_is_one_line_and_exit_2(tmp_path: Path) -> None:

@@ -19,7 +19,8 @@ from drive.errors import BusError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.states import DriveState
 from drive.runtime import sequencer
-from drive.runtime.live import FoxgloveSink
+from drive.runtime.axis import Axis
+from drive.runtime.live import LiveView
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault
 from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_ids
@@ -96,7 +97,7 @@ def run_controller(
             "from its own echo, so another sender there goes unseen"
         )
     fd = any(a.profile.fd for a in axes)
-    live = open_live(settings.log.foxglove)
+    live = open_live(settings.log.foxglove, axes, settings.dt)
     try:
         log = TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd) if settings.log.file else None
     except BaseException:
@@ -131,12 +132,12 @@ def run_controller(
     return result
 
 
-def open_live(address: str | None) -> FoxgloveSink | None:
+def open_live(address: str | None, axes: list[Axis], dt: float) -> LiveView | None:
     """The live view's server, before anything touches the bus (a port in use: one line)."""
-    return None if address is None else FoxgloveSink.serve(address, _say, _warn)
+    return None if address is None else LiveView.serve(address, axes, dt, _say, _warn)
 
 
-def _close(log: TrafficLog | None, live: FoxgloveSink | None) -> None:
+def _close(log: TrafficLog | None, live: LiveView | None) -> None:
     if log is not None:
         log.close()
     if live is not None:

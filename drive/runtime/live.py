@@ -1,77 +1,148 @@
 """A live view of the run in Foxglove (or Lichtblick), over the Foxglove WebSocket protocol.
 
-``foxglove-sdk`` serves the decoded channels (:mod:`drive.runtime.channels`) and every frame
-(``/can``) on ``HOST:PORT``, 127.0.0.1:8765 unless another is asked for by name.  The SDK
-keeps a bounded queue for each client and drops its oldest messages when a client reads too
-slowly (and disconnects one whose control queue fills), so a slow or vanished client costs
-the run nothing: the :class:`~drive.runtime.publish.Publisher` thread hands messages over
-and goes on.
+The view is a process of its own (:mod:`drive.runtime.live_child`): ``foxglove-sdk``'s
+server there serves the decoded channels (:mod:`drive.runtime.channels`) and every frame
+(``/can``) on ``HOST:PORT``, 127.0.0.1:8765 unless another host is asked for by name.  The
+tick writes its row, and the port each frame, into rings in memory the two processes share
+(:mod:`drive.runtime.rings`); the child reads them every 10 ms and encodes and publishes
+there.  So the tick never waits for it, nor for this interpreter's lock, which a thread
+encoding JSON would hold for a millisecond at a time (measured: it doubled the p99 of
+receive-to-send).  The SDK keeps a bounded queue for each client and drops its oldest
+messages when a client reads too slowly, so a slow or vanished client costs the run
+nothing; the child ends when its stdin closes (this process ended, however).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import json
+import subprocess
+import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
+from drive.base.timesource import TimeSource
 from drive.errors import ConfigError
-from drive.runtime.mcap_log import FRAME_SCHEMA, FRAME_TOPIC
+from drive.runtime.channels import AxisSpec
+from drive.runtime.rings import (
+    FRAMES,
+    ROWS,
+    Block,
+    FrameRing,
+    TickRing,
+    faults_bytes,
+    frames_bytes,
+    ring_bytes,
+    row_width,
+    terms_of,
+)
 from drive.settings.address import is_loopback, parse_address
 
+if TYPE_CHECKING:
+    from drive.runtime.axis import Axis
+
+Say = Callable[[str], None]
 BACKLOG = 4096  # messages queued per client before its oldest are dropped
+START_S = 30.0  # for the child's first word: a loaded host takes seconds to start Python
 
 
 def need_sdk() -> None:
     if importlib.util.find_spec("foxglove") is None:
-        raise ConfigError(
-            "foxglove: the live view needs foxglove-sdk: pip install 'friction-drive[foxglove]'"
-        )
+        raise ConfigError("foxglove: a live view needs foxglove-sdk: pip install 'friction-drive[foxglove]'")
 
 
-class FoxgloveSink:
-    """A Foxglove WebSocket server with a JSON channel for each topic."""
+def block_bytes(terms: list[int]) -> int:
+    """The shared memory of a live view: the clock's offset, the rows, the faults, the frames."""
+    return 8 + ring_bytes(row_width(terms), ROWS) + faults_bytes(len(terms)) + frames_bytes(FRAMES) + 64
 
-    def __init__(self, address: str, name: str = "friction-drive") -> None:
+
+class LiveView:
+    """The live view's process, serving ``address``, with the rings of ``axes`` it reads."""
+
+    def __init__(self, address: str, axes: list[AxisSpec], terms: list[int], dt: float) -> None:
         need_sdk()
-        import foxglove
-
-        self._sdk = foxglove
-
         host, port = parse_address(address)
-        self.context = foxglove.Context()
-        try:
-            self.server = foxglove.start_server(
-                name=name, host=host, port=port, context=self.context, message_backlog_size=BACKLOG
-            )
-        except RuntimeError as exc:  # the SDK's FoxgloveError: a port in use, a host not ours
-            raise ConfigError(
-                f"foxglove: cannot serve on {host}:{port}: {str(exc).split(': ', 1)[-1]}"
-            ) from None
-        self.host, self.port = host, int(self.server.port)
-        self.channels: dict[str, Any] = {}
-        self._stopped = False
+        self.block = Block(block_bytes(terms), shared=True)
+        self.specs = axes
+        self.terms = terms
+        spec = {
+            "host": host,
+            "port": port,
+            "backlog": BACKLOG,
+            "fd": self.block.fd,
+            "size": self.block.size,
+            "dt": dt,
+            "axes": [[a.name, list(a.terms)] for a in axes],
+            "terms": terms,
+        }
+        assert self.block.fd is not None
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "drive.runtime.live_child", json.dumps(spec)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            pass_fds=(self.block.fd,),
+        )
+        assert self.proc.stdout is not None
+        said = self._first_word()
+        if not said.startswith("serving "):
+            self.close()
+            why = said.removeprefix("error: ") or "the view's process ended without a word"
+            raise ConfigError(f"foxglove: cannot serve on {host}:{port}: {why}")
+        self.url = said.split()[-1]
+        self.host, self.port = host, int(self.url.rsplit(":", 1)[1])
+        self._offset = self.block.take(8).cast("q")
+        self.ring: TickRing | None = None
+        self.frames: FrameRing | None = None
+
+    def _first_word(self) -> str:
+        import selectors
+
+        assert self.proc.stdout is not None
+        with selectors.DefaultSelector() as sel:
+            sel.register(self.proc.stdout, selectors.EVENT_READ)
+            if not sel.select(START_S):
+                return f"its process said nothing in {START_S:g} s"
+        return self.proc.stdout.readline().strip()
 
     @classmethod
-    def serve(cls, address: str, say: Callable[[str], None], warn: Callable[[str], None]) -> FoxgloveSink:
-        """The server on ``address``, said where it listens; a host beyond loopback warned of."""
+    def serve(
+        cls,
+        address: str,
+        axes: list[Axis],
+        dt: float,
+        say: Callable[[str], None],
+        warn: Callable[[str], None],
+    ) -> LiveView:
+        """The view of ``axes`` on ``address``, said where it listens; a host beyond
+        loopback warned of."""
         host, _ = parse_address(address)
         if not is_loopback(host):
             warn(f"foxglove: serving on {host}, beyond this machine: whoever reaches it sees the run")
-        live = cls(address)
-        say(f"foxglove: serving ws://{live.host}:{live.port}")
+        live = cls(address, [AxisSpec.of(a) for a in axes], terms_of(axes), dt)
+        say(f"foxglove: serving {live.url}")
         return live
 
-    def declare(self, schemas: dict[str, dict[str, Any]]) -> None:
-        """A JSON channel for each topic, with its JSON Schema (and the frames')."""
-        for topic, schema in {FRAME_TOPIC: FRAME_SCHEMA, **schemas}.items():
-            self.channels[topic] = self._sdk.Channel(
-                topic, schema=schema, message_encoding="json", context=self.context
-            )
-
-    def add(self, topic: str, log_time: int, data: bytes) -> None:
-        self.channels[topic].log(data, log_time=log_time)
+    def rings(self, axes: list[Axis], clock: TimeSource) -> tuple[TickRing, FrameRing]:
+        """The rings the run writes into (made once), the clock's offset to the wall's told."""
+        if self.ring is None:
+            self.ring = TickRing(axes, self.block)
+            self.frames = FrameRing(self.block.take(frames_bytes(FRAMES)))
+        self._offset[0] = round(clock.wall() * 1e9) - clock.ns()
+        assert self.frames is not None
+        return self.ring, self.frames
 
     def close(self) -> None:
-        if not self._stopped:
-            self._stopped = True
-            self.server.stop()
+        """The child takes the last rows, then ends (at most 5 s; else it is killed)."""
+        if self.proc.poll() is None:
+            try:
+                assert self.proc.stdin is not None
+                self.proc.stdin.close()
+                self.proc.wait(timeout=5.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout):
+            if stream is not None and not stream.closed:
+                stream.close()
+        self.block.close()

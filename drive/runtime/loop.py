@@ -23,8 +23,8 @@ from drive.protocol.busload import nominal_bits
 from drive.protocol.codec import Telemetry, TelemetryCodec
 from drive.protocol.profile import Event, Position, State
 from drive.runtime.axis import Axis
-from drive.runtime.channels import TickRing
 from drive.runtime.port import Port
+from drive.runtime.rings import TickRing
 from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor, torque_tolerance
 

@@ -181,14 +181,16 @@ class McapReader(MessageReader):
         need_mcap(file)
         self.file = open(file, "rb") if isinstance(file, (str, Path)) else file  # noqa: SIM115
         start = self.file.read(len(MAGIC))
-        if start != MAGIC:
+        if not MAGIC.startswith(start):  # shorter: a file its writer has not flushed yet, empty
             self.file.close()
             raise NotMcap(f"expected an MCAP file (magic {MAGIC[:5]!r}), got {start!r}")
         self.file.seek(0)
 
     def __iter__(self) -> Iterator[can.Message]:
-        for _, _, data in messages(self.file, FRAME_TOPIC):
-            yield frame_from_json(data)
+        if self.file.read(len(MAGIC)) == MAGIC:
+            self.file.seek(0)
+            for _, _, data in messages(self.file, FRAME_TOPIC):
+                yield frame_from_json(data)
         self.stop()
 
     def stop(self) -> None:

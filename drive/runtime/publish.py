@@ -1,28 +1,24 @@
-"""The decoded channels, off the tick's thread, to an MCAP log and a live Foxglove view.
+"""The decoded channels, off the tick's thread, into the run's MCAP traffic log.
 
 A :class:`Publisher` thread wakes every ``PUBLISH_S``, takes the rows the ticks left in the
-:class:`~drive.runtime.channels.TickRing` and the frames the port handed it since, turns
-them into JSON messages once, and gives each to every sink: :class:`McapSink` (the channels
-into the run's MCAP traffic log, whose frames the traffic log writes itself) and
-:class:`drive.runtime.live.FoxgloveSink`.  The tick only writes its row; a sink that cannot
-keep up loses rows, counted in :attr:`Publisher.lost`, never the tick's time.
+:class:`~drive.runtime.rings.TickRing`, turns them into JSON messages and gives each to its
+sinks: :class:`McapSink`, the channels into the MCAP file whose frames the traffic log
+writes itself.  The tick only writes its row; a thread that falls behind loses rows,
+counted in :attr:`Publisher.lost`, never the tick's time.  (The live view reads the same
+rows in a process of its own: :mod:`drive.runtime.live`.)
 """
 
 from __future__ import annotations
 
 import threading
-from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import Any, Protocol
 
-import can
-
-from drive.base.timesource import SYSTEM, TimeSource
-from drive.runtime.channels import Channels, TickRing
-from drive.runtime.mcap_log import FRAME_TOPIC, McapWriter, frame_json, ns
+from drive.runtime.channels import Channels
+from drive.runtime.mcap_log import McapWriter
+from drive.runtime.rings import Ring
 
 PUBLISH_S = 0.01  # rows and frames go out at least this often: 100 Hz of batches
-FRAMES_HELD = 1 << 16  # frames waiting for a live view, at most (the oldest dropped)
 
 
 class Sink(Protocol):
@@ -55,39 +51,23 @@ class McapSink:
 
 
 class Publisher:
-    """Rows of ``ring`` (and the frames handed to :meth:`frame`, for sinks that show them)
-    to ``sinks``, on a thread of its own."""
+    """Rows of ``ring`` to ``sinks``, on a thread of its own."""
 
-    def __init__(
-        self,
-        ring: TickRing,
-        channels: Channels,
-        sinks: list[Sink],
-        frame_sinks: list[Sink] = (),  # type: ignore[assignment]
-        clock: TimeSource = SYSTEM,
-        period: float = PUBLISH_S,
-    ) -> None:
+    def __init__(self, ring: Ring, channels: Channels, sinks: list[Sink], period: float = PUBLISH_S) -> None:
         self.ring = ring
         self.channels = channels
         self.sinks = sinks
-        self.frame_sinks = list(frame_sinks)
-        self.clock = clock
         self.period = period
         self.seen = ring.head
         self.lost = 0  # rows the ring lost before they were taken (the thread fell behind)
         self.published = 0  # messages given to the sinks
         self.error: str | None = None  # a sink that failed: the run goes on without the channels
-        self._frames: deque[can.Message] = deque(maxlen=FRAMES_HELD)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="channels", daemon=True)
 
     def start(self) -> Publisher:
         self._thread.start()
         return self
-
-    def frame(self, msg: can.Message) -> None:
-        """A frame in or out (the port's log hook): kept for the frame sinks."""
-        self._frames.append(msg)
 
     def _run(self) -> None:
         while not self._stop.wait(self.period):
@@ -103,28 +83,17 @@ class Publisher:
             self.seen = seen
             self.lost += lost
             for row in rows:
-                self._give(self.channels.messages(row))
-            self._give(self.channels.states(round(self.clock.wall() * 1e9)))
-            frames = self._frames
-            while frames:
-                msg = frames.popleft()
-                data = frame_json(msg)
-                t = ns(msg.timestamp)
-                for sink in self.frame_sinks:
-                    sink.add(FRAME_TOPIC, t, data)
+                for topic, t, data in self.channels.messages(row):
+                    for sink in self.sinks:
+                        sink.add(topic, t, data)
+                    self.published += 1
         except Exception as exc:  # a sink's failure ends the channels, not the run
             self.error = f"the decoded channels stopped: {type(exc).__name__}: {exc}"
-
-    def _give(self, messages: Iterable[tuple[str, int, bytes]]) -> None:
-        for topic, t, data in messages:
-            for sink in self.sinks:
-                sink.add(topic, t, data)
-            self.published += 1
 
     def close(self) -> None:
         """The last rows out, then the thread ends."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()
-        for sink in {id(s): s for s in [*self.sinks, *self.frame_sinks]}.values():
+        for sink in self.sinks:
             sink.close()

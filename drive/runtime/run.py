@@ -22,14 +22,15 @@ from drive.errors import ConfigError, DriveError
 from drive.protocol.codec import TelemetryCodec
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
-from drive.runtime.channels import Channels, TickRing
+from drive.runtime.channels import AxisSpec, Channels
 from drive.runtime.clocks import make_clock
-from drive.runtime.live import FoxgloveSink
+from drive.runtime.live import LiveView
 from drive.runtime.loop import ControlLoop
 from drive.runtime.mcap_log import McapWriter
 from drive.runtime.port import Port
-from drive.runtime.publish import McapSink, Publisher, Sink
+from drive.runtime.publish import McapSink, Publisher
 from drive.runtime.record import Recorder
+from drive.runtime.rings import ROWS, Block, TickRing, faults_bytes, ring_bytes, row_width, terms_of
 from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
@@ -174,7 +175,7 @@ def _both(
 class Run:
     """The run of ``loop`` (:func:`make_loop` of ``settings``); ``log``: its traffic log, if
     it has one, which the run closes; ``source``: how the run record names the settings;
-    ``live``: a live view (:class:`~drive.runtime.live.FoxgloveSink`), which the run closes.
+    ``live``: a live view (:class:`~drive.runtime.live.LiveView`), which the run closes.
     An MCAP log and a live view get the decoded channels (:mod:`drive.runtime.channels`)."""
 
     def __init__(
@@ -184,13 +185,14 @@ class Run:
         *,
         log: TrafficLog | None = None,
         source: str = "settings",
-        live: FoxgloveSink | None = None,
+        live: LiveView | None = None,
     ) -> None:
         s = self.settings = settings
         self.loop = loop
         self.axes = loop.axes
         self.log = log
         self.recorder = Recorder(log.path, s, source) if log is not None else None
+        self.live = live
         self.publisher = self._publisher(live)
         self.clock = make_clock(
             s.clock, s.dt, s.feedback_timeout_ticks, s.enable_timeout_s, s.feedback_wait_s
@@ -200,26 +202,26 @@ class Run:
         self.log_closed = False
         self.stopped: sequencer.StopOutcome | None = None
 
-    def _publisher(self, live: FoxgloveSink | None) -> Publisher | None:
-        """The decoded channels' thread, where an MCAP log or a live view takes them."""
+    def _publisher(self, live: LiveView | None) -> Publisher | None:
+        """The rings the tick writes the decoded channels into, where an MCAP log or a live
+        view takes them; the MCAP log's thread (the live view reads them in its process)."""
         log, loop = self.log, self.loop
         mcap = log is not None and isinstance(log.current(), McapWriter)
-        if not mcap and live is None:
-            return None
-        loop.ring = ring = TickRing(self.axes)
         clock = loop.clock
-        channels = Channels(ring, self.settings.dt, round(clock.wall() * 1e9) - clock.ns())
-        schemas = channels.schemas()
-        sinks: list[Sink] = []
-        if log is not None and mcap:
-            sinks.append(McapSink(log.current, schemas))
         if live is not None:
-            live.declare(schemas)
-            sinks.append(live)
-        publisher = Publisher(ring, channels, sinks, [live] if live is not None else [], clock)
-        if live is not None:  # every frame in and out to the live view too
-            loop.port.log = _both(loop.port.log, publisher.frame)
-        return publisher
+            loop.ring, frames = live.rings(self.axes, clock)
+            loop.port.log = _both(loop.port.log, frames.add)  # every frame in and out, to the view
+        elif mcap:
+            terms = terms_of(self.axes)
+            loop.ring = TickRing(
+                self.axes, Block(ring_bytes(row_width(terms), ROWS) + faults_bytes(len(terms)))
+            )
+        if not mcap or log is None or loop.ring is None:
+            return None
+        ring = loop.ring
+        specs = [AxisSpec.of(a) for a in self.axes]
+        channels = Channels(specs, self.settings.dt, round(clock.wall() * 1e9) - clock.ns(), ring.faults.get)
+        return Publisher(ring, channels, [McapSink(log.current, channels.schemas())])
 
     def _metadata(self, name: str, values: dict[str, object]) -> None:
         writer = self.log.current() if self.log is not None else None
@@ -266,8 +268,12 @@ class Run:
             if self.recorder is not None:
                 self.recorder.ended(self.axes, self.reason)
         finally:
+            if self.loop.ring is not None:
+                self.loop.ring.final(self.loop)  # the states the drives ended in
             if self.publisher is not None:
                 self.publisher.close()
+            if self.live is not None:
+                self.live.close()
             if self.recorder is not None:
                 self._metadata("run", self.recorder.record.__dict__)
             self._metadata("summary", self._stop_summary().as_dict())
