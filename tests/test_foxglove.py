@@ -145,3 +145,17 @@ def test_the_live_view_serves_on_loopback_unless_another_host_is_named() -> None
 
     assert parse_address("0.0.0.0:9000") == ("0.0.0.0", 9000) and not is_loopback("0.0.0.0")
     assert parse_address(":9000") == ("127.0.0.1", 9000) and is_loopback("::1")
+
+
+def test_the_layout_in_docs_is_the_script_s_and_plots_only_fields_the_channels_have() -> None:
+    from drive.runtime.channels import AxisSpec, Channels
+    from scripts.foxglove_layout import OUT, layout
+
+    text = layout(["axis0"])
+    assert OUT.read_text() == text  # python -m scripts.foxglove_layout writes it
+    schemas = Channels([AxisSpec("axis0")], 0.001, 0, lambda i: "").schemas()
+    paths = re.findall(r'"value": "([^"]+)"', text)
+    assert len(paths) >= 12
+    for path in paths:
+        topic, field = path.rsplit(".", 1)
+        assert field in schemas[topic]["properties"], path
