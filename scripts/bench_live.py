@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pairs", type=int, default=8)
     parser.add_argument("--seconds", type=float, default=10.0, help="each run's length")
     parser.add_argument(
-        "--only", choices=["view", "view-alone", "mcap"], help="one comparison (default view and mcap)"
+        "--only", choices=["view", "view-alone", "mcap"], help="one comparison (default all three)"
     )
     parser.add_argument(
         "--client-nice", type=int, help="run the client at this niceness (a viewer that yields the CPU)"
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         emulator = Emulator(work / "emulator.yaml", work / "emulator.log")
         try:
             url = emulator.wait_for("emulator: serving", timeout=60.0)
-            for name in [args.only] if args.only else ["view", "mcap"]:
+            for name in [args.only] if args.only else ["view", "view-alone", "mcap"]:
                 out[name] = compare(url, name, args.pairs, args.seconds, work)
                 time.sleep(0.1)
         finally:
