@@ -80,7 +80,11 @@ class Loop:
         traffic = TrafficLog(log, fd=any(a.profile.fd for a in self.axes)) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
         address = foxglove or s.log.foxglove
-        live = None if address is None else LiveView.serve(address, self.axes, s.dt, _say, _say)
+        live = (
+            None
+            if address is None
+            else LiveView.serve(address, self.axes, s.dt, _say, _say, s.log.foxglove_idle)
+        )
         loop = make_loop(s, bus, self.axes, s.codec.telemetry, traffic, stop or threading.Event())
         self._run = Run(s, loop, log=traffic, source=source, live=live)
         self._ran = False

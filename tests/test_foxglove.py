@@ -54,7 +54,9 @@ class LiveRun:
 
     def __init__(self, url: str, port: int, seconds: float, controller: dict[str, Any] | None = None) -> None:
         self.bus = open_bus({"interface": "socketcand", "channel": url})
-        settings = {"controller": {**EMULATED_MOTOR, **(controller or {})}}
+        # the view at the normal priority: the test asks for every tick, on a machine whose
+        # other CI lane keeps both cores busy, where an idle-class view falls behind
+        settings = {"controller": {**EMULATED_MOTOR, **(controller or {})}, "log": {"foxglove_idle": False}}
         self.loop = drive.Loop(self.bus, settings, foxglove=f"127.0.0.1:{port}")
         self.started = threading.Event()
         self.thread = threading.Thread(target=self._run, args=(seconds,))

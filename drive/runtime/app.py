@@ -97,7 +97,7 @@ def run_controller(
             "from its own echo, so another sender there goes unseen"
         )
     fd = any(a.profile.fd for a in axes)
-    live = open_live(settings.log.foxglove, axes, settings.dt)
+    live = open_live(settings.log.foxglove, axes, settings.dt, settings.log.foxglove_idle)
     try:
         log = TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd) if settings.log.file else None
     except BaseException:
@@ -132,9 +132,9 @@ def run_controller(
     return result
 
 
-def open_live(address: str | None, axes: list[Axis], dt: float) -> LiveView | None:
+def open_live(address: str | None, axes: list[Axis], dt: float, idle: bool) -> LiveView | None:
     """The live view's server, before anything touches the bus (a port in use: one line)."""
-    return None if address is None else LiveView.serve(address, axes, dt, _say, _warn)
+    return None if address is None else LiveView.serve(address, axes, dt, _say, _warn, idle)
 
 
 def _close(log: TrafficLog | None, live: LiveView | None) -> None:

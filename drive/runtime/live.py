@@ -59,7 +59,10 @@ def block_bytes(terms: list[int]) -> int:
 class LiveView:
     """The live view's process, serving ``address``, with the rings of ``axes`` it reads."""
 
-    def __init__(self, address: str, axes: list[AxisSpec], terms: list[int], dt: float) -> None:
+    def __init__(
+        self, address: str, axes: list[AxisSpec], terms: list[int], dt: float, idle: bool = True
+    ) -> None:
+        """``idle``: the view's process yields the CPU to everything else (SCHED_IDLE)."""
         need_sdk()
         host, port = parse_address(address)
         self.block = Block(block_bytes(terms), shared=True)
@@ -74,6 +77,7 @@ class LiveView:
             "dt": dt,
             "axes": [[a.name, list(a.terms)] for a in axes],
             "terms": terms,
+            "idle": idle,
         }
         assert self.block.fd is not None
         self.proc = subprocess.Popen(
@@ -113,13 +117,14 @@ class LiveView:
         dt: float,
         say: Callable[[str], None],
         warn: Callable[[str], None],
+        idle: bool = True,
     ) -> LiveView:
         """The view of ``axes`` on ``address``, said where it listens; a host beyond
         loopback warned of."""
         host, _ = parse_address(address)
         if not is_loopback(host):
             warn(f"foxglove: serving on {host}, beyond this machine: whoever reaches it sees the run")
-        live = cls(address, [AxisSpec.of(a) for a in axes], terms_of(axes), dt)
+        live = cls(address, [AxisSpec.of(a) for a in axes], terms_of(axes), dt, idle)
         say(f"foxglove: serving {live.url}")
         return live
 

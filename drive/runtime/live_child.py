@@ -23,12 +23,6 @@ NICE = 19
 
 def main(argv: list[str]) -> int:
     spec = json.loads(argv[0])
-    # the view is best effort: SCHED_IDLE runs it only on a core nothing else wants, so the
-    # run's process and the drives' take the CPU first (measured on two cores: nice 19 alone
-    # left the receive-to-send p99 1.6x, SCHED_IDLE 1.13x; docs/foxglove.md)
-    with contextlib.suppress(OSError, AttributeError):
-        os.nice(NICE)
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     try:
         import foxglove
     except ImportError:
@@ -47,9 +41,23 @@ def main(argv: list[str]) -> int:
         print(f"error: {str(exc).split(': ', 1)[-1]}", flush=True)
         return 2
     spec["port_bound"] = server.port
+    if spec["idle"]:
+        yield_the_cpu()
     publish(spec, context, foxglove.Channel)
     server.stop()
     return 0
+
+
+def yield_the_cpu() -> None:
+    """Every thread of this process (the server's among them) under SCHED_IDLE, once it
+    serves: it then runs only on a core nothing else wants, so the run's process and the
+    drives' take the CPU first (measured on two cores: nice 19 left the receive-to-send
+    p99 1.6x, SCHED_IDLE 1.01x; docs/foxglove.md).  Started at the normal priority: on a
+    busy machine it would not even get to say that it serves."""
+    with contextlib.suppress(OSError, AttributeError):
+        for tid in os.listdir("/proc/self/task"):
+            os.setpriority(os.PRIO_PROCESS, int(tid), NICE)
+            os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
 
 
 def publish(spec: dict[str, Any], context: Any, channel: Any) -> None:

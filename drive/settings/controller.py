@@ -203,6 +203,9 @@ class LogSettings(Checked):
     file: str | None = None
     max_bytes: int = 0
     foxglove: str | None = None
+    # the live view's process yields the CPU to all else (SCHED_IDLE): on a busy machine it
+    # then falls behind and loses rows, counted, rather than take the run's CPU
+    foxglove_idle: bool = True
 
     def rules(self) -> None:
         """The live view's address reads as HOST:PORT."""
