@@ -78,16 +78,23 @@ class LiveRun:
 
 
 @needs_node
-def test_foxglove_s_own_client_receives_every_channel_at_the_loop_s_rate(
+def test_foxglove_s_own_client_receives_every_tick_beside_one_that_stopped_reading(
     emulator_process: Callable[..., Any],
 ) -> None:
+    """One run for both (each real-time run with a client loads the machine for CI's other
+    lane): a client that subscribes and then reads nothing, and one that reads every tick."""
     _, url = emulator_process(mode="realtime", plant="lugre")
     port = free_port()
     run = LiveRun(url, port, 3.0, {"terms": {"load": True}})
+    stalled = subscribe(port, 2.5, "--stall")
     client = subscribe(port, 1.5)
     got = heard(client)
+    heard(stalled)
     summary = run.join()
-    assert summary.error is None and summary.ticks == 3000
+    assert summary.error is None and summary.ticks == 3000  # the stalled client cost the run nothing
+    assert summary.stop_reason == "duration reached"
+    live = run.loop._run.live
+    assert live is not None and live.proc.returncode == 0  # the view's process ended as asked
     topics = got["topics"]
     assert set(topics) == {"/can", "/loop", "/axis/axis0", "/axis/axis0/state"}
     assert got["badJson"] == 0
@@ -105,24 +112,6 @@ def test_foxglove_s_own_client_receives_every_channel_at_the_loop_s_rate(
     assert set(axis["last"]["terms"]) == {"load"}
     assert topics["/axis/axis0/state"]["last"]["state"] == "Enabled"  # said again each second
     assert topics["/can"]["count"] >= 2 * loop["count"]  # a position and a command a tick, at least
-
-
-@needs_node
-def test_a_client_that_stops_reading_costs_the_run_nothing(emulator_process: Callable[..., Any]) -> None:
-    _, url = emulator_process(mode="realtime", plant="lugre")
-    port = free_port()
-    run = LiveRun(url, port, 4.0)
-    stalled = subscribe(port, 3.5, "--stall")
-    reader = subscribe(port, 2.0)
-    got = heard(reader)
-    heard(stalled)
-    summary = run.join()
-    assert summary.error is None and summary.ticks == 4000
-    assert summary.stop_reason == "duration reached"
-    loop = got["topics"]["/loop"]
-    assert loop["count"] == loop["last"]["tick"] - loop["first"]["tick"] + 1  # the other client: all
-    live = run.loop._run.live
-    assert live is not None and live.proc.returncode == 0  # the view's process ended as asked
 
 
 def test_a_port_already_taken_is_one_line_and_exit_2(tmp_path: Path) -> None:
