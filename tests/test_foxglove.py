@@ -27,6 +27,9 @@ HAS_NODE = (
     shutil.which("node") is not None and (CLIENT / "node_modules" / "@foxglove" / "ws-protocol").is_dir()
 )
 needs_node = pytest.mark.skipif(not HAS_NODE, reason="node and tests/foxglove/node_modules (npm ci there)")
+# a real-time run with a client decoding 4,400 messages a second: seconds of both cores,
+# which made the real-time tests of CI's other lane miss their drives' watchdogs
+live = pytest.mark.live
 
 
 def free_port() -> int:
@@ -77,6 +80,7 @@ class LiveRun:
         return self.loop.summary()
 
 
+@live
 @needs_node
 def test_foxglove_s_own_client_receives_every_tick_beside_one_that_stopped_reading(
     emulator_process: Callable[..., Any],
