@@ -136,7 +136,8 @@ def test_the_live_view_serves_on_loopback_unless_another_host_is_named() -> None
 
     args = build_parser().parse_args(["run", "--foxglove"])
     assert args.foxglove == "127.0.0.1:8765"
-    from drive.settings.address import is_loopback, parse_address
+    from drive.settings.address import parse_address
+    from drive.settings.emulator import is_loopback
 
     assert parse_address("0.0.0.0:9000") == ("0.0.0.0", 9000) and not is_loopback("0.0.0.0")
     assert parse_address(":9000") == ("127.0.0.1", 9000) and is_loopback("::1")

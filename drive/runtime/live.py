@@ -36,7 +36,8 @@ from drive.runtime.rings import (
     row_width,
     terms_of,
 )
-from drive.settings.address import is_loopback, parse_address
+from drive.settings.address import parse_address
+from drive.settings.emulator import is_loopback
 
 if TYPE_CHECKING:
     from drive.runtime.axis import Axis

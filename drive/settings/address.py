@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import ipaddress
-
 from drive.errors import ConfigError
 
 FOXGLOVE = "127.0.0.1:8765"  # Foxglove's own default port, on loopback only
@@ -22,12 +20,3 @@ def parse_address(text: str, key: str = "foxglove") -> tuple[str, int]:
     if not 0 <= port <= 65535:
         raise ConfigError(f"{key}: expected a port in 0..65535, got {port}")
     return host, port
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
