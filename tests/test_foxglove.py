@@ -28,7 +28,7 @@ HAS_NODE = (
 )
 needs_node = pytest.mark.skipif(not HAS_NODE, reason="node and tests/foxglove/node_modules (npm ci there)")
 # a real-time run with a client decoding 4,400 messages a second: seconds of both cores,
-# which made the real-time tests of CI's other lane miss their drives' watchdogs
+# which made the real-time tests run beside them miss their drives' watchdogs
 live = pytest.mark.live
 
 
@@ -58,7 +58,7 @@ class LiveRun:
     def __init__(self, url: str, port: int, seconds: float, controller: dict[str, Any] | None = None) -> None:
         self.bus = open_bus({"interface": "socketcand", "channel": url})
         # the view at the normal priority: the test asks for every tick, on a machine whose
-        # other CI lane keeps both cores busy, where an idle-class view falls behind
+        # client and the run keep both cores busy, where an idle-class view falls behind
         settings = {"controller": {**EMULATED_MOTOR, **(controller or {})}, "log": {"foxglove_idle": False}}
         self.loop = drive.Loop(self.bus, settings, foxglove=f"127.0.0.1:{port}")
         self.started = threading.Event()
@@ -85,8 +85,8 @@ class LiveRun:
 def test_foxglove_s_own_client_receives_every_tick_beside_one_that_stopped_reading(
     emulator_process: Callable[..., Any],
 ) -> None:
-    """One run for both (each real-time run with a client loads the machine for CI's other
-    lane): a client that subscribes and then reads nothing, and one that reads every tick."""
+    """One run for both (each real-time run with a client loads both cores for seconds):
+    a client that subscribes and then reads nothing, and one that reads every tick."""
     _, url = emulator_process(mode="realtime", plant="lugre")
     port = free_port()
     run = LiveRun(url, port, 3.0, {"terms": {"load": True}})

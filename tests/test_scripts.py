@@ -26,9 +26,9 @@ ARGUMENTS = {
 CI_RUNS = {
     "compiled_tree": "builds the compiled tree the second suite runs on",
     "vcan_guest": "boots the qemu guest the SocketCAN tests run in",
-    # real-time runs with a node client: seconds of both cores, which beside CI's other lane
-    # made its real-time tests miss their drives' watchdogs
-    "bench_live": "runs its short mode alone, after the two lanes",
+    # real-time runs with a node client: seconds of both cores, which beside a suite made
+    # its real-time tests miss their drives' watchdogs
+    "bench_live": "runs its short mode alone, after the suites",
 }
 
 
