@@ -219,3 +219,19 @@ def test_fd_frames_hold_the_wire_for_both_phases_and_only_an_fd_bus_takes_them()
         assert flexible.wire.report()["frames"] == 1
     finally:
         flexible.shutdown()
+
+
+def test_a_member_that_leaves_with_frames_queued_still_sends_them_and_hears_no_more(bus: Bus) -> None:
+    """As a CAN controller sends what was written to it: a client that writes a frame and
+    closes at once (its frame queued behind a busy wire) still puts it on the bus."""
+    hub, clock, controller, flood, listener = bus
+    assert hub.send(frame(0x101), controller)  # the wire is busy with it
+    assert hub.send(frame(0x7F0), flood) and hub.send(frame(0x7F1), flood)
+    hub.leave(flood)
+    assert hub.send(frame(0x102), controller)
+    pump(hub, clock, 10 * FRAME_NS)
+    assert [arb for _, arb in listener.got] == [0x101, 0x102, 0x7F0, 0x7F1]
+    assert flood.got == [(0, 0x101)]  # what came before it left; nothing after
+    report = hub.report()["senders"]
+    assert report["flood"]["frames"] == 2 and report["controller"]["frames"] == 2
+    assert hub.due_in() is None  # nothing of it is left waiting

@@ -263,10 +263,20 @@ def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[
     assert 0x605 in ids[:start] and 0x585 in ids[:start]
     assert 0x205 not in ids[:start] and 0x185 not in ids[:start]
     # the per-tick frames are unchanged: RPDO1 (5 bytes) then one SYNC; one TPDO1 per SYNC
-    ticks = [(m.arbitration_id, len(m.data)) for m in frames[start:] if m.arbitration_id in (0x205, 0x80)]
-    while ticks[-2:] == [(0x80, 0), (0x80, 0)]:  # the SYNCs the stop sends, one a period, while it waits
-        ticks.pop()
-    assert ticks[-4:] == [(0x205, 5), (0x80, 0), (0x205, 5), (0x80, 0)]
+    pdos = [m for m in frames[start:] if m.arbitration_id in (0x205, 0x80)]
+    enabled = next(i for i, m in enumerate(pdos) if m.arbitration_id == 0x205 and m.data[0] == 0x0F)
+    stop = next(
+        i for i in range(enabled, len(pdos)) if pdos[i].arbitration_id == 0x205 and pdos[i].data[0] == 0x06
+    )
+    ticks = [(m.arbitration_id, len(m.data)) for m in pdos[:stop]]
+    assert ticks[-5:] == [(0x205, 5), (0x80, 0), (0x205, 5), (0x80, 0), (0x80, 0)]  # the stop's SYNC last
+    # the stop right after a SYNC (in the window the drive takes it in), and after each
+    # SYNC until the drive said it stopped; then SYNCs alone
+    stopping = [(m.arbitration_id, m.data[0] if m.data else None) for m in pdos[stop - 1 :]]
+    pairs = 0
+    while stopping[2 * pairs : 2 * pairs + 2] == [(0x80, None), (0x205, 0x06)]:
+        pairs += 1
+    assert pairs >= 1 and set(stopping[2 * pairs :]) <= {(0x80, None)}, stopping
     tpdos = [m for m in frames[start:] if m.arbitration_id == 0x185]
     syncs = [m for m in frames[start:] if m.arbitration_id == 0x80]
     assert len(tpdos) == len(syncs) and {len(m.data) for m in tpdos} == {8}
@@ -878,3 +888,21 @@ def test_the_start_ups_zero_explains_a_report_before_the_first_commands_are_in_f
     for _ in range(among):
         axis.keep()
     assert axis.nearest_command(0.0, tol, among) == ctrl.torque  # the zero is no longer in flight
+
+
+def test_a_report_after_late_ticks_may_be_of_the_last_command_that_came_in_time() -> None:
+    """A drive that drops RPDOs after its window holds the last it took: after five late
+    ticks, a report of that command is ours (it stopped runs as "applied torque is not
+    ours" on a loaded host), and once a tick surely came in time, it no longer is."""
+    settings = load_settings(None, {"controller": {"k1": 3.0}})
+    profile = CiA402Profile(NODE, RATED, 16)
+    ctrl = AdaptiveController(settings.controller_config(profile.quantum), settings.make_reference())
+    axis = Axis(profile, ctrl)
+    among, tol = profile.reports_among, 1e-6
+    torques = [0.5, 0.4, 0.3, 0.2, 0.1, 0.05]
+    for torque in torques:  # the first in time, the five after it late
+        axis.recent.append(torque)
+        axis.since_in_window = 0 if torque == 0.5 else axis.since_in_window + 1
+    assert axis.nearest_command(0.5, tol, among) == 0.5
+    axis.since_in_window = 0  # then one surely in time: the drive holds that one
+    assert axis.nearest_command(0.5, tol, among) == 0.2  # the nearest of the last three: not 0.5

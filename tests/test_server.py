@@ -421,3 +421,18 @@ def test_a_session_the_server_ends_is_said_on_every_read_and_send_after() -> Non
             bus.send(can.Message(arbitration_id=0x101, is_extended_id=False))
     finally:
         bus.shutdown()
+
+
+def test_a_client_that_sends_and_closes_at_once_has_every_frame_reach_the_bus(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
+    """Twenty frames written in one go and the socket closed: 2.7 ms of wire, so most still
+    wait for it when the server reads the close. On a real bus a written frame is sent:
+    here each reaches the drive, in order."""
+    _, server, drive = served
+    sends = b"".join(b"< send 1%02X 1 %02X >" % (i, i) for i in range(20))
+    sock = raw(server, b"< open emulator >", b"< rawmode >" + sends)
+    sock.close()
+    until(lambda: len(drive.frames) == 20, "the twenty frames on the bus")
+    assert [m.arbitration_id for m in drive.frames] == [0x100 + i for i in range(20)]
+    assert [m.data[0] for m in drive.frames] == list(range(20))

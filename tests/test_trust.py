@@ -505,3 +505,47 @@ def test_29_bit_traffic_whose_low_bits_are_ours_leaves_the_run_untouched(
         assert getattr(summary, key) == getattr(clean, key), key  # bit for bit: never read
     read = tune(log, None, None, [3.0], None, progress=False)
     assert read["extended_frames"] == summary.extended_frames
+
+
+def test_a_second_controller_hears_the_first_and_leaves_its_drive_alone(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """A controller started on a bus where another already commands the drive: it hears
+    that master's commands before it sends anything, does not start, and sends nothing,
+    so the first runs to its end undisturbed (had the second sent its enable request or a
+    zero torque, the first would have stopped on a frame on its own ids)."""
+    first: list[Any] = []
+    started = threading.Event()
+
+    def watch(nodes: list[DriveNode]) -> None:
+        def stepped(
+            node: DriveNode,
+        ) -> None:  # the first controller is under way: its commands pace the drive
+            if node.stats.steps == 200:
+                started.set()
+
+        nodes[0].on_sample = stepped
+
+    running = threading.Thread(
+        target=lambda: first.append(
+            run_against_nodes(
+                virtual_buses, "trust-two", [EmulatorSettings(mode="lockstep")], {"duration_s": 3.0}, watch
+            )[0]
+        )
+    )
+    running.start()
+    assert started.wait(30), "the first controller never got going"
+    second = run_controller(
+        None,
+        {"telemetry_every": 0, "duration_s": 1.0},
+        {"interface": "virtual", "channel": "trust-two"},
+        threading.Event(),
+    )
+    running.join(60)
+    assert re.fullmatch(
+        r"before it sent anything, TorqueCommand \(0x101\) came from the bus, and this controller sends that "
+        r"id: another sender is on the bus \(.*\): the run did not start",
+        second.error or "",
+    ), second.error
+    assert second.ticks == 0 and second.zero_torque.startswith("no zero torque sent"), second
+    assert first[0].error is None and first[0].stop_reason == "duration reached", first[0].error

@@ -14,7 +14,13 @@
 profile: cia402
 encoder_bits: 17           # increments per revolution of 0x6064 = 2**17 (0x608F must agree)
 bus: {interface: socketcan, channel: can0, bitrate: 1000000}
-rate_hz: 1000              # the SYNC period, 0x1006 = 1000 µs, 0x60C2 = 1 × 10^-3 s
+# The SYNC period, 0x1006 = 2000 µs, 0x60C2 = 2 × 10^-3 s. 500 Hz, not 1 kHz: two axes of
+# cyclic synchronous torque at 1 kHz (a SYNC, two RPDOs, two TPDOs a period) take 59 % of a
+# 1 Mbit/s bus, 30 % at 500 Hz; and over the emulator's socketcand server the round trip
+# from a SYNC to the RPDOs that answer it did not reliably fit the 0.8 ms window (0x1007)
+# of a 1 ms period: the drive discarded the late ones and, in 3 of 12 runs of 1 s, faulted
+# on its RPDO timeout.
+rate_hz: 500
 clock: local               # the controller produces SYNC: it ticks on its own deadlines
 telemetry_every: 0
 duration_s: 20
@@ -25,12 +31,17 @@ cia402:
   heartbeat_ms: 100        # 0x1017; a drive silent for 150 ms is lost
   fault_reset_s: 0.4       # drive time given to each fault reset
   fault_reset_tries: 3
+# Each axis's gains as drive/core/laws.py's axis_bandwidth gives them at 500 Hz for a drive
+# that takes a command at the next SYNC (a sample late): w (1 + 1) h = 0.3, w = 75 rad/s;
+# the encoder allows more. The initial estimates are the motors' (viscous and Coulomb / J).
 axes:
-  - node_id: 1
-    controller: {k1: 7.0, inertia: 0.0004, torque_limit: 1.5}
+  - node_id: 1             # a 200 W servo with a light load
+    controller: {bandwidth: 75.0, k1: 75.0, inertia: 0.0004, torque_limit: 1.5,
+                 initial: estimates, initial_theta1: 0.5, initial_theta2: 50.0}
     reference: {type: sine, params: {amplitude: 1.0, frequency: 0.2}}
-  - node_id: 2
-    controller: {k1: 3.0, inertia: 0.0010, torque_limit: 1.5}
+  - node_id: 2             # a 400 W servo with a heavier load
+    controller: {bandwidth: 75.0, k1: 75.0, inertia: 0.0010, torque_limit: 1.5,
+                 initial: estimates, initial_theta1: 0.5, initial_theta2: 30.0}
     reference: {type: chirp}
 log: {file: runs/cia402.blf}
 realtime:

@@ -62,6 +62,11 @@ class Axis:
         self.newest_trusted_sample = -1  # of the drive samples it told of (a position or status trusted)
         self.stopped_at = -1  # newest_trusted_sample when the run stopped
         self.answered: int | None = None  # sample the last command answered
+        self.answered_in = -1  # the loop's tick that answered it
+        # where the drive discards a command that came after its window (CiA 402's 0x1007)
+        # and holds the last that came in it: the commands since the newest one that surely
+        # came in time (the loop counts them), any of which the drive may hold
+        self.since_in_window = 0
         self.awaiting_answer = False  # a position observed and not answered yet
         self.command_unrecorded = False  # a command sent and not recorded by keep() yet
         self.pending: Position | None = None  # the newest position received before the run
@@ -120,9 +125,12 @@ class Axis:
         """Of the last commands (the last ``among``, where not 0), one within ``tol`` of
         ``applied`` (the newest first: mostly the first looked at), else the nearest: where
         a protocol does not say which command a report of the applied torque is about, it
-        is about one of those in flight.  Before ``among`` commands went out, a report of
-        zero (within ``tol`` and twice the measurement's ``band``) is of the one before the
-        first: the zero the drive held since its start-up."""
+        is about one of those in flight, or of one since the newest that surely came within
+        the drive's window (:attr:`since_in_window`).  Before ``among`` commands went out, a
+        report of zero (within ``tol`` and twice the measurement's ``band``) is of the one
+        before the first: the zero the drive held since its start-up."""
+        if 0 < among <= self.since_in_window:
+            among = self.since_in_window + 1
         best = None
         recent = self.recent
         n = len(recent)

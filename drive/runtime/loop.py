@@ -81,6 +81,9 @@ class ControlLoop:
         self._polled = [p for p in self._profiles if p.polls]
         self._next_cycle = 0  # when wait() sends them next (monotonic ns)
         self.feeding: list[tuple[int, bytes]] = []  # sent by wait() once a period too (start-up)
+        # sent by wait() right after each period's cycle frames (the safe stop, where a SYNC
+        # opens the window in which the drive takes a PDO)
+        self.after_cycle: list[tuple[int, bytes]] = []
         self._dt = dt
         self.others: dict[int, int] = {}  # bits of frames of no axis's, by id, since the last position
         self.bitrate = bitrate  # of the bus, for what share of it a flood took
@@ -243,10 +246,25 @@ class ControlLoop:
             timeout = min(timeout, (self._next_cycle - now) * 1e-9)
         return self.receive(max(0.0, timeout))
 
+    def _window(self, after_ns: int) -> None:
+        """This tick's commands went out ``after_ns`` after the SYNC: after the drive's
+        window, the drive discards them and holds older ones; within its first half, they
+        surely came in time (the SYNC and the commands both cross the bus to the drive)."""
+        window = self.cycle_window * self.dt_ns
+        if after_ns > window:
+            self.late_for_window += 1
+        surely = after_ns <= 0.5 * window
+        tick = self.stats.ticks
+        for axis in self.axes:
+            if axis.answered_in == tick:  # it answered in this tick
+                axis.since_in_window = 0 if surely else axis.since_in_window + 1
+
     def send_cycle(self) -> None:
         for arb, data in self.feeding:
             self.port.send(arb, data)
         self._send_cycle()
+        for arb, data in self.after_cycle:
+            self.port.send(arb, data)
         self.cycle_at = self.clock.ns()
         self._next_cycle = self.cycle_at + self.dt_ns
 
@@ -284,6 +302,7 @@ class ControlLoop:
         for axis in self.axes:
             if axis.awaiting_answer:
                 frames += axis.answer()
+                axis.answered_in = self.stats.ticks
             elif axis.profile.polls:  # a drive that sends only when asked is asked
                 frames += axis.profile.poll()
         ns = self.clock.ns
@@ -303,8 +322,8 @@ class ControlLoop:
                 if axis.command_unrecorded:
                     axis.keep()
         sent = ns()
-        if self.cycle_first and frames and sent - self.cycle_at > self.cycle_window * self.dt_ns:
-            self.late_for_window += 1
+        if self.cycle_first and frames:
+            self._window(sent - self.cycle_at)
         st = self.stats
         compute = encoded - (t_in if t_start is None else t_start)
         st.compute_ns.add(compute)

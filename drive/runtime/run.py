@@ -133,7 +133,9 @@ def configure_drives(loop: ControlLoop, settings: DriveSettings) -> None:
 
 
 def start_drives(loop: ControlLoop, settings: DriveSettings) -> None:
-    """Set the drives up (CiA 402 by SDO) and enable them; the run starts when each says so."""
+    """Hear the bus for another master, set the drives up (CiA 402 by SDO) and enable
+    them; the run starts when each says so."""
+    sequencer.listen(loop, settings.listen_s)
     configure_drives(loop, settings)
     sequencer.enable(loop, settings.enable_timeout_s, settings.clear_faults)
 
@@ -262,7 +264,10 @@ class Run:
         if kind is not None and self.error is None:
             self.reason = self.error = str(exc) if isinstance(exc, DriveError) else f"{kind.__name__}: {exc}"
         try:
-            self.stopped = stop_drives(self.loop)
+            if isinstance(exc, sequencer.AnotherMaster):  # the drive is the other master's: no stop of ours
+                self.stopped = sequencer.StopOutcome(True, False, sequencer.LEFT_ALONE)
+            else:
+                self.stopped = stop_drives(self.loop)
             if not self.stopped.delivered:
                 self.reason += f"; {self.stopped.text}"
             if self.recorder is not None:

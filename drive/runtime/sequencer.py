@@ -10,7 +10,7 @@ from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState
 from drive.runtime.axis import Axis
 from drive.runtime.loop import ControlLoop
-from drive.runtime.port import BusFault
+from drive.runtime.port import BusFault, ForeignSender
 
 CADENCE_SEEN = 8  # positions timed before the run, where they carry no sample count
 CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault
@@ -20,6 +20,31 @@ STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 def _send(loop: ControlLoop, frames: list[tuple[int, bytes]]) -> None:
     for arb, data in frames:
         loop.port.send(arb, data)
+
+
+class AnotherMaster(ForeignSender):
+    """Heard before this controller sent anything: it leaves the drive to that master."""
+
+
+#: what became of the zero torque where the run never began: nothing was sent
+LEFT_ALONE = "no zero torque sent: this controller sent nothing and left the drive to the other master"
+
+
+def listen(loop: ControlLoop, seconds: float) -> None:
+    """Before anything is sent: hear the bus for ``seconds``.  A frame on an id this
+    controller sends is another master's (a controller already running, a PLC), and
+    :class:`AnotherMaster` says so; what else comes is taken as at any time (a drive's
+    heartbeat, its state).  Two controllers started in the same instant both hear nothing
+    here, and then each stops at the other's first frame, as in a run."""
+    now = loop.clock.ns
+    deadline = now() + round(seconds * 1e9)
+    while (left := deadline - now()) > 0:
+        try:
+            loop.receive(left * 1e-9)
+        except ForeignSender as exc:
+            raise AnotherMaster(f"before it sent anything, {exc}: the run did not start") from None
+        except SafetyFault:  # the drive's own state (a fault from before): the start-up reads it again
+            pass
 
 
 def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> None:
@@ -160,16 +185,26 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
     loop.supervisor.running = False
     port = loop.port
     failures = port.counts.send_failures
+    frames = []
+    for axis in loop.axes:
+        frames += axis.profile.shutdown()
+        axis.state = None
     try:
-        for axis in loop.axes:
-            for arb, data in axis.profile.shutdown():
-                port.send(arb, data)
-            axis.state = None
         if loop.cycle:
-            loop.send_cycle()  # a SYNC-clocked drive takes the stop at once
+            # a SYNC-clocked drive takes a PDO that came in the window after a SYNC (0x1007)
+            # at the next SYNC, and discards one that came later: the stop goes out right
+            # after a SYNC, and after each one until the drives say they stopped (sent at a
+            # random moment, it came after the window, was discarded, and the drive faulted
+            # on its RPDO timeout)
+            loop.after_cycle = frames
+            loop.send_cycle()
+        else:
+            _send(loop, frames)
     except BusFault as exc:
+        loop.after_cycle = []
         return StopOutcome(False, False, f"zero torque not delivered: {exc}")
     if port.counts.send_failures > failures:
+        loop.after_cycle = []
         return StopOutcome(False, False, f"zero torque not delivered: {port.send_error}")
     now = loop.clock.ns
     deadline = now() + round(acknowledge_s * 1e9)
@@ -178,6 +213,7 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
         while not all(axis.state in done for axis in loop.axes) and now() < deadline:
             with contextlib.suppress(SafetyFault):
                 loop.wait(max(0.0, (deadline - now()) * 1e-9))
+        loop.after_cycle = []  # each said it stopped (or the time is up)
         # what the drive sends after its answer (to the stop's requests, queued behind older
         # states) goes in the log too, until it falls silent or the time is up
         while now() < deadline:
@@ -186,6 +222,8 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
                     break
     except BusFault as exc:
         return StopOutcome(True, False, f"zero torque sent, its acknowledgement not received: {exc}")
+    finally:
+        loop.after_cycle = []
     silent = [axis.name for axis in loop.axes if axis.state not in done]
     if silent:
         said = f"zero torque sent, not acknowledged within {acknowledge_s:g} s by {', '.join(silent)}"

@@ -316,6 +316,7 @@ class DriveSettings(SharedDriveSettings):
         "feedback_timeout_ticks": (1, 5000),
         "feedback_wait_s": (0.001, 60.0),
         "enable_timeout_s": (0.01, 60.0),
+        "listen_s": (0.0, 5.0),
         "max_speed": (0.001, 100000.0),
     }
 
@@ -340,6 +341,9 @@ class DriveSettings(SharedDriveSettings):
     feedback_wait_s: float | None = None
     e2e: E2ESettings = field(default_factory=E2ESettings)
     enable_timeout_s: float = 2.0
+    # before it sends anything, the bus is heard this long: a frame on an id this controller
+    # sends is another master's, and the run does not start (0: not heard)
+    listen_s: float = 0.05
     clear_faults: bool = False  # clear a fault the drive latched before this run, then enable
     max_speed: float = 200.0  # rad/s; a feedback step implying more is an encoder jump
     log: LogSettings = field(default_factory=LogSettings)

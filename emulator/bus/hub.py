@@ -61,7 +61,18 @@ def member_name(member: object) -> str:
 class _Sender:
     """One member's transmit queue, and what the report says of it."""
 
-    __slots__ = ("bits", "capacity", "frames", "gone", "max_wait_ns", "name", "origin", "queue", "refused")
+    __slots__ = (
+        "bits",
+        "capacity",
+        "frames",
+        "gone",
+        "leaving",
+        "max_wait_ns",
+        "name",
+        "origin",
+        "queue",
+        "refused",
+    )
 
     def __init__(self, origin: object, capacity: int) -> None:
         self.origin = origin
@@ -70,6 +81,7 @@ class _Sender:
         self.queue: deque[tuple[int, can.Message]] = deque()  # (queued, bus time ns; frame)
         self.bits = self.frames = self.refused = self.max_wait_ns = 0
         self.gone = False  # it left the bus: its head, still in the hub's heaps, is passed over
+        self.leaving = False  # it left with frames queued: they go out first, as a controller's do
 
 
 # a sender's head frame in one of the hub's heaps: (when it was queued or its id's key, a
@@ -119,14 +131,25 @@ class Hub:
             self._members = (*self._members, member)
 
     def leave(self, member: Member) -> None:
+        """``member`` hears no more frames; the frames it queued still go out, in their
+        turn, as a CAN controller sends what was written to it (a client that sends and
+        closes at once: its frame reaches the bus)."""
         with self._lock:
             self._members = tuple(m for m in self._members if m is not member)
-            sender = self._senders.pop(member, None)  # its frames never reach the wire
-            if sender is not None:
-                sender.gone = True
-                sender.queue.clear()
-                if sender.frames + sender.refused:
-                    self._gone[sender.name] = [sender.bits, sender.frames, sender.refused, sender.max_wait_ns]
+            sender = self._senders.get(member)
+            if sender is None:
+                return
+            if sender.queue:
+                sender.leaving = True
+            else:
+                self._retire(sender)
+
+    def _retire(self, sender: _Sender) -> None:
+        """Under the lock: ``sender`` is off the bus; the report keeps its figures."""
+        sender.gone = True
+        self._senders.pop(sender.origin, None)
+        if sender.frames + sender.refused:
+            self._gone[sender.name] = [sender.bits, sender.frames, sender.refused, sender.max_wait_ns]
 
     def _sender(self, origin: object) -> _Sender:
         sender = self._senders.get(origin)
@@ -190,6 +213,9 @@ class Hub:
                 sender.bits += bits
                 sender.frames += 1
                 sender.max_wait_ns = max(sender.max_wait_ns, start - queued)
+                if sender.leaving and not sender.queue:  # its last frame: now it is gone
+                    with self._lock:
+                        self._retire(sender)
                 origin = sender.origin
                 for member in self._members:
                     if member is not origin:
