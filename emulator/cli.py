@@ -230,6 +230,15 @@ def _run(args: argparse.Namespace) -> int:
         }
     )
     result.update(extra)
+    for node in results:
+        if node.get("max_late_ms", 0.0) * 1e-3 * settings.rate_hz >= settings.watchdog_samples:
+            print(
+                f"emulator: note: node {node.get('node_id', settings.node_id)} ran up to "
+                f"{node['max_late_ms']:g} ms behind its clock "
+                f"({node['late_samples']} samples more than a period late): this host held it up, as a "
+                "drive's own timer is not, and its watchdog counted those samples",
+                file=sys.stderr,
+            )
     print("emulator: " + json.dumps(result), flush=True)
     return 0
 

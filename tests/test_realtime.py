@@ -40,3 +40,46 @@ def test_sched_fifo_reaches_every_thread_and_is_given_back() -> None:
     finally:
         done.set()
         thread.join(30)
+
+
+class _StalledHost:
+    """Simulated time in which the host holds the process up for 150 ms at the drive's
+    100th sample, as a loaded machine does now and then."""
+
+    def __init__(self) -> None:
+        from drive.base.timesource import SimulatedTime
+
+        self.time = SimulatedTime()
+        self.ns, self.wall = self.time.ns, self.time.wall
+        self.calls = 0
+
+    def sleep(self, seconds: float) -> None:
+        self.time.sleep(seconds)
+
+    def sleep_until(self, deadline_ns: int) -> int:
+        self.calls += 1
+        if self.calls == 100:
+            self.time.advance(150_000_000)
+        return self.time.sleep_until(deadline_ns)
+
+
+def test_an_emulated_drive_held_up_by_its_host_says_how_far_behind_its_clock_it_ran() -> None:
+    """A real-time drive catches up at once on the samples its host held it up for (as a
+    drive's clock would have run on) and counts them: held 150 ms from the 99th sample on,
+    at 1 kHz, the 100th runs 149 ms late, and 148 samples run more than a period late."""
+    import can
+
+    from drive.protocol.codec import Codec
+    from drive.settings.emulator import EmulatorSettings
+    from emulator.drives.node import DriveNode
+
+    bus = can.Bus(interface="virtual", channel="held-up")
+    try:
+        settings = EmulatorSettings(mode="realtime", duration_s=0.5)
+        node = DriveNode(settings, bus, Codec(), clock=_StalledHost())
+        report = node.run()
+    finally:
+        bus.shutdown()
+    assert report["steps"] == 500
+    assert report["late_samples"] == 148
+    assert report["max_late_ms"] == pytest.approx(149.0, abs=1e-6)

@@ -56,6 +56,10 @@ class NodeStats:
     frames_sent: int = 0
     frames_refused: int = 0  # not sent: the bus's transmit queue was full
     max_applied_age: int = 0  # oldest command ever applied, in samples after the one it answers
+    # real time: samples run more than a period after their time, and the most, ns: the host
+    # held this process up, as no drive's own timer is, and the drive caught up at once
+    late_samples: int = 0
+    max_late_ns: int = 0
 
 
 def make_side(settings: EmulatorSettings, codec: Codec) -> DriveSide:
@@ -393,6 +397,8 @@ class DriveNode:
             "watchdog_faults": self.stats.watchdog_faults,
             "watchdog_zeroed": self.stats.watchdog_zeroed,
             "max_applied_age": self.stats.max_applied_age,
+            "late_samples": self.stats.late_samples,
+            "max_late_ms": round(self.stats.max_late_ns * 1e-6, 3),
             "frames_refused": self.stats.frames_refused,
             "last_refusal": self.last_refusal or None,
             "state": self.state,
@@ -450,7 +456,11 @@ class DriveNode:
                     if msg is not None:
                         self.handle(msg)
             self._stamp = wall + k * period * 1e-9
-            clock.sleep_until(start + k * period)
+            late = clock.sleep_until(start + k * period) - (start + k * period)
+            if late > period:
+                self.stats.late_samples += 1
+                if late > self.stats.max_late_ns:
+                    self.stats.max_late_ns = late
             while (msg := self.bus.recv(0.0)) is not None:
                 self.handle(msg)
             self.advance()
