@@ -182,6 +182,13 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
     """Zero torque, then disable, every axis; then log the drives' answers until each
     reports Disabled (or Fault), for at most ``acknowledge_s``.  Best effort: a dead bus
     cannot take them, and the outcome says so."""
+    try:
+        return _safe_stop(loop, acknowledge_s)
+    finally:
+        loop.after_cycle = []  # the stop's frames, repeated after each SYNC, are done with
+
+
+def _safe_stop(loop: ControlLoop, acknowledge_s: float) -> StopOutcome:
     loop.supervisor.running = False
     port = loop.port
     failures = port.counts.send_failures
@@ -201,10 +208,8 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
         else:
             _send(loop, frames)
     except BusFault as exc:
-        loop.after_cycle = []
         return StopOutcome(False, False, f"zero torque not delivered: {exc}")
     if port.counts.send_failures > failures:
-        loop.after_cycle = []
         return StopOutcome(False, False, f"zero torque not delivered: {port.send_error}")
     now = loop.clock.ns
     deadline = now() + round(acknowledge_s * 1e9)
@@ -222,8 +227,6 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
                     break
     except BusFault as exc:
         return StopOutcome(True, False, f"zero torque sent, its acknowledgement not received: {exc}")
-    finally:
-        loop.after_cycle = []
     silent = [axis.name for axis in loop.axes if axis.state not in done]
     if silent:
         said = f"zero torque sent, not acknowledged within {acknowledge_s:g} s by {', '.join(silent)}"
