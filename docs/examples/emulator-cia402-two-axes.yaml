@@ -30,7 +30,8 @@ axes:
     plant: coulomb
     inertia: 0.001
     coulomb: {viscous: 0.0005, coulomb: 0.03, vartheta: 100.0}
-    initial_position: -0.02     # 0.02 rad off the reference: 0.34 N m at these gains, unsaturated
+    initial_position: 0.98      # 0.02 rad short of the chirp's start, r(0) = 1 rad: 0.34 N m at
+                                # these gains, unsaturated (from 0, a 1 rad step saturates it)
     initial_velocity: 0.0
 realtime:
   fifo_priority: 40      # SCHED_FIFO where permitted (else a note), as the controller: the
