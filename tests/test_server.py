@@ -5,6 +5,7 @@ socket, a count), bounded so that a broken server fails the test instead of hang
 from __future__ import annotations
 
 import re
+import selectors
 import socket
 import struct
 import threading
@@ -190,6 +191,38 @@ def test_a_client_that_does_not_finish_its_handshake_is_closed(
     said = read_until_closed(sock)
     sock.close()
     assert said.startswith(b"< ok >< error no handshake within 0.5 s >")
+
+
+def test_the_servers_wait_for_the_wire_keeps_microseconds(
+    served: tuple[Hub, SocketcandServer, Recorder],
+) -> None:
+    """The server's thread waits for the wire to free for the next frame, a frame's bits
+    (0.1 ms at 1 Mbit/s).  The default selector, epoll, rounds a timeout up to whole
+    milliseconds: every frame queued behind another reached the clients a millisecond late
+    (the second of two CiA 402 drives' answers to a SYNC came 1.4 ms after it, and their
+    commands missed the 1.6 ms sync window in 5 to 20 % of the periods).  No wait of the
+    server's kind of selector for 0.2 ms may take a millisecond every time; epoll's always
+    does."""
+    _, server, _ = served
+    kind = type(server.selector)
+    shortest = shortest_wait(kind, 20)
+    assert shortest < 0.95e-3, (
+        f"{kind.__name__}: the shortest of 20 waits of 0.2 ms took {shortest * 1e3:.2f} ms"
+    )
+    assert shortest_wait(selectors.EpollSelector, 1) >= 0.95e-3  # the test tells the two apart
+
+
+def shortest_wait(kind: type[selectors.BaseSelector], tries: int) -> float:
+    """The shortest of ``tries`` waits of 0.2 ms on a ``kind`` selector with nothing to read."""
+    a, b = socket.socketpair()
+    with a, b, kind() as selector:
+        selector.register(a, selectors.EVENT_READ)
+        waits = []
+        for _ in range(tries):
+            start = time.perf_counter()
+            assert selector.select(0.0002) == []  # nothing to read: the whole timeout
+            waits.append(time.perf_counter() - start)
+    return min(waits)
 
 
 def test_a_client_that_does_not_read_is_dropped_and_the_others_get_every_frame(

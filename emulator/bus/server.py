@@ -371,7 +371,12 @@ class SocketcandServer:
         self.listener.setblocking(False)
         self.host = host
         self.port = int(self.listener.getsockname()[1])
-        self.selector = selectors.DefaultSelector()
+        # select(2), not the default epoll: the loop waits for the wire to free for the next
+        # frame, a frame's bits (0.1 ms at 1 Mbit/s), and epoll rounds a timeout up to whole
+        # milliseconds, which held each frame queued behind another a millisecond (the
+        # second of two drives' answers to a SYNC read 1.4 ms after it); select keeps
+        # microseconds, and the server has a few sockets (max_clients)
+        self.selector: selectors.BaseSelector = selectors.SelectSelector()
         self.selector.register(self.listener, selectors.EVENT_READ, None)
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
