@@ -124,7 +124,7 @@ class LocalClock:
         start = clock.ns()
         dt_ns = loop.dt_ns
         first = loop.cycle_first = bool(loop.cycle_window)
-        window_ns = round(loop.cycle_window * dt_ns)
+        window_ns = loop.window_ns
         k = 0
         while (ticks is None or k < ticks) and not loop.stop.is_set():
             deadline = start + k * dt_ns

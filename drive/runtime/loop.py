@@ -73,6 +73,7 @@ class ControlLoop:
         # within this share of it (LocalClock sets cycle_first); 0: commands, then the cycle
         windows = [a.profile.cycle_window for a in axes if a.profile.cycle_window]
         self.cycle_window = min(windows) if self.cycle and windows else 0.0
+        self.window_ns = round(self.cycle_window * self.dt_ns)  # that share of the period, ns
         self.cycle_first = False
         self.cycle_at = 0  # when send_cycle() last sent them (monotonic ns)
         self.late_for_window = 0  # ticks whose commands went out after that window
@@ -250,7 +251,7 @@ class ControlLoop:
         """This tick's commands went out ``after_ns`` after the SYNC: after the drive's
         window, the drive discards them and holds older ones; within its first half, they
         surely came in time (the SYNC and the commands both cross the bus to the drive)."""
-        window = self.cycle_window * self.dt_ns
+        window = self.window_ns
         if after_ns > window:
             self.late_for_window += 1
         surely = after_ns <= 0.5 * window
