@@ -29,6 +29,12 @@ from drive.runtime.traffic_log import check_log_path
 from drive.settings.controller import EMULATED_AXIS
 
 
+def _give_back(cpus: set[int] | None) -> None:
+    if cpus is not None:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
+
+
 class Emulator:
     """The emulator process; its stdout lines are collected by a thread."""
 
@@ -159,12 +165,19 @@ def run_demo(
         **({"feedback_wait_s": 5.0} if lockstep else {}),
         "log": {"file": str(run_dir / log_name), "foxglove": foxglove},
     }
+    cpus: set[int] | None = None
     if lockstep:
         # both processes on one CPU: each round trip then wakes no second, idle core
-        # (set before the emulator is spawned, which inherits it)
+        # (set before the emulator is spawned, which inherits it; given back after the run:
+        # a program that ran the demo, and what it starts next, would stay on one CPU)
         with contextlib.suppress(OSError, AttributeError):
-            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    emulator = Emulator(emulator_path, run_dir / "emulator.log")
+            cpus = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {min(cpus)})
+    try:
+        emulator = Emulator(emulator_path, run_dir / "emulator.log")
+    except BaseException:
+        _give_back(cpus)
+        raise
     try:
         url = emulator.wait_for("emulator: serving", timeout=20.0)
         # host, port and channel, as python-can takes them: can.Bus(**bus) and can.logger open it
@@ -174,6 +187,7 @@ def run_demo(
         summary = run_controller(str(controller_path), {}, {}, stop, progress=progress)
     finally:
         report = emulator.stop()
+        _give_back(cpus)
     summary.watchdog_faults = report.get("watchdog_faults")
     summary.emulator = report
     summary.run_dir = str(run_dir)

@@ -4,6 +4,7 @@ as the files' own comments say (one process each, joined through the emulator's 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -133,6 +134,9 @@ def test_a_demo_whose_plots_fail_still_gives_its_summary(
         raise ConfigError(f"{run_dir}: cannot read the log")
 
     monkeypatch.setattr(drive.tuning.report, "make_report", broken)
+    cpus = os.sched_getaffinity(0)
     summary = run_demo(0.2, True, "traffic.blf", tmp_path / "run", 3.0, threading.Event())
+    # the lockstep demo's one CPU is given back (the suite's later real-time runs had one core)
+    assert os.sched_getaffinity(0) == cpus
     assert summary.error is None and summary.ticks == 200
     assert summary.plots == f"no plots: ConfigError: {tmp_path / 'run'}: cannot read the log"

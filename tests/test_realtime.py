@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -40,6 +41,23 @@ def test_sched_fifo_reaches_every_thread_and_is_given_back() -> None:
     finally:
         done.set()
         thread.join(30)
+
+
+def test_the_cpu_timer_slack_and_memory_lock_are_given_back() -> None:
+    """A program that ran a loop pinned to one CPU stayed pinned after it, and so did every
+    process it started: the suite's later real-time subprocesses ran on one core."""
+    from drive.base.realtime import PR_GET_TIMERSLACK, _libc
+
+    before = os.sched_getaffinity(0), _libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    cpu = min(before[0])
+    with RealtimeSetup(gc_freeze=False, cpu=cpu, timer_slack_ns=1000, lock_memory=True) as rt:
+        if rt.notes:
+            pytest.skip(f"not permitted here: {rt.notes[0]}")
+        assert os.sched_getaffinity(0) == {cpu}
+        assert _libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) == 1000
+        assert "VmLck:\t       0 kB" not in Path("/proc/self/status").read_text()
+    assert (os.sched_getaffinity(0), _libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)) == before
+    assert "VmLck:\t       0 kB" in Path("/proc/self/status").read_text()
 
 
 class _StalledHost:

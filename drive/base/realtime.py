@@ -8,7 +8,7 @@ import ctypes.util
 import gc
 import os
 
-PR_SET_TIMERSLACK = 29  # prctl(2)
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30  # prctl(2)
 MCL_CURRENT, MCL_FUTURE = 1, 2  # mlockall(2)
 
 
@@ -44,6 +44,12 @@ class RealtimeSetup:
         self.notes: list[str] = []
         self._gc_was_enabled = gc.isenabled()
         self._policies: dict[int, tuple[int, os.sched_param]] = {}  # each thread's, before
+        # what else is given back on exit: a program that runs a loop (drive.Loop) and goes
+        # on, and every process it starts after, would otherwise stay on one CPU (a test
+        # suite's later subprocesses ran two cores' work on one, and missed their deadlines)
+        self._affinity: set[int] | None = None
+        self._slack: int | None = None
+        self._locked = False
 
     def __enter__(self) -> RealtimeSetup:
         if self.gc_freeze:
@@ -63,13 +69,22 @@ class RealtimeSetup:
                 self.notes.append(f"SCHED_FIFO not granted ({exc}); running with the default policy")
         if self.cpu is not None:
             try:
+                cpus = os.sched_getaffinity(0)
                 os.sched_setaffinity(0, {self.cpu})
+                self._affinity = cpus
             except (OSError, AttributeError) as exc:
                 self.notes.append(f"CPU affinity {self.cpu} not set ({exc})")
-        if self.timer_slack_ns is not None and _libc().prctl(PR_SET_TIMERSLACK, self.timer_slack_ns, 0, 0, 0):
-            self.notes.append(f"timer slack not set ({os.strerror(ctypes.get_errno())})")
-        if self.lock_memory and _libc().mlockall(MCL_CURRENT | MCL_FUTURE):
-            self.notes.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+        if self.timer_slack_ns is not None:
+            was_slack = _libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+            if _libc().prctl(PR_SET_TIMERSLACK, self.timer_slack_ns, 0, 0, 0):
+                self.notes.append(f"timer slack not set ({os.strerror(ctypes.get_errno())})")
+            elif was_slack > 0:
+                self._slack = was_slack
+        if self.lock_memory:
+            if _libc().mlockall(MCL_CURRENT | MCL_FUTURE):
+                self.notes.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+            else:
+                self._locked = True
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -77,6 +92,16 @@ class RealtimeSetup:
             with contextlib.suppress(OSError):  # a thread that has ended since
                 os.sched_setscheduler(tid, policy, param)
         self._policies.clear()
+        if self._affinity is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, self._affinity)
+            self._affinity = None
+        if self._slack is not None:
+            _libc().prctl(PR_SET_TIMERSLACK, self._slack, 0, 0, 0)
+            self._slack = None
+        if self._locked:
+            _libc().munlockall()
+            self._locked = False
         if self.gc_freeze:
             gc.unfreeze()
             if self._gc_was_enabled:
