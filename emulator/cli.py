@@ -22,6 +22,7 @@ from drive.errors import DriveError
 from drive.settings.emulator import EmulatorSettings
 from drive.settings.loader import merged
 from drive.settings.options import add_set_argument, assignments, bounded, choices_of
+from emulator.bus.apart import DrivesApart, run_threads
 from emulator.drives.node import DriveNode
 from emulator.offline.simulate import Scenario, simulate
 
@@ -29,6 +30,7 @@ if TYPE_CHECKING:
     import threading
 
     from drive.protocol.codec import Codec
+    from emulator.bus.hub import Hub
 
 
 def _ref_param(text: str) -> tuple[str, float]:
@@ -243,36 +245,10 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _say_nodes(settings: EmulatorSettings, nodes: list[DriveNode]) -> None:
-    for n in nodes:
-        s = n.settings
+def _say_nodes(settings: EmulatorSettings, per_axis: list[EmulatorSettings]) -> None:
+    for s in per_axis:
         where = f"node {s.node_id}, " if settings.axes else ""
         print(f"emulator: {where}{s.plant} plant, {s.mode}, {s.rate_hz:g} Hz", flush=True)
-
-
-def _run_threads(nodes: list[DriveNode], stop: threading.Event) -> list[dict[str, Any]]:
-    """Each node on a thread of its own; one node's end (its duration) ends them all.  This
-    thread, the one signals interrupt, only waits for the end: a node blocked in a queue's
-    timed get on it was seen to miss a SIGTERM's wake-up (CPython's SimpleQueue.get,
-    interrupted, waited on past its timeout)."""
-    import threading
-
-    results: list[dict[str, Any]] = [{} for _ in nodes]
-
-    def run_node(i: int) -> None:
-        try:
-            results[i] = nodes[i].run()
-        finally:
-            stop.set()
-
-    threads = [threading.Thread(target=run_node, args=(i,), daemon=True) for i in range(len(nodes))]
-    for t in threads:
-        t.start()
-    while not stop.wait(0.25):  # woken by a signal, a node's end or the parent's
-        pass
-    for t in threads:
-        t.join(timeout=5)
-    return results
 
 
 def _run_on_bus(
@@ -292,8 +268,8 @@ def _run_on_bus(
         for _ in per_axis:
             buses.append(open_bus(config))
         nodes = [DriveNode(s, bus, codec, stop=stop) for s, bus in zip(per_axis, buses, strict=True)]
-        _say_nodes(settings, nodes)
-        results = _run_threads(nodes, stop)
+        _say_nodes(settings, per_axis)
+        results = run_threads(nodes, stop)
     finally:
         for bus in buses:
             bus.shutdown()
@@ -303,8 +279,11 @@ def _run_on_bus(
 def _run_served(
     settings: EmulatorSettings, codec: Codec, stop: threading.Event
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The drives on the emulator's own bus, served to other processes over socketcand."""
-    from emulator.bus.hub import Hub, LockstepMember, NodePort
+    """The drives on the emulator's own bus, served to other processes over socketcand: in
+    real time in a process of their own (``serve.drive_process``), else on this one's threads
+    (in lockstep, answered on the server's thread)."""
+    from emulator.bus.hub import Hub
+    from emulator.bus.link import attach
     from emulator.bus.remote import RemoteClient
     from emulator.bus.server import Client, SocketcandServer
 
@@ -321,8 +300,55 @@ def _run_served(
         serve.handshake_s,
         client_class={"socketcand": Client, "remote": RemoteClient}[serve.protocol],
     )
-    nodes: list[DriveNode] = []
-    for s in settings.per_axis():
+    per_axis = settings.per_axis()
+    apart = serve.drive_process and settings.mode == "realtime"
+    nodes = [] if apart else _nodes_on_hub(per_axis, hub, codec, stop)
+    links = [attach(server, f"drive {s.node_id}") for s in per_axis] if apart else []
+    if serve.allow_remote:
+        print(
+            f"emulator: warning: serving on {serve.host}: any host that reaches it can command "
+            "torque on this bus, unauthenticated",
+            file=sys.stderr,
+        )
+    server.start()
+    drives: DrivesApart | None = None
+    try:
+        if apart:
+            drives = DrivesApart(per_axis, links, stop)
+            drives.wait_ready()
+        print(f"emulator: serving {server.url}", flush=True)
+        _say_nodes(settings, per_axis)
+        if drives is not None:
+            while not stop.wait(0.25):  # woken by a signal, the parent's end or the drives'
+                pass
+            results = drives.finish()
+        elif all(n.lockstep for n in nodes):
+            while not stop.wait(0.25):  # woken by a signal, the parent's end or the duration
+                pass
+            results = [n.report() for n in nodes]
+        else:
+            results = run_threads(nodes, stop)
+    finally:
+        if drives is not None:
+            drives.finish()
+        server.close()
+        for n in nodes:
+            n.bus.shutdown()
+    return [{"node_id": s.node_id, **r} for s, r in zip(per_axis, results, strict=True)], {
+        "server": server.report(),
+        "bus": hub.report(),
+    }
+
+
+def _nodes_on_hub(
+    per_axis: list[EmulatorSettings], hub: Hub, codec: Codec, stop: threading.Event
+) -> list[DriveNode]:
+    """The drives in this process: in lockstep each answered on the server's thread, in real
+    time each paced by its own thread, reading a queue."""
+    from emulator.bus.hub import LockstepMember, NodePort
+
+    nodes = []
+    for s in per_axis:
         member = LockstepMember(hub, stop, f"drive {s.node_id}")
         node = DriveNode(s, member.port, codec, stop=stop)
         if node.lockstep:  # answered on the server's thread
@@ -331,30 +357,7 @@ def _run_served(
             member.port.shutdown()
             node.bus = NodePort(hub, f"drive {s.node_id}")
         nodes.append(node)
-    if serve.allow_remote:
-        print(
-            f"emulator: warning: serving on {serve.host}: any host that reaches it can command "
-            "torque on this bus, unauthenticated",
-            file=sys.stderr,
-        )
-    server.start()
-    try:
-        print(f"emulator: serving {server.url}", flush=True)
-        _say_nodes(settings, nodes)
-        if all(n.lockstep for n in nodes):
-            while not stop.wait(0.25):  # woken by a signal, the parent's end or the duration
-                pass
-            results = [n.report() for n in nodes]
-        else:
-            results = _run_threads(nodes, stop)
-    finally:
-        server.close()
-        for n in nodes:
-            n.bus.shutdown()
-    return [{"node_id": n.settings.node_id, **r} for n, r in zip(nodes, results, strict=True)], {
-        "server": server.report(),
-        "bus": hub.report(),
-    }
+    return nodes
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -53,6 +53,9 @@ class ServeSettings(Checked):
     protocol: Literal["socketcand", "remote"] = "socketcand"
     data_bitrate: int | None = None  # bit/s of a CAN FD bus's data phase; None: a classic bus
     tx_queue: int = 64  # frames a member (a drive, a client) may have waiting for the bus
+    # in real time, the drives run in a process of their own (emulator/bus/apart.py): no
+    # client's traffic takes their interpreter or CPU from them; false: on threads of this one
+    drive_process: bool = True
 
     def rules(self) -> None:
         """Loopback unless remote serving is asked for; a channel name the protocol can carry."""

@@ -163,6 +163,11 @@ class Hub:
         sender = self._senders.get(origin)
         return sender is None or len(sender.queue) < sender.capacity
 
+    def backlog(self, origin: object) -> int:
+        """Frames of ``origin``'s waiting for the wire."""
+        sender = self._senders.get(origin)
+        return 0 if sender is None else len(sender.queue)
+
     def send(self, msg: can.Message, origin: object) -> bool:
         """Queue ``msg`` for the wire (on the runner, send it if the wire is free); False
         if ``origin``'s transmit queue is full: the frame is refused and counted, and

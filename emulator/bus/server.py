@@ -50,6 +50,7 @@ from emulator.bus.hub import Hub
 MAX_MESSAGE = 128  # bytes from '<' to '>': the longest valid one is about 50
 MAX_FRAME_RATE = 20_000.0  # frames/s a client may send: above a 1 Mbit/s bus's ~17,000
 FRAME_BURST = 2_000.0  # frames a client may send at once before the rate applies
+TURN_S = 0.001  # a turn reads floods this long at most (see _serve)
 SERVE_EVERY_S = 0.0005  # reads at most this long before the bus and the clients are served
 FLOODER_FLUSH_S = 0.005  # how often a client whose transmit queue is full is sent its frames
 READ_SIZE = 8192  # bytes read from a client at once: about 270 frames, well under a ms of parsing
@@ -130,12 +131,14 @@ class Client:
     """
 
     SCHEME = "socketcand"  # the URL's scheme, as python-can's interface of the same name takes it
+    trusted = False  # a drive's link (attached, not accepted): not one of the clients counted
     format = staticmethod(format_frame)  # a frame as this protocol sends it
 
     def __init__(self, server: SocketcandServer, sock: socket.socket, name: str = "client") -> None:
         self.server = server
         self.sock = sock
         self.name = name  # how the bus's report names its frames
+        self.queue_bytes = server.queue_bytes  # queued for it beyond this, and it is dropped
         self.fileno = sock.fileno()
         self.state = Handshake.HELLO
         self.opened_at = self.raw_at = time.monotonic()
@@ -168,8 +171,8 @@ class Client:
             return
         self.pending.append(data)
         self.queued += len(data)
-        if self.queued - self.sent > self.server.queue_bytes:
-            self._drop(f"does not read: more than {self.server.queue_bytes} bytes queued")
+        if self.queued - self.sent > self.queue_bytes:
+            self._drop(f"does not read: more than {self.queue_bytes} bytes queued")
             return
         self.server.dirty()
 
@@ -361,6 +364,7 @@ class SocketcandServer:
         self.counts: Counter[str] = Counter()  # accepted, refused, dropped_slow, violations, reaped
         self.reasons: Counter[str] = Counter()  # why clients were closed by the server
         self.frames_in = 0
+        self.max_turn_s = 0.0  # the longest the thread took between two waits: what it adds to a frame
         try:
             family = socket.AF_INET6 if ":" in host else socket.AF_INET
             self.listener = socket.create_server((host, port), family=family, backlog=64)
@@ -382,7 +386,8 @@ class SocketcandServer:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
-        self.clients: dict[int, Client] = {}
+        self.clients: dict[int, Client] = {}  # and the drives' links (:meth:`attach`)
+        self.links = 0
         self._formatted_msg: can.Message | None = None  # the last frame delivered, and its text
         self._formatted = b""
         self._woken = threading.Event()  # a wake-up byte is on its way: no need for another
@@ -394,6 +399,14 @@ class SocketcandServer:
         """What ``drive`` takes as the channel of ``interface: socketcand``."""
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"{self.client_class.SCHEME}://{host}:{self.port}/{self.channel}"
+
+    def attach(self, link: Client) -> None:
+        """Serve a trusted member, a drive's link (:mod:`emulator.bus.link`), as a client
+        already on the bus; before :meth:`start`."""
+        self.clients[link.fileno] = link
+        self.links += 1
+        self.selector.register(link.sock, selectors.EVENT_READ, link)
+        self.hub.join(link)
 
     def start(self) -> SocketcandServer:
         self._thread.start()
@@ -415,8 +428,9 @@ class SocketcandServer:
         return {
             **{k: self.counts[k] for k in ("accepted", "refused", "dropped_slow", "violations", "reaped")},
             "frames_refused": self.counts["frames_refused"],  # a client's transmit queue full
-            "clients": len(self.clients),
+            "clients": len(self.clients) - self.links,
             "frames_from_clients": self.frames_in,
+            "max_turn_ms": round(self.max_turn_s * 1e3, 3),
             "closed_because": dict(self.reasons.most_common(8)),
         }
 
@@ -446,32 +460,47 @@ class SocketcandServer:
         hub.on_wait = self.dirty
         while not self._stop.is_set():
             due = hub.due_in()  # the bus's next frame, where this loop runs the bus
-            served = time.perf_counter()
-            for key, events in self.selector.select(timeout=0.1 if due is None else min(0.1, due)):
-                # many clients' reads at once (a flood's first writes): the bus and every
-                # client are served between them, so none waits for all of them
-                if time.perf_counter() - served > SERVE_EVERY_S:
-                    hub.advance()
-                    self._flush()
-                    served = time.perf_counter()
-                if key.data is None:
-                    self._accept()
-                elif key.data == "wake":
-                    with contextlib.suppress(BlockingIOError, OSError):
-                        while self._wake_r.recv(4096):
-                            pass
-                    # after draining: a writer that saw the flag still set queued its bytes
-                    # before this, so the flush below sends them; one that sees it clear wakes us
-                    self._woken.clear()
-                else:
-                    if events & selectors.EVENT_WRITE:
-                        key.data.writable = True
-                    if events & selectors.EVENT_READ:
-                        self._read(key.data)
-            hub.advance()
-            self._resume()
-            self._flush()
-            self._housekeeping()
+            self._turn(self.selector.select(timeout=0.1 if due is None else min(0.1, due)))
+
+    def _turn(self, ready: list[tuple[selectors.SelectorKey, int]]) -> None:
+        """What select said is ready: read, then the bus and the clients served."""
+        hub = self.hub
+        began = served = time.perf_counter()
+        # the drives' links and the clients with nothing waiting for the wire first, then
+        # the ones that flood it; once the turn has run TURN_S, a flooder is left for the
+        # next turn (select says it again), so that a frame of a drive's or of the
+        # controller's that comes meanwhile waits a turn of TURN_S, not every flood's read
+        ready.sort(key=self._urgency)
+        for key, events in ready:
+            # many clients' reads at once (a flood's first writes): the bus and every
+            # client are served between them, so none waits for all of them
+            if time.perf_counter() - served > SERVE_EVERY_S:
+                hub.advance()
+                self._flush()
+                served = time.perf_counter()
+            if key.data is None:
+                self._accept()
+            elif key.data == "wake":
+                with contextlib.suppress(BlockingIOError, OSError):
+                    while self._wake_r.recv(4096):
+                        pass
+                # after draining: a writer that saw the flag still set queued its bytes
+                # before this, so the flush below sends them; one that sees it clear wakes us
+                self._woken.clear()
+            else:
+                if events & selectors.EVENT_WRITE:
+                    key.data.writable = True
+                if events & selectors.EVENT_READ:
+                    if time.perf_counter() - began > TURN_S and hub.backlog(key.data):
+                        continue
+                    self._read(key.data)
+        hub.advance()
+        self._resume(began)
+        self._flush()
+        self._housekeeping()
+        turn = time.perf_counter() - began
+        if turn > self.max_turn_s:
+            self.max_turn_s = turn
 
     def _flush(self) -> None:
         """Every client's queued bytes, one send each; a socket that takes only part of
@@ -517,10 +546,19 @@ class SocketcandServer:
                 self.selector.register(client.sock, events, client)
         client.watched = events != 0
 
-    def _resume(self) -> None:
-        """Clients held back by a full transmit queue read on once it has room."""
-        for client in list(self.clients.values()):
-            if client.paused and self.hub.room(client):
+    def _urgency(self, ready: tuple[selectors.SelectorKey, int]) -> int:
+        """The order of a turn's reads: the server's own sockets, then by frames waiting."""
+        data = ready[0].data
+        return -1 if data is None or data == "wake" else self.hub.backlog(data)
+
+    def _resume(self, began: float) -> None:
+        """Clients held back by a full transmit queue read on once it has room, the least
+        behind first, while the turn (from ``began``) has time left."""
+        hub = self.hub
+        for client in sorted(self.clients.values(), key=hub.backlog):
+            if time.perf_counter() - began > TURN_S:
+                return
+            if client.paused and hub.room(client):
                 client.paused = False
                 try:
                     client.take(b"")
@@ -538,9 +576,9 @@ class SocketcandServer:
                 return
             except OSError:  # out of file descriptors, say: try again at the next wake-up
                 return
-            if len(self.clients) >= self.max_clients:
+            if len(self.clients) - self.links >= self.max_clients:
                 self._reap_gone()
-            if len(self.clients) >= self.max_clients:
+            if len(self.clients) - self.links >= self.max_clients:
                 self.counts["refused"] += 1
                 with contextlib.suppress(OSError):
                     sock.setblocking(False)
@@ -608,6 +646,7 @@ class SocketcandServer:
             return
         self.hub.leave(client)
         client.closed = True
+        self.links -= client.trusted
         client.pending.clear()
         client.outbuf.clear()
         if tell:
