@@ -188,7 +188,10 @@ def _run(args: argparse.Namespace) -> int:
 
     from drive.base.cliargs import bus_arguments
     from drive.base.realtime import RealtimeSetup
+    from drive.errors import ConfigError
     from drive.settings.emulator import load_emulator_settings
+    from drive.settings.yamlfile import load_yaml
+    from emulator.bus.several import bus_settings, run_several
 
     overrides: dict[str, object] = {}
     if args.mode:
@@ -196,8 +199,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration is not None:
         overrides["duration_s"] = args.duration
     overrides = merged(overrides, assignments(args.assignments))
-    settings = load_emulator_settings(args.config, overrides, bus_arguments(args))
-    codec = settings.codec
+    several = None
+    if args.config is not None and "buses" in (data := load_yaml(args.config)):
+        if bus_arguments(args):
+            raise ConfigError(f"{args.config}: buses: each names its own bus; -i/-c/-b are for one")
+        several = bus_settings(args.config, data, overrides)
+    else:
+        settings = load_emulator_settings(args.config, overrides, bus_arguments(args))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
@@ -213,6 +221,9 @@ def _run(args: argparse.Namespace) -> int:
             stop.set()
 
         threading.Thread(target=watch_parent, daemon=True).start()
+    if several is not None:  # a process per bus, each this command on one bus
+        return run_several(args.config, several, stop)
+    codec = settings.codec
     run = _run_served if settings.serve is not None else _run_on_bus
     # what is loaded now (DBC, dictionaries, plants) is never garbage: a full collection
     # that walked it would stop the drive for tens of ms; cycles made later are still freed

@@ -1,0 +1,118 @@
+"""``emulator run`` on several buses (``buses:``), a process per bus: each bus served and
+answered on its own, one bus named twice refused, one bus's end the end of all."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+import yaml
+
+
+def emulator(tmp_path: Path, settings: dict[str, object], *args: str) -> subprocess.Popen[str]:
+    config = tmp_path / "buses.yaml"
+    config.write_text(yaml.safe_dump(settings))
+    return subprocess.Popen(
+        [sys.executable, "-m", "emulator", "run", "--config", str(config), *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def served(channel: str, **more: object) -> dict[str, object]:
+    return {"serve": {"host": "127.0.0.1", "port": 0, "channel": channel}, **more}
+
+
+def test_each_bus_is_served_apart_and_answers_its_own_clients(tmp_path: Path) -> None:
+    settings = {
+        "mode": "realtime",
+        "buses": [served("front"), served("rear", profile="odrive", axes=[{"node_id": 1}, {"node_id": 2}])],
+    }
+    emu = emulator(tmp_path, settings, "--exit-with-parent")
+    assert emu.stdout is not None and emu.stdin is not None
+    try:
+        urls = []
+        while len(urls) < 2:
+            line = emu.stdout.readline()
+            assert line, f"the emulator ended: {emu.stderr.read() if emu.stderr else ''}"
+            if line.startswith("emulator: serving "):
+                urls.append(line.split()[-1])
+        heard = {}
+        for url in urls:
+            host, port = url.split("//")[1].split("/")[0].rsplit(":", 1)
+            channel = url.rsplit("/", 1)[1]
+            with can.Bus(interface="socketcand", channel=channel, host=host, port=int(port)) as bus:
+                ids = set()
+                while len(ids) < 2:  # the drives' own frames, on their own bus
+                    msg = bus.recv(5.0)
+                    assert msg is not None, f"nothing heard on {url}"
+                    ids.add(msg.arbitration_id)
+                heard[channel] = ids
+        emu.stdin.close()  # the parent's end: every bus ends
+        out = emu.stdout.read()
+        emu.wait(timeout=30)
+    finally:
+        emu.kill()
+    assert emu.returncode == 0
+    report = json.loads(out.strip().splitlines()[-1].removeprefix("emulator: "))
+    assert [b["index"] for b in report["buses"]] == [0, 1] and {b["exit"] for b in report["buses"]} == {0}
+    assert sorted(report["buses"][1]["axes"]) == ["node1", "node2"]  # two ODrives on the rear bus
+    # ODrive node 1 and 2 speak on 0x01x and 0x02x (CANSimple); the built-in drive does not
+    assert {i >> 5 for i in heard["rear"]} <= {1, 2} and not {i >> 5 for i in heard["front"]} & {1, 2}
+
+
+@pytest.mark.parametrize(
+    ("buses", "said"),
+    [
+        (
+            [
+                {"bus": {"interface": "virtual", "channel": "x"}},
+                {"bus": {"interface": "virtual", "channel": "x"}},
+            ],
+            "buses[1]: names bus virtual x, as buses[0] does: one bus twice",
+        ),
+        (
+            [served("a"), {"serve": {"host": "127.0.0.1", "port": 0}, "inertia": -1.0}],
+            "buses[1]",
+        ),
+        ([], "buses: expected a list of buses' settings"),
+    ],
+)
+def test_a_bus_named_twice_or_a_bad_entry_is_refused_in_one_line(
+    tmp_path: Path, buses: list[object], said: str
+) -> None:
+    emu = emulator(tmp_path, {"buses": buses})
+    out, err = emu.communicate(timeout=60)
+    assert emu.returncode == 2 and said in err and len(err.strip().splitlines()) == 1, err
+    assert "serving" not in out  # refused before any bus started
+
+
+def test_one_bus_that_cannot_start_ends_every_bus(tmp_path: Path) -> None:
+    """The rear bus's port is taken: it exits 2 at once (a setting that cannot be served),
+    and the front bus, which came up, is ended with it; the run's exit code is the failed
+    bus's."""
+    taken = socket.create_server(("127.0.0.1", 0))
+    try:
+        port = taken.getsockname()[1]
+        rear = {"serve": {"host": "127.0.0.1", "port": port, "channel": "rear"}}
+        emu = emulator(tmp_path, {"mode": "realtime", "buses": [served("front"), rear]})
+        out, err = emu.communicate(timeout=60)
+    finally:
+        taken.close()
+    assert emu.returncode == 2, err
+    assert f"port {port} on 127.0.0.1 is already in use" in err
+    report = json.loads(out.strip().splitlines()[-1].removeprefix("emulator: "))
+    assert [b["exit"] for b in report["buses"]] == [0, 2], report
+
+
+def test_the_command_lines_bus_is_refused_beside_buses(tmp_path: Path) -> None:
+    emu = emulator(tmp_path, {"buses": [served("a")]}, "-i", "virtual", "-c", "x")
+    _, err = emu.communicate(timeout=60)
+    assert emu.returncode == 2 and "buses: each names its own bus" in err, err
