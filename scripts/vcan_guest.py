@@ -1,4 +1,4 @@
-"""Run a command on a kernel CAN bus: a Debian kernel booted under qemu, with vcan0 up.
+"""Run a command on a kernel CAN bus: a Debian kernel booted under qemu, with vcan0 to vcan3 up.
 
 This machine's kernel has no vcan module; Debian's kernel (``linux-image-amd64``) has,
 and it boots under qemu in software emulation.  The guest is a busybox initramfs holding
@@ -60,9 +60,12 @@ poweroff -f
 # runs in the chroot, the host's own /bin/sh
 RUN = """set -u
 ip link set lo up
-# the CAN FD MTU (72): classic sockets still see classic frames, FD sockets FD ones too
-ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set up vcan0 \
-  || echo "vcan-guest: vcan0 did not come up"
+# the CAN FD MTU (72): classic sockets still see classic frames, FD sockets FD ones too;
+# four buses, as a quadruped's (vcan0 the tests' own, vcan1 to vcan3 for several buses)
+for n in 0 1 2 3; do
+  ip link add dev vcan$n type vcan && ip link set vcan$n mtu 72 && ip link set up vcan$n \
+    || echo "vcan-guest: vcan$n did not come up"
+done
 export TMPDIR=/dev/shm HOME={home} PATH={path} FRICTION_DRIVE_VCAN=required PYTHONDONTWRITEBYTECODE=1
 cd {cwd}
 {command}

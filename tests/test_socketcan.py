@@ -194,7 +194,7 @@ def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
-    ip("link", "add", "dev", "vcan1", "type", "vcan")  # down
+    ip("link", "add", "dev", "vcan4", "type", "vcan")  # down
     try:
         assert emulator.stdout is not None
         assert emulator.stdout.readline().startswith("emulator: lugre plant, lockstep")
@@ -206,13 +206,13 @@ def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:
         procs = {
             "run": subprocess.Popen([*run, "-i", "socketcan", "-c", CHANNEL, "--duration", "0.3"], **PIPES),
             "absent": subprocess.Popen([*run, "-i", "socketcan", "-c", "vcan9"], **PIPES),
-            "down": subprocess.Popen([*run, "-i", "socketcan", "-c", "vcan1"], **PIPES),
+            "down": subprocess.Popen([*run, "-i", "socketcan", "-c", "vcan4"], **PIPES),
         }
         done = {name: p.communicate(timeout=240) for name, p in procs.items()}
     finally:
         emulator.terminate()
         emulator.communicate(timeout=60)
-        ip("link", "delete", "vcan1")
+        ip("link", "delete", "vcan4")
     summary = json.loads(done["run"][0].strip().splitlines()[-1])
     assert procs["run"].returncode == 0, done["run"][1]
     assert summary["ticks"] == 300 and summary["error"] is None
@@ -224,12 +224,51 @@ def test_both_programs_on_vcan0_from_the_command_line(tmp_path: Path) -> None:
     )
     assert procs["down"].returncode == 2
     assert done["down"][1].strip() == (
-        "drive: error: CAN bus (interface socketcan, channel vcan1): vcan1 is down "
-        "(ip link set vcan1 up type can bitrate ...)"
+        "drive: error: CAN bus (interface socketcan, channel vcan4): vcan4 is down "
+        "(ip link set vcan4 up type can bitrate ...)"
     )
 
 
 PIPES: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+
+
+def test_the_emulator_plays_two_kernel_buses_and_a_controller_runs_on_each(tmp_path: Path) -> None:
+    """``emulator run`` with ``buses:`` on vcan1 and vcan2, a process per bus, in lockstep;
+    a ``drive run`` on each bus reaches its duration, and neither hears the other's drive."""
+    for n in (1, 2):
+        if not Path("/sys/class/net", f"vcan{n}").exists():
+            pytest.fail(f"no vcan{n}: scripts/vcan_guest.py brings up vcan0 to vcan3")
+    buses = tmp_path / "buses.yaml"
+    buses.write_text(
+        yaml.safe_dump(
+            {
+                "mode": "lockstep",
+                "buses": [{"bus": {"interface": "socketcan", "channel": f"vcan{n}"}} for n in (1, 2)],
+            }
+        )
+    )
+    emulator = subprocess.Popen([sys.executable, "-m", "emulator", "run", "--config", str(buses)], **PIPES)
+    try:
+        assert emulator.stdout is not None
+        said = [emulator.stdout.readline(), emulator.stdout.readline()]
+        assert all(s.startswith("emulator: bus ") and "lockstep" in s for s in said), said
+        config = tmp_path / "controller.yaml"
+        config.write_text(
+            yaml.safe_dump({"feedback_wait_s": 30.0, "controller": {"k1": 3.0, **EMULATED_MOTOR}})
+        )
+        run = [sys.executable, "-m", "drive", "run", "--config", str(config), "--json", "--duration", "0.2"]
+        procs = [subprocess.Popen([*run, "-i", "socketcan", "-c", f"vcan{n}"], **PIPES) for n in (1, 2)]
+        done = [p.communicate(timeout=240) for p in procs]
+    finally:
+        emulator.terminate()
+        out, _ = emulator.communicate(timeout=60)
+    for p, (stdout, stderr) in zip(procs, done, strict=True):
+        assert p.returncode == 0, stderr
+        summary = json.loads(stdout.strip().splitlines()[-1])
+        assert summary["ticks"] == 200 and summary["error"] is None
+    report = json.loads(out.strip().splitlines()[-1].removeprefix("emulator: "))
+    assert [b["index"] for b in report["buses"]] == [0, 1]
+    assert [b["commands"] for b in report["buses"]] == [201, 201], report  # each its own controller's
 
 
 def test_a_moteus_over_can_fd_on_vcan0_in_lockstep() -> None:
