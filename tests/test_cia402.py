@@ -759,6 +759,28 @@ def test_the_rpdos_answer_each_sync_within_the_drives_sync_window(
     assert side.late_rpdos <= 0.25 * summary.ticks, (side.late_rpdos, summary.ticks)
 
 
+def test_the_sync_window_is_counted_by_the_frames_receive_stamps(
+    virtual_buses: Callable[[str], can.BusABC],
+) -> None:
+    """A drive's CAN controller stamps a frame on receipt: the window 0x1007 is counted
+    from the SYNC's arrival to the RPDO's, not to when this process got round to it.  From
+    sample 300, each RPDO1 is stamped 0.9 ms after its SYNC (the window is 0.8 ms) while
+    it is handled at once: the drive drops them; counted by the time it handled them, it
+    took them."""
+    stamps: dict[str, float] = {}
+
+    def late_by_its_stamp(node: DriveNode, msg: can.Message) -> bool:
+        if msg.arbitration_id == 0x80:
+            stamps["sync"] = msg.timestamp
+        elif msg.arbitration_id == 0x200 + NODE and node.sample > 300 and "sync" in stamps:
+            msg.timestamp = stamps["sync"] + 0.0009
+        return False
+
+    summary, node = realtime_cia402(virtual_buses, "cia-stamps", late_by_its_stamp, 1000.0)
+    side: Any = node.side
+    assert side.late_rpdos > 100, (side.late_rpdos, node.sample, summary.error)
+
+
 def eds_adding(path: Path, index: int, text: str) -> Path:
     """The shipped EDS with object ``index`` added, its sections ``text``."""
     eds = p.CIA402_EDS.read_text()

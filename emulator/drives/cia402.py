@@ -112,6 +112,9 @@ class CiA402Side(DriveSide):
         self._mode_asked = (0, 0.0)  # the mode 0x6060 asked for, and when
         self.clipping = False  # the target beyond 0x6072 in the last RPDO
         self._last_sync: float | None = None  # when the last SYNC came, since NMT start
+        # its receive stamp, which the window is counted from, as a drive's CAN controller
+        # stamps a frame on receipt: not this process's time to handle it (0: unstamped)
+        self._sync_stamp = 0.0
         self._last_master: float | None = None  # when the controller's heartbeat last came
         self.late_rpdos = 0  # dropped: after the sync window 0x1007
         self.timed = False  # run in real time: the window is timed (lockstep has no time)
@@ -202,6 +205,14 @@ class CiA402Side(DriveSide):
             return Action(Act.DISABLE, 0.0, None)
         return Action(Act.OTHER, 0.0, None)
 
+    def _after_sync(self, msg: can.Message) -> float:
+        """Seconds from the last SYNC's arrival to ``msg``'s: by their receive stamps where
+        both have one, else by when this drive handled each."""
+        assert self._last_sync is not None
+        if msg.timestamp and self._sync_stamp:
+            return float(msg.timestamp - self._sync_stamp)
+        return self.now() - self._last_sync
+
     def action(self, msg: can.Message, sample: int) -> Action | None:
         arb = msg.arbitration_id
         name = self.db.names.get(arb)
@@ -212,6 +223,7 @@ class CiA402Side(DriveSide):
             self._heartbeat()
             if self.operational:
                 self._last_sync = self.now()
+                self._sync_stamp = msg.timestamp
             return Action(Act.SYNC, 0.0, None) if self.operational else None
         if name == "MasterHeartbeat" or arb == self._consumed_id():
             self._last_master = self.now()
@@ -219,7 +231,7 @@ class CiA402Side(DriveSide):
         if name != "RPDO1" or not self.operational or not self.rpdo.enabled:
             return None
         window = self._object(p.SYNC_WINDOW) if self.timed and self._has(p.SYNC_WINDOW) else 0
-        if window and self._last_sync is not None and self.now() - self._last_sync > window * 1e-6:
+        if window and self._last_sync is not None and self._after_sync(msg) > window * 1e-6:
             self.late_rpdos += 1  # CiA 301: a synchronous RPDO after the window is not taken
             return None
         needed = (self.rpdo.length + 7) // 8
