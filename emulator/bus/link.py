@@ -8,52 +8,28 @@ watchdog.  In another process the drive keeps its own interpreter, its own sched
 (SCHED_FIFO where granted) and its clock; the server only forwards its frames.
 
 Both ends are ours, so the link is trusted: no handshake, no rate limit, no text.  A
-record is the frame's stamp (the drive's sample time, which reaches the clients as a
-frame of the drive's would), its id, flags, length and data (up to 64 bytes, CAN FD).
+record is a frame in python-can-remote's binary form (:func:`emulator.bus.remote.binary`):
+its stamp (the drive's sample time, which reaches the clients as a frame of the drive's
+would), id, length, flags and data (up to 64 bytes, CAN FD).
 """
 
 from __future__ import annotations
 
 import select
 import socket
-import struct
 import threading
 from collections import deque
 
 import can
 
 from emulator.bus.hub import DRIVE_TX_QUEUE
+from emulator.bus.remote import HEAD, binary, from_binary
 from emulator.bus.server import Client, Handshake, SocketcandServer
 
-RECORD = struct.Struct("<dIBB64s")  # stamp, id, flags, length, data
-_EXTENDED, _FD, _BRS, _ESI, _REMOTE = 1, 2, 4, 8, 16
 LINK_QUEUE_BYTES = 4 * 2**20  # seconds of a full bus's frames for a drive held up (its catch-up)
 
-
-def pack(msg: can.Message) -> bytes:
-    flags = (
-        (_EXTENDED if msg.is_extended_id else 0)
-        | (_FD if msg.is_fd else 0)
-        | (_BRS if msg.bitrate_switch else 0)
-        | (_ESI if msg.error_state_indicator else 0)
-        | (_REMOTE if msg.is_remote_frame else 0)
-    )
-    data = bytes(msg.data)
-    return RECORD.pack(msg.timestamp, msg.arbitration_id, flags, len(data), data)
-
-
-def unpack(record: bytes | memoryview, offset: int = 0) -> can.Message:
-    stamp, arb, flags, length, data = RECORD.unpack_from(record, offset)
-    return can.Message(
-        timestamp=stamp,
-        arbitration_id=arb,
-        is_extended_id=bool(flags & _EXTENDED),
-        is_fd=bool(flags & _FD),
-        bitrate_switch=bool(flags & _BRS),
-        error_state_indicator=bool(flags & _ESI),
-        is_remote_frame=bool(flags & _REMOTE),
-        data=data[:length],
-    )
+pack = binary  # a record: python-can-remote's binary frame (its HEAD, then the data)
+unpack = from_binary
 
 
 class Records:
@@ -65,11 +41,14 @@ class Records:
 
     def feed(self, data: bytes) -> None:
         buf = self._buf + data if self._buf else data
-        size = RECORD.size
-        whole = len(buf) - len(buf) % size
-        for offset in range(0, whole, size):
-            self.frames.append(unpack(buf, offset))
-        self._buf = buf[whole:]
+        pos, n, head = 0, len(buf), HEAD.size
+        while n - pos >= head:
+            end = pos + head + buf[pos + 12]  # its length, the HEAD's byte after the id
+            if end > n:
+                break
+            self.frames.append(from_binary(buf, pos))
+            pos = end
+        self._buf = buf[pos:]
 
 
 class DriveLink(Client):

@@ -50,16 +50,39 @@ def frame(opcode: int, payload: bytes) -> bytes:
     return head + payload
 
 
-def remote_frame(msg: can.Message) -> bytes:
-    """``msg`` as every client is sent it: one binary message."""
+def binary(msg: can.Message) -> bytes:
+    """``msg`` in python-can-remote's binary form (after its type byte): :data:`HEAD`, then
+    as many data bytes as its length says (so a stream of them needs no other framing)."""
     flags = (
         (EXTENDED if msg.is_extended_id else 0)
+        | (REMOTE if msg.is_remote_frame else 0)
         | (FD if msg.is_fd else 0)
         | (BRS if msg.bitrate_switch else 0)
         | (ESI if msg.error_state_indicator else 0)
     )
     data = bytes(msg.data)
-    return frame(BINARY, b"\x01" + HEAD.pack(msg.timestamp, msg.arbitration_id, len(data), flags) + data)
+    return HEAD.pack(msg.timestamp, msg.arbitration_id, len(data), flags) + data
+
+
+def from_binary(buf: bytes, offset: int = 0) -> can.Message:
+    """The frame :func:`binary` wrote at ``offset`` of ``buf`` (trusted: no check)."""
+    stamp, arb, length, flags = HEAD.unpack_from(buf, offset)
+    start = offset + HEAD.size
+    return can.Message(
+        timestamp=stamp,
+        arbitration_id=arb,
+        is_extended_id=bool(flags & EXTENDED),
+        is_remote_frame=bool(flags & REMOTE),
+        is_fd=bool(flags & FD),
+        bitrate_switch=bool(flags & BRS),
+        error_state_indicator=bool(flags & ESI),
+        data=buf[start : start + length],
+    )
+
+
+def remote_frame(msg: can.Message) -> bytes:
+    """``msg`` as every client is sent it: one binary message."""
+    return frame(BINARY, b"\x01" + binary(msg))
 
 
 def accept_key(key: str) -> str:
