@@ -77,7 +77,8 @@ class Loop:
         self.settings = s = s.in_lockstep() if is_lockstep(bus) else s
         s.require_stated(is_emulated(bus))
         self.axes: list[Axis] = make_axes(s)
-        traffic = TrafficLog(log, fd=any(a.profile.fd for a in self.axes)) if log is not None else None
+        fd = any(a.profile.fd for a in self.axes)
+        traffic = TrafficLog(log, fd=fd, lockstep=is_lockstep(bus)) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
         address = foxglove or s.log.foxglove
         live = (

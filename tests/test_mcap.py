@@ -141,3 +141,69 @@ def test_tune_reads_an_mcap_log_as_it_reads_the_same_frames_in_blf(tmp_path: Pat
 
 def _not_json(word: str) -> None:
     raise ValueError(f"{word} in a message: not JSON")
+
+
+def test_a_lockstep_run_longer_than_the_ring_keeps_every_row_though_its_publisher_sleeps(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Run faster than real time, the loop outran the channels' thread and overwrote rows it
+    had not taken (one in six over a 30 s soak); in lockstep, with no deadline, the tick
+    lets it catch up instead.  Here its thread never wakes in the run (a period of an hour):
+    5000 ticks through a ring of 4096 rows, every one in the file."""
+    from drive.runtime import publish
+
+    monkeypatch.setattr(publish, "PUBLISH_S", 3600.0)
+    monkeypatch.setattr(publish.Publisher.__init__, "__defaults__", (3600.0,))
+    log = tmp_path / "run.mcap"
+    summary = lockstep_loop({"plant": "coulomb"}, {}, 5.0, log)
+    ticks = [t["tick"] for t in _messages(log)["/loop"]]
+    assert summary.ticks == 5000 and ticks == list(range(1, 5001))
+
+
+class _Held(can.Listener):
+    """A writer held up on its first frame until ``held`` is set."""
+
+    def __init__(self, inner: can.Listener) -> None:
+        import threading
+
+        self.inner, self.held = inner, threading.Event()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.held.wait(30)
+        self.inner.on_message_received(msg)
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_in_lockstep_the_loop_waits_for_a_traffic_log_a_backlog_behind_and_in_real_time_never(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, lockstep: bool
+) -> None:
+    """A writer held up on its first frame: in lockstep the caller stops once
+    LOCKSTEP_BACKLOG frames wait (its memory bounded: a 4-minute soak grew by 101 MiB
+    before), and goes on as the writer does; in real time it never waits."""
+    import threading
+    import time
+
+    from drive.runtime import traffic_log
+
+    monkeypatch.setattr(traffic_log, "LOCKSTEP_BACKLOG", 5)
+    log = traffic_log.TrafficLog(tmp_path / "run.blf", lockstep=lockstep)
+    held = _Held(log.writer)
+    log.writer = held
+    frames = [can.Message(arbitration_id=0x100 + i, timestamp=T0 + i) for i in range(8)]
+    sender = threading.Thread(target=lambda: [log(m) for m in frames])
+    sender.start()
+    if lockstep:  # the writer holds the first; five wait; the seventh call waits for room
+        deadline = time.monotonic() + 30
+        while log.count < 7 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert log.count == 7 and sender.is_alive() and log._queue.qsize() == 5
+    else:
+        sender.join(30)
+        assert not sender.is_alive() and log.count == 8
+    held.held.set()
+    sender.join(30)
+    log.close()
+    assert log.logged == 8

@@ -16,6 +16,10 @@ cia402:
   start_in_fault: false       # as after a power cycle with an error latched
   statusword_lag: 0           # SYNCs by which TPDO1's statusword lags the state
   refuse_cst: false           # takes 0x6060 = 10 but stays in its old mode
+  # SYNC periods with no SYNC before it faults (EMCY 0x8100). A real drive's is CANopenNode's
+  # 1.5 (the default); on a shared host running a test suite beside it, a 3 ms hold-up of
+  # the controller faulted node 2, so the example watches for 50 ms, half its watchdog
+  sync_watch_periods: 25
 # Two small servo axes, as the controller file states them: node 1 a 200 W servo with a
 # light load (4e-4 kg m^2, LuGre friction: 0.02 N m Coulomb, 0.03 N m stiction), node 2 a
 # 400 W servo with a heavier one (1e-3 kg m^2, 0.03 N m Coulomb, 5e-4 N m s/rad viscous).

@@ -99,7 +99,11 @@ def run_controller(
     fd = any(a.profile.fd for a in axes)
     live = open_live(settings.log.foxglove, axes, settings.dt, settings.log.foxglove_idle)
     try:
-        log = TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd) if settings.log.file else None
+        log = (
+            TrafficLog(settings.log.file, settings.log.max_bytes, fd=fd, lockstep=is_lockstep(interface))
+            if settings.log.file
+            else None
+        )
     except BaseException:
         if live is not None:
             live.close()

@@ -114,7 +114,8 @@ def commission(
     ``torque_limit``; write the settings to run it to ``out``, the traffic to ``log_path``.
     ``bus``: one already open (the caller shuts it down); else the settings' is opened."""
     settings = _settings(settings_path, overrides, torque_limit, window)
-    if is_lockstep(bus if bus is not None else {**settings.bus, **bus_overrides}.get("interface")):
+    lockstep = is_lockstep(bus if bus is not None else {**settings.bus, **bus_overrides}.get("interface"))
+    if lockstep:
         settings = settings.in_lockstep()
     result = Commissioned(log_file=str(log_path))
     profile = settings.make_profile(settings.node_id)
@@ -122,7 +123,7 @@ def commission(
     ctrl = Commissioner(settings, script, stop, profile.quantize)
     axis = Axis(profile, ctrl, settings.axis_name(settings.node_id), settings.feedback_timeout_ticks)
     bus_config = socketcan_config({**settings.bus, **bus_overrides}, [axis], own_ids(settings, [axis], None))
-    log = TrafficLog(log_path)
+    log = TrafficLog(log_path, lockstep=lockstep)
     opened = None
     try:
         opened = bus if bus is not None else open_bus(bus_config)

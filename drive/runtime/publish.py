@@ -63,6 +63,7 @@ class Publisher:
         self.published = 0  # messages given to the sinks
         self.error: str | None = None  # a sink that failed: the run goes on without the channels
         self._stop = threading.Event()
+        self._lock = threading.Lock()  # its thread's turns, and the tick's in lockstep (TickRing.reader)
         self._thread = threading.Thread(target=self._run, name="channels", daemon=True)
 
     def start(self) -> Publisher:
@@ -76,6 +77,10 @@ class Publisher:
 
     def publish(self) -> None:
         """What is waiting, to the sinks (the thread calls it; a test may too)."""
+        with self._lock:
+            self._publish()
+
+    def _publish(self) -> None:
         if self.error is not None:
             return
         try:

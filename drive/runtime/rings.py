@@ -154,6 +154,10 @@ class TickRing(Ring):
         self.faults = Faults(len(axes), block.take(faults_bytes(len(axes))))
         self._said: list[Any] = [None] * len(axes)  # the fault text each axis last had written
         self._written = 0
+        # in lockstep, the MCAP log's reader (its Publisher): the loop has no deadline, so
+        # the tick lets it catch up rather than overwrite rows it has not taken (run faster
+        # than real time, it lost one row in six); None: a reader that falls behind loses rows
+        self.reader: Any = None
 
     def add(self, loop: ControlLoop, t_in: int, compute: int, latency: int, late: int) -> None:
         """The tick's row (called at its end, after the commands went out)."""
@@ -168,8 +172,10 @@ class TickRing(Ring):
     def _row(
         self, t_in: int, tick: float, compute: int, latency: int, late: int, over: int, stalls: int
     ) -> None:
-        d = self.data
         n = self._written
+        if self.reader is not None and n - self.reader.seen >= self.rows - 2:
+            self.reader.publish()  # on the tick's thread: what it has not taken, taken now
+        d = self.data
         i = (n % self.rows) * self.width
         d[i] = t_in
         d[i + 1] = tick

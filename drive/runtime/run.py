@@ -223,7 +223,10 @@ class Run:
         ring = loop.ring
         specs = [AxisSpec.of(a) for a in self.axes]
         channels = Channels(specs, self.settings.dt, round(clock.wall() * 1e9) - clock.ns(), ring.faults.get)
-        return Publisher(ring, channels, [McapSink(log.current, channels.schemas())])
+        publisher = Publisher(ring, channels, [McapSink(log.current, channels.schemas())])
+        if log.lockstep and isinstance(ring, TickRing):  # no deadline: no row lost either
+            ring.reader = publisher
+        return publisher
 
     def _metadata(self, name: str, values: dict[str, object]) -> None:
         writer = self.log.current() if self.log is not None else None

@@ -77,6 +77,7 @@ def check_log_path(path: str | Path, fd: bool = False) -> Path:
 
 
 FLUSH_S = 0.05  # the writer's buffers go to the file at least this often
+LOCKSTEP_BACKLOG = 10_000  # frames queued for the writer before a lockstep loop waits (a few MiB)
 
 
 @dataclass(frozen=True)
@@ -91,9 +92,17 @@ class _Mark:
 
 class TrafficLog:
     def __init__(
-        self, path: str | Path, max_bytes: int = 0, clock: TimeSource = SYSTEM, fd: bool = False
+        self,
+        path: str | Path,
+        max_bytes: int = 0,
+        clock: TimeSource = SYSTEM,
+        fd: bool = False,
+        lockstep: bool = False,
     ) -> None:
-        """``fd``: the bus carries CAN FD frames, so the format must keep them."""
+        """``fd``: the bus carries CAN FD frames, so the format must keep them; ``lockstep``:
+        the loop has no deadline, so it waits for the writer once :data:`LOCKSTEP_BACKLOG`
+        frames wait (run faster than real time, it outran MCAP's writer, and the queue grew
+        by 34 MiB a minute of drive time); in real time the loop never waits for the log."""
         self.path = check_log_path(path, fd)
         self.clock = clock
         try:
@@ -118,11 +127,15 @@ class TrafficLog:
         self._written = 0  # frames the writer took without an error
         self._mark = _Mark(self.current(), None, 0, None)
         self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self.lockstep = lockstep
+        self._room = threading.Semaphore(LOCKSTEP_BACKLOG) if lockstep else None
         self._thread = threading.Thread(target=self._drain, name="traffic-log", daemon=True)
         self._thread.start()
 
     def __call__(self, msg: can.Message) -> None:
         self.count += 1
+        if self._room is not None:
+            self._room.acquire()  # lockstep: the writer is a backlog behind; wait for it
         self._queue.put(msg)
         if self.error is not None and not self._reported:
             self._reported = True
@@ -148,6 +161,8 @@ class TrafficLog:
                 continue
             if msg is _STOP:
                 return
+            if self._room is not None:
+                self._room.release()  # taken: written or not, it waits no more
             if self.error is not None:
                 continue
             before = self.current()
