@@ -19,7 +19,6 @@ import contextlib
 import dataclasses
 import json
 import os
-import pickle
 import signal
 import socket
 import subprocess
@@ -80,8 +79,10 @@ class DrivesApart:
         self._stdout: IO[bytes] = self.proc.stdout
         self._stop = stop
         self.results: list[dict[str, Any]] | None = None
-        # copies: not what each has cached (its codec, which is rebuilt there)
-        pickle.dump(([dataclasses.replace(s) for s in per_axis], fds), self._stdin)
+        # as plain data, checked again there: a compiled build's settings do not unpickle
+        # (mypyc's frozen classes), and what each has cached (its codec) is rebuilt there
+        said = {"axes": [dataclasses.asdict(s) for s in per_axis], "fds": fds}
+        self._stdin.write(json.dumps(said).encode() + b"\n")
         self._stdin.flush()
 
     def wait_ready(self) -> None:
@@ -122,12 +123,16 @@ class DrivesApart:
 def main() -> int:
     """The drives' process (the parent's :class:`DrivesApart` starts it)."""
     from drive.base.realtime import RealtimeSetup
+    from drive.settings.emulator import EmulatorSettings
+    from drive.settings.schema import from_mapping
     from emulator.bus.link import LinkBus
     from emulator.drives.node import DriveNode
 
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the parent's to act on
         signal.signal(sig, signal.SIG_IGN)
-    per_axis, fds = pickle.load(sys.stdin.buffer)
+    said = json.loads(sys.stdin.buffer.readline())
+    per_axis = [from_mapping(EmulatorSettings, m, "the drives' settings") for m in said["axes"]]
+    fds = said["fds"]
     stop = threading.Event()
     codec = per_axis[0].codec
     links = zip(per_axis, fds, strict=True)
