@@ -928,3 +928,43 @@ def test_a_report_after_late_ticks_may_be_of_the_last_command_that_came_in_time(
     assert axis.nearest_command(0.5, tol, among) == 0.5
     axis.since_in_window = 0  # then one surely in time: the drive holds that one
     assert axis.nearest_command(0.5, tol, among) == 0.2  # the nearest of the last three: not 0.5
+
+
+def test_after_more_late_ticks_than_it_remembers_a_report_is_not_judged() -> None:
+    """Late ticks for longer than the axis remembers commands: the drive may hold one it
+    forgot, so a report matching none is judged by none (it stopped a run on a loaded host
+    as "applied torque is not ours", taking the start-up's zero for the command held), and
+    one matching a remembered command still is."""
+    settings = load_settings(None, {"controller": {"k1": 3.0}})
+    profile = CiA402Profile(NODE, RATED, 16)
+    ctrl = AdaptiveController(settings.controller_config(profile.quantum), settings.make_reference())
+    axis = Axis(profile, ctrl, in_flight=4)
+    axis.observe(Position(0.1), 0)
+    axis.answer()
+    among, tol, band = profile.reports_among, 1e-6, 1.0
+    for _ in range(6):  # six commands, the last five late: the first one is forgotten
+        axis.keep()
+        axis.since_in_window += 1
+    held = ctrl.torque
+    assert axis.kept == 6 and len(axis.recent) == 4
+    assert axis.nearest_command(held + 0.9, tol, among, band) is None  # not the start-up's zero
+    assert axis.nearest_command(held, tol, among, band) == held
+    axis.since_in_window = 0  # one surely in time: the nearest of the last three again
+    assert axis.nearest_command(held + 0.9, tol, among, band) == held
+
+
+def test_late_from_the_start_the_zero_held_is_taken_only_where_it_is_the_nearest() -> None:
+    """No command surely in time since the start: the drive may still hold its start-up's
+    zero, or any command since; a report is of the nearest of them (a report of 1.95 N m
+    near a command of 2.0 was judged against the zero, and stopped a loaded run)."""
+    settings = load_settings(None, {"controller": {"k1": 3.0}})
+    profile = CiA402Profile(NODE, RATED, 16)
+    ctrl = AdaptiveController(settings.controller_config(profile.quantum), settings.make_reference())
+    axis = Axis(profile, ctrl)
+    among, tol, band = profile.reports_among, 1e-6, 1.0
+    for torque in (2.1, 1.9, 2.2, 2.0, 1.8):
+        axis.recent.append(torque)
+        axis.kept += 1
+        axis.since_in_window += 1
+    assert axis.nearest_command(1.95, tol, among, band) == 2.0
+    assert axis.nearest_command(0.3, tol, among, band) == 0.0

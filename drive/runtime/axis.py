@@ -77,6 +77,7 @@ class Axis:
         self.samples_lost = 0  # drive samples with no position (lost or refused frames)
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last
+        self.kept = 0  # commands sent in all (recent holds the last of them)
 
     def place(self, event: Position) -> int:
         """The drive sample of ``event``: its own, else the next one (a profile that cannot
@@ -120,6 +121,7 @@ class Axis:
         self.timeline.command(self.answered, torque)
         self.tracking.add(self.ctrl.tracking_error)
         self.recent.append(torque)
+        self.kept += 1
 
     def nearest_command(self, applied: float, tol: float, among: int = 0, band: float = 0.0) -> float | None:
         """Of the last commands (the last ``among``, where not 0), one within ``tol`` of
@@ -127,13 +129,14 @@ class Axis:
         a protocol does not say which command a report of the applied torque is about, it
         is about one of those in flight, or of one since the newest that surely came within
         the drive's window (:attr:`since_in_window`).  Before ``among`` commands went out, a
-        report of zero (within ``tol`` and twice the measurement's ``band``) is of the one
-        before the first: the zero the drive held since its start-up."""
+        report of zero (within ``tol`` and twice the measurement's ``band``) may be of the one
+        before the first, the zero the drive held since its start-up: the nearest.  None where the drive
+        may hold a command older than those remembered: no report can be judged then."""
+        recent = self.recent
+        n = len(recent)
         if 0 < among <= self.since_in_window:
             among = self.since_in_window + 1
         best = None
-        recent = self.recent
-        n = len(recent)
         oldest = n - among if 0 < among < n else 0
         for i in range(n - 1, oldest - 1, -1):  # by index: no iterator made a report (compiled)
             torque = recent[i]
@@ -141,8 +144,12 @@ class Axis:
                 return torque
             if best is None or abs(torque - applied) < abs(best - applied):
                 best = torque
-        if n < (among or recent.maxlen or 0) and abs(applied) <= tol + 2.0 * band:
+        # the zero is one more command the drive may hold: taken where it is the nearest
+        zero_held = self.kept < (among or recent.maxlen or 0) and abs(applied) <= tol + 2.0 * band
+        if zero_held and (best is None or abs(applied) <= abs(best - applied)):
             return 0.0
+        if among > n and self.kept > n:  # late ticks for longer than recent remembers
+            return None
         return best
 
     def summary(self) -> AxisSummary:

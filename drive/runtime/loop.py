@@ -263,10 +263,12 @@ class ControlLoop:
     def send_cycle(self) -> None:
         for arb, data in self.feeding:
             self.port.send(arb, data)
+        # before the SYNC goes out, not after: a thread switched away between the two would
+        # date it late, and a command later than the drive's window would pass for one in it
+        self.cycle_at = self.clock.ns()
         self._send_cycle()
         for arb, data in self.after_cycle:
             self.port.send(arb, data)
-        self.cycle_at = self.clock.ns()
         self._next_cycle = self.cycle_at + self.dt_ns
 
     def _send_cycle(self) -> None:
