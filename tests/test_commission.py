@@ -69,6 +69,68 @@ def test_the_inertia_within_5_percent_and_coulomb_within_20_on_every_plant(
         assert found.load == pytest.approx(0.3, rel=0.2), found
 
 
+@pytest.mark.parametrize("plant", ["coulomb", "lugre"])
+@pytest.mark.parametrize(("name", "mechanics"), ADDED)
+def test_gravity_and_cogging_are_found_where_the_axis_has_them_and_nowhere_else(
+    plant: str, name: str, mechanics: dict[str, Any]
+) -> None:
+    """From the same record as the inertia: the torques of the position, each kept only
+    where it stands out of the fit's errors; with them, the friction is refitted right."""
+    from drive.core.identify_terms import find_terms
+
+    x, u = offline(plant, 1.0, 10.0, **mechanics).record()
+    found = find_terms(x, u, 1e-3, Q, least=0.02)
+    assert found.fit.inertia == pytest.approx(1.0, rel=0.05)
+    if plant == "coulomb":
+        assert found.fit.coulomb == pytest.approx(1.0, rel=0.1), found
+    # this excitation travels half a radian: half a period of a 6-period cogging, which no
+    # fit can tell from gravity, so N is not claimed; a term found is held to the torque of
+    # the position over the positions the axis took (one left out is the run's to estimate)
+    assert found.cogging_periods == 0
+    if found.gravity is None:
+        return
+    seen = np.linspace(np.nanmin(x), np.nanmax(x), 50)
+    truth = mechanics.get("load_torque", 0.0) + mechanics.get("gravity_torque", 0.0) * np.sin(seen)
+    truth += mechanics.get("cogging_torque", 0.0) * np.sin(mechanics.get("cogging_periods", 0) * seen)
+    a, b = found.gravity or (0.0, 0.0)
+    said = found.fit.load + a * np.sin(seen) + b * np.cos(seen)
+    assert "gravity_torque" in mechanics or "cogging_torque" in mechanics, found  # none invented
+    off = np.max(np.abs(said - truth))
+    if "cogging_torque" in mechanics:  # taken for gravity: nearer the truth than no term, no more
+        assert off < 0.7 * np.max(np.abs(truth - np.mean(truth))), (found, off)
+    else:
+        assert off < 0.03, (found, off)
+
+
+def test_a_gimbal_motors_cogging_and_an_arms_gravity_are_written_started_where_measured() -> None:
+    """The axes of the real-axes benchmark that commissioning could not measure: a gimbal
+    motor whose brake ended as it turned back at metres a second (it left its room), and
+    an arm, whose gravity the fit took for negative Coulomb friction."""
+    from dataclasses import replace
+
+    from drive.core.identify_terms import find_terms
+    from drive.runtime.commission import commissioned_settings
+    from drive.settings.controller import load_settings
+    from scripts.real_axes_bench import AXES as BENCH
+
+    settings = load_settings(None, {})
+    for name, terms in (("gimbal", "cogging1_sin"), ("arm", "gravity_sin")):
+        axis = BENCH[name]
+        model = replace(axis.model, initial_position=0.0)
+        x, u = commission_offline(model, Plan(axis.torque_limit, (-1.0, 1.0), 1e-3, Q), BITS).record()
+        found = find_terms(x, u, 1e-3, Q, least=0.002 * axis.torque_limit)
+        j = found.fit.inertia
+        assert j == pytest.approx(axis.model.inertia, rel=0.02)
+        written = commissioned_settings(None, {}, {}, settings, found.fit, axis.torque_limit, (-1, 1), found)
+        said = written["controller"]["terms"]
+        truth = model.mechanics.cogging_torque or model.mechanics.gravity_torque
+        assert said["initial"][terms] * j == pytest.approx(truth, rel=0.03), said
+        assert said.get("cogging_periods", 0) == model.mechanics.cogging_periods
+        assert said.get("gravity", False) == bool(model.mechanics.gravity_torque)
+    friction = BENCH["arm"].model.lugre
+    assert found.fit.coulomb == pytest.approx(friction.fc, rel=0.1)  # was -0.013 without gravity
+
+
 @pytest.mark.parametrize(("inertia", "limit"), AXES)
 def test_a_reversed_encoder_is_found_and_nothing_is_identified(inertia: float, limit: float) -> None:
     script = offline("coulomb", inertia, limit, direction=-1)
@@ -252,5 +314,5 @@ def test_a_load_found_is_written_as_the_observers_load_term() -> None:
         ]
         return controller
 
-    assert written(0.01)["terms"] == {"load": True}
+    assert written(0.01)["terms"] == {"load": True, "initial": {"load": 100.0}}  # from there, per unit J
     assert "terms" not in written(0.001)

@@ -30,6 +30,8 @@ PROBE_LEVELS = (0.05, 0.1, 0.2, 0.4, 0.8)  # of the torque limit
 DOUBLET_LEVELS = (0.3, 0.6, 0.9)
 DOUBLET_REACH = (0.15, 0.3)  # of the room: a doublet's push and brake travel twice it
 PROBE_REACH = 0.05  # of the room
+HOLD_RAMP = 5.0  # the holding torque's ramp, torque limits a second
+HOLD_COUNTS = 3  # moved more counts than this from where it rested: it runs off
 MIN_COUNTS = 40  # the room, at least, in encoder counts
 MOVED_COUNTS = 10  # a probe that moved fewer counts did not move the axis
 
@@ -67,6 +69,9 @@ class Commissioning:
     def __init__(self, plan: Plan) -> None:
         self.plan = plan
         self.x = 0.0  # the latest position
+        self.before = 0.0  # the one before it
+        self.hold = 0.0  # N m: the torque that holds the axis at rest (a load's, gravity's)
+        self.starting = True  # the first rest: where the holding torque is found
         self.start: float | None = None
         self.room = 0.0
         self.direction: int | None = None  # +1: the encoder counts with the torque; -1: against
@@ -83,7 +88,7 @@ class Commissioning:
         where it differs from what was asked: a lost command, a rounding)."""
         if held is not None and self.torques:
             self.torques[-1] = held
-        self.x = position
+        self.before, self.x = self.x, position
         if self._script is None:
             self._begin(position)
         elif abs(position - self.x0) > 0.8 * self.room:
@@ -138,6 +143,7 @@ class Commissioning:
     def _run(self) -> Script:
         limit = self.plan.torque_limit
         yield from self._settle()
+        self.starting = False
         moved = False
         for level in PROBE_LEVELS:
             plus = yield from self._doublet(level * limit, PROBE_REACH * self.room)
@@ -179,31 +185,72 @@ class Commissioning:
         n = 0
         longest = round(self.plan.longest_push_s / dt)
         while abs(self.x - start) < reach and n < longest:
-            yield torque
+            yield self._held(torque)
             n += 1
         moved = self.x - start
         if abs(moved) >= MOVED_COUNTS * self.plan.count:  # it moves: brake it
-            far = self.x
-            idle = 0
-            for _ in range(4 * n):  # as long as the push, longer where a load pushes with it
-                gone = (self.x - far) * moved
-                if gone < -2.0 * self.plan.count:  # it turned back: braked enough
-                    break
-                idle = 0 if gone > 0 else idle + 1
-                if idle > max(10, n // 4):  # no further for a while: it stopped
-                    break
-                far = self.x if gone > 0 else far
-                yield -torque
+            yield from self._brake(torque, moved, n)
         yield from self._settle()
         return moved
 
+    def _brake(self, torque: float, moved: float, n: int) -> Script:
+        """``-torque`` until the axis stops: it turned back, or went no further for a while,
+        or (where a sample moves it several counts, so its speed is measured) this sample
+        stops it, at the share of the torque that does.  On a light axis one sample of
+        braking turns metres a second: one that brakes on until it turned back coasts off
+        (a gimbal motor left its room so)."""
+        h, count = self.plan.dt, self.plan.count
+        way = 1.0 if moved > 0 else -1.0
+        far = self.x
+        speed = None  # along the push, rad/s: the last sample's mean
+        slowing = 0.0  # how much one sample of braking takes off it
+        idle = 0
+        for _ in range(4 * n):  # as long as the push, longer where a load pushes with it
+            gone = (self.x - far) * way
+            if gone < -2.0 * count:  # it turned back: braked enough
+                return
+            idle = 0 if gone > 0 else idle + 1
+            if idle > max(10, n // 4):  # no further for a while: it stopped
+                return
+            far = self.x if gone > 0 else far
+            now = way * (self.x - self.before) / h
+            if speed is not None and speed > now:
+                slowing = speed - now
+            speed = now
+            if now * h > 4.0 * count and slowing and now < 1.5 * slowing:  # this sample stops it
+                yield self._held(-torque * max(0.0, now / slowing - 0.5))
+                return
+            yield self._held(-torque)
+
+    def _held(self, torque: float) -> float:
+        """``torque`` on top of the torque that holds the axis, within the limit."""
+        limit = self.plan.torque_limit
+        return min(limit, max(-limit, self.hold + torque))
+
     def _settle(self) -> Generator[float, None, None]:
-        """Zero torque until the position held within a count for 30 samples, or the time is up."""
+        """The holding torque until the position held within a count for 30 samples, or the
+        time is up.  It is zero, unless the axis runs off without torque (a load or gravity
+        beyond its friction: a screw standing up, an arm): then it is ramped against the
+        motion, by half as much after each turn, until the axis holds (its friction holds it
+        anywhere within a band)."""
         still = 0
         last = self.x
-        for _ in range(round(self.plan.settle_s / self.plan.dt)):
+        ramp = HOLD_RAMP * self.plan.torque_limit * self.plan.dt  # N m a sample
+        way = 0.0
+        longest = (4.0 if self.starting else 1.0) * self.plan.settle_s
+        for _ in range(round(longest / self.plan.dt)):
             if still >= 30:
                 return
-            yield 0.0
-            still = still + 1 if abs(self.x - last) <= self.plan.count else 0
+            yield self._held(0.0)
+            off = self.x - last
+            if abs(off) <= HOLD_COUNTS * self.plan.count:
+                still += 1
+                continue
+            moving = 1.0 if off > 0 else -1.0
+            if self.starting:  # it runs off: hold it
+                if way and moving != way:  # past the torque that holds it: back, more finely
+                    ramp *= 0.5
+                way = moving
+                self.hold = self._held(-moving * ramp)
+            still = 0
             last = self.x

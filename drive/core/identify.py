@@ -17,6 +17,7 @@ the data cannot tell apart is refused (:class:`NotIdentifiable`), never guessed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,9 @@ class Identified:
         condition: Condition number of the scaled regressors.
         windows: How many windows the fit used.
         peak_speed: The largest speed the excitation reached, rad/s.
+        terms: The position terms' torques asked for (``psi``'s columns), N m.
+        terms_error: Their standard errors, N m.
+        box: The box's half-width kept, samples (of :data:`BOXES`).
     """
 
     inertia: float
@@ -60,6 +64,10 @@ class Identified:
     condition: float
     windows: int
     peak_speed: float
+    terms: tuple[float, ...] = ()
+    terms_error: tuple[float, ...] = ()
+    box: int = 0  # the half-width of the box fitted, samples
+    terms_load_correlation: tuple[float, ...] = ()  # of each term's figure with the load's
 
 
 BOXES = (2, 3, 5, 8, 12, 20, 30)  # half-widths tried; the window spans four of them
@@ -67,18 +75,29 @@ BOXES = (2, 3, 5, 8, 12, 20, 30)  # half-widths tried; the window spans four of 
 
 @dataclass(frozen=True)
 class _Fit:
-    estimate: Array  # J, b, Fc, L
+    estimate: Array  # J, b, Fc, L, then the position terms'
     error: Array  # their standard errors
     condition: float
     residual: float
     correlation: float  # of viscous and Coulomb
     windows: int
+    box: int
+    load_correlation: Array  # of each figure with the load's
 
 
-def identify(positions: Array, torques: Array, dt: float, count: float) -> Identified:
+def identify(
+    positions: Array,
+    torques: Array,
+    dt: float,
+    count: float,
+    psi: Callable[[Array], Array] | None = None,
+    boxes: tuple[int, ...] = BOXES,
+) -> Identified:
     """Fit the model to ``positions[k]`` (NaN: no position at sample ``k``) and
     ``torques[k]``, the torque held from sample ``k`` to ``k + 1``; ``count``: the
-    encoder's count, rad.
+    encoder's count, rad; ``psi``: torques of the position to fit too (gravity's sin and
+    cos, cogging's harmonics), a function of the positions giving a column each;
+    ``boxes``: the boxes tried (one: fits told apart by their residuals, on the same windows).
 
     The box is chosen from the data: each of :data:`BOXES` is fitted, and the one whose
     inertia comes with the smallest relative standard error is kept.  The speed's error
@@ -90,14 +109,15 @@ def identify(positions: Array, torques: Array, dt: float, count: float) -> Ident
     n = len(x)
     if n != len(u) or n < 200:
         raise NotIdentifiable(f"{n} samples: too few to identify from (at least 200)")
-    fits = [f for f in (_fit(x, u, dt, count, box) for box in BOXES) if f is not None]
+    columns = None if psi is None else psi(_filled(x))
+    fits = [f for f in (_fit(x, u, dt, count, box, columns) for box in boxes) if f is not None]
     if not fits:
         raise NotIdentifiable(
             "the axis never moved one way long enough (30 windows of at least 8 samples): "
             "give the excitation more room or torque"
         )
     best = min(fits, key=lambda f: f.error[0] / abs(f.estimate[0]) if f.estimate[0] != 0 else math.inf)
-    j, b, fc, load = (float(e) for e in best.estimate)
+    j, b, fc, load = (float(e) for e in best.estimate[:4])
     if best.condition > MAX_CONDITION:
         raise NotIdentifiable(
             f"the regressors are conditioned {best.condition:.3g} (at most {MAX_CONDITION:g}): inertia, "
@@ -124,12 +144,24 @@ def identify(positions: Array, torques: Array, dt: float, count: float) -> Ident
         condition=best.condition,
         windows=best.windows,
         peak_speed=float(np.nanmax(speeds)),
+        terms=tuple(float(e) for e in best.estimate[4:]),
+        terms_error=tuple(float(e) for e in best.error[4:]),
+        box=best.box,
+        terms_load_correlation=tuple(float(c) for c in best.load_correlation[4:]),
     )
 
 
-def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
+def _filled(x: Array) -> Array:
+    """``x`` with its gaps (NaN) filled in by straight lines, for the position's torques."""
+    known = ~np.isnan(x)
+    k = np.arange(len(x))
+    return np.interp(k, k[known], x[known])
+
+
+def _fit(x: Array, u: Array, h: float, count: float, s: int, psi: Array | None = None) -> _Fit | None:
     """The least-squares fit with a box of ``2 s`` samples, windows of ``4 s``; None where
-    fewer than 30 windows saw the axis move one way throughout."""
+    fewer than 30 windows saw the axis move one way throughout.  ``psi``: the position
+    torques' columns at each sample, integrated over each window as the torque is."""
     n = len(x)
     width = 4 * s
     v = np.full(n, np.nan)  # the box's speed at every sample (NaN near gaps and the ends)
@@ -164,6 +196,11 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
     a = np.column_stack(
         (v[k2] - v[k1], avg_x[i2] - avg_x[i1], direction * (t[k2] - t[k1]), avg_t[i2] - avg_t[i1])
     )
+    if psi is not None:  # continuous in time, unlike the torque held: by trapezoids
+        ends = np.vstack((psi, psi[-1:]))
+        cpsi = np.vstack((np.zeros(psi.shape[1]), np.cumsum(0.5 * (ends[:-1] + ends[1:]) * h, axis=0)))
+        avg = np.column_stack([np.convolve(c, kernel, mode="valid") for c in cpsi.T])
+        a = np.column_stack((a, avg[i2] - avg[i1]))
     y = avg_u[i2] - avg_u[i1]
     scale = np.sqrt(np.mean(a * a, axis=0))
     # one way only: Coulomb and load are one; no torque over any window: nothing to fit
@@ -178,7 +215,7 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
         return None
     coef = np.linalg.solve(gram, an.T @ y)
     residual = y - an @ coef
-    sigma2 = float(residual @ residual) / max(1, len(y) - 4)
+    sigma2 = float(residual @ residual) / max(1, len(y) - a.shape[1])
     cov = sigma2 * np.linalg.inv(gram)
     spread = math.sqrt(max(0.0, float(cov[1, 1] * cov[2, 2])))
     if not spread > 0.0:  # an exact fit (no noise left): the correlation is not defined
@@ -190,4 +227,6 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int) -> _Fit | None:
         residual=float(math.sqrt(float(residual @ residual) / float(y @ y))),
         correlation=float(cov[1, 2] / spread),
         windows=len(y),
+        box=s,
+        load_correlation=cov[3] / np.sqrt(np.abs(np.diag(cov)) * abs(cov[3, 3])),
     )

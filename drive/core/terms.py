@@ -35,6 +35,7 @@ class AxisTerms:
         gain: ``gamma``, the estimates' adaptation gain.
         torque_gain: The torque constant's error ``d``: the axis applies ``(1 + d)`` times
             the command (regressor ``-u``, its gain ``gamma`` over the input's scale squared).
+        initial: The estimates' start, in the order of :meth:`names` (empty: all 0).
     """
 
     load: bool = False
@@ -43,6 +44,7 @@ class AxisTerms:
     cogging_harmonics: int = 1
     gain: float = 1000.0
     torque_gain: bool = False
+    initial: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not (self.gain > 0.0 and math.isfinite(self.gain)):
@@ -52,6 +54,8 @@ class AxisTerms:
                 f"terms: cogging_periods {self.cogging_periods} must be >= 0 and cogging_harmonics "
                 f"{self.cogging_harmonics} >= 1"
             )
+        if self.initial and len(self.initial) != len(self.names()):
+            raise ConfigError(f"terms: {len(self.initial)} initial estimates for the terms {self.names()}")
 
     @property
     def any(self) -> bool:
@@ -104,7 +108,8 @@ class PositionTerms:
         self.positional = n - 1 if terms.torque_gain else n  # the position's terms come first
         self.gain_at = n - 1 if terms.torque_gain else -1
         self.input_gain = terms.gain / (input_scale * input_scale)
-        self.estimates = [0.0] * n  # per unit inertia, rad/s^2 (the torque gain's: unitless)
+        # per unit inertia, rad/s^2 (the torque gain's: unitless)
+        self.estimates = list(terms.initial) or [0.0] * n
         self.psi = [0.0] * n  # the regressors at the position the sample started from
         self.at = [0.0] * n  # at the law's position (two buffers: no list made a sample)
 

@@ -26,7 +26,8 @@ from drive.core.commissioning import Commissioning, Plan
 from drive.core.controller import AdaptiveController
 from drive.core.encoder import quantum
 from drive.core.envelope import EnvelopeConfig
-from drive.core.identify import Identified, NotIdentifiable, identify
+from drive.core.identify import Identified, NotIdentifiable
+from drive.core.identify_terms import FoundTerms, find_terms
 from drive.core.laws import axis_bandwidth
 from drive.core.reference import Constant
 from drive.errors import ConfigError
@@ -41,6 +42,7 @@ LONGEST_S = 120.0  # a commissioning that has not finished by then is stopped
 SPEED_MARGIN = 2.0  # the envelope's speed limit over the written reference's peak speed
 TORQUE_SHARE = 0.5  # of the torque limit, what the written reference may ask at its peak
 LOAD_SHARE = 0.01  # of the torque limit: a load found beyond it gets the observer's load term
+TERM_SHARE = 0.002  # of the torque limit: gravity or cogging found below it is not kept
 REFERENCE_SHARE = 0.05  # of the tracking bandwidth, the written reference's frequency at most (rad/s)
 RUN_FIFO_PRIORITY = 40  # SCHED_FIFO of the written settings, below the kernel's IRQ threads (50)
 
@@ -81,6 +83,10 @@ class Commissioned:
     viscous: float = math.nan
     coulomb: float = math.nan
     load: float = math.nan
+    gravity_torque: float = 0.0  # m g l, N m (0: none found)
+    gravity_offset: float = 0.0  # x0 of m g l sin(x - x0), rad
+    cogging_periods: int = 0  # N (0: none found)
+    cogging_torque: float = 0.0  # its first harmonic's amplitude, N m
     inertia_error: float = math.nan
     residual: float = math.nan
     condition: float = math.nan
@@ -202,20 +208,29 @@ def _identified(
 ) -> None:
     """What the record says of the axis, into ``result``; the settings to run it to ``out``."""
     positions, torques = script.record()
+    periods = settings.controller.terms.cogging_periods  # where the user knows it
     try:
-        found = identify(positions, torques, settings.dt, quantum(settings.encoder_bits))
+        count = quantum(settings.encoder_bits)
+        terms = find_terms(positions, torques, settings.dt, count, periods, TERM_SHARE * torque_limit)
     except NotIdentifiable as exc:
         result.error = f"not identified: {exc}"
         return
+    found = terms.fit
     for name in ("inertia", "viscous", "coulomb", "load", "inertia_error", "residual", "condition"):
         setattr(result, name, getattr(found, name))
     result.windows = found.windows
     result.peak_speed = found.peak_speed
+    if terms.gravity is not None:
+        a, b = terms.gravity  # a sin x + b cos x = m g l sin(x - x0)
+        result.gravity_torque, result.gravity_offset = terms.gravity_torque, math.atan2(-b, a)
+    result.cogging_periods, result.cogging_torque = terms.cogging_periods, terms.cogging_torque
     written = commissioned_settings(
-        settings_path, overrides, bus_overrides, settings, found, torque_limit, window
+        settings_path, overrides, bus_overrides, settings, found, torque_limit, window, terms
     )
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(_header(found, Path(result.log_file or "")) + yaml.safe_dump(written, sort_keys=False))
+    out.write_text(
+        _header(found, Path(result.log_file or ""), terms) + yaml.safe_dump(written, sort_keys=False)
+    )
     result.settings = str(out)
 
 
@@ -227,9 +242,11 @@ def commissioned_settings(
     found: Identified,
     torque_limit: float,
     window: tuple[float, float],
+    terms: FoundTerms | None = None,
 ) -> dict[str, Any]:
     """The settings file to run the axis: the commissioning's own (bus, profile, node, rate,
-    encoder), with the controller and the reference from what was found."""
+    encoder), with the controller and the reference from what was found (``terms``: the
+    position's torques found, each turned on and started where it was measured)."""
     base: dict[str, Any] = {}
     if settings_path is not None:
         base = yaml.safe_load(Path(settings_path).read_text()) or {}
@@ -241,6 +258,8 @@ def commissioned_settings(
     centre = 0.5 * (low + high)
     amplitude = 0.25 * (high - low)  # half of the window's half
     friction = max(found.coulomb, 0.0) + abs(found.load)
+    if terms is not None:
+        friction += terms.gravity_torque + terms.cogging_torque
     headroom = TORQUE_SHARE * torque_limit - friction
     if headroom <= 0.0:
         raise ConfigError(
@@ -273,8 +292,9 @@ def commissioned_settings(
             },
         }
     )
-    if abs(found.load) > LOAD_SHARE * torque_limit:  # estimated on, as the friction is
-        controller["terms"] = {**(controller.get("terms") or {}), "load": True}
+    asked = _terms_written(found, terms, torque_limit)
+    if asked:  # estimated on from there, as the friction is
+        controller["terms"] = {**(controller.get("terms") or {}), **asked}
     base["controller"] = controller
     base["reference"] = {
         "type": "sine",
@@ -292,15 +312,41 @@ def commissioned_settings(
     return base
 
 
+def _terms_written(found: Identified, terms: FoundTerms | None, torque_limit: float) -> dict[str, Any]:
+    """The ``terms:`` keys for what was found: a load beyond :data:`LOAD_SHARE` of the
+    limit, gravity, cogging; each estimate starting at its measure, per unit inertia."""
+    j = found.inertia
+    out: dict[str, Any] = {}
+    initial: dict[str, float] = {}
+    if abs(found.load) > LOAD_SHARE * torque_limit:
+        out["load"] = True
+        initial["load"] = _round(found.load / j)
+    if terms is not None and terms.gravity is not None:
+        out["gravity"] = True
+        initial["gravity_sin"], initial["gravity_cos"] = (_round(g / j) for g in terms.gravity)
+    if terms is not None and terms.cogging_periods:
+        out["cogging_periods"] = terms.cogging_periods
+        out["cogging_harmonics"] = 1
+        initial["cogging1_sin"], initial["cogging1_cos"] = (_round(c / j) for c in terms.cogging)
+    if initial:
+        out["initial"] = initial
+    return out
+
+
 def _round(value: float) -> float:
     return float(f"{value:.6g}")
 
 
-def _header(found: Identified, log_path: Path) -> str:
+def _header(found: Identified, log_path: Path, terms: FoundTerms | None = None) -> str:
+    said = ""
+    if terms is not None and terms.gravity is not None:
+        said += f", gravity {terms.gravity_torque:.4g} N m"
+    if terms is not None and terms.cogging_periods:
+        said += f", cogging {terms.cogging_torque:.4g} N m at {terms.cogging_periods} a turn"
     return (
         "# written by drive commission from the traffic in "
         f"{log_path}\n# inertia {found.inertia:.6g} kg m^2 (+- {found.inertia_error:.2%}), viscous "
-        f"{found.viscous:.4g} N m s/rad, Coulomb {found.coulomb:.4g} N m, load {found.load:.4g} N m; "
+        f"{found.viscous:.4g} N m s/rad, Coulomb {found.coulomb:.4g} N m, load {found.load:.4g} N m{said}; "
         f"fit residual {found.residual:.3g}, conditioning {found.condition:.3g}, {found.windows} windows\n"
     )
 

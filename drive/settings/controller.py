@@ -95,13 +95,37 @@ class TermsSettings(Checked):
     cogging_harmonics: int = 1  # k = 1..K of N
     gain: float = 1000.0  # the estimates' adaptation gain
     torque_gain: bool = False  # the torque constant's error: the axis applies (1 + d) x the command
+    # the estimates' start, by name (load, gravity_sin, cogging1_cos, ...), per unit inertia
+    # as initial_theta1 and 2 are (drive commission writes what it measured); absent: 0
+    initial: dict[str, float] = field(default_factory=dict)
+
+    def rules(self) -> None:
+        """Each initial estimate is of a term asked for, and a number."""
+        names = self._terms().names()
+        for name, value in self.initial.items():
+            if name not in names:
+                asked = f"expected one of the terms asked for {names}, got {name!r}"
+                raise FieldError(f"initial.{name}", asked)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise FieldError(f"initial.{name}", f"expected a finite number, got {value!r}")
+
+    def _terms(self, initial: tuple[float, ...] = ()) -> AxisTerms:
+        return AxisTerms(
+            self.load,
+            self.gravity,
+            self.cogging_periods,
+            self.cogging_harmonics,
+            self.gain,
+            self.torque_gain,
+            initial,
+        )
 
     def config(self) -> AxisTerms | None:
         if not (self.load or self.gravity or self.cogging_periods or self.torque_gain):
             return None
-        return AxisTerms(
-            self.load, self.gravity, self.cogging_periods, self.cogging_harmonics, self.gain, self.torque_gain
-        )
+        names = self._terms().names()
+        start = tuple(float(self.initial.get(n, 0.0)) for n in names) if self.initial else ()
+        return self._terms(start)
 
 
 @dataclass(frozen=True)
