@@ -16,7 +16,11 @@ sines of 0.1, 1 and 5 Hz (0.4 rad, less where the peak torque would pass half th
   one (3600 positions a turn, each held by the loop, the holding torque kept, its mean
   removed), where the axis has cogging;
 - ``oracle``: the law of ``+ terms`` fed the true speed, at the middle of the coming sample
-  as the sampled law takes it (its observer runs on as it does).
+  as the sampled law takes it (its observer runs on as it does);
+- ``commissioned``: the whole flow a user runs, knowing nothing of the axis: ``drive
+  commission``'s script against the axis (window -1 to 1 rad), its fit and the controller
+  it writes (gains, inertia, friction, the terms it found started where it measured them),
+  tracking the same sine (the envelope it writes left out: it is the written reference's).
 
     python -m scripts.real_axes_bench [--duration 20] [--axes gimbal,arm] [--k1-share 1]
 """
@@ -29,13 +33,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from drive.core.commissioning import CommissionStop, Plan
 from drive.core.controller import ControllerConfig
 from drive.core.encoder import quantum, reading
+from drive.core.identify import NotIdentifiable
+from drive.core.identify_terms import find_terms
 from drive.core.laws import TrackingGains, axis_bandwidth
 from drive.core.observer import ObserverParams
 from drive.core.terms import AxisTerms
+from drive.runtime.commission import TERM_SHARE, commissioned_settings
+from drive.settings.controller import load_settings
 from drive.settings.plant import CoulombFriction, LuGreFriction, Mechanics, PlantFields
-from emulator.offline.simulate import Scenario, plant_and_controller, simulate
+from emulator.offline.simulate import Scenario, commission_offline, plant_and_controller, simulate
 from emulator.plants import plant_of
 from scripts._args import parse
 
@@ -151,6 +160,25 @@ def config(axis: RealAxis, paper: bool, terms: bool, k1_share: float = 1.0) -> C
     )
 
 
+def commissioned(axis: RealAxis) -> ControllerConfig | str:
+    """The controller ``drive commission`` writes for ``axis`` (at 1 kHz, 16 bits), or why
+    it wrote none."""
+    settings = load_settings(None, {"encoder_bits": BITS, "rate_hz": 1.0 / DT})
+    limit, window = axis.torque_limit, (-1.0, 1.0)
+    model = replace(axis.model, initial_position=0.0, initial_velocity=0.0)
+    try:
+        x, u = commission_offline(model, Plan(limit, window, DT, quantum(BITS)), BITS).record()
+        found = find_terms(x, u, DT, quantum(BITS), 0, TERM_SHARE * limit)
+        written = commissioned_settings(None, {}, {}, settings, found.fit, limit, window, found)
+    except (CommissionStop, NotIdentifiable) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    controller = dict(written["controller"])
+    controller.pop("envelope")
+    return load_settings(
+        None, {"encoder_bits": BITS, "rate_hz": 1.0 / DT, "controller": controller}
+    ).controller_config()
+
+
 MAP_BINS = 3600  # ODrive's anticogging map: positions a turn
 MAP_HOLD = 100  # samples each position is held; its torque is read over the second half
 
@@ -263,12 +291,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(parser, argv, duration=3.0, axes="gimbal")
     print(
         "| axis | Hz | paper gains | bandwidth | + terms | oracle | best PID | (its grid point) "
-        "| + anticogging | + terms / best baseline | + terms / oracle |"
+        "| + anticogging | + terms / best baseline | + terms / oracle | commissioned "
+        "| commissioned / best baseline |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.axes.split(","):
         axis = AXES[name]
         cogging = cogging_map(axis) if axis.model.mechanics.cogging_torque else None
+        written = commissioned(axis)
+        if isinstance(written, str):
+            print(f"  ({name}: commissioning wrote nothing: {written})")
         for f in FREQUENCIES:
             paper = law_rms(axis, f, args.duration, config(axis, True, False))
             ours = config(axis, False, True, args.k1_share)
@@ -278,10 +310,11 @@ def main(argv: list[str] | None = None) -> int:
             pid, where = best_pid(axis, f, args.duration)
             mapped = best_pid(axis, f, args.duration, cogging)[0] if cogging is not None else math.nan
             baseline = min(pid, mapped) if cogging is not None else pid
+            flow = math.nan if isinstance(written, str) else law_rms(axis, f, args.duration, written)
             print(
                 f"| {name} | {f:g} | {paper:.3g} | {plain:.3g} | {terms:.3g} | {oracle:.3g} | {pid:.3g} | "
                 f"{where} | {'-' if cogging is None else f'{mapped:.3g}'} | {terms / baseline:.2f} | "
-                f"{terms / oracle:.2f} |",
+                f"{terms / oracle:.2f} | {flow:.3g} | {flow / baseline:.2f} |",
                 flush=True,
             )
     return 0
