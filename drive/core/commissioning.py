@@ -9,8 +9,9 @@ comes to rest near where it started whatever its inertia:
 1. **Direction.**  Pulses of 5, 10, 20, 40 and 80 % of the torque limit, each way, until
    one moves the axis both ways; the encoder must then move with the torque's sign.
 2. **Excitation.**  Doublets at 30, 60 and 90 % of the limit, pushing over 15 and 30 %
-   of the room the window leaves around the start, alternately each way and always back
-   towards the start: speeds that vary, for :func:`drive.core.identify.identify`.
+   of the room the window leaves around the start, each back towards the start and past
+   it, so that the travel spans both sides: speeds that vary, and positions, for
+   :func:`drive.core.identify.identify` and the position's torques.
 
 The room is the distance from the start to the nearer edge of the window; a position
 beyond four fifths of it is a stop (:class:`CommissionStop`), not a guess.
@@ -172,10 +173,12 @@ class Commissioning:
         for level in DOUBLET_LEVELS:
             for reach in DOUBLET_REACH:
                 for _ in range(2):
-                    if abs(self.x - self.x0) > 0.05 * self.room:  # back towards the start
+                    # back towards the start, and near it on past it: the travel spans both
+                    # sides (turned back each time, it stayed on one: gravity's and cogging's
+                    # shapes need the span)
+                    if abs(self.x - self.x0) > 0.05 * self.room:
                         way = 1.0 if self.x < self.x0 else -1.0
                     yield from self._doublet(way * level * limit, reach * self.room)
-                    way = -way
 
     def _doublet(self, torque: float, reach: float) -> Generator[float, None, float]:
         """Push ``torque`` until the axis moved ``reach`` (or the longest push), push back as

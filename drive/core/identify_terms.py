@@ -88,7 +88,7 @@ def _tried(
 
 
 def _score(fit: Identified, gravity: int, periods: int) -> float:
-    """The Bayesian information criterion of a fit on the base fit's windows: the residual
+    """The Bayesian information criterion of a fit on the models' common windows: the residual
     against the parameters it took (two a term)."""
     k = 4 + gravity + 2 * bool(periods)
     return fit.windows * math.log(max(fit.residual, 1e-300) ** 2) + k * math.log(fit.windows)
@@ -104,29 +104,49 @@ def _kept(fit: Identified, gravity: int, periods: int, least: float) -> bool:
     return not periods or (_significance(fit, i) >= SEARCHED and math.hypot(*fit.terms[i : i + 2]) >= least)
 
 
+def _windows(
+    positions: Array, torques: Array, dt: float, count: float, models: list[tuple[int, int]]
+) -> tuple[Identified | None, int]:
+    """The fit without terms where it can be made, and the box every model is fitted with."""
+    try:
+        base = identify(positions, torques, dt, count)
+        return base, base.box
+    except NotIdentifiable as refused:
+        for gravity, n in models[-1:] + models:
+            try:
+                return None, identify(positions, torques, dt, count, _columns(gravity, n)).box
+            except NotIdentifiable:
+                continue
+        raise refused from None
+
+
 def find_terms(
     positions: Array, torques: Array, dt: float, count: float, periods: int = 0, least: float = 0.0
 ) -> FoundTerms:
     """The record's figures with the terms it shows; ``periods``: cogging's ``N`` where it
     is known (0: searched); ``least``: N m, an amplitude below it is not kept however
-    significant.  Raises :class:`NotIdentifiable` where even the figures without terms
-    cannot be fitted.
+    significant.  Raises :class:`NotIdentifiable` where no model can be fitted, or where
+    only one with terms can and none of its terms stands out.
 
-    Every model (none, gravity, cogging at each ``N``, both) is fitted on the base fit's
-    windows, and the one of least information criterion whose terms all stand out is
-    kept: over a short travel each term alone takes the other's shape (a 6-period cogging
-    fitted as gravity of 8 N m against a load of -8), and the residual tells them apart."""
-    base = identify(positions, torques, dt, count)
+    Every model (none, gravity, cogging at each ``N``, both) is fitted on the same windows,
+    and the one of least information criterion whose terms all stand out is kept: over a
+    short travel each term alone takes the other's shape (a 6-period cogging fitted as
+    gravity of 8 N m against a load of -8), and the residual tells them apart.  The windows
+    are those of the fit without terms, or where a light axis's gravity or cogging hides
+    its inertia from that fit, those of the first model with terms that fits."""
     travel = float(np.nanmax(positions) - np.nanmin(positions))
     # a period is told from its neighbours only over a few of them: N searched where the
     # travel spans TRAVELLED periods (a given N is fitted however far the axis went)
     candidates = [periods] if periods else [n for n in PERIODS if n * travel >= TRAVELLED * 2 * math.pi]
     models: list[tuple[int, int]] = [(g, n) for n in candidates for g in (0, 2)]
     models.append((2, 0))
-    best: tuple[float, int, int, Identified] = (_score(base, 0, 0), 0, 0, base)
+    base, box = _windows(positions, torques, dt, count, models)
+    best: tuple[float, int, int, Identified | None] = (
+        (_score(base, 0, 0), 0, 0, base) if base is not None else (math.inf, 0, 0, None)
+    )
     said: dict[str, float] = {}
     for gravity, n in models:
-        fit = _tried(positions, torques, dt, count, gravity, n, base.box)
+        fit = _tried(positions, torques, dt, count, gravity, n, box)
         if fit is None:
             continue
         if n and not gravity:
@@ -136,21 +156,29 @@ def find_terms(
         score = _score(fit, gravity, n)
         if score < best[0] and _kept(fit, gravity, n, least):
             best = (score, gravity, n, fit)
-    _, gravity, found_periods, final = best
+    _, gravity, found_periods, kept = best
+    if kept is None:  # only a model with terms fitted, and none of its terms stood out
+        identify(positions, torques, dt, count)  # raises, saying why the figures cannot be told
+        raise NotIdentifiable("the figures fit only with terms of the position, and none stood out")
+    final = kept
     if gravity and abs(final.terms_load_correlation[1]) > MAX_FRICTION_CORRELATION:
         # over a short travel cos x is the load and a curvature, and the fit cannot split
         # them: gravity about the encoder's zero, its sine alone (the run's estimates find
-        # the cosine), where that still stands out; else none
-        sine = _tried(positions, torques, dt, count, SINE_ONLY, found_periods, base.box)
-        if sine is not None and _kept(sine, SINE_ONLY, found_periods, least):
+        # the cosine), where that still stands out and the cosine's curvature did not earn
+        # its place (else the shape is no gravity's: part of a cogging of few periods)
+        sine = _tried(positions, torques, dt, count, SINE_ONLY, found_periods, box)
+        full = _score(final, 2, found_periods)
+        if (
+            sine is not None
+            and _kept(sine, SINE_ONLY, found_periods, least)
+            and _score(sine, SINE_ONLY, found_periods) <= full
+        ):
             final = replace(sine, terms=(sine.terms[0], 0.0, *sine.terms[1:]))
             final = replace(final, terms_error=(sine.terms_error[0], 0.0, *sine.terms_error[1:]))
-        else:
-            gravity = 0
-            alone = (
-                _tried(positions, torques, dt, count, 0, found_periods, base.box) if found_periods else None
-            )
-            final, found_periods = (alone, found_periods) if alone is not None else (base, 0)
+        else:  # none: the fit without gravity, where there is one (else the whole one stands)
+            alone = _tried(positions, torques, dt, count, 0, found_periods, box) if found_periods else base
+            if alone is not None:
+                gravity, final = 0, alone
     top = sorted((k for k in said if k.startswith("cogging")), key=lambda k: -said[k])[:1]
     significance = {k: said[k] for k in (*top, "gravity") if k in said}
     g = (final.terms[0], final.terms[1]) if gravity else None
