@@ -31,9 +31,11 @@ from drive.core.commissioning import CommissionStop, Plan
 from drive.core.controller import AdaptiveController, ControllerConfig
 from drive.core.encoder import quantum, reading
 from drive.core.envelope import EnvelopeConfig
-from drive.core.identify import NotIdentifiable, identify
+from drive.core.identify import NotIdentifiable
+from drive.core.identify_terms import find_terms
 from drive.core.observer import ObserverParams, ObserverState
 from drive.core.reference import Constant
+from drive.runtime.commission import TERM_SHARE
 from drive.settings.plant import CoulombFriction, Mechanics, PlantFields
 from emulator.offline.simulate import commission_offline
 from emulator.plants import plant_of
@@ -77,14 +79,17 @@ def _identify(model: PlantFields, plan: Plan) -> str:
     if script.direction == -1:
         return f"found reversed | | | {seconds:.1f} |"
     x, u = script.record()
-    try:
-        found = identify(x, u, plan.dt, Q)
+    try:  # as drive commission fits: the position's torques it shows, and the figures with them
+        terms = find_terms(x, u, plan.dt, Q, 0, TERM_SHARE * plan.torque_limit)
     except NotIdentifiable as exc:
-        return f"refused: {str(exc).split(':')[0]} | | | {seconds:.1f} |"
+        return f"refused: {str(exc).split(':')[0]} | | | {seconds:.1f} | | |"
+    found = terms.fit
     coulomb = model.coulomb.coulomb if model.plant == "coulomb" else model.lugre.fc
+    cogging = f"{terms.cogging_torque:.3g} at {terms.cogging_periods}" if terms.cogging_periods else "-"
+    gravity = f"{terms.gravity_torque:.3g}" if terms.gravity is not None else "-"
     return (
         f"right | {found.inertia / model.inertia - 1:+.2%} | {found.coulomb / coulomb - 1:+.1%} | "
-        f"{seconds:.1f} | {found.load:.3g}"
+        f"{seconds:.1f} | {found.load:.3g} | {gravity} | {cogging}"
     )
 
 
@@ -181,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     quick = args.quick  # the first row of each table, runs of 1 s
     print("### Identification, offline (window +-1 rad, 16-bit encoder, 1 kHz)\n")
     columns = ("plant", "J", "torque limit, N m", "the axis adds", "direction", "J error", "Coulomb error")
-    print("| " + " | ".join(columns) + " | s | load, N m |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| " + " | ".join(columns) + " | s | load, N m | gravity found, N m | cogging found, N m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(identification_rows(quick)))
     print("\n### `drive commission` then `drive run`, the BLDC on the in-process emulator\n")
     print("| profile | J error | Coulomb error | s | RMS tracking, written J | RMS tracking, true J |")
