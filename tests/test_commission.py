@@ -131,6 +131,27 @@ def test_a_gimbal_motors_cogging_and_an_arms_gravity_are_written_started_where_m
     assert found.fit.coulomb == pytest.approx(friction.fc, rel=0.1)  # was -0.013 without gravity
 
 
+def test_the_breakaway_is_the_static_friction_each_way() -> None:
+    """A slow ramp from rest each way: LuGre friction breaks away at its static level (the
+    arm's is 1.5 times its Coulomb), and the paper's Coulomb model, which has no static
+    friction (tanh), moves before its Coulomb level."""
+    from dataclasses import replace
+
+    from scripts.real_axes_bench import AXES as BENCH
+
+    arm = BENCH["arm"]
+    model = replace(arm.model, initial_position=0.0)
+    up, down = commission_offline(model, Plan(arm.torque_limit, (-1.0, 1.0), 1e-3, Q), BITS).breakaway
+    assert up == pytest.approx(arm.model.lugre.fs, rel=0.1) and down == pytest.approx(
+        arm.model.lugre.fs, rel=0.15
+    )
+    assert min(up, down) > arm.model.lugre.fc
+    up, down = offline("lugre", 1.0, 10.0).breakaway  # fs 1.5 N m
+    assert up == pytest.approx(1.5, rel=0.05) and down == pytest.approx(1.5, rel=0.05)
+    up, down = offline("coulomb", 1.0, 10.0).breakaway  # Fc 1 N m
+    assert 0.0 < up < 0.5 and 0.0 < down < 0.5
+
+
 @pytest.mark.parametrize(("inertia", "limit"), AXES)
 def test_a_reversed_encoder_is_found_and_nothing_is_identified(inertia: float, limit: float) -> None:
     script = offline("coulomb", inertia, limit, direction=-1)

@@ -8,7 +8,9 @@ comes to rest near where it started whatever its inertia:
 
 1. **Direction.**  Pulses of 5, 10, 20, 40 and 80 % of the torque limit, each way, until
    one moves the axis both ways; the encoder must then move with the torque's sign.
-2. **Excitation.**  Doublets at 30, 60 and 90 % of the limit, pushing over 15 and 30 %
+2. **Breakaway.**  A slow ramp each way from rest, to the torque at which the axis leaves
+   it: the static friction (with the holding torque, a load's part).
+3. **Excitation.**  Doublets at 30, 60 and 90 % of the limit, pushing over 15 and 30 %
    of the room the window leaves around the start, each back towards the start and past
    it, so that the travel spans both sides: speeds that vary, and positions, for
    :func:`drive.core.identify.identify` and the position's torques.
@@ -19,6 +21,7 @@ beyond four fifths of it is a stop (:class:`CommissionStop`), not a guess.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Generator
 from dataclasses import dataclass
 
@@ -31,6 +34,8 @@ PROBE_LEVELS = (0.05, 0.1, 0.2, 0.4, 0.8)  # of the torque limit
 DOUBLET_LEVELS = (0.3, 0.6, 0.9)
 DOUBLET_REACH = (0.15, 0.3)  # of the room: a doublet's push and brake travel twice it
 PROBE_REACH = 0.05  # of the room
+BREAKAWAY_S = 0.5  # the breakaway's ramp, from half the probe below to half again the one that moved it
+BREAKAWAY_COUNTS = 3  # moved this far from rest, the axis broke away
 HOLD_RAMP = 5.0  # the holding torque's ramp, torque limits a second
 HOLD_COUNTS = 3  # moved more counts than this from where it rested: it runs off
 MIN_COUNTS = 40  # the room, at least, in encoder counts
@@ -73,6 +78,7 @@ class Commissioning:
         self.before = 0.0  # the one before it
         self.hold = 0.0  # N m: the torque that holds the axis at rest (a load's, gravity's)
         self.starting = True  # the first rest: where the holding torque is found
+        self.breakaway = (math.nan, math.nan)  # N m beyond the holding torque, each way
         self.start: float | None = None
         self.room = 0.0
         self.direction: int | None = None  # +1: the encoder counts with the torque; -1: against
@@ -168,6 +174,11 @@ class Commissioning:
                 f"the axis moved {plus:+.4g} rad under +{level * limit:.4g} N m and {minus:+.4g} rad "
                 "under the same torque negative: a load or gravity larger than the pulse drives it"
             )
+        self.phase = "breakaway"
+        low = PROBE_LEVELS[PROBE_LEVELS.index(level) - 1] * limit if level != PROBE_LEVELS[0] else 0.0
+        up = yield from self._breakaway(1.0, 0.5 * low, level * limit)
+        down = yield from self._breakaway(-1.0, 0.5 * low, level * limit)
+        self.breakaway = (up, down)
         self.phase = "excitation"
         way = 1.0
         for level in DOUBLET_LEVELS:
@@ -224,6 +235,25 @@ class Commissioning:
                 yield self._held(-torque * max(0.0, now / slowing - 0.5))
                 return
             yield self._held(-torque)
+
+    def _breakaway(self, way: float, low: float, high: float) -> Generator[float, None, float]:
+        """The torque beyond the holding torque at which the axis leaves its rest ``way``:
+        ramped from ``low`` over :data:`BREAKAWAY_S` to half again ``high`` (the probe that
+        moved it), until it moved :data:`BREAKAWAY_COUNTS`; NaN where it never did.  An
+        upper bound, by the ramp's rise while those counts went by."""
+        start = self.x
+        top = min(1.5 * high, self.plan.torque_limit)
+        n = max(1, round(BREAKAWAY_S / self.plan.dt))
+        last = math.nan
+        for i in range(n + 1):
+            if abs(self.x - start) >= BREAKAWAY_COUNTS * self.plan.count:
+                break
+            last = low + (top - low) * i / n
+            yield self._held(way * last)
+        else:
+            last = math.nan
+        yield from self._settle()
+        return last
 
     def _held(self, torque: float) -> float:
         """``torque`` on top of the torque that holds the axis, within the limit."""

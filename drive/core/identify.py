@@ -213,10 +213,14 @@ def _fit(x: Array, u: Array, h: float, count: float, s: int, psi: Array | None =
     gram[0, 0] -= len(y) * noise
     if np.linalg.eigvalsh(gram)[0] <= 0.0:  # the counts' noise is all there is of the speeds
         return None
-    coef = np.linalg.solve(gram, an.T @ y)
+    try:
+        coef = np.linalg.solve(gram, an.T @ y)
+        inverse = np.linalg.inv(gram)
+    except np.linalg.LinAlgError:  # two regressors are one over these windows: no fit with this box
+        return None
     residual = y - an @ coef
     sigma2 = float(residual @ residual) / max(1, len(y) - a.shape[1])
-    cov = sigma2 * np.linalg.inv(gram)
+    cov = sigma2 * inverse
     spread = math.sqrt(max(0.0, float(cov[1, 1] * cov[2, 2])))
     if not spread > 0.0:  # an exact fit (no noise left): the correlation is not defined
         return None

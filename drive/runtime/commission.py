@@ -87,6 +87,7 @@ class Commissioned:
     gravity_offset: float = 0.0  # x0 of m g l sin(x - x0), rad
     cogging_periods: int = 0  # N (0: none found)
     cogging_torque: float = 0.0  # its first harmonic's amplitude, N m
+    breakaway_torque: float = math.nan  # N m from rest, the mean of both ways (the static friction)
     inertia_error: float = math.nan
     residual: float = math.nan
     condition: float = math.nan
@@ -224,13 +225,13 @@ def _identified(
         a, b = terms.gravity  # a sin x + b cos x = m g l sin(x - x0)
         result.gravity_torque, result.gravity_offset = terms.gravity_torque, math.atan2(-b, a)
     result.cogging_periods, result.cogging_torque = terms.cogging_periods, terms.cogging_torque
+    result.breakaway_torque = 0.5 * (script.breakaway[0] + script.breakaway[1])
     written = commissioned_settings(
         settings_path, overrides, bus_overrides, settings, found, torque_limit, window, terms
     )
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(
-        _header(found, Path(result.log_file or ""), terms) + yaml.safe_dump(written, sort_keys=False)
-    )
+    header = _header(found, Path(result.log_file or ""), terms, result.breakaway_torque)
+    out.write_text(header + yaml.safe_dump(written, sort_keys=False))
     result.settings = str(out)
 
 
@@ -337,8 +338,10 @@ def _round(value: float) -> float:
     return float(f"{value:.6g}")
 
 
-def _header(found: Identified, log_path: Path, terms: FoundTerms | None = None) -> str:
-    said = ""
+def _header(
+    found: Identified, log_path: Path, terms: FoundTerms | None = None, breakaway: float = math.nan
+) -> str:
+    said = "" if breakaway != breakaway else f", breakaway {breakaway:.4g} N m"
     if terms is not None and terms.gravity is not None:
         said += f", gravity {terms.gravity_torque:.4g} N m"
     if terms is not None and terms.cogging_periods:
