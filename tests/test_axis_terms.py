@@ -210,6 +210,30 @@ def test_drive_tune_replays_the_terms_to_the_runs_own_estimates(tmp_path: Path) 
     assert [5e-5 * e for e in replayed.terms[-1]] == [terms["cogging1_sin"], terms["cogging1_cos"]]
 
 
+def test_terms_started_where_commissioning_measured_them_replay_from_there_exactly(tmp_path: Path) -> None:
+    """``terms.initial`` (what ``drive commission`` writes, per unit inertia): the run starts
+    from it (three times the cogging, here: the estimate comes back to the axis's), and its
+    log replays from the same start to the run's own estimates exactly."""
+    log = tmp_path / "started.blf"
+    start = 3 * 1.5e-3 / 5e-5
+    summary = run_over_the_bus(
+        {"cogging_torque": 1.5e-3, "cogging_periods": 14},
+        {"cogging_periods": 14, "initial": {"cogging1_sin": start}},
+        log=str(log),
+        seconds=2.0,
+    )
+    assert summary["error"] is None, summary["error"]
+    terms = summary["terms"]
+    assert isinstance(terms, dict)
+    assert terms["cogging1_sin"] == pytest.approx(1.5e-3, rel=0.1)
+    settings = online_settings(log, None).settings
+    setup = replay_setup(settings, settings.axis_list()[0])
+    assert setup.terms is not None and setup.terms.initial == (start, 0.0)
+    report = tune(log, None, None, None, None, progress=False)
+    online = next(c for c in report["candidates"] if c["online"])
+    assert online["final_max_rel_error"] == 0.0
+
+
 def test_a_record_with_no_torque_is_refused_not_a_traceback() -> None:
     """A geared arm's commissioning crashed on ``y @ y`` = 0 (ZeroDivisionError)."""
     x = np.concatenate((np.linspace(0.0, 1.0, 2000), np.linspace(1.0, 0.0, 2000)))

@@ -133,6 +133,18 @@ CASES: list[tuple[str, tuple[str, ...], str, str]] = [
     ),
     ("terms load", RUN, "controller: {terms: {load: maybe}}\n", r"controller.terms.load: expected bool"),
     (
+        "terms initial of a term not asked for",
+        RUN,
+        "controller: {terms: {load: true, initial: {gravity_sin: 1}}}\n",
+        r"bad.yaml: controller.terms.initial.gravity_sin: expected one of the terms asked for \['load'\]",
+    ),
+    (
+        "terms initial not a number",
+        RUN,
+        "controller: {terms: {load: true, initial: {load: .nan}}}\n",
+        r"bad.yaml: controller.terms.initial.load: expected a finite number, got nan",
+    ),
+    (
         "terms hydraulic",
         RUN,
         "controller: {hydraulic: {a1: 1, a2: 1, a3: 1}, terms: {load: true}}\n",
