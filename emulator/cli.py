@@ -200,12 +200,13 @@ def _run(args: argparse.Namespace) -> int:
         overrides["duration_s"] = args.duration
     overrides = merged(overrides, assignments(args.assignments))
     several = None
-    if args.config is not None and "buses" in (data := load_yaml(args.config)):
+    data = load_yaml(args.config) if args.config is not None else None  # read once, looked at twice
+    if data is not None and "buses" in data:
         if bus_arguments(args):
             raise ConfigError(f"{args.config}: buses: each names its own bus; -i/-c/-b are for one")
         several = bus_settings(args.config, data, overrides)
     else:
-        settings = load_emulator_settings(args.config, overrides, bus_arguments(args))
+        settings = load_emulator_settings(args.config, overrides, bus_arguments(args), data)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())

@@ -275,12 +275,17 @@ class EmulatorSettings(SharedDriveSettings, PlantFields):
 
 
 def load_emulator_settings(
-    path: str | Path | None, overrides: dict[str, Any] | None = None, bus: dict[str, Any] | None = None
+    path: str | Path | None,
+    overrides: dict[str, Any] | None = None,
+    bus: dict[str, Any] | None = None,
+    data: dict[str, Any] | None = None,
 ) -> EmulatorSettings:
     """The file's settings (defaults where absent), ``overrides`` laid over them; ``bus``:
-    keys of the bus from the command line, over the file's."""
+    keys of the bus from the command line, over the file's; ``data``: the file's mapping,
+    where the caller read it already."""
     overrides = dict(overrides or {})
-    data = load_yaml(path) if path is not None else {}  # read once: its bus is looked at below
+    if data is None:
+        data = load_yaml(path) if path is not None else {}  # read once: its bus is looked at below
     if bus:
         base = data.get("bus")
         # a bus given on the command line alone is a virtual one, not the default's channel
