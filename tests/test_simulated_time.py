@@ -197,3 +197,16 @@ def test_a_silence_under_a_flood_of_a_lower_id_names_who_had_the_bus() -> None:
         and "a lower id wins every arbitration" in said
     )
     assert loop.busiest(clock.now_ns - 1000 * MS) == ""  # a tenth of the bus over a second: no one's
+
+
+def test_a_silence_under_a_flood_of_a_higher_id_says_ours_outrank_it() -> None:
+    loop, _, _, clock = odrive_loop()
+    sequencer.enable(loop, timeout_s=2.0)
+    since = clock.now_ns
+    clock.now_ns += 10 * MS
+    flood = can.Message(arbitration_id=0x7FF, is_extended_id=False, data=bytes(8))
+    for _ in range(700):
+        loop.handle(flood)
+    said = loop.busiest(since)
+    assert said.startswith(": the bus is saturated by id 0x7FF, "), said
+    assert "a lower id wins" not in said and "outrank it" in said, said

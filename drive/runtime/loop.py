@@ -135,11 +135,16 @@ class ControlLoop:
         share = bits / (span * self.bitrate)
         if share < 0.5:
             return ""
+        ours = min((arb for axis in self.axes for arb in axis.profile.send_ids()), default=0x7FF)
+        why = (
+            "a lower id wins every arbitration, so no frame of ours or the drive's gets through"
+            if not key & EXTENDED and key < ours
+            else f"ours (from {said(ours)}) outrank it, so the drive, or what carries its frames, "
+            "fell behind under that load"
+        )
         return (
             f": the bus is saturated by id {said(key)}{' (29-bit)' if key & EXTENDED else ''}, "
-            f"{100 * min(share, 1.0):.0f} % of a "
-            f"{self.bitrate / 1e3:g} kbit/s bus meanwhile: a lower id wins every arbitration, so "
-            "no frame of ours or the drive's gets through"
+            f"{100 * min(share, 1.0):.0f} % of a {self.bitrate / 1e3:g} kbit/s bus meanwhile: {why}"
         )
 
     def _event(self, axis: Axis, event: Event) -> None:

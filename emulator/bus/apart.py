@@ -150,7 +150,11 @@ def main() -> int:
 
     gc.collect()
     gc.freeze()  # what is loaded now is never garbage (see emulator.cli)
-    with RealtimeSetup(False, r.fifo_priority, r.cpu, r.timer_slack_ns, r.lock_memory) as rt:
+    # a priority above the server's: a drive is a device of its own, which no load on the
+    # wire takes time from; at one priority, a server busy parsing floods (SCHED_FIFO does
+    # not share a CPU by turns) held the drives up 54 ms on CI's machine
+    fifo = None if r.fifo_priority is None else min(99, r.fifo_priority + 1)
+    with RealtimeSetup(False, fifo, r.cpu, r.timer_slack_ns, r.lock_memory) as rt:
         for note in rt.notes:
             print(f"emulator: note: the drives' process: {note}", file=sys.stderr)
         print(READY, flush=True)
