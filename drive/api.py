@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -29,9 +29,10 @@ from drive.core.observer import ObserverState
 from drive.errors import UsageError
 from drive.runtime.axis import Axis
 from drive.runtime.live import LiveView
-from drive.runtime.run import Run, make_axes, make_loop
+from drive.runtime.run import Run, bus_axes, make_axes, make_buses_loop, make_loop
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
+from drive.settings.buses import BusPlan, buses_of, several_buses
 from drive.settings.controller import DriveSettings, load_settings
 from drive.tuning.traffic import LoggedRun
 from drive.tuning.tune import online_settings
@@ -56,15 +57,35 @@ def settings_of(settings: Settings) -> DriveSettings:
     return load_settings(None, dict(settings), overrides_where="settings")
 
 
+def _plans(settings: Settings, buses: list[can.BusABC]) -> list[BusPlan]:
+    """One bus's settings, or (several buses) each bus's of ``buses:`` in the settings."""
+    if len(buses) == 1:
+        return [BusPlan("bus0", settings_of(settings))]
+    if isinstance(settings, str | Path):
+        plans = several_buses(settings, {}) or []
+    elif isinstance(settings, Mapping):
+        plans = buses_of(dict(settings), "settings")
+    else:
+        plans = []
+    if len(plans) != len(buses):
+        raise UsageError(
+            f"Loop: {len(buses)} buses, and the settings name {len(plans)} under buses: expected "
+            "one bus for each entry, in their order"
+        )
+    return plans
+
+
 class Loop:
     """The controller of every configured axis on ``bus`` (a ``can.BusABC`` you opened and
-    will shut down).  ``log``: a traffic log file, its format by the suffix (as
-    ``--log``); ``stop``: an event that ends :meth:`run` with a safe stop when set (from
-    another thread or a signal handler).  One :meth:`run` per loop."""
+    will shut down), or on several buses (a list of them, one for each entry of the
+    settings' ``buses:``, in order; each entry's ``bus:`` is then not opened).  ``log``: a
+    traffic log file, its format by the suffix (as ``--log``); ``stop``: an event that
+    ends :meth:`run` with a safe stop when set (from another thread or a signal handler).
+    One :meth:`run` per loop."""
 
     def __init__(
         self,
-        bus: can.BusABC,
+        bus: can.BusABC | Sequence[can.BusABC],
         settings: Settings = None,
         *,
         log: str | Path | None = None,
@@ -73,12 +94,18 @@ class Loop:
     ) -> None:
         """``foxglove``: ``HOST:PORT`` to serve the run live (as ``--foxglove``; default the
         settings' ``log.foxglove``)."""
-        s = settings_of(settings)
-        self.settings = s = s.in_lockstep() if is_lockstep(bus) else s
-        s.require_stated(is_emulated(bus))
-        self.axes: list[Axis] = make_axes(s)
+        buses = [bus] if isinstance(bus, can.BusABC) else list(bus)
+        lockstep = all(is_lockstep(b) for b in buses)
+        plans = _plans(settings, buses)
+        if lockstep:
+            plans = [BusPlan(p.name, p.settings.in_lockstep()) for p in plans]
+        for plan, b in zip(plans, buses, strict=True):
+            plan.settings.require_stated(is_emulated(b))
+        self.settings = s = plans[0].settings
+        per_bus = [make_axes(s)] if len(buses) == 1 else bus_axes(plans)
+        self.axes: list[Axis] = [a for on_bus in per_bus for a in on_bus]
         fd = any(a.profile.fd for a in self.axes)
-        traffic = TrafficLog(log, fd=fd, lockstep=is_lockstep(bus)) if log is not None else None
+        traffic = TrafficLog(log, fd=fd, lockstep=lockstep) if log is not None else None
         source = str(settings) if isinstance(settings, str | Path) else "settings"
         address = foxglove or s.log.foxglove
         live = (
@@ -86,7 +113,12 @@ class Loop:
             if address is None
             else LiveView.serve(address, self.axes, s.dt, _say, _say, s.log.foxglove_idle)
         )
-        loop = make_loop(s, bus, self.axes, s.codec.telemetry, traffic, stop or threading.Event())
+        stop = stop or threading.Event()
+        loop = (
+            make_loop(s, buses[0], self.axes, s.codec.telemetry, traffic, stop)
+            if len(buses) == 1
+            else make_buses_loop(plans, buses, per_bus, traffic, stop)
+        )
         self._run = Run(s, loop, log=traffic, source=source, live=live)
         self._ran = False
 

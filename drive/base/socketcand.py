@@ -30,6 +30,11 @@ class SocketcandBus(SocketCanDaemonBus):
         # python-can keeps both private; a test fails where a release renames them
         self._sock: socket.socket = vars(self)["_SocketCanDaemonBus__socket"]
 
+    def fileno(self) -> int:
+        """The session's socket, for a loop that waits on several buses at once (what
+        python-can buffered is read first: a frame already read leaves no mark on it)."""
+        return self._sock.fileno()
+
     def _end(self, why: str) -> None:
         self.ended = why
         raise SessionEnded(why)

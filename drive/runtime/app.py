@@ -15,7 +15,7 @@ from can.interfaces import VALID_INTERFACES
 
 from drive.base.bus import HARDWARE, is_emulated, is_lockstep, open_bus, socketcan_config
 from drive.base.realtime import RealtimeSetup
-from drive.errors import BusError, SafetyFault
+from drive.errors import BusError, ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.states import DriveState
 from drive.runtime import sequencer
@@ -26,6 +26,7 @@ from drive.runtime.port import BusFault
 from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_ids
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import LogFault, TrafficLog
+from drive.settings.buses import BusPlan, several_buses
 from drive.settings.controller import load_settings
 
 
@@ -68,6 +69,9 @@ def run_controller(
 ) -> RunSummary:
     """Load the settings, open the bus and the log, run, close; ``progress``: one line on
     stdout, updated in place."""
+    plans = several_buses(settings_path, overrides)
+    if plans is not None:
+        return _run_buses(plans, settings_path, bus_overrides, stop)
     settings = load_settings(settings_path, overrides)
     bus_config = {**settings.bus, **bus_overrides}
     interface = bus_config.get("interface")
@@ -134,6 +138,16 @@ def run_controller(
             bus._is_shutdown = True  # keep python-can from trying again at exit
     result.bus_load = share
     return result
+
+
+def _run_buses(
+    plans: list[BusPlan], path: str | None, bus_overrides: dict[str, Any], stop: threading.Event
+) -> RunSummary:
+    if bus_overrides:
+        raise ConfigError(f"{path}: buses: each names its own bus; -i/-c/-b are for one")
+    from drive.runtime.buses import run_buses
+
+    return run_buses(plans, path or "defaults", stop, _say, _warn)
 
 
 def open_live(address: str | None, axes: list[Axis], dt: float, idle: bool) -> LiveView | None:

@@ -78,6 +78,7 @@ class Axis:
         self.tracking = TailRms()  # the tracking error of each answered sample, in fixed memory
         self.recent: deque[float] = deque(maxlen=max(1, in_flight))  # the last commands, newest last
         self.kept = 0  # commands sent in all (recent holds the last of them)
+        self.lane = 0  # which of the loop's buses it is on (ControlLoop.lanes)
 
     def place(self, event: Position) -> int:
         """The drive sample of ``event``: its own, else the next one (a profile that cannot

@@ -31,6 +31,7 @@ from drive.protocol.profiles import cia402 as p
 from drive.runtime.port import BusFault, Port
 
 if TYPE_CHECKING:
+    from drive.runtime.lanes import Lane
     from drive.runtime.loop import ControlLoop
     from drive.settings.controller import DriveSettings
 
@@ -111,17 +112,23 @@ def _network(port: Port) -> Iterator[Any]:
 def configure(loop: ControlLoop, settings: DriveSettings) -> None:
     """Configure and start every CiA 402 drive of ``loop``; a :class:`SetupError` names the
     node, the object and what was expected."""
-    c = settings.cia402
-    eds = c.eds or p.CIA402_EDS
+    eds = settings.cia402.eds or p.CIA402_EDS
     canopen = p.import_canopen()
-    with _network(loop.port) as network:
-        for axis in loop.axes:
+    for lane in loop.lanes:
+        _configure(lane, settings, eds, canopen, loop.clock)
+
+
+def _configure(lane: Lane, settings: DriveSettings, eds: Any, canopen: Any, clock: TimeSource) -> None:
+    """Every CiA 402 drive of one bus, over a network of its own."""
+    c = settings.cia402
+    with _network(lane.port) as network:
+        for axis in lane.axes:
             profile = axis.profile
             assert isinstance(profile, p.CiA402Profile)
             node = canopen.RemoteNode(profile.db.node_id, load_eds(eds, profile.db.node_id))
             node.sdo.RESPONSE_TIMEOUT = c.sdo_timeout_s
             network.add_node(node)
-            _Node(node, profile, settings, loop.clock).configure()
+            _Node(node, profile, settings, clock).configure()
             try:
                 profile.check_torque_limit(axis.ctrl.limit)
             except ConfigError as exc:

@@ -5,8 +5,10 @@ events, the supervisor judges them, and every valid position is observed at once
 drive sample.  A tick answers the newest position of each axis; positions that queued up
 behind it (after a stall of the loop) were observed but are never answered, since the
 drive would refuse answers to old samples.  Telemetry (of the first axis) goes after the
-commands, so it never delays them.  Clocks (:mod:`drive.runtime.clocks`) decide when a
-tick happens; the sequencer (:mod:`drive.runtime.sequencer`) enables and stops.
+commands, so it never delays them.  The axes may be on several buses, each a
+:class:`~drive.runtime.lanes.Lane` with its own port; one tick answers them all.  Clocks
+(:mod:`drive.runtime.clocks`) decide when a tick happens; the sequencer
+(:mod:`drive.runtime.sequencer`) enables and stops.
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ from drive.core.timeline import ForeignCommand
 from drive.errors import ConfigError, FrameError, SafetyFault
 from drive.protocol.busload import nominal_bits
 from drive.protocol.codec import Telemetry, TelemetryCodec
-from drive.protocol.profile import Event, Position, State
+from drive.protocol.profile import Event, Frame, Position, State
 from drive.runtime.axis import Axis
+from drive.runtime.lanes import AnyLane, Lane
 from drive.runtime.port import Port
 from drive.runtime.rings import TickRing
 from drive.runtime.stats import STALL_NS, LoopStats
@@ -32,28 +35,33 @@ PACE_SEEN_S = 0.2  # of drive samples timed against the wall clock before bus ti
 
 
 class ControlLoop:
-    """One controller per axis, on one bus.
+    """One controller per axis, on one bus or several (``lanes``, each bus's port and axes).
 
     ``telemetry``, the built-in DBC's codec, encodes the first axis's telemetry frames
-    (``telemetry_every`` answered samples apart); ``None`` sends none.
+    (``telemetry_every`` answered samples apart, on its bus); ``None`` sends none.
+    ``lockstep``: every bus is a lockstep peer (see :class:`~drive.runtime.lanes.AnyLane`).
     """
 
     def __init__(
         self,
-        port: Port,
-        axes: list[Axis],
+        lanes: list[Lane],
         supervisor: Supervisor,
         dt: float,
         telemetry: TelemetryCodec | None = None,
         telemetry_every: int = 0,
         stop: threading.Event | None = None,
-        bitrate: float = 1e6,
+        lockstep: bool = False,
     ) -> None:
-        if not axes:
-            raise ConfigError("no axis to control")
-        self.port = port
-        self.clock = port.clock  # the one time source of the loop, its clocks and sequencer
+        axes = [axis for lane in lanes for axis in lane.axes]
+        if not axes or not all(lane.axes for lane in lanes):
+            raise ConfigError("no axis to control" + (" on a bus" if axes else ""))
+        self.lanes = lanes
+        # the port of the frame received last (its times are the clocks'), the first bus's
+        # until one comes; with one bus, that bus's
+        self.port = lanes[0].port
+        self.clock = self.port.clock  # the one time source of the loop, its clocks and sequencer
         self.axes = axes
+        self._any = AnyLane(lanes, self.clock.ns, lockstep) if len(lanes) > 1 else None
         self.supervisor = supervisor
         self.telemetry = telemetry if telemetry_every else None
         self.telemetry_every = telemetry_every
@@ -64,11 +72,7 @@ class ControlLoop:
         self.progress_every = 250
         self.note: Callable[[str], None] | None = None  # told what the start-up waits for
         self.ring: TickRing | None = None  # each tick's numbers, for the decoded channels
-        # the bus's periodic frames (a SYNC), once per tick whatever the number of axes
-        self.cycle = list(dict.fromkeys(f for axis in axes for f in axis.profile.cycle_frames()))
-        # and those every so many periods (a controller's heartbeat), with them
-        self.periodic = list(dict.fromkeys(f for axis in axes for f in axis.profile.periodic()))
-        self._cycles = 0
+        self.cycle = any(lane.cycle for lane in lanes)  # a bus has periodic frames (a SYNC)
         # on its own clock, the loop opens each period with the cycle frames and answers
         # within this share of it (LocalClock sets cycle_first); 0: commands, then the cycle
         windows = [a.profile.cycle_window for a in axes if a.profile.cycle_window]
@@ -77,65 +81,66 @@ class ControlLoop:
         self.cycle_first = False
         self.cycle_at = 0  # when send_cycle() last sent them (monotonic ns)
         self.late_for_window = 0  # ticks whose commands went out after that window
-        self._profiles = [axis.profile for axis in axes]
-        self._extended = any(p.extended for p in self._profiles)  # 29-bit ids are ours too
-        self._polled = [p for p in self._profiles if p.polls]
         self._next_cycle = 0  # when wait() sends them next (monotonic ns)
-        self.feeding: list[tuple[int, bytes]] = []  # sent by wait() once a period too (start-up)
-        # sent by wait() right after each period's cycle frames (the safe stop, where a SYNC
-        # opens the window in which the drive takes a PDO)
-        self.after_cycle: list[tuple[int, bytes]] = []
         self._dt = dt
-        self.others: dict[int, int] = {}  # bits of frames of no axis's, by id, since the last position
-        self.bitrate = bitrate  # of the bus, for what share of it a flood took
-        self.data_ratio = 1.0  # the nominal over the data bit rate (CAN FD), for the same
 
     # --- frames in ---------------------------------------------------------------------
 
-    def handle(self, msg: can.Message) -> None:
-        """Take in one received frame."""
+    def handle(self, msg: can.Message, lane: Lane | None = None) -> None:
+        """Take in one received frame, from ``lane``'s bus (default: the first)."""
+        if lane is None:
+            lane = self.lanes[0]
         if msg.is_error_frame or msg.is_remote_frame:  # the port counted and judged error frames
             return
-        if msg.is_extended_id and not self._extended:  # someone else's, whatever its low bits
-            self._other(msg)
+        if msg.is_extended_id and not lane.extended:  # someone else's, whatever its low bits
+            self._other(msg, lane)
             return
-        for axis in self.axes:
+        for axis in lane.axes:
             try:
                 event = axis.profile.handle(msg)
             except FrameError as exc:
                 arb = msg.arbitration_id
                 try:
-                    self.supervisor.refused(axis.name, arb, axis.profile.message_name(arb), exc)
+                    self.supervisor.refused(axis.name, arb | lane.key, axis.profile.message_name(arb), exc)
                 except SafetyFault as fault:  # a stream that failed its checks: who had the bus?
-                    raise SafetyFault(f"{fault}{self.busiest(axis.t_rx)}") from None
+                    raise SafetyFault(f"{fault}{self.busiest(axis.t_rx, [axis])}") from None
                 return
             if axis.profile.answers:  # a state machine's answer (CiA 402 start-up)
                 for arb, data in axis.profile.outbox():
-                    self.port.send(arb, data)
+                    lane.port.send(arb, data)
             if event is not None:
-                self.supervisor.accepted(msg.arbitration_id)
+                self.supervisor.accepted(msg.arbitration_id | lane.key)
                 self._event(axis, event)
                 return
-        self._other(msg)
+        self._other(msg, lane)
 
-    def _other(self, msg: can.Message) -> None:
+    def _other(self, msg: can.Message, lane: Lane) -> None:
         """A frame of no axis's: its bits counted by id until the next valid position, so
         that a silence can say who had the bus meanwhile."""
         key = msg.arbitration_id | (EXTENDED if msg.is_extended_id else 0)
-        bits = nominal_bits(len(msg.data), msg.is_extended_id, msg.is_fd, msg.bitrate_switch, self.data_ratio)
-        self.others[key] = self.others.get(key, 0) + bits
+        bits = nominal_bits(len(msg.data), msg.is_extended_id, msg.is_fd, msg.bitrate_switch, lane.data_ratio)
+        others = lane.others
+        others[key] = others.get(key, 0) + bits
 
-    def busiest(self, since_ns: int) -> str:
-        """Who had the bus since ``since_ns`` (monotonic), where one id took most of it: the
-        words a feedback timeout adds; "" otherwise."""
-        if not self.others:
+    def busiest(self, since_ns: int, axes: list[Axis] | None = None) -> str:
+        """Who had the bus of ``axes`` (default: every bus) since ``since_ns`` (monotonic),
+        where one id took most of it: the words a feedback timeout adds; "" otherwise."""
+        lanes = self.lanes if axes is None else [self.lanes[i] for i in sorted({a.lane for a in axes})]
+        for lane in lanes:
+            said = self._busiest(lane, since_ns)
+            if said:
+                return f"{said} ({lane.name})" if len(self.lanes) > 1 else said
+        return ""
+
+    def _busiest(self, lane: Lane, since_ns: int) -> str:
+        if not lane.others:
             return ""
-        key, bits = max(self.others.items(), key=lambda kv: kv[1])
+        key, bits = max(lane.others.items(), key=lambda kv: kv[1])
         span = max(1, self.clock.ns() - since_ns) * 1e-9
-        share = bits / (span * self.bitrate)
+        share = bits / (span * lane.bitrate)
         if share < 0.5:
             return ""
-        ours = min((arb for axis in self.axes for arb in axis.profile.send_ids()), default=0x7FF)
+        ours = min((arb for axis in lane.axes for arb in axis.profile.send_ids()), default=0x7FF)
         why = (
             "a lower id wins every arbitration, so no frame of ours or the drive's gets through"
             if not key & EXTENDED and key < ours
@@ -144,7 +149,7 @@ class ControlLoop:
         )
         return (
             f": the bus is saturated by id {said(key)}{' (29-bit)' if key & EXTENDED else ''}, "
-            f"{100 * min(share, 1.0):.0f} % of a {self.bitrate / 1e3:g} kbit/s bus meanwhile: {why}"
+            f"{100 * min(share, 1.0):.0f} % of a {lane.bitrate / 1e3:g} kbit/s bus meanwhile: {why}"
         )
 
     def _event(self, axis: Axis, event: Event) -> None:
@@ -171,9 +176,10 @@ class ControlLoop:
             axis.observe(event, sample)
         except ForeignCommand as exc:
             raise SafetyFault(f"{exc}: another sender on the bus?" + self._which(axis)) from None
-        axis.t_rx = self.port.t_rx
-        if self.others:
-            self.others.clear()
+        axis.t_rx = self.port.t_rx  # the port the position came on
+        others = self.lanes[axis.lane].others
+        if others:
+            others.clear()
         if axis.first is None:
             axis.first = (sample, axis.t_rx)
         # only a position that passed every check
@@ -228,29 +234,58 @@ class ControlLoop:
         pace = (axis.sample - first_sample) * self._dt / wall
         if not 0.8 <= pace <= 1.25:  # a drive on its own clock keeps the wall's pace closely
             return None
-        return (self.port.t_rx - axis.t_rx) * 1e-9
+        return (self.lanes[axis.lane].port.t_rx - axis.t_rx) * 1e-9
 
     def _which(self, axis: Axis) -> str:
         return f" ({axis.name})" if len(self.axes) > 1 else ""
 
     def receive(self, timeout: float) -> bool:
         """Handle one frame, waiting up to ``timeout``; False if none came."""
-        msg = self.port.recv(timeout)
-        if msg is None:
+        if self._any is None:
+            msg = self.port.recv(timeout)
+            if msg is None:
+                return False
+            self.handle(msg)
+            return True
+        got = self._any.next(timeout)
+        if got is None:
             return False
-        self.handle(msg)
+        lane, msg = got
+        self.port = lane.port
+        self.handle(msg, lane)
         return True
+
+    def close(self) -> None:
+        """The threads that read a bus for the loop, where it has any, stopped."""
+        if self._any is not None:
+            self._any.close()
+
+    def port_of(self, axis: Axis) -> Port:
+        """The port of the bus ``axis`` is on."""
+        return self.lanes[axis.lane].port
+
+    def set_feeding(self, frames: Callable[[Axis], list[Frame]] | None) -> None:
+        """Each bus's frames that feed its drives' watchdogs once a period while the
+        start-up waits (``frames`` of each axis; None: no more)."""
+        for lane in self.lanes:
+            lane.feeding = [] if frames is None else [f for axis in lane.axes for f in frames(axis)]
 
     def wait(self, timeout: float) -> bool:
         """:meth:`receive` between runs of ticks (start-up, stop): the bus's cycle frames go
         out every period meanwhile, so a drive clocked by SYNC keeps answering, and so do
         the frames that feed a drive's watchdog while the start-up waits (:attr:`feeding`)."""
-        if self.cycle or self.feeding:
+        if self.cycle or self._feeding():
             now = self.clock.ns()
             if now >= self._next_cycle:
                 self.send_cycle()
             timeout = min(timeout, (self._next_cycle - now) * 1e-9)
         return self.receive(max(0.0, timeout))
+
+    def _feeding(self) -> bool:
+        for lane in self.lanes:  # noqa: SIM110  # not any() of a generator: every wait
+            if lane.feeding:
+                return True
+        return False
 
     def _window(self, after_ns: int) -> None:
         """This tick's commands went out ``after_ns`` after the SYNC: after the drive's
@@ -266,27 +301,32 @@ class ControlLoop:
                 axis.since_in_window = 0 if surely else axis.since_in_window + 1
 
     def send_cycle(self) -> None:
-        for arb, data in self.feeding:
-            self.port.send(arb, data)
+        """Every bus's frames of the period: what feeds its drives (the start-up), its cycle
+        frames, and what goes right after them (the stop)."""
+        for lane in self.lanes:
+            for arb, data in lane.feeding:
+                lane.port.send(arb, data)
         # before the SYNC goes out, not after: a thread switched away between the two would
         # date it late, and a command later than the drive's window would pass for one in it
         self.cycle_at = self.clock.ns()
-        self._send_cycle()
-        for arb, data in self.after_cycle:
-            self.port.send(arb, data)
+        for lane in self.lanes:
+            self._send_cycle(lane)
+            for arb, data in lane.after_cycle:
+                lane.port.send(arb, data)
         self._next_cycle = self.cycle_at + self.dt_ns
 
-    def _send_cycle(self) -> None:
-        """The cycle frames, each stamp told to the profiles (a SYNC counts the drive's time)."""
-        for arb, data in self.cycle:
-            t = self.port.send(arb, data)
-            for profile in self._profiles:
+    def _send_cycle(self, lane: Lane) -> None:
+        """A bus's cycle frames, each stamp told to its profiles (a SYNC counts the drive's time)."""
+        port = lane.port
+        for arb, data in lane.cycle:
+            t = port.send(arb, data)
+            for profile in lane.profiles:
                 profile.cycle_sent(arb, t)
-        if self.periodic:
-            self._cycles += 1
-            for every, (arb, data) in self.periodic:
-                if self._cycles % every == 0:
-                    self.port.send(arb, data)
+        if lane.periodic:
+            lane.cycles += 1
+            for every, (arb, data) in lane.periodic:
+                if lane.cycles % every == 0:
+                    port.send(arb, data)
 
     def drain(self) -> None:
         """Handle every frame already waiting."""
@@ -306,31 +346,37 @@ class ControlLoop:
         """Answer every axis that has a fresh position; ``t_in``: when it arrived (or the
         wake-up), monotonic ns; ``late_ns``: how late that was; ``t_start``: when the
         process got to it (the tick's own compute time counts from there; default ``t_in``)."""
-        frames = []
-        for axis in self.axes:
-            if axis.awaiting_answer:
-                frames += axis.answer()
-                axis.answered_in = self.stats.ticks
-            elif axis.profile.polls:  # a drive that sends only when asked is asked
-                frames += axis.profile.poll()
+        ticks = self.stats.ticks
+        sending = False
+        for lane in self.lanes:
+            frames = lane.out
+            frames.clear()
+            for axis in lane.axes:
+                if axis.awaiting_answer:
+                    frames += axis.answer()
+                    axis.answered_in = ticks
+                elif axis.profile.polls:  # a drive that sends only when asked is asked
+                    frames += axis.profile.poll()
+            sending = sending or bool(frames)
         ns = self.clock.ns
         encoded = ns()
-        port = self.port
         try:
-            t = 0.0
-            for arb, data in frames:
-                t = port.send(arb, data)
-            if self._polled:  # replies to each frame: told apart by their time
-                for profile in self._polled:
-                    profile.stamp(t)
-            if self.cycle and not self.cycle_first:
-                self._send_cycle()
+            for lane in self.lanes:
+                port = lane.port
+                t = 0.0
+                for arb, data in lane.out:
+                    t = port.send(arb, data)
+                if lane.polled:  # replies to each frame: told apart by their time
+                    for profile in lane.polled:
+                        profile.stamp(t)
+                if lane.cycle and not self.cycle_first:
+                    self._send_cycle(lane)
         finally:  # a command may have gone out before a send failed: its record is kept
             for axis in self.axes:
                 if axis.command_unrecorded:
                     axis.keep()
         sent = ns()
-        if self.cycle_first and frames:
+        if self.cycle_first and sending:
             self._window(sent - self.cycle_at)
         st = self.stats
         compute = encoded - (t_in if t_start is None else t_start)
@@ -358,5 +404,6 @@ class ControlLoop:
                 ctrl.excitation.level,
                 axis.sample or 0,
             )
+            port = self.lanes[axis.lane].port
             for arb, data in self.telemetry.encode(tel):
                 port.send(arb, data)

@@ -75,8 +75,10 @@ class Port:
         max_send_failures: int = 10,
         retry_wait_s: float = 100e-6,
         clock: TimeSource = SYSTEM,
+        channel: int | None = None,
     ) -> None:
         self.bus = bus
+        self.channel = channel  # each frame's, as the log keeps it, where the loop has several buses
         self.clock = clock
         self._ns, self._wall = clock.ns, clock.wall  # read on every frame: looked up once
         self.log = log
@@ -94,6 +96,8 @@ class Port:
     def send(self, arbitration_id: int, data: bytes) -> float:
         """Send a frame; its timestamp (as logged), also where it was given up."""
         msg = message(arbitration_id, data, self._wall(), is_rx=False)
+        if self.channel is not None:
+            msg.channel = self.channel
         try:
             self.bus.send(msg)
         except can.CanOperationError as exc:  # a full transmit queue, say: worth another try
@@ -142,6 +146,13 @@ class Port:
             raise BusFault(f"receiving failed, the bus is gone: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
+        return self.take(msg)
+
+    def take(self, msg: can.Message) -> can.Message:
+        """A frame read from the bus, here or by a thread that reads it for the loop
+        (:class:`~drive.runtime.lanes.AnyLane`): stamped, logged and judged."""
+        if self.channel is not None:
+            msg.channel = self.channel
         self.t_read = now = self._ns()
         wall = self._wall()
         age = wall - msg.timestamp

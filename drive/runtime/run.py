@@ -16,6 +16,7 @@ from types import TracebackType
 
 import can
 
+from drive.base.bus import is_lockstep
 from drive.base.timesource import SYSTEM, TimeSource
 from drive.core.controller import AdaptiveController
 from drive.errors import ConfigError, DriveError
@@ -24,10 +25,11 @@ from drive.runtime import sequencer
 from drive.runtime.axis import Axis
 from drive.runtime.channels import AxisSpec, Channels
 from drive.runtime.clocks import make_clock
+from drive.runtime.lanes import Lane
 from drive.runtime.live import LiveView
 from drive.runtime.loop import ControlLoop
 from drive.runtime.mcap_log import McapWriter
-from drive.runtime.port import Port
+from drive.runtime.port import Port, PortCounts
 from drive.runtime.publish import McapSink, Publisher
 from drive.runtime.record import Recorder
 from drive.runtime.rings import ROWS, Block, TickRing, faults_bytes, ring_bytes, row_width, terms_of
@@ -35,6 +37,7 @@ from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.traffic_log import TrafficLog
+from drive.settings.buses import BusPlan
 from drive.settings.controller import DriveSettings
 
 
@@ -84,14 +87,73 @@ def make_loop(
         several_axes=len(axes) > 1,
         drive_time_is_wall_time=settings.feedback_wait_s is None,
     )
-    watched = () if echo else own_ids(settings, axes, telemetry)
-    port = Port(bus, log, axes[0].profile.message_name, watched, clock=clock)
-    bitrate = float(settings.bus.get("bitrate") or 1e6)  # a socketcand bus does not say: CAN's top rate
-    loop = ControlLoop(
-        port, axes, supervisor, settings.dt, telemetry, settings.telemetry_every, stop, bitrate
+    lane = make_lane(settings, bus, axes, telemetry, log, echo, clock)
+    return ControlLoop(
+        [lane], supervisor, settings.dt, telemetry, settings.telemetry_every, stop, is_lockstep(bus)
     )
-    loop.data_ratio = bitrate / float(settings.bus.get("data_bitrate") or bitrate)
-    return loop
+
+
+def make_lane(
+    settings: DriveSettings,
+    bus: can.BusABC,
+    axes: list[Axis],
+    telemetry: TelemetryCodec | None = None,
+    log: Callable[[can.Message], None] | None = None,
+    echo: bool = False,
+    clock: TimeSource = SYSTEM,
+    name: str = "",
+    index: int | None = None,
+) -> Lane:
+    """The port and the axes of ``bus``; ``index``: its place among several buses (None:
+    the only one), which its frames' channel in the log says."""
+    watched = () if echo else own_ids(settings, axes, telemetry)
+    port = Port(bus, log, axes[0].profile.message_name, watched, clock=clock, channel=index)
+    bitrate = float(settings.bus.get("bitrate") or 1e6)  # a socketcand bus does not say: CAN's top rate
+    data_ratio = bitrate / float(settings.bus.get("data_bitrate") or bitrate)
+    return Lane(port, axes, bitrate, name, index or 0, data_ratio)
+
+
+def bus_axes(plans: list[BusPlan]) -> list[list[Axis]]:
+    """Each bus's axes, named by their bus (``left.node1``), so that every name is one axis's."""
+    out = []
+    for plan in plans:
+        axes = make_axes(plan.settings)
+        for axis, p in zip(axes, plan.settings.axis_plans, strict=True):
+            axis.name = f"{plan.name}.node{p.node_id}"
+        out.append(axes)
+    return out
+
+
+def make_buses_loop(
+    plans: list[BusPlan],
+    buses: list[can.BusABC],
+    axes: list[list[Axis]],
+    log: Callable[[can.Message], None] | None = None,
+    stop: threading.Event | None = None,
+    echo: bool = False,
+    clock: TimeSource = SYSTEM,
+) -> ControlLoop:
+    """One loop over ``buses``, each with the axes its plan names; the first bus carries
+    the built-in telemetry, where its settings ask for it."""
+    first = plans[0].settings
+    lanes: list[Lane] = []
+    for i, (plan, bus, on_bus) in enumerate(zip(plans, buses, axes, strict=True)):
+        check_fd(bus, on_bus)
+        telemetry = plan.settings.codec.telemetry if i == 0 else None
+        lanes.append(make_lane(plan.settings, bus, on_bus, telemetry, log, echo, clock, plan.name, i))
+    supervisor = Supervisor(
+        first.max_speed,
+        first.dt,
+        first.feedback_timeout_ticks,
+        first.e2e.window,
+        first.e2e.max_errors,
+        several_axes=True,
+        drive_time_is_wall_time=first.feedback_wait_s is None,
+    )
+    lockstep = all(is_lockstep(bus) for bus in buses)
+    return ControlLoop(
+        lanes, supervisor, first.dt, first.codec.telemetry, first.telemetry_every, stop, lockstep
+    )
 
 
 FD_PROTOCOLS = (can.CanProtocol.CAN_FD, can.CanProtocol.CAN_FD_NON_ISO)
@@ -149,7 +211,7 @@ def stop_drives(loop: ControlLoop) -> sequencer.StopOutcome:
 
 def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummary:
     """The summary of ``loop`` as it stands, ended by ``reason`` (``error``: a fault's)."""
-    out = summary(loop.stats, loop.supervisor.counts, loop.port.counts, loop.axes, reason, error)
+    out = summary(loop.stats, loop.supervisor.counts, port_counts(loop), loop.axes, reason, error)
     several = len(loop.axes) > 1
     out.notes += [f"{a.name}: {n}" if several else n for a in loop.axes for n in a.profile.notes()]
     if loop.late_for_window:
@@ -157,6 +219,22 @@ def loop_summary(loop: ControlLoop, reason: str, error: str | None) -> RunSummar
             f"{loop.late_for_window} ticks' commands went out later than {loop.cycle_window:g} of the "
             "period after the SYNC, outside the drive's sync window 0x1007: it held its last command"
         )
+    return out
+
+
+def port_counts(loop: ControlLoop) -> PortCounts:
+    """The ports' counts, every bus's summed (each bus's own: :func:`bus_counts`)."""
+    if len(loop.lanes) == 1:
+        return loop.port.counts
+    out = PortCounts()
+    for lane in loop.lanes:
+        c = lane.port.counts
+        out.error_frames += c.error_frames
+        out.bus_errors.update(c.bus_errors)
+        out.send_retries += c.send_retries
+        out.send_failures += c.send_failures
+        out.untrusted_timestamps += c.untrusted_timestamps
+        out.extended_frames += c.extended_frames
     return out
 
 
@@ -212,7 +290,8 @@ class Run:
         clock = loop.clock
         if live is not None:
             loop.ring, frames = live.rings(self.axes, clock)
-            loop.port.log = _both(loop.port.log, frames.add)  # every frame in and out, to the view
+            for lane in loop.lanes:  # every frame in and out, to the view
+                lane.port.log = _both(lane.port.log, frames.add)
         elif mcap:
             terms = terms_of(self.axes)
             loop.ring = TickRing(
@@ -276,6 +355,7 @@ class Run:
             if self.recorder is not None:
                 self.recorder.ended(self.axes, self.reason)
         finally:
+            self.loop.close()
             if self.loop.ring is not None:
                 self.loop.ring.final(self.loop)  # the states the drives ended in
             if self.publisher is not None:

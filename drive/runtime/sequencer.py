@@ -9,6 +9,7 @@ from drive.errors import SafetyFault
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState
 from drive.runtime.axis import Axis
+from drive.runtime.lanes import Lane
 from drive.runtime.loop import ControlLoop
 from drive.runtime.port import BusFault, ForeignSender
 
@@ -17,9 +18,10 @@ CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault
 STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 
 
-def _send(loop: ControlLoop, frames: list[tuple[int, bytes]]) -> None:
+def _send(loop: ControlLoop, axis: Axis, frames: list[tuple[int, bytes]]) -> None:
+    port = loop.port_of(axis)
     for arb, data in frames:
-        loop.port.send(arb, data)
+        port.send(arb, data)
 
 
 class AnotherMaster(ForeignSender):
@@ -59,11 +61,11 @@ def enable(loop: ControlLoop, timeout_s: float, clear_faults: bool = False) -> N
     # until the run starts, a drive whose watchdog runs from the request on is fed (not a
     # lockstep peer, whose samples, watchdog's included, pass by the commands alone)
     if loop.supervisor.wall_time:
-        loop.feeding = [f for axis in loop.axes for f in axis.profile.feeding()]
+        loop.set_feeding(lambda axis: axis.profile.feeding())
     try:
         _enable(loop, timeout_s, clear_faults, after)
     finally:
-        loop.feeding = []
+        loop.set_feeding(None)
 
 
 def _start(loop: ControlLoop, axis: Axis, after: dict[str, int], frames: list[Frame] | None = None) -> None:
@@ -71,7 +73,7 @@ def _start(loop: ControlLoop, axis: Axis, after: dict[str, int], frames: list[Fr
     the wait is said, and its end noted in ``after``."""
     axis.state = None
     profile = axis.profile
-    _send(loop, (frames or []) + profile.startup())
+    _send(loop, axis, (frames or []) + profile.startup())
     if profile.startup_wait_s > 0.0:
         after[axis.name] = loop.clock.ns() + round(profile.startup_wait_s * 1e9)
         if loop.note is not None:
@@ -91,7 +93,7 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
         for name, at in list(after.items()):
             if now() >= at:
                 del after[name]
-                _send(loop, by_name[name].profile.startup_after())
+                _send(loop, by_name[name], by_name[name].profile.startup_after())
         remaining = (deadline - now()) * 1e-9
         if remaining <= 0:
             several = len(loop.axes) > 1
@@ -158,7 +160,7 @@ def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, DriveSta
     the state it reports (None if it did not answer)."""
     for axis in loop.axes:
         axis.state = None
-        _send(loop, axis.profile.clear_fault())
+        _send(loop, axis, axis.profile.clear_fault())
     now = loop.clock.ns
     deadline = now() + round(timeout_s * 1e9)
     while now() < deadline and not all(a.state in CLEAR for a in loop.axes):
@@ -185,32 +187,56 @@ def safe_stop(loop: ControlLoop, acknowledge_s: float = 0.2) -> StopOutcome:
     try:
         return _safe_stop(loop, acknowledge_s)
     finally:
-        loop.after_cycle = []  # the stop's frames, repeated after each SYNC, are done with
+        for lane in loop.lanes:  # the stop's frames, repeated after each SYNC, are done with
+            lane.after_cycle = []
 
 
 def _safe_stop(loop: ControlLoop, acknowledge_s: float) -> StopOutcome:
     loop.supervisor.running = False
-    port = loop.port
-    failures = port.counts.send_failures
-    frames = []
+    failures = [lane.port.counts.send_failures for lane in loop.lanes]
+    stops = [[f for axis in lane.axes for f in axis.profile.shutdown()] for lane in loop.lanes]
     for axis in loop.axes:
-        frames += axis.profile.shutdown()
         axis.state = None
+    undelivered = [_stop_bus(loop, lane, frames) for lane, frames in zip(loop.lanes, stops, strict=True)]
+    if loop.cycle:
+        try:
+            loop.send_cycle()
+        except BusFault as exc:
+            undelivered.append(str(exc))
+    for i, (lane, was) in enumerate(zip(loop.lanes, failures, strict=True)):
+        if lane.port.counts.send_failures > was and not undelivered[i]:  # given up, not raised
+            undelivered[i] = _on(loop, lane, lane.port.send_error)
+    said = "; ".join(filter(None, undelivered))
+    if said:
+        return StopOutcome(False, False, f"zero torque not delivered: {said}")
+    return _acknowledged(loop, acknowledge_s)
+
+
+def _on(loop: ControlLoop, lane: Lane, text: str) -> str:
+    return f"{text} ({lane.name})" if len(loop.lanes) > 1 else text
+
+
+def _stop_bus(loop: ControlLoop, lane: Lane, frames: list[Frame]) -> str:
+    """The stop's frames on one bus ("" where it took them, else why not): a bus that fails
+    keeps no other bus's drives from being stopped."""
     try:
-        if loop.cycle:
+        if lane.cycle:
             # a SYNC-clocked drive takes a PDO that came in the window after a SYNC (0x1007)
             # at the next SYNC, and discards one that came later: the stop goes out right
             # after a SYNC, and after each one until the drives say they stopped (sent at a
             # random moment, it came after the window, was discarded, and the drive faulted
             # on its RPDO timeout)
-            loop.after_cycle = frames
-            loop.send_cycle()
+            lane.after_cycle = frames  # sent with the cycle frames, by send_cycle
         else:
-            _send(loop, frames)
+            for arb, data in frames:
+                lane.port.send(arb, data)
     except BusFault as exc:
-        return StopOutcome(False, False, f"zero torque not delivered: {exc}")
-    if port.counts.send_failures > failures:
-        return StopOutcome(False, False, f"zero torque not delivered: {port.send_error}")
+        return _on(loop, lane, str(exc))
+    return ""
+
+
+def _acknowledged(loop: ControlLoop, acknowledge_s: float) -> StopOutcome:
+    """The stop's zero sent: the drives' answers, until each said it stopped."""
     now = loop.clock.ns
     deadline = now() + round(acknowledge_s * 1e9)
     done = (DriveState.DISABLED, DriveState.FAULT)
@@ -218,7 +244,8 @@ def _safe_stop(loop: ControlLoop, acknowledge_s: float) -> StopOutcome:
         while not all(axis.state in done for axis in loop.axes) and now() < deadline:
             with contextlib.suppress(SafetyFault):
                 loop.wait(max(0.0, (deadline - now()) * 1e-9))
-        loop.after_cycle = []  # each said it stopped (or the time is up)
+        for lane in loop.lanes:  # each said it stopped (or the time is up)
+            lane.after_cycle = []
         # what the drive sends after its answer (to the stop's requests, queued behind older
         # states) goes in the log too, until it falls silent or the time is up
         while now() < deadline:

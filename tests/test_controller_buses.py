@@ -1,0 +1,201 @@
+"""``drive run`` on several buses (``buses:``): one loop over every bus, each with its own
+port and log channel, equal to the same axes run bus by bus; one bus's fault stops all."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+import yaml
+
+from drive.errors import ConfigError
+from drive.runtime.app import run_controller
+from drive.runtime.stats import RunSummary
+from drive.settings.buses import several_buses
+
+TICKS = 600
+
+
+def emulator_file(tmp_path: Path, name: str, **settings: Any) -> str:
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"plant": "coulomb", **settings}))
+    return str(path)
+
+
+def two_buses(tmp_path: Path) -> list[dict[str, Any]]:
+    """A built-in drive on one bus, two ODrives on another, each bus its own emulator."""
+    builtin = emulator_file(tmp_path, "left", initial_position=0.1)
+    odrive = emulator_file(
+        tmp_path, "right", profile="odrive", axes=[{"node_id": 1}, {"node_id": 2, "initial_position": -0.2}]
+    )
+    return [
+        {"name": "left", "bus": {"interface": "emulator", "channel": builtin}},
+        {
+            "name": "right",
+            "bus": {"interface": "emulator", "channel": odrive},
+            "profile": "odrive",
+            "telemetry_every": 0,
+            "axes": [
+                {"node_id": 1},
+                {"node_id": 2, "reference": {"type": "sine", "params": {"amplitude": 0.3}}},
+            ],
+        },
+    ]
+
+
+def run(tmp_path: Path, settings: dict[str, Any], name: str = "controller") -> RunSummary:
+    path = tmp_path / f"controller-{name}.yaml"
+    path.write_text(yaml.safe_dump(settings))
+    return run_controller(str(path), {}, {}, threading.Event())
+
+
+def per_axis(summary: RunSummary, alone: str = "") -> dict[str, tuple[float, ...]]:
+    """Each axis's estimates, tracking and last sample (``alone``: the name of a run's one axis)."""
+    axes = summary.axes or {alone: summary}
+    return {
+        name: (
+            a.theta1_hat,
+            a.theta2_hat,
+            a.rms_tracking_error,
+            a.max_tracking_error,
+            float(a.last_sample or 0),
+        )
+        for name, a in axes.items()
+    }
+
+
+def test_lockstep_over_two_buses_equals_each_bus_run_alone_to_the_bit(tmp_path: Path) -> None:
+    entries = two_buses(tmp_path)
+    shared = {"duration_s": TICKS / 1000, "log": {"file": str(tmp_path / "both.blf")}}
+    both = run(tmp_path, {**shared, "buses": entries}, "both")
+    assert both.error is None and both.stop_reason == "duration reached", both.stop_reason
+    assert both.zero_torque is not None and both.zero_torque.startswith(
+        "zero torque delivered and acknowledged"
+    )
+    together = per_axis(both)
+    assert set(together) == {"left.node0", "right.node1", "right.node2"}
+    alone: dict[str, tuple[float, ...]] = {}
+    for entry in entries:
+        single = {k: v for k, v in entry.items() if k != "name"}
+        s = run(tmp_path, {"duration_s": TICKS / 1000, "buses": [single]}, entry["name"])
+        assert s.stop_reason == "duration reached", s.stop_reason
+        alone |= {f"{entry['name']}.{k.split('.', 1)[1]}": v for k, v in per_axis(s, "bus0.node0").items()}
+    assert together == alone
+    assert all(math.isfinite(v[2]) and v[4] >= TICKS - 1 for v in together.values()), together
+    # one log, each frame on its bus's channel: the ODrives' ids on channel 1 alone
+    with can.LogReader(str(tmp_path / "both.blf")) as reader:
+        channels: dict[int, set[int]] = {}
+        for msg in reader:
+            channels.setdefault(int(msg.channel), set()).add(msg.arbitration_id)
+    assert set(channels) == {0, 1}, channels
+    assert 0x029 in channels[1] and 0x049 in channels[1] and 0x029 not in channels[0], channels
+
+
+@pytest.mark.parametrize(
+    ("bus", "fault", "said"),
+    [
+        (0, {"silence_s": 10.0}, "no valid encoder feedback"),
+        (1, {"drive_fault": True}, "the drive reports a fault"),
+    ],
+)
+def test_one_bus_silent_or_faulted_stops_every_bus_and_names_it(
+    tmp_path: Path, bus: int, fault: dict[str, Any], said: str
+) -> None:
+    entries = two_buses(tmp_path)
+    faulty = entries[bus]["bus"]["channel"]  # its drives fall silent, or fault, after 0.2 s
+    data = yaml.safe_load(Path(faulty).read_text())
+    Path(faulty).write_text(yaml.safe_dump({**data, "faults": {"start_s": 0.2, **fault}}))
+    s = run(tmp_path, {"duration_s": 2.0, "feedback_wait_s": 0.2, "buses": entries})
+    name, other = ("left", "right") if bus == 0 else ("right", "left")
+    assert s.error is not None and said in s.error and f"{name}.node" in s.error, s.error
+    assert other not in s.error, s.error
+    assert 200 <= s.ticks < 400, s.ticks  # stopped at once, not at the duration
+    # every bus's drives were sent their zero; the other bus's, still answering, said it stopped
+    z = s.zero_torque
+    assert z is not None and z.startswith(("zero torque sent", "zero torque delivered")), z
+    assert z.startswith("zero torque delivered") or other not in z.split(" by ")[-1], z
+
+
+@pytest.mark.parametrize(
+    ("entries", "said"),
+    [
+        (
+            [
+                {"bus": {"interface": "virtual", "channel": "a"}},
+                {"bus": {"interface": "virtual", "channel": "a"}},
+            ],
+            "buses[1]: names the bus virtual a, as buses[0] is: one bus, one entry",
+        ),
+        (
+            [
+                {
+                    "bus": {"interface": "virtual", "channel": "a"},
+                    "profile": "odrive",
+                    "axes": [{"node_id": 1}],
+                },
+                {
+                    "bus": {"interface": "virtual", "channel": "a"},
+                    "profile": "mit",
+                    "mit": {"preset": "ak80-9"},
+                    "axes": [{"node_id": 1}],
+                },
+            ],
+            "buses[1]: names the bus virtual a, as buses[0] is",
+        ),
+        (
+            [
+                {
+                    "bus": {"interface": "virtual", "channel": "a"},
+                    "profile": "odrive",
+                    "axes": [{"node_id": 1}, {"node_id": 1}],
+                }
+            ],
+            "buses[0]",
+        ),
+        (
+            [{"bus": {"interface": "virtual", "channel": "a"}, "rate_hz": 500}],
+            "buses[0]: rate_hz: one loop ticks every bus",
+        ),
+        ([], "buses: expected a list of buses' settings"),
+    ],
+)
+def test_a_bad_buses_list_is_refused_in_one_line(tmp_path: Path, entries: list[Any], said: str) -> None:
+    path = tmp_path / "buses.yaml"
+    path.write_text(yaml.safe_dump({"buses": entries}))
+    with pytest.raises(ConfigError) as err:
+        several_buses(path, {})
+    assert said in str(err.value) and "\n" not in str(err.value), err.value
+    out = subprocess.run(
+        [sys.executable, "-m", "drive", "run", "--config", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2 and said in out.stderr and len(out.stderr.strip().splitlines()) == 1, (
+        out.stderr
+    )
+
+
+def test_the_python_api_runs_one_loop_over_the_buses_it_is_given(tmp_path: Path) -> None:
+    import drive
+
+    entries = two_buses(tmp_path)
+    buses = [can.Bus(interface="emulator", channel=e["bus"]["channel"]) for e in entries]
+    try:
+        with pytest.raises(drive.UsageError, match="2 buses, and the settings name 1 under buses"):
+            drive.Loop(buses, {"buses": entries[:1]})
+        with drive.Loop(buses, {"buses": entries}) as loop:
+            loop.run(0.3)
+        s = loop.summary()
+    finally:
+        for bus in buses:
+            bus.shutdown()
+    assert s.stop_reason == "duration reached" and s.ticks == 300, s.stop_reason
+    assert set(s.axes or {}) == {"left.node0", "right.node1", "right.node2"}
+    assert set(loop.estimates()) == {"left.node0", "right.node1", "right.node2"}
