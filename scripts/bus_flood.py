@@ -55,9 +55,10 @@ CASES: dict[str, dict[str, Any]] = {
 }
 
 
-def session(port: int) -> socket.socket:
+def session(port: int, channel: str = "emulator") -> socket.socket:
     sock = socket.create_connection((HOST, port), timeout=5.0)
-    for said, answer in ((None, b"< hi >"), (b"< open emulator >", b"< ok >"), (b"< rawmode >", b"< ok >")):
+    opening = f"< open {channel} >".encode()
+    for said, answer in ((None, b"< hi >"), (opening, b"< ok >"), (b"< rawmode >", b"< ok >")):
         if said is not None:
             sock.sendall(said)
         got = sock.recv(64)

@@ -7,7 +7,10 @@ import json
 import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -116,3 +119,90 @@ def test_the_command_lines_bus_is_refused_beside_buses(tmp_path: Path) -> None:
     emu = emulator(tmp_path, {"buses": [served("a")]}, "-i", "virtual", "-c", "x")
     _, err = emu.communicate(timeout=60)
     assert emu.returncode == 2 and "buses: each names its own bus" in err, err
+
+
+def served_pair_run(tmp_path: Path, flood_rear: bool = False) -> tuple[dict[str, Any], dict[int, set[int]]]:
+    """As users run them: ``emulator run`` serving two buses (a process each), and one
+    ``drive run`` over both, through python-can's socketcand client (one select on the two
+    sessions' sockets): its summary, and the ids of each channel of its log.
+    ``flood_rear``: 2.5 s after the controller starts (once it runs), a client of the rear
+    bus floods it with id 0x000."""
+    from scripts.bus_flood import flood, session
+
+    settings = {
+        "mode": "realtime",
+        "buses": [served("front"), served("rear", profile="odrive", axes=[{"node_id": 1}, {"node_id": 2}])],
+    }
+    emu = emulator(tmp_path, settings, "--exit-with-parent")
+    assert emu.stdout is not None and emu.stdin is not None
+    stop = threading.Event()
+    try:
+        urls = []
+        while len(urls) < 2:
+            line = emu.stdout.readline()
+            assert line, f"the emulator ended: {emu.stderr.read() if emu.stderr else ''}"
+            if line.startswith("emulator: serving "):
+                urls.append(line.split()[-1])
+        front, rear = sorted(urls, key=lambda u: not u.endswith("/front"))
+        if flood_rear:  # a session opened when it floods: one that read nothing till then is dropped
+
+            def flooder() -> None:
+                sock = session(int(rear.rsplit(":", 1)[1].split("/")[0]), "rear")
+                flood(sock, 0x000, 19_000.0, 190, time.monotonic() + 10.0, stop)
+
+            threading.Timer(2.5, flooder).start()
+        stated = {"inertia": 1.0, "torque_limit": 100.0}  # the emulator's defaults
+        controller = {
+            "duration_s": 5.0 if flood_rear else 1.5,
+            "controller": stated,
+            "log": {"file": str(tmp_path / "run.blf")},
+            "buses": [
+                {"name": "front", "bus": {"interface": "socketcand", "channel": front}},
+                {
+                    "name": "rear",
+                    "bus": {"interface": "socketcand", "channel": rear},
+                    "profile": "odrive",
+                    "telemetry_every": 0,
+                    "axes": [{"node_id": n, "controller": stated} for n in (1, 2)],
+                },
+            ],
+        }
+        config = tmp_path / "controller.yaml"
+        config.write_text(yaml.safe_dump(controller))
+        run = subprocess.run(
+            [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        stop.set()
+        emu.kill()
+        emu.wait(timeout=30)
+    assert run.returncode in (0, 1) and run.stdout, run.stderr
+    ids: dict[int, set[int]] = {}
+    with can.LogReader(str(tmp_path / "run.blf")) as reader:
+        for msg in reader:
+            ids.setdefault(int(msg.channel), set()).add(msg.arbitration_id)
+    return json.loads(run.stdout), ids
+
+
+def test_one_controller_runs_the_axes_of_both_served_buses_in_real_time(tmp_path: Path) -> None:
+    summary, ids = served_pair_run(tmp_path)
+    assert summary["stop_reason"] == "duration reached", summary["stop_reason"]
+    assert summary["zero_torque"].startswith("zero torque delivered and acknowledged"), summary["zero_torque"]
+    assert set(summary["axes"]) == {"front.node0", "rear.node1", "rear.node2"}
+    for name, axis in summary["axes"].items():
+        assert axis["last_sample"] >= 1400 and axis["samples_lost"] < 75, (name, axis)  # 5 %
+    # each bus's frames on its own channel of the one log: ODrive nodes 1 and 2 on the rear's
+    assert {i >> 5 for i in ids[1]} == {1, 2} and not {i >> 5 for i in ids[0]} & {1, 2}, ids
+
+
+def test_a_flood_on_one_bus_stops_every_bus_and_names_it(tmp_path: Path) -> None:
+    summary, _ = served_pair_run(tmp_path, flood_rear=True)
+    error = summary["error"]
+    assert error is not None and "saturated by id 0x000" in error and "(rear)" in error, error
+    assert "front" not in error, error
+    assert summary["ticks"] < 4500, summary["ticks"]  # stopped, not at the duration
+    # the front bus's drive took its zero and said so
+    assert "front.node0" not in summary["zero_torque"].split(" by ")[-1], summary["zero_torque"]

@@ -196,7 +196,9 @@ def test_a_silence_under_a_flood_of_a_lower_id_names_who_had_the_bus() -> None:
         said.startswith(": the bus is saturated by id 0x000, ")
         and "a lower id wins every arbitration" in said
     )
-    assert loop.busiest(clock.now_ns - 1000 * MS) == ""  # a tenth of the bus over a second: no one's
+    clock.now_ns = since + 1000 * MS  # the same frames over a second since the position: a tenth
+    assert loop.busiest(since) == ""
+    assert loop.busiest(clock.now_ns - 10 * MS) == ""  # nor over its last 10 ms: counted since the position
 
 
 def test_a_silence_under_a_flood_of_a_higher_id_says_ours_outrank_it() -> None:

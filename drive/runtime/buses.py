@@ -16,6 +16,7 @@ import can
 from can.interfaces import VALID_INTERFACES
 
 from drive.base.bus import is_emulated, is_lockstep, open_bus, socketcan_config
+from drive.errors import ConfigError
 from drive.protocol import busload
 from drive.runtime.axis import Axis
 from drive.runtime.run import Run, bus_axes, make_buses_loop, own_ids
@@ -51,9 +52,12 @@ def run_buses(
     lockstep = all(is_lockstep(i) for i in interfaces)
     plans = [BusPlan(p.name, p.settings.in_lockstep() if lockstep else p.settings) for p in plans]
     axes = bus_axes(plans)
-    for plan, interface in zip(plans, interfaces, strict=True):
+    for i, (plan, interface) in enumerate(zip(plans, interfaces, strict=True)):
         if interface in VALID_INTERFACES:  # else opening the bus says what is wrong with it, first
-            plan.settings.require_stated(is_emulated(interface))
+            try:
+                plan.settings.require_stated(is_emulated(interface))
+            except ConfigError as exc:
+                raise ConfigError(f"{source}: buses[{i}] ({plan.name}): {exc}") from None
     loads = [bus_load(plan, on_bus, warn) for plan, on_bus in zip(plans, axes, strict=True)]
     first = plans[0].settings
     fd = any(a.profile.fd for on_bus in axes for a in on_bus)

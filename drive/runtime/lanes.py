@@ -61,6 +61,7 @@ class Lane:
         self.feeding: list[Frame] = []  # sent once a period too while the start-up waits
         self.after_cycle: list[Frame] = []  # sent right after each period's cycle frames (the stop)
         self.others: dict[int, int] = {}  # bits of frames of no axis's, by id, since the last position
+        self.others_since = 0  # when that position came (monotonic ns)
         self.out: list[Frame] = []  # this tick's frames (one list, reused)
         for axis in axes:
             axis.lane = index

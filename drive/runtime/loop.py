@@ -123,8 +123,9 @@ class ControlLoop:
         others[key] = others.get(key, 0) + bits
 
     def busiest(self, since_ns: int, axes: list[Axis] | None = None) -> str:
-        """Who had the bus of ``axes`` (default: every bus) since ``since_ns`` (monotonic),
-        where one id took most of it: the words a feedback timeout adds; "" otherwise."""
+        """Who had the bus of ``axes`` (default: every bus) since its last position (before
+        any: since ``since_ns``, monotonic), where one id took most of it: the words a
+        feedback timeout adds; "" otherwise."""
         lanes = self.lanes if axes is None else [self.lanes[i] for i in sorted({a.lane for a in axes})]
         for lane in lanes:
             said = self._busiest(lane, since_ns)
@@ -136,7 +137,10 @@ class ControlLoop:
         if not lane.others:
             return ""
         key, bits = max(lane.others.items(), key=lambda kv: kv[1])
-        span = max(1, self.clock.ns() - since_ns) * 1e-9
+        # over the time they were counted in: since the bus's last position (another axis's, on
+        # a bus of several, may be later than the silent one's), else since ``since_ns``
+        start = lane.others_since or since_ns
+        span = max(1_000_000, self.clock.ns() - start) * 1e-9  # 1 ms at least
         share = bits / (span * lane.bitrate)
         if share < 0.5:
             return ""
@@ -177,9 +181,10 @@ class ControlLoop:
         except ForeignCommand as exc:
             raise SafetyFault(f"{exc}: another sender on the bus?" + self._which(axis)) from None
         axis.t_rx = self.port.t_rx  # the port the position came on
-        others = self.lanes[axis.lane].others
-        if others:
-            others.clear()
+        lane = self.lanes[axis.lane]
+        if lane.others:
+            lane.others.clear()
+        lane.others_since = axis.t_rx
         if axis.first is None:
             axis.first = (sample, axis.t_rx)
         # only a position that passed every check

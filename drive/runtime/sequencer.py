@@ -124,8 +124,9 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
                 raise
             requests = [axis.profile.clear_fault() for axis in faulted] if clear_faults else []
             if not requests or not all(requests):
+                which = f" {', '.join(a.name for a in faulted)}" if len(loop.axes) > 1 else ""
                 raise SafetyFault(
-                    f"the drive is in fault from before this run ({fault}): clear it with "
+                    f"the drive{which} is in fault from before this run ({fault}): clear it with "
                     "'drive clear-fault --config FILE', or set clear_faults: true"
                 ) from None
             for axis, frames in zip(faulted, requests, strict=True):
