@@ -113,6 +113,12 @@ class Axis:
         self.command_unrecorded = True
         return frames
 
+    def zero(self, sample: int) -> list[Frame]:
+        """A zero torque answering ``sample`` before the run, kept in the timeline (the drive
+        reports what it applied by the sample it answers)."""
+        self.timeline.command(sample, 0.0)
+        return self.profile.command(0.0, sample)
+
     def keep(self) -> None:
         """What the axis keeps of the command it answered with, once it went out (the
         command waits for none of it)."""

@@ -87,6 +87,7 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
     # the timeout counts from the last frame of the start-up: a wait midway is not the drive's
     deadline = now() + round(timeout_s * 1e9) + max([0, *(at - now() for at in after.values())])
     by_name = {axis.name: axis for axis in loop.axes}
+    fed: dict[str, int] = {}  # axis: when _hold last sent it a zero (ns)
     while not all(axis.state == DriveState.ENABLED for axis in loop.axes):
         if loop.stop.is_set():  # asked to stop before the run began: the safe stop follows
             return
@@ -111,6 +112,7 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
                 + (f" ({detail})" if detail else "")
             )
         try:
+            _hold(loop, fed)
             loop.wait(min([remaining, *((at - now()) * 1e-9 for at in after.values())]))
         except SafetyFault:
             if any(
@@ -144,6 +146,7 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
         while now() < deadline and any(
             a.profile.placed_by_arrival and len(a.arrivals) < CADENCE_SEEN for a in loop.axes
         ):
+            _hold(loop, fed)
             loop.wait((deadline - now()) * 1e-9)
         for axis in loop.axes:
             dt = loop.dt_ns * 1e-9
@@ -154,6 +157,24 @@ def _enable(loop: ControlLoop, timeout_s: float, clear_faults: bool, after: dict
         if axis.pending is not None:
             loop.observe(axis, axis.pending)
             axis.pending = None
+
+
+def _hold(loop: ControlLoop, fed: dict[str, int]) -> None:
+    """Several buses come up each at its own pace (an ODrive says Enabled in its next
+    heartbeat, 100 ms on): a drive that said it already, and whose profile does not feed
+    it, is sent a zero torque for its newest sample every period until the run starts, so
+    that its watchdog does not expire meanwhile (the built-in drive's latched Watchdog
+    while two ODrives on another bus came up)."""
+    if len(loop.lanes) == 1:
+        return
+    t = loop.clock.ns()
+    for axis in loop.axes:
+        pending = axis.pending
+        if axis.state != DriveState.ENABLED or pending is None or pending.sample is None:
+            continue
+        if t - fed.get(axis.name, 0) >= loop.dt_ns and not axis.profile.feeding():
+            fed[axis.name] = t
+            _send(loop, axis, axis.zero(pending.sample))
 
 
 def clear_fault(loop: ControlLoop, timeout_s: float) -> list[tuple[str, DriveState | None]]:
