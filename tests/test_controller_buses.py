@@ -115,7 +115,7 @@ def test_one_bus_silent_or_faulted_stops_every_bus_and_names_it(
     name, other = ("left", "right") if bus == 0 else ("right", "left")
     assert s.error is not None and said in s.error and f"{name}.node" in s.error, s.error
     assert other not in s.error, s.error
-    assert 200 <= s.ticks < 400, s.ticks  # stopped at once, not at the duration
+    assert 150 <= s.ticks < 400, s.ticks  # stopped at once, not at the duration
     # every bus's drives were sent their zero; the other bus's, still answering, said it stopped
     z = s.zero_torque
     assert z is not None and z.startswith(("zero torque sent", "zero torque delivered")), z

@@ -165,7 +165,7 @@ def _hold(loop: ControlLoop, fed: dict[str, int]) -> None:
     it, is sent a zero torque for its newest sample every period until the run starts, so
     that its watchdog does not expire meanwhile (the built-in drive's latched Watchdog
     while two ODrives on another bus came up)."""
-    if len(loop.lanes) == 1:
+    if len(loop.lanes) == 1 or not loop.supervisor.wall_time:  # a lockstep peer's watchdog waits
         return
     t = loop.clock.ns()
     for axis in loop.axes:
