@@ -32,7 +32,7 @@ from drive.runtime.live import LiveView
 from drive.runtime.run import Run, bus_axes, make_axes, make_buses_loop, make_loop
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
-from drive.settings.buses import BusPlan, buses_of, several_buses
+from drive.settings.buses import BusPlan, buses_of, recorded, several_buses
 from drive.settings.controller import DriveSettings, load_settings
 from drive.tuning.traffic import LoggedRun
 from drive.tuning.tune import online_settings
@@ -119,7 +119,8 @@ class Loop:
             if len(buses) == 1
             else make_buses_loop(plans, buses, per_bus, traffic, stop)
         )
-        self._run = Run(s, loop, log=traffic, source=source, live=live)
+        keys = recorded(plans) if len(buses) > 1 else None
+        self._run = Run(s, loop, log=traffic, source=source, live=live, recorded=keys)
         self._ran = False
 
     def __enter__(self) -> Loop:
@@ -154,9 +155,17 @@ def read_log(path: str | Path, settings: Settings = None, axis: str | None = Non
     """A traffic log as arrays, one entry per position the controller observed
     (:class:`~drive.tuning.traffic.LoggedRun`), of ``axis`` (default: the first); any
     profile.  ``settings``: the run's (default: its run record beside the log, else
-    ``controller.yaml`` beside it, else the defaults)."""
+    ``controller.yaml`` beside it, else the defaults).  Of a run on several buses, ``axis``
+    is named by its bus (``left.node1``)."""
     p = Path(path)
-    run = online_settings(p, None if settings is None else settings_of(settings))
+    config = (
+        str(settings)
+        if isinstance(settings, str | Path)
+        else None
+        if settings is None
+        else settings_of(settings)
+    )
+    run = online_settings(p, config, axis=axis)
     return run.read(axis)
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 import yaml
 
@@ -83,7 +84,8 @@ def test_lockstep_over_two_buses_equals_each_bus_run_alone_to_the_bit(tmp_path: 
     alone: dict[str, tuple[float, ...]] = {}
     for entry in entries:
         single = {k: v for k, v in entry.items() if k != "name"}
-        s = run(tmp_path, {"duration_s": TICKS / 1000, "buses": [single]}, entry["name"])
+        log = {"file": str(tmp_path / f"{entry['name']}.blf")}
+        s = run(tmp_path, {"duration_s": TICKS / 1000, "log": log, "buses": [single]}, entry["name"])
         assert s.stop_reason == "duration reached", s.stop_reason
         alone |= {f"{entry['name']}.{k.split('.', 1)[1]}": v for k, v in per_axis(s, "bus0.node0").items()}
     assert together == alone
@@ -199,3 +201,28 @@ def test_the_python_api_runs_one_loop_over_the_buses_it_is_given(tmp_path: Path)
     assert s.stop_reason == "duration reached" and s.ticks == 300, s.stop_reason
     assert set(s.axes or {}) == {"left.node0", "right.node1", "right.node2"}
     assert set(loop.estimates()) == {"left.node0", "right.node1", "right.node2"}
+
+
+def test_a_log_of_two_buses_reads_each_axis_as_its_bus_alone_logged_it(tmp_path: Path) -> None:
+    """``read_log`` (and so ``drive tune`` and ``drive report``) of ``right.node2`` in the
+    log of both buses, by the run record beside it: the frames of its bus's channel, read
+    with its bus's settings, equal to the bit to the log of that bus run alone."""
+    import drive
+
+    entries = two_buses(tmp_path)
+    run(tmp_path, {"duration_s": TICKS / 1000, "log": {"file": str(tmp_path / "both.blf")}, "buses": entries})
+    single = {k: v for k, v in entries[1].items() if k != "name"}
+    log = {"file": str(tmp_path / "alone.blf")}
+    run(tmp_path, {"duration_s": TICKS / 1000, "log": log, "buses": [single]}, "alone")
+    for name, inner in (("right.node2", "bus0.node2"), ("right.node1", "bus0.node1")):
+        both, alone = (
+            drive.read_log(tmp_path / "both.blf", axis=name),
+            drive.read_log(tmp_path / "alone.blf", axis=inner),
+        )
+        assert both.index.size > TICKS - 10
+        for field in ("index", "counts", "position", "samples_since", "torque_sum", "torque"):
+            assert np.array_equal(getattr(both, field), getattr(alone, field), equal_nan=True), (name, field)
+    first = drive.read_log(tmp_path / "both.blf")  # the first bus's first axis, by default
+    assert first.index.size > TICKS - 10 and not np.array_equal(first.position[:100], both.position[:100])
+    with pytest.raises(ConfigError, match="no bus 'middle' in the run's buses"):
+        drive.read_log(tmp_path / "both.blf", axis="middle.node1")

@@ -22,7 +22,7 @@ from drive.runtime.axis import Axis
 from drive.runtime.run import Run, bus_axes, make_buses_loop, own_ids
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import TrafficLog
-from drive.settings.buses import BusPlan
+from drive.settings.buses import BusPlan, recorded
 
 
 def bus_load(plan: BusPlan, axes: list[Axis], warn: Callable[[str], None]) -> float:
@@ -73,7 +73,7 @@ def run_buses(
             buses.append(open_bus(config))
         loop = make_buses_loop(plans, buses, axes, log, stop)
         loop.note = say
-        run = Run(first, loop, log=log, source=source)
+        run = Run(first, loop, log=log, source=source, recorded=recorded(plans))
         result = run_loop(run)
     except BaseException:
         if log is not None and run is None:  # a run closes its log itself

@@ -84,9 +84,13 @@ class Recorder:
     """Keeps the record of one run beside its log: at the start (the settings, the rated
     torques the set-up read) and at the end (the final estimates)."""
 
-    def __init__(self, log: str | Path, settings: DriveSettings, source: str) -> None:
+    def __init__(
+        self, log: str | Path, settings: DriveSettings, source: str, keys: dict[str, Any] | None = None
+    ) -> None:
+        """``keys``: the settings as the record keeps them, where not ``settings``'s own (a
+        run on several buses: :func:`drive.settings.buses.recorded`)."""
         self.log = Path(log)
-        self.record = RunRecord(dataclasses.asdict(settings), source)
+        self.record = RunRecord(keys if keys is not None else dataclasses.asdict(settings), source)
         self.error: str | None = None  # a record that could not be written (the run goes on)
 
     def _write(self) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from types import TracebackType
+from typing import Any
 
 import can
 
@@ -255,7 +256,8 @@ def _both(
 class Run:
     """The run of ``loop`` (:func:`make_loop` of ``settings``); ``log``: its traffic log, if
     it has one, which the run closes; ``source``: how the run record names the settings;
-    ``live``: a live view (:class:`~drive.runtime.live.LiveView`), which the run closes.
+    ``live``: a live view (:class:`~drive.runtime.live.LiveView`), which the run closes;
+    ``recorded``: the settings as the run record keeps them, where not ``settings``'s own.
     An MCAP log and a live view get the decoded channels (:mod:`drive.runtime.channels`)."""
 
     def __init__(
@@ -266,12 +268,13 @@ class Run:
         log: TrafficLog | None = None,
         source: str = "settings",
         live: LiveView | None = None,
+        recorded: dict[str, Any] | None = None,
     ) -> None:
         s = self.settings = settings
         self.loop = loop
         self.axes = loop.axes
         self.log = log
-        self.recorder = Recorder(log.path, s, source) if log is not None else None
+        self.recorder = Recorder(log.path, s, source, recorded) if log is not None else None
         self.live = live
         self.publisher = self._publisher(live)
         self.clock = make_clock(

@@ -11,7 +11,7 @@ file has the same shape (:mod:`emulator.bus.several`).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -88,3 +88,15 @@ def _one_clock(plans: list[BusPlan]) -> list[BusPlan]:
     each frame), else the drives' own; each bus's settings say it."""
     local = any(p.settings.clock == "local" for p in plans)
     return [BusPlan(p.name, replace(p.settings, clock="local" if local else "drive")) for p in plans]
+
+
+def recorded(plans: list[BusPlan]) -> dict[str, Any]:
+    """The settings of a run on several buses as its run record keeps them: the keys the
+    buses share, and each bus's others in its entry (read back by :func:`buses_of`)."""
+    first = asdict(plans[0].settings)
+    shared = {k: v for k, v in first.items() if k in SHARED_ONLY}
+    entries = [
+        {"name": p.name, **{k: v for k, v in asdict(p.settings).items() if k not in SHARED_ONLY}}
+        for p in plans
+    ]
+    return {**shared, "buses": entries}

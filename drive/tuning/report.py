@@ -118,7 +118,7 @@ def make_report(
     else:
         log = None
     plt = pyplot()
-    online = online_settings(log or find_log(run_dir), None, None if dbc is None else str(dbc))
+    online = online_settings(log or find_log(run_dir), None, None if dbc is None else str(dbc), axis)
     settings = online.settings
     name, spec = online.axis(axis)
     run = online.read(name)

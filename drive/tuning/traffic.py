@@ -16,7 +16,7 @@ from __future__ import annotations
 import gc
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -499,20 +499,31 @@ def _read_messages(r: _Listener, frames: Iterable[can.Message], count: list[int]
             r.foreign(msg)
 
 
+def _on_channel(reader: Iterable[can.Message], channel: int) -> Iterator[can.Message]:
+    """The frames of one bus of a log of several (python-can's readers give its channel)."""
+    for msg in reader:
+        if msg.channel == channel:
+            yield msg
+
+
 def read_log(
     path: str | Path,
     settings: DriveSettings | None = None,
     axis: str | None = None,
     rated_torque: dict[str, float] | None = None,
+    channel: int | None = None,
 ) -> LoggedRun:
     """Decode ``path`` into a :class:`LoggedRun` of ``axis`` (default: the first), read with
     the profile, encoder, rate, axes and DBC of ``settings`` (default: the defaults) as the
     run had them; ``rated_torque``: a
-    CiA 402 drive's 0x6076 by axis, as read at the run's set-up (else the settings')."""
+    CiA 402 drive's 0x6076 by axis, as read at the run's set-up (else the settings');
+    ``channel``: of a run on several buses, the frames of this bus's channel alone."""
     s = settings if settings is not None else load_settings(None)
     codec = s.codec
     p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
-    reader = _log_reader(p)
+    reader: Iterable[can.Message] = _log_reader(p)
+    if channel is not None:
+        reader = _on_channel(reader, channel)
     names = [s.axis_name(spec.node_id) for spec in s.axis_list()]
     if axis is not None and axis not in names:
         raise ConfigError(f"{p}: no axis {axis!r} in the settings; expected one of {', '.join(names)}")

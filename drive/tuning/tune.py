@@ -15,6 +15,7 @@ from drive.core.observer import ObserverParams
 from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError
 from drive.runtime.record import RunRecord, read_record, record_path
+from drive.settings.buses import buses_of, several_buses
 from drive.settings.controller import AxisSettings, DriveSettings, load_settings
 from drive.tuning.predict import TAIL, IdentifiedPlant, ModelRun, initial_speed
 from drive.tuning.replay import (
@@ -41,16 +42,28 @@ class OnlineRun:
     source: str
     record: RunRecord | None = None
     dbc: str | None = None  # the built-in DBC asked for on the command line
+    # a run on several buses: the bus of the axis read (its name, its place: the log's channel)
+    bus: str = ""
+    channel: int | None = None
 
     def read(self, axis: str | None = None) -> LoggedRun:
         s = replace(self.settings, dbc=self.dbc) if self.dbc else self.settings
         rated = self.record.rated_torque if self.record is not None else {}
-        return read_log(self.log, s, axis, rated)
+        if self.bus:  # the record and the messages name it by its bus; the bus's settings, alone
+            rated = {k.removeprefix(f"{self.bus}."): v for k, v in rated.items()}
+        inner = axis
+        if self.bus and axis is not None:  # its bus's own name of it (axis0 where it is the one)
+            inner = {f"{self.bus}.node{a.node_id}": s.axis_name(a.node_id) for a in s.axis_list()}.get(
+                axis, axis
+            )
+        return read_log(self.log, s, inner, rated, self.channel)
 
     def axis(self, name: str | None) -> tuple[str, AxisSettings]:
-        """The axis ``name`` (default: the first) and its settings."""
+        """The axis ``name`` (default: the first) and its settings (on several buses, named
+        by its bus: ``left.node1``)."""
         s = self.settings
-        specs = {s.axis_name(a.node_id): a for a in s.axis_list()}
+        prefix = f"{self.bus}." if self.bus else ""
+        specs = {f"{prefix}node{a.node_id}" if prefix else s.axis_name(a.node_id): a for a in s.axis_list()}
         if name is None:
             name = next(iter(specs))
         if name not in specs:
@@ -81,10 +94,29 @@ def replay_setup(settings: DriveSettings, spec: AxisSettings) -> ReplaySetup:
     )
 
 
-def online_settings(log: Path, config: str | DriveSettings | None, dbc: str | None = None) -> OnlineRun:
+def online_settings(
+    log: Path, config: str | DriveSettings | None, dbc: str | None = None, axis: str | None = None
+) -> OnlineRun:
     """The settings the run was made with: ``config``, else its run record beside the log,
-    else ``controller.yaml`` beside it, else the defaults (said so: :data:`NO_SETTINGS`)."""
+    else ``controller.yaml`` beside it, else the defaults (said so: :data:`NO_SETTINGS`).
+    A run on several buses (``buses:``): the settings of the bus of ``axis`` (its name's
+    first part; default: the first bus)."""
     record = read_record(log)
+    plans, where = None, ""
+    if isinstance(config, str):
+        plans, where = several_buses(config, {}), config
+    elif config is None and record is not None and "buses" in record.settings:
+        where = str(record_path(log))
+        plans = buses_of(record.settings, where)
+    if plans:
+        names = [p.name for p in plans]
+        bus = names[0] if axis is None else axis.split(".", 1)[0]
+        if bus not in names:
+            raise ConfigError(
+                f"{log}: no bus {bus!r} in the run's buses; expected an axis of {', '.join(names)}"
+            )
+        i = names.index(bus)
+        return OnlineRun(log, plans[i].settings, where, record, dbc, bus, i)
     if isinstance(config, DriveSettings):
         return OnlineRun(log, config, "settings", record, dbc)
     if config is not None:
@@ -198,7 +230,7 @@ def tune(
     ``alpha2s``."""
     if log.is_dir():  # a run folder: its traffic log
         log = find_log(log)
-    online = online_settings(log, config, dbc)
+    online = online_settings(log, config, dbc, axis)
     settings, source = online.settings, online.source
     name, spec = online.axis(axis)
     run = online.read(name)
