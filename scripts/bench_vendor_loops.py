@@ -37,8 +37,8 @@ from typing import Any
 
 import can
 
-import drive as api
 from scripts._args import parse
+from scripts._timed import timed_run
 
 MOTEUS = {"profile": "moteus", "node_id": 1}
 MIT = {"profile": "mit", "node_id": 1, "mit": {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0}}
@@ -62,14 +62,8 @@ def ours(profile: dict[str, Any], fd: bool) -> Callable[[int], float]:
             "duration_s": n * 1e-3,
             "controller": {"torque_limit": 10.0, "k1": 7.0},
         }
-        try:
-            with api.Loop(bus, settings) as loop:
-                started = time.perf_counter()
-                loop.run()
-                took = time.perf_counter() - started
-        finally:
-            bus.shutdown()
-        ticks = loop.summary().ticks
+        summary, took = timed_run([bus], settings)
+        ticks = summary.ticks
         assert ticks == n, ticks
         return took / ticks
 

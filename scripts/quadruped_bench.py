@@ -34,9 +34,10 @@ from typing import Any
 
 import can
 
-import drive as api
+from drive.api import settings_of
 from drive.protocol import busload
 from scripts._args import parse
+from scripts._timed import timed_run
 
 MIT = {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0}  # an AK80-9's ranges
 FD = {"fd": True, "data_bitrate": 5_000_000}
@@ -70,15 +71,7 @@ def ours(profile: str, count: int) -> Callable[[int], dict[str, float]]:
         # a drive that replies to each frame cannot pace a loop on its own clock; in lockstep
         # the loop ticks on the replies (feedback_wait_s bounds the wait)
         settings = {"buses": entries, "clock": "drive", "feedback_wait_s": 5.0, "duration_s": n / RATE_HZ}
-        try:
-            with api.Loop(buses, settings) as loop:
-                started = time.perf_counter()
-                loop.run()
-                took = time.perf_counter() - started
-        finally:
-            for bus in buses:
-                bus.shutdown()
-        s = loop.summary()
+        s, took = timed_run(buses, settings)
         assert s.stop_reason == "duration reached" and s.ticks == n, s.stop_reason
         axes = count * PER_BUS
         return {
@@ -87,15 +80,16 @@ def ours(profile: str, count: int) -> Callable[[int], dict[str, float]]:
             "tick_compute_p99_us": s.tick_compute_p99_us,
             "p99_per_axis_us": s.tick_compute_p99_us / axes,
             "times_real_time": (n / RATE_HZ) / took,
-            "bus_load": bus_share(loop, profile),
+            "bus_load": bus_share(profile),
         }
 
     return cycle
 
 
-def bus_share(loop: api.Loop, profile: str) -> float:
+def bus_share(profile: str) -> float:
     """One bus's load (every bus carries the same three axes), as the wire computes it."""
-    frames = loop.axes[0].profile.frames_per_tick(0)
+    s = settings_of({"profile": profile, "node_id": 1, **({"mit": MIT} if profile == "mit" else {})})
+    frames = s.make_profile(1).frames_per_tick(0)
     fd = profile == "moteus"
     return busload.load(frames, RATE_HZ, PER_BUS, 1e6, 5e6 if fd else None)
 

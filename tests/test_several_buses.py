@@ -33,6 +33,18 @@ def served(channel: str, **more: object) -> dict[str, object]:
     return {"serve": {"host": "127.0.0.1", "port": 0, "channel": channel}, **more}
 
 
+def serving(emu: subprocess.Popen[str], count: int) -> list[str]:
+    """The URLs of the first ``count`` buses the emulator says it serves."""
+    assert emu.stdout is not None
+    urls = []
+    while len(urls) < count:
+        line = emu.stdout.readline()
+        assert line, f"the emulator ended: {emu.stderr.read() if emu.stderr else ''}"
+        if line.startswith("emulator: serving "):
+            urls.append(line.split()[-1])
+    return urls
+
+
 def test_each_bus_is_served_apart_and_answers_its_own_clients(tmp_path: Path) -> None:
     settings = {
         "mode": "realtime",
@@ -41,12 +53,7 @@ def test_each_bus_is_served_apart_and_answers_its_own_clients(tmp_path: Path) ->
     emu = emulator(tmp_path, settings, "--exit-with-parent")
     assert emu.stdout is not None and emu.stdin is not None
     try:
-        urls = []
-        while len(urls) < 2:
-            line = emu.stdout.readline()
-            assert line, f"the emulator ended: {emu.stderr.read() if emu.stderr else ''}"
-            if line.startswith("emulator: serving "):
-                urls.append(line.split()[-1])
+        urls = serving(emu, 2)
         heard = {}
         for url in urls:
             host, port = url.split("//")[1].split("/")[0].rsplit(":", 1)
@@ -137,12 +144,7 @@ def served_pair_run(tmp_path: Path, flood_rear: bool = False) -> tuple[dict[str,
     assert emu.stdout is not None and emu.stdin is not None
     stop = threading.Event()
     try:
-        urls = []
-        while len(urls) < 2:
-            line = emu.stdout.readline()
-            assert line, f"the emulator ended: {emu.stderr.read() if emu.stderr else ''}"
-            if line.startswith("emulator: serving "):
-                urls.append(line.split()[-1])
+        urls = serving(emu, 2)
         front, rear = sorted(urls, key=lambda u: not u.endswith("/front"))
         if flood_rear:  # a session opened when it floods: one that read nothing till then is dropped
 

@@ -68,6 +68,15 @@ def is_lockstep(bus: str | can.BusABC | None) -> bool:
     return bus == "emulator"
 
 
+def shut(bus: can.BusABC) -> None:
+    """Shut ``bus`` down; one that already died cannot close cleanly, and python-can is kept
+    from trying again at exit."""
+    try:
+        bus.shutdown()
+    except Exception:  # nothing is left to do
+        bus._is_shutdown = True
+
+
 IFF_UP = 0x1
 SYS_NET = Path("/sys/class/net")  # where Linux lists network interfaces, CAN ones too
 

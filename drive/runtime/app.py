@@ -13,7 +13,7 @@ from typing import Any
 import can
 from can.interfaces import VALID_INTERFACES
 
-from drive.base.bus import HARDWARE, is_emulated, is_lockstep, open_bus, socketcan_config
+from drive.base.bus import HARDWARE, is_emulated, is_lockstep, open_bus, shut, socketcan_config
 from drive.base.realtime import RealtimeSetup
 from drive.errors import BusError, ConfigError, SafetyFault
 from drive.protocol import busload
@@ -132,10 +132,7 @@ def run_controller(
         if progress:
             print(flush=True)
     finally:
-        try:
-            bus.shutdown()
-        except Exception:  # a bus that already died cannot close cleanly; nothing is left to do
-            bus._is_shutdown = True  # keep python-can from trying again at exit
+        shut(bus)
     result.bus_load = share
     return result
 

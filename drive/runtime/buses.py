@@ -15,7 +15,7 @@ from collections.abc import Callable
 import can
 from can.interfaces import VALID_INTERFACES
 
-from drive.base.bus import is_emulated, is_lockstep, open_bus, socketcan_config
+from drive.base.bus import is_emulated, is_lockstep, open_bus, shut, socketcan_config
 from drive.errors import ConfigError
 from drive.protocol import busload
 from drive.runtime.axis import Axis
@@ -81,10 +81,7 @@ def run_buses(
         raise
     finally:
         for bus in buses:
-            try:
-                bus.shutdown()
-            except Exception:  # a bus that already died cannot close cleanly
-                bus._is_shutdown = True
+            shut(bus)
     result.bus_load = max(loads)
     said = [f"{p.name} {len(a)} axes, load {x:.0%}" for p, a, x in zip(plans, axes, loads, strict=True)]
     result.notes.append("buses: " + ", ".join(said))

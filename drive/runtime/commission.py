@@ -21,7 +21,7 @@ from typing import Any
 import can
 import yaml
 
-from drive.base.bus import is_lockstep, open_bus, socketcan_config
+from drive.base.bus import is_lockstep, open_bus, shut, socketcan_config
 from drive.core.commissioning import Commissioning, Plan
 from drive.core.controller import AdaptiveController
 from drive.core.encoder import quantum
@@ -151,10 +151,7 @@ def commission(
             print(file=sys.stderr, flush=True)
     finally:
         if bus is None:
-            try:
-                opened.shutdown()
-            except Exception:  # a bus that already died cannot close cleanly
-                opened._is_shutdown = True
+            shut(opened)
     result.seconds = len(script.samples) * settings.dt
     result.notes = list(summary.notes)
     if summary.error is not None:
