@@ -61,8 +61,10 @@ def test_drive_monitor_plays_a_log_of_either_format_to_the_run_s_end(tmp_path: P
     log = tmp_path / f"t{suffix}"
     bus = can.Bus(interface="emulator")
     try:
+        # 5 s of drive time: in lockstep a second of it takes about 60 ms of the clock the log
+        # keeps (pure build), and on CI's compiled build so little that it gave one line
         with drive.Loop(bus, {"controller": {"k1": 7.0}}, log=log) as loop:
-            loop.run(seconds=1.0)
+            loop.run(seconds=5.0)
     finally:
         bus.shutdown()
     summary = loop.summary()
