@@ -43,6 +43,15 @@ from scripts._timed import timed_run
 MOTEUS = {"profile": "moteus", "node_id": 1}
 MIT = {"profile": "mit", "node_id": 1, "mit": {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0}}
 FD = {"fd": True, "data_bitrate": 5_000_000}
+# mjbots's command of a feed-forward torque alone (no position or speed loop), with a query
+TORQUE_ONLY: dict[str, Any] = {
+    "position": math.nan,
+    "velocity": 0.0,
+    "feedforward_torque": 0.1,
+    "kp_scale": 0.0,
+    "kd_scale": 0.0,
+    "query": True,
+}
 
 
 def ours(profile: dict[str, Any], fd: bool) -> Callable[[int], float]:
@@ -84,14 +93,7 @@ def moteus_controller(n: int) -> float:
             await c.set_stop()
             started = time.perf_counter()
             for _ in range(n):
-                await c.set_position(
-                    position=math.nan,
-                    velocity=0.0,
-                    feedforward_torque=0.1,
-                    kp_scale=0.0,
-                    kd_scale=0.0,
-                    query=True,
-                )
+                await c.set_position(**TORQUE_ONLY)
             took = time.perf_counter() - started
             await c.set_stop()
             return took / n

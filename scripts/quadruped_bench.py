@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import math
 import statistics
 import time
 from collections.abc import Callable
@@ -38,9 +37,9 @@ from drive.api import settings_of
 from drive.protocol import busload
 from scripts._args import parse
 from scripts._timed import timed_run
+from scripts.bench_vendor_loops import FD, TORQUE_ONLY
 
 MIT = {"p_max": 12.5, "v_max": 22.5, "t_max": 18.0}  # an AK80-9's ranges
-FD = {"fd": True, "data_bitrate": 5_000_000}
 PER_BUS = 3
 RATE_HZ = 1000.0
 
@@ -118,17 +117,7 @@ def moteus_transport(count: int) -> Callable[[int], dict[str, float]]:
                 await transport.cycle([c.make_stop() for c in controllers])
                 started = time.perf_counter()
                 for _ in range(n):
-                    commands = [
-                        c.make_position(
-                            position=math.nan,
-                            velocity=0.0,
-                            feedforward_torque=0.1,
-                            kp_scale=0.0,
-                            kd_scale=0.0,
-                            query=True,
-                        )
-                        for c in controllers
-                    ]
+                    commands = [c.make_position(**TORQUE_ONLY) for c in controllers]
                     replies = await transport.cycle(commands)
                     assert len(replies) == len(controllers), len(replies)
                 took = time.perf_counter() - started

@@ -79,18 +79,24 @@ def make_loop(
     if telemetry is not None and settings.telemetry_every:
         _check_telemetry_ids(telemetry, axes)
     check_fd(bus, axes)
-    supervisor = Supervisor(
+    supervisor = make_supervisor(settings, len(axes) > 1)
+    lane = make_lane(settings, bus, axes, telemetry, log, echo, clock)
+    return ControlLoop(
+        [lane], supervisor, settings.dt, telemetry, settings.telemetry_every, stop, is_lockstep(bus)
+    )
+
+
+def make_supervisor(settings: DriveSettings, several_axes: bool) -> Supervisor:
+    """The judge of every axis of a loop, by the settings' bounds (one bus's, or the shared
+    keys of several)."""
+    return Supervisor(
         settings.max_speed,
         settings.dt,
         settings.feedback_timeout_ticks,
         settings.e2e.window,
         settings.e2e.max_errors,
-        several_axes=len(axes) > 1,
+        several_axes=several_axes,
         drive_time_is_wall_time=settings.feedback_wait_s is None,
-    )
-    lane = make_lane(settings, bus, axes, telemetry, log, echo, clock)
-    return ControlLoop(
-        [lane], supervisor, settings.dt, telemetry, settings.telemetry_every, stop, is_lockstep(bus)
     )
 
 
@@ -142,15 +148,7 @@ def make_buses_loop(
         check_fd(bus, on_bus)
         telemetry = plan.settings.codec.telemetry if i == 0 else None
         lanes.append(make_lane(plan.settings, bus, on_bus, telemetry, log, echo, clock, plan.name, i))
-    supervisor = Supervisor(
-        first.max_speed,
-        first.dt,
-        first.feedback_timeout_ticks,
-        first.e2e.window,
-        first.e2e.max_errors,
-        several_axes=True,
-        drive_time_is_wall_time=first.feedback_wait_s is None,
-    )
+    supervisor = make_supervisor(first, True)
     lockstep = all(is_lockstep(bus) for bus in buses)
     return ControlLoop(
         lanes, supervisor, first.dt, first.codec.telemetry, first.telemetry_every, stop, lockstep
