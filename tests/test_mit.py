@@ -142,10 +142,12 @@ def profile() -> MitProfile:
     return made
 
 
-def reply(codec: MitCodec, position: float, motor: int = 1, length: int = 8) -> can.Message:
-    data = bytearray(codec.reply(position, 0.0, 0.0))
+def reply(
+    codec: MitCodec, position: float, motor: int = 1, torque: float = 0.0, stamp: float = 0.0
+) -> can.Message:
+    data = bytearray(codec.reply(position, 0.0, torque))
     data[0] = motor
-    return can.Message(arbitration_id=0, data=bytes(data), is_extended_id=False)
+    return can.Message(arbitration_id=0, data=bytes(data), is_extended_id=False, timestamp=stamp)
 
 
 def test_replies_are_judged_one_to_each_frame() -> None:
@@ -179,12 +181,51 @@ def test_a_poll_writes_off_the_reply_still_owed() -> None:
     p = profile()
     p.startup()
     p.handle(reply(p.codec, 0.1))
-    p.command(1.0, 0)  # frame 1: its reply never comes
+    one = p.quantize(1.0)
+    p.command(one, 0)  # frame 1: its reply never comes
     p.poll()  # frame 2
-    late = p.handle(reply(p.codec, 0.2))
-    assert late is not None and late.sample == 2  # the loop counts sample 1 lost
-    with pytest.raises(FrameError):
+    # frame 2's reply: the torque of frame 1's command, which frame 1's own could not report
+    polled = p.handle(reply(p.codec, 0.2, torque=one))
+    assert polled is not None and polled.sample == 2  # the loop counts sample 1 lost
+    # frame 1's after all, later than the poll's: passed over, counted late; one more is refused
+    late = p.late
+    assert p.handle(reply(p.codec, 0.2)) is None and p.late == late + 1
+    with pytest.raises(FrameError, match="no frame asked for"):
         p.handle(reply(p.codec, 0.2))
+
+
+def test_replies_a_host_held_back_are_placed_in_order_by_the_torque_they_report() -> None:
+    """A command, then two polls before any reply came (a round trip longer than a period,
+    or a host late to read): the three replies come at once.  The first reports the torque
+    held before the command, so it is the command's, not the last poll's, and the others
+    follow it, in order; none is refused (each frame is answered once)."""
+    p = profile()
+    p.startup()
+    p.handle(reply(p.codec, 0.1))
+    one = p.quantize(1.0)
+    p.command(one, 0)  # frame 1
+    p.poll()  # frame 2
+    p.poll()  # frame 3
+    samples = [p.handle(reply(p.codec, 0.1 + 0.01 * k, torque=t)) for k, t in enumerate((0.0, one, one))]
+    assert [s.sample if s is not None else None for s in samples] == [1, 2, 3]
+    assert [s.state.commanded if s and s.state else None for s in samples] == [0.0, one, one]
+
+
+def test_a_reply_stamped_before_the_poll_went_out_is_the_earlier_frames() -> None:
+    """Where the torques cannot tell (the same command throughout), the stamps do: a reply
+    the bus received before the poll was sent is the reply still owed, however late this
+    process read it; the poll's own follows it."""
+    p = profile()
+    p.startup()
+    p.stamp(10.0)
+    p.handle(reply(p.codec, 0.1, stamp=10.0003))  # a round trip of 0.3 ms: the stamps are ours
+    p.command(p.quantize(0.0), 0)  # frame 1
+    p.stamp(10.002)
+    p.poll()  # frame 2, as no reply came in its period
+    p.stamp(10.004)
+    owed = p.handle(reply(p.codec, 0.2, stamp=10.0025))
+    polled = p.handle(reply(p.codec, 0.2, stamp=10.0043))
+    assert owed is not None and owed.sample == 1 and polled is not None and polled.sample == 2
 
 
 @pytest.mark.parametrize(
@@ -291,7 +332,7 @@ def test_a_can_timeout_of_one_period_zeroes_the_command_after_a_poll_and_the_run
     assert 300 < summary.ticks < 500
     # within the band, the same run goes on: the band is the tolerance, named in the settings
     wide = run(1.0, lossy, mit={"preset": "ak80-9", "torque_band": 18.0}, **local)
-    assert wide.error is None and wide.ticks == 1000 and wide.samples_lost > 10
+    assert wide.error is None and wide.ticks + wide.periods_skipped == 1000 and wide.samples_lost > 10
 
 
 def test_set_zero_leaves_motor_mode_sets_the_zero_and_waits_out_the_flash_write() -> None:

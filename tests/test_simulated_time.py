@@ -20,8 +20,10 @@ from tests.simbus import ODriveOnTime, SimulatedBus
 MS = 1_000_000
 
 
-def odrive_loop(**overrides: object) -> tuple[ControlLoop, SimulatedBus, ODriveOnTime, SimulatedTime]:
-    clock = SimulatedTime()
+def odrive_loop(
+    time: SimulatedTime | None = None, **overrides: object
+) -> tuple[ControlLoop, SimulatedBus, ODriveOnTime, SimulatedTime]:
+    clock = SimulatedTime() if time is None else time
     bus = SimulatedBus(clock)
     drive = ODriveOnTime(bus)
     settings = load_settings(None, {"profile": "odrive", "telemetry_every": 0, **overrides})
@@ -85,6 +87,36 @@ def test_local_clock_wakes_on_its_deadlines_and_stops_a_silent_axis() -> None:
     assert loop.stats.jitter_ns.summary_us()["max"] == 0.0
     # a tick every millisecond from 57 ms; silent from 200 ms, the 51st silent tick stops
     assert clock.now_ns == 250 * MS and loop.stats.ticks == 250 - 57
+
+
+class _HeldOnce(SimulatedTime):
+    """Simulated time in which the host holds the process up once, for ``held_ns``, on
+    waking from its ``at``-th sleep."""
+
+    def __init__(self, at: int, held_ns: int) -> None:
+        super().__init__()
+        self.at, self.held_ns, self.calls = at, held_ns, 0
+
+    def sleep_until(self, deadline_ns: int) -> int:
+        self.calls += 1
+        woke = super().sleep_until(deadline_ns)
+        if self.calls == self.at:
+            self.advance(self.held_ns)
+        return woke + (self.held_ns if self.calls == self.at else 0)
+
+
+def test_local_clock_skips_the_periods_a_stall_took_instead_of_ticking_in_a_burst() -> None:
+    """Held up 5.5 ms, the loop ticks once, late, then at the next deadline still ahead:
+    ticks made up at once would send a drive that answers each frame frames faster than it
+    answers, and give its sample a fraction of a period.  The run still ends on time."""
+    time = _HeldOnce(at=10**9, held_ns=5_500_000)
+    loop, _, _, clock = odrive_loop(time, clock="local")
+    sequencer.enable(loop, timeout_s=2.0)
+    start = clock.now_ns
+    time.at = time.calls + 20
+    LocalClock(1e-3, 50, 2.0).run(loop, 100)
+    assert loop.stats.periods_skipped == 5 and loop.stats.ticks == 95 and loop.stats.stalls == 1
+    assert clock.now_ns == start + 99 * MS  # the 100th deadline's tick, as without the stall
 
 
 def test_the_port_stamps_what_it_trusts_and_keeps_stamps_in_order() -> None:

@@ -29,6 +29,21 @@ def test_applied_torque_is_ours_saturated_foreign_or_over_the_limit() -> None:
         sup.applied("axis0", 20.0, 80.0, limit=20.0, resolution=1e-4)
 
 
+def test_a_measurement_on_its_way_between_two_commands_is_ours_and_beyond_them_is_not() -> None:
+    """A drive whose reported torque lags a step (MIT mode's filtered current, two frames
+    close together) may report anything from the command before to the one it holds."""
+    sup = supervisor()
+    band = 0.1
+    for applied in (-2.0, -0.7, 1.0, 1.0 + 1.9 * band):  # the ends, between, within the band
+        sup.applied("axis0", 1.0, applied, 20.0, 1e-3, band, clamps=False, settling_from=-2.0)
+    with pytest.raises(SafetyFault, match="applied torque is not ours"):  # beyond the newer
+        sup.applied("axis0", 1.0, 1.5, 20.0, 1e-3, band, clamps=False, settling_from=-2.0)
+    with pytest.raises(SafetyFault, match="applied torque is not ours"):  # beyond the older
+        sup.applied("axis0", 1.0, -2.5, 20.0, 1e-3, band, clamps=False, settling_from=-2.0)
+    with pytest.raises(SafetyFault, match="stopped applying its commands"):  # without the one before
+        sup.applied("axis0", 1.0, -0.0, 20.0, 1e-3, band, clamps=False)
+
+
 def test_e2e_window_of_a_stream_ends_the_run() -> None:
     sup = supervisor()
     for _ in range(4):

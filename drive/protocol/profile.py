@@ -49,7 +49,10 @@ class State(NamedTuple):
 
     ``applied_torque``, where the drive reports it, is the torque it applied over the sample
     that ended at drive sample ``sample`` (``None``: the protocol does not say which);
-    ``commanded``, where the profile knows it, the command the drive held over that sample.
+    ``commanded``, where the profile knows it, the command the drive held over that sample;
+    ``settling_from`` the one it held before: a report between the two is a measurement
+    still settling (a current loop and its filter lag a step, and a frame that came soon
+    after the one before leaves them little time).
     """
 
     state: DriveState
@@ -58,6 +61,7 @@ class State(NamedTuple):
     sample: int | None = None
     detail: str = ""  # what the protocol calls the state, where it says more (ODrive: the axis state)
     commanded: float | None = None
+    settling_from: float | None = None
 
 
 class Position(NamedTuple):

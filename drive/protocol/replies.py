@@ -2,17 +2,25 @@
 (MIT mode, moteus): the count of frames sent.
 
 The reply to frame ``n`` is sample ``n``; replies come in order, one to each frame.  A
-reply no frame asked for (a second one, a repetition, another sender's, or one later
-than the next tick) is refused.  A tick that has no fresh reply polls (:meth:`poll`), and
-the reply still owed to an earlier frame is written off from there; one that comes later
-still is told from the poll's own reply by its time: a reply cannot come sooner after its
-frame than the shortest round trip seen (each frame's send time is told, :meth:`stamp`),
-so one that comes sooner after the poll is the earlier frame's, late.  A late one that
-cannot be told so takes the poll's place, and the poll's own reply is then refused.  Over the sample that
-ends at ``n`` the drive held the newest command it took up to frame ``n - 1``; each
-position tells its age where it is younger than ``NO_COMMAND``.  A listener (``drive
-monitor``, the replay of a log) counts the frames it sees sent (:meth:`sent`) instead of
-those it makes.  Pure: no clock, no bus.
+reply no frame asked for (a second one, a repetition, another sender's) is refused.  A
+tick that has no fresh reply polls (:meth:`poll`), and the reply still owed to an earlier
+frame is written off from there, as lost.  It may only be late (a round trip longer than
+the period, a host slow to hand it over), so a reply after a poll is placed by what tells:
+
+- its time (each frame's send time is told, :meth:`stamp`): one the bus received before
+  the poll went out, or sooner after it than the shortest round trip seen, answers the
+  oldest frame still owed;
+- the torque it reports, where the protocol has one (MIT mode): a reply reports the
+  command held before its frame (:meth:`_off`), so where the frames in flight differ in
+  it, the frame it answers is the one whose command it reports.
+
+A reply placed before the poll refutes the write-off: the frames after it are owed in
+turn.  A frame written off may still be answered when none is left to answer: such a
+reply is counted late and passed over, as many times as frames were written off, and
+refused beyond that.  Over the sample that ends at ``n`` the drive held the newest command
+it took up to frame ``n - 1``; each position tells its age where it is younger than
+``NO_COMMAND``.  A listener (``drive monitor``, the replay of a log) counts the frames it
+sees sent (:meth:`sent`) instead of those it makes.  Pure: no clock, no bus.
 """
 
 from __future__ import annotations
@@ -54,6 +62,7 @@ class OneReplyEach(DriveProfile):
         self.frames = -1  # sample of the newest frame sent
         self.replied = -1  # sample of the newest reply taken
         self.floor = 0  # the oldest frame a reply may still answer
+        self.written_off = 0  # frames a reply was placed after, unanswered: their replies may come
         self.cleared_at = -2  # the frame of the newest clear request
         self.enter_at: int | None = None  # the frame that started the drive
         self.exit_at: int | None = None  # the frame that stopped it
@@ -123,15 +132,40 @@ class OneReplyEach(DriveProfile):
     def kind(self, msg: can.Message) -> str | None:
         """What a frame seen sent to the drive is (``ENTER``, ``POLL``...); None: not one to it."""
 
-    def placed(self, data: bytes | bytearray, t: float) -> int:
-        """The sample of a reply received at ``t``, refused where no frame asked for it."""
-        n = max(self.replied + 1, self.floor)
-        if n > self.replied + 1 and self._timed >= ROUND_TRIPS_SEEN:  # an earlier one written off
+    def placed(
+        self, data: bytes | bytearray, t: float, torque: float | None = None, step: float = 0.0
+    ) -> int:
+        """The sample of a reply received at ``t``, refused where no frame asked for it; -1
+        where it is the late reply of a frame written off, whose sample has passed.
+        ``torque``: the torque the reply reports, where it does (``step``: its resolution),
+        which tells the frame it answers where the times cannot (:meth:`_nearer`)."""
+        owed = self.replied + 1
+        n = max(owed, self.floor)
+        # the stamps tell a reply from one to a frame sent after it only where no reply has
+        # come before its frame by them (a bus whose clock is behind ours)
+        stamped = self._timed > 0 and self.round_trip > 0.0
+        if n > owed:  # an earlier one written off
             sent = self._sent_at[n & RING]
-            if sent and t - sent < 0.5 * self.round_trip:  # too soon for frame n's: n - 1's, late
-                n -= 1
+            # received before frame n went out, or sooner after it than any reply came: the
+            # oldest one owed (replies come in order)
+            if sent and (
+                (stamped and t < sent)
+                or (self._timed >= ROUND_TRIPS_SEEN and t - sent < 0.5 * self.round_trip)
+            ):
+                n = owed
+        if torque is not None and owed < self.frames:
+            n = self._nearer(n, owed, t if stamped else math.inf, torque, step)
+        if n < self.floor:  # one written off came: late, not lost, and those after it are owed in turn
+            self.late += 1
+            self.floor = n + 1
+        if n > owed:
+            self.written_off += n - owed  # lost, or late: their replies may come yet
+        sent = self._sent_at[n & RING] if n <= self.frames else 0.0
+        if n > self.frames or (stamped and sent and t < sent):  # before its frame: an earlier one's
+            if self.written_off:  # one written off came after all: late, and its sample has passed
+                self.written_off -= 1
                 self.late += 1
-        if n > self.frames:
+                return -1
             same = bytes(data) == self._last
             raise FrameError(
                 f"{self.reply_name}: a reply no frame asked for: "
@@ -143,12 +177,35 @@ class OneReplyEach(DriveProfile):
                 ),
                 same,
             )
-        if n == self.frames and self._sent_at[n & RING]:  # the newest frame's: a round trip
-            took = t - self._sent_at[n & RING]
+        # the newest frame's reply, with none placed by a guess yet: a round trip
+        if n == self.frames and not self.written_off and sent:
+            took = t - sent
             self._timed += 1
             if took < self.round_trip:
                 self.round_trip = took
         return n
+
+    def _off(self, m: int, torque: float) -> float:
+        """How far ``torque`` is from what the reply to frame ``m`` reports: the command held
+        after frame ``m - 1``, or one on the way to it from the one before."""
+        a, b = self._held_torque[(m - 1) & RING], self._held_torque[(m - 2) & RING]
+        low, high = (a, b) if a < b else (b, a)
+        return low - torque if torque < low else torque - high if torque > high else 0.0
+
+    def _nearer(self, n: int, owed: int, t: float, torque: float, step: float) -> int:
+        """Frame ``n``, or of the frames still owed and sent by ``t`` the one whose reply
+        reports ``torque`` nearest, where it is nearer by more than a step: several frames
+        in flight (a reply later than a period, or a host that held it) leave the times
+        ambiguous, and the torque each reply reports tells them apart, where they differ
+        (where they do not, the times decide: ``n``)."""
+        best, off = n, self._off(n, torque)
+        for m in range(owed, self.frames + 1):
+            if self._sent_at[m & RING] > t:
+                break
+            d = self._off(m, torque)
+            if d < off - 1.5 * step:
+                best, off = m, d
+        return best
 
     def held_torque(self, n: int) -> float:
         """The torque the drive held after frame ``n`` (0 before any command)."""

@@ -63,6 +63,7 @@ class Axis:
         self.stopped_at = -1  # newest_trusted_sample when the run stopped
         self.answered: int | None = None  # sample the last command answered
         self.answered_in = -1  # the loop's tick that answered it
+        self.out_end = 0  # where its frames of this tick end in its bus's list of them
         # where the drive discards a command that came after its window (CiA 402's 0x1007)
         # and holds the last that came in it: the commands since the newest one that surely
         # came in time (the loop counts them), any of which the drive may hold

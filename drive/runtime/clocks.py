@@ -5,7 +5,11 @@
   time is the drive's: the wait is bounded by the feedback timeout.
 - :class:`LocalClock`: a tick at each period of the monotonic clock (absolute deadlines,
   sleep then spin); the axes with a fresh position are answered, the others hold their
-  last command, and an axis silent for the feedback timeout stops the run.  Where the bus
+  last command, and an axis silent for the feedback timeout stops the run.  A tick woken
+  a period late or more is followed by the next deadline still ahead: the periods a stall
+  took are skipped, not made up by ticks in a burst (frames to a drive that answers each
+  would then come faster than it answers, and a drive's sample would last a fraction of
+  a period).  Where the bus
   has cycle frames that open the period (CiA 402's SYNC), they go out at the deadline, and
   the tick follows as soon as every axis answered them, or at the end of the window in
   which the drive takes commands (0x1007).  Positions are
@@ -147,6 +151,11 @@ class LocalClock:
                     )
             loop.tick(woke, late)
             k += 1
+            if late >= dt_ns:  # a stall: the periods it took are skipped, not made up in a burst
+                due = (clock.ns() - start) // dt_ns + 1  # the next deadline still ahead
+                if due > k:
+                    loop.stats.periods_skipped += due - k
+                    k = due
 
 
 def make_clock(

@@ -221,6 +221,7 @@ class ControlLoop:
                     profile.quantum,
                     profile.measured_band,
                     profile.clamps,
+                    state.settling_from,
                 )
         if state.sample is not None:
             # only a status that passed every check
@@ -362,18 +363,27 @@ class ControlLoop:
                     axis.answered_in = ticks
                 elif axis.profile.polls:  # a drive that sends only when asked is asked
                     frames += axis.profile.poll()
+                axis.out_end = len(frames)
             sending = sending or bool(frames)
         ns = self.clock.ns
         encoded = ns()
         try:
             for lane in self.lanes:
                 port = lane.port
-                t = 0.0
-                for arb, data in lane.out:
-                    t = port.send(arb, data)
-                if lane.polled:  # replies to each frame: told apart by their time
-                    for profile in lane.polled:
-                        profile.stamp(t)
+                out = lane.out
+                if lane.polled:  # replies to each frame: told apart by their time, each its own frame's
+                    k = 0
+                    for axis in lane.axes:
+                        t = 0.0
+                        while k < axis.out_end:
+                            arb, data = out[k]
+                            t = port.send(arb, data)
+                            k += 1
+                        if axis.profile.polls:
+                            axis.profile.stamp(t)
+                else:
+                    for arb, data in out:
+                        port.send(arb, data)
                 if lane.cycle and not self.cycle_first:
                     self._send_cycle(lane)
         finally:  # a command may have gone out before a send failed: its record is kept

@@ -22,6 +22,7 @@ class LoopStats:
     overruns: int = 0  # ticks whose command went out more than a period after the feedback (or wake-up)
     stalls: int = 0  # ticks woken more than STALL_NS late: the host, not the loop
     overruns_in_stalls: int = 0
+    periods_skipped: int = 0  # local clock: deadlines a stall passed, not made up (clocks.LocalClock)
     # in fixed memory, whatever the run's length
     jitter_ns: Histogram = field(default_factory=Histogram)
     compute_ns: Histogram = field(default_factory=Histogram)  # feedback read -> command encoded
@@ -37,6 +38,7 @@ class RunSummary:
     overruns: int = 0
     stalls: int = 0
     overruns_outside_stalls: int = 0
+    periods_skipped: int = 0
     watchdog_faults: int | None = None  # the emulated drive's, where a demo ran one
     invalid_frames: int = 0
     repeated_frames: int = 0
@@ -106,6 +108,7 @@ def summary(
         overruns=stats.overruns,
         stalls=stats.stalls,
         overruns_outside_stalls=stats.overruns - stats.overruns_in_stalls,
+        periods_skipped=stats.periods_skipped,
         invalid_frames=counts.invalid_frames,
         repeated_frames=counts.repeated_frames,
         feedback_lost=sum(a.profile.lost for a in axes),

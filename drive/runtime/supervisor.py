@@ -231,17 +231,23 @@ class Supervisor:
         resolution: float,
         band: float = 0.0,
         clamps: bool = True,
+        settling_from: float | None = None,
     ) -> None:
         """The drive applied ``applied`` N m where this controller's command said ``expected``;
         ``band``: how far the drive's measurement of it may stray (0: it reports the torque
         it applied, exactly); ``clamps``: whether the drive may apply less by its own limits
-        (else less is a drive that stopped obeying)."""
+        (else less is a drive that stopped obeying); ``settling_from``: the command held
+        before ``expected``, where the report may lag the step between them (it is judged
+        against the torque nearest it on the way from the one to the other)."""
         tol = torque_tolerance(resolution, expected)
         if abs(applied) > limit + tol + band:
             raise SafetyFault(
                 f"the drive applied {applied:.4g} N m, beyond the torque limit {limit:g} N m"
                 + self._where(axis)
             )
+        if settling_from is not None:
+            low, high = (settling_from, expected) if settling_from < expected else (expected, settling_from)
+            expected = min(high, max(low, applied))  # the nearest on its way from the one to the other
         if band:
             self._drifted(axis, applied - expected, expected, band, clamps)
             tol += 2.0 * band

@@ -128,6 +128,7 @@ class DriveNode:
         self._q = quantum(settings.encoder_bits)  # rad a count
         # in real time, the time of the current sample on the drive's clock: its frames carry it
         self._stamp: float | None = None
+        self._unmeasured = False  # real time, a drive replying to each frame: a command taken, unmeasured
         # a seam for tests and tools: called with the node after each sample's plant step,
         # before its feedback (the compiled build calls no method set on an instance)
         self.on_sample: Callable[[DriveNode], None] | None = None
@@ -261,17 +262,30 @@ class DriveNode:
         the sample, under the torque held; then what it asks is done (a moteus enabled by a
         position command takes its torque too), and the reply owed goes out, of the sample
         that ended (real time: at once)."""
-        if self.settings.mode == "lockstep" and self.state == ENABLED:
-            self.advance(feedback=False)
+        if self.settings.mode == "lockstep":
+            if self.state == ENABLED:
+                self.advance(feedback=False)
+        elif self._unmeasured:
+            self._measure_held()
         what = action.what
         if what is TORQUE:
-            self._command(action.torque, self.sample)
+            self._unmeasured = self._command(action.torque, self.sample) or self._unmeasured
         elif what is not OTHER:
             self._control(what)
             if what is Act.ENABLE and self.state == ENABLED and action.torque:
                 self._command(action.torque, self.sample)
         if self.side.owed:
             self.send_feedback()
+
+    def _measure_held(self) -> None:
+        """Real time: the current a command taken since the last sample drives, as the
+        reply to the next frame measures it.  The firmware's current loop runs some 40 times
+        a sample, so a reply reports the command before it however soon after it came, and
+        a burst of frames this process was late to take is answered as the drive would have
+        answered them, apart on the wire."""
+        self._unmeasured = False
+        torque = self.gate.select(self.stats.steps)[0] if self.state == ENABLED else 0.0
+        self.side.measured = self.measurement.step(torque, self.plant.position)
 
     def _command(self, torque: float, answered: int) -> bool:
         stats = self.stats
@@ -350,6 +364,7 @@ class DriveNode:
         self.plant.step(torque, self.settings.dt)
         self.applied, self.age = torque, age
         side.measured = self.measurement.step(torque, self.plant.position)
+        self._unmeasured = False
         self.stats.steps += 1
         if self.on_sample is not None:
             self.on_sample(self)
@@ -440,7 +455,9 @@ class DriveNode:
         with its sample's time on it, as a hardware drive's regular schedule and a kernel's
         receive timestamp show it (where the bus keeps the stamp: the emulator's virtual
         bus), not with this process's lateness (a Python program on a shared host, which a
-        drive on its own timer does not have)."""
+        drive on its own timer does not have); a drive that replies to each frame replies
+        at once, so its reply is stamped with the time the frame it answers came (at the
+        bus's end: the server's stamp), as late as this process took it or not."""
         period = round(1e9 * self.settings.dt)
         clock = self.clock
         start = clock.ns()
@@ -450,17 +467,20 @@ class DriveNode:
         while not self._done(limit):
             k += 1
             if clocked:  # a drive that replies to each frame takes it as it comes
-                self._stamp = None
                 while (left := start + k * period - clock.ns()) > 0:
                     msg = self.bus.recv(left * 1e-9)
                     if msg is not None:
+                        self._stamp = msg.timestamp
                         self.handle(msg)
-            self._stamp = wall + k * period * 1e-9
+            at = self._stamp = wall + k * period * 1e-9
             late = clock.sleep_until(start + k * period) - (start + k * period)
             if late > period:
                 self.stats.late_samples += 1
                 if late > self.stats.max_late_ns:
                     self.stats.max_late_ns = late
             while (msg := self.bus.recv(0.0)) is not None:
+                if clocked:  # its reply is on the wire as soon as the frame came, as a drive's is
+                    self._stamp = msg.timestamp
                 self.handle(msg)
+            self._stamp = at
             self.advance()

@@ -441,7 +441,11 @@ class MitProfile(OneReplyEach):
             if command or raw in self._specials or raw in self._others:
                 return None
         reply = self.codec.decode_reply(data)
-        n = self.placed(data, float(msg.timestamp))
+        # the torque it reports tells the frame it answers, once commands go out
+        said = reply.torque if self.enter_at is not None else None
+        n = self.placed(data, float(msg.timestamp), said, self.quantum)
+        if n < 0:  # a frame written off answered late: its sample has passed
+            return None
         if reply.position_code in (0, 0xFFFF):
             raise FrameError(
                 f"{self.codec.reply_name}: position at the end of its range (±{self.codec.ranges.p_max:g} "
@@ -467,10 +471,16 @@ class MitProfile(OneReplyEach):
 
     def _enabled(self, reply: MitReply, n: int) -> State:
         """Enabled, with the reply's torque and the command the motor held over its sample
-        (the one before frame ``n``: a frame's reply is built before it takes the frame)."""
+        (the one before frame ``n``: a frame's reply is built before it takes the frame), and
+        the one before that, from which its filtered current may still be settling."""
         if n <= (self.enter_at if self.enter_at is not None else 0):
             return State(DriveState.ENABLED)
-        return State(DriveState.ENABLED, applied_torque=reply.torque, commanded=self.held_torque(n - 1))
+        return State(
+            DriveState.ENABLED,
+            applied_torque=reply.torque,
+            commanded=self.held_torque(n - 1),
+            settling_from=self.held_torque(n - 2),
+        )
 
     def quantize(self, torque: float) -> float:
         return self.codec.quantize(torque)

@@ -249,6 +249,8 @@ class MoteusProfile(OneReplyEach):
         if not math.isfinite(position):
             raise FrameError(f"moteus reply: position {position} is not finite")
         n = self.placed(data, float(msg.timestamp))
+        if n < 0:  # a frame written off answered late: its sample has passed
+            return None
         self.last_values = values
         mode = int(mode)
         starting = self.enter_at is not None and self.exit_at is None
