@@ -133,12 +133,13 @@ class OneReplyEach(DriveProfile):
         """What a frame seen sent to the drive is (``ENTER``, ``POLL``...); None: not one to it."""
 
     def placed(
-        self, data: bytes | bytearray, t: float, torque: float | None = None, step: float = 0.0
+        self, data: bytes | bytearray, t: float, torque: float | None = None, margin: float = 0.0
     ) -> int:
         """The sample of a reply received at ``t``, refused where no frame asked for it; -1
         where it is the late reply of a frame written off, whose sample has passed.
-        ``torque``: the torque the reply reports, where it does (``step``: its resolution),
-        which tells the frame it answers where the times cannot (:meth:`_nearer`)."""
+        ``torque``: the torque the reply reports, where it does, which tells the frame it
+        answers where the times cannot (:meth:`_nearer`), by more than ``margin`` N m (its
+        measurement's noise)."""
         owed = self.replied + 1
         n = max(owed, self.floor)
         # the stamps tell a reply from one to a frame sent after it only where no reply has
@@ -154,7 +155,7 @@ class OneReplyEach(DriveProfile):
             ):
                 n = owed
         if torque is not None and owed < self.frames:
-            n = self._nearer(n, owed, t if stamped else math.inf, torque, step)
+            n = self._nearer(n, owed, t if stamped else math.inf, torque, margin)
         if n < self.floor:  # one written off came: late, not lost, and those after it are owed in turn
             self.late += 1
             self.floor = n + 1
@@ -192,9 +193,9 @@ class OneReplyEach(DriveProfile):
         low, high = (a, b) if a < b else (b, a)
         return low - torque if torque < low else torque - high if torque > high else 0.0
 
-    def _nearer(self, n: int, owed: int, t: float, torque: float, step: float) -> int:
+    def _nearer(self, n: int, owed: int, t: float, torque: float, margin: float) -> int:
         """Frame ``n``, or of the frames still owed and sent by ``t`` the one whose reply
-        reports ``torque`` nearest, where it is nearer by more than a step: several frames
+        reports ``torque`` nearest, where it is nearer by more than ``margin``: several frames
         in flight (a reply later than a period, or a host that held it) leave the times
         ambiguous, and the torque each reply reports tells them apart, where they differ
         (where they do not, the times decide: ``n``)."""
@@ -203,7 +204,7 @@ class OneReplyEach(DriveProfile):
             if self._sent_at[m & RING] > t:
                 break
             d = self._off(m, torque)
-            if d < off - 1.5 * step:
+            if d < off - margin:
                 best, off = m, d
         return best
 

@@ -20,8 +20,11 @@ STOPPED = (DriveState.DISABLED, DriveState.FAULT)  # no torque
 
 def _send(loop: ControlLoop, axis: Axis, frames: list[tuple[int, bytes]]) -> None:
     port = loop.port_of(axis)
+    t = 0.0
     for arb, data in frames:
-        port.send(arb, data)
+        t = port.send(arb, data)
+    if frames and axis.profile.polls:  # its replies told apart by their time, as the tick's are
+        axis.profile.stamp(t)
 
 
 class AnotherMaster(ForeignSender):

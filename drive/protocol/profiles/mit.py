@@ -327,6 +327,9 @@ class MitProfile(OneReplyEach):
         self.set_zero = set_zero
         self.zero_wait_s = zero_wait_s
         self.measured_band = 0.05 * codec.ranges.t_max if torque_band is None else torque_band
+        # how much nearer a reply's torque must be to a frame's command to tell it that
+        # frame's (the replies' placement): beyond its noise, and beyond a step of its code
+        self.margin = max(1.5 * self.quantum, 0.5 * self.measured_band)
         self.damiao = codec.firmware.family == "damiao"
         self.last_reply: MitReply | None = None
         self._reply_id = codec.reply_id
@@ -443,7 +446,7 @@ class MitProfile(OneReplyEach):
         reply = self.codec.decode_reply(data)
         # the torque it reports tells the frame it answers, once commands go out
         said = reply.torque if self.enter_at is not None else None
-        n = self.placed(data, float(msg.timestamp), said, self.quantum)
+        n = self.placed(data, float(msg.timestamp), said, self.margin)
         if n < 0:  # a frame written off answered late: its sample has passed
             return None
         if reply.position_code in (0, 0xFFFF):
