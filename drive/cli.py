@@ -167,7 +167,13 @@ def _monitor(args: argparse.Namespace) -> int:
     from drive.runtime.app import watch_bus
 
     watch_bus(
-        args.config, assignments(args.assignments), bus_arguments(args), args.seconds, args.every, args.log
+        args.config,
+        assignments(args.assignments),
+        bus_arguments(args),
+        args.seconds,
+        args.every,
+        args.log,
+        args.axis,
     )
     return 0
 
@@ -371,6 +377,10 @@ def _add_monitor(sub: Sub) -> None:
     )
     monitor.add_argument(
         "--log", help="play this traffic log (.blf, .mcap, ...) through the view instead of a bus"
+    )
+    monitor.add_argument(
+        "--axis",
+        help="the axis to watch, as the summary names it (on several buses: leg1.node2; default: the first)",
     )
     can.cli.add_bus_arguments(monitor)
     monitor.set_defaults(func=_monitor)

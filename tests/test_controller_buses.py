@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 import threading
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -226,3 +227,33 @@ def test_a_log_of_two_buses_reads_each_axis_as_its_bus_alone_logged_it(tmp_path:
     assert first.index.size > TICKS - 10 and not np.array_equal(first.position[:100], both.position[:100])
     with pytest.raises(ConfigError, match="no bus 'middle' in the run's buses"):
         drive.read_log(tmp_path / "both.blf", axis="middle.node1")
+
+
+def test_drive_monitor_plays_each_axis_of_a_two_bus_log_from_its_own_bus(tmp_path: Path) -> None:
+    """``drive monitor --axis right.node2`` of the log of both buses: the frames of that
+    bus's channel alone, read with its bus's settings (an ODrive's), none refused; and an
+    axis the settings do not have is refused in one line."""
+    log = tmp_path / "both.blf"
+    run(tmp_path, {"duration_s": TICKS / 1000, "log": {"file": str(log)}, "buses": two_buses(tmp_path)})
+    config = str(tmp_path / "controller-controller.yaml")
+    with can.LogReader(str(log)) as reader:
+        per_channel = Counter(int(msg.channel) for msg in reader)
+
+    def monitor(axis: str) -> subprocess.CompletedProcess[str]:
+        command = ["drive", "monitor", "--config", config, "--log", str(log), "--axis", axis, "--every", "5"]
+        return subprocess.run([sys.executable, "-m", *command], capture_output=True, text=True, timeout=60)
+
+    seen = {}
+    for axis, channel in (("left", 0), ("right.node1", 1), ("right.node2", 1)):
+        shown = monitor(axis)
+        assert shown.returncode == 0, shown.stderr
+        assert f"bus         {per_channel[channel]} frames, 0 refused, 0 samples lost" in shown.stdout, axis
+        position = next(line for line in shown.stdout.splitlines() if line.startswith("position"))
+        seen[axis] = position.split()[1]
+    assert len(set(seen.values())) == 3  # three axes, three positions
+    for axis, said in (
+        ("middle.node1", "no bus 'middle' for axis 'middle.node1'; expected an axis of left, right"),
+        ("right.node9", "no axis 'right.node9'; expected one of right.node1, right.node2"),
+    ):
+        refused = monitor(axis)
+        assert refused.returncode == 2 and refused.stderr == f"drive: error: {config}: {said}\n"

@@ -271,6 +271,50 @@ def test_the_emulator_plays_two_kernel_buses_and_a_controller_runs_on_each(tmp_p
     assert [b["commands"] for b in report["buses"]] == [201, 201], report  # each its own controller's
 
 
+def test_one_controller_runs_three_kernel_buses_from_one_loop(tmp_path: Path) -> None:
+    """``emulator run`` with a drive on each of vcan1 to vcan3 (a process per bus, lockstep),
+    and one ``drive run`` over the three (``buses:``): one select over the three sockets,
+    every tick answering each bus's axis, each frame logged on its bus's channel."""
+    channels = [f"vcan{n}" for n in (1, 2, 3)]
+    for name in channels:
+        if not Path("/sys/class/net", name).exists():
+            pytest.fail(f"no {name}: scripts/vcan_guest.py brings up vcan0 to vcan3")
+    buses = tmp_path / "buses.yaml"
+    socketcan = [{"bus": {"interface": "socketcan", "channel": c}} for c in channels]
+    buses.write_text(yaml.safe_dump({"mode": "lockstep", "buses": socketcan}))
+    emulator = subprocess.Popen([sys.executable, "-m", "emulator", "run", "--config", str(buses)], **PIPES)
+    log = tmp_path / "run.blf"
+    try:
+        assert emulator.stdout is not None
+        said = [emulator.stdout.readline() for _ in channels]
+        assert all(s.startswith("emulator: bus ") and "lockstep" in s for s in said), said
+        config = tmp_path / "controller.yaml"
+        stated = {"k1": 3.0, **EMULATED_MOTOR}
+        controller = {
+            "feedback_wait_s": 30.0,
+            "duration_s": 0.2,
+            "controller": stated,
+            "log": {"file": str(log)},
+            "buses": [{"name": f"leg{i}", **b} for i, b in enumerate(socketcan)],
+        }
+        config.write_text(yaml.safe_dump(controller))
+        run = subprocess.run(
+            [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"], timeout=240, **PIPES
+        )
+    finally:
+        emulator.terminate()
+        out, _ = emulator.communicate(timeout=60)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout.strip().splitlines()[-1])
+    assert summary["ticks"] == 200 and summary["error"] is None
+    assert sorted(summary["axes"]) == ["leg0.node0", "leg1.node0", "leg2.node0"]
+    report = json.loads(out.strip().splitlines()[-1].removeprefix("emulator: "))
+    assert [b["commands"] for b in report["buses"]] == [201, 201, 201], report
+    with can.LogReader(str(log)) as reader:
+        channels_logged = {int(msg.channel) for msg in reader}
+    assert channels_logged == {0, 1, 2}
+
+
 def test_a_moteus_over_can_fd_on_vcan0_in_lockstep() -> None:
     """The moteus profile on the kernel's CAN FD bus: 29-bit commands and 11-bit replies,
     every frame FD with BRS, through the kernel filters its ids make; the emulated moteus

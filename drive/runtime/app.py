@@ -27,7 +27,7 @@ from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_i
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import LogFault, TrafficLog
 from drive.settings.buses import BusPlan, several_buses
-from drive.settings.controller import load_settings
+from drive.settings.controller import DriveSettings, load_settings
 
 
 def run_loop(run: Run) -> RunSummary:
@@ -166,30 +166,57 @@ def watch_bus(
     seconds: float | None,
     every_s: float,
     log: str | None = None,
+    axis: str | None = None,
 ) -> None:
     """``drive monitor``: the bus of the settings (command-line keys over them), listened
-    to for ``seconds`` (until Ctrl-C if ``None``), the view on stdout; with ``log``, that
-    traffic log played through the view instead, at its own pace."""
+    to for ``seconds`` (until Ctrl-C if ``None``), the view of ``axis`` (default: the first)
+    on stdout; with ``log``, that traffic log played through the view instead, at its own
+    pace.  Settings of several buses (``buses:``): the bus the axis's name says
+    (``leg1.node2``), and in a log, that bus's channel alone."""
     from drive.monitor import View, play_log, run_monitor
 
-    settings = load_settings(settings_path, overrides)
-    axes = make_axes(settings)
+    settings, channel, on = _watched(settings_path, overrides, axis)
+    specs = settings.axis_list()
+    names = [f"{on}.node{a.node_id}" if on else settings.axis_name(a.node_id) for a in specs]
+    if axis is not None and axis not in names and axis != on:
+        raise ConfigError(f"{settings_path}: no axis {axis!r}; expected one of {', '.join(names)}")
     config = {**settings.bus, **bus_overrides}
     bitrate = float(config.get("bitrate") or 1_000_000)
+    # a lockstep run's log: its stamps are the programs' pace, not the drive's
+    played = settings.in_lockstep() if log is not None and is_lockstep(config.get("interface")) else settings
+    profile = make_axes(played)[names.index(axis) if axis in names else 0].profile
     if log is not None:
-        from drive.tuning.traffic import open_log
+        from drive.tuning.traffic import on_channel, open_log
 
-        play_log(open_log(log), View(axes[0].profile, settings.codec, bitrate), every_s)
+        frames = open_log(log) if channel is None else on_channel(open_log(log), channel)
+        play_log(frames, View(profile, settings.codec, bitrate), every_s)
         return
     bus = open_bus(config)
     try:
-        view = View(axes[0].profile, settings.codec, bitrate)
+        view = View(profile, settings.codec, bitrate)
         with contextlib.suppress(KeyboardInterrupt):
             run_monitor(bus, view, seconds, every_s)
     except can.CanError as exc:  # the server gone, the interface down: one line, exit 1
         raise BusError(f"the CAN bus failed while listening: {exc}".splitlines()[0]) from None
     finally:
         bus.shutdown()
+
+
+def _watched(
+    settings_path: str | None, overrides: dict[str, Any], axis: str | None
+) -> tuple[DriveSettings, int | None, str | None]:
+    """The settings an axis is watched with, and on several buses its bus's channel (in a
+    log of them) and name (None, None: one bus)."""
+    plans = several_buses(settings_path, overrides)
+    if not plans:
+        return load_settings(settings_path, overrides), None, None
+    names = [p.name for p in plans]
+    bus = (axis or names[0]).split(".", 1)[0]
+    if bus not in names:
+        raise ConfigError(
+            f"{settings_path}: no bus {bus!r} for axis {axis!r}; expected an axis of {', '.join(names)}"
+        )
+    return plans[names.index(bus)].settings, names.index(bus), bus
 
 
 def clear_drive_faults(

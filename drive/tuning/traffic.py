@@ -499,7 +499,7 @@ def _read_messages(r: _Listener, frames: Iterable[can.Message], count: list[int]
             r.foreign(msg)
 
 
-def _on_channel(reader: Iterable[can.Message], channel: int) -> Iterator[can.Message]:
+def on_channel(reader: Iterable[can.Message], channel: int) -> Iterator[can.Message]:
     """The frames of one bus of a log of several (python-can's readers give its channel)."""
     for msg in reader:
         if msg.channel == channel:
@@ -523,7 +523,7 @@ def read_log(
     p = check_regular(path, "a traffic log")  # a FIFO would hang the reader
     reader: Iterable[can.Message] = _log_reader(p)
     if channel is not None:
-        reader = _on_channel(reader, channel)
+        reader = on_channel(reader, channel)
     names = [s.axis_name(spec.node_id) for spec in s.axis_list()]
     if axis is not None and axis not in names:
         raise ConfigError(f"{p}: no axis {axis!r} in the settings; expected one of {', '.join(names)}")
