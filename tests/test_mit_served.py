@@ -12,13 +12,9 @@ stamps and the torque they report, this run stopped at its second tick in most r
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
-import yaml
-
-from tests.test_several_buses import emulator, served, serving
+from tests.test_several_buses import drive_run, emulator, served, serving
 
 MIT = {"preset": "ak80-9", "reply_id": 0}
 NODES = (1, 2, 3)
@@ -49,14 +45,7 @@ def test_three_mit_motors_on_one_served_bus_run_to_their_duration(tmp_path: Path
             "realtime": REALTIME,
             "axes": [{"node_id": n, "controller": stated, "reference": reference} for n in NODES],
         }
-        config = tmp_path / "controller.yaml"
-        config.write_text(yaml.safe_dump(controller))
-        run = subprocess.run(
-            [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        run = drive_run(tmp_path, controller)
     finally:
         emu.kill()
         emu.wait(timeout=30)

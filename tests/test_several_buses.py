@@ -29,6 +29,18 @@ def emulator(tmp_path: Path, settings: dict[str, object], *args: str) -> subproc
     )
 
 
+def drive_run(tmp_path: Path, controller: dict[str, Any]) -> subprocess.CompletedProcess[str]:
+    """``drive run --json`` as users start it, on a settings file of ``controller``."""
+    config = tmp_path / "controller.yaml"
+    config.write_text(yaml.safe_dump(controller))
+    return subprocess.run(
+        [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
 def served(channel: str, **more: object) -> dict[str, object]:
     return {"serve": {"host": "127.0.0.1", "port": 0, "channel": channel}, **more}
 
@@ -169,14 +181,7 @@ def served_pair_run(tmp_path: Path, flood_rear: bool = False) -> tuple[dict[str,
                 },
             ],
         }
-        config = tmp_path / "controller.yaml"
-        config.write_text(yaml.safe_dump(controller))
-        run = subprocess.run(
-            [sys.executable, "-m", "drive", "run", "--config", str(config), "--json"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        run = drive_run(tmp_path, controller)
     finally:
         stop.set()
         emu.kill()

@@ -200,7 +200,7 @@ class OneReplyEach(DriveProfile):
         ambiguous, and the torque each reply reports tells them apart, where they differ
         (where they do not, the times decide: ``n``)."""
         best, off = n, self._off(n, torque)
-        for m in range(owed, self.frames + 1):
+        for m in range(max(owed, self.frames - RING + 2), self.frames + 1):  # those remembered
             if self._sent_at[m & RING] > t:
                 break
             d = self._off(m, torque)
