@@ -92,7 +92,8 @@ def test_the_loop_runs_any_profile_on_the_bus_given(profile: dict[str, object]) 
     finally:
         bus.shutdown()
     summary = loop.summary()
-    assert summary.stop_reason == "duration reached" and summary.ticks == 500
+    # a local clock skips the periods a stall took (periods_skipped): the run still ends on time
+    assert summary.stop_reason == "duration reached" and summary.ticks + summary.periods_skipped == 500
 
 
 def test_telemetry_on_a_drives_own_ids_is_refused() -> None:

@@ -242,7 +242,7 @@ def pdo_words(frames: list[can.Message]) -> list[int]:
 def test_from_factory_state_to_operation_enabled_by_sdo(virtual_buses: Callable[[str], can.BusABC]) -> None:
     summary, node, frames = run(virtual_buses, "cia-factory")
     assert summary.error is None, summary.error
-    assert summary.ticks == 1000
+    assert summary.ticks + summary.periods_skipped == 1000  # a stall's periods skipped
     assert summary.saturation_reports == 0
     side = node.side
     od = side.node.sdo  # type: ignore[attr-defined]
@@ -336,7 +336,7 @@ def test_quirk_statusword_lags_two_syncs(virtual_buses: Callable[[str], can.BusA
     quirks = CiA402Quirks(start_in_fault=True, statusword_lag=2)
     summary, _, frames = run(virtual_buses, "cia-lag", quirks, clear_faults=True)
     assert summary.error is None, summary.error
-    assert summary.ticks == 1000
+    assert summary.ticks + summary.periods_skipped == 1000  # a stall's periods skipped
     assert pdo_words(frames).count(0x80) == 1  # one reset was enough, though the statusword lagged
 
 
@@ -421,7 +421,7 @@ def test_two_axes_share_one_sync_per_tick(virtual_buses: Callable[[str], can.Bus
         virtual_buses, "cia-two", drives, {"profile": "cia402", "duration_s": 0.5, "axes": axes}
     )
     assert summary.error is None, summary.error
-    assert summary.ticks == 500
+    assert summary.ticks + summary.periods_skipped == 500  # a stall's periods skipped
     frames = []
     while (m := sniffer.recv(0.0)) is not None:
         frames.append(m)
@@ -527,7 +527,7 @@ def test_a_torque_actual_measured_from_the_currents_runs_a_whole_run(
         virtual_buses, f"cia-noise-{noise}", emulator={"measured_torque": measured}, duration_s=5.0
     )
     assert summary.error is None, summary.error
-    assert summary.ticks == 5000 and summary.saturation_reports == 0
+    assert summary.ticks + summary.periods_skipped == 5000 and summary.saturation_reports == 0
     if noise:
         exact, _, _ = run(
             virtual_buses,

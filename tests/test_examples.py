@@ -63,7 +63,7 @@ def test_example_pair_runs(controller: str, emulator: str, axes: int, tmp_path: 
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["error"] is None and summary["stop_reason"] == "duration reached"
     ticks = round(yaml.safe_load((EXAMPLES / controller).read_text()).get("rate_hz", 1000))  # in 1 s
-    assert summary["ticks"] == ticks
+    assert summary["ticks"] + summary["periods_skipped"] == ticks  # a local clock skips a stall's periods
     assert len(summary.get("axes") or {"axis0": None}) == axes
     assert summary["log_frames"] > 2 * ticks * axes
 

@@ -200,7 +200,7 @@ def test_one_controller_runs_the_axes_of_both_served_buses_in_real_time(tmp_path
     assert summary["zero_torque"].startswith("zero torque delivered and acknowledged"), summary["zero_torque"]
     assert set(summary["axes"]) == {"front.node0", "rear.node1", "rear.node2"}
     for name, axis in summary["axes"].items():
-        assert axis["last_sample"] >= 1400 and axis["samples_lost"] < 75, (name, axis)  # 5 %
+        assert axis["last_sample"] >= 1400 and axis["samples_lost"] < 0.05 * axis["last_sample"], (name, axis)
     # each bus's frames on its own channel of the one log: ODrive nodes 1 and 2 on the rear's
     assert {i >> 5 for i in ids[1]} == {1, 2} and not {i >> 5 for i in ids[0]} & {1, 2}, ids
 
