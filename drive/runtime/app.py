@@ -26,7 +26,7 @@ from drive.runtime.port import BusFault
 from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_ids
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import LogFault, TrafficLog
-from drive.settings.buses import BusPlan, several_buses
+from drive.settings.buses import BusPlan, axis_name, bus_named, several_buses
 from drive.settings.controller import DriveSettings, load_settings
 
 
@@ -177,14 +177,14 @@ def watch_bus(
 
     settings, channel, on = _watched(settings_path, overrides, axis)
     specs = settings.axis_list()
-    names = [f"{on}.node{a.node_id}" if on else settings.axis_name(a.node_id) for a in specs]
+    names = [axis_name(settings, a.node_id, on) for a in specs]
     if axis is not None and axis not in names and axis != on:
         raise ConfigError(f"{settings_path}: no axis {axis!r}; expected one of {', '.join(names)}")
     config = {**settings.bus, **bus_overrides}
     bitrate = float(config.get("bitrate") or 1_000_000)
     # a lockstep run's log: its stamps are the programs' pace, not the drive's
     played = settings.in_lockstep() if log is not None and is_lockstep(config.get("interface")) else settings
-    profile = make_axes(played)[names.index(axis) if axis in names else 0].profile
+    profile = played.make_profile(specs[names.index(axis) if axis in names else 0].node_id)
     if log is not None:
         from drive.tuning.traffic import on_channel, open_log
 
@@ -204,19 +204,19 @@ def watch_bus(
 
 def _watched(
     settings_path: str | None, overrides: dict[str, Any], axis: str | None
-) -> tuple[DriveSettings, int | None, str | None]:
+) -> tuple[DriveSettings, int | None, str]:
     """The settings an axis is watched with, and on several buses its bus's channel (in a
-    log of them) and name (None, None: one bus)."""
+    log of them) and name (None, "": one bus)."""
     plans = several_buses(settings_path, overrides)
     if not plans:
-        return load_settings(settings_path, overrides), None, None
-    names = [p.name for p in plans]
-    bus = (axis or names[0]).split(".", 1)[0]
-    if bus not in names:
+        return load_settings(settings_path, overrides), None, ""
+    i = bus_named(plans, axis)
+    if i is None:
         raise ConfigError(
-            f"{settings_path}: no bus {bus!r} for axis {axis!r}; expected an axis of {', '.join(names)}"
+            f"{settings_path}: no bus {str(axis).split('.', 1)[0]!r} for axis {axis!r}; expected an axis of "
+            + ", ".join(p.name for p in plans)
         )
-    return plans[names.index(bus)].settings, names.index(bus), bus
+    return plans[i].settings, i, plans[i].name
 
 
 def clear_drive_faults(

@@ -38,7 +38,7 @@ from drive.runtime.stats import RunSummary, summary
 from drive.runtime.stop import arm
 from drive.runtime.supervisor import Supervisor
 from drive.runtime.traffic_log import TrafficLog
-from drive.settings.buses import BusPlan
+from drive.settings.buses import BusPlan, axis_name
 from drive.settings.controller import DriveSettings
 
 
@@ -126,7 +126,7 @@ def bus_axes(plans: list[BusPlan]) -> list[list[Axis]]:
     for plan in plans:
         axes = make_axes(plan.settings)
         for axis, p in zip(axes, plan.settings.axis_plans, strict=True):
-            axis.name = f"{plan.name}.node{p.node_id}"
+            axis.name = axis_name(plan.settings, p.node_id, plan.name)
         out.append(axes)
     return out
 

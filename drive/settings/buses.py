@@ -100,3 +100,17 @@ def recorded(plans: list[BusPlan]) -> dict[str, Any]:
         for p in plans
     ]
     return {**shared, "buses": entries}
+
+
+def bus_named(plans: list[BusPlan], axis: str | None) -> int | None:
+    """The place of the bus an axis's name says (``left.node1``, or ``left`` alone; no name:
+    the first bus); None where the run has no bus of that name."""
+    names = [p.name for p in plans]
+    bus = names[0] if axis is None else axis.split(".", 1)[0]
+    return names.index(bus) if bus in names else None
+
+
+def axis_name(settings: DriveSettings, node_id: int, bus: str = "") -> str:
+    """How the summary, the log's reader and the messages name the axis at ``node_id``: by
+    its bus where the run has several (``left.node1``), else as ``settings`` name it."""
+    return f"{bus}.node{node_id}" if bus else settings.axis_name(node_id)

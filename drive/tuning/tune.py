@@ -15,7 +15,7 @@ from drive.core.observer import ObserverParams
 from drive.core.timeline import NO_COMMAND
 from drive.errors import ConfigError
 from drive.runtime.record import RunRecord, read_record, record_path
-from drive.settings.buses import buses_of, several_buses
+from drive.settings.buses import axis_name, bus_named, buses_of, several_buses
 from drive.settings.controller import AxisSettings, DriveSettings, load_settings
 from drive.tuning.predict import TAIL, IdentifiedPlant, ModelRun, initial_speed
 from drive.tuning.replay import (
@@ -53,17 +53,15 @@ class OnlineRun:
             rated = {k.removeprefix(f"{self.bus}."): v for k, v in rated.items()}
         inner = axis
         if self.bus and axis is not None:  # its bus's own name of it (axis0 where it is the one)
-            inner = {f"{self.bus}.node{a.node_id}": s.axis_name(a.node_id) for a in s.axis_list()}.get(
-                axis, axis
-            )
+            own = {axis_name(s, a.node_id, self.bus): s.axis_name(a.node_id) for a in s.axis_list()}
+            inner = own.get(axis, axis)
         return read_log(self.log, s, inner, rated, self.channel)
 
     def axis(self, name: str | None) -> tuple[str, AxisSettings]:
         """The axis ``name`` (default: the first) and its settings (on several buses, named
         by its bus: ``left.node1``)."""
         s = self.settings
-        prefix = f"{self.bus}." if self.bus else ""
-        specs = {f"{prefix}node{a.node_id}" if prefix else s.axis_name(a.node_id): a for a in s.axis_list()}
+        specs = {axis_name(s, a.node_id, self.bus): a for a in s.axis_list()}
         if name is None:
             name = next(iter(specs))
         if name not in specs:
@@ -109,14 +107,13 @@ def online_settings(
         where = str(record_path(log))
         plans = buses_of(record.settings, where)
     if plans:
-        names = [p.name for p in plans]
-        bus = names[0] if axis is None else axis.split(".", 1)[0]
-        if bus not in names:
+        i = bus_named(plans, axis)
+        if i is None:
             raise ConfigError(
-                f"{log}: no bus {bus!r} in the run's buses; expected an axis of {', '.join(names)}"
+                f"{log}: no bus {str(axis).split('.', 1)[0]!r} in the run's buses; expected an axis of "
+                + ", ".join(p.name for p in plans)
             )
-        i = names.index(bus)
-        return OnlineRun(log, plans[i].settings, where, record, dbc, bus, i)
+        return OnlineRun(log, plans[i].settings, where, record, dbc, plans[i].name, i)
     if isinstance(config, DriveSettings):
         return OnlineRun(log, config, "settings", record, dbc)
     if config is not None:
