@@ -212,7 +212,9 @@ def test_disable_from_a_third_client_stops_the_run(virtual_buses: Callable[[str]
     assert intruder.sent
     # DriveControl is the controller's id: the Disable is another sender's, seen in its frame
     assert summary.error.startswith("DriveControl (0x120) came from the bus, and this controller sends")
-    assert summary.drive_sample - 500 <= 1
+    # the intruder is a thread reading the bus behind the lockstep loop: it sends once it got
+    # to sample 500's frame (CI's compiled build: 33 samples later), and the loop stops then
+    assert 500 <= summary.drive_sample < 600  # on the Disable, long before the run's 3,000
     assert "not delivered" not in summary.stop_reason  # the stop went out, its answers logged
     assert node.state == "Disabled" and node.applied == 0.0
 
