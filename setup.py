@@ -51,13 +51,16 @@ COMPILED = [
     # the tick: the loop, its clocks, each axis, the supervisor, the per-tick statistics
     "drive/runtime/axis.py",
     "drive/runtime/clocks.py",
+    "drive/runtime/lanes.py",
     "drive/runtime/loop.py",
+    "drive/runtime/port.py",
     "drive/runtime/stats.py",
     "drive/runtime/streaming.py",
     "drive/runtime/supervisor.py",
     # the emulated drive's sample: its node, command gate, protocol sides and plants
     "emulator/drives/cia402.py",
     "emulator/drives/command_gate.py",
+    "emulator/drives/measured.py",
     "emulator/drives/mit.py",
     "emulator/drives/moteus.py",
     "emulator/drives/node.py",
@@ -70,6 +73,8 @@ COMPILED = [
     "emulator/plants/expint.py",
     "emulator/plants/hydraulic.py",
     "emulator/plants/lugre.py",
+    # the in-process bus's wire, asked at every frame in lockstep
+    "emulator/bus/wire.py",
     # the offline closed loop, a step a sample
     "emulator/offline/simulate.py",
     # a log read for tuning and reports, a frame at a time

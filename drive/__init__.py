@@ -88,10 +88,9 @@ if TYPE_CHECKING:
     from drive.core.laws import TrackingGains
     from drive.core.observer import FrictionObserver, ObserverParams, ObserverState
     from drive.core.reference import make_reference
-    from drive.errors import BusError, ConfigError, DriveError, SafetyFault, UsageError
+    from drive.errors import BusError, BusFault, ConfigError, DriveError, SafetyFault, UsageError
     from drive.runtime.axis import AxisSummary
     from drive.runtime.commission import Commissioned
-    from drive.runtime.port import BusFault
     from drive.runtime.stats import RunSummary
     from drive.settings.controller import DriveSettings, load_settings
     from drive.tuning.traffic import LoggedRun

@@ -27,6 +27,10 @@ class BusError(DriveError, ConnectionError):
     """The CAN bus cannot be opened, or failed (its server gone, its interface down)."""
 
 
+class BusFault(BusError):
+    """The bus failed during a run (python-can operation error, server gone, bus-off)."""
+
+
 class UsageError(DriveError, RuntimeError):
     """The package was called against its contract (a loop run twice, a law given the
     wrong observer, a solver that failed): a bug of the caller's, named."""
@@ -39,3 +43,7 @@ class SafetyFault(DriveError):
 class AnotherSender(SafetyFault):
     """A second sender is on the bus: a frame on an id this controller sends, or frames
     interleaved with a stream it receives (two counters on one stream)."""
+
+
+class ForeignSender(AnotherSender):
+    """A frame on an id this controller sends came from the bus: another sender is on it."""

@@ -185,7 +185,7 @@ def test_fd_frames_hold_the_wire_for_both_phases_and_only_an_fd_bus_takes_them()
     """A CAN FD frame on the in-process wire: its arbitration phase at the nominal rate, its
     data phase at the data rate where BRS is set (at the nominal rate where it is not), the
     data padded to a DLC's length; a classic bus refuses FD frames in one line."""
-    from emulator.bus.canbus import LockstepWire
+    from emulator.bus.wire import LockstepWire
 
     wire = LockstepWire(1_000_000, 1e-3, 5_000_000)
     fd = {

@@ -4,6 +4,7 @@ answered on its own, one bus named twice refused, one bus's end the end of all."
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -17,7 +18,9 @@ import pytest
 import yaml
 
 
-def emulator(tmp_path: Path, settings: dict[str, object], *args: str) -> subprocess.Popen[str]:
+def emulator(
+    tmp_path: Path, settings: dict[str, object], *args: str, env: dict[str, str] | None = None
+) -> subprocess.Popen[str]:
     config = tmp_path / "buses.yaml"
     config.write_text(yaml.safe_dump(settings))
     return subprocess.Popen(
@@ -26,6 +29,7 @@ def emulator(tmp_path: Path, settings: dict[str, object], *args: str) -> subproc
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
 
 
@@ -88,6 +92,22 @@ def test_each_bus_is_served_apart_and_answers_its_own_clients(tmp_path: Path) ->
     assert sorted(report["buses"][1]["axes"]) == ["node1", "node2"]  # two ODrives on the rear bus
     # ODrive node 1 and 2 speak on 0x01x and 0x02x (CANSimple); the built-in drive does not
     assert {i >> 5 for i in heard["rear"]} <= {1, 2} and not {i >> 5 for i in heard["front"]} & {1, 2}
+
+
+def test_a_parent_killed_once_its_buses_serve_leaves_no_settings_files(tmp_path: Path) -> None:
+    """Each bus's settings file is gone once its process has read it, before its URL is said:
+    ``kill -9`` of ``emulator run`` then leaves nothing in the temporary directory."""
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    settings = {"mode": "realtime", "buses": [served("front"), served("rear")]}
+    emu = emulator(tmp_path, settings, env={**os.environ, "TMPDIR": str(temp)})
+    try:
+        serving(emu, 2)
+        left = sorted(p.name for p in temp.rglob("*"))
+    finally:
+        emu.kill()  # its buses see their stdin close and end
+        emu.wait(timeout=30)
+    assert left == []
 
 
 @pytest.mark.parametrize(

@@ -80,7 +80,8 @@ class Layout:
         return int(8 * self.length - msb - sig.length)
 
     def encode(self, values: Sequence[float]) -> bytes:
-        return self.pack(values).to_bytes(self.length, self.order)  # type: ignore[arg-type]
+        raw: int = self._pack(values)  # the generated function itself: one Python call a frame, not two
+        return raw.to_bytes(self.length, self.order)  # type: ignore[arg-type]
 
     def pack(self, values: Sequence[float]) -> int:
         """The frame as one integer, in the message's byte order."""

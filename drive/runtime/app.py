@@ -15,14 +15,13 @@ from can.interfaces import VALID_INTERFACES
 
 from drive.base.bus import HARDWARE, is_emulated, is_lockstep, open_bus, shut, socketcan_config
 from drive.base.realtime import RealtimeSetup
-from drive.errors import BusError, ConfigError, SafetyFault
+from drive.errors import BusError, BusFault, ConfigError, SafetyFault
 from drive.protocol import busload
 from drive.protocol.states import DriveState
 from drive.runtime import sequencer
 from drive.runtime.axis import Axis
 from drive.runtime.live import LiveView
 from drive.runtime.loop import ControlLoop
-from drive.runtime.port import BusFault
 from drive.runtime.run import Run, configure_drives, make_axes, make_loop, own_ids
 from drive.runtime.stats import RunSummary
 from drive.runtime.traffic_log import LogFault, TrafficLog

@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import can
 
 from drive.base.timesource import TimeSource
-from drive.errors import ConfigError, SafetyFault
+from drive.errors import BusFault, ConfigError, SafetyFault
 from drive.protocol.profiles import cia402 as p
-from drive.runtime.port import BusFault, Port
+from drive.runtime.port import Port
 
 if TYPE_CHECKING:
     from drive.runtime.lanes import Lane

@@ -22,9 +22,10 @@ from collections.abc import Callable
 
 import can
 
+from drive.errors import BusFault
 from drive.protocol.profile import Frame
 from drive.runtime.axis import Axis
-from drive.runtime.port import BusFault, Port
+from drive.runtime.port import Port
 
 LANE_SHIFT = 40  # a lane's index this far up in an E2E window's key: above every id and flag
 

@@ -31,19 +31,12 @@ from dataclasses import dataclass, field
 import can
 
 from drive.base.timesource import SYSTEM, TimeSource
-from drive.errors import AnotherSender, BusError
+from drive.errors import BusFault as BusFault  # raised here (and named from here too)
+from drive.errors import ForeignSender as ForeignSender
 from drive.protocol import buserrors
 from drive.protocol.profile import frame_key, message
 
 TIMESTAMP_WINDOW_S = 1.0  # a receive timestamp older than this, or in the future, is not trusted
-
-
-class BusFault(BusError):
-    """The bus failed during a run (python-can operation error, server gone, bus-off)."""
-
-
-class ForeignSender(AnotherSender):
-    """A frame on an id this controller sends came from the bus: another sender is on it."""
 
 
 @dataclass

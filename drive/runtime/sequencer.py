@@ -5,13 +5,12 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass
 
-from drive.errors import SafetyFault
+from drive.errors import BusFault, ForeignSender, SafetyFault
 from drive.protocol.profile import Frame
 from drive.protocol.states import DriveState
 from drive.runtime.axis import Axis
 from drive.runtime.lanes import Lane
 from drive.runtime.loop import ControlLoop
-from drive.runtime.port import BusFault, ForeignSender
 
 CADENCE_SEEN = 8  # positions timed before the run, where they carry no sample count
 CLEAR = (DriveState.DISABLED, DriveState.ENABLED)  # no fault

@@ -7,7 +7,7 @@ node at once, and whatever the drives answer is waiting in ``recv`` when ``send`
 returns.  No thread, no process, no socket: the whole protocol and loop path at the
 speed of the code.
 
-Its wire (:class:`LockstepWire`) still carries no more than the bitrate (``bitrate``,
+Its wire (:class:`~emulator.bus.wire.LockstepWire`) still carries no more than the bitrate (``bitrate``,
 else the settings' ``serve.bitrate``): frames go on it back to back, each for its bits'
 time, on the drive's clock; a frame is taken at once, and what it would have waited is
 accounted.  A sender whose frames would wait longer than its transmit queue holds is
@@ -27,105 +27,30 @@ from typing import Any
 
 import can
 
-from drive.protocol.busload import fd_frame_bits, frame_bits
-from drive.protocol.states import DriveState
 from drive.settings.emulator import load_emulator_settings
 from emulator.bus.hub import BITRATE, DRIVE_TX_QUEUE, TX_QUEUE
+from emulator.bus.wire import LockstepWire, refusal
 from emulator.drives.node import DriveNode
-
-ENABLED = DriveState.ENABLED
-
-
-class LockstepWire:
-    """The in-process bus's wire: frames back to back at ``bitrate`` (a CAN FD frame's data
-    phase at ``data_bitrate`` where its BRS is set), on the drive's clock (its sample count
-    times ``dt``); :meth:`carry` says whether a frame fits its sender's queue, and the counts
-    are the bus's report."""
-
-    def __init__(self, bitrate: float, dt: float, data_bitrate: float | None = None) -> None:
-        self.bitrate, self.dt = float(bitrate), dt
-        self.data_bitrate = float(data_bitrate) if data_bitrate else None  # None: not a CAN FD bus
-        # each classic frame's time on the wire, worst-case stuffing as the hub's, by DLC:
-        # standard, extended
-        self._time = tuple([frame_bits(n, ext)[1] / self.bitrate for n in range(9)] for ext in (False, True))
-        self._fd_time: dict[tuple[bool, bool, int], float] = {}  # (extended, BRS, length): s
-        self.busy_until = 0.0  # s of drive time: when the wire is free again
-        self.now = 0.0  # s of drive time: the newest sample's start
-        self.busy = 0.0  # s the wire carried frames
-        self.frames = 0
-        self.refused = 0
-        self.max_wait = 0.0  # s: the longest a frame waited for the wire
-
-    def frame_time(self, msg: can.Message) -> float:
-        """How long ``msg`` holds the wire, s."""
-        if not msg.is_fd:
-            return self._time[msg.is_extended_id][len(msg.data)]
-        key = (bool(msg.is_extended_id), bool(msg.bitrate_switch), len(msg.data))
-        took = self._fd_time.get(key)
-        if took is None:
-            nominal, data = fd_frame_bits(key[2], key[0])
-            fast = self.data_bitrate if key[1] and self.data_bitrate else self.bitrate
-            took = self._fd_time[key] = nominal / self.bitrate + data / fast
-        return took
-
-    def carry(self, msg: can.Message, sample: int, queue: int) -> bool:
-        """``msg``, sent at drive ``sample``, on the wire behind what is there; refused where
-        more than ``queue`` frames like it would wait ahead of it.  A ``sample`` below 0: the
-        drive's clock does not run (no drive enabled): in lockstep no time passes between
-        frames then (the set-up's SDO, the handshake), so they are counted and never wait."""
-        if sample < 0:
-            self.frames += 1
-            return True
-        now = sample * self.dt
-        if now > self.now:
-            self.now = now
-        took = self.frame_time(msg) if msg.is_fd else self._time[msg.is_extended_id][len(msg.data)]
-        start = self.busy_until if self.busy_until > now else now
-        if start - now > queue * took:
-            self.refused += 1
-            return False
-        self.busy_until = start + took
-        self.busy += took
-        self.frames += 1
-        if start - now > self.max_wait:
-            self.max_wait = start - now
-        return True
-
-    def report(self) -> dict[str, Any]:
-        elapsed = max(self.busy_until, self.now + self.dt)
-        return {
-            "bitrate": self.bitrate,
-            "data_bitrate": self.data_bitrate,
-            "load": self.busy / elapsed,
-            "frames": self.frames,
-            "refused": self.refused,
-            "max_wait_us": 1e6 * self.max_wait,
-        }
-
-
-def refusal(wire: LockstepWire, queue: int) -> str:
-    return (
-        f"Transmit buffer full: {queue} frames wait for the emulator's {wire.bitrate / 1e3:g} kbit/s "
-        "bus (ENOBUFS)"
-    )
 
 
 class _Wire(can.BusABC):
     """What a node sends goes on the wire, then into the bus's receive queue; a node
     receives nothing by itself."""
 
-    def __init__(self, out: deque[can.Message], wire: LockstepWire, clock: EmulatorBus) -> None:
+    def __init__(self, out: deque[can.Message], wire: LockstepWire, nodes: list[DriveNode]) -> None:
         self._out = out
         self.arrived = threading.Event()  # wakes a reader waiting in another thread (a Notifier's)
         self._wire = wire
-        self._clock = clock
+        self._nodes = nodes
         super().__init__(channel="emulator-wire")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not self._wire.carry(msg, self._clock.timed_sample(), DRIVE_TX_QUEUE):
+        if not self._wire.sent(msg, self._nodes, DRIVE_TX_QUEUE):
             raise can.CanOperationError(refusal(self._wire, DRIVE_TX_QUEUE))
         self._out.append(msg)
-        self.arrived.set()
+        arrived = self.arrived
+        if not arrived.is_set():  # set takes a lock and notifies: only where a reader may wait
+            arrived.set()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return None, False
@@ -151,22 +76,12 @@ class EmulatorBus(can.BusABC):
         self.wire = LockstepWire(nominal, settings.dt, (data_bitrate or nominal) if fd else None)
         self.tx_queue = serve.tx_queue if serve else TX_QUEUE
         self._queue: deque[can.Message] = deque()
-        self._port = _Wire(self._queue, self.wire, self)
-        self.nodes = [DriveNode(s, self._port, codec) for s in settings.per_axis()]
+        self.nodes: list[DriveNode] = []
+        self._port = _Wire(self._queue, self.wire, self.nodes)
+        self.nodes.extend(DriveNode(s, self._port, codec) for s in settings.per_axis())
         self.channel_info = f"emulator {path or 'defaults'}"
         super().__init__(channel=channel, can_filters=kwargs.get("can_filters"))
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
-
-    def timed_sample(self) -> int:
-        """The drives' clock, the newest sample any has reached, where it runs (a drive is
-        enabled); else -1."""
-        nodes = self.nodes
-        if len(nodes) == 1:  # every frame asks: the one drive's, without a generator
-            node = nodes[0]
-            return node.stats.steps if node.state is ENABLED else -1
-        if not any(node.state is ENABLED for node in nodes):
-            return -1
-        return max(node.stats.steps for node in nodes)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and self.wire.data_bitrate is None:  # as a classic controller refuses one
@@ -179,7 +94,7 @@ class EmulatorBus(can.BusABC):
                 f"a frame of {len(msg.data)} bytes (0x{msg.arbitration_id:X}): a "
                 + ("CAN FD frame carries at most 64" if msg.is_fd else "classic frame carries at most 8")
             )
-        if not self.wire.carry(msg, self.timed_sample(), self.tx_queue):
+        if not self.wire.sent(msg, self.nodes, self.tx_queue):
             raise can.CanOperationError(refusal(self.wire, self.tx_queue))
         for node in self.nodes:
             node.take(msg)

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -62,7 +64,7 @@ def _identity(s: EmulatorSettings) -> str:
 
 
 class _Bus:
-    """One bus's ``emulator run``, and what it said."""
+    """One bus's ``emulator run``, and what it said; :meth:`start` relays it."""
 
     def __init__(self, index: int, config: Path, out: threading.Event, lock: threading.Lock) -> None:
         self.index = index
@@ -77,20 +79,34 @@ class _Bus:
         self.stdin: IO[str] = self.proc.stdin
         self._lock = lock
         self._ended = out
+        self.heard = False  # its first line, or its end: it has read its settings file
+        self._heard: Callable[[], None] = lambda: None
         self.thread = threading.Thread(target=self._relay, args=(self.proc.stdout,), daemon=True)
+
+    def start(self, heard: Callable[[], None]) -> None:
+        """Relay what it says; ``heard`` is called (under the lock) once it said its first line."""
+        self._heard = heard
         self.thread.start()
+
+    def _first(self) -> None:
+        if not self.heard:
+            self.heard = True
+            self._heard()
 
     def _relay(self, stdout: IO[str]) -> None:
         for line in stdout:
             text = line.rstrip("\n")
             body = text.removeprefix("emulator: ")
-            if body.startswith("{"):
-                with contextlib.suppress(ValueError):
-                    self.report = json.loads(body)
-                    continue
             with self._lock:
+                self._first()
+                if body.startswith("{"):
+                    with contextlib.suppress(ValueError):
+                        self.report = json.loads(body)
+                        continue
                 said = text if body.startswith("serving ") else f"emulator: bus {self.index}: {body}"
                 print(said, flush=True)
+        with self._lock:
+            self._first()
         self._ended.set()
 
     def end(self) -> None:
@@ -102,24 +118,35 @@ def run_several(path: str, mappings: list[dict[str, Any]], stop: threading.Event
     """Every bus until one ends or ``stop`` is set; prints the buses' reports."""
     ended, lock = threading.Event(), threading.Lock()
     buses: list[_Bus] = []
-    with tempfile.TemporaryDirectory(prefix="emulator-buses-") as tmp:
-        try:
-            for i, mapping in enumerate(mappings):
-                config = Path(tmp) / f"bus{i}.yaml"
-                config.write_text(yaml.safe_dump(mapping, sort_keys=False))
-                buses.append(_Bus(i, config, ended, lock))
-            while not (ended.wait(0.25) or stop.is_set()):
-                pass
-        finally:
-            for bus in buses:
-                bus.end()
-            for bus in buses:
-                try:
-                    bus.proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    bus.proc.kill()
-                    bus.proc.wait()
+    # each bus's settings file is removed once every process has read its own (it says its
+    # first line then), before any URL is passed on: a parent killed then (SIGKILL) leaves none
+    tmp = tempfile.mkdtemp(prefix="emulator-buses-")
+
+    def heard() -> None:
+        if all(bus.heard for bus in buses):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    try:
+        for i, mapping in enumerate(mappings):
+            config = Path(tmp) / f"bus{i}.yaml"
+            config.write_text(yaml.safe_dump(mapping, sort_keys=False))
+            buses.append(_Bus(i, config, ended, lock))
+        for bus in buses:  # once all are in the list that ``heard`` looks at
+            bus.start(heard)
+        while not (ended.wait(0.25) or stop.is_set()):
+            pass
+    finally:
+        for bus in buses:
+            bus.end()
+        for bus in buses:
+            try:
+                bus.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                bus.proc.kill()
+                bus.proc.wait()
+            if bus.thread.is_alive():
                 bus.thread.join(timeout=5)
+        shutil.rmtree(tmp, ignore_errors=True)
     reports = [
         {"index": b.index, "exit": b.proc.returncode, **(b.report or {"error": "it printed no report"})}
         for b in buses

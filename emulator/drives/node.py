@@ -99,6 +99,7 @@ class DriveNode:
         """``codec`` is the built-in DBC's (its truth frame); ``side`` the protocol spoken,
         by default the one ``settings.profile`` names."""
         self.settings = settings
+        self._watchdog = settings.watchdog_samples  # read every sample: computed once
         self.clock = clock  # its sample schedule and its frames' stamps (simulated in tests)
         self.bus = bus
         self.codec = codec
@@ -337,7 +338,7 @@ class DriveNode:
         side = self.side
         torque, age = 0.0, NO_COMMAND
         if self.state == ENABLED:
-            if s - self.fed_at >= self.settings.watchdog_samples:
+            if s - self.fed_at >= self._watchdog:
                 if side.watchdog_zeroes:  # the command zeroed, the drive enabled still, nothing said
                     self.stats.watchdog_zeroed += 1
                 else:
@@ -355,9 +356,7 @@ class DriveNode:
                         self._to_fault(FaultCode.OVERSPEED)
                         torque = 0.0
         elif (  # 0.5.6 checks it in IDLE too
-            side.watchdog_always
-            and self.state == DriveState.DISABLED
-            and s - self.fed_at >= self.settings.watchdog_samples
+            side.watchdog_always and self.state == DriveState.DISABLED and s - self.fed_at >= self._watchdog
         ):
             self.stats.watchdog_faults += 1
             self._to_fault(FaultCode.WATCHDOG)
