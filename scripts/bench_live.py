@@ -7,8 +7,8 @@ against it as a user starts it, in pairs, their order alternating:
 
 - ``view``: ``--foxglove`` with Foxglove's own client (``@foxglove/ws-protocol`` under
   node, tests/foxglove/subscribe.mjs) subscribed to every channel for the whole run,
-  against the same run without the view (``--client-nice``: the client at that niceness;
-  ``view-alone``: the view with no client);
+  against the same run without the view (``--client-nice``: the client at that niceness,
+  ``--client-idle``: under SCHED_IDLE; ``view-alone``: the view with no client);
 - ``mcap``: ``--log run.mcap`` (every frame and the decoded channels) against
   ``--log run.blf`` (the frames alone).
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -45,8 +46,17 @@ STATED = ("--set", "controller.inertia=1.0", "--set", "controller.torque_limit=1
 FIGURES = ("tick_compute_p50_us", "tick_compute_p99_us", "rx_to_tx_p50_us", "rx_to_tx_p99_us")
 
 
-NICE: list[str] = []  # before the client's command: --client-nice
 BOTH: list[str] = []  # on both runs' command lines: --fifo
+CLIENT_NICE: int | None = None  # --client-nice
+CLIENT_IDLE = False  # --client-idle
+
+
+def _yielding() -> None:
+    """In the client's process before it starts: the niceness or policy asked for."""
+    if CLIENT_NICE is not None:
+        os.nice(CLIENT_NICE)
+    if CLIENT_IDLE:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
 
 def one(url: str, seconds: float, extra: list[str], work: Path, client: bool) -> dict[str, Any]:
@@ -64,7 +74,7 @@ def one(url: str, seconds: float, extra: list[str], work: Path, client: bool) ->
         str(seconds),
     ]
     proc = subprocess.Popen(
-        [*command, "--json", *STATED, *extra],
+        [*command, "--json", *STATED, *BOTH, *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -82,6 +92,7 @@ def one(url: str, seconds: float, extra: list[str], work: Path, client: bool) ->
             capture_output=True,
             text=True,
             timeout=120,
+            preexec_fn=_yielding,
         )
         body = json.loads(listener.stdout)
         loop = body["topics"].get("/loop", {})
@@ -135,24 +146,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--client-nice", type=int, help="run the client at this niceness (a viewer that yields the CPU)"
     )
+    parser.add_argument(
+        "--client-idle",
+        action="store_true",
+        help="run the client under SCHED_IDLE: a viewer that takes only CPU nothing else wants",
+    )
     parser.add_argument("--json", type=Path, help="write every run's figures here")
     parser.add_argument(
-        "--fifo", type=int, help="both runs under SCHED_FIFO at this priority (realtime.fifo_priority)"
+        "--fifo",
+        type=int,
+        help="both runs, and the emulated drive, under SCHED_FIFO at this priority (realtime.fifo_priority)",
     )
     args = parse(parser, argv, pairs=1, seconds=1.0)
     if args.fifo is not None:
         BOTH[:] = ["--set", f"realtime.fifo_priority={args.fifo}"]
-    if args.client_nice is not None:
-        NICE[:] = ["nice", "-n", str(args.client_nice)]
+    global CLIENT_NICE, CLIENT_IDLE
+    CLIENT_NICE, CLIENT_IDLE = args.client_nice, args.client_idle
     if shutil.which("node") is None or not (CLIENT.parent / "node_modules").is_dir():
         print("bench_live: needs node and tests/foxglove/node_modules (npm ci there)", file=sys.stderr)
         return 1
     out: dict[str, Any] = {"command": " ".join(["python -m scripts.bench_live", *(argv or sys.argv[1:])])}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        (work / "emulator.yaml").write_text(
-            yaml.safe_dump({"serve": {"host": "127.0.0.1", "port": 0}, "mode": "realtime", "plant": "lugre"})
-        )
+        served = {"host": "127.0.0.1", "port": 0}
+        emulated: dict[str, Any] = {"serve": served, "mode": "realtime", "plant": "lugre"}
+        if args.fifo is not None:  # the drive too: a device of its own, which no viewer takes time from
+            emulated["realtime"] = {"fifo_priority": args.fifo}
+        (work / "emulator.yaml").write_text(yaml.safe_dump(emulated))
         emulator = Emulator(work / "emulator.yaml", work / "emulator.log")
         try:
             url = emulator.wait_for("emulator: serving", timeout=60.0)
