@@ -148,16 +148,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=5.0, help="drive time a case a round (s)")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument("--only", choices=list(CASES), help="this case alone (no ratio to its peer)")
     args = parse(parser, argv, seconds=0.5, rounds=1)
     n = max(1, round(args.seconds * RATE_HZ))
+    cases = {args.only: CASES[args.only]} if args.only else CASES
     rounds: list[dict[str, dict[str, float]]] = []
     for _ in range(args.rounds):
-        rounds.append({name: case(n) for name, case in CASES.items()})
+        rounds.append({name: case(n) for name, case in cases.items()})
     out: dict[str, Any] = {"seconds": args.seconds, "rounds": args.rounds, "cases": {}}
-    for name in CASES:
+    for name in cases:
         keys = rounds[0][name]
         out["cases"][name] = {k: statistics.median(r[name][k] for r in rounds) for k in keys}
-    for mine, peer in PEERS.items():
+    for mine, peer in PEERS.items() if not args.only else ():
         ratios = [r[mine]["cycle_us"] / r[peer]["cycle_us"] for r in rounds]
         out["cases"][mine]["over_peer"] = statistics.median(ratios)
     for name, row in out["cases"].items():
