@@ -116,3 +116,41 @@ def test_bus_load_warning_counts_the_axes(tmp_path: Path) -> None:
         "-m", "drive", "run", "--config", str(one), "-i", "virtual", "-c", "nobody", "-b", "500000"
     )
     assert "warning" not in proc.stderr
+
+
+def test_each_axis_takes_the_top_levels_controller_and_reference_under_its_own(tmp_path: Path) -> None:
+    """A top-level ``controller:`` means every axis, as it means the one axis of a file
+    without ``axes``: an axis's own keys over it, the top-level reference where it has none.
+    Before, the axes silently ran on the defaults (a 100 N m torque limit)."""
+    from drive.settings.controller import load_settings
+
+    data = {
+        "profile": "odrive",
+        "controller": {"torque_limit": 2.0, "inertia": 0.01, "k1": 5.0},
+        "reference": {"type": "sine", "params": {"amplitude": 0.2, "frequency": 2.0}},
+        "axes": [{"node_id": 1}, {"node_id": 2, "controller": {"k1": 9.0}, "reference": {"type": "chirp"}}],
+    }
+    one, two = load_settings(None, data).axis_list()
+    assert (one.controller.torque_limit, one.controller.inertia, one.controller.k1) == (2.0, 0.01, 5.0)
+    assert (two.controller.torque_limit, two.controller.inertia, two.controller.k1) == (2.0, 0.01, 9.0)
+    assert one.reference.type == "sine" and one.reference.params["amplitude"] == 0.2
+    assert two.reference.type == "chirp" and two.reference.params == {}
+    assert load_settings(None, data).unstated() == []  # a real bus's refusal of unstated axes
+    # the command line's top-level keys reach every axis that does not state its own
+    path = tmp_path / "controller.yaml"
+    path.write_text(yaml.safe_dump(data))
+    laid = load_settings(path, {"controller": {"torque_limit": 0.5, "k1": 1.0}})
+    limits = [(a.controller.torque_limit, a.controller.k1) for a in laid.axis_list()]
+    assert limits == [(0.5, 1.0), (0.5, 9.0)]
+
+
+def test_each_emulated_drive_takes_the_top_levels_motor_under_its_own(tmp_path: Path) -> None:
+    from drive.settings.emulator import load_emulator_settings
+
+    path = tmp_path / "emulator.yaml"
+    top = {"plant": "coulomb", "inertia": 0.01, "lugre": {"sigma0": 1000.0}}
+    axes = [{"node_id": 1}, {"node_id": 2, "inertia": 0.5, "lugre": {"sigma1": 2.0}}]
+    path.write_text(yaml.safe_dump({"profile": "odrive", **top, "axes": axes}))
+    one, two = load_emulator_settings(str(path)).per_axis()
+    assert (one.plant, one.inertia, one.lugre.sigma0) == ("coulomb", 0.01, 1000.0)
+    assert (two.plant, two.inertia, two.lugre.sigma0, two.lugre.sigma1) == ("coulomb", 0.5, 1000.0, 2.0)

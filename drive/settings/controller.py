@@ -332,6 +332,9 @@ class DriveSettings(SharedDriveSettings):
     (profile, DBC, rate, encoder) is :class:`~drive.settings.shared.SharedDriveSettings`,
     which the emulator's settings share."""
 
+    # each of several axes takes the top level's controller under its own, and its reference
+    # where it states none (drive.settings.loader.inherited)
+    AXES_INHERIT: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (("controller",), ("reference",))
     RANGES: ClassVar[Ranges] = {
         **SharedDriveSettings.RANGES,
         "telemetry_every": (0, 1000000),

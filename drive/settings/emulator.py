@@ -76,8 +76,8 @@ class ServeSettings(Checked):
 
 @dataclass(frozen=True)
 class EmulatorAxis(PlantFields):
-    """One drive of several on the bus, with its own node id and motor (the defaults', not
-    the top level's, where a key is not given)."""
+    """One drive of several on the bus, with its own node id and motor: the top level's where
+    a key is not given (a mapping such as ``lugre:`` merged key by key), else the defaults'."""
 
     RANGES: ClassVar[Ranges] = {**PlantFields.RANGES, "node_id": (0, 127)}
 
@@ -201,6 +201,12 @@ class EmulatorSettings(SharedDriveSettings, PlantFields):
     """Everything ``emulator run`` needs; the drive's side shared with the controller's
     settings is :class:`~drive.settings.shared.SharedDriveSettings` (profile, DBC, rate, encoder)."""
 
+    # each of several drives takes the top level's motor where its entry does not say
+    # (drive.settings.loader.inherited): its plant, inertia, friction
+    AXES_INHERIT: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (
+        tuple(f.name for f in fields(PlantFields)),
+        (),
+    )
     RANGES: ClassVar[Ranges] = {
         **SharedDriveSettings.RANGES,
         **PlantFields.RANGES,

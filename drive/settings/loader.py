@@ -28,6 +28,30 @@ def merged(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def inherited(data: dict[str, Any], keys: tuple[str, ...], whole: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``data`` with each entry of its ``axes`` given what the top level sets of ``keys``
+    (a mapping merged under the entry's own, :func:`merged`; a value where the entry sets
+    none) and of ``whole`` (where the entry sets none: a reference is one whole, its params
+    those of its type).  A top-level key then means every axis, as it means the one axis of
+    a file without ``axes``; an entry that is not a mapping is left for the check to name."""
+    axes = data.get("axes")
+    shared = {k: data[k] for k in (*keys, *whole) if k in data}
+    if not isinstance(axes, list) or not shared:
+        return data
+    out = []
+    for entry in axes:
+        if isinstance(entry, dict):
+            entry = dict(entry)
+            for key, value in shared.items():
+                own = entry.get(key)
+                if key in keys and isinstance(value, dict) and isinstance(own, dict):
+                    entry[key] = merged(value, own)
+                elif key not in entry:
+                    entry[key] = value
+        out.append(entry)
+    return {**data, "axes": out}
+
+
 def dotted(key: str, value: Any) -> dict[str, Any]:
     """``a.b.c`` = ``value`` as the nested mapping ``{"a": {"b": {"c": value}}}``."""
     parts = key.split(".")
@@ -54,7 +78,9 @@ def load(
     if data is None:
         data = load_yaml(path) if path is not None else {}
     where = where or (str(path) if path is not None else "defaults")
-    settings = from_mapping(cls, data, where)
+    # what each of several axes takes from the top level (DriveSettings, EmulatorSettings)
+    keys, whole = getattr(cls, "AXES_INHERIT", ((), ()))
+    settings = from_mapping(cls, inherited(data, keys, whole), where)
     if not overrides:
         return settings
-    return from_mapping(cls, merged(data, overrides), overrides_where)
+    return from_mapping(cls, inherited(merged(data, overrides), keys, whole), overrides_where)
