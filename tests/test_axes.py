@@ -154,3 +154,35 @@ def test_each_emulated_drive_takes_the_top_levels_motor_under_its_own(tmp_path: 
     one, two = load_emulator_settings(str(path)).per_axis()
     assert (one.plant, one.inertia, one.lugre.sigma0) == ("coulomb", 0.01, 1000.0)
     assert (two.plant, two.inertia, two.lugre.sigma0, two.lugre.sigma1) == ("coulomb", 0.5, 1000.0, 2.0)
+
+
+def test_two_lockstep_odrives_replay_to_their_own_final_estimates(tmp_path: Path) -> None:
+    """``drive tune`` on the log of two ODrives in lockstep lands each axis on its run's
+    final estimates, its commands beyond the drives' own 1 N m limit or not.  The replay
+    once waited for eight positions timed before the run, as against a drive on its own
+    clock, where the loop's wait against a lockstep peer ends at once: it then began 8
+    samples late (0.005 and 0.044 off)."""
+    import drive as api
+    from drive.tuning.tune import tune
+
+    for limit in (1.0, 100.0):
+        log = tmp_path / f"run{limit:g}.blf"
+        bus = can.Bus(
+            interface="emulator",
+            channel="default",
+            profile="odrive",
+            axes=[{"node_id": 1}, {"node_id": 2}],
+            torque_limit=1.0,
+        )
+        controller = {"torque_limit": limit, "inertia": 1.0, "k1": 7.0}
+        settings = {"profile": "odrive", "telemetry_every": 0, "duration_s": 1.0, "controller": controller}
+        try:
+            with api.Loop(bus, {**settings, "axes": [{"node_id": 1}, {"node_id": 2}]}, log=log) as loop:
+                loop.run()
+        finally:
+            bus.shutdown()
+        assert loop.summary().error is None and loop.summary().ticks == 1000
+        for axis in ("node1", "node2"):
+            report = tune(log, None, None, None, None, progress=False, axis=axis)
+            online = next(c for c in report["candidates"] if c["online"])
+            assert report["samples"] == 1000 and online["final_max_rel_error"] == 0.0, (limit, axis)

@@ -365,7 +365,12 @@ class _Listener:
             profile.startup()  # the state machine as the loop's, waiting for Enabled
             self.axes.append(_AxisSeries(name, profile, q))
         self.extended = any(a.profile.extended for a in self.axes)  # 29-bit ids are the drive's
-        self.timed = all(a.profile.placed_by_arrival and not a.profile.cycle_frames() for a in self.axes)
+        # positions timed before the run, as the loop times them: not against a lockstep peer,
+        # whose positions come only in answer to commands (the loop's wait for them ends at
+        # once, on its drive clock)
+        self.timed = settings.feedback_wait_s is None and all(
+            a.profile.placed_by_arrival and not a.profile.cycle_frames() for a in self.axes
+        )
         self.running = False
         self.ended = False
         self.enabled = False  # every axis said Enabled, the positions being timed (ODrive)
