@@ -224,7 +224,10 @@ def test_a_log_of_two_buses_reads_each_axis_as_its_bus_alone_logged_it(tmp_path:
         for field in ("index", "counts", "position", "samples_since", "torque_sum", "torque"):
             assert np.array_equal(getattr(both, field), getattr(alone, field), equal_nan=True), (name, field)
     first = drive.read_log(tmp_path / "both.blf")  # the first bus's first axis, by default
-    assert first.index.size > TICKS - 10 and not np.array_equal(first.position[:100], both.position[:100])
+    left = drive.read_log(tmp_path / "both.blf", axis="left.node0")
+    node2 = drive.read_log(tmp_path / "both.blf", axis="right.node2")  # from -0.2 rad, on a sine
+    assert first.index.size > TICKS - 10 and np.array_equal(first.position, left.position)
+    assert not np.array_equal(first.position[:100], node2.position[:100])
     with pytest.raises(ConfigError, match="no bus 'middle' in the run's buses"):
         drive.read_log(tmp_path / "both.blf", axis="middle.node1")
 
