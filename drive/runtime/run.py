@@ -96,7 +96,7 @@ def make_supervisor(settings: DriveSettings, several_axes: bool) -> Supervisor:
         settings.e2e.window,
         settings.e2e.max_errors,
         several_axes=several_axes,
-        drive_time_is_wall_time=settings.feedback_wait_s is None,
+        drive_time_is_wall_time=settings.drive_time_is_wall_time,
     )
 
 

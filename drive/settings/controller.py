@@ -415,7 +415,7 @@ class DriveSettings(SharedDriveSettings):
     def make_profile(self, node_id: int) -> DriveProfile:
         """The profile of the drive at ``node_id``, as these settings describe it."""
         if self.profile == "odrive":  # a lockstep peer's samples pass at its pace, not the wall's
-            return ODriveProfile(node_id, odrive_dbc(self.firmware), self.dt, self.feedback_wait_s is None)
+            return ODriveProfile(node_id, odrive_dbc(self.firmware), self.dt, self.drive_time_is_wall_time)
         if self.profile == "cia402":
             c = self.cia402
             return CiA402Profile(
@@ -474,6 +474,12 @@ class DriveSettings(SharedDriveSettings):
             c = axis.controller
             keys += [f"{where}.{key}" for key in ("inertia", "torque_limit") if getattr(c, key) is None]
         return keys
+
+    @property
+    def drive_time_is_wall_time(self) -> bool:
+        """Whether the drive's samples pass at the wall clock's pace: not against a lockstep
+        peer (``feedback_wait_s`` set), whose samples pass by the commands alone."""
+        return self.feedback_wait_s is None
 
     def in_lockstep(self) -> DriveSettings:
         """These settings against a peer that advances a sample per command (the

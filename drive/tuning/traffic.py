@@ -368,7 +368,7 @@ class _Listener:
         # positions timed before the run, as the loop times them: not against a lockstep peer,
         # whose positions come only in answer to commands (the loop's wait for them ends at
         # once, on its drive clock)
-        self.timed = settings.feedback_wait_s is None and all(
+        self.timed = settings.drive_time_is_wall_time and all(
             a.profile.placed_by_arrival and not a.profile.cycle_frames() for a in self.axes
         )
         self.running = False
