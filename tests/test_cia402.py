@@ -558,6 +558,8 @@ def test_a_second_senders_torque_under_measurement_noise_stops_the_run(
     )
     assert summary.error is not None and "applied torque is not ours" in summary.error, summary.error
     assert 1000 <= node.sample <= 1000 + within + 2, node.sample
+    if within == 2:  # one report: it may also be a command of ours the drive took too late
+        assert "behind the SYNC (0x1007)" in summary.error, summary.error
 
 
 def eds_changed(path: Path, section: str, **keys: str) -> Path:

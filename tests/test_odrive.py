@@ -754,4 +754,5 @@ def test_another_tools_mode_change_shows_in_the_setpoint_and_stops_the_run(
         prepare=switched,
     )
     assert summary.error is not None and "applied torque is not ours" in summary.error, summary.error
+    assert "0x1007" not in summary.error  # an ODrive takes each command at once: no window to miss
     assert summary.ticks < 330

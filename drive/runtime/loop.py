@@ -31,6 +31,12 @@ from drive.runtime.rings import TickRing
 from drive.runtime.stats import STALL_NS, LoopStats
 from drive.runtime.supervisor import Supervisor, torque_tolerance
 
+# a drive that takes commands in a window after each cycle frame (CiA 402's SYNC) holds its
+# last one where ours came after the window: late from this loop, or held up on their way
+HELD_OLDER = (
+    ", or did ours come after the drive's window behind the SYNC (0x1007), held up by a gateway or "
+    "a loaded host, so that it held an older one"
+)
 PACE_SEEN_S = 0.2  # of drive samples timed against the wall clock before bus time may witness a gap
 
 
@@ -222,6 +228,7 @@ class ControlLoop:
                     profile.measured_band,
                     profile.clamps,
                     state.settling_from,
+                    HELD_OLDER if profile.cycle_window else "",
                 )
         if state.sample is not None:
             # only a status that passed every check

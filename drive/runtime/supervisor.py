@@ -232,13 +232,15 @@ class Supervisor:
         band: float = 0.0,
         clamps: bool = True,
         settling_from: float | None = None,
+        or_else: str = "",
     ) -> None:
         """The drive applied ``applied`` N m where this controller's command said ``expected``;
         ``band``: how far the drive's measurement of it may stray (0: it reports the torque
         it applied, exactly); ``clamps``: whether the drive may apply less by its own limits
         (else less is a drive that stopped obeying); ``settling_from``: the command held
         before ``expected``, where the report may lag the step between them (it is judged
-        against the torque nearest it on the way from the one to the other)."""
+        against the torque nearest it on the way from the one to the other); ``or_else``:
+        what else a torque not ours may be on this drive, said after "another sender"."""
         tol = torque_tolerance(resolution, expected)
         if abs(applied) > limit + tol + band:
             raise SafetyFault(
@@ -262,7 +264,7 @@ class Supervisor:
             return
         raise SafetyFault(
             f"applied torque is not ours: the drive applied {applied:.4g} N m for a command of "
-            f"{expected:.4g}: another sender on the bus?" + self._where(axis)
+            f"{expected:.4g}: another sender on the bus{or_else}?" + self._where(axis)
         )
 
     def _disobeyed(self, said: str, band: float, axis: str) -> str:
