@@ -20,9 +20,11 @@ sines of 0.1, 1 and 5 Hz (0.4 rad, less where the peak torque would pass half th
 - ``commissioned``: the whole flow a user runs, knowing nothing of the axis: ``drive
   commission``'s script against the axis (window -1 to 1 rad), its fit and the controller
   it writes (gains, inertia, friction, the terms it found started where it measured them),
-  tracking the same sine (the envelope it writes left out: it is the written reference's).
+  tracking the same sine (the envelope it writes left out: it is the written reference's;
+  ``--commissioned-k1-share``: its observer's gain that multiple of the bandwidth written).
 
     python -m scripts.real_axes_bench [--duration 20] [--axes gimbal,arm] [--k1-share 1]
+        [--commissioned-k1-share 1]
 """
 
 from __future__ import annotations
@@ -86,6 +88,17 @@ AXES = {
         1.0,
         AxisTerms(gravity=True),
         "J 2e-3, gravity m g l 0.2 N m, LuGre with stiction 1.5x Coulomb",
+    ),
+    "sticky": RealAxis(
+        PlantFields(
+            plant="lugre",
+            inertia=2e-3,
+            lugre=LuGreFriction(sigma0=1e3, sigma1=1.0, sigma2=2e-3, fc=0.1, fs=0.25, vs=0.01),
+            mechanics=Mechanics(gravity_torque=0.2),
+        ),
+        1.0,
+        AxisTerms(gravity=True),
+        "the arm, its friction harsh: Coulomb 0.1 N m, breakaway 2.5x that",
     ),
     "screw": RealAxis(
         PlantFields(
@@ -167,9 +180,11 @@ def commissioned(axis: RealAxis) -> ControllerConfig | str:
     limit, window = axis.torque_limit, (-1.0, 1.0)
     model = replace(axis.model, initial_position=0.0, initial_velocity=0.0)
     try:
-        x, u = commission_offline(model, Plan(limit, window, DT, quantum(BITS)), BITS).record()
+        script = commission_offline(model, Plan(limit, window, DT, quantum(BITS)), BITS)
+        x, u = script.record()
         found = find_terms(x, u, DT, quantum(BITS), 0, TERM_SHARE * limit)
-        written = commissioned_settings(None, {}, {}, settings, found.fit, limit, window, found)
+        breakaway = 0.5 * (script.breakaway[0] + script.breakaway[1])
+        written = commissioned_settings(None, {}, {}, settings, found.fit, limit, window, found, breakaway)
     except (CommissionStop, NotIdentifiable) as exc:
         return f"{type(exc).__name__}: {exc}"
     controller = dict(written["controller"])
@@ -288,6 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--axes", default=",".join(AXES))
     parser.add_argument("--k1-share", type=float, default=1.0, help="the observer's k1 over the bandwidth")
+    parser.add_argument(
+        "--commissioned-k1-share",
+        type=float,
+        default=None,
+        help="the commissioned column's k1 over the bandwidth it wrote (default: the k1 written)",
+    )
     args = parse(parser, argv, duration=3.0, axes="gimbal")
     print(
         "| axis | Hz | paper gains | bandwidth | + terms | oracle | best PID | (its grid point) "
@@ -301,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
         written = commissioned(axis)
         if isinstance(written, str):
             print(f"  ({name}: commissioning wrote nothing: {written})")
+        elif args.commissioned_k1_share is not None:
+            k1 = args.commissioned_k1_share * written.gains.alpha2 / 3.0  # alpha2 = 3 w
+            written = replace(written, observer=replace(written.observer, k1=k1))
         for f in FREQUENCIES:
             paper = law_rms(axis, f, args.duration, config(axis, True, False))
             ours = config(axis, False, True, args.k1_share)

@@ -5,6 +5,7 @@ settings it writes run the axis as well as the true inertia does."""
 from __future__ import annotations
 
 import json
+import math
 import threading
 from pathlib import Path
 from typing import Any
@@ -150,6 +151,45 @@ def test_the_breakaway_is_the_static_friction_each_way() -> None:
     assert up == pytest.approx(1.5, rel=0.05) and down == pytest.approx(1.5, rel=0.05)
     up, down = offline("coulomb", 1.0, 10.0).breakaway  # Fc 1 N m
     assert 0.0 < up < 0.5 and 0.0 < down < 0.5
+
+
+def test_a_breakaway_well_above_coulomb_raises_the_observers_gain_and_tracks_closer() -> None:
+    """An arm whose static friction is 2.5 times its Coulomb level: the breakaway's ramp
+    goes on past half again the probe that crept it away (it stopped there, NaN, before),
+    the written k1 rises above the bandwidth, and the slow sine tracks closer for it.  On
+    the arm of the mild friction, k1 stays the bandwidth."""
+    from dataclasses import replace
+
+    from drive.core.laws import STICTION_GAIN
+    from scripts.real_axes_bench import AXES as BENCH
+    from scripts.real_axes_bench import commissioned, law_rms
+
+    sticky = BENCH["sticky"]
+    up, down = commission_offline(
+        replace(sticky.model, initial_position=0.0), Plan(sticky.torque_limit, (-1.0, 1.0), 1e-3, Q), BITS
+    ).breakaway
+    assert 1.5 * sticky.model.lugre.fc < min(up, down) <= max(up, down) < sticky.model.lugre.fs, (up, down)
+    raised, mild = commissioned(sticky), commissioned(BENCH["arm"])
+    assert not isinstance(raised, str) and not isinstance(mild, str)
+    w = raised.gains.alpha2 / 3.0
+    assert 2.0 * w < raised.observer.k1 <= STICTION_GAIN * w, (raised.observer.k1, w)
+    assert mild.observer.k1 == pytest.approx(mild.gains.alpha2 / 3.0, rel=0.02)
+    plain = replace(raised, observer=replace(raised.observer, k1=w))
+    ours, before = law_rms(sticky, 0.1, 10.0, raised), law_rms(sticky, 0.1, 10.0, plain)
+    assert ours < 0.8 * before, (ours, before)
+
+
+def test_the_observers_gain_is_the_bandwidth_unless_a_breakaway_asks_for_more() -> None:
+    from drive.core.laws import OBSERVER_RATE_SHARE, STICTION_GAIN, observer_gain
+
+    w, h, q = 200.0, 1e-3, 1e-4
+    assert observer_gain(w, h, q, 1e-3, 0.02, math.nan) == w  # not measured
+    assert observer_gain(w, h, q, 1e-3, 0.02, 0.015) == w  # below Coulomb: the model's tanh
+    assert observer_gain(w, h, q, 1e-3, 0.02, 0.0201) == w  # a little above: the counts' noise wins
+    assert observer_gain(w, h, q, 1e-3, 0.02, 1.0) == STICTION_GAIN * w
+    assert observer_gain(70.0, 4e-3, q, 1e-3, 0.02, 1.0) == OBSERVER_RATE_SHARE / 4e-3  # k1 h held
+    between = observer_gain(w, h, q, 1e-3, 0.02, 0.03)
+    assert w < between < STICTION_GAIN * w
 
 
 @pytest.mark.parametrize(("inertia", "limit"), AXES)

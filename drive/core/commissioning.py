@@ -36,6 +36,7 @@ DOUBLET_REACH = (0.15, 0.3)  # of the room: a doublet's push and brake travel tw
 PROBE_REACH = 0.05  # of the room
 BREAKAWAY_S = 0.5  # the breakaway's ramp, from half the probe below to half again the one that moved it
 BREAKAWAY_COUNTS = 3  # moved this far from rest, the axis broke away
+BREAKAWAY_TOP = 3.0  # the breakaway's ramp ends at this many times the probe that moved the axis
 HOLD_RAMP = 5.0  # the holding torque's ramp, torque limits a second
 HOLD_COUNTS = 3  # moved more counts than this from where it rested: it runs off
 MIN_COUNTS = 40  # the room, at least, in encoder counts
@@ -238,12 +239,16 @@ class Commissioning:
 
     def _breakaway(self, way: float, low: float, high: float) -> Generator[float, None, float]:
         """The torque beyond the holding torque at which the axis leaves its rest ``way``:
-        ramped from ``low`` over :data:`BREAKAWAY_S` to half again ``high`` (the probe that
-        moved it), until it moved :data:`BREAKAWAY_COUNTS`; NaN where it never did.  An
-        upper bound, by the ramp's rise while those counts went by."""
+        ramped from ``low``, at the pace that takes it to half again ``high`` (the probe that
+        moved it) in :data:`BREAKAWAY_S`, on to :data:`BREAKAWAY_TOP` times ``high`` (a
+        probe's push creeps past a static friction well above Coulomb's, LuGre's), until it
+        moved :data:`BREAKAWAY_COUNTS`; NaN where it never did.  An upper bound, by the
+        ramp's rise while those counts went by."""
         start = self.x
-        top = min(1.5 * high, self.plan.torque_limit)
-        n = max(1, round(BREAKAWAY_S / self.plan.dt))
+        limit = self.plan.torque_limit
+        top = min(BREAKAWAY_TOP * high, limit)
+        pace = (1.5 * high - low) / BREAKAWAY_S  # N m a second
+        n = max(1, round((top - low) / (pace * self.plan.dt)))
         last = math.nan
         for i in range(n + 1):
             if abs(self.x - start) >= BREAKAWAY_COUNTS * self.plan.count:

@@ -137,6 +137,10 @@ class HydraulicLaw:
 
 RATE_SHARE = 0.3  # w h: the bandwidth's share of the sample rate (a sampled loop holds to ~0.5)
 NOISE_SHARE = 0.02  # of the torque limit, what one count of position noise may command
+# a sine spends 3.2 % of its period where its speed is under 5 % of its peak: its reversals
+REVERSAL_SHARE = 2.0 * math.asin(0.05) / math.pi
+STICTION_GAIN = 3.0  # k1 over w at most, where a breakaway asks for more
+OBSERVER_RATE_SHARE = 0.6  # k1 h at most (the exact-increment update holds to 1)
 
 
 def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float, delay: int = 0) -> float:
@@ -152,3 +156,25 @@ def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float,
     by_rate = RATE_SHARE / (dt * (1 + delay))
     by_noise = math.sqrt(NOISE_SHARE * torque_limit / (3.0 * inertia * count))
     return min(by_rate, by_noise)
+
+
+def observer_gain(
+    w: float, dt: float, count: float, inertia: float, coulomb: float, breakaway: float
+) -> float:
+    """The observer's ``k1`` for an axis of bandwidth ``w``: ``w``, raised where the axis
+    breaks away at a torque well above its Coulomb friction (``breakaway``, N m; NaN: not
+    measured).
+
+    The model's ``tanh`` has no static friction: at each reversal the friction steps by
+    ``s = breakaway - coulomb`` beyond it, an acceleration ``d = s / J`` the observer learns
+    of through ``k1`` alone, its speed off by about ``d / k1`` for the :data:`REVERSAL_SHARE`
+    of the time the axis spends there.  The counts' noise through the observer is about
+    ``q k1 / sqrt(12)`` at all times.  Their mean squares are equal at ``k1 = (12 c d^2 /
+    q^2)^(1/4)``, kept within ``w`` and :data:`STICTION_GAIN` ``w``, and ``k1 h`` within
+    :data:`OBSERVER_RATE_SHARE`.
+    """
+    d = (breakaway - coulomb) / inertia
+    if not d > 0.0:  # NaN too: no breakaway measured
+        return w
+    balanced = (12.0 * REVERSAL_SHARE * d * d / (count * count)) ** 0.25
+    return max(w, min(balanced, STICTION_GAIN * w, OBSERVER_RATE_SHARE / dt))

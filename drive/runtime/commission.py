@@ -28,7 +28,7 @@ from drive.core.encoder import quantum
 from drive.core.envelope import EnvelopeConfig
 from drive.core.identify import Identified, NotIdentifiable
 from drive.core.identify_terms import FoundTerms, find_terms
-from drive.core.laws import axis_bandwidth
+from drive.core.laws import axis_bandwidth, observer_gain
 from drive.core.reference import Constant
 from drive.errors import ConfigError
 from drive.runtime.app import run_loop
@@ -224,7 +224,15 @@ def _identified(
     result.cogging_periods, result.cogging_torque = terms.cogging_periods, terms.cogging_torque
     result.breakaway_torque = 0.5 * (script.breakaway[0] + script.breakaway[1])
     written = commissioned_settings(
-        settings_path, overrides, bus_overrides, settings, found, torque_limit, window, terms
+        settings_path,
+        overrides,
+        bus_overrides,
+        settings,
+        found,
+        torque_limit,
+        window,
+        terms,
+        result.breakaway_torque,
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     header = _header(found, Path(result.log_file or ""), terms, result.breakaway_torque)
@@ -241,10 +249,12 @@ def commissioned_settings(
     torque_limit: float,
     window: tuple[float, float],
     terms: FoundTerms | None = None,
+    breakaway: float = math.nan,
 ) -> dict[str, Any]:
     """The settings file to run the axis: the commissioning's own (bus, profile, node, rate,
     encoder), with the controller and the reference from what was found (``terms``: the
-    position's torques found, each turned on and started where it was measured)."""
+    position's torques found, each turned on and started where it was measured;
+    ``breakaway``: the torque it broke away at, N m, which may raise the observer's gain)."""
     base: dict[str, Any] = {}
     if settings_path is not None:
         base = yaml.safe_load(Path(settings_path).read_text()) or {}
@@ -268,6 +278,8 @@ def commissioned_settings(
     # and torque limit; the reference stays well inside that bandwidth
     delay = settings.make_profile(settings.node_id).command_delay
     bandwidth = axis_bandwidth(settings.dt, settings.position_step, j, torque_limit, delay)
+    # and the observer's gain: raised where the axis sticks beyond its Coulomb friction
+    k1 = observer_gain(bandwidth, settings.dt, settings.position_step, j, found.coulomb, breakaway)
     omega = min(math.sqrt(headroom / (j * amplitude)), REFERENCE_SHARE * bandwidth)
     # and its envelope's speed limit within the drive's own (ODrive's vel_limit), where it has one
     drive_speed = settings.drive_envelope(EnvelopeConfig()).speed_limit
@@ -278,7 +290,7 @@ def commissioned_settings(
     controller.update(
         {
             "bandwidth": _round(bandwidth),
-            "k1": _round(bandwidth),
+            "k1": _round(k1),
             "inertia": _round(j),
             "torque_limit": torque_limit,
             "initial": "estimates",
