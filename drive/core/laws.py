@@ -140,7 +140,7 @@ NOISE_SHARE = 0.02  # of the torque limit, what one count of position noise may 
 # a sine spends 3.2 % of its period where its speed is under 5 % of its peak: its reversals
 REVERSAL_SHARE = 2.0 * math.asin(0.05) / math.pi
 STICTION_GAIN = 3.0  # k1 over w at most, where a breakaway asks for more
-OBSERVER_RATE_SHARE = 0.6  # k1 h at most (the exact-increment update holds to 1)
+OBSERVER_RATE_SHARE = 0.6  # k1 h at most: the update's pole on x2hat, 1 - k1 h, stays in (0, 1)
 
 
 def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float, delay: int = 0) -> float:
@@ -151,7 +151,8 @@ def axis_bandwidth(dt: float, count: float, inertia: float, torque_limit: float,
     - the encoder: one count ``q`` of error commands ``J alpha1 q = 3 J w^2 q``, kept within
       :data:`NOISE_SHARE` of the torque limit, so the counts' noise stays small in the torque.
 
-    The observer's ``k1`` is then ``w`` too: its speed error settles as fast as the law's.
+    The observer's ``k1`` is then ``w`` too, its speed error settling as fast as the law's
+    (:func:`observer_gain` raises it for a static friction).
     """
     by_rate = RATE_SHARE / (dt * (1 + delay))
     by_noise = math.sqrt(NOISE_SHARE * torque_limit / (3.0 * inertia * count))
