@@ -66,6 +66,18 @@ class RealAxis:
     says: str
 
 
+ARM = RealAxis(
+    PlantFields(
+        plant="lugre",
+        inertia=2e-3,
+        lugre=LuGreFriction(sigma0=1e3, sigma1=1.0, sigma2=2e-3, fc=0.02, fs=0.03, vs=0.01),
+        mechanics=Mechanics(gravity_torque=0.2),
+    ),
+    1.0,
+    AxisTerms(gravity=True),
+    "J 2e-3, gravity m g l 0.2 N m, LuGre with stiction 1.5x Coulomb",
+)
+
 AXES = {
     "gimbal": RealAxis(
         PlantFields(
@@ -78,26 +90,11 @@ AXES = {
         AxisTerms(cogging_periods=14),
         "J 5e-5, Coulomb 1 mN m, cogging 1.5 mN m at 14 a turn",
     ),
-    "arm": RealAxis(
-        PlantFields(
-            plant="lugre",
-            inertia=2e-3,
-            lugre=LuGreFriction(sigma0=1e3, sigma1=1.0, sigma2=2e-3, fc=0.02, fs=0.03, vs=0.01),
-            mechanics=Mechanics(gravity_torque=0.2),
-        ),
-        1.0,
-        AxisTerms(gravity=True),
-        "J 2e-3, gravity m g l 0.2 N m, LuGre with stiction 1.5x Coulomb",
-    ),
+    "arm": ARM,
     "sticky": RealAxis(
-        PlantFields(
-            plant="lugre",
-            inertia=2e-3,
-            lugre=LuGreFriction(sigma0=1e3, sigma1=1.0, sigma2=2e-3, fc=0.1, fs=0.25, vs=0.01),
-            mechanics=Mechanics(gravity_torque=0.2),
-        ),
-        1.0,
-        AxisTerms(gravity=True),
+        replace(ARM.model, lugre=replace(ARM.model.lugre, fc=0.1, fs=0.25)),
+        ARM.torque_limit,
+        ARM.terms,
         "the arm, its friction harsh: Coulomb 0.1 N m, breakaway 2.5x that",
     ),
     "screw": RealAxis(
