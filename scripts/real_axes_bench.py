@@ -180,8 +180,9 @@ def commissioned(axis: RealAxis) -> ControllerConfig | str:
         script = commission_offline(model, Plan(limit, window, DT, quantum(BITS)), BITS)
         x, u = script.record()
         found = find_terms(x, u, DT, quantum(BITS), 0, TERM_SHARE * limit)
-        breakaway = 0.5 * (script.breakaway[0] + script.breakaway[1])
-        written = commissioned_settings(None, {}, {}, settings, found.fit, limit, window, found, breakaway)
+        written = commissioned_settings(
+            None, {}, {}, settings, found.fit, limit, window, found, script.breakaway_torque
+        )
     except (CommissionStop, NotIdentifiable) as exc:
         return f"{type(exc).__name__}: {exc}"
     controller = dict(written["controller"])

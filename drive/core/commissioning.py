@@ -237,6 +237,11 @@ class Commissioning:
                 return
             yield self._held(-torque)
 
+    @property
+    def breakaway_torque(self) -> float:
+        """The breakaway, the mean of both ways (N m; NaN where either was not measured)."""
+        return 0.5 * (self.breakaway[0] + self.breakaway[1])
+
     def _breakaway(self, way: float, low: float, high: float) -> Generator[float, None, float]:
         """The torque beyond the holding torque at which the axis leaves its rest ``way``:
         ramped from ``low``, at the pace that takes it to half again ``high`` (the probe that
@@ -245,8 +250,7 @@ class Commissioning:
         moved :data:`BREAKAWAY_COUNTS`; NaN where it never did.  An upper bound, by the
         ramp's rise while those counts went by."""
         start = self.x
-        limit = self.plan.torque_limit
-        top = min(BREAKAWAY_TOP * high, limit)
+        top = min(BREAKAWAY_TOP * high, self.plan.torque_limit)
         pace = (1.5 * high - low) / BREAKAWAY_S  # N m a second
         n = max(1, round((top - low) / (pace * self.plan.dt)))
         last = math.nan

@@ -222,7 +222,7 @@ def _identified(
         a, b = terms.gravity  # a sin x + b cos x = m g l sin(x - x0)
         result.gravity_torque, result.gravity_offset = terms.gravity_torque, math.atan2(-b, a)
     result.cogging_periods, result.cogging_torque = terms.cogging_periods, terms.cogging_torque
-    result.breakaway_torque = 0.5 * (script.breakaway[0] + script.breakaway[1])
+    result.breakaway_torque = script.breakaway_torque
     written = commissioned_settings(
         settings_path,
         overrides,
